@@ -1,0 +1,102 @@
+"""Model directories: ``model.json`` + ``.npz`` arrays, never pickle.
+
+A model directory holds
+
+- ``model.json``: ``{"schema": "learn2dance.model", "schema_version": 1, ...}``
+  with the feature settings, sample rate, meter, figure labels, a training summary
+  and one section per sub-model;
+- one or more ``.npz`` files named in ``model.json`` (``"arrays": {"name": "file.npz"}``),
+  each loaded with ``allow_pickle=False``.
+
+This module only reads and writes the container; the sub-models define their
+own sections. It needs nothing but numpy, so the live engine can load a model
+without the training stack.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .errors import ModelError
+
+SCHEMA = "learn2dance.model"
+SCHEMA_VERSION = 1
+
+
+def save_model_dir(
+    out_dir: str | Path, meta: dict[str, Any], arrays: dict[str, dict[str, np.ndarray]]
+) -> Path:
+    """Write ``meta`` to ``out_dir/model.json`` and each array group to ``out_dir/<group>.npz``.
+
+    ``arrays`` maps a group name (for example ``"measure_models"``) to a dict of arrays.
+    Files are written to a temporary name first and renamed, so an interrupted save never
+    leaves a half-written model that looks complete.
+    """
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    meta = dict(meta)
+    meta["schema"] = SCHEMA
+    meta["schema_version"] = SCHEMA_VERSION
+    files: dict[str, str] = {}
+    for group, arrs in arrays.items():
+        fname = f"{group}.npz"
+        tmp = out / f".{fname}.tmp.npz"
+        clean = {}
+        for k, v in arrs.items():
+            a = np.asarray(v)
+            if a.dtype == object:
+                raise ModelError(
+                    out / fname, f"array {k!r} has dtype object; models are plain arrays"
+                )
+            clean[k] = a
+        np.savez_compressed(tmp, **clean)
+        os.replace(tmp, out / fname)
+        files[group] = fname
+    meta["arrays"] = files
+    tmp = out / ".model.json.tmp"
+    tmp.write_text(json.dumps(meta, indent=2, sort_keys=False) + "\n", encoding="utf-8")
+    os.replace(tmp, out / "model.json")
+    return out
+
+
+def load_model_dir(
+    model_dir: str | Path,
+) -> tuple[dict[str, Any], dict[str, dict[str, np.ndarray]]]:
+    """Load and validate a model directory; return ``(meta, arrays)``.
+
+    Raises :class:`ModelError` naming the file when the directory, ``model.json`` or an
+    array file is missing or corrupt, or when the schema or its version do not match.
+    """
+    d = Path(model_dir)
+    if not d.is_dir():
+        raise ModelError(d, "model directory does not exist (train one with `l2d train`)")
+    mj = d / "model.json"
+    if not mj.is_file():
+        raise ModelError(mj, "missing model.json: not a learn2dance model directory")
+    try:
+        meta = json.loads(mj.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise ModelError(mj, f"corrupt JSON ({e})") from e
+    if not isinstance(meta, dict) or meta.get("schema") != SCHEMA:
+        raise ModelError(mj, f"field 'schema' must be {SCHEMA!r}, got {meta.get('schema')!r}")
+    ver = meta.get("schema_version")
+    if ver != SCHEMA_VERSION:
+        raise ModelError(
+            mj, f"schema_version {ver!r} is not supported (this learn2dance reads {SCHEMA_VERSION})"
+        )
+    arrays: dict[str, dict[str, np.ndarray]] = {}
+    for group, fname in (meta.get("arrays") or {}).items():
+        f = d / fname
+        if not f.is_file():
+            raise ModelError(f, f"array file for {group!r} named in model.json is missing")
+        try:
+            with np.load(f, allow_pickle=False) as z:
+                arrays[group] = {k: z[k] for k in z.files}
+        except Exception as e:  # zipfile.BadZipFile, ValueError, OSError ...
+            raise ModelError(f, f"corrupt array file ({type(e).__name__}: {e})") from e
+    return meta, arrays

@@ -1,0 +1,31 @@
+"""Shared fixtures. Tests that need ../shared/data use the ``shared_data`` fixture, which
+skips with a clear reason when the directory is absent (a user's clone has no data)."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+# training code sets its own thread limits; keep tests deterministic and light on 2 cores
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+REPO = Path(__file__).resolve().parents[1]
+SHARED_DATA = Path(os.environ.get("L2D_SHARED_DATA", REPO.parent / "shared" / "data"))
+
+
+@pytest.fixture
+def rng() -> np.random.Generator:
+    return np.random.default_rng(12345)
+
+
+@pytest.fixture(scope="session")
+def shared_data() -> Path:
+    if not SHARED_DATA.is_dir():
+        pytest.skip(
+            f"shared data not found at {SHARED_DATA} (set L2D_SHARED_DATA); licences forbid shipping it"
+        )
+    return SHARED_DATA
