@@ -151,8 +151,10 @@ def rotation_between(u: np.ndarray, v: np.ndarray) -> np.ndarray:
 
 
 def _check_order(order: str) -> None:
-    if len(order) != 3 or any(c not in _AXES for c in order):
-        raise ParameterError(f"rotation order must be three of X/Y/Z, like 'ZXY'; got {order!r}")
+    if len(order) != 3 or any(c not in _AXES for c in order) or len(set(order)) != 3:
+        raise ParameterError(
+            f"rotation order must be X, Y and Z once each, like 'ZXY'; got {order!r}"
+        )
 
 
 @dataclass
