@@ -413,6 +413,24 @@ def _check_motion(mf: Path, skel: Skeleton) -> None:
 # ----------------------------------------------------------------------------- writing
 
 
+def save_npz(path: str | Path, arrays: dict[str, np.ndarray], *, compress: bool = True) -> None:
+    """Write ``arrays`` as an ``.npz`` that :func:`numpy.load` reads, byte-identical for
+    identical arrays: unlike :func:`numpy.savez_compressed` the zip entries carry a fixed
+    timestamp (1980-01-01), so regenerated corpora compare equal file by file."""
+    import io
+    import zipfile
+
+    comp = zipfile.ZIP_DEFLATED if compress else zipfile.ZIP_STORED
+    with zipfile.ZipFile(path, mode="w", compression=comp, allowZip64=True) as zf:
+        for key, val in arrays.items():
+            bio = io.BytesIO()
+            np.lib.format.write_array(bio, np.asanyarray(val), allow_pickle=False)
+            info = zipfile.ZipInfo(key + ".npy", date_time=(1980, 1, 1, 0, 0, 0))
+            info.compress_type = comp
+            info.external_attr = 0o644 << 16
+            zf.writestr(info, bio.getvalue())
+
+
 def write_corpus_json(
     corpus_dir: str | Path,
     name: str,
@@ -483,7 +501,7 @@ def write_piece(
         }
         if motion.positions is not None:
             arrs["positions"] = motion.positions.astype(np.float32)
-        np.savez_compressed(pdir / "motion.npz", **arrs)
+        save_npz(pdir / "motion.npz", arrs)
         d["motion"] = {
             "file": "motion.npz",
             "skeleton": skeleton_name,
