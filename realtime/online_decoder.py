@@ -1,0 +1,490 @@
+"""Online fixed-lag decoding of the Learn2Dance figure lattice (paper Sec. III-B, made causal).
+
+The live engine needs the figure of bar ``t`` *when bar t starts*. :class:`OnlineDecoder`
+keeps the Viterbi lattice of the discrete HMM C = (A, B, pi) up to the last observed bar
+``K`` and offers three things:
+
+``observe(t, log_b, descriptor)``
+    evidence of bar ``t`` (bars arrive in order 0, 1, 2, ...): ``log_b`` (N,) the musical
+    measure models' log-likelihoods ``log P(F^{m_t} | h_j^m)``, and an optional bar
+    ``descriptor`` (D,) used for anticipation. One recursion step of the lattice runs
+    (eq. 13-14 for ``best`` / ``exchangeable``, eq. 17-19 for ``likely``), so a bar costs
+    O(N^2).
+
+``commit(t, force=None)``
+    the figure of bar ``t``, decided once and never changed. It uses all evidence observed
+    so far: in live use that is bars ``< t`` (K = t-1), in replay with ``--lookahead N`` it
+    is bars ``< t + N``. The rule:
+
+    1. If bar ``t`` itself has no evidence yet (K < t), its emission is **anticipated**
+       (see below) and appended as a provisional lattice step.
+    2. Backtrack the (provisional) lattice from its best end state to bar ``t``. If that
+       path passes through the figure committed for bar ``t-1`` (and the transition is
+       allowed), commit its bar-``t`` figure. This is exactly offline decoding when the
+       evidence covers the whole piece.
+    3. Otherwise the committed history wins: decode the best path over bars ``t..K'``
+       that starts from the committed figure of bar ``t-1`` (a Viterbi pass initialised
+       with that single state) and commit its bar-``t`` figure. So **no transition the
+       model forbids is ever performed**: every committed figure has ``A[c_{t-1}, c_t] >
+       -inf``. (If the committed figure has no allowed successor at all, the decoder
+       restarts from the start distribution and counts a ``dead_end``.)
+    4. ``exchangeable``: the bar-``t`` figure of step 2/3 (the single best path given the
+       committed history, i.e. step 3 of the paper's procedure) is replaced by a figure
+       drawn from its exchangeable group G, with probabilities proportional to the
+       acoustic scores ``P(F^{m_t} | h_i^m)`` of bar ``t`` (eq. 20), restricted to the
+       figures reachable from ``c_{t-1}``. With anticipated evidence the anticipated
+       scores are used.
+    5. ``force=j`` (the ``/l2d/figure`` control): committed if ``A[c_{t-1}, j] > -inf``,
+       otherwise refused (``commit`` reports it in :attr:`last_refusal`) and the normal
+       rule applies.
+
+``smoothed``
+    the fixed-lag stream: after each ``observe(K)`` the lattice is backtracked from its
+    best state at ``K`` and the figure of bar ``K - lag`` is published (it has seen ``lag``
+    bars of evidence after it). :meth:`flush` publishes the last ``lag`` bars at the end
+    of the stream. It is for logging and for receivers that can wait; it is not
+    constrained by the committed figures.
+
+**Anticipation of bar t's emission (live, K = t-1).** Music repeats: bars recur, and
+phrases of 4 and 8 bars repeat. The decoder keeps the descriptors (mean and standard
+deviation of the CSCC frames) of the recent bars. For the just-finished bar ``t-1`` it
+finds the most similar earlier bar ``k`` (Euclidean distance of z-normalised descriptors;
+the bars one phrase earlier, ``t-1-4`` and ``t-1-8``, get their distance scaled by
+``phrase_bonus`` = 0.8 so that structure breaks ties) and predicts that bar ``t`` sounds
+like bar ``k+1``, the successor of that match: the anticipated log-emission is
+``w * (log_b[k+1] - max log_b[k+1])`` with a confidence ``w = exp(-d_k / median_d)`` in
+(0, 1] that shrinks as the match gets worse. Before two bars have been heard, or when no
+descriptor is given, the anticipated emission is flat (zeros): the transition model and
+the history alone decide.
+
+Randomness (``likely``'s U(i1, i2), ``exchangeable``'s U') comes from one
+``np.random.default_rng(seed)``, consumed in the same order as the offline decoders, so
+with evidence covering the whole piece the committed sequence equals the offline one.
+Memory is bounded: lattice columns older than the oldest bar still needed are dropped.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import ParameterError
+
+MODES = ("best", "likely", "exchangeable")
+_MODE_ALIASES = {"single_best": "best", "single": "best", "exch": "exchangeable"}
+NEG_INF = -np.inf
+
+
+def normalise_mode(mode: str) -> str:
+    m = _MODE_ALIASES.get(mode, mode)
+    if m not in MODES:
+        raise ParameterError(f"decoder mode must be one of {MODES}, got {mode!r}")
+    return m
+
+
+def viterbi_step(
+    phi: np.ndarray, log_trans: np.ndarray, log_b: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """One single-best recursion (eq. 13-14), log domain.
+
+    phi : (N,) partial path scores at t-1; log_trans : (N, N) log a_ij; log_b : (N,)
+    returns (phi_t (N,), psi_t (N,) int best predecessor of each state)
+    """
+    s = phi[:, None] + log_trans
+    psi = np.argmax(s, axis=0)
+    return s[psi, np.arange(s.shape[1])] + log_b, psi
+
+
+def likely_step(
+    phi: np.ndarray, log_trans: np.ndarray, log_b: np.ndarray, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
+    """One likely-path recursion (eq. 17-19): psi_j is a uniform pick between the top two
+    predecessors i1, i2 of state j (one ``rng.integers(0, 2, size=N)`` draw per bar)."""
+    s = phi[:, None] + log_trans
+    n = s.shape[1]
+    cols = np.arange(n)
+    i1 = np.argmax(s, axis=0)
+    s2 = s.copy()
+    s2[i1, cols] = NEG_INF
+    i2 = np.argmax(s2, axis=0)
+    pick = rng.integers(0, 2, size=n)
+    psi = np.where(pick == 1, i2, i1)
+    # never follow a forbidden second choice
+    psi = np.where(np.isfinite(s[psi, cols]), psi, i1)
+    return s[psi, cols] + log_b, psi
+
+
+def constrained_best(
+    start_state: int | None,
+    log_start: np.ndarray,
+    log_trans: np.ndarray,
+    log_bs: list[np.ndarray],
+) -> np.ndarray:
+    """Best path over the bars of ``log_bs`` (len M) that follows ``start_state`` (the
+    committed figure of the bar before) or, if None, starts from ``log_start``.
+    Returns (M,) state indices."""
+    if start_state is None:
+        phi = log_start + log_bs[0]
+    else:
+        phi = log_trans[start_state] + log_bs[0]
+    psis = []
+    for lb in log_bs[1:]:
+        phi, psi = viterbi_step(phi, log_trans, lb)
+        psis.append(psi)
+    path = np.empty(len(log_bs), dtype=int)
+    path[-1] = int(np.argmax(phi))
+    for k in range(len(psis) - 1, -1, -1):
+        path[k] = psis[k][path[k + 1]]
+    return path
+
+
+def exchange_draw(
+    base: int,
+    log_b: np.ndarray,
+    groups: np.ndarray,
+    allowed: np.ndarray,
+    rng: np.random.Generator,
+) -> int:
+    """Eq. 20: draw a replacement for figure ``base`` from its group G (groups[base] a (N,)
+    bool row, base included) restricted to ``allowed`` (N,) bool, with probabilities
+    proportional to the acoustic scores exp(log_b). One ``rng.random()`` draw."""
+    cand = np.flatnonzero(groups[base] & allowed)
+    if cand.size == 0:
+        return base
+    lb = log_b[cand]
+    lb = np.where(np.isfinite(lb), lb, -1e300)
+    p = np.exp(lb - lb.max())
+    p /= p.sum()
+    u = rng.random()
+    k = int(np.searchsorted(np.cumsum(p), u, side="right"))
+    return int(cand[min(k, cand.size - 1)])
+
+
+@dataclass
+class Commit:
+    """One committed bar: its figure index and how it was decided."""
+
+    bar: int
+    state: int
+    how: str  # "path" | "constrained" | "forced" | "restart"
+    evidence_until: int  # last bar whose evidence was used (K)
+    anticipated: bool
+    weight: float = 0.0  # anticipation confidence (0 = flat / none)
+
+
+class OnlineDecoder:
+    """Online fixed-lag decoder over N figures (see the module docstring).
+
+    Parameters
+    ----------
+    log_trans : (N, N) log a_ij (-inf = forbidden)
+    log_start : (N,) log pi_j
+    mode : "best" | "likely" | "exchangeable"
+    lag : L >= 0, bars of delay of the smoothed stream
+    seed : seeds the likely / exchangeable randomisation
+    groups : (N, N) bool, groups[i, j] = l_j in G_i (exchangeable mode; i in G_i is implied)
+    anticipate : "structure" (default, see above) or "flat"
+    history_bars : bars of descriptors kept for anticipation (bounded memory)
+    """
+
+    def __init__(
+        self,
+        log_trans: np.ndarray,
+        log_start: np.ndarray,
+        *,
+        mode: str = "best",
+        lag: int = 0,
+        seed: int = 0,
+        groups: np.ndarray | None = None,
+        anticipate: str = "structure",
+        phrase_bonus: float = 0.8,
+        history_bars: int = 64,
+    ) -> None:
+        A = np.asarray(log_trans, dtype=float)
+        pi = np.asarray(log_start, dtype=float)
+        if A.ndim != 2 or A.shape[0] != A.shape[1]:
+            raise ParameterError(f"log_trans must be (N, N), got {A.shape}")
+        if pi.shape != (A.shape[0],):
+            raise ParameterError(f"log_start must be ({A.shape[0]},), got {pi.shape}")
+        if lag < 0:
+            raise ParameterError(f"lag must be >= 0 bars, got {lag}")
+        if anticipate not in ("structure", "flat"):
+            raise ParameterError(f"anticipate must be 'structure' or 'flat', got {anticipate!r}")
+        self.log_trans = A
+        self.log_start = pi
+        self.n = A.shape[0]
+        g = np.eye(self.n, dtype=bool) if groups is None else np.asarray(groups, dtype=bool)
+        if g.shape != (self.n, self.n):
+            raise ParameterError(f"groups must be ({self.n}, {self.n}) bool, got {g.shape}")
+        self.groups = g | np.eye(self.n, dtype=bool)
+        self.allowed = np.isfinite(A)
+        self.mode = normalise_mode(mode)
+        self.lag = int(lag)
+        self.anticipate = anticipate
+        self.phrase_bonus = float(phrase_bonus)
+        self.history_bars = int(history_bars)
+        self.seed = int(seed)
+        self.reset()
+
+    # ------------------------------------------------------------------ state
+    def reset(self, seed: int | None = None) -> None:
+        """Forget everything (new piece / after lost lock). ``seed`` re-seeds."""
+        if seed is not None:
+            self.seed = int(seed)
+        self.rng = np.random.default_rng(self.seed)
+        self._base = 0  # bar index of the lattice's first bar (after a restart)
+        self.K = -1  # last observed bar
+        self._phi: np.ndarray | None = None
+        self._psi: dict[int, np.ndarray] = {}
+        self._logb: dict[int, np.ndarray] = {}
+        # (bar, descriptor, log_b) of recent bars, for anticipation
+        self._desc: deque[tuple[int, np.ndarray, np.ndarray]] = deque(maxlen=self.history_bars)
+        self.committed: dict[int, int] = {}
+        self.last_commit: Commit | None = None
+        self.smoothed: list[tuple[int, int]] = []
+        self.last_refusal: str | None = None
+        self.counts = {
+            "path": 0,
+            "constrained": 0,
+            "forced": 0,
+            "restart": 0,
+            "refused": 0,
+            "dead_end": 0,
+            "anticipated": 0,
+        }
+
+    def restart(self, at_bar: int) -> None:
+        """Start a new lattice at bar ``at_bar`` (after a hold / lost beat lock): the next
+        commit uses the start distribution; committed history is kept but not followed."""
+        self._base = int(at_bar)
+        self.K = at_bar - 1
+        self._phi = None
+        self._psi.clear()
+        self._logb.clear()
+
+    def set_mode(self, mode: str) -> None:
+        """Switch the mode (``/l2d/mode``); the lattice is rebuilt from the kept evidence."""
+        m = normalise_mode(mode)
+        if m == self.mode:
+            return
+        self.mode = m
+        self._rebuild()
+
+    def set_lag(self, lag: int) -> None:
+        if lag < 0:
+            raise ParameterError(f"lag must be >= 0 bars, got {lag}")
+        self.lag = int(lag)
+
+    def set_seed(self, seed: int) -> None:
+        self.seed = int(seed)
+        self.rng = np.random.default_rng(self.seed)
+
+    def _rebuild(self) -> None:
+        bars = sorted(b for b in self._logb if b >= self._base)
+        logbs = [self._logb[b] for b in bars]
+        self.K = self._base - 1
+        self._phi = None
+        self._psi.clear()
+        self._logb.clear()
+        for b, lb in zip(bars, logbs):
+            self._step(b, lb)
+
+    # ------------------------------------------------------------------ evidence
+    def _step(self, t: int, lb: np.ndarray) -> None:
+        if self._phi is None:
+            self._phi = self.log_start + lb
+            self._psi[t] = np.zeros(self.n, dtype=int)
+        elif self.mode == "likely":
+            self._phi, self._psi[t] = likely_step(self._phi, self.log_trans, lb, self.rng)
+        else:
+            self._phi, self._psi[t] = viterbi_step(self._phi, self.log_trans, lb)
+        # keep the scores bounded over long runs (a constant shift changes no decision)
+        if self._phi.size and np.isfinite(self._phi).any():
+            self._phi = self._phi - np.max(self._phi)
+        self._logb[t] = lb
+        self.K = t
+
+    def observe(
+        self, t: int, log_b: np.ndarray, descriptor: np.ndarray | None = None
+    ) -> tuple[int, int] | None:
+        """Add the evidence of bar ``t`` (must be ``K + 1``). Returns the smoothed
+        ``(bar, state)`` published for bar ``t - lag`` (or None while t < lag)."""
+        if t != self.K + 1:
+            raise ParameterError(f"bars must be observed in order: expected {self.K + 1}, got {t}")
+        lb = np.asarray(log_b, dtype=float)
+        if lb.shape != (self.n,):
+            raise ParameterError(f"log_b must be ({self.n},), got {lb.shape}")
+        # a non-finite score (NaN audio slipped through, or a degenerate bar) is no evidence
+        if not np.all(np.isfinite(lb)):
+            lb = np.where(np.isfinite(lb), lb, np.nan)
+            lb = np.nan_to_num(
+                lb - np.nanmax(lb) if np.isfinite(lb).any() else np.zeros(self.n), nan=-1e6
+            )
+        self._step(t, lb)
+        if descriptor is not None:
+            d = np.asarray(descriptor, dtype=float).ravel()
+            if np.all(np.isfinite(d)):
+                self._desc.append((t, d, lb))
+        self._prune()
+        s = t - self.lag
+        if s >= self._base:
+            out = (s, int(self._backtrack(self.K, s)[0]))
+            self.smoothed.append(out)
+            if len(self.smoothed) > 4 * self.history_bars:
+                del self.smoothed[: len(self.smoothed) - 2 * self.history_bars]
+            return out
+        return None
+
+    def flush(self) -> list[tuple[int, int]]:
+        """At the end of the stream: publish the smoothed figures of the last ``lag`` bars
+        (from the final backtrack)."""
+        if self.K < self._base:
+            return []
+        first = max(self._base, self.K - self.lag + 1)
+        path = self._backtrack(self.K, first)
+        out = [(first + i, int(s)) for i, s in enumerate(path)]
+        self.smoothed.extend(out)
+        return out
+
+    def _backtrack(
+        self,
+        end: int,
+        first: int,
+        phi: np.ndarray | None = None,
+        extra_psi: dict[int, np.ndarray] | None = None,
+    ) -> np.ndarray:
+        """States of bars first..end of the best path ending at ``end``."""
+        phi = self._phi if phi is None else phi
+        path = np.empty(end - first + 1, dtype=int)
+        path[-1] = int(np.argmax(phi))
+        for b in range(end, first, -1):
+            psi = extra_psi[b] if extra_psi and b in extra_psi else self._psi[b]
+            path[b - first - 1] = psi[path[b - first]]
+        return path
+
+    def _prune(self) -> None:
+        # keep lattice columns from the oldest bar still needed: the next bar to commit - 1,
+        # and the bar K - lag of the smoothed stream
+        nxt = max(self.committed) + 1 if self.committed else self._base
+        keep_from = min(nxt - 1, self.K - self.lag, self.K - 1)
+        keep_from = max(keep_from, self._base)
+        for d in (self._psi, self._logb):
+            for b in [b for b in d if b < keep_from]:
+                del d[b]
+        for b in [b for b in self.committed if b < nxt - 2 * self.history_bars]:
+            del self.committed[b]
+
+    # ------------------------------------------------------------------ anticipation
+    def anticipated_emission(self, t: int) -> tuple[np.ndarray, float]:
+        """The anticipated log-emission (N,) of bar ``t`` (its evidence not yet observed)
+        and its confidence weight in [0, 1]. See the module docstring."""
+        flat = np.zeros(self.n)
+        if self.anticipate == "flat" or len(self._desc) < 3:
+            return flat, 0.0
+        hist = list(self._desc)
+        bars = [h[0] for h in hist]
+        D = np.stack([h[1] for h in hist])
+        last_bar = bars[-1]
+        if last_bar != t - 1:
+            return flat, 0.0
+        mu = D.mean(axis=0)
+        sd = D.std(axis=0) + 1e-9
+        Z = (D - mu) / sd
+        q = Z[-1]
+        cand = [i for i in range(len(bars) - 1) if bars[i + 1] == bars[i] + 1]
+        if not cand:
+            return flat, 0.0
+        dist = np.array([np.linalg.norm(Z[i] - q) for i in cand])
+        for k, i in enumerate(cand):
+            if bars[i] in (last_bar - 4, last_bar - 8):
+                dist[k] *= self.phrase_bonus
+        best = int(np.argmin(dist))
+        med = float(np.median(dist)) if dist.size > 1 else float(dist[0]) + 1.0
+        w = float(np.exp(-dist[best] / max(med, 1e-9)))
+        lb = hist[cand[best] + 1][2]
+        return w * (lb - np.max(lb)), w
+
+    # ------------------------------------------------------------------ commit
+    def commit(self, t: int, force: int | None = None) -> Commit:
+        """Decide the figure of bar ``t`` (once; a second call returns the same commit)."""
+        if t in self.committed and self.last_commit is not None and self.last_commit.bar == t:
+            return self.last_commit
+        if t in self.committed:
+            raise ParameterError(f"bar {t} is already committed")
+        self.last_refusal = None
+        prev = self.committed.get(t - 1)
+        fresh = t <= self._base or prev is None  # start of a lattice: no predecessor to follow
+        if not fresh and not self.allowed[prev].any():
+            self.counts["dead_end"] += 1  # no allowed successor: restart from pi
+            fresh = True
+        allowed = self.allowed[prev] if not fresh else np.isfinite(self.log_start)
+
+        if force is not None:
+            if 0 <= force < self.n and allowed[force]:
+                return self._record(Commit(t, int(force), "forced", self.K, False))
+            self.counts["refused"] += 1
+            self.last_refusal = (
+                f"figure {force} after {prev}: transition not allowed by the model"
+                if 0 <= force < self.n
+                else f"figure index {force} out of range"
+            )
+
+        # evidence through K', with an anticipated step for bar t if unobserved
+        anticipated = False
+        w = 0.0
+        phi = self._phi
+        extra_psi: dict[int, np.ndarray] = {}
+        logbs: dict[int, np.ndarray] = {}
+        end = self.K
+        if self.K < t:
+            # bars between K+1 and t (normally none: engines observe every bar) get flat
+            # evidence; bar t gets the anticipated emission
+            rng_state = self.rng.bit_generator.state
+            for b in range(max(self.K + 1, self._base), t + 1):
+                if b == t:
+                    lb, w = self.anticipated_emission(t)
+                else:
+                    lb = np.zeros(self.n)
+                logbs[b] = lb
+                if phi is None:
+                    phi = self.log_start + lb
+                    extra_psi[b] = np.zeros(self.n, dtype=int)
+                elif self.mode == "likely":
+                    phi, extra_psi[b] = likely_step(phi, self.log_trans, lb, self.rng)
+                else:
+                    phi, extra_psi[b] = viterbi_step(phi, self.log_trans, lb)
+            # provisional steps must not consume the randomness of the real lattice
+            self.rng.bit_generator.state = rng_state
+            end = t
+            anticipated = True
+            self.counts["anticipated"] += 1
+
+        def lb_of(b: int) -> np.ndarray:
+            return logbs[b] if b in logbs else self._logb[b]
+
+        first = t if fresh else t - 1
+        first = max(first, self._base)
+        path = self._backtrack(end, first, phi=phi, extra_psi=extra_psi)
+        state = int(path[t - first])
+        how = "path"
+        if not fresh and (path[0] != prev or not self.allowed[prev, state]):
+            seq = [lb_of(b) for b in range(t, end + 1)]
+            state = int(constrained_best(prev, self.log_start, self.log_trans, seq)[0])
+            how = "constrained"
+        elif fresh and not allowed[state]:
+            seq = [lb_of(b) for b in range(t, end + 1)]
+            state = int(constrained_best(None, self.log_start, self.log_trans, seq)[0])
+            how = "constrained"
+        if self.mode == "exchangeable":
+            state = exchange_draw(state, lb_of(t), self.groups, allowed, self.rng)
+        if fresh and t > 0 and prev is None and self.committed:
+            how = "restart"
+        return self._record(Commit(t, state, how, self.K, anticipated, w))
+
+    def _record(self, c: Commit) -> Commit:
+        self.committed[c.bar] = c.state
+        self.last_commit = c
+        self.counts[c.how] += 1
+        return c
