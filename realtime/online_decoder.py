@@ -288,7 +288,7 @@ class OnlineDecoder:
         self._phi = None
         self._psi.clear()
         self._logb.clear()
-        for b, lb in zip(bars, logbs):
+        for b, lb in zip(bars, logbs, strict=True):
             self._step(b, lb)
 
     # ------------------------------------------------------------------ evidence

@@ -124,7 +124,7 @@ def test_committed_never_forbidden(rng, mode, lookahead):
     dec = OnlineDecoder(logA, pi, mode=mode, seed=3, groups=groups)
     path = run(dec, E, lookahead)
     assert np.isfinite(pi[path[0]])
-    for a, b in zip(path, path[1:]):
+    for a, b in zip(path[:-1], path[1:], strict=True):
         assert np.isfinite(logA[a, b]), (a, b)
     assert dec.counts["constrained"] + dec.counts["path"] == 60
 
