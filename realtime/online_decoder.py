@@ -70,7 +70,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .decoding import likely_step, viterbi_step
 from .errors import ParameterError
+
+__all__ = [
+    "Commit",
+    "OnlineDecoder",
+    "constrained_best",
+    "exchange_draw",
+    "likely_step",
+    "viterbi_step",
+]
 
 MODES = ("best", "likely", "exchangeable")
 _MODE_ALIASES = {"single_best": "best", "single": "best", "exch": "exchangeable"}
@@ -82,38 +92,6 @@ def normalise_mode(mode: str) -> str:
     if m not in MODES:
         raise ParameterError(f"decoder mode must be one of {MODES}, got {mode!r}")
     return m
-
-
-def viterbi_step(
-    phi: np.ndarray, log_trans: np.ndarray, log_b: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """One single-best recursion (eq. 13-14), log domain.
-
-    phi : (N,) partial path scores at t-1; log_trans : (N, N) log a_ij; log_b : (N,)
-    returns (phi_t (N,), psi_t (N,) int best predecessor of each state)
-    """
-    s = phi[:, None] + log_trans
-    psi = np.argmax(s, axis=0)
-    return s[psi, np.arange(s.shape[1])] + log_b, psi
-
-
-def likely_step(
-    phi: np.ndarray, log_trans: np.ndarray, log_b: np.ndarray, rng: np.random.Generator
-) -> tuple[np.ndarray, np.ndarray]:
-    """One likely-path recursion (eq. 17-19): psi_j is a uniform pick between the top two
-    predecessors i1, i2 of state j (one ``rng.integers(0, 2, size=N)`` draw per bar)."""
-    s = phi[:, None] + log_trans
-    n = s.shape[1]
-    cols = np.arange(n)
-    i1 = np.argmax(s, axis=0)
-    s2 = s.copy()
-    s2[i1, cols] = NEG_INF
-    i2 = np.argmax(s2, axis=0)
-    pick = rng.integers(0, 2, size=n)
-    psi = np.where(pick == 1, i2, i1)
-    # never follow a forbidden second choice
-    psi = np.where(np.isfinite(s[psi, cols]), psi, i1)
-    return s[psi, cols] + log_b, psi
 
 
 def constrained_best(
@@ -147,19 +125,22 @@ def exchange_draw(
     allowed: np.ndarray,
     rng: np.random.Generator,
 ) -> int:
-    """Eq. 20: draw a replacement for figure ``base`` from its group G (groups[base] a (N,)
-    bool row, base included) restricted to ``allowed`` (N,) bool, with probabilities
-    proportional to the acoustic scores exp(log_b). One ``rng.random()`` draw."""
-    cand = np.flatnonzero(groups[base] & allowed)
-    if cand.size == 0:
-        return base
-    lb = log_b[cand]
-    lb = np.where(np.isfinite(lb), lb, -1e300)
-    p = np.exp(lb - lb.max())
+    """Eq. 20: replace figure ``base`` by one of its group G (``groups[base]`` (N,) bool;
+    base itself stays eligible) restricted to ``allowed`` (N,) bool, drawn with
+    probabilities proportional to the acoustic scores exp(log_b) (a softmax of log_b over
+    the candidates). Exactly :func:`learn2dance.realtime.decoding.exchangeable`'s step 2:
+    no draw when only one candidate is eligible, else one ``rng.choice`` call."""
+    cand = groups[base].copy()
+    cand[base] = True
+    cand &= allowed
+    idx = np.flatnonzero(cand)
+    if idx.size <= 1:
+        return int(base) if idx.size == 0 else int(idx[0])
+    sc = np.asarray(log_b, float)[idx]
+    sc = np.where(np.isfinite(sc), sc, -1e300)
+    p = np.exp(sc - sc.max())
     p /= p.sum()
-    u = rng.random()
-    k = int(np.searchsorted(np.cumsum(p), u, side="right"))
-    return int(cand[min(k, cand.size - 1)])
+    return int(idx[int(rng.choice(idx.size, p=p))])
 
 
 @dataclass
@@ -300,9 +281,11 @@ class OnlineDecoder:
             self._phi, self._psi[t] = likely_step(self._phi, self.log_trans, lb, self.rng)
         else:
             self._phi, self._psi[t] = viterbi_step(self._phi, self.log_trans, lb)
-        # keep the scores bounded over long runs (a constant shift changes no decision)
-        if self._phi.size and np.isfinite(self._phi).any():
-            self._phi = self._phi - np.max(self._phi)
+        # keep the scores bounded over very long runs (a constant shift changes no
+        # decision; done rarely so float rounding matches the offline decoders)
+        top = float(np.max(self._phi))
+        if np.isfinite(top) and abs(top) > 1e9:
+            self._phi = self._phi - top
         self._logb[t] = lb
         self.K = t
 

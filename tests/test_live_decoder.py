@@ -7,6 +7,7 @@ import itertools
 import numpy as np
 import pytest
 
+from learn2dance.realtime import decoding
 from learn2dance.realtime.errors import ParameterError
 from learn2dance.realtime.online_decoder import (
     OnlineDecoder,
@@ -39,20 +40,6 @@ def brute_force_best(logA, pi, E):
     return list(arg)
 
 
-def offline_likely(logA, pi, E, seed):
-    """Reference: eq. 17-19 over the whole sequence with the same rng use."""
-    rng = np.random.default_rng(seed)
-    phi = pi + E[0]
-    psis = []
-    for lb in E[1:]:
-        phi, psi = likely_step(phi, logA, lb, rng)
-        psis.append(psi)
-    path = [int(np.argmax(phi))]
-    for psi in reversed(psis):
-        path.append(int(psi[path[-1]]))
-    return path[::-1]
-
-
 def run(dec, E, lookahead):
     """Drive like the engine: bar t is committed once bars < t + lookahead are observed."""
     T = len(E)
@@ -76,18 +63,21 @@ def test_viterbi_step_matches_brute_force(rng):
     assert run(dec, E, lookahead=len(E)) == brute_force_best(logA, pi, E)
 
 
-@pytest.mark.parametrize("mode", ["best", "likely"])
-def test_full_lookahead_equals_offline(rng, mode):
-    logA, pi = toy_model(rng, n=6)
-    E = [rng.normal(0, 4, 6) for _ in range(30)]
-    dec = OnlineDecoder(logA, pi, mode=mode, seed=7)
+@pytest.mark.parametrize("mode", ["best", "likely", "exchangeable"])
+@pytest.mark.parametrize("seed", [0, 7])
+def test_full_lookahead_equals_offline_decoders(rng, mode, seed):
+    """With evidence covering the whole piece, the committed sequence is the offline one
+    (realtime.decoding, the code `l2d synth` uses), random draws included."""
+    logA, pi = toy_model(rng, n=6, p_forbid=0.5)
+    groups = rng.random((6, 6)) < 0.4
+    E = [rng.normal(0, 2, 6) for _ in range(40)]
+    dec = OnlineDecoder(logA, pi, mode=mode, seed=seed, groups=groups)
     got = run(dec, E, lookahead=100)
+    name = {"best": "single_best"}.get(mode, mode)
+    ref = decoding.decode(name, np.stack(E), logA, pi, groups=groups, seed=seed)
+    assert got == list(ref)
     if mode == "best":
-        ref = list(constrained_best(None, pi, logA, E))
-    else:
-        ref = offline_likely(logA, pi, E, seed=7)
-    assert got == ref
-    assert all(c.how == "path" for c in [dec.last_commit])
+        assert got == list(constrained_best(None, pi, logA, E))
 
 
 def test_lag_ge_length_equals_offline_viterbi(rng):
