@@ -357,8 +357,7 @@ def _fig_kick(u: np.ndarray, meter: int, p: _Pose) -> None:
     kick = (idx % 2 == 1) * _bump(frac)
     chamber = (idx % 2 == 1) * _bump(np.clip(2 * frac, 0, 1)) * (frac < 0.5)
     p.leg("Right", lift=75 * kick, knee=45 * chamber)
-    support = (idx % 2 == 0) * _down(b)
-    _knees(p, 14 * support)
+    _knees(p, 14 * 0.5 * (1 + np.cos(np.pi * b)))  # support-leg dip on the even beats
     p.arms(lz=90, rz=90)
     p.add("LeftArm", Y, 30 * kick)
     p.add("Spine", X, -8 * kick)
@@ -409,10 +408,9 @@ def _fig_spin_point(u: np.ndarray, meter: int, p: _Pose) -> None:
     yaw = np.where(u < 1, -180 * _smoothstep(u), -180 * (1 - _smoothstep(u - 1)))
     p.add("Hips", Y, yaw)
     p.steps(b, lift=18, knee=28)
-    bar1 = _bump(u / 2) * (u < 1) + (u >= 1)
     arms_up = np.where(u < 1, _bump(u), 0.0)
     point = np.where(u >= 1, _bump(u - 1), 0.0)
-    p.arms(lz=120 * arms_up + 15, rz=120 * arms_up + 15 * bar1, rx=95 * point)
+    p.arms(lz=120 * arms_up + 15, rz=120 * arms_up + 15, rx=95 * point)
     p.elbows(20 * arms_up, 20 * arms_up)
     p.add("Head", X, 12 * point * _down(b))
 
@@ -690,6 +688,13 @@ def _synthesize(
     """Render the piece: float64 mono samples at ``sr`` Hz, peak 0.9."""
     syn = _Synth(int(round(duration_s * sr)), sr, rng)
     beat_idx = np.arange(len(beats), dtype=float)
+    # per-performance arrangement: each pattern's chord voicing (root position or first
+    # inversion) is fixed for the piece; single bars get melody ornaments (below)
+    voicing = {
+        p: sorted(d["chord"][1:] + [d["chord"][0] + 12]) if rng.random() < 0.5 else d["chord"]
+        for p, d in PATTERNS.items()
+    }
+    scale = np.array([0, 2, 4, 5, 7, 9, 11])
 
     def at(bar: int, beat: float) -> float:
         return float(np.interp(bar * meter + beat, beat_idx, beats))
@@ -700,7 +705,7 @@ def _synthesize(
         t_bar, t_end = at(bar, 0), at(bar, meter)
         accent = float(rng.uniform(0.9, 1.1))
         # chord: sustained for the bar, re-struck softly on the other beats
-        for m in d["chord"]:
+        for m in voicing[pat]:
             v = 0.16 * accent * rng.uniform(0.85, 1.15)
             syn.tone(t_bar + jit(), t_end - t_bar, m, v, syn.tab_chd, 1.2)
             for k in range(1, meter):
@@ -708,7 +713,14 @@ def _synthesize(
                     at(bar, k) + jit(), at(bar, k + 1) - at(bar, k), m, 0.35 * v, syn.tab_chd, 3.0
                 )
         # melody
-        for on, ln, m in d["melody"]:
+        melody = list(d["melody"])
+        if rng.random() < 0.25:  # ornament: one non-downbeat note moves to a scale neighbour
+            i = int(rng.integers(1, len(melody)))
+            on, ln, m = melody[i]
+            pc = scale[np.argmin(np.abs(scale - m % 12))]
+            k = (int(np.nonzero(scale == pc)[0][0]) + int(rng.choice([-1, 1]))) % 7
+            melody[i] = (on, ln, m - m % 12 + int(scale[k]) + (12 if k == 0 and pc == 11 else 0))
+        for on, ln, m in melody:
             t0 = at(bar, on)
             dur = at(bar, on + ln) - t0
             v = 0.28 * rng.uniform(0.8, 1.2) * (1.15 if on == 0 else 1.0)
@@ -789,11 +801,11 @@ def _synthesize_motion(
         b0 += nb
     ang += base.ang
     ang += _smooth_noise(rng, n, _SK.n_joints * 3, 1.2).reshape(n, _SK.n_joints, 3)
-    # keep feet flat-ish: the ankle compensates hip + knee pitch
+    # keep a standing foot flat-ish: the ankle compensates hip + knee pitch, less so the
+    # higher the leg is lifted (a kicked or lifted leg keeps its foot pointed)
     for side in ("Left", "Right"):
-        ang[:, _J[f"{side}Foot"], X] = -0.85 * (
-            ang[:, _J[f"{side}UpLeg"], X] + ang[:, _J[f"{side}Leg"], X]
-        )
+        hip, knee = ang[:, _J[f"{side}UpLeg"], X], ang[:, _J[f"{side}Leg"], X]
+        ang[:, _J[f"{side}Foot"], X] = -0.85 * (hip + knee) / (1 + (hip / 35.0) ** 2)
     root[:, 1] = 0.0
     root[:, 1] = -foot_floor_height(root, ang)
     return root, ang

@@ -29,3 +29,18 @@ def shared_data() -> Path:
             f"shared data not found at {SHARED_DATA} (set L2D_SHARED_DATA); licences forbid shipping it"
         )
     return SHARED_DATA
+
+
+#: size of the session's small demo corpus (the default `l2d corpus demo` has 16 pieces)
+DEMO_CORPUS_PIECES = 8
+DEMO_CORPUS_SEED = 0
+
+
+@pytest.fixture(scope="session")
+def demo_corpus_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A small procedural demo corpus (8 pieces, seed 0, 22050 Hz: about 13 min of audio
+    and motion), generated once per test session (~4 s). Treat it as read-only."""
+    from learn2dance.offline.democorpus import generate_demo_corpus
+
+    out = tmp_path_factory.mktemp("demo_corpus") / "corpus"
+    return generate_demo_corpus(out, seed=DEMO_CORPUS_SEED, n_pieces=DEMO_CORPUS_PIECES)
