@@ -1,0 +1,612 @@
+"""Causal beat and bar tracking for live audio, and an offline (look-ahead) mode.
+
+Method (live, :class:`BeatTracker`)
+-----------------------------------
+1. **Front end** (:class:`~learn2dance.realtime.beats_dsp.OnsetFrontend`): any block size
+   is re-blocked to a fixed hop of ``round(sr / 100)`` samples (about 10 ms); per hop a
+   Hann window of 2048 samples (1024 below 32 kHz) gives a 48-band log-mel spectrum, its
+   half-wave-rectified flux (onset strength), a bass (30-180 Hz) energy flux, a 12-bin
+   chroma vector and a silence flag (window RMS below -60 dBFS).
+2. **Beat activation**: the flux divided by its running mean (3 s, over non-silent frames)
+   is squashed to ``a = x^2 / (x^2 + c^2)`` in (0, 1).
+3. **Beat filter**: a madmom-style bar-pointer state space over (beat period, phase)
+   (Krebs, Böck, Widmer 2015), tempo change allowed at beat boundaries, a log-normal
+   tempo prior around 115 BPM, run *forward only* (a normalised forward filter). A beat
+   is emitted when the most probable state's phase wraps past 0; its time is the frame of
+   phase 0. A small uniform mixing lets the filter re-lock after tempo jumps.
+4. **Bar filter**: a forward filter over (meter, position) states, one step per beat.
+   Evidence per beat: bass-onset accent and overall onset accent at the beat (for "this
+   beat is a downbeat"), harmonic change (chroma cosine distance between the beat segment
+   that ends and the previous one, for "the previous beat was a downbeat"); features are
+   z-scored over recent beats. **Meter estimation** (``meter=None``): the filter runs
+   the meters 2, 3 and 4 side by side and reports the one with the largest posterior
+   mass (switching only when another meter holds twice the mass); meter 2 carries a small
+   per-beat penalty because 4/4 music with accents on beats 1 and 3 looks like 2/4.
+5. **Silence**: no observation update (the filter only predicts, tempo is held); after
+   ``hold_s`` of silence the phase is progressively forgotten (tempo kept), no beats are
+   emitted while silent and tracking resumes when sound returns.
+
+Latency: a beat is emitted on the analysis frame that completes at the beat's audio time
+plus :attr:`BeatTracker.latency_s` (the front end's analysis delay), plus the wait until
+the end of the block in which that frame completes. ``reported_s`` is the audio time at
+the end of that block (when :meth:`BeatTracker.process` returns it).
+Predictions (``next_beat_s``, ``next_downbeat_s``, :meth:`BeatTracker.predict`) look
+one beat and up to one bar ahead.
+
+Offline (:func:`track_offline`) runs the same front end, then Viterbi decoding of the
+same beat state space over the whole file, and Viterbi over bar positions per meter.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .beats_dsp import BeatStateSpace, OnsetFrontend
+from .errors import ParameterError
+
+__all__ = ["BeatEvent", "BeatTracker", "OfflineBeats", "track_offline"]
+
+_METERS = (2, 3, 4)
+#: per-beat log bias per meter in auto mode (see module docstring)
+_METER_BIAS = {2: -0.15, 3: 0.0, 4: 0.0}
+_W_BASS, _W_LOUD, _W_HARM = 1.0, 0.5, 1.0
+_ACT_C, _ACT_P = 1.0, 4.0  # activation half point (x peak level) and steepness
+
+
+@dataclass
+class BeatEvent:
+    """One tracked beat. Times in seconds of audio (from the sample counter)."""
+
+    index: int  #: running beat count since start / reset
+    time_s: float  #: audio time of the beat
+    position: int  #: position in the bar, 1 = downbeat
+    confidence: float  #: 0..1, posterior mass near the chosen phase and tempo
+    tempo_bpm: float
+    reported_s: float  #: audio time when the tracker emitted it (end of that block)
+    next_beat_s: float  #: predicted time of the next beat
+    next_downbeat_s: float  #: predicted time of the next downbeat (after this beat)
+
+
+@dataclass
+class OfflineBeats:
+    """Offline result: ``beats`` (B,) s, ``positions`` (B,) int (1 = downbeat),
+    ``downbeats`` (D,) s, ``tempo_bpm`` (median inter-beat interval), ``meter``."""
+
+    beats: np.ndarray
+    positions: np.ndarray
+    downbeats: np.ndarray
+    tempo_bpm: float
+    meter: int
+
+
+def _activation(x: float) -> float:
+    """Flux relative to the recent peak level -> beat activation in (0.01, 0.99).
+
+    ``a = x^p / (x^p + c^p)``; with the beat filter's ``obs_lambda`` = 16 a frame favours
+    "beat" over "no beat" when ``x > c * 15^(-1/p)`` = 0.51 of the typical beat peak, so
+    off-beat onsets at half the peak level argue against doubling the tempo.
+    """
+    xp = x**_ACT_P
+    a = xp / (xp + _ACT_C**_ACT_P)
+    return min(0.99, max(0.01, a))
+
+
+class _PeakLevel:
+    """Typical onset-strength peak: median of the per-second maxima of the last 6 s
+    (non-silent frames only); the running maximum until the first second is complete."""
+
+    def __init__(self, fps: float, n_seg: int = 6) -> None:
+        self.seg_len = int(round(fps))
+        self.ring = np.zeros(n_seg)
+        self.reset()
+
+    def reset(self) -> None:
+        self.ring[:] = 0.0
+        self.count = 0  # completed segments
+        self.cur_max = 0.0
+        self.cur_n = 0
+        self.level = 0.0
+
+    def update(self, x: float) -> float:
+        """Feed one (non-silent) frame's flux; returns x / level."""
+        if x > self.cur_max:
+            self.cur_max = x
+        self.cur_n += 1
+        if self.cur_n >= self.seg_len:
+            self.ring[self.count % self.ring.size] = self.cur_max
+            self.count += 1
+            self.cur_max = 0.0
+            self.cur_n = 0
+            k = min(self.count, self.ring.size)
+            self.level = float(np.median(self.ring[:k]))
+        lev = self.level if self.count > 0 else self.cur_max
+        return x / max(lev, 1e-6)
+
+
+class _RunningZ:
+    """Exponential running mean / variance with bias correction (alpha per update)."""
+
+    def __init__(self, alpha: float = 0.08) -> None:
+        self.alpha = alpha
+        self.reset()
+
+    def reset(self) -> None:
+        self.n = 0
+        self.m = 0.0
+        self.v = 0.0
+        self.w = 0.0
+
+    def z(self, x: float) -> float:
+        """z-score of x against the stats so far, then update with x. 0 for the first 2."""
+        out = 0.0
+        if self.n >= 2 and self.w > 0:
+            mean = self.m / self.w
+            var = max(self.v / self.w - mean * mean, 1e-12)
+            out = (x - mean) / np.sqrt(var + 1e-6 * (mean * mean + 1e-12))
+        a = self.alpha
+        self.m = (1 - a) * self.m + a * x
+        self.v = (1 - a) * self.v + a * x * x
+        self.w = (1 - a) * self.w + a
+        self.n += 1
+        return float(min(3.0, max(-3.0, out)))
+
+
+class _BarFilter:
+    """Forward filter over (meter, position) states, one step per beat."""
+
+    def __init__(
+        self, meters: tuple[int, ...], *, eps: float = 0.02, switch: float = 0.002
+    ) -> None:
+        self.meters = tuple(meters)
+        self.m_of = np.concatenate([[m] * m for m in self.meters])
+        self.p_of = np.concatenate([np.arange(m) for m in self.meters])
+        self.n = self.m_of.size
+        # deterministic successor (position + 1 within the same meter)
+        starts = np.concatenate([[0], np.cumsum(self.meters)[:-1]])
+        self.start_of = np.repeat(starts, self.meters)
+        self.succ = self.start_of + (self.p_of + 1) % self.m_of
+        self.eps, self.switch = eps, switch
+        self.auto = len(self.meters) > 1
+        self.bias = np.array([_METER_BIAS[m] if self.auto else 0.0 for m in self.m_of])
+        self.post = np.full(self.n, 1.0 / self.n)
+        self.prior = self.post.copy()
+        self.meter = 4 if 4 in self.meters else self.meters[0]
+
+    def marg(self, p: np.ndarray) -> dict[int, float]:
+        return {m: float(p[self.m_of == m].sum()) for m in self.meters}
+
+    def advance(self) -> None:
+        """Predict the next beat's state (call when a beat is emitted)."""
+        pr = np.zeros(self.n)
+        np.add.at(pr, self.succ, self.post)
+        mm = self.marg(pr)
+        within = np.array([mm[m] / m for m in self.m_of])
+        pr = (1 - self.eps) * pr + self.eps * within
+        pr = (1 - self.switch) * pr + self.switch / self.n
+        self.prior = pr / pr.sum()
+        self.post = self.prior.copy()
+
+    def position(self) -> tuple[int, int]:
+        """(meter, 1-based position) of the current beat from the current belief."""
+        mm = self.marg(self.post)
+        best = max(mm, key=mm.get)
+        if best != self.meter and mm[best] > 2.0 * mm.get(self.meter, 0.0):
+            self.meter = best
+        sel = np.flatnonzero(self.m_of == self.meter)
+        p = int(self.p_of[sel[np.argmax(self.post[sel])]])
+        return self.meter, p + 1
+
+    def update(self, down_now: float, down_prev: float) -> None:
+        """Evidence: log-LR that the current beat / the previous beat is a downbeat."""
+        ll = self.bias.copy()
+        ll[self.p_of == 0] += down_now
+        ll[(self.p_of - 1) % self.m_of == 0] += down_prev
+        p = self.post * np.exp(ll - ll.max())
+        self.post = p / p.sum()
+
+
+class BeatTracker:
+    """Causal beat, bar and tempo tracker (one stage of the live engine).
+
+    Parameters
+    ----------
+    sample_rate : Hz (tested at 22050, 44100, 48000; 8000..192000 accepted)
+    meter : beats per bar if known (e.g. 3 for waltz), None = estimate among 2, 3, 4
+    channels : 1 (blocks (n,) or (n, 1)) or more (blocks (n, channels), averaged)
+    min_bpm, max_bpm : tempo range of the search (beats per minute, default 55..215)
+    transition_lambda : tempo-change stiffness per beat (higher = steadier, default 60)
+    tempo_prior_bpm : centre of the log-normal tempo prior (default 115 BPM, 1 octave sd)
+    hold_s : seconds of silence during which the beat phase is held before it is
+        progressively forgotten (tempo is always held), default 2.0
+    mix : uniform mixing per frame that lets the filter re-lock (default 1e-5)
+
+    Attributes: ``latency_s`` (declared analysis latency, s), ``tempo_bpm`` (None until
+    the first beat), ``meter``, ``locked`` (True while beats are confident), ``fps``.
+    """
+
+    def __init__(
+        self,
+        sample_rate: int,
+        *,
+        meter: int | None = None,
+        channels: int = 1,
+        min_bpm: float = 55.0,
+        max_bpm: float = 215.0,
+        transition_lambda: float = 60.0,
+        tempo_prior_bpm: float = 115.0,
+        hold_s: float = 2.0,
+        mix: float = 1e-5,
+    ) -> None:
+        if not (8000 <= int(sample_rate) <= 192000):
+            raise ParameterError(
+                f"BeatTracker: sample_rate must be 8000..192000 Hz, got {sample_rate}"
+            )
+        if channels < 1:
+            raise ParameterError(f"BeatTracker: channels must be >= 1, got {channels}")
+        if not (20.0 <= min_bpm < max_bpm <= 400.0):
+            raise ParameterError(
+                f"BeatTracker: need 20 <= min_bpm < max_bpm <= 400, got {min_bpm}, {max_bpm}"
+            )
+        if meter is not None and meter not in _METERS:
+            raise ParameterError(f"BeatTracker: meter must be None, 2, 3 or 4, got {meter}")
+        self.sample_rate = int(sample_rate)
+        self.channels = int(channels)
+        self.hold_s = float(hold_s)
+        self.mix = float(mix)
+        self._fe = OnsetFrontend(self.sample_rate)
+        self.fps = self._fe.fps
+        self._ss = BeatStateSpace(
+            self.fps,
+            min_bpm=min_bpm,
+            max_bpm=max_bpm,
+            transition_lambda=transition_lambda,
+            tempo_prior_bpm=tempo_prior_bpm,
+        )
+        ss = self._ss
+        self.latency_s = self._fe.n / 2.0 / self.sample_rate  # window centre to window end
+        self._init_fwd = ss.initial()
+        self._fwd = self._init_fwd.copy()
+        self._new = np.empty_like(self._fwd)
+        self._tl = np.empty(ss.n_tempi)
+        self._tn = np.empty(ss.n_tempi)
+        self._tb = np.empty(ss.beat_idx.size)
+        self._tm = np.empty(ss.n_tempi)
+        self._sw = np.empty_like(self._fwd)
+        self._buf = np.zeros(4096, np.float32)
+        self._hist = 64  # ring of per-frame features for the bar accents
+        self._odf_ring = np.zeros(self._hist)
+        self._bass_ring = np.zeros(self._hist)
+        self._chroma_acc = np.zeros(12)
+        self._meter_arg = meter
+        self._level = _PeakLevel(self.fps)
+        self.reset()
+
+    # ------------------------------------------------------------------ state
+    def reset(self) -> None:
+        """Restore the state right after construction (keeps the meter setting)."""
+        self._fe.reset()
+        self._fwd[:] = self._init_fwd
+        self._level.reset()
+        self._silent_frames = 0
+        self._last_frac = 0.0
+        self._last_beat_frame = -(10**9)
+        self._beat_count = 0
+        self._best = int(np.argmax(self._fwd))
+        self._events: list[BeatEvent] = []
+        self._block_end_s = 0.0
+        self._odf_ring[:] = 0.0
+        self._bass_ring[:] = 0.0
+        self._chroma_acc[:] = 0.0
+        self._seg_prev: np.ndarray | None = None
+        self._pending: tuple[int, float] | None = None  # (frame to update at, beat frame)
+        self._z_bass, self._z_loud, self._z_harm = _RunningZ(), _RunningZ(), _RunningZ()
+        self._h_prev = 0.0
+        meters = _METERS if self._meter_arg is None else (self._meter_arg,)
+        self._bar = _BarFilter(meters)
+        self._position = 0  # position (1-based) of the last emitted beat, 0 = none yet
+        self._conf = 0.0
+        self.tempo_bpm: float | None = None
+        self.locked = False
+
+    @property
+    def meter(self) -> int:
+        return int(self._bar.meter)
+
+    def set_meter(self, meter: int | None) -> None:
+        """Fix the meter (2, 3, 4) or return to estimation (None); keeps beat tracking."""
+        if meter is not None and meter not in _METERS:
+            raise ParameterError(f"set_meter: meter must be None, 2, 3 or 4, got {meter}")
+        self._meter_arg = meter
+        old_pos = self._position
+        self._bar = _BarFilter(_METERS if meter is None else (meter,))
+        if old_pos > 0 and meter is not None:
+            post = np.full(self._bar.n, 0.3 / self._bar.n)
+            post[(old_pos - 1) % meter] += 0.7
+            self._bar.post = post / post.sum()
+
+    def tempo_hint(self, bpm: float) -> None:
+        """Bias the beat filter towards ``bpm`` (e.g. the tempo a model was trained on)."""
+        if not (np.isfinite(bpm) and bpm > 0):
+            raise ParameterError(f"tempo_hint: bpm must be a positive number, got {bpm}")
+        lp = np.log2(self._ss.bpm_of_tempo / float(bpm)) / 0.08
+        w = np.exp(-0.5 * lp**2)[self._ss.tempo_of]
+        f = self._fwd * (0.05 + w)
+        self._fwd[:] = f / f.sum()
+
+    def predict(self) -> tuple[float, float]:
+        """(next beat, next downbeat) audio times (s) predicted from the current state."""
+        ss, fe = self._ss, self._fe
+        b = self._best
+        tau = int(ss.tau_of[b])
+        ph = int(ss.phase_of[b])
+        t_now = fe.frames - 1
+        ahead = tau - ph if ph > 0 else tau
+        nb = fe.frame_time(t_now + ahead)
+        m = self.meter
+        up = (self._position % m) + 1 if self._position > 0 else 1
+        k = (m - up + 1) % m
+        return float(nb), float(nb + k * tau / self.fps)
+
+    # ---------------------------------------------------------------- process
+    def process(self, block: np.ndarray) -> list[BeatEvent]:
+        """Feed one block, shape (n,) or (n, channels), float (int16/int32 are scaled).
+
+        Non-finite samples become 0, samples are clipped to [-1, 1]. Returns the beats
+        whose analysis frame completed inside this block (possibly empty).
+        """
+        x = np.asarray(block)
+        if x.ndim == 2:
+            if x.shape[1] != self.channels and not (self.channels == 1 and x.shape[1] == 1):
+                raise ParameterError(
+                    f"BeatTracker.process: block has {x.shape[1]} channels, expected {self.channels}"
+                )
+        elif x.ndim != 1:
+            raise ParameterError(
+                f"BeatTracker.process: block must be (n,) or (n, channels), got {x.shape}"
+            )
+        scale = 1.0
+        if x.dtype.kind in "iu":
+            scale = 1.0 / float(np.iinfo(x.dtype).max)
+        self._events = []
+        n = x.shape[0]
+        step = self._buf.shape[0]
+        for i in range(0, n, step):
+            seg = x[i : i + step]
+            k = seg.shape[0]
+            buf = self._buf[:k]
+            if seg.ndim == 2:
+                np.sum(seg, axis=1, out=buf, dtype=np.float32)
+                buf *= 1.0 / seg.shape[1]
+            else:
+                buf[:] = seg
+            if scale != 1.0:
+                buf *= scale
+            np.nan_to_num(buf, copy=False, nan=0.0, posinf=0.0, neginf=0.0)
+            np.clip(buf, -1.0, 1.0, out=buf)
+            self._fe.push(buf, self._on_frame)
+        self._block_end_s = (self._fe.frames * self._fe.hop + self._fe._fill) / self.sample_rate
+        for e in self._events:
+            e.reported_s = self._block_end_s
+        return self._events
+
+    def _on_frame(self, t: int) -> None:
+        fe, ss = self._fe, self._ss
+        fwd, new = self._fwd, self._new
+        h = t % self._hist
+        self._odf_ring[h] = fe.odf
+        self._bass_ring[h] = fe.bass
+        # --- predict: phase advance, tempo change at beat boundaries
+        new[1:] = fwd[:-1]
+        np.take(fwd, ss.last, out=self._tl)
+        np.dot(self._tl, ss.trans, out=self._tn)
+        new[ss.first] = self._tn
+        new *= ss.frame_prior
+        # --- observe
+        if not fe.silent:
+            self._silent_frames = 0
+            act = _activation(self._level.update(fe.odf))
+            nb = (1.0 - act) / (ss.obs_lambda - 1.0)
+            new *= nb
+            np.take(new, ss.beat_idx, out=self._tb)
+            self._tb *= act / nb
+            new[ss.beat_idx] = self._tb
+            self._chroma_acc += fe.chroma
+        else:
+            self._silent_frames += 1
+            if self._silent_frames > self.hold_s * self.fps:
+                # forget the phase progressively (time constant 1 s), keep the tempo
+                np.add.reduceat(new, ss.first, out=self._tm)
+                self._tm /= ss.intervals
+                np.take(self._tm, ss.tempo_of, out=self._sw)
+                r = 1.0 / self.fps
+                new *= 1.0 - r
+                self._sw *= r
+                new += self._sw
+        s = new.sum()
+        if not (s > 0 and np.isfinite(s)):
+            new[:] = self._init_fwd
+            s = 1.0
+        new *= (1.0 - self.mix) / s
+        new += self.mix / ss.n_states
+        self._fwd, self._new = new, fwd
+        best = int(np.argmax(new))
+        self._best = best
+        frac = ss.frac_of[best]
+        # --- pending bar update (accents of a beat, a few frames after it)
+        if self._pending is not None and t >= self._pending[0]:
+            self._bar_update(t)
+        # --- beat emission on phase wrap
+        wrapped = self._last_frac > 0.5 and frac < 0.5 and (frac + 1.0 - self._last_frac) < 0.5
+        self._last_frac = frac
+        tau = ss.tau_of[best]
+        beat_frame = t - int(ss.phase_of[best])
+        if wrapped and self._silent_frames == 0 and beat_frame - self._last_beat_frame >= 0.6 * tau:
+            self._emit(beat_frame, best)
+
+    def _emit(self, beat_frame: int, best: int) -> None:
+        ss, fe = self._ss, self._fe
+        if self._pending is not None:
+            self._bar_update(beat_frame)
+        fwd = self._fwd
+        # confidence: mass within 8% of the phase and tempo of the best state
+        d = np.abs(ss.frac_of - ss.frac_of[best])
+        d = np.minimum(d, 1.0 - d)
+        near = (d < 0.08) & (np.abs(ss.tau_of / ss.tau_of[best] - 1.0) < 0.08)
+        mass = fwd[near]
+        conf = float(mass.sum())
+        bpm = float((mass * (60.0 * self.fps / ss.tau_of[near])).sum() / max(conf, 1e-12))
+        self._conf = conf
+        self.tempo_bpm = bpm
+        self.locked = conf > 0.3
+        # bar position: harmonic change at the previous beat boundary, then predict
+        seg = self._chroma_acc / max(float(np.linalg.norm(self._chroma_acc)), 1e-9)
+        hchange = 0.0
+        if self._seg_prev is not None:
+            hchange = 1.0 - float(np.dot(seg, self._seg_prev))
+        self._seg_prev = seg
+        self._chroma_acc[:] = 0.0
+        self._h_prev = self._z_harm.z(hchange) if self._beat_count >= 1 else 0.0
+        if self._beat_count > 0:
+            self._bar.advance()
+        m, pos = self._bar.position()
+        self._position = pos
+        self._pending = (beat_frame + 3, float(beat_frame))
+        ibi = 60.0 / bpm
+        t_s = fe.frame_time(beat_frame)
+        k = m - pos + 1
+        self._events.append(
+            BeatEvent(
+                index=self._beat_count,
+                time_s=float(t_s),
+                position=int(pos),
+                confidence=min(1.0, conf),
+                tempo_bpm=bpm,
+                reported_s=0.0,
+                next_beat_s=float(t_s + ibi),
+                next_downbeat_s=float(t_s + k * ibi),
+            )
+        )
+        self._beat_count += 1
+        self._last_beat_frame = beat_frame
+
+    def _bar_update(self, t: int) -> None:
+        bf = int(self._pending[1])
+        self._pending = None
+        idx = [(bf + j) % self._hist for j in range(-2, 3) if t - self._hist < bf + j <= t]
+        if not idx:
+            return
+        zb = self._z_bass.z(float(self._bass_ring[idx].max()))
+        zl = self._z_loud.z(float(self._odf_ring[idx].max()))
+        self._bar.update(_W_BASS * zb + _W_LOUD * zl, _W_HARM * self._h_prev)
+        self._bar.position()
+
+
+# ---------------------------------------------------------------------- offline
+def _sanitize(y: np.ndarray) -> np.ndarray:
+    x = np.asarray(y, dtype=np.float64)
+    if x.ndim == 2:
+        x = x.mean(axis=1)
+    elif x.ndim != 1:
+        raise ParameterError(f"track_offline: y must be (n,) or (n, channels), got {x.shape}")
+    x = np.nan_to_num(x, nan=0.0, posinf=0.0, neginf=0.0)
+    return np.clip(x, -1.0, 1.0).astype(np.float32)
+
+
+def _zs(x: np.ndarray) -> np.ndarray:
+    if x.size < 2:
+        return np.zeros_like(x)
+    return np.clip((x - x.mean()) / (x.std() + 1e-9), -3.0, 3.0)
+
+
+def track_offline(
+    y: np.ndarray,
+    sr: int,
+    *,
+    meter: int | None = None,
+    min_bpm: float = 55.0,
+    max_bpm: float = 215.0,
+) -> OfflineBeats:
+    """Beats and bars of a whole file, with look-ahead (Viterbi decoding).
+
+    Parameters
+    ----------
+    y : (n,) or (n, channels) float samples; non-finite values become 0
+    sr : sample rate (Hz)
+    meter : 2, 3, 4, or None to choose among them by the best Viterbi score
+    """
+    if meter is not None and meter not in _METERS:
+        raise ParameterError(f"track_offline: meter must be None, 2, 3 or 4, got {meter}")
+    x = _sanitize(y)
+    fe = OnsetFrontend(int(sr))
+    odf, bass, silent, chroma = [], [], [], []
+
+    def grab(_t: int) -> None:
+        odf.append(fe.odf)
+        bass.append(fe.bass)
+        silent.append(fe.silent)
+        chroma.append(fe.chroma.copy())
+
+    for i in range(0, x.shape[0], 65536):
+        fe.push(x[i : i + 65536], grab)
+    odf_a = np.asarray(odf)
+    bass_a = np.asarray(bass)
+    inf = ~np.asarray(silent, dtype=bool)
+    ch = np.asarray(chroma).reshape(-1, 12)
+    T = odf_a.size
+    ss = BeatStateSpace(fe.fps, min_bpm=min_bpm, max_bpm=max_bpm)
+    act = np.full(T, 0.5)
+    level = _PeakLevel(fe.fps)
+    for t in range(T):
+        if inf[t]:
+            act[t] = _activation(level.update(float(odf_a[t])))
+    if T == 0 or not inf.any():
+        return OfflineBeats(np.zeros(0), np.zeros(0, int), np.zeros(0), 0.0, meter or 4)
+    path = ss.viterbi(act, inf)
+    bf = np.flatnonzero((ss.phase_of[path] == 0) & inf)
+    if bf.size < 2:
+        times = np.array([fe.frame_time(f) for f in bf])
+        return OfflineBeats(times, np.ones(bf.size, int), times, 0.0, meter or 4)
+    times = np.array([fe.frame_time(f) for f in bf])
+    tempo = 60.0 / float(np.median(np.diff(times)))
+    # bar features per beat
+    B = bf.size
+    fb = np.clip(bf[:, None] + np.arange(-2, 3)[None, :], 0, T - 1)
+    zb = _zs(bass_a[fb].max(axis=1))
+    zl = _zs(odf_a[fb].max(axis=1))
+    edges = np.concatenate([bf, [T]])
+    segs = np.stack([ch[edges[b] : max(edges[b + 1], edges[b] + 1)].sum(axis=0) for b in range(B)])
+    segs /= np.maximum(np.linalg.norm(segs, axis=1, keepdims=True), 1e-9)
+    hc = np.zeros(B)
+    hc[1:] = 1.0 - np.sum(segs[1:] * segs[:-1], axis=1)
+    zh = _zs(hc)
+    down = _W_BASS * zb + _W_LOUD * zl + _W_HARM * zh
+    best = None
+    for m in _METERS if meter is None else (meter,):
+        eps = 0.02
+        ltr = np.full((m, m), np.log(eps / max(m - 1, 1)))
+        for p in range(m):
+            ltr[p, (p + 1) % m] = np.log(1 - eps)
+        delta = np.zeros(m)
+        bp = np.zeros((B, m), dtype=np.intp)
+        for b in range(B):
+            if b > 0:
+                cand = delta[:, None] + ltr
+                bp[b] = np.argmax(cand, axis=0)
+                delta = cand[bp[b], np.arange(m)]
+            delta = delta.copy()
+            delta[0] += down[b]
+            if meter is None:
+                delta += _METER_BIAS[m]
+        score = float(delta.max())
+        if best is None or score > best[0]:
+            st = np.empty(B, dtype=np.intp)
+            s = int(np.argmax(delta))
+            for b in range(B - 1, -1, -1):
+                st[b] = s
+                s = int(bp[b, s])
+            best = (score, m, st)
+    _, m_best, st = best
+    pos = st + 1
+    return OfflineBeats(times, pos.astype(int), times[pos == 1], tempo, int(m_best))
