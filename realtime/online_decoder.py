@@ -326,6 +326,8 @@ class OnlineDecoder:
         if self.K < self._base:
             return []
         first = max(self._base, self.K - self.lag + 1)
+        if first > self.K:
+            return []
         path = self._backtrack(self.K, first)
         out = [(first + i, int(s)) for i, s in enumerate(path)]
         self.smoothed.extend(out)

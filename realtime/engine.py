@@ -1,0 +1,883 @@
+"""The live engine: audio blocks in, beat-locked pose frames out.
+
+Pipeline (one thread, driven by the audio source; see ``docs/live.md``)::
+
+    source.read() -> sanitise (NaN/inf -> 0, clip to [-1, 1]) -> audio history ring
+        -> BeatTracker.process(block) -> beats -> bar clock
+        -> at each bar end: bar_cscc (the training feature code) -> MeasureScorer
+           -> OnlineDecoder.observe -> OnlineDecoder.commit(next bar)
+        -> FigureStream.begin_bar(label, duration) ; FigureStream.pose(phase)
+        -> PoseFrame at fixed rate (default 60 Hz), stamped k / fps seconds of audio
+        -> sinks (avatar, OSC, VMC, BVH recorder ...)
+
+**Time** is the audio sample counter: a block starting at sample ``s`` covers audio time
+``[s / sr, (s + n) / sr)``. Pose frame ``k`` is stamped ``k / fps`` and is produced once
+the audio clock has passed ``k / fps + pose_delay_s``; the delay (default: the tracker's
+declared latency plus one block) lets the beat that starts a bar be reported before the
+frame that needs it. It is stated in the stats (``pose_delay_ms``).
+
+**Bar clock (phase lock).** The current bar has a start ``S`` and an expected end ``E``
+(the tracker's prediction of the next downbeat, refreshed at every beat). The bar phase
+advances each frame by ``(1 - phase) * dt / (E - t)``: it reaches 1 exactly at ``E``, never
+jumps and never runs backwards, so a figure's motion spans exactly its bar even when the
+tempo drifts (a drift only changes how fast the remaining phase is covered). A downbeat
+that arrives early ends the bar at the next frame; one near ``S`` re-dates ``S`` (used for
+the bar's features). At the bar end the bar's CSCC is computed over ``[S, E)`` with
+:func:`~learn2dance.realtime.features.bar_cscc` (context samples on both sides, as in
+training), scored, observed by the decoder, and the next bar's figure is committed.
+
+**Lost beat lock.** When no beat has been reported for ``lost_lock_s`` seconds of audio
+(silence, dropout, chaos), the next bars are *hold bars*: the avatar dances the model's
+hold figure (a label containing ``HOLD`` if the model has one, else its most likely
+start figure) at the last tempo, nothing is decoded, and the decoder restarts from its
+start distribution when beats return. Pose frames never stop.
+
+**Replay with look-ahead** (``lookahead >= 1``, file sources only): the file is analysed
+before playback exactly as ``l2d synth`` does (offline beat/bar tracking of the whole
+file, CSCC of the whole file cut into bars, all bars scored), and the decoder sees, when
+it commits bar ``t``, the evidence of bars ``< t + lookahead``. The bar clock then follows
+the analysed bar boundaries exactly. With a look-ahead of at least the whole piece the
+committed figures equal ``l2d synth``'s (tested).
+
+Queues are bounded: the control queue (``control_queue``), the sinks' own queues; the
+engine's logs (figures, bars, timings) are capped (``max_log``).
+"""
+
+from __future__ import annotations
+
+import math
+import queue
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+
+from .audio_sources import AudioSource
+from .errors import L2DError, ModelError, ParameterError
+from .online_decoder import OnlineDecoder, normalise_mode
+from .sinks import BarInfo, BeatInfo, PoseFrame, ShowInfo, Sink
+
+# ============================================================================ protocols
+
+
+class Tracker(Protocol):
+    latency_s: float
+    locked: bool
+
+    def process(self, block: np.ndarray) -> list: ...
+    def reset(self) -> None: ...
+    def set_meter(self, meter: int | None) -> None: ...
+    def tempo_hint(self, bpm: float) -> None: ...
+
+
+class Generator(Protocol):
+    def begin_bar(self, label: str, *, duration_s: float) -> None: ...
+    def set_duration(self, duration_s: float) -> None: ...
+    def pose(self, phase: float) -> Any: ...  # .root_pos (3,), .angles (J, 3)
+
+
+# ============================================================================ model
+
+
+@dataclass
+class LiveModel:
+    """What the engine needs from a model directory (an adapter over ``DanceModel``).
+
+    labels : N bar-unit labels; log_trans (N, N); log_start (N,); groups (N, N) bool
+    score : bar features (frames, D) -> (N,) log-likelihoods
+    features : FeatureSettings (sample rate, hop ...); meter : beats per bar
+    figure_models : FigureModels or None (then a generator must be given to the engine)
+    """
+
+    labels: list[str]
+    log_trans: np.ndarray
+    log_start: np.ndarray
+    groups: np.ndarray
+    score: Any
+    features: Any
+    meter: int
+    figure_models: Any = None
+    skeleton: Any = None
+    score_bars: Any = None
+    source: str = ""
+
+    @property
+    def sample_rate(self) -> int:
+        return int(self.features.sample_rate)
+
+    @classmethod
+    def from_dir(cls, model_dir: str | Path) -> LiveModel:
+        """Load a trained model directory (``l2d train``) without the training stack."""
+        from .model import DanceModel
+
+        m = DanceModel.load(model_dir)
+        return cls.from_dance_model(m, str(model_dir))
+
+    @classmethod
+    def from_dance_model(cls, m: Any, source: str = "") -> LiveModel:
+        def need(*names: str) -> Any:
+            for n in names:
+                if hasattr(m, n) and getattr(m, n) is not None:
+                    return getattr(m, n)
+            raise ModelError(source, f"model lacks {names[0]!r} (needed by the live engine)")
+
+        labels = list(need("labels"))
+        scorer = need("scorer")
+        fm = getattr(m, "figure_models", None)
+        groups = getattr(m, "groups", None)
+        if groups is None:
+            groups = getattr(m, "exchangeable", None)
+        n = len(labels)
+        groups = np.eye(n, dtype=bool) if groups is None else np.asarray(groups, dtype=bool)
+        return cls(
+            labels=labels,
+            log_trans=np.asarray(need("log_trans", "log_transitions", "log_A"), float),
+            log_start=np.asarray(need("log_start", "log_startprob"), float),
+            groups=groups,
+            score=scorer.score_bar,
+            score_bars=scorer.score_bars,
+            features=need("features", "feature_settings"),
+            meter=int(need("meter")),
+            figure_models=fm,
+            skeleton=getattr(fm, "skeleton", None) if fm is not None else None,
+            source=source,
+        )
+
+    def hold_label(self) -> str:
+        for lab in self.labels:
+            if "HOLD" in lab.upper():
+                return lab
+        return self.labels[int(np.argmax(self.log_start))]
+
+
+# ============================================================================ config
+
+
+@dataclass
+class EngineConfig:
+    """Engine settings (``l2d live`` options). Times in seconds of audio."""
+
+    mode: str = "best"  #: best | likely | exchangeable
+    lag: int = 0  #: bars of delay of the smoothed label stream
+    lookahead: int = 0  #: replay only: bars of evidence after the committed bar
+    seed: int = 0
+    fps: float = 60.0  #: pose frames per second of audio
+    pose_delay_s: float | None = None  #: None = tracker latency + one block
+    lost_lock_s: float = 4.0  #: no beat for this long -> hold bars
+    history_s: float = 30.0  #: audio kept for bar features
+    control_queue: int = 64
+    max_log: int = 100_000  #: cap of the figure / bar logs
+    anticipate: str = "structure"
+    default_bar_s: float = 2.0  #: hold-bar length before any tempo is known
+
+    def __post_init__(self) -> None:
+        self.mode = normalise_mode(self.mode)
+        if self.lag < 0:
+            raise ParameterError(f"--lag must be >= 0 bars, got {self.lag}")
+        if self.lookahead < 0:
+            raise ParameterError(f"--lookahead must be >= 0 bars, got {self.lookahead}")
+        if not (1.0 <= self.fps <= 480.0):
+            raise ParameterError(f"--fps must be in 1..480 frames/s, got {self.fps}")
+
+
+# ============================================================================ stats
+
+
+class _Timings:
+    """Preallocated ring of durations (ms) with percentile summaries (bounded memory)."""
+
+    def __init__(self, cap: int = 200_000) -> None:
+        self._a = np.zeros(cap, dtype=np.float32)
+        self.n = 0
+
+    def add(self, ms: float) -> None:
+        self._a[self.n % self._a.size] = ms
+        self.n += 1
+
+    def summary(self) -> dict[str, float]:
+        k = min(self.n, self._a.size)
+        if k == 0:
+            return {"p50": 0.0, "p99": 0.0, "max": 0.0, "mean": 0.0, "n": 0}
+        a = self._a[:k].astype(np.float64)
+        return {
+            "p50": float(np.percentile(a, 50)),
+            "p99": float(np.percentile(a, 99)),
+            "max": float(a.max()),
+            "mean": float(a.mean()),
+            "n": int(self.n),
+        }
+
+
+# ============================================================================ replay analysis
+
+
+@dataclass
+class FileAnalysis:
+    """Whole-file analysis for look-ahead replay (what ``l2d synth`` computes).
+
+    bars : (T+1,) bar boundaries (s); beats (B,), positions (B,); log_b (T, N);
+    descriptors (T, D)"""
+
+    bars: np.ndarray
+    beats: np.ndarray
+    positions: np.ndarray
+    log_b: np.ndarray
+    descriptors: np.ndarray
+    tempo_bpm: float
+
+
+def analyse_file(y: np.ndarray, sr: int, model: LiveModel) -> FileAnalysis:
+    """Track beats and bars offline, cut the whole-file CSCC into bars, score every bar.
+
+    Uses :func:`learn2dance.realtime.synthesis.analyse_audio` when present (the function
+    ``l2d synth`` uses), so both see the same bars and scores.
+    """
+    try:
+        from . import synthesis  # the shared analysis of `l2d synth`, if it lives here
+    except ImportError:
+        synthesis = None
+    if synthesis is not None and hasattr(synthesis, "analyse_audio"):
+        res = synthesis.analyse_audio(y, sr, model)
+        return res
+    from .beats import track_offline
+    from .features import bar_features, cscc, frame_times
+
+    ob = track_offline(y, sr, meter=model.meter)
+    down = np.asarray(ob.downbeats, float)
+    dur = len(y) / sr
+    if down.size < 2:
+        raise L2DError(f"{model.source}: found fewer than 2 bars in the audio")
+    bars = down
+    F = cscc(y, sr, model.features)
+    times = frame_times(F.shape[0], model.features)
+    segs = bar_features(F, times, bars)
+    if model.score_bars is not None:
+        log_b = np.asarray(model.score_bars(segs))
+    else:
+        log_b = np.stack([model.score(s) for s in segs])
+    desc = np.stack([_descriptor(s) for s in segs])
+    del dur
+    return FileAnalysis(
+        bars, np.asarray(ob.beats), np.asarray(ob.positions), log_b, desc, float(ob.tempo_bpm)
+    )
+
+
+def _descriptor(F: np.ndarray) -> np.ndarray:
+    """Bar descriptor for anticipation: mean and std of the CSCC frames (2 D,)."""
+    if F.shape[0] == 0:
+        return np.zeros(2 * F.shape[1])
+    return np.concatenate([F.mean(axis=0), F.std(axis=0)])
+
+
+# ============================================================================ engine
+
+
+@dataclass
+class _Bar:
+    index: int  # show bar number (hold bars included)
+    dec: int  # decoder bar index, -1 for a hold bar
+    start: float
+    end: float  # expected end (s)
+    label: str
+    confirmed_start: float | None = None
+    hold: bool = False
+
+
+@dataclass
+class EngineStats:
+    blocks: int = 0
+    audio_samples: int = 0
+    beats: int = 0
+    bars: int = 0
+    hold_bars: int = 0
+    pose_frames: int = 0
+    nonfinite_blocks: int = 0
+    clipped_blocks: int = 0
+    silent_blocks: int = 0
+    lost_lock_events: int = 0
+    relocks: int = 0
+    control_accepted: int = 0
+    control_rejected: int = 0
+    control_refused: int = 0
+    sink_errors: int = 0
+    figures: list = field(default_factory=list)
+    smoothed: list = field(default_factory=list)
+    bar_log: list = field(default_factory=list)
+    messages: list = field(default_factory=list)
+
+
+class Engine:
+    """The live pipeline. ``run(source)`` drives it to the end; ``process_block`` is one
+    step (tests drive it directly). ``submit(cmd, *args)`` is thread-safe (OSC control).
+
+    Parameters
+    ----------
+    model : LiveModel
+    sinks : outputs (each optional); called from the engine thread, must not block
+    config : EngineConfig
+    tracker : a BeatTracker-like stage (default: ``BeatTracker(sr, meter=model.meter)``)
+    generator : a FigureStream-like pose generator (default: from the model's figure models)
+    """
+
+    def __init__(
+        self,
+        model: LiveModel,
+        sinks: list[Sink] | None = None,
+        config: EngineConfig | None = None,
+        *,
+        tracker: Tracker | None = None,
+        generator: Generator | None = None,
+        block_size: int = 512,
+    ) -> None:
+        self.model = model
+        self.cfg = config or EngineConfig()
+        self.sinks = list(sinks or [])
+        self.sr = model.sample_rate
+        self.block_size = int(block_size)
+        self.labels = list(model.labels)
+        self._label_index = {lab: i for i, lab in enumerate(self.labels)}
+        if tracker is None:
+            from .beats import BeatTracker
+
+            tracker = BeatTracker(self.sr, meter=model.meter)
+        self.tracker = tracker
+        if generator is None:
+            if model.figure_models is None:
+                raise ModelError(model.source, "model has no figure models: cannot make poses")
+            from .figure_models import FigureStream
+
+            generator = FigureStream(model.figure_models, seed=self.cfg.seed, fps=self.cfg.fps)
+        self.gen = generator
+        self.decoder = OnlineDecoder(
+            model.log_trans,
+            model.log_start,
+            mode=self.cfg.mode,
+            lag=self.cfg.lag,
+            seed=self.cfg.seed,
+            groups=model.groups,
+            anticipate=self.cfg.anticipate,
+        )
+        self.control: queue.Queue = queue.Queue(maxsize=self.cfg.control_queue)
+        self.hold_label = model.hold_label()
+        if self.cfg.pose_delay_s is None:
+            lat = float(getattr(self.tracker, "latency_s", 0.0))
+            self.pose_delay_s = lat + self.block_size / self.sr
+        else:
+            self.pose_delay_s = float(self.cfg.pose_delay_s)
+        from .features import context_samples
+
+        self._ctx = context_samples(model.features)
+        cap = int(self.cfg.history_s * self.sr)
+        self._hist = np.zeros(cap, dtype=np.float32)
+        self._written = 0
+        self.block_ms = _Timings()
+        self.bar_ms = _Timings(20_000)
+        self.st = EngineStats()
+        self._analysis: FileAnalysis | None = None
+        self._beat_i = 0  # next analysed beat to report (look-ahead replay)
+        self._observed = 0  # look-ahead: bars observed
+        self._frame = 0
+        self._bar: _Bar | None = None
+        self._phase = 0.0
+        self._t_prev = 0.0
+        self._show_bar = -1
+        self._dec_next = 0  # next decoder bar index
+        self._need_restart = False
+        self._last_beat_t = -math.inf
+        self._last_beat_reported = -math.inf
+        self._tempo = 0.0
+        self._bar_dur = self.cfg.default_bar_s
+        self._paused = False
+        self._frozen: Any = None
+        self._force: int | None = None
+        self._stopped = False
+        self._started = False
+        self._next_pred: float | None = None
+        self._wall0 = 0.0
+        self._wall = 0.0
+        self.extra_stats: dict[str, Any] = {}
+
+    # ------------------------------------------------------------------ control
+    def submit(self, cmd: str, *args: Any) -> bool:
+        """Queue a control command (any thread). False (and counted rejected) if full."""
+        try:
+            self.control.put_nowait((cmd, args))
+            return True
+        except queue.Full:
+            self.st.control_rejected += 1
+            return False
+
+    def _log(self, msg: str) -> None:
+        self.st.messages.append(msg)
+        if len(self.st.messages) > 200:
+            del self.st.messages[:100]
+
+    def _apply_controls(self) -> None:
+        while True:
+            try:
+                cmd, args = self.control.get_nowait()
+            except queue.Empty:
+                return
+            try:
+                self._apply(cmd, args)
+                self.st.control_accepted += 1
+            except (L2DError, ValueError, TypeError, IndexError) as e:
+                self.st.control_rejected += 1
+                self._log(f"control {cmd} {args}: rejected ({e})")
+
+    def _apply(self, cmd: str, args: tuple) -> None:
+        if cmd == "mode":
+            self.decoder.set_mode(str(args[0]))
+        elif cmd == "lag":
+            self.decoder.set_lag(int(args[0]))
+        elif cmd == "seed":
+            self.decoder.set_seed(int(args[0]))
+        elif cmd == "figure":
+            lab = str(args[0])
+            if lab not in self._label_index:
+                raise ParameterError(f"unknown figure {lab!r}")
+            self._force = self._label_index[lab]
+        elif cmd == "meter":
+            m = int(args[0])
+            self.tracker.set_meter(m)
+            if m != self.model.meter:
+                self._log(f"meter set to {m}; the model was trained in {self.model.meter}")
+        elif cmd == "tempo":
+            bpm = float(args[0])
+            if not (math.isfinite(bpm) and 20 <= bpm <= 400):
+                raise ParameterError(f"tempo hint must be 20..400 BPM, got {bpm}")
+            self.tracker.tempo_hint(bpm)
+        elif cmd == "pause":
+            self._paused = True
+        elif cmd == "resume":
+            self._paused = False
+            self._frozen = None
+        elif cmd == "stop":
+            self._stopped = True
+        else:
+            raise ParameterError(f"unknown command {cmd!r}")
+
+    # ------------------------------------------------------------------ lifecycle
+    def start(self, source: AudioSource | None = None) -> None:
+        if self._started:
+            return
+        self._started = True
+        if self.cfg.lookahead > 0:
+            if source is None or not hasattr(source, "samples"):
+                raise ParameterError("--lookahead needs a file --input (replay)")
+            if source.sample_rate != self.sr:
+                raise ParameterError(
+                    f"source rate {source.sample_rate} Hz != model rate {self.sr} Hz"
+                )
+            self._analysis = analyse_file(source.samples, source.sample_rate, self.model)
+        skel = self.model.skeleton
+        if skel is None and self.model.figure_models is not None:
+            skel = self.model.figure_models.skeleton
+        info = ShowInfo(skeleton=skel, fps=self.cfg.fps, labels=self.labels, meter=self.model.meter)
+        for s in self.sinks:
+            self._call(s, "start", info)
+        self._begin_hold(0.0)
+        self._wall0 = time.perf_counter()
+
+    def _call(self, sink: Sink, hook: str, arg: Any) -> None:
+        try:
+            getattr(sink, hook)(arg)
+        except Exception as e:  # noqa: BLE001 - a broken sink must not stop the show
+            self.st.sink_errors += 1
+            if self.st.sink_errors <= 5:
+                self._log(f"sink {getattr(sink, 'name', sink)}.{hook} failed: {e!r}")
+
+    def run(self, source: AudioSource, *, progress: Any = None) -> dict:
+        """Drive the pipeline until the source ends or ``/l2d/stop``; returns the stats."""
+        source.start()
+        try:
+            self.start(source)
+            while not self._stopped:
+                blk = source.read(timeout_s=1.0)
+                if blk is None:
+                    break
+                self.process_block(*blk)
+                if progress is not None:
+                    progress(self)
+        finally:
+            source.stop()
+        self.finish()
+        st = self.stats()
+        st["source"] = source.stats()
+        st["dropped_blocks"] = int(st["source"].get("dropped_blocks", 0))
+        return st
+
+    # ------------------------------------------------------------------ one block
+    def process_block(self, start_sample: int, block: np.ndarray) -> None:
+        """Feed one block (mono float32, stamped by its first sample's index)."""
+        t0 = time.perf_counter()
+        x = np.asarray(block, dtype=np.float32)
+        if x.ndim == 2:
+            x = x.mean(axis=1)
+        if not np.all(np.isfinite(x)):
+            self.st.nonfinite_blocks += 1
+            x = np.nan_to_num(x, nan=0.0, posinf=0.0, neginf=0.0)
+        peak = float(np.max(np.abs(x))) if x.size else 0.0
+        if peak > 1.0:
+            self.st.clipped_blocks += 1
+            x = np.clip(x, -1.0, 1.0)
+        elif peak < 1e-5:
+            self.st.silent_blocks += 1
+        n = x.shape[0]
+        end_sample = start_sample + n
+        self._write_hist(start_sample, x)
+        self.st.blocks += 1
+        self.st.audio_samples = max(self.st.audio_samples, end_sample)
+        self._apply_controls()
+        now = end_sample / self.sr
+        if self._analysis is None:
+            for ev in self.tracker.process(x):
+                self._on_beat(ev)
+        else:
+            self._replay_beats(now)
+        # pose frames due: frame k at k / fps once the audio clock passed it + delay
+        horizon = now - self.pose_delay_s
+        while not self._stopped:
+            tk = self._frame / self.cfg.fps
+            if tk > horizon:
+                break
+            self._advance_to(tk)
+            self._emit_frame(tk)
+        self.block_ms.add((time.perf_counter() - t0) * 1e3)
+
+    def _write_hist(self, start: int, x: np.ndarray) -> None:
+        cap = self._hist.size
+        n = x.shape[0]
+        if n >= cap:
+            x = x[-cap:]
+            start += n - cap
+            n = cap
+        pos = start % cap
+        first = min(n, cap - pos)
+        self._hist[pos : pos + first] = x[:first]
+        if first < n:
+            self._hist[: n - first] = x[first:]
+        self._written = start + n
+
+    def _segment(self, a: int, b: int) -> tuple[np.ndarray, int]:
+        """Audio samples [a, b) (absolute), clamped to what the history still holds."""
+        cap = self._hist.size
+        a = max(a, 0, self._written - cap)
+        b = min(b, self._written)
+        if b <= a:
+            return np.zeros(0, np.float32), a
+        idx = np.arange(a, b) % cap
+        return self._hist[idx], a
+
+    # ------------------------------------------------------------------ beats
+    def _on_beat(self, ev: Any) -> None:
+        self.st.beats += 1
+        t = float(ev.time_s)
+        tempo = float(getattr(ev, "tempo_bpm", 0.0) or 0.0)
+        if tempo > 0:
+            self._tempo = tempo
+        self._last_beat_t = t
+        pos = int(ev.position)
+        for s in self.sinks:
+            self._call(
+                s,
+                "on_beat",
+                BeatInfo(int(ev.index), t, pos, tempo, float(getattr(ev, "confidence", 1.0))),
+            )
+        nd = getattr(ev, "next_downbeat_s", None)
+        bar = self._bar
+        meter = max(1, int(getattr(self.tracker, "meter", self.model.meter) or self.model.meter))
+        if tempo > 0:
+            self._bar_dur = meter * 60.0 / tempo
+        cur = self._t_prev
+        if bar is None:
+            return
+        if bar.hold:
+            if pos == 1:
+                # beats are back: the next bar starts at this downbeat (or now)
+                bar.end = max(t, cur + 1e-6)
+                self._next_pred = float(nd) if nd is not None else None
+            return
+        dur = max(bar.end - bar.start, 1e-3)
+        if pos == 1:
+            if abs(t - bar.start) < 0.35 * dur:
+                bar.confirmed_start = t
+                if nd is not None and nd > cur:
+                    bar.end = float(nd)
+            else:
+                # the downbeat ends the current bar (early, on time, or a phase jump)
+                bar.end = max(t, cur + 1e-6)
+                self._next_pred = float(nd) if nd is not None else None
+        elif nd is not None and nd > cur and abs(nd - bar.end) < 0.5 * dur:
+            bar.end = float(nd)
+        if hasattr(self.gen, "set_duration"):
+            self.gen.set_duration(max(bar.end - bar.start, 1e-3))
+
+    def _replay_beats(self, now: float) -> None:
+        a = self._analysis
+        while self._beat_i < a.beats.size and a.beats[self._beat_i] <= now:
+            i = self._beat_i
+            self.st.beats += 1
+            for s in self.sinks:
+                self._call(
+                    s, "on_beat", BeatInfo(i, float(a.beats[i]), int(a.positions[i]), a.tempo_bpm)
+                )
+            self._last_beat_t = float(a.beats[i])
+            self._beat_i += 1
+
+    # ------------------------------------------------------------------ bar clock
+    def _advance_to(self, t: float) -> None:
+        """Move the bar clock to audio time t, rolling bars over at their ends."""
+        bar = self._bar
+        guard = 0
+        while bar is not None and t >= bar.end - 1e-9 and guard < 64:
+            self._end_bar(bar)
+            bar = self._bar
+            guard += 1
+        dt = t - self._t_prev
+        rem = bar.end - self._t_prev
+        if dt > 0:
+            self._phase += (1.0 - self._phase) * min(1.0, dt / max(rem, dt))
+        self._phase = min(self._phase, 1.0 - 1e-9)
+        self._t_prev = t
+
+    def _end_bar(self, bar: _Bar) -> None:
+        """Bar ``bar`` ends at ``bar.end``: observe it, commit the next one, begin it."""
+        end = bar.end
+        t0 = time.perf_counter()
+        if not bar.hold and self._analysis is None:
+            self._observe_live(bar)
+        if self._analysis is not None:
+            self._next_replay_bar(end, t0)
+            return
+        locked = (end - self._last_beat_t) < self.cfg.lost_lock_s
+        if not locked:
+            if not bar.hold:
+                self.st.lost_lock_events += 1
+                self._log(f"beat lock lost at {end:.2f} s: holding")
+            self._need_restart = True
+            self._begin_hold(end)
+            return
+        if self._need_restart:
+            self.decoder.restart(self._dec_next)
+            self._need_restart = False
+            if self.st.bars > 0:
+                self.st.relocks += 1
+        if self._next_pred is not None and self._next_pred > end + 0.3 * self._bar_dur:
+            new_end = self._next_pred
+        else:
+            new_end = end + self._bar_dur
+        self._next_pred = None
+        self._begin_decoded(end, new_end, t0)
+
+    def _observe_live(self, bar: _Bar) -> None:
+        from .features import bar_cscc
+
+        s = bar.confirmed_start if bar.confirmed_start is not None else bar.start
+        e = bar.end
+        if e - s < 0.25:
+            e = s + 0.25
+        a = int(s * self.sr) - self._ctx
+        b = int(e * self.sr) + self._ctx
+        seg, a0 = self._segment(a, b)
+        if seg.size < int(0.2 * self.sr):
+            lb = np.zeros(len(self.labels))
+            desc = None
+        else:
+            F = bar_cscc(
+                seg,
+                self.sr,
+                self.model.features,
+                segment_start_s=a0 / self.sr,
+                bar_start_s=s,
+                bar_end_s=e,
+            )
+            lb = np.asarray(self.model.score(F), float)
+            desc = _descriptor(F)
+        self.decoder.observe(bar.dec, lb, desc)
+        sm = self.decoder.smoothed[-1] if self.decoder.smoothed else None
+        if sm is not None and sm[0] == bar.dec - self.decoder.lag:
+            self._log_smoothed(sm)
+        self._log_bar(bar, s, e)
+
+    def _log_bar(self, bar: _Bar, s: float, e: float) -> None:
+        if len(self.st.bar_log) < self.cfg.max_log:
+            self.st.bar_log.append(
+                {"bar": bar.index, "start": round(s, 4), "end": round(e, 4), "label": bar.label}
+            )
+
+    def _log_smoothed(self, sm: tuple[int, int]) -> None:
+        if len(self.st.smoothed) < self.cfg.max_log:
+            self.st.smoothed.append({"bar": int(sm[0]), "label": self.labels[sm[1]]})
+
+    def _commit(self, t0: float) -> tuple[int, Any]:
+        force, self._force = self._force, None
+        c = self.decoder.commit(self._dec_next, force=force)
+        if force is not None and self.decoder.last_refusal:
+            self.st.control_refused += 1
+            self._log(
+                f"/l2d/figure {self.labels[force]} refused at bar {self._dec_next}: "
+                f"{self.decoder.last_refusal}"
+            )
+        self._dec_next += 1
+        return c.state, c
+
+    def _begin_decoded(self, start: float, end: float, t0: float) -> None:
+        state, c = self._commit(t0)
+        label = self.labels[state]
+        self._show_bar += 1
+        self._bar = _Bar(self._show_bar, c.bar, start, end, label)
+        self._phase = 0.0
+        self._t_prev = start
+        self.gen.begin_bar(label, duration_s=max(end - start, 1e-3))
+        self.bar_ms.add((time.perf_counter() - t0) * 1e3)
+        self.st.bars += 1
+        if len(self.st.figures) < self.cfg.max_log:
+            self.st.figures.append(
+                {"bar": self._show_bar, "t": round(start, 4), "label": label, "how": c.how}
+            )
+        self._announce(self._bar)
+
+    def _begin_hold(self, start: float) -> None:
+        dur = self._bar_dur if self._bar_dur > 0 else self.cfg.default_bar_s
+        self._show_bar += 1
+        self._bar = _Bar(self._show_bar, -1, start, start + dur, self.hold_label, hold=True)
+        self._phase = 0.0
+        self._t_prev = start
+        self.gen.begin_bar(self.hold_label, duration_s=dur)
+        if start > 0:
+            self.st.hold_bars += 1
+        self._announce(self._bar)
+
+    def _announce(self, bar: _Bar) -> None:
+        info = BarInfo(
+            bar.index,
+            bar.start,
+            bar.end - bar.start,
+            bar.label,
+            tempo_bpm=self._tempo,
+            meter=self.model.meter,
+            extra={"hold": bar.hold, "decoder_bar": bar.dec},
+        )
+        for s in self.sinks:
+            self._call(s, "on_bar", info)
+
+    def _next_replay_bar(self, end: float, t0: float) -> None:
+        a = self._analysis
+        T = a.log_b.shape[0]
+        t = self._dec_next
+        # the bar starting at `end` is analysed bar t when end == bars[t]
+        if t < T and end >= a.bars[t] - 1e-6:
+            limit = min(T, t + self.cfg.lookahead)
+            while self._observed < limit:
+                k = self._observed
+                sm = self.decoder.observe(k, a.log_b[k], a.descriptors[k])
+                if sm is not None:
+                    self._log_smoothed(sm)
+                self._observed += 1
+            self._begin_decoded(float(a.bars[t]), float(a.bars[t + 1]), t0)
+            self._log_bar(self._bar, float(a.bars[t]), float(a.bars[t + 1]))
+            return
+        # before the first bar: hold until it; after the last: hold at the last tempo
+        if t < T:
+            self._bar_dur = max(1e-3, float(a.bars[t]) - end)
+        elif T > 0:
+            self._bar_dur = float(a.bars[T] - a.bars[T - 1])
+        self._begin_hold(end)
+
+    # ------------------------------------------------------------------ frames
+    def _emit_frame(self, tk: float) -> None:
+        bar = self._bar
+        if self._paused and self._frozen is not None:
+            p = self._frozen
+        else:
+            p = self.gen.pose(self._phase)
+            if self._paused:
+                self._frozen = p
+        frame = PoseFrame(
+            index=self._frame,
+            t=tk,
+            root_pos=np.asarray(p.root_pos),
+            angles=np.asarray(p.angles),
+            bar=bar.index if bar else -1,
+            bar_phase=float(self._phase),
+            label=bar.label if bar else "",
+        )
+        for s in self.sinks:
+            self._call(s, "on_frame", frame)
+        self._frame += 1
+        self.st.pose_frames += 1
+
+    # ------------------------------------------------------------------ end
+    def finish(self) -> None:
+        """Flush the smoothed stream and close the sinks (once)."""
+        if getattr(self, "_finished", False):
+            return
+        self._finished = True
+        self._wall = time.perf_counter() - self._wall0
+        for sm in self.decoder.flush():
+            self._log_smoothed(sm)
+        for s in self.sinks:
+            self._close(s)
+
+    def _close(self, s: Sink) -> None:
+        try:
+            s.close()
+        except Exception as e:  # noqa: BLE001
+            self.st.sink_errors += 1
+            self._log(f"sink {getattr(s, 'name', s)}.close failed: {e!r}")
+
+    def stats(self) -> dict:
+        """The ``--stats`` dictionary (see ``docs/live.md``)."""
+        audio_s = self.st.audio_samples / self.sr
+        wall = self._wall if self._wall > 0 else time.perf_counter() - self._wall0
+        sink_stats = {getattr(s, "name", type(s).__name__): s.stats() for s in self.sinks}
+        osc = sum(
+            int(v.get("messages", v.get("osc_messages", 0)) or 0)
+            for v in sink_stats.values()
+            if isinstance(v, dict)
+        )
+        return {
+            "audio_seconds": audio_s,
+            "wall_seconds": wall,
+            "realtime_factor": wall / audio_s if audio_s > 0 else None,
+            "blocks": self.st.blocks,
+            "block_size": self.block_size,
+            "sample_rate": self.sr,
+            "block_ms": self.block_ms.summary(),
+            "bar_decision_ms": self.bar_ms.summary(),
+            "beats": self.st.beats,
+            "bars": self.st.bars,
+            "hold_bars": self.st.hold_bars,
+            "figures": self.st.figures,
+            "smoothed": self.st.smoothed,
+            "bar_log": self.st.bar_log,
+            "pose_frames": self.st.pose_frames,
+            "fps": self.cfg.fps,
+            "pose_delay_ms": self.pose_delay_s * 1e3,
+            "osc_messages": osc,
+            "dropped_blocks": 0,
+            "nonfinite_blocks": self.st.nonfinite_blocks,
+            "clipped_blocks": self.st.clipped_blocks,
+            "silent_blocks": self.st.silent_blocks,
+            "lost_lock_events": self.st.lost_lock_events,
+            "relocks": self.st.relocks,
+            "control_messages": {
+                "accepted": self.st.control_accepted,
+                "rejected": self.st.control_rejected,
+                "refused_figures": self.st.control_refused,
+            },
+            "decoder": {
+                "mode": self.decoder.mode,
+                "lag": self.decoder.lag,
+                "lookahead": self.cfg.lookahead,
+                "seed": self.decoder.seed,
+                **self.decoder.counts,
+            },
+            "sinks": sink_stats,
+            "sink_errors": self.st.sink_errors,
+            "messages": self.st.messages[-50:],
+            **self.extra_stats,
+        }

@@ -1,0 +1,170 @@
+"""The live engine with fakes: frame rate and stamping, phase lock, transitions, faults,
+controls, bounded state."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from live_fakes import FakeGenerator, FakeTracker, RecordingSink, fake_model, music
+
+from learn2dance.realtime.audio_sources import ArraySource
+from learn2dance.realtime.engine import Engine, EngineConfig
+
+SR = 22050
+
+
+def make(seconds=12.0, bpm=120.0, cfg=None, tracker=None, y=None, **kw):
+    model = fake_model(**kw)
+    sink = RecordingSink()
+    gen = FakeGenerator()
+    tr = tracker or FakeTracker(SR, bpm=bpm, meter=model.meter)
+    eng = Engine(model, [sink], cfg or EngineConfig(), tracker=tr, generator=gen, block_size=512)
+    y = music(SR, seconds, bpm) if y is None else y
+    return eng, sink, gen, model, ArraySource(y, SR, block_size=512)
+
+
+def test_frames_fixed_rate_and_stamped_by_audio_clock():
+    eng, sink, gen, model, src = make(seconds=10.0)
+    st = eng.run(src)
+    idx = np.array([f[0] for f in sink.frames])
+    t = np.array([f[1] for f in sink.frames])
+    assert np.array_equal(idx, np.arange(idx.size))
+    np.testing.assert_allclose(np.diff(t), 1 / 60, atol=1e-9)
+    # all frames whose time (plus the declared delay) is inside the audio were produced
+    expect = int(np.floor((src.duration_s - st["pose_delay_ms"] / 1e3) * 60)) + 1
+    assert abs(idx.size - expect) <= 1
+    assert st["pose_frames"] == idx.size and sink.closed
+    assert st["beats"] > 15 and st["bars"] >= 5
+
+
+def test_bars_phase_locked_to_tracked_downbeats():
+    eng, sink, gen, model, src = make(seconds=12.0, bpm=120.0)
+    st = eng.run(src)
+    per = 0.5
+    downs = 0.25 + np.arange(0, 30) * 3 * per
+    starts = np.array([f["t"] for f in st["figures"]])
+    # each decoded bar starts on a downbeat of the fake tracker (within one frame)
+    d = np.min(np.abs(starts[:, None] - downs[None, :]), axis=1)
+    assert np.all(d < 1 / 60 + 1e-6), d
+    # phase rises monotonically within a bar and wraps only at bar changes
+    fr = sink.frames
+    for a, b in zip(fr[:-1], fr[1:], strict=True):
+        if a[2] == b[2]:
+            assert b[3] >= a[3] - 1e-12
+        else:
+            assert b[3] < 0.2
+    # the phase reaches ~1 at each bar end: bars span exactly their bar
+    last_phase = {}
+    for f in fr:
+        last_phase[f[2]] = f[3]
+    full = [last_phase[b] for b in sorted(last_phase)[1:-1]]
+    assert min(full) > 0.95
+
+
+def test_committed_transitions_always_allowed():
+    eng, sink, gen, model, src = make(seconds=20.0, p_forbid=0.7, n=8)
+    st = eng.run(src)
+    labs = [f["label"] for f in st["figures"]]
+    idx = [model.labels.index(x) for x in labs]
+    assert len(idx) > 8
+    for a, b in zip(idx[:-1], idx[1:], strict=True):
+        assert np.isfinite(model.log_trans[a, b])
+    assert [b[0] for b in gen.bars[1:]] == [x.label for x in sink.bars[1:]]
+
+
+def test_faults_nan_clipping_silence_dropout_tempo_jump():
+    """NaN bursts, clipping, a 3 s dropout and a +15% tempo jump: frames never stop, lock
+    is lost during the dropout (hold bars) and the figure stream resumes."""
+    y = music(SR, 30.0, 120.0)
+    y[int(4 * SR) : int(4.5 * SR)] = np.nan
+    y[int(6 * SR) : int(7 * SR)] *= 8.0
+    y[int(10 * SR) : int(13 * SR)] = 0.0
+    y[int(5 * SR) : int(5 * SR) + 100] = np.inf
+
+    def tempo(t):
+        return 120.0 if t < 18 else 138.0
+
+    tr = FakeTracker(SR, meter=3, tempo_fn=tempo)
+    cfg = EngineConfig(lost_lock_s=1.8)
+    eng, sink, gen, model, src = make(y=y, tracker=tr, cfg=cfg)
+    st = eng.run(src)
+    t = np.array([f[1] for f in sink.frames])
+    np.testing.assert_allclose(np.diff(t), 1 / 60, atol=1e-9)
+    assert t[-1] > 29.5
+    assert st["nonfinite_blocks"] >= 2 and st["clipped_blocks"] >= 10
+    assert st["lost_lock_events"] >= 1 and st["hold_bars"] >= 1 and st["relocks"] >= 1
+    after = [f for f in st["figures"] if f["t"] > 14.0]
+    assert len(after) >= 5
+    # after the tempo jump the bars follow the new tempo (3 beats at 138 BPM)
+    late = np.array([f["t"] for f in st["figures"] if f["t"] > 20.0])
+    np.testing.assert_allclose(np.diff(late), 3 * 60 / 138, atol=0.02)
+    # a hold figure is danced while unlocked
+    assert any(b.extra["hold"] for b in sink.bars[1:])
+
+
+def test_controls_mode_lag_figure_pause_stop():
+    eng, sink, gen, model, src = make(seconds=14.0, p_forbid=0.0)
+    eng.submit("mode", "likely")
+    eng.submit("lag", 2)
+    eng.submit("seed", 3)
+    eng.submit("mode", "nonsense")  # rejected
+    eng.submit("figure", "F4")
+    eng.submit("figure", "NOPE")  # rejected
+    eng.submit("tempo", 128.0)
+    eng.submit("meter", 3)
+    src.start()
+    eng.start(src)
+    while (blk := src.read()) is not None:
+        eng.process_block(*blk)
+        if blk[0] > 8 * SR and not eng._paused:
+            eng.submit("pause")
+        if blk[0] > 10 * SR and eng._paused:
+            eng.submit("stop")
+        if eng._stopped:
+            break
+    eng.finish()
+    st = eng.stats()
+    assert st["decoder"]["mode"] == "likely" and st["decoder"]["lag"] == 2
+    assert st["control_messages"]["accepted"] >= 7
+    assert st["control_messages"]["rejected"] == 2
+    assert eng.tracker.hints == [128.0]
+    assert st["figures"][0]["label"] == "F4" and st["figures"][0]["how"] == "forced"
+    # paused: frames keep coming with a frozen pose; stop ends the run early
+    assert st["audio_seconds"] < 11.0
+    assert len(st["smoothed"]) >= st["bars"] - 1
+
+
+def test_forced_figure_refused_if_forbidden():
+    eng, sink, gen, model, src = make(seconds=10.0, p_forbid=0.9, n=6)
+    src.start()
+    eng.start(src)
+    forced = False
+    while (blk := src.read()) is not None:
+        eng.process_block(*blk)
+        if eng.st.bars == 2 and not forced:
+            cur = model.labels.index(eng._bar.label)
+            bad = np.flatnonzero(~np.isfinite(model.log_trans[cur]))
+            eng.submit("figure", model.labels[int(bad[0])])
+            forced = True
+    eng.finish()
+    st = eng.stats()
+    assert st["control_messages"]["refused_figures"] == 1
+    assert any("refused" in m for m in st["messages"])
+
+
+def test_control_queue_bounded():
+    eng, *_ = make(seconds=1.0)
+    ok = [eng.submit("lag", 1) for _ in range(200)]
+    assert sum(ok) == eng.cfg.control_queue
+    assert eng.st.control_rejected == 200 - eng.cfg.control_queue
+
+
+def test_config_validation():
+    from learn2dance.realtime.errors import ParameterError
+
+    with pytest.raises(ParameterError):
+        EngineConfig(mode="foo")
+    with pytest.raises(ParameterError):
+        EngineConfig(lag=-1)
+    with pytest.raises(ParameterError):
+        EngineConfig(fps=0)
