@@ -1,0 +1,163 @@
+"""The trained choreography model at run time (no hmmlearn / scikit-learn needed).
+
+``DanceModel.load(model_dir)`` reads a directory written by ``l2d train``
+(see ``learn2dance.offline.train`` for the layout), validates it and exposes:
+
+- ``labels`` (N bar units, model order), ``figures`` (unit -> (figure, part, n_bars)),
+  ``meter`` / ``meters`` / ``unit_meters``;
+- ``features`` (:class:`FeatureSettings`) and ``sample_rate`` (Hz);
+- ``scorer`` (:class:`MeasureScorer`): ``score_bars(list of (frames, 36)) -> (T, N)``;
+- ``log_A`` (N, N), ``log_start`` (N,): the figure transition model (bigram);
+- ``groups`` (N, N) bool: ``groups[j, i]`` = l_i in G_j;
+- ``figure_models_meta`` / ``figure_models_arrays``: the motion models' section
+  (``meta["figure_models"]`` and the ``figure_models`` array group) passed through for
+  ``learn2dance.realtime.figure_models``; None when the model has none.
+
+Every problem raises :class:`ModelError` naming the file and the field.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .decoding import decode
+from .errors import ModelError, ParameterError
+from .features import FeatureSettings, bar_cscc
+from .modelio import load_model_dir
+from .scoring import ARRAY_NAMES, MeasureScorer
+
+KIND = "learn2dance.choreography"
+CHOREO_VERSION = 1
+
+
+@dataclass
+class DanceModel:
+    """A loaded choreography model (see module docstring)."""
+
+    path: Path
+    meta: dict[str, Any]
+    labels: list[str]
+    features: FeatureSettings
+    scorer: MeasureScorer
+    log_A: np.ndarray
+    log_start: np.ndarray
+    groups: np.ndarray
+    figure_models_meta: dict[str, Any] | None = None
+    figure_models_arrays: dict[str, np.ndarray] | None = None
+
+    # ------------------------------------------------------------------ properties
+    @property
+    def n_labels(self) -> int:
+        return len(self.labels)
+
+    @property
+    def sample_rate(self) -> int:
+        return self.features.sample_rate
+
+    @property
+    def meter(self) -> int:
+        return int(self.meta["meter"])
+
+    @property
+    def meters(self) -> list[int]:
+        return [int(m) for m in self.meta.get("meters", [self.meter])]
+
+    @property
+    def unit_meters(self) -> dict[str, list[int]]:
+        return {u: [int(m) for m in v] for u, v in self.meta.get("unit_meters", {}).items()}
+
+    @property
+    def figures(self) -> dict[str, tuple[str, int, int]]:
+        return {u: (str(v[0]), int(v[1]), int(v[2])) for u, v in self.meta["figures"].items()}
+
+    def index(self, label: str) -> int:
+        try:
+            return self.labels.index(label)
+        except ValueError:
+            raise ParameterError(f"unknown figure / bar unit {label!r}; the model has {self.labels}") from None
+
+    def allowed(self, prev: str | int, nxt: str | int) -> bool:
+        """Whether the transition model allows ``prev -> nxt`` (labels or indices)."""
+        i = prev if isinstance(prev, (int, np.integer)) else self.index(prev)
+        j = nxt if isinstance(nxt, (int, np.integer)) else self.index(nxt)
+        return bool(np.isfinite(self.log_A[i, j]))
+
+    # ------------------------------------------------------------------ use
+    def score_bars(self, bars: list[np.ndarray]) -> np.ndarray:
+        """log b_t(j) of T bars (each (frames, 36) CSCC) -> (T, N)."""
+        return self.scorer.score_bars(bars)
+
+    def bar_features(self, segment: np.ndarray, sr: int, **kw: Any) -> np.ndarray:
+        """CSCC of one bar with this model's settings (see ``features.bar_cscc``)."""
+        return bar_cscc(segment, sr, self.features, **kw)
+
+    def decode(self, log_b: np.ndarray, mode: str = "single_best", seed: int = 0) -> list[str]:
+        """Decode a figure (bar unit) label per bar with one of the five decoders."""
+        path = decode(mode, log_b, self.log_A, self.log_start, groups=self.groups, seed=seed)
+        return [self.labels[i] for i in path]
+
+    # ------------------------------------------------------------------ loading
+    @classmethod
+    def load(cls, model_dir: str | Path) -> DanceModel:
+        d = Path(model_dir)
+        meta, arrays = load_model_dir(d)
+        mj = d / "model.json"
+        if meta.get("kind") != KIND:
+            raise ModelError(mj, f"field 'kind' must be {KIND!r}, got {meta.get('kind')!r}")
+        if meta.get("choreo_version") != CHOREO_VERSION:
+            raise ModelError(mj, f"field 'choreo_version' {meta.get('choreo_version')!r} is not supported ({CHOREO_VERSION})")
+        for k in ("labels", "features", "meter", "figures"):
+            if k not in meta:
+                raise ModelError(mj, f"missing field {k!r}")
+        labels = meta["labels"]
+        if not isinstance(labels, list) or not labels or not all(isinstance(x, str) for x in labels):
+            raise ModelError(mj, "field 'labels' must be a non-empty list of strings")
+        if len(set(labels)) != len(labels):
+            raise ModelError(mj, "field 'labels' has duplicates")
+        n = len(labels)
+        try:
+            feats = FeatureSettings.from_dict(meta["features"])
+        except ParameterError as e:
+            raise ModelError(mj, f"field 'features': {e}") from e
+        if meta.get("sample_rate", feats.sample_rate) != feats.sample_rate:
+            raise ModelError(mj, "field 'sample_rate' disagrees with features.sample_rate")
+        groups_needed = {"measure_models": ARRAY_NAMES, "transitions": ("log_A", "log_start"), "exchangeable": ("groups",)}
+        for g, names in groups_needed.items():
+            f = d / meta.get("arrays", {}).get(g, f"{g}.npz")
+            if g not in arrays:
+                raise ModelError(f, f"array group {g!r} missing from model.json 'arrays'")
+            for k in names:
+                if k not in arrays[g]:
+                    raise ModelError(f, f"missing array {k!r}")
+        mm_file = d / meta["arrays"]["measure_models"]
+        try:
+            scorer = MeasureScorer.from_arrays(arrays["measure_models"])
+        except ParameterError as e:
+            raise ModelError(mm_file, str(e)) from e
+        if scorer.n_models != n:
+            raise ModelError(mm_file, f"has {scorer.n_models} models but model.json lists {n} labels")
+        if scorer.n_features != feats.n_features:
+            raise ModelError(mm_file, f"models use {scorer.n_features} features, settings give {feats.n_features}")
+        tr_file = d / meta["arrays"]["transitions"]
+        log_A = np.asarray(arrays["transitions"]["log_A"], float)
+        log_start = np.asarray(arrays["transitions"]["log_start"], float)
+        if log_A.shape != (n, n) or log_start.shape != (n,):
+            raise ModelError(tr_file, f"log_A must be ({n}, {n}) and log_start ({n},), got {log_A.shape}, {log_start.shape}")
+        if np.any(np.isnan(log_A)) or np.any(np.isnan(log_start)) or np.any(log_A > 1e-9):
+            raise ModelError(tr_file, "log_A / log_start contain NaN or probabilities > 1")
+        if not np.all(np.isfinite(log_A).any(axis=1)):
+            bad = labels[int(np.nonzero(~np.isfinite(log_A).any(axis=1))[0][0])]
+            raise ModelError(tr_file, f"log_A: unit {bad!r} has no allowed successor (dead end)")
+        if not np.allclose(np.exp(log_A).sum(1), 1.0, atol=1e-6) or not np.isclose(np.exp(log_start).sum(), 1.0, atol=1e-6):
+            raise ModelError(tr_file, "log_A rows and log_start must each sum to probability 1")
+        ex_file = d / meta["arrays"]["exchangeable"]
+        groups = np.asarray(arrays["exchangeable"]["groups"]).astype(bool)
+        if groups.shape != (n, n):
+            raise ModelError(ex_file, f"groups must be ({n}, {n}), got {groups.shape}")
+        fm_meta = meta.get("figure_models")
+        fm_arr = arrays.get("figure_models")
+        return cls(d, meta, labels, feats, scorer, log_A, log_start, groups, fm_meta, fm_arr)
