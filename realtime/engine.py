@@ -117,31 +117,25 @@ class LiveModel:
 
     @classmethod
     def from_dance_model(cls, m: Any, source: str = "") -> LiveModel:
-        def need(*names: str) -> Any:
-            for n in names:
-                if hasattr(m, n) and getattr(m, n) is not None:
-                    return getattr(m, n)
-            raise ModelError(source, f"model lacks {names[0]!r} (needed by the live engine)")
+        """Adapter over :class:`learn2dance.realtime.model.DanceModel`."""
+        fm = None
+        if getattr(m, "figure_models_meta", None) is not None:
+            from .figure_models import FigureModels
 
-        labels = list(need("labels"))
-        scorer = need("scorer")
-        fm = getattr(m, "figure_models", None)
-        groups = getattr(m, "groups", None)
-        if groups is None:
-            groups = getattr(m, "exchangeable", None)
-        n = len(labels)
-        groups = np.eye(n, dtype=bool) if groups is None else np.asarray(groups, dtype=bool)
+            fm = FigureModels.from_model(
+                m.figure_models_meta, m.figure_models_arrays, str(Path(source) / "model.json")
+            )
         return cls(
-            labels=labels,
-            log_trans=np.asarray(need("log_trans", "log_transitions", "log_A"), float),
-            log_start=np.asarray(need("log_start", "log_startprob"), float),
-            groups=groups,
-            score=scorer.score_bar,
-            score_bars=scorer.score_bars,
-            features=need("features", "feature_settings"),
-            meter=int(need("meter")),
+            labels=list(m.labels),
+            log_trans=np.asarray(m.log_A, float),
+            log_start=np.asarray(m.log_start, float),
+            groups=np.asarray(m.groups, dtype=bool),
+            score=m.scorer.score_bar,
+            score_bars=m.scorer.score_bars,
+            features=m.features,
+            meter=int(m.meter),
             figure_models=fm,
-            skeleton=getattr(fm, "skeleton", None) if fm is not None else None,
+            skeleton=fm.skeleton if fm is not None else None,
             source=source,
         )
 
@@ -228,28 +222,33 @@ class FileAnalysis:
     tempo_bpm: float
 
 
-def analyse_file(y: np.ndarray, sr: int, model: LiveModel) -> FileAnalysis:
-    """Track beats and bars offline, cut the whole-file CSCC into bars, score every bar.
+def downbeats_to_bars(downbeats: np.ndarray, duration_s: float | None = None) -> np.ndarray:
+    """Bar start times -> boundaries (T+1,): one median bar length is appended, capped at
+    the audio end. The same rule as ``l2d synth`` (``offline.synth.downbeats_to_bars``)."""
+    d = np.asarray(downbeats, float)
+    if d.size < 2:
+        return d
+    end = d[-1] + float(np.median(np.diff(d)))
+    if duration_s is not None:
+        end = min(end, float(duration_s))
+    return np.append(d, end) if end > d[-1] + 1e-3 else d
 
-    Uses :func:`learn2dance.realtime.synthesis.analyse_audio` when present (the function
-    ``l2d synth`` uses), so both see the same bars and scores.
-    """
-    try:
-        from . import synthesis  # the shared analysis of `l2d synth`, if it lives here
-    except ImportError:
-        synthesis = None
-    if synthesis is not None and hasattr(synthesis, "analyse_audio"):
-        res = synthesis.analyse_audio(y, sr, model)
-        return res
+
+def analyse_file(y: np.ndarray, sr: int, model: LiveModel) -> FileAnalysis:
+    """Track beats and bars offline, cut the whole-file CSCC into bars, score every bar:
+    the analysis ``l2d synth`` does (``track_offline`` with the model meter, downbeats to
+    boundaries, bars ending after the audio dropped, ``cscc`` + ``bar_features``), so both
+    see the same bars and the same emission scores."""
     from .beats import track_offline
     from .features import bar_features, cscc, frame_times
 
-    ob = track_offline(y, sr, meter=model.meter)
-    down = np.asarray(ob.downbeats, float)
-    dur = len(y) / sr
-    if down.size < 2:
-        raise L2DError(f"{model.source}: found fewer than 2 bars in the audio")
-    bars = down
+    duration = y.shape[0] / sr
+    meter = model.meter if model.meter in (2, 3, 4) else None
+    ob = track_offline(y, sr, meter=meter)
+    bars = downbeats_to_bars(np.asarray(ob.downbeats, float), duration)
+    bars = bars[bars <= duration + 0.05]
+    if bars.size < 2:
+        raise L2DError(f"{model.source}: no complete bar found in the audio")
     F = cscc(y, sr, model.features)
     times = frame_times(F.shape[0], model.features)
     segs = bar_features(F, times, bars)
@@ -258,7 +257,6 @@ def analyse_file(y: np.ndarray, sr: int, model: LiveModel) -> FileAnalysis:
     else:
         log_b = np.stack([model.score(s) for s in segs])
     desc = np.stack([_descriptor(s) for s in segs])
-    del dur
     return FileAnalysis(
         bars, np.asarray(ob.beats), np.asarray(ob.positions), log_b, desc, float(ob.tempo_bpm)
     )
