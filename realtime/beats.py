@@ -11,7 +11,7 @@ Method (live, :class:`BeatTracker`)
    is squashed to ``a = x^2 / (x^2 + c^2)`` in (0, 1).
 3. **Beat filter**: a madmom-style bar-pointer state space over (beat period, phase)
    (Krebs, Böck, Widmer 2015), tempo change allowed at beat boundaries, a log-normal
-   tempo prior around 115 BPM, run *forward only* (a normalised forward filter). A beat
+   tempo prior around 110 BPM, run *forward only* (a normalised forward filter). A beat
    is emitted when the most probable state's phase wraps past 0; its time is the frame of
    phase 0. A small uniform mixing lets the filter re-lock after tempo jumps.
 4. **Bar filter**: a forward filter over (meter, position) states, one step per beat.
@@ -43,7 +43,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .beats_dsp import BeatStateSpace, OnsetFrontend
+from .beats_dsp import ONSET_DELAY_FRAMES, BeatStateSpace, OnsetFrontend
 from .errors import ParameterError
 
 __all__ = ["BeatEvent", "BeatTracker", "OfflineBeats", "track_offline"]
@@ -52,7 +52,7 @@ _METERS = (2, 3, 4)
 #: per-beat log bias per meter in auto mode (see module docstring)
 _METER_BIAS = {2: -0.15, 3: 0.0, 4: 0.0}
 _W_BASS, _W_LOUD, _W_HARM = 1.0, 0.5, 1.0
-_ACT_C, _ACT_P = 1.0, 4.0  # activation half point (x peak level) and steepness
+_ACT_C, _ACT_P = 0.86, 3.0  # activation half point (x peak level) and steepness
 
 
 @dataclass
@@ -85,7 +85,7 @@ def _activation(x: float) -> float:
     """Flux relative to the recent peak level -> beat activation in (0.01, 0.99).
 
     ``a = x^p / (x^p + c^p)``; with the beat filter's ``obs_lambda`` = 16 a frame favours
-    "beat" over "no beat" when ``x > c * 15^(-1/p)`` = 0.51 of the typical beat peak, so
+    "beat" over "no beat" when ``x > c * 15^(-1/p)`` = 0.35 of the typical beat peak, so
     off-beat onsets at half the peak level argue against doubling the tempo.
     """
     xp = x**_ACT_P
@@ -217,7 +217,7 @@ class BeatTracker:
     channels : 1 (blocks (n,) or (n, 1)) or more (blocks (n, channels), averaged)
     min_bpm, max_bpm : tempo range of the search (beats per minute, default 55..215)
     transition_lambda : tempo-change stiffness per beat (higher = steadier, default 60)
-    tempo_prior_bpm : centre of the log-normal tempo prior (default 115 BPM, 1 octave sd)
+    tempo_prior_bpm : centre of the log-normal tempo prior (default 110 BPM, 0.8 octave sd)
     hold_s : seconds of silence during which the beat phase is held before it is
         progressively forgotten (tempo is always held), default 2.0
     mix : uniform mixing per frame that lets the filter re-lock (default 1e-5)
@@ -235,7 +235,7 @@ class BeatTracker:
         min_bpm: float = 55.0,
         max_bpm: float = 215.0,
         transition_lambda: float = 60.0,
-        tempo_prior_bpm: float = 115.0,
+        tempo_prior_bpm: float = 110.0,
         hold_s: float = 2.0,
         mix: float = 1e-5,
     ) -> None:
@@ -265,12 +265,15 @@ class BeatTracker:
             tempo_prior_bpm=tempo_prior_bpm,
         )
         ss = self._ss
-        self.latency_s = self._fe.n / 2.0 / self.sample_rate  # window centre to window end
+        # a beat is emitted on the frame that completes ONSET_DELAY_FRAMES after it
+        self.latency_s = ONSET_DELAY_FRAMES / self.fps
         self._init_fwd = ss.initial()
         self._fwd = self._init_fwd.copy()
         self._new = np.empty_like(self._fwd)
         self._tl = np.empty(ss.n_tempi)
         self._tn = np.empty(ss.n_tempi)
+        self._tt = np.empty((ss.n_tempi, ss.n_tempi))
+        self.max_product = False
         self._tb = np.empty(ss.beat_idx.size)
         self._tm = np.empty(ss.n_tempi)
         self._sw = np.empty_like(self._fwd)
@@ -290,6 +293,7 @@ class BeatTracker:
         self._fwd[:] = self._init_fwd
         self._level.reset()
         self._silent_frames = 0
+        self._sound_frames = 0
         self._last_frac = 0.0
         self._last_beat_frame = -(10**9)
         self._beat_count = 0
@@ -400,12 +404,17 @@ class BeatTracker:
         # --- predict: phase advance, tempo change at beat boundaries
         new[1:] = fwd[:-1]
         np.take(fwd, ss.last, out=self._tl)
-        np.dot(self._tl, ss.trans, out=self._tn)
+        if self.max_product:
+            np.multiply(self._tl[:, None], ss.trans, out=self._tt)
+            np.max(self._tt, axis=0, out=self._tn)
+        else:
+            np.dot(self._tl, ss.trans, out=self._tn)
         new[ss.first] = self._tn
         new *= ss.frame_prior
         # --- observe
         if not fe.silent:
             self._silent_frames = 0
+            self._sound_frames += 1
             act = _activation(self._level.update(fe.odf))
             nb = (1.0 - act) / (ss.obs_lambda - 1.0)
             new *= nb
@@ -437,12 +446,18 @@ class BeatTracker:
         # --- pending bar update (accents of a beat, a few frames after it)
         if self._pending is not None and t >= self._pending[0]:
             self._bar_update(t)
-        # --- beat emission on phase wrap
-        wrapped = self._last_frac > 0.5 and frac < 0.5 and (frac + 1.0 - self._last_frac) < 0.5
+        # --- beat emission
+        # emit when the best state has just passed phase 0 and no beat came in the last
+        # 0.6 periods (a phase correction may date the beat a few frames back)
         self._last_frac = frac
         tau = ss.tau_of[best]
         beat_frame = t - int(ss.phase_of[best])
-        if wrapped and self._silent_frames == 0 and beat_frame - self._last_beat_frame >= 0.6 * tau:
+        if (
+            frac < 0.2
+            and self._silent_frames == 0
+            and self._sound_frames >= self.fps  # 1 s of sound before the first beat
+            and beat_frame - self._last_beat_frame >= 0.6 * tau
+        ):
             self._emit(beat_frame, best)
 
     def _emit(self, beat_frame: int, best: int) -> None:

@@ -198,11 +198,11 @@ class BeatStateSpace:
         min_bpm: float,
         max_bpm: float,
         transition_lambda: float = 60.0,
-        tempo_prior_bpm: float | None = 115.0,
-        tempo_prior_octaves: float = 1.0,
+        tempo_prior_bpm: float | None = 110.0,
+        tempo_prior_octaves: float = 0.8,
         obs_lambda: float = 16.0,
         beat_width: int = 1,
-        prior_strength: float = 1.0,
+        prior_strength: float = 2.0,
     ) -> None:
         self.fps = float(fps)
         lo = int(np.floor(60.0 * fps / max_bpm))

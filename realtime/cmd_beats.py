@@ -1,0 +1,144 @@
+"""``l2d beats``: track beats and bars in an audio file (online, as live, or offline)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+HELP = """\
+Track beats, downbeats, tempo and meter in an audio file and write them as JSON:
+{"tempo_bpm": float, "meter": int, "beats": [s...], "downbeats": [s...],
+ "positions": [1..meter per beat], "latency_ms": {...}, "mode": "online"|"offline"}.
+Times are seconds of audio from the start of the file.
+
+--online (default) feeds the causal tracker block by block exactly as the live engine
+does (latency_ms gives the declared analysis latency and the measured report latency
+reported_s - time_s per beat: median, p95, max). --offline decodes the whole file with
+look-ahead (Viterbi), for corpus import and comparison.
+"""
+
+
+def _meter(s: str) -> int | None:
+    if s == "auto":
+        return None
+    try:
+        m = int(s)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--meter must be auto, 2, 3 or 4, got {s!r}") from None
+    if m not in (2, 3, 4):
+        raise argparse.ArgumentTypeError(f"--meter must be auto, 2, 3 or 4, got {m}")
+    return m
+
+
+def _block(s: str) -> int:
+    try:
+        n = int(s)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--block must be an integer, got {s!r}") from None
+    if not 64 <= n <= 4096:
+        raise argparse.ArgumentTypeError(f"--block must be 64..4096 samples, got {n}")
+    return n
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "beats",
+        help="track beats / bars / tempo of an audio file (online or offline), write JSON",
+        description=HELP,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("audio", metavar="AUDIO", help="audio file (wav, flac, ogg, mp3)")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument(
+        "--online",
+        dest="mode",
+        action="store_const",
+        const="online",
+        help="causal tracker fed block by block, as live (default)",
+    )
+    g.add_argument(
+        "--offline",
+        dest="mode",
+        action="store_const",
+        const="offline",
+        help="whole-file decoding with look-ahead",
+    )
+    p.set_defaults(mode="online")
+    p.add_argument(
+        "--meter",
+        type=_meter,
+        default=None,
+        metavar="auto|N",
+        help="beats per bar: auto (estimate among 2, 3, 4; default) or 2, 3, 4",
+    )
+    p.add_argument(
+        "--block",
+        type=_block,
+        default=512,
+        metavar="N",
+        help="online block size in samples, 64..4096 (default 512)",
+    )
+    p.add_argument("--json", required=True, metavar="OUT", help="output JSON file")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from .audio_io import load_audio
+    from .beats import BeatTracker, track_offline
+
+    y, sr = load_audio(args.audio, mono=False)
+    dur = y.shape[0] / sr
+    t0 = time.perf_counter()
+    if args.mode == "offline":
+        res = track_offline(y, sr, meter=args.meter)
+        out = {
+            "mode": "offline",
+            "tempo_bpm": float(res.tempo_bpm),
+            "meter": int(res.meter),
+            "beats": [round(float(t), 4) for t in res.beats],
+            "downbeats": [round(float(t), 4) for t in res.downbeats],
+            "positions": [int(p) for p in res.positions],
+            "latency_ms": {"declared": None, "note": "offline: whole file, look-ahead"},
+        }
+    else:
+        bt = BeatTracker(sr, meter=args.meter, channels=1 if y.ndim == 1 else y.shape[1])
+        ev = []
+        step = args.block
+        next_report = time.perf_counter() + 2.0
+        for i in range(0, y.shape[0], step):
+            ev += bt.process(y[i : i + step])
+            if time.perf_counter() > next_report:
+                print(f"l2d beats: {i / sr:6.1f} / {dur:.1f} s, {len(ev)} beats", file=sys.stderr)
+                next_report += 2.0
+        lat = np.array([1e3 * (e.reported_s - e.time_s) for e in ev]) if ev else np.zeros(0)
+        ibis = np.diff([e.time_s for e in ev])
+        tempo = 60.0 / float(np.median(ibis[len(ibis) // 2 :])) if ibis.size else 0.0
+        out = {
+            "mode": "online",
+            "tempo_bpm": float(tempo),
+            "meter": int(bt.meter),
+            "beats": [round(e.time_s, 4) for e in ev],
+            "downbeats": [round(e.time_s, 4) for e in ev if e.position == 1],
+            "positions": [int(e.position) for e in ev],
+            "confidence": [round(e.confidence, 3) for e in ev],
+            "latency_ms": {
+                "declared": 1e3 * bt.latency_s,
+                "block_ms": 1e3 * step / sr,
+                "median": float(np.median(lat)) if lat.size else None,
+                "p95": float(np.percentile(lat, 95)) if lat.size else None,
+                "max": float(lat.max()) if lat.size else None,
+            },
+        }
+    el = time.perf_counter() - t0
+    Path(args.json).write_text(json.dumps(out, indent=1))
+    print(
+        f"l2d beats: {args.audio}: {len(out['beats'])} beats, {out['tempo_bpm']:.1f} BPM, "
+        f"meter {out['meter']} ({args.mode}, {el:.1f} s for {dur:.1f} s of audio) -> {args.json}",
+        file=sys.stderr,
+    )
+    return 0

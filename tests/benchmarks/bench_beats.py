@@ -1,0 +1,101 @@
+"""Cost per block and real-time factor of the causal beat tracker alone.
+
+Feeds a synthetic 4/4 track (drums, bass, chords; 60 s by default) block by block, times
+every ``process`` call with ``perf_counter_ns`` and prints the real-time factor (tracker
+time / audio time), the median, p99 and max cost per block, and the same for other block
+sizes. Single thread (OMP/BLAS set to 1 thread).
+
+Usage::
+
+    python tests/benchmarks/bench_beats.py [--sr 44100] [--block 512] [--seconds 60] [--json OUT]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+import time
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+
+from learn2dance.realtime.beats import BeatTracker  # noqa: E402
+from learn2dance.realtime.beats_synth import synth_track  # noqa: E402
+
+
+def bench(y: np.ndarray, sr: int, block: int, repeats: int = 1) -> dict:
+    bt = BeatTracker(sr)
+    costs = []
+    total = 0.0
+    for _ in range(repeats):
+        bt.reset()
+        for i in range(0, y.shape[0] - block + 1, block):
+            b = y[i : i + block]
+            t0 = time.perf_counter_ns()
+            bt.process(b)
+            dt = time.perf_counter_ns() - t0
+            costs.append(dt)
+            total += dt
+    c = np.asarray(costs) * 1e-3  # microseconds
+    audio_s = repeats * (y.shape[0] // block) * block / sr
+    block_us = 1e6 * block / sr
+    return {
+        "sr": sr,
+        "block": block,
+        "audio_s": audio_s,
+        "rtf": total * 1e-9 / audio_s,
+        "block_cost_us": {
+            "median": float(np.median(c)),
+            "p99": float(np.percentile(c, 99)),
+            "max": float(c.max()),
+        },
+        "block_duration_us": block_us,
+        "p99_fraction_of_block": float(np.percentile(c, 99) / block_us),
+        "latency_s_declared": bt.latency_s,
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    ap.add_argument("--sr", type=int, default=44100, help="sample rate, Hz (default 44100)")
+    ap.add_argument("--block", type=int, default=512, help="block size, samples (default 512)")
+    ap.add_argument("--seconds", type=float, default=60.0, help="audio length, s (default 60)")
+    ap.add_argument("--json", default=None, help="write results here")
+    args = ap.parse_args(argv)
+    bars = int(args.seconds * 120 / 60 / 4) + 1
+    tr = synth_track(args.sr, meter=4, bpm=120, bars=bars, seed=1)
+    y = tr.y[: int(args.seconds * args.sr)]
+    rows = [bench(y, args.sr, args.block)]
+    for blk in (64, 4096):
+        if blk != args.block:
+            rows.append(bench(y, args.sr, blk))
+    print(
+        f"# bench_beats: {platform.processor() or platform.machine()}, python {platform.python_version()}, "
+        f"{os.cpu_count()} cpus, load avg {os.getloadavg()[0]:.2f}"
+    )
+    print(
+        "| sr | block | audio s | RTF | median us/block | p99 us/block | max us/block | block duration us |"
+    )
+    print("|---|---|---|---|---|---|---|---|")
+    for r in rows:
+        c = r["block_cost_us"]
+        print(
+            f"| {r['sr']} | {r['block']} | {r['audio_s']:.1f} | {r['rtf']:.4f} | {c['median']:.0f} | "
+            f"{c['p99']:.0f} | {c['max']:.0f} | {r['block_duration_us']:.0f} |"
+        )
+    print(f"declared latency {1e3 * rows[0]['latency_s_declared']:.1f} ms (+ up to one block)")
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(rows, f, indent=1)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,430 @@
+"""Evaluate the beat / bar tracker against librosa.beat.beat_track, side by side.
+
+Datasets
+--------
+- ``beats``: ../shared/data/beats (human beat annotations; downbeats where given;
+  jtd's bar positions are automatic, reported as such).
+- ``ballroom``: ../shared/data/ballroom; APPROXIMATE ground truth: a uniform beat grid
+  of sum(durations) beats from start_pos to end_pos (25 fps frames), downbeats at figure
+  starts and every meter (3 for W, 4 for C/R) beats inside a figure. The pieces flagged
+  as misaligned in DATA.md are reported separately.
+- ``synth``: synthetic tracks with exact ground truth (beats_synth.synth_track).
+
+Per file: ours online (fed block by block, 512 samples), ours offline (Viterbi), librosa
+(offline). Scores: mir_eval beat F-measure (70 ms), CMLt, AMLt, downbeat F. No 5 s
+trimming (the online tracker's warm-up counts against it). Estimated beats are kept only
+inside the annotated span (first beat - half a beat .. last beat + half a beat).
+
+Usage::
+
+    python tests/benchmarks/eval_beats.py --datasets beats ballroom synth --json out.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import mir_eval  # noqa: E402
+import numpy as np  # noqa: E402
+
+from learn2dance.realtime.audio_io import load_audio  # noqa: E402
+from learn2dance.realtime.beats import BeatTracker, track_offline  # noqa: E402
+from learn2dance.realtime.beats_synth import synth_track  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[2]
+DATA = Path(os.environ.get("L2D_SHARED_DATA", REPO.parent / "shared" / "data"))
+MISALIGNED = {"C_1", "C_3", "C_4", "C_8", "R_1", "R_7", "W_14", "W_16", "W_18"}
+
+
+def run_online(y: np.ndarray, sr: int, block: int = 512, meter: int | None = None):
+    ch = 1 if y.ndim == 1 else y.shape[1]
+    bt = BeatTracker(sr, meter=meter, channels=ch)
+    ev = []
+    for i in range(0, y.shape[0], block):
+        ev += bt.process(y[i : i + block])
+    run_online.last_meter = bt.meter
+    return ev
+
+
+def run_librosa(y_mono: np.ndarray, sr: int) -> np.ndarray:
+    import librosa
+
+    _, b = librosa.beat.beat_track(y=y_mono, sr=sr, units="time")
+    return np.asarray(b, dtype=float)
+
+
+def _span(est: np.ndarray, ref: np.ndarray) -> np.ndarray:
+    if ref.size < 2:
+        return est
+    half = 0.5 * float(np.median(np.diff(ref)))
+    return est[(est >= ref[0] - half) & (est <= ref[-1] + half)]
+
+
+def local_f(ref: np.ndarray, est: np.ndarray, win_s: float = 8.0) -> float:
+    """Mean over 8 s windows of the beat F-measure after the best shift of the reference
+    by up to +-half a beat (one free offset per window, the same search for every method).
+    Meant for the ballroom grid, whose tempo drifts about 1 % from the audio."""
+    if ref.size < 4:
+        return float("nan")
+    ibi = float(np.median(np.diff(ref)))
+    fs = []
+    t = ref[0]
+    while t + win_s <= ref[-1] + 1e-9:
+        r = ref[(ref >= t) & (ref < t + win_s)]
+        e = est[(est >= t - 0.5 * ibi) & (est < t + win_s + 0.5 * ibi)]
+        best = 0.0
+        for sh in np.linspace(-0.5, 0.5, 41) * ibi:
+            rr = r + sh
+            ee = e[(e >= rr[0] - 0.5 * ibi) & (e <= rr[-1] + 0.5 * ibi)]
+            best = max(best, mir_eval.beat.f_measure(rr, ee))
+        fs.append(best)
+        t += win_s
+    return float(np.mean(fs)) if fs else float("nan")
+
+
+def tempo_acc(ref: np.ndarray, est: np.ndarray) -> dict:
+    """Tempo from the median inter-beat interval: Acc1 (within 4 %), Acc2 (also x2, x1/2,
+    x3, x1/3)."""
+    if est.size < 3:
+        return {"bpm": None, "acc1": 0.0, "acc2": 0.0}
+    bpm = 60.0 / float(np.median(np.diff(est)))
+    rb = 60.0 / float(np.median(np.diff(ref)))
+    ok = [abs(bpm / (rb * k) - 1) <= 0.04 for k in (1, 2, 0.5, 3, 1 / 3)]
+    return {"bpm": bpm, "acc1": float(ok[0]), "acc2": float(any(ok))}
+
+
+def scores(ref: np.ndarray, est: np.ndarray, local: bool = False) -> dict:
+    est = _span(np.asarray(est, float), ref)
+    f = mir_eval.beat.f_measure(ref, est)
+    if ref.size >= 2 and est.size >= 2:
+        _, cmlt, _, amlt = mir_eval.beat.continuity(ref, est)
+    else:
+        cmlt = amlt = 0.0
+    out = {"F": float(f), "CMLt": float(cmlt), "AMLt": float(amlt)}
+    out |= {"tempo_" + k: v for k, v in tempo_acc(ref, est).items()}
+    if local:
+        out["localF"] = local_f(ref, est)
+    return out
+
+
+def down_f(ref_db: np.ndarray | None, est_db: np.ndarray, ref: np.ndarray) -> float | None:
+    if ref_db is None or ref_db.size == 0:
+        return None
+    return float(mir_eval.beat.f_measure(ref_db, _span(np.asarray(est_db, float), ref)))
+
+
+def evaluate_file(name, y, sr, ref, ref_db, meter=None, extra=None, local=False) -> dict:
+    mono = y if y.ndim == 1 else y.mean(axis=1)
+    t0 = time.perf_counter()
+    ev = run_online(y, sr, meter=meter)
+    t_on = time.perf_counter() - t0
+    on_b = np.array([e.time_s for e in ev])
+    on_db = np.array([e.time_s for e in ev if e.position == 1])
+    off = track_offline(y, sr, meter=meter)
+    lb = run_librosa(mono, sr)
+    row = {
+        "file": name,
+        "duration_s": y.shape[0] / sr,
+        "online": scores(ref, on_b, local) | {"downbeat_F": down_f(ref_db, on_db, ref)},
+        "offline": scores(ref, off.beats, local)
+        | {"downbeat_F": down_f(ref_db, off.downbeats, ref)},
+        "librosa": scores(ref, lb, local),
+        "online_rtf": t_on / (y.shape[0] / sr),
+        "online_meter": run_online.last_meter,
+        "offline_meter": off.meter,
+        "online_latency_ms": float(np.median([1e3 * (e.reported_s - e.time_s) for e in ev]))
+        if ev
+        else None,
+    }
+    evaluate_file.last_events = ev
+    if extra:
+        row.update(extra)
+    return row
+
+
+def ds_beats() -> list:
+    out = []
+    d = DATA / "beats"
+    ms = d / "madmom_sample"
+    if (ms / "sample.wav").is_file():
+        a = np.loadtxt(ms / "sample.beats", comments="#")
+        y, sr = load_audio(ms / "sample.wav", mono=False)
+        out.append(("madmom_sample", y, sr, a[:, 0], a[a[:, 1] == 1, 0], None, {}))
+    g = d / "simac_greek_01_H_mikri_Rallou"
+    if g.is_dir():
+        a = np.loadtxt(g / "simac_greek_01_H_mikri_Rallou.beats")
+        y, sr = load_audio(g / "simac_01_H_mikri_Rallou.flac", mono=False)
+        out.append(("simac_greek_01", y, sr, np.atleast_1d(a), None, None, {}))
+    j = d / "jtd_excerpt"
+    if j.is_dir():
+        import csv
+
+        rows = list(csv.DictReader(open(j / "beats.csv")))
+        b = np.array([float(r["beats"]) for r in rows])
+        pos = np.array([float(r["metre_auto"]) for r in rows])
+        wav = next(j.glob("*.wav"))
+        y, sr = load_audio(wav, mono=False)
+        out.append(("jtd_excerpt (auto downbeats)", y, sr, b, b[pos == 1], None, {}))
+    return out
+
+
+def ballroom_truth(entry: dict) -> tuple[np.ndarray, np.ndarray, int]:
+    m = 3 if entry["dance_type"] == "W" else 4
+    s, e = entry["start_pos"] / 25.0, entry["end_pos"] / 25.0
+    n = int(sum(entry["durations"]))
+    ibi = (e - s) / n
+    beats = s + ibi * np.arange(n)
+    db = []
+    k = 0
+    for d in entry["durations"]:
+        db += [k + j for j in range(0, int(d), m)]
+        k += int(d)
+    return beats, beats[np.array(db, dtype=int)], m
+
+
+def ds_ballroom(limit: int | None) -> list:
+    out = []
+    root = DATA / "ballroom"
+    for dt in ("W", "C", "R"):
+        p = root / "choreography" / f"{dt}.json"
+        if not p.is_file():
+            continue
+        for entry in json.loads(p.read_text()):
+            mp3 = root / "music" / dt / f"{entry['dance_id']}.mp3"
+            if not mp3.is_file():
+                continue
+            out.append((f"{dt}_{entry['dance_id']}", mp3, entry))
+    if limit:
+        out = out[:limit]
+    return out
+
+
+SYNTH_CASES = [
+    ("4/4 120", dict(meter=4, bpm=120)),
+    ("3/4 88 (waltz)", dict(meter=3, bpm=88)),
+    ("2/4 140", dict(meter=2, bpm=140)),
+    ("4/4 100 syncopated", dict(meter=4, bpm=100, syncopation=True)),
+    ("3/4 80->110 ramp", dict(meter=3, bpm=80, bpm_end=110, bars=24)),
+    ("4/4 120 jump +15%", dict(meter=4, bpm=120, jump_bar=8, bars=20)),
+    ("4/4 120 jump -15%", dict(meter=4, bpm=120, jump_bar=8, jump_factor=0.85, bars=20)),
+    ("3/4 96 jump +15%", dict(meter=3, bpm=96, jump_bar=8, bars=20)),
+    ("4/4 110 silence 4 s", dict(meter=4, bpm=110, silence_bar=8, bars=20)),
+    ("3/4 90 silence 4 s", dict(meter=3, bpm=90, silence_bar=8, bars=20)),
+    ("4/4 128 mid-song start", dict(meter=4, bpm=128, start_s=7.3, bars=24)),
+    ("4/4 120 stereo 48k", dict(meter=4, bpm=120, sr=48000, stereo=True)),
+    ("3/4 90 22.05k", dict(meter=3, bpm=90, sr=22050)),
+]
+
+
+def _relock(ev, tr, t_event: float, bar_s: float) -> dict:
+    """Bars after t_event until 4 consecutive beats match (20 ms) and have the right
+    bar position; None if never."""
+    gt, gp = tr.beats, tr.positions
+    after = [e for e in ev if e.time_s >= t_event - 0.05]
+    res = {"beats_bars": None, "bars_bars": None}
+    ok_b, ok_p = [], []
+    for e in after:
+        j = int(np.argmin(np.abs(gt - e.time_s)))
+        ok_b.append(abs(gt[j] - e.time_s) <= 0.02)
+        ok_p.append(ok_b[-1] and gp[j] == e.position)
+    for key, ok in (("beats_bars", ok_b), ("bars_bars", ok_p)):
+        for i in range(len(ok) - 3):
+            if all(ok[i : i + 4]):
+                res[key] = max(0.0, (after[i].time_s - t_event) / bar_s)
+                break
+    return res
+
+
+def eval_synth() -> list:
+    rows = []
+    for name, kw in SYNTH_CASES:
+        kw = dict(kw)
+        sr = kw.pop("sr", 44100)
+        bars = kw.pop("bars", 16)
+        tr = synth_track(sr, bars=bars, seed=len(rows), **kw)
+        meter = tr.meter
+        ref_db = tr.beats[tr.positions == 1]
+        row = evaluate_file(name, tr.y, sr, tr.beats, ref_db)
+        ev = evaluate_file.last_events
+        bar_s = meter * float(np.median(np.diff(tr.beats)))
+        t4 = tr.beats[0] + 4 * bar_s  # after 4 bars
+        late = [e for e in ev if e.time_s >= t4]
+        if "silence" in tr.events:
+            a, z = tr.events["silence"]
+            late = [e for e in late if not (a - 0.1 <= e.time_s <= z + 4 * bar_s)]
+        if "jump_s" in tr.events:
+            js = tr.events["jump_s"]
+            late = [e for e in late if not (js - 0.1 <= e.time_s <= js + 4 * bar_s)]
+        err = []
+        pos_ok = []
+        for e in late:
+            j = int(np.argmin(np.abs(tr.beats - e.time_s)))
+            err.append(abs(tr.beats[j] - e.time_s))
+            pos_ok.append(tr.positions[j] == e.position)
+        err = np.array(err)
+        row["synth"] = {
+            "n_beats_after_4_bars": len(late),
+            "within_20ms": float(np.mean(err <= 0.02)) if err.size else 0.0,
+            "max_err_ms": float(1e3 * err.max()) if err.size else None,
+            "bar_pos_correct": float(np.mean(pos_ok)) if pos_ok else 0.0,
+            "meter_online": row["online_meter"],
+            "first_lock_bars": _relock(ev, tr, tr.beats[0], bar_s)["bars_bars"],
+        }
+        if "jump_s" in tr.events:
+            row["synth"]["relock_jump"] = _relock(ev, tr, tr.events["jump_s"], bar_s)
+        if "silence" in tr.events:
+            row["synth"]["relock_silence"] = _relock(ev, tr, tr.events["silence"][1], bar_s)
+        rows.append(row)
+    return rows
+
+
+def fmt(v) -> str:
+    return "  -  " if v is None else f"{v:.3f}"
+
+
+def print_table(title: str, rows: list) -> None:
+    print(f"\n## {title}\n")
+    print(
+        "| file | online F | CMLt | AMLt | dbF | offline F | CMLt | AMLt | dbF | librosa F | CMLt | AMLt |"
+    )
+    print("|---|" + "---|" * 11)
+    for r in rows:
+        o, f, lb = r["online"], r["offline"], r["librosa"]
+        print(
+            f"| {r['file']} | {fmt(o['F'])} | {fmt(o['CMLt'])} | {fmt(o['AMLt'])} | "
+            f"{fmt(o['downbeat_F'])} | {fmt(f['F'])} | {fmt(f['CMLt'])} | {fmt(f['AMLt'])} | "
+            f"{fmt(f['downbeat_F'])} | {fmt(lb['F'])} | {fmt(lb['CMLt'])} | {fmt(lb['AMLt'])} |"
+        )
+    if rows:
+        mean = {
+            k: {
+                m: np.mean([r[k][m] for r in rows if r[k].get(m) is not None] or [np.nan])
+                for m in ("F", "CMLt", "AMLt", "downbeat_F")
+                if m in rows[0][k]
+            }
+            for k in ("online", "offline", "librosa")
+        }
+        o, f, lb = mean["online"], mean["offline"], mean["librosa"]
+        print(
+            f"| **mean ({len(rows)})** | {fmt(o['F'])} | {fmt(o['CMLt'])} | {fmt(o['AMLt'])} | "
+            f"{fmt(o['downbeat_F'])} | {fmt(f['F'])} | {fmt(f['CMLt'])} | {fmt(f['AMLt'])} | "
+            f"{fmt(f['downbeat_F'])} | {fmt(lb['F'])} | {fmt(lb['CMLt'])} | {fmt(lb['AMLt'])} |"
+        )
+
+
+def print_ballroom_summary(rows: list) -> None:
+    print("\n## ballroom summary (grid-robust measures)\n")
+    print(
+        "| set | n | method | local F (8 s, best shift) | tempo Acc1 | tempo Acc2 | grid F | meter correct |"
+    )
+    print("|---|---|---|---|---|---|---|---|")
+    for label, sel in (
+        ("not flagged", [r for r in rows if not r["misaligned_flag"]]),
+        ("flagged", [r for r in rows if r["misaligned_flag"]]),
+        ("all", rows),
+    ):
+        if not sel:
+            continue
+        for k in ("online", "offline", "librosa"):
+            lf = np.nanmean([r[k]["localF"] for r in sel])
+            a1 = np.mean([r[k]["tempo_acc1"] for r in sel])
+            a2 = np.mean([r[k]["tempo_acc2"] for r in sel])
+            gf = np.mean([r[k]["F"] for r in sel])
+            if k == "librosa":
+                mc = "-"
+            else:
+                mk = "online_meter" if k == "online" else "offline_meter"
+                mc = f"{np.mean([r[mk] == r['true_meter'] for r in sel]):.3f}"
+            print(
+                f"| {label} | {len(sel)} | {k} | {lf:.3f} | {a1:.3f} | {a2:.3f} | {gf:.3f} | {mc} |"
+            )
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    ap.add_argument(
+        "--datasets",
+        nargs="+",
+        default=["beats", "ballroom", "synth"],
+        choices=["beats", "ballroom", "synth"],
+        help="which sets to run (default all)",
+    )
+    ap.add_argument("--limit", type=int, default=None, help="ballroom: first N pieces only")
+    ap.add_argument("--json", default=None, help="write all per-file results here")
+    args = ap.parse_args(argv)
+    out: dict = {}
+    if "beats" in args.datasets:
+        rows = [evaluate_file(n, y, sr, ref, db) for n, y, sr, ref, db, _, _ in ds_beats()]
+        out["beats"] = rows
+        print_table("beats/ (human annotations)", rows)
+    if "ballroom" in args.datasets:
+        rows = []
+        items = ds_ballroom(args.limit)
+        for i, (name, mp3, entry) in enumerate(items):
+            ref, ref_db, m = ballroom_truth(entry)
+            y, sr = load_audio(mp3, mono=False)
+            y = y[: int((ref[-1] + 3.0) * sr)]  # audio up to the end of the labelled span
+            r = evaluate_file(
+                name,
+                y,
+                sr,
+                ref,
+                ref_db,
+                local=True,
+                extra={
+                    "misaligned_flag": name in MISALIGNED,
+                    "label_bpm": 60.0 / float(np.median(np.diff(ref))),
+                    "true_meter": m,
+                },
+            )
+            rows.append(r)
+            print(
+                f"[{i + 1}/{len(items)}] {name}: localF online {r['online']['localF']:.3f}  offline "
+                f"{r['offline']['localF']:.3f}  librosa {r['librosa']['localF']:.3f}",
+                file=sys.stderr,
+                flush=True,
+            )
+        out["ballroom"] = rows
+        print_table(
+            "ballroom, pieces not flagged (approximate grid ground truth)",
+            [r for r in rows if not r["misaligned_flag"]],
+        )
+        print_table(
+            "ballroom, pieces flagged misaligned in DATA.md",
+            [r for r in rows if r["misaligned_flag"]],
+        )
+        print_ballroom_summary(rows)
+    if "synth" in args.datasets:
+        rows = eval_synth()
+        out["synth"] = rows
+        print_table("synthetic (exact ground truth)", rows)
+        print(
+            "\n| case | beats <=20 ms (after 4 bars) | max err ms | bar pos correct | meter | "
+            "first bar lock (bars) | re-lock beats / bars (bars after event) |"
+        )
+        print("|---|---|---|---|---|---|---|")
+        for r in rows:
+            s = r["synth"]
+            rl = s.get("relock_jump") or s.get("relock_silence")
+            rl_s = "-" if rl is None else f"{fmt(rl['beats_bars'])} / {fmt(rl['bars_bars'])}"
+            print(
+                f"| {r['file']} | {s['within_20ms']:.3f} | {fmt(s['max_err_ms'])} | "
+                f"{s['bar_pos_correct']:.3f} | {s['meter_online']} | {fmt(s['first_lock_bars'])} | {rl_s} |"
+            )
+    if args.json:
+        Path(args.json).write_text(json.dumps(out, indent=1, default=float))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

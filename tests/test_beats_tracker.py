@@ -1,0 +1,194 @@
+"""Streaming and accuracy tests of the causal beat tracker on synthetic tracks (exact
+ground truth generated here). Tolerances: beats within 20 ms, bar positions right after
+4 bars, re-lock within 4 bars after a 15 % tempo jump or a 4 s silence."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from learn2dance.realtime.beats import BeatEvent, BeatTracker, track_offline
+from learn2dance.realtime.beats_synth import synth_track
+from learn2dance.realtime.errors import ParameterError
+
+
+def run(bt: BeatTracker, y: np.ndarray, block: int) -> list[BeatEvent]:
+    ev: list[BeatEvent] = []
+    for i in range(0, y.shape[0], block):
+        ev += bt.process(y[i : i + block])
+    return ev
+
+
+def match(ev: list[BeatEvent], tr, t_from: float, t_to: float = np.inf):
+    """(abs timing errors s, position correct) for events with t_from <= time < t_to."""
+    err, ok = [], []
+    for e in ev:
+        if t_from <= e.time_s < t_to:
+            j = int(np.argmin(np.abs(tr.beats - e.time_s)))
+            err.append(abs(tr.beats[j] - e.time_s))
+            ok.append(tr.positions[j] == e.position)
+    return np.array(err), np.array(ok, dtype=bool)
+
+
+@pytest.fixture(scope="module")
+def track44():
+    return synth_track(44100, meter=4, bpm=120, bars=12, seed=3)
+
+
+@pytest.fixture(scope="module")
+def events44(track44):
+    return run(BeatTracker(44100), track44.y, 512)
+
+
+def test_block_size_invariance(track44, events44):
+    hop_s = 441 / 44100
+    for block in (64, 4096, 1000):
+        ev = run(BeatTracker(44100), track44.y, block)
+        assert len(ev) == len(events44), block
+        t = np.array([e.time_s for e in ev])
+        t0 = np.array([e.time_s for e in events44])
+        assert np.max(np.abs(t - t0)) <= hop_s + 1e-9, block
+        assert [e.position for e in ev] == [e.position for e in events44]
+        # reported no earlier than the beat's frame, no later than one block after it
+        for e in ev:
+            assert e.reported_s - e.time_s <= block / 44100 + 0.05
+
+
+def test_reset_and_no_leak_between_files(track44, events44):
+    bt = BeatTracker(44100)
+    other = synth_track(44100, meter=3, bpm=84, bars=6, seed=9)
+    run(bt, other.y, 512)
+    assert bt.meter == 3
+    bt.reset()
+    ev = run(bt, track44.y, 512)
+    assert [(e.time_s, e.position, e.tempo_bpm) for e in ev] == [
+        (e.time_s, e.position, e.tempo_bpm) for e in events44
+    ]
+    bt.reset()
+    ev2 = run(bt, track44.y, 512)
+    assert [(e.time_s, e.confidence) for e in ev2] == [(e.time_s, e.confidence) for e in ev]
+
+
+def test_accuracy_tempo_and_bars(track44, events44):
+    bar_s = 4 * 0.5
+    err, ok = match(events44, track44, track44.beats[0] + 4 * bar_s)
+    assert err.size >= 4 * 7
+    assert np.all(err <= 0.02)
+    assert np.all(ok)
+    assert abs(events44[-1].tempo_bpm - 120.0) < 2.0
+    e = events44[-1]
+    assert e.next_beat_s == pytest.approx(e.time_s + 0.5, abs=0.02)
+    assert e.next_downbeat_s > e.time_s
+
+
+def test_waltz_meter_estimated_and_given():
+    tr = synth_track(44100, meter=3, bpm=88, bars=10, seed=4)
+    for meter in (None, 3):
+        bt = BeatTracker(44100, meter=meter)
+        ev = run(bt, tr.y, 512)
+        assert bt.meter == 3
+        bar_s = 3 * 60 / 88
+        err, ok = match(ev, tr, tr.beats[0] + 4 * bar_s)
+        assert np.all(err <= 0.02) and np.all(ok)
+
+
+@pytest.mark.parametrize("factor", [1.15, 0.85])
+def test_relock_after_tempo_jump(factor):
+    tr = synth_track(44100, meter=4, bpm=120, bars=16, jump_bar=6, jump_factor=factor, seed=5)
+    ev = run(BeatTracker(44100), tr.y, 512)
+    bar_after = 4 * 60 / (120 * factor)
+    t_ok = tr.events["jump_s"] + 4 * bar_after
+    err, ok = match(ev, tr, t_ok)
+    assert err.size >= 8
+    assert np.all(err <= 0.02) and np.all(ok)
+    assert abs(ev[-1].tempo_bpm - 120 * factor) < 3.0
+
+
+def test_silence_gap_holds_tempo_and_recovers():
+    tr = synth_track(44100, meter=4, bpm=110, bars=14, silence_bar=6, silence_s=4.0, seed=6)
+    bt = BeatTracker(44100)
+    a, z = tr.events["silence"]
+    ev = []
+    tempo_in_gap = None
+    for i in range(0, tr.y.shape[0], 512):
+        ev += bt.process(tr.y[i : i + 512])
+        if tempo_in_gap is None and i / 44100 > a + 3.0:
+            tempo_in_gap = bt.tempo_bpm
+            assert bt.predict()[0] > i / 44100  # still predicting ahead
+    assert tempo_in_gap is not None and abs(tempo_in_gap - 110) < 3
+    assert not any(a + 0.1 < e.time_s < z - 0.1 for e in ev)  # no beats in the silence
+    bar_s = 4 * 60 / 110
+    err, ok = match(ev, tr, z + 4 * bar_s)
+    assert err.size >= 8
+    assert np.all(err <= 0.02) and np.all(ok)
+
+
+def test_nonfinite_and_clipped_samples_recover():
+    tr = synth_track(44100, meter=4, bpm=120, bars=12, seed=7)
+    y = tr.y.copy()
+    y[44100 * 3 : 44100 * 3 + 2048] = np.nan
+    y[44100 * 4 : 44100 * 4 + 700] = np.inf
+    y[44100 * 5 : 44100 * 5 + 700] = -np.inf
+    y[44100 * 6 : 44100 * 7] *= 30.0  # heavy clipping
+    bt = BeatTracker(44100)
+    ev = run(bt, y, 512)
+    for e in ev:
+        assert np.isfinite(
+            [e.time_s, e.confidence, e.tempo_bpm, e.next_beat_s, e.next_downbeat_s]
+        ).all()
+    assert np.isfinite(bt.predict()).all()
+    err, ok = match(ev, tr, 9.0)
+    assert err.size >= 6 and np.all(err <= 0.02) and np.all(ok)
+    # int16 input is accepted and scaled
+    ev16 = run(BeatTracker(44100), (tr.y * 32767).astype(np.int16), 512)
+    assert len(ev16) > 10
+
+
+def test_stereo_48k_and_22k():
+    tr = synth_track(48000, meter=4, bpm=126, bars=10, stereo=True, seed=8)
+    bt = BeatTracker(48000, channels=2)
+    ev = run(bt, tr.y, 480)
+    err, ok = match(ev, tr, tr.beats[0] + 4 * 4 * 60 / 126)
+    assert err.size > 10 and np.all(err <= 0.02) and np.all(ok)
+    tr = synth_track(22050, meter=3, bpm=92, bars=10, seed=2)
+    ev = run(BeatTracker(22050), tr.y, 256)
+    err, ok = match(ev, tr, tr.beats[0] + 4 * 3 * 60 / 92)
+    assert err.size > 10 and np.all(err <= 0.02) and np.all(ok)
+
+
+def test_mid_song_start():
+    tr = synth_track(44100, meter=4, bpm=128, bars=14, start_s=5.3, seed=11)
+    ev = run(BeatTracker(44100), tr.y, 512)
+    err, ok = match(ev, tr, tr.beats[0] + 4 * 4 * 60 / 128)
+    assert err.size > 10 and np.all(err <= 0.02) and np.all(ok)
+
+
+def test_predict_set_meter_tempo_hint_and_errors(track44):
+    bt = BeatTracker(44100)
+    run(bt, track44.y[: 44100 * 8], 512)
+    nb, nd = bt.predict()
+    now = 8.0
+    assert now - 0.05 < nb <= now + 0.55
+    assert nb <= nd <= nb + 4 * 0.5 + 0.05
+    bt.set_meter(3)
+    assert bt.meter == 3
+    bt.tempo_hint(120.0)
+    assert bt.locked
+    with pytest.raises(ParameterError):
+        bt.set_meter(5)
+    with pytest.raises(ParameterError):
+        BeatTracker(44100, meter=7)
+    with pytest.raises(ParameterError):
+        BeatTracker(44100, channels=2).process(np.zeros((512, 3), np.float32))
+    assert BeatTracker(44100).process(np.zeros(0, np.float32)) == []
+
+
+def test_offline_mode_matches_ground_truth():
+    tr = synth_track(44100, meter=3, bpm=96, bars=10, seed=12)
+    res = track_offline(tr.y, tr.sr)
+    assert res.meter == 3
+    assert abs(res.tempo_bpm - 96) < 1.5
+    d = np.abs(res.beats[:, None] - tr.beats[None, :]).min(axis=1)
+    assert np.mean(d <= 0.02) > 0.95
+    dd = np.abs(res.downbeats[:, None] - tr.beats[tr.positions == 1][None, :]).min(axis=1)
+    assert np.mean(dd <= 0.02) > 0.9
