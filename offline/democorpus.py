@@ -634,6 +634,8 @@ class _Synth:
         self.tab_bass = _wavetable(np.array([1.0, 0.6, 0.2]))
         self.tune = float(rng.uniform(-0.08, 0.08))  # semitones
         self.mel_decay = float(rng.uniform(2.0, 4.0))
+        self._envs: dict[float, np.ndarray] = {}
+        self._ar = np.arange(int(4.0 * sr), dtype=float)
 
     def _place(self, t0: float, sig: np.ndarray) -> None:
         i0 = int(round(t0 * self.sr))
@@ -642,17 +644,40 @@ class _Synth:
         i1 = min(len(self.buf), i0 + len(sig))
         self.buf[i0:i1] += sig[: i1 - i0]
 
+    def _env(self, decay: float, n: int) -> np.ndarray:
+        """Cached 8 ms attack + exponential decay envelope, first ``n`` samples."""
+        e = self._envs.get(decay)
+        if e is None or len(e) < n:
+            t = np.arange(max(n, int(8.0 * self.sr))) / self.sr
+            e = np.minimum(1.0, t / 0.008) * np.exp(-decay * t)
+            self._envs[decay] = e
+        return e[:n]
+
     def tone(
-        self, t0: float, dur: float, midi: float, vel: float, tab: np.ndarray, decay: float
+        self,
+        t0: float,
+        dur: float,
+        midi: float,
+        vel: float,
+        tab: np.ndarray,
+        decay: float,
+        restrikes: list[tuple[float, float, float]] = (),  # type: ignore[assignment]
     ) -> None:
-        """A note of ``dur`` s (+ 60 ms release) with 8 ms attack and exponential decay."""
+        """A note of ``dur`` s (+ 60 ms release) with 8 ms attack and exponential decay;
+        ``restrikes`` (offset s, level, decay) re-articulate it softly (e.g. on each beat)."""
         rel = 0.06
         n = int((dur + rel) * self.sr)
-        t = np.arange(n) / self.sr
         f = _midi_hz(midi + self.tune)
-        idx = ((f * _TABLE_N / self.sr) * np.arange(n)).astype(np.int64) % _TABLE_N
-        env = np.minimum(1.0, t / 0.008) * np.exp(-decay * t)
-        env *= np.clip((dur + rel - t) / rel, 0.0, 1.0)
+        if len(self._ar) < n:
+            self._ar = np.arange(n, dtype=float)
+        idx = (self._ar[:n] * (f * _TABLE_N / self.sr)).astype(np.int64) & (_TABLE_N - 1)
+        env = self._env(decay, n).copy()
+        for off, lev, dec in restrikes:
+            i = int(off * self.sr)
+            if i < n:
+                env[i:] += lev * self._env(dec, n - i)
+        nr = min(n, int(rel * self.sr))
+        env[n - nr :] *= np.linspace(1.0, 0.0, nr)
         self._place(t0, vel * env * tab[idx])
 
     def kick(self, t0: float, vel: float) -> None:
@@ -688,10 +713,11 @@ def _synthesize(
     """Render the piece: float64 mono samples at ``sr`` Hz, peak 0.9."""
     syn = _Synth(int(round(duration_s * sr)), sr, rng)
     beat_idx = np.arange(len(beats), dtype=float)
-    # per-performance arrangement: each pattern's chord voicing (root position or first
-    # inversion) is fixed for the piece; single bars get melody ornaments (below)
+    # per-performance arrangement: some pieces double one chord tone an octave up
+    # (fixed per pattern for the piece); single bars get melody ornaments (below)
     voicing = {
-        p: sorted(d["chord"][1:] + [d["chord"][0] + 12]) if rng.random() < 0.5 else d["chord"]
+        p: d["chord"]
+        + ([d["chord"][int(rng.integers(len(d["chord"])))] + 12] if rng.random() < 0.3 else [])
         for p, d in PATTERNS.items()
     }
     scale = np.array([0, 2, 4, 5, 7, 9, 11])
@@ -707,11 +733,9 @@ def _synthesize(
         # chord: sustained for the bar, re-struck softly on the other beats
         for m in voicing[pat]:
             v = 0.16 * accent * rng.uniform(0.85, 1.15)
-            syn.tone(t_bar + jit(), t_end - t_bar, m, v, syn.tab_chd, 1.2)
-            for k in range(1, meter):
-                syn.tone(
-                    at(bar, k) + jit(), at(bar, k + 1) - at(bar, k), m, 0.35 * v, syn.tab_chd, 3.0
-                )
+            t0 = t_bar + jit()
+            re = [(at(bar, k) + jit() - t0, 0.35, 3.0) for k in range(1, meter)]
+            syn.tone(t0, t_end - t_bar, m, v, syn.tab_chd, 1.2, re)
         # melody
         melody = list(d["melody"])
         if rng.random() < 0.25:  # ornament: one non-downbeat note moves to a scale neighbour
@@ -735,8 +759,8 @@ def _synthesize(
         for k in range(1, meter):
             syn.snare(at(bar, k) + jit(), 0.25 * rng.uniform(0.8, 1.2))
         for k in range(2 * meter):
-            syn.hat(at(bar, k / 2) + jit(), (0.12 if k % 2 == 0 else 0.07) * rng.uniform(0.8, 1.2))
-    y = syn.buf + rng.uniform(0.001, 0.004) * rng.standard_normal(len(syn.buf))
+            syn.hat(at(bar, k / 2) + jit(), (0.06 if k % 2 == 0 else 0.035) * rng.uniform(0.8, 1.2))
+    y = syn.buf + rng.uniform(0.0003, 0.0012) * rng.standard_normal(len(syn.buf))
     return 0.9 * y / np.max(np.abs(y))
 
 

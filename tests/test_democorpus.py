@@ -20,8 +20,8 @@ from learn2dance.realtime.kinematics import forward_kinematics
 
 #: the music-carries-patterns margin: mean within-pattern chroma distance must be below
 #: this fraction of the mean between-pattern distance (overall, and for each pattern).
-#: Measured (8-piece seed-0 corpus): 0.18 overall, 0.25 for the worst pattern; 16-piece
-#: default corpus: 0.20 / 0.25. 0.5 leaves 2x headroom.
+#: Measured (tests/benchmarks/bench_democorpus.py): 8-piece seed-0 corpus 0.18 overall,
+#: 0.23 for the worst pattern; 16-piece default corpus 0.19 / 0.23. 0.5 leaves 2x headroom.
 CHROMA_MARGIN = 0.5
 
 
