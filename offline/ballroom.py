@@ -649,6 +649,9 @@ def import_ballroom(
             grid, shift = beat_grid(bt.times, bt.period_s, d.start_s, d.n_beats)
             info["anchor_shift_s"] = round(shift, 4)
             info["end_error_s"] = round(float(grid[-1] - d.end_s), 4)
+            # how far the tracked beats are from evenly spaced labelled beats (start..end)
+            dev = grid - uniform_grid(d.start_s, d.end_s, d.n_beats)
+            info["label_grid_median_dev_ms"] = round(1000 * float(np.median(np.abs(dev))), 1)
             peaks = onset_peaks(bt.onset_env, bt.onset_fps)
         else:
             flags += ["no_audio", "bars_from_labels"]

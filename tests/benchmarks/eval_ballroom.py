@@ -1,0 +1,235 @@
+"""Import the real ballroom corpora (W, C, R) and run the paper's evaluation on each.
+
+Usage::
+
+    OMP_NUM_THREADS=1 python tests/benchmarks/eval_ballroom.py [--src ../shared/data/ballroom]
+        [--out /tmp/l2d_ballroom] [--dances W,C,R] [--folds 5] [--skip-import]
+
+For each dance D it runs ``l2d corpus ballroom SRC OUT/D --dance D``, ``l2d corpus check``
+and ``l2d eval OUT/D --folds 5 --json OUT/D_eval.json``, then writes
+``OUT/ballroom_tables.md`` (import summary, timing figures, CV tables beside the paper's
+Table I) and ``OUT/ballroom_summary.json``. Model settings are ``l2d eval``'s defaults:
+nothing is tuned to the test folds. Needs ``../shared/data`` (exits 2 without it).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[2]
+L2D = [sys.executable, "-m", "learn2dance.realtime.cli"]
+
+#: Table I of the paper (Kasik corpus): APS per scenario, recognition rate
+PAPER = {
+    "single_best": 0.56,
+    "likely": 0.91,
+    "exchangeable": 0.63,
+    "acoustic_only": 0.82,
+    "figure_only": 2.07,
+    "recognition_rate": 0.4905,
+}
+ROWS = [
+    ("single_best", "Single best path"),
+    ("likely", "Likely path"),
+    ("exchangeable", "Exchangeable path"),
+    ("acoustic_only", "Acoustic-only"),
+    ("figure_only", "Figure-only"),
+]
+CONTROLS = [
+    ("transitions_only", "control: transitions only"),
+    ("shuffled_music", "control: shuffled music"),
+]
+
+
+def run(cmd: list[str], log: Path) -> None:
+    t = time.perf_counter()
+    print("$", " ".join(cmd[2:] if cmd[:2] == L2D[:2] else cmd), file=sys.stderr, flush=True)
+    with open(log, "w") as f:
+        r = subprocess.run(cmd, stdout=f, stderr=subprocess.STDOUT, cwd=REPO)
+    print(f"  -> rc {r.returncode} in {time.perf_counter() - t:.0f} s (log {log})", file=sys.stderr)
+    if r.returncode:
+        sys.exit(f"command failed, see {log}")
+
+
+def import_stats(rep: dict) -> dict:
+    imp = [rep["pieces"][p] for p in rep["imported"]]
+    audio = [p for p in imp if p.get("has_music")]
+
+    def med(key: str) -> float | None:
+        v = [p[key] for p in audio if key in p]
+        return float(np.median(v)) if v else None
+
+    fk = [p["fk_error_cm_source"] for p in imp if "fk_error_cm_source" in p]
+    fko = [p["fk_error_cm_output"] for p in imp if "fk_error_cm_output" in p]
+    return {
+        "imported": len(imp),
+        "with_music": len(audio),
+        "with_motion": sum(1 for p in imp if p.get("has_skeleton")),
+        "left_out": rep["left_out"],
+        "flags": {
+            p: rep["pieces"][p]["flags"] for p in rep["imported"] if rep["pieces"][p]["flags"]
+        },
+        "bar_onset_median_ms": med("bar_onset_median_ms"),
+        "bar_onset_halfbeat_control_ms": med("bar_onset_median_ms_halfbeat_control"),
+        "label_grid_median_dev_ms": med("label_grid_median_dev_ms"),
+        "anchor_shift_abs_median_ms": (
+            float(np.median([abs(p["anchor_shift_s"]) * 1000 for p in audio])) if audio else None
+        ),
+        "end_error_abs_median_ms": (
+            float(np.median([abs(p["end_error_s"]) * 1000 for p in audio])) if audio else None
+        ),
+        "tempo_ratio_range": (
+            [min(p["tempo_ratio"] for p in audio), max(p["tempo_ratio"] for p in audio)]
+            if audio
+            else None
+        ),
+        "trackers": {t: sum(1 for p in audio if p.get("tracker") == t) for t in ("l2d", "librosa")},
+        "fk_error_cm_mean": float(np.mean([e["mean"] for e in fk])) if fk else None,
+        "fk_error_cm_median": float(np.median([e["median"] for e in fk])) if fk else None,
+        "fk_error_cm_p95": float(np.median([e["p95"] for e in fk])) if fk else None,
+        "fk_error_cm_output_mean": float(np.mean([e["mean"] for e in fko])) if fko else None,
+    }
+
+
+def table(ev: dict, dance: str) -> str:
+    out = [
+        f"| {dance} ({ev['n_pieces']} pieces, {ev['n_bars']} bars, {ev['n_figures']} figures, "
+        f"{ev.get('n_units', '?')} bar units) | APS | L0 | L1 | L2 | L3 | paper APS (Kasik) |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for key, name in ROWS + CONTROLS:
+        sc = ev["scenarios"].get(key) or ev["controls"].get(key)
+        if sc is None:
+            continue
+        lv = " | ".join(f"{100 * x:.1f}%" for x in sc["levels"])
+        paper = f"{PAPER[key]:.2f}" if key in PAPER else "-"
+        out.append(f"| {name} | {sc['aps']:.3f} | {lv} | {paper} |")
+    out.append(
+        f"| recognition rate (acoustic-only accuracy) | {100 * ev['recognition_rate']:.1f}% "
+        f"| majority {100 * ev['majority_rate']:.1f}% | chance {100 * ev['chance_rate']:.1f}% | | | "
+        f"{100 * PAPER['recognition_rate']:.2f}% |"
+    )
+    return "\n".join(out)
+
+
+def verdict(ev: dict) -> dict:
+    s = {k: v["aps"] for k, v in ev["scenarios"].items()}
+    c = {k: v["aps"] for k, v in ev["controls"].items()}
+    sb = s["single_best"]
+    return {
+        "single_best_beats_acoustic_only": sb < s["acoustic_only"],
+        "single_best_beats_figure_only": sb < s["figure_only"],
+        "single_best_beats_transitions_only": sb < c["transitions_only"],
+        "single_best_beats_shuffled_music": sb < c["shuffled_music"],
+        "recognition_above_majority": ev["recognition_rate"] > ev["majority_rate"],
+    }
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    ap.add_argument("--src", default=str(REPO.parent / "shared" / "data" / "ballroom"))
+    ap.add_argument("--out", default="/tmp/l2d_ballroom")
+    ap.add_argument("--dances", default="W,C,R")
+    ap.add_argument("--folds", type=int, default=5)
+    ap.add_argument("--skip-import", action="store_true", help="reuse OUT/D corpora")
+    a = ap.parse_args()
+    src, out = Path(a.src), Path(a.out)
+    if not (src / "choreography").is_dir():
+        print(f"no ballroom data at {src}: nothing to evaluate", file=sys.stderr)
+        return 2
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    out.mkdir(parents=True, exist_ok=True)
+    summary: dict = {"paper": PAPER, "dances": {}}
+    md = ["# Ballroom: import and 5-fold CV (generated by tests/benchmarks/eval_ballroom.py)", ""]
+    for dance in a.dances.split(","):
+        cdir = out / dance
+        if not a.skip_import:
+            run(
+                L2D + ["corpus", "ballroom", str(src), str(cdir), "--dance", dance],
+                out / f"{dance}_import.log",
+            )
+        run(
+            L2D + ["corpus", "check", str(cdir), "--json", str(out / f"{dance}_check.json")],
+            out / f"{dance}_check.log",
+        )
+        ej = out / f"{dance}_eval.json"
+        run(
+            L2D + ["eval", str(cdir), "--folds", str(a.folds), "--json", str(ej)],
+            out / f"{dance}_eval.log",
+        )
+        rep = json.loads((cdir / "import_report.json").read_text())
+        ev = json.loads(ej.read_text())
+        st = import_stats(rep)
+        vd = verdict(ev)
+        summary["dances"][dance] = {
+            "import": st,
+            "eval": {
+                k: ev[k]
+                for k in (
+                    "n_pieces",
+                    "n_bars",
+                    "n_figures",
+                    "recognition_rate",
+                    "majority_rate",
+                    "chance_rate",
+                    "scenarios",
+                    "controls",
+                )
+            },
+            "verdict": vd,
+        }
+        md += [f"## {dance}", ""]
+        md.append(
+            f"Imported {st['imported']} pieces ({st['with_music']} with music, {st['with_motion']} with motion); "
+            f"left out {len(st['left_out'])}:"
+        )
+        md += [f"- {p}: {why}" for p, why in st["left_out"].items()]
+        if st["flags"]:
+            md.append(
+                "Flagged: " + "; ".join(f"{p} ({', '.join(f)})" for p, f in st["flags"].items())
+            )
+        md.append("")
+        md.append(
+            f"Timing: bar starts to onset peaks, median of per-piece medians {st['bar_onset_median_ms']:.1f} ms "
+            f"(same grid shifted by half a beat: {st['bar_onset_halfbeat_control_ms']:.1f} ms); tracked beats vs "
+            f"evenly spaced labelled beats: median {st['label_grid_median_dev_ms']:.0f} ms; |anchor shift| "
+            f"{st['anchor_shift_abs_median_ms']:.0f} ms; |end error| {st['end_error_abs_median_ms']:.0f} ms; "
+            f"tempo ratio (tracked/label) of imported pieces {st['tempo_ratio_range'][0]:.3f}-{st['tempo_ratio_range'][1]:.3f}; "
+            f"tracker chosen: {st['trackers']}."
+        )
+        if st["fk_error_cm_mean"] is not None:
+            md.append(
+                f"FK reconstruction error (23 points, source frames): mean {st['fk_error_cm_mean']:.2f} cm, "
+                f"median {st['fk_error_cm_median']:.2f} cm, p95 {st['fk_error_cm_p95']:.2f} cm; "
+                f"at the {rep['fps']:.0f} fps output: mean {st['fk_error_cm_output_mean']:.2f} cm."
+            )
+        md += [
+            "",
+            table(ev, dance),
+            "",
+            "Verdict: " + ", ".join(f"{k} = {v}" for k, v in vd.items()),
+            "",
+        ]
+        print("\n".join(md[-3:]), file=sys.stderr)
+    (out / "ballroom_tables.md").write_text("\n".join(md) + "\n")
+    (out / "ballroom_summary.json").write_text(json.dumps(summary, indent=1) + "\n")
+    print("\n".join(md))
+    print(
+        f"\nwrote {out / 'ballroom_tables.md'} and {out / 'ballroom_summary.json'}", file=sys.stderr
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
