@@ -48,6 +48,7 @@ from __future__ import annotations
 import math
 import queue
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
@@ -102,6 +103,7 @@ class LiveModel:
     skeleton: Any = None
     score_bars: Any = None
     source: str = ""
+    scorer: Any = None  #: a MeasureScorer (enables per-block streaming scores)
 
     @property
     def sample_rate(self) -> int:
@@ -132,6 +134,7 @@ class LiveModel:
             groups=np.asarray(m.groups, dtype=bool),
             score=m.scorer.score_bar,
             score_bars=m.scorer.score_bars,
+            scorer=m.scorer,
             features=m.features,
             meter=int(m.meter),
             figure_models=fm,
@@ -144,6 +147,81 @@ class LiveModel:
             if "HOLD" in lab.upper():
                 return lab
         return self.labels[int(np.argmax(self.log_start))]
+
+
+class FastFigureModels:
+    """Thin proxy over :class:`~learn2dance.realtime.figure_models.FigureModels` whose
+    ``generate_bar`` draws the same random numbers and computes the same motion, but
+    multiplies the Cholesky factors per state instead of gathering one (D, D) matrix per
+    oversampled frame (``chol[states]``: ~60 MB of copies per bar for 126 features, about
+    10-20 ms; this takes ~0.5 ms). Every other attribute is the wrapped object's.
+    At construction it checks itself against the original on every unit (same seed,
+    allclose); if they ever disagree (the original changed), the original is used.
+    The check is reported in ``self.active``."""
+
+    def __init__(self, models: Any) -> None:
+        self._m = models
+        self.active = True
+        try:
+            for lab in list(getattr(models, "labels", []))[:64] or []:
+                a1, r1 = models.generate_bar(lab, 12, np.random.default_rng(1), K=2)
+                a2, r2 = self._fast(lab, 12, np.random.default_rng(1), K=2)
+                if not (np.allclose(a1, a2, atol=1e-6) and np.allclose(r1, r2, atol=1e-6)):
+                    self.active = False
+                    break
+        except Exception:  # noqa: BLE001 - any drift from the original: use the original
+            self.active = False
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._m, name)
+
+    def generate_bar(
+        self, label: str, n_frames: int, rng: np.random.Generator, **kw: Any
+    ) -> tuple[np.ndarray, np.ndarray]:
+        if not self.active or set(kw) - {"K", "variation", "smooth"}:
+            return self._m.generate_bar(label, n_frames, rng, **kw)
+        return self._fast(label, n_frames, rng, **kw)
+
+    def _fast(
+        self,
+        label: str,
+        n_frames: int,
+        rng: np.random.Generator,
+        *,
+        K: int = 4,
+        variation: float = 1.0,
+        smooth: float = 0.0,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        from . import figure_models as fmod
+
+        m = self._m
+        L = int(n_frames)
+        if L < 1 or K < 1:
+            return m.generate_bar(label, n_frames, rng, K=K, variation=variation)
+        u = m.resolve(label)
+        g = u.mean_angles.shape[0]
+        grid = np.linspace(0.0, 1.0, g)
+        ph = np.arange(L + 1) / L
+        mu = fmod._interp_rows(ph, grid, u.mean_angles)
+        root = fmod._interp_rows(ph, grid, u.mean_root)
+        counts = fmod._alloc(u.expected_durations(), K * L)
+        z = rng.standard_normal((K * L, u.means.shape[1]))
+        x = np.empty_like(z)
+        a = 0
+        for st, c in enumerate(counts):
+            if c:
+                x[a : a + c] = u.means[st] + z[a : a + c] @ u.chol[st].T
+                a += c
+        x = x.reshape(L, K, -1).mean(axis=1)
+        d = m._d
+        d1 = m._expand(x)[:, :d] * (u.n_train / L)
+        e = d1 - np.diff(mu, axis=0)
+        if smooth > 0:
+            e = fmod._gauss_smooth(e, smooth)
+        r = np.concatenate([np.zeros((1, d)), np.cumsum(e, axis=0)])
+        r -= ph[:, None] * r[-1]
+        ang = mu + float(variation) * r
+        return ang.reshape(L + 1, -1, 3), root
 
 
 # ============================================================================ config
@@ -269,6 +347,168 @@ def _descriptor(F: np.ndarray) -> np.ndarray:
     return np.concatenate([F.mean(axis=0), F.std(axis=0)])
 
 
+# ============================================================================ streaming bar scores
+
+
+class StreamingBarScorer:
+    """CSCC frames and measure-model forward variables computed **per block**, so that a
+    bar's emission scores cost only a few frames of work when the bar ends.
+
+    Same maths as training: static CSCC frames come from ``features._static`` on the
+    absolute frame grid (frame n centred on sample ``n * hop``), Δ/Δ² from
+    ``features._with_deltas``, exactly as :func:`~learn2dance.realtime.features.bar_cscc`
+    does; the forward recursion is the rescaled one of
+    :meth:`~learn2dance.realtime.scoring.MeasureScorer.score_bars`. A frame's 36 features are
+    final once its window and the 2 x 2 regression frames after it have arrived; the
+    (at most ~6) frames at the end of a bar that are not final yet are computed from the
+    audio available, as ``bar_cscc`` does with a short segment.
+
+    Works with a scorer that has ``normalise``, ``frame_log_emissions``,
+    ``log_startprob`` and ``log_transmat`` (the model's :class:`MeasureScorer`); for any
+    other ``score`` callable the engine falls back to ``bar_cscc`` + ``score`` at bar end.
+    """
+
+    def __init__(self, scorer: Any, settings: Any, ring_frames: int = 4096, batch: int = 8) -> None:
+        from . import features as fx
+
+        self.batch = max(1, int(batch))
+        self.fx = fx
+        self.sc = scorer
+        self.st = settings
+        self.hop = settings.hop_length
+        self.half = settings.win_length // 2
+        self.k = 2 * fx.DELTA_WIDTH
+        self.cap = int(ring_frames)
+        nc = settings.n_ceps
+        self._static = np.zeros((self.cap, nc))
+        self._feat = np.zeros((self.cap, 3 * nc))
+        self._emis: np.ndarray | None = None
+        self._trans = np.exp(np.asarray(scorer.log_transmat, float))
+        self._log_start = np.asarray(scorer.log_startprob, float)
+        self.n_static = 0  # static frames computed: 0..n_static-1
+        self.n_final = 0  # frames whose full features (and emissions) are final
+        self._bar_lo: int | None = None
+        self._fw: tuple[np.ndarray, np.ndarray] | None = None  # (a (N,S), ll (N,))
+        self._fw_next = 0  # next frame to fold into the forward state
+
+    def frame_of(self, t_s: float) -> int:
+        """First frame whose centre is at or after time t_s."""
+        return int(np.ceil(t_s * self.st.sample_rate / self.hop - 1e-9))
+
+    def push(self, hist: Callable[[int, int], tuple[np.ndarray, int]], written: int) -> None:
+        """Compute the frames completed by the audio written so far (absolute samples)."""
+        last = (written - self.half) // self.hop  # newest frame whose window is complete
+        if last + 1 - self.n_static >= self.batch:  # batched: per-call overhead dominates
+            self._compute_static(hist, self.n_static, last + 1)
+            self.n_static = last + 1
+        fin = self.n_static - self.k  # frames < fin have all their regression context
+        if fin > self.n_final:
+            lo = self.n_final
+            self._finalise(lo, fin)
+            self.n_final = fin
+            self._advance_forward()
+
+    def _compute_static(self, hist: Any, a: int, b: int) -> None:
+        s0 = a * self.hop - self.half
+        seg, s_at = hist(s0, b * self.hop + self.half)
+        centres = np.arange(a, b) * self.hop - s_at
+        st = self.fx._static(seg.astype(np.float64), centres, self.st)
+        idx = np.arange(a, b) % self.cap
+        self._static[idx] = st
+
+    def _deltas(self, a: int, b: int, n_avail: int) -> np.ndarray:
+        """Full features of frames a..b-1 from statics [a-k, min(b+k, n_avail))."""
+        lo = max(0, a - self.k)
+        hi = min(b + self.k, n_avail)
+        ext = np.arange(lo, hi)
+        full = self.fx._with_deltas(self._static[ext % self.cap])
+        return full[a - lo : b - lo]
+
+    def _finalise(self, a: int, b: int) -> None:
+        feats = self._deltas(a, b, self.n_static)
+        idx = np.arange(a, b) % self.cap
+        self._feat[idx] = feats
+        e = self.sc.frame_log_emissions(self.sc.normalise(feats))  # (n, N, S)
+        if self._emis is None:
+            self._emis = np.zeros((self.cap,) + e.shape[1:])
+        self._emis[idx] = e
+
+    # forward recursion of the current bar (the rescaled forward of MeasureScorer)
+    def _fw_init(self, e: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            la = self._log_start + e
+            mx = la.max(axis=1)
+            return np.exp(la - mx[:, None]), mx
+
+    def _fw_step(self, fw: tuple[np.ndarray, np.ndarray], e: np.ndarray):
+        a, ll = fw
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            p = np.einsum("ns,nsk->nk", a, self._trans)
+            la = np.log(p) + e
+            mx = la.max(axis=1)
+            return np.exp(la - mx[:, None]), ll + mx
+
+    def begin_bar(self, t_s: float) -> None:
+        """A bar starts at time t_s: restart its forward state (replaying final frames)."""
+        lo = self.frame_of(t_s)
+        if lo == self._bar_lo:
+            return
+        self._bar_lo = lo
+        self._fw = None
+        self._fw_next = lo
+        self._advance_forward()
+
+    def _advance_forward(self) -> None:
+        if self._bar_lo is None or self._emis is None:
+            return
+        lo0 = max(self._fw_next, self.n_final - self.cap + 1)
+        for n in range(lo0, self.n_final):
+            e = self._emis[n % self.cap]
+            self._fw = self._fw_init(e) if self._fw is None else self._fw_step(self._fw, e)
+            self._fw_next = n + 1
+
+    def end_bar(
+        self, t_end: float, hist: Any, written: int
+    ) -> tuple[np.ndarray, np.ndarray] | None:
+        """Scores (N,) and the bar's features (frames, 36) for the bar [start, t_end).
+        None when the bar has no frame yet."""
+        lo = self._bar_lo
+        if lo is None:
+            return None
+        hi = max(self.frame_of(t_end), lo + 1)
+        if hi - lo > self.cap // 2:
+            return None
+        b0, self.batch = self.batch, 1
+        self.push(hist, written)
+        self.batch = b0
+        # frames of the bar not final yet: statics from the audio there is (zero beyond)
+        n_avail = self.n_static
+        need = hi + self.k
+        if need > self.n_static:
+            self._compute_static(hist, self.n_static, need)
+            n_avail = need
+        fw = self._fw
+        nxt = self._fw_next
+        tail0 = max(nxt, lo)
+        tail_f = None
+        if tail0 < hi:
+            tail_f = self._deltas(tail0, hi, n_avail)
+            e_tail = self.sc.frame_log_emissions(self.sc.normalise(tail_f))
+            for e in e_tail:
+                fw = self._fw_init(e) if fw is None else self._fw_step(fw, e)
+        if fw is None:
+            return None
+        a, ll = fw
+        with np.errstate(divide="ignore"):
+            score = ll + np.log(a.sum(axis=1))
+        score[~np.isfinite(score)] = -np.inf
+        n_fin = max(0, min(hi, nxt) - lo)
+        feats = self._feat[np.arange(lo, lo + n_fin) % self.cap]
+        if tail_f is not None:
+            feats = np.vstack([feats, tail_f])
+        return score, feats
+
+
 # ============================================================================ engine
 
 
@@ -346,7 +586,9 @@ class Engine:
                 raise ModelError(model.source, "model has no figure models: cannot make poses")
             from .figure_models import FigureStream
 
-            generator = FigureStream(model.figure_models, seed=self.cfg.seed, fps=self.cfg.fps)
+            generator = FigureStream(
+                FastFigureModels(model.figure_models), seed=self.cfg.seed, fps=self.cfg.fps
+            )
         self.gen = generator
         self.decoder = OnlineDecoder(
             model.log_trans,
@@ -370,8 +612,15 @@ class Engine:
         cap = int(self.cfg.history_s * self.sr)
         self._hist = np.zeros(cap, dtype=np.float32)
         self._written = 0
+        sc = model.scorer
+        self._sbs: StreamingBarScorer | None = None
+        if sc is not None and all(
+            hasattr(sc, a) for a in ("normalise", "frame_log_emissions", "log_transmat")
+        ):
+            self._sbs = StreamingBarScorer(sc, model.features)
         self.block_ms = _Timings()
-        self.bar_ms = _Timings(20_000)
+        self.bar_ms = _Timings(20_000)  # features tail + scores + decode + commit
+        self.gen_ms = _Timings(20_000)  # pose generation of a new bar (begin_bar)
         self.st = EngineStats()
         self._analysis: FileAnalysis | None = None
         self._beat_i = 0  # next analysed beat to report (look-ahead replay)
@@ -526,6 +775,8 @@ class Engine:
         n = x.shape[0]
         end_sample = start_sample + n
         self._write_hist(start_sample, x)
+        if self._sbs is not None and self._analysis is None:
+            self._sbs.push(self._segment, self._written)
         self.st.blocks += 1
         self.st.audio_samples = max(self.st.audio_samples, end_sample)
         self._apply_controls()
@@ -602,6 +853,8 @@ class Engine:
         if pos == 1:
             if abs(t - bar.start) < 0.35 * dur:
                 bar.confirmed_start = t
+                if self._sbs is not None:
+                    self._sbs.begin_bar(t)
                 if nd is not None and nd > cur:
                     bar.end = float(nd)
             else:
@@ -679,6 +932,15 @@ class Engine:
             e = s + 0.25
         a = int(s * self.sr) - self._ctx
         b = int(e * self.sr) + self._ctx
+        if self._sbs is not None:
+            r = self._sbs.end_bar(e, self._segment, self._written)
+            if r is None:
+                lb, desc = np.zeros(len(self.labels)), None
+            else:
+                lb, desc = r[0], _descriptor(r[1])
+            self.decoder.observe(bar.dec, lb, desc)
+            self._after_observe(bar, s, e)
+            return
         seg, a0 = self._segment(a, b)
         if seg.size < int(0.2 * self.sr):
             lb = np.zeros(len(self.labels))
@@ -695,6 +957,9 @@ class Engine:
             lb = np.asarray(self.model.score(F), float)
             desc = _descriptor(F)
         self.decoder.observe(bar.dec, lb, desc)
+        self._after_observe(bar, s, e)
+
+    def _after_observe(self, bar: _Bar, s: float, e: float) -> None:
         sm = self.decoder.smoothed[-1] if self.decoder.smoothed else None
         if sm is not None and sm[0] == bar.dec - self.decoder.lag:
             self._log_smoothed(sm)
@@ -727,10 +992,14 @@ class Engine:
         label = self.labels[state]
         self._show_bar += 1
         self._bar = _Bar(self._show_bar, c.bar, start, end, label)
+        if self._sbs is not None and self._analysis is None:
+            self._sbs.begin_bar(start)
         self._phase = 0.0
         self._t_prev = start
+        t1 = time.perf_counter()
+        self.bar_ms.add((t1 - t0) * 1e3)
         self.gen.begin_bar(label, duration_s=max(end - start, 1e-3))
-        self.bar_ms.add((time.perf_counter() - t0) * 1e3)
+        self.gen_ms.add((time.perf_counter() - t1) * 1e3)
         self.st.bars += 1
         if len(self.st.figures) < self.cfg.max_log:
             self.st.figures.append(
@@ -846,6 +1115,7 @@ class Engine:
             "sample_rate": self.sr,
             "block_ms": self.block_ms.summary(),
             "bar_decision_ms": self.bar_ms.summary(),
+            "pose_generation_ms": self.gen_ms.summary(),
             "beats": self.st.beats,
             "bars": self.st.bars,
             "hold_bars": self.st.hold_bars,
