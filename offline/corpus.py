@@ -238,6 +238,8 @@ def load_corpus(corpus_dir: str | Path, *, deep: bool = False) -> Corpus:
     if not isinstance(sk_meta, dict):
         raise CorpusError(cj, "skeletons", "must map skeleton names to JSON files")
     for name, rel in sk_meta.items():
+        if not isinstance(rel, str) or not rel:
+            raise CorpusError(cj, f"skeletons.{name}", "must be a skeleton JSON path (relative)")
         skels[name] = Skeleton.load(root / rel)
     pieces = [_load_piece(root, pid, skels, deep=deep) for pid in ids]
     return Corpus(

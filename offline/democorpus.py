@@ -661,7 +661,7 @@ class _Synth:
         vel: float,
         tab: np.ndarray,
         decay: float,
-        restrikes: list[tuple[float, float, float]] = (),  # type: ignore[assignment]
+        restrikes: tuple[tuple[float, float, float], ...] = (),
     ) -> None:
         """A note of ``dur`` s (+ 60 ms release) with 8 ms attack and exponential decay;
         ``restrikes`` (offset s, level, decay) re-articulate it softly (e.g. on each beat)."""
@@ -725,16 +725,19 @@ def _synthesize(
     def at(bar: int, beat: float) -> float:
         return float(np.interp(bar * meter + beat, beat_idx, beats))
 
+    def jit() -> float:
+        """Timing jitter of one onset (s)."""
+        return float(rng.normal(0, 0.004))
+
     for bar, pat in enumerate(bar_pat):
         d = PATTERNS[pat]
-        jit = lambda: float(rng.normal(0, 0.004))  # noqa: E731 - timing jitter (s)
         t_bar, t_end = at(bar, 0), at(bar, meter)
         accent = float(rng.uniform(0.9, 1.1))
         # chord: sustained for the bar, re-struck softly on the other beats
         for m in voicing[pat]:
             v = 0.16 * accent * rng.uniform(0.85, 1.15)
             t0 = t_bar + jit()
-            re = [(at(bar, k) + jit() - t0, 0.35, 3.0) for k in range(1, meter)]
+            re = tuple((at(bar, k) + jit() - t0, 0.35, 3.0) for k in range(1, meter))
             syn.tone(t0, t_end - t_bar, m, v, syn.tab_chd, 1.2, re)
         # melody
         melody = list(d["melody"])

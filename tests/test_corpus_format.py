@@ -296,6 +296,12 @@ def test_wrong_format_tag(tmp_path, capsys):
     _expect(root, capsys, "corpus.json", "format", "learn2dance.corpus")
 
 
+def test_bad_skeleton_path(tmp_path, capsys):
+    root = make_corpus(tmp_path)
+    _edit_json(root / "corpus.json", lambda d: d["skeletons"].update(sk=3))
+    _expect(root, capsys, "corpus.json", "skeletons.sk", "skeleton JSON path")
+
+
 def test_unknown_piece_listed(tmp_path, capsys):
     root = make_corpus(tmp_path)
     _edit_json(root / "corpus.json", lambda d: d["pieces"].append("p9"))

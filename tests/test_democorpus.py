@@ -7,6 +7,9 @@ determinism tests generate 2-piece corpora of their own.
 from __future__ import annotations
 
 import json
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -93,8 +96,15 @@ def test_bad_arguments_raise_parameter_error(tmp_path):
 
 
 def test_same_seed_gives_byte_identical_files(tmp_path):
+    """Same seed -> the same bytes, also from another process with another hash seed."""
     a = _files(dc.generate_demo_corpus(tmp_path / "a", seed=3, n_pieces=2))
-    b = _files(dc.generate_demo_corpus(tmp_path / "b", seed=3, n_pieces=2))
+    code = (
+        "from learn2dance.offline.democorpus import generate_demo_corpus as g; "
+        f"g({str(tmp_path / 'b')!r}, seed=3, n_pieces=2)"
+    )
+    env = {**os.environ, "PYTHONHASHSEED": "12345"}
+    subprocess.run([sys.executable, "-c", code], check=True, env=env)
+    b = _files(tmp_path / "b")
     assert "pieces/p000/audio.wav" in a and "pieces/p001/motion.npz" in a
     assert a.keys() == b.keys()
     for k in a:
