@@ -1,0 +1,301 @@
+"""``l2d live``: run the live engine on a sound card or a file (see ``docs/live.md``)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from .errors import L2DError, ParameterError
+
+HELP = "dance live to a sound card or a file: beats -> figures -> poses -> avatar / OSC / VMC"
+
+DESCRIPTION = """\
+Run the live engine: audio blocks from a sound card (or a file replayed in real time
+or as fast as possible) go to the causal beat/bar tracker; at each bar end the bar's
+CSCC features are scored by the musical measure models, the online decoder commits the
+next bar's figure (never a forbidden transition), and the figure models stream poses at
+--fps, phase-locked to the tracked bars, to the sinks (avatar window, OSC, VMC, BVH/video
+recorder). Control it over OSC with --control (namespace: docs/live.md).
+
+Examples:
+  l2d live model --input default --window                 # sound card, avatar window
+  l2d live model --input song.ogg --speed 1 --play --osc 127.0.0.1:9000
+  l2d live model --input song.ogg --speed 0 --headless --stats run.json
+  l2d live model --input song.ogg --speed 0 --lookahead 10000 --stats s.json  # = l2d synth
+"""
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "live",
+        help=HELP,
+        description=DESCRIPTION,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("model", metavar="MODEL_DIR", help="a model directory from `l2d train`")
+    p.add_argument(
+        "--input",
+        default="default",
+        metavar="default|DEVICE|FILE",
+        help="'default' sound card, a device index or (part of) its name (see "
+        "`python -m sounddevice`), or an audio file (wav/flac/ogg/mp3) to replay "
+        "(default: default)",
+    )
+    p.add_argument(
+        "--speed",
+        type=float,
+        default=1.0,
+        help="file replay pace: 1 = real time, 0 = as fast as possible (file input only) "
+        "(default: 1)",
+    )
+    p.add_argument(
+        "--play",
+        action="store_true",
+        help="with a file at --speed 1, also play it to the default output device",
+    )
+    p.add_argument(
+        "--mode",
+        default="best",
+        choices=["best", "likely", "exchangeable"],
+        help="decoder: single best path, likely path (top-2 random predecessor) or "
+        "exchangeable path (paper Sec. III-B) (default: best)",
+    )
+    p.add_argument(
+        "--lag",
+        type=int,
+        default=0,
+        metavar="L",
+        help="bars of delay of the smoothed label stream (logged in --stats 'smoothed'; "
+        "the avatar always dances the committed figures) (default: 0)",
+    )
+    p.add_argument(
+        "--lookahead",
+        type=int,
+        default=0,
+        metavar="N",
+        help="file replay only: analyse the file ahead (as `l2d synth` does) and commit "
+        "bar t with the evidence of bars < t+N; N >= number of bars reproduces `l2d synth` "
+        "(default: 0 = live behaviour)",
+    )
+    p.add_argument(
+        "--seed",
+        type=int,
+        default=0,
+        help="seed of the decoder randomisation and the pose generator (default: 0)",
+    )
+    p.add_argument(
+        "--control",
+        metavar="HOST:PORT",
+        help="listen for OSC control (/l2d/mode, /l2d/figure ...) on this UDP address; "
+        "HOST defaults to 127.0.0.1 (e.g. --control 9010)",
+    )
+    p.add_argument(
+        "--osc",
+        metavar="HOST:PORT",
+        action="append",
+        default=[],
+        help="stream poses in the /l2d/* OSC namespace to this receiver (repeatable)",
+    )
+    p.add_argument(
+        "--vmc",
+        metavar="HOST:PORT",
+        action="append",
+        default=[],
+        help="stream poses as VMC (VSeeFace, Warudo, EVMC4U ...; VMC port is "
+        "usually 39539) (repeatable)",
+    )
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--window", action="store_true", help="show the avatar in a window")
+    g.add_argument(
+        "--headless", action="store_true", help="no window (default when --window is not given)"
+    )
+    p.add_argument(
+        "--record",
+        metavar="OUT",
+        help="record the show: OUT.bvh (motion) or "
+        "OUT.mp4 (what the window shows; headless rendering without --window)",
+    )
+    p.add_argument("--stats", metavar="OUT.json", help="write run statistics as JSON")
+    p.add_argument(
+        "--fps", type=float, default=60.0, help="pose frames per second of audio (default: 60)"
+    )
+    p.add_argument(
+        "--block", type=int, default=512, help="audio block size in samples (default: 512)"
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+    p.set_defaults(func=run)
+
+
+def _sinks(args: argparse.Namespace) -> list[Any]:
+    from .control import parse_hostport
+
+    sinks: list[Any] = []
+    for spec in args.osc:
+        from .osc_out import OscSink
+
+        host, port = parse_hostport(spec)
+        sinks.append(_make(OscSink, [(host, port)], host=host, port=port))
+    for spec in args.vmc:
+        from .vmc import VmcSink
+
+        host, port = parse_hostport(spec)
+        sinks.append(_make(VmcSink, [(host, port)], host=host, port=port))
+    rec = args.record
+    if args.window:
+        from .render import AvatarSink
+
+        mp4 = rec if rec and not rec.lower().endswith(".bvh") else None
+        sinks.append(AvatarSink(record=mp4))
+        if mp4:
+            rec = None
+    if rec:
+        if rec.lower().endswith(".bvh"):
+            from .bvh_recorder import BvhRecorderSink
+
+            sinks.append(_make(BvhRecorderSink, [], path=rec))
+        else:
+            from . import video
+
+            cls = getattr(video, "VideoSink", None) or getattr(video, "VideoRecorderSink", None)
+            if cls is None:
+                raise ParameterError(
+                    "--record OUT.mp4 without --window needs realtime.video's sink"
+                )
+            sinks.append(_make(cls, [], path=rec))
+    return sinks
+
+
+def _make(cls: Any, targets: list, **kw: Any) -> Any:
+    """Construct a sink whose exact signature belongs to its module: try the usual forms."""
+    tries = []
+    if targets:
+        tries += [((targets,), {}), ((), {"targets": targets}), ((), {"destinations": targets})]
+    tries += [((), kw), (tuple(kw.values()), {})]
+    last: Exception | None = None
+    for a, k in tries:
+        try:
+            return cls(*a, **k)
+        except TypeError as e:
+            last = e
+    raise ParameterError(f"cannot construct {cls.__name__}: {last}")
+
+
+def _progress(every_s: float = 5.0):
+    state = {"next": every_s}
+
+    def cb(eng: Any) -> None:
+        for s in eng.sinks:
+            if getattr(s, "quit_requested", False):
+                eng.submit("stop")
+        t = eng.st.audio_samples / eng.sr
+        if t >= state["next"]:
+            state["next"] = t + every_s
+            lab = eng._bar.label if eng._bar else "-"
+            print(
+                f"[live] t={t:7.1f} s  beats={eng.st.beats:5d}  bars={eng.st.bars:4d}  "
+                f"tempo={eng._tempo:5.1f}  figure={lab}",
+                file=sys.stderr,
+                flush=True,
+            )
+        return None
+
+    return cb
+
+
+def run(args: argparse.Namespace) -> int:
+    from .audio_sources import FileSource, SoundcardSource
+    from .control import ControlServer, parse_hostport
+    from .engine import Engine, EngineConfig, LiveModel
+
+    if args.speed < 0:
+        raise ParameterError(f"--speed must be >= 0, got {args.speed}")
+    model = LiveModel.from_dir(args.model)
+    cfg = EngineConfig(
+        mode=args.mode, lag=args.lag, lookahead=args.lookahead, seed=args.seed, fps=args.fps
+    )
+    inp = str(args.input)
+    p = Path(inp)
+    is_file = p.is_file()
+    if not is_file and p.suffix.lower() in (".wav", ".flac", ".ogg", ".mp3", ".aiff", ".opus"):
+        raise ParameterError(f"--input {inp}: audio file not found")
+    if is_file:
+        src = FileSource(
+            p,
+            sample_rate=model.sample_rate,
+            block_size=args.block,
+            speed=args.speed,
+            play=args.play,
+        )
+    else:
+        if args.speed == 0:
+            raise ParameterError("--speed 0 (as fast as possible) needs a file --input")
+        if args.lookahead:
+            raise ParameterError("--lookahead needs a file --input (a device cannot look ahead)")
+        src = SoundcardSource(inp, sample_rate=model.sample_rate, block_size=args.block)
+    sinks = _sinks(args)
+    eng = Engine(model, sinks, cfg, block_size=args.block)
+    ctl = None
+    if args.control:
+        host, port = parse_hostport(args.control)
+        ctl = ControlServer(eng.submit, host, port)
+        h, pt = ctl.start()
+        if not args.quiet:
+            print(f"[live] OSC control on {h}:{pt}", file=sys.stderr)
+    if not args.quiet:
+        print(
+            f"[live] model {args.model}: {len(model.labels)} figures, meter {model.meter}, "
+            f"{model.sample_rate} Hz; input {src.name}; mode {cfg.mode}, lag {cfg.lag}, "
+            f"lookahead {cfg.lookahead}",
+            file=sys.stderr,
+        )
+    t0 = time.perf_counter()
+    try:
+        st = eng.run(src, progress=None if args.quiet else _progress())
+    except KeyboardInterrupt:
+        eng.finish()
+        st = eng.stats()
+        st["interrupted"] = True
+    finally:
+        if ctl is not None:
+            ctl.stop()
+    st["wall_seconds_total"] = time.perf_counter() - t0
+    if ctl is not None:
+        cs = ctl.stats()
+        st["control_messages"]["rejected"] += cs["rejected"]
+        st["control_server"] = cs
+    st["input"] = src.name
+    st["model"] = str(args.model)
+    if args.stats:
+        out = Path(args.stats)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            out.write_text(json.dumps(st, indent=1, default=_json_default) + "\n")
+        except OSError as e:
+            raise L2DError(f"{out}: cannot write stats ({e})") from e
+    if not args.quiet:
+        bm = st["block_ms"]
+        print(
+            f"[live] {st['audio_seconds']:.1f} s audio in {st['wall_seconds']:.2f} s "
+            f"(rtf {st['realtime_factor'] or 0:.4f}); blocks {st['blocks']} "
+            f"(p50 {bm['p50']:.3f} / p99 {bm['p99']:.3f} / max {bm['max']:.2f} ms); "
+            f"beats {st['beats']}, bars {st['bars']} (+{st['hold_bars']} hold), "
+            f"frames {st['pose_frames']}, dropped blocks {st['dropped_blocks']}",
+            file=sys.stderr,
+        )
+        for m in st["messages"][-5:]:
+            print(f"[live] {m}", file=sys.stderr)
+    return 0
+
+
+def _json_default(o: Any) -> Any:
+    import numpy as np
+
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    return str(o)
