@@ -149,81 +149,6 @@ class LiveModel:
         return self.labels[int(np.argmax(self.log_start))]
 
 
-class FastFigureModels:
-    """Thin proxy over :class:`~learn2dance.realtime.figure_models.FigureModels` whose
-    ``generate_bar`` draws the same random numbers and computes the same motion, but
-    multiplies the Cholesky factors per state instead of gathering one (D, D) matrix per
-    oversampled frame (``chol[states]``: ~60 MB of copies per bar for 126 features, about
-    10-20 ms; this takes ~0.5 ms). Every other attribute is the wrapped object's.
-    At construction it checks itself against the original on every unit (same seed,
-    allclose); if they ever disagree (the original changed), the original is used.
-    The check is reported in ``self.active``."""
-
-    def __init__(self, models: Any) -> None:
-        self._m = models
-        self.active = True
-        try:
-            for lab in list(getattr(models, "labels", []))[:64] or []:
-                a1, r1 = models.generate_bar(lab, 12, np.random.default_rng(1), K=2)
-                a2, r2 = self._fast(lab, 12, np.random.default_rng(1), K=2)
-                if not (np.allclose(a1, a2, atol=1e-6) and np.allclose(r1, r2, atol=1e-6)):
-                    self.active = False
-                    break
-        except Exception:  # noqa: BLE001 - any drift from the original: use the original
-            self.active = False
-
-    def __getattr__(self, name: str) -> Any:
-        return getattr(self._m, name)
-
-    def generate_bar(
-        self, label: str, n_frames: int, rng: np.random.Generator, **kw: Any
-    ) -> tuple[np.ndarray, np.ndarray]:
-        if not self.active or set(kw) - {"K", "variation", "smooth"}:
-            return self._m.generate_bar(label, n_frames, rng, **kw)
-        return self._fast(label, n_frames, rng, **kw)
-
-    def _fast(
-        self,
-        label: str,
-        n_frames: int,
-        rng: np.random.Generator,
-        *,
-        K: int = 4,
-        variation: float = 1.0,
-        smooth: float = 0.0,
-    ) -> tuple[np.ndarray, np.ndarray]:
-        from . import figure_models as fmod
-
-        m = self._m
-        L = int(n_frames)
-        if L < 1 or K < 1:
-            return m.generate_bar(label, n_frames, rng, K=K, variation=variation)
-        u = m.resolve(label)
-        g = u.mean_angles.shape[0]
-        grid = np.linspace(0.0, 1.0, g)
-        ph = np.arange(L + 1) / L
-        mu = fmod._interp_rows(ph, grid, u.mean_angles)
-        root = fmod._interp_rows(ph, grid, u.mean_root)
-        counts = fmod._alloc(u.expected_durations(), K * L)
-        z = rng.standard_normal((K * L, u.means.shape[1]))
-        x = np.empty_like(z)
-        a = 0
-        for st, c in enumerate(counts):
-            if c:
-                x[a : a + c] = u.means[st] + z[a : a + c] @ u.chol[st].T
-                a += c
-        x = x.reshape(L, K, -1).mean(axis=1)
-        d = m._d
-        d1 = m._expand(x)[:, :d] * (u.n_train / L)
-        e = d1 - np.diff(mu, axis=0)
-        if smooth > 0:
-            e = fmod._gauss_smooth(e, smooth)
-        r = np.concatenate([np.zeros((1, d)), np.cumsum(e, axis=0)])
-        r -= ph[:, None] * r[-1]
-        ang = mu + float(variation) * r
-        return ang.reshape(L + 1, -1, 3), root
-
-
 # ============================================================================ config
 
 
@@ -586,9 +511,7 @@ class Engine:
                 raise ModelError(model.source, "model has no figure models: cannot make poses")
             from .figure_models import FigureStream
 
-            generator = FigureStream(
-                FastFigureModels(model.figure_models), seed=self.cfg.seed, fps=self.cfg.fps
-            )
+            generator = FigureStream(model.figure_models, seed=self.cfg.seed, fps=self.cfg.fps)
         self.gen = generator
         self.decoder = OnlineDecoder(
             model.log_trans,
