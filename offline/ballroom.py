@@ -543,6 +543,7 @@ def import_ballroom(
     fps: float = 30.0,
     tol: float = DEFAULT_TEMPO_TOL,
     tracker: str = "auto",
+    skeleton: str = "piece",
     progress: Any = None,
 ) -> dict[str, Any]:
     """Import the dances of type ``dance`` from ``src`` into the corpus directory ``out``.
@@ -558,6 +559,10 @@ def import_ballroom(
     fps : output motion frame rate (frames per second)
     tol : relative tempo tolerance of the misalignment check
     tracker : beat tracker, see :func:`track_beats`
+    skeleton : ``"piece"``: one skeleton per piece (``ballroom_<id>``, bone lengths =
+        that piece's medians; the dancers differ in size, so FK is closer), ``"shared"``:
+        one skeleton ``ballroom_<dance>`` for the corpus. Both have the same joints and
+        the joint angles are the same either way (rotations depend on bone directions only).
     progress : optional callable ``progress(str)`` for one line per piece
 
     Returns the import report (also written to ``out/import_report.json``): per dance
@@ -572,6 +577,8 @@ def import_ballroom(
     say = progress or (lambda _s: None)
     if fps <= 0:
         raise ParameterError(f"fps must be > 0, got {fps}")
+    if skeleton not in ("piece", "shared"):
+        raise ParameterError(f"skeleton must be 'piece' or 'shared', got {skeleton!r}")
     src, out = Path(src), Path(out)
     meter = METERS[dance]
     dances = read_choreography(src, dance)
@@ -721,14 +728,21 @@ def import_ballroom(
         )
     if not staged:
         raise CorpusError(src, "pieces", f"no {dance} piece could be imported (see the report)")
-    # shared skeleton from all imported motion
+    # skeletons: one per piece, or one shared by all imported motion
     with_motion = [s for s in staged if s["pts"] is not None]
-    skel_name = f"ballroom_{dance}"
-    skeleton = None
-    if with_motion:
-        skeleton = bsk.build_skeleton(
+    skeletons: dict[str, Any] = {}
+    if with_motion and skeleton == "shared":
+        skeletons[f"ballroom_{dance}"] = bsk.build_skeleton(
             [bsk.expand_points(s["pts"] + s["ctr"][:, None]) for s in with_motion]
         )
+    for s in with_motion:
+        if skeleton == "shared":
+            s["skel_name"] = f"ballroom_{dance}"
+        else:
+            s["skel_name"] = f"ballroom_{s['dance'].piece_id}"
+            skeletons[s["skel_name"]] = bsk.build_skeleton(
+                [bsk.expand_points(s["pts"] + s["ctr"][:, None])]
+            )
     # pass 2: motion + write
     out.mkdir(parents=True, exist_ok=True)
     ids_out = []
@@ -736,17 +750,16 @@ def import_ballroom(
         d, rep, lay = s["dance"], s["rep"], s["lay"]
         motion = None
         if s["pts"] is not None:
-            w = warp_motion(s["pts"], s["ctr"], s["grid"], fps, skeleton)
-            err_src = bsk.fk_error(
-                skeleton, w["source_root"], w["source_angles"], w["source_positions"]
-            )
-            err_out = bsk.fk_error(skeleton, w["root_pos"], w["angles"], w["positions"])
+            sk = skeletons[s["skel_name"]]
+            w = warp_motion(s["pts"], s["ctr"], s["grid"], fps, sk)
+            err_src = bsk.fk_error(sk, w["source_root"], w["source_angles"], w["source_positions"])
+            err_out = bsk.fk_error(sk, w["root_pos"], w["angles"], w["positions"])
             rep.info["fk_error_cm_source"] = {k: round(v, 3) for k, v in err_src.items()}
             rep.info["fk_error_cm_output"] = {k: round(v, 3) for k, v in err_out.items()}
             t_end = lay.bar_times[s["n_bars"]]
             keep = w["times"] < t_end
             motion = Motion(
-                skeleton=skeleton,
+                skeleton=sk,
                 fps=float(fps),
                 start_s=float(w["times"][0]),
                 root_pos=w["root_pos"][keep],
@@ -774,7 +787,7 @@ def import_ballroom(
             duration_s=s["duration"],
             beats=beats,
             motion=motion,
-            skeleton_name=skel_name if motion is not None else None,
+            skeleton_name=s.get("skel_name") if motion is not None else None,
             flags=s["flags"],
             source={
                 "dataset": "ballroom (ChoreoNet labels, Tang et al. 2018 skeletons)",
@@ -795,7 +808,7 @@ def import_ballroom(
         out,
         f"ballroom-{DANCE_NAMES[dance]}",
         ids_out,
-        {skel_name: skeleton} if skeleton is not None else {},
+        skeletons,
     )
     report = {
         "dance": dance,
@@ -803,6 +816,7 @@ def import_ballroom(
         "source": str(src),
         "fps": fps,
         "tempo_tolerance": tol,
+        "skeleton": skeleton,
         "imported": [r.piece_id for r in reports if r.imported],
         "left_out": {r.piece_id: r.reason for r in reports if not r.imported},
         "pieces": {

@@ -79,6 +79,14 @@ def register(csub: argparse._SubParsersAction) -> None:
         help="beat tracker: l2d = learn2dance.realtime.beats.track_offline, librosa = "
         "librosa.beat.beat_track; auto = both, keep the one whose beats fit a steady tempo best",
     )
+    p.add_argument(
+        "--skeleton",
+        choices=["piece", "shared"],
+        default="piece",
+        help="piece: one skeleton per piece (its own median bone lengths: closer FK, the "
+        "dancers differ in size); shared: one skeleton for the whole corpus. Joint angles are "
+        "the same either way",
+    )
     p.set_defaults(func=run)
 
 
@@ -101,6 +109,7 @@ def run(args: argparse.Namespace) -> int:
         fps=args.fps,
         tol=args.tempo_tol,
         tracker=args.tracker,
+        skeleton=args.skeleton,
         progress=say,
     )
     print(
