@@ -4,7 +4,7 @@ Everything is synthesized here in numpy, deterministically from one seed:
 
 - **Music.** Pieces in 3/4 and 4/4 at 70-140 BPM (a few with a gradual tempo change).
   Every bar plays one of :data:`PATTERNS` (a chord, a melody and a bass note; the chord
-  and melody sit in C4..B6, the region the paper's CSCC features read), over a drum
+  and melody sit in C4..D6, inside the C4..B8 region the paper's CSCC features read), over a drum
   groove whose kick on beat 1 is the loudest hit (accented downbeat). Pieces are built
   from 4- or 8-bar phrases in forms such as AABA, so bars (and phrases) repeat.
   Each performance varies velocities, timing (a few ms), timbre, tuning and noise.
@@ -102,9 +102,10 @@ Z, X, Y = 0, 1, 2  # channel index of each axis in the "ZXY" order
 
 # ----------------------------------------------------------------------------- music
 
-#: The melodic/harmonic patterns (all in C major / A minor, MIDI note numbers; C4 = 60).
-#: ``chord``: sustained notes (C4..B4); ``melody``: (onset beat, length beats, note)
-#: in C5..B6; ``bass``: one low note per bar (below C4, so barely in CSCC range).
+#: The melodic/harmonic patterns (MIDI note numbers, C4 = 60; chords around C major plus
+#: Eb, E7 and F# for contrast). ``chord``: sustained notes (C4..B4); ``melody``: (onset
+#: beat, length beats, note) in C5..D6; ``bass``: one low note per bar (below C4, so
+#: outside the CSCC range).
 PATTERNS: dict[str, dict[str, Any]] = {
     # ---- 3/4
     "P0": {
