@@ -414,6 +414,12 @@ class StreamingBarScorer:
             n_avail = need
         fw = self._fw
         nxt = self._fw_next
+        if nxt > hi:  # the forward ran past the bar end (audio ahead of the clock): replay
+            fw = None
+            for n in range(lo, hi):
+                e = self._emis[n % self.cap]
+                fw = self._fw_init(e) if fw is None else self._fw_step(fw, e)
+            nxt = hi
         tail0 = max(nxt, lo)
         tail_f = None
         if tail0 < hi:
