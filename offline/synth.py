@@ -1,0 +1,256 @@
+"""``l2d synth``: music in, a choreography and its motion out (paper Sections III-B and IV).
+
+Pipeline: bars (tracked in the audio, or read from ``--bars``) -> CSCC per bar
+(:mod:`learn2dance.realtime.features`) -> figure decoding with the model's decoders
+(:class:`learn2dance.realtime.model.DanceModel`) -> motion with the dance figure models
+(:class:`learn2dance.realtime.figure_models.FigureModels`) -> ``OUT.json`` + ``OUT.bvh``.
+
+Bars file (``--bars FILE``), JSON, one of:
+
+- ``{"bars": [t_0, t_1, ..., t_T]}``: T + 1 bar boundaries in seconds (the corpus
+  ``piece.json`` format; bar i is ``[t_i, t_{i+1})``);
+- ``{"downbeats": [d_0, ..., d_{T-1}]}``: bar start times in seconds (e.g. the ``l2d beats``
+  output); the last bar ends one median bar length after its start (or at the audio end);
+- a bare JSON list of boundary times ``[t_0, ..., t_T]``.
+
+Times must increase. Output motion frame k is at ``k / fps`` s; before the first bar the
+first pose is held, after the last bar the last pose (the BVH lasts as long as the music).
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from learn2dance.realtime.errors import CorpusError, ModelError, ParameterError
+from learn2dance.realtime.figure_models import FigureModels
+
+#: CLI mode -> decoder name of learn2dance.realtime.decoding
+MODES = {
+    "best": "single_best",
+    "likely": "likely",
+    "exchangeable": "exchangeable",
+    "acoustic": "acoustic_only",
+    "figure": "figure_only",
+}
+
+
+def read_bars_file(path: str | Path, duration_s: float | None = None) -> np.ndarray:
+    """Bar boundaries (T + 1,) in seconds from a bars JSON file (formats: module doc)."""
+    p = Path(path)
+    if not p.is_file():
+        raise CorpusError(p, None, "bars file not found")
+    try:
+        d = json.loads(p.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise CorpusError(p, None, f"not valid JSON ({e})") from e
+    field = "bars"
+    if isinstance(d, dict) and "bars" in d:
+        vals = d["bars"]
+    elif isinstance(d, dict) and "downbeats" in d:
+        field = "downbeats"
+        vals = d["downbeats"]
+    elif isinstance(d, list):
+        field = "(list)"
+        vals = d
+    else:
+        raise CorpusError(p, None, "expected {'bars': [...]}, {'downbeats': [...]} or a list")
+    try:
+        t = np.array([float(v[0] if isinstance(v, list) else v) for v in vals], float)
+    except (TypeError, ValueError):
+        raise CorpusError(p, field, "must be a list of times in seconds") from None
+    if not np.all(np.isfinite(t)):
+        raise CorpusError(p, field, "times must be finite")
+    if field == "downbeats":
+        t = downbeats_to_bars(t, duration_s)
+    if t.size < 2:
+        raise CorpusError(p, field, "need at least one bar (2 boundaries)")
+    if np.any(np.diff(t) <= 0):
+        i = int(np.nonzero(np.diff(t) <= 0)[0][0]) + 1
+        raise CorpusError(p, f"{field}[{i}]", "times must increase")
+    if t[0] < 0:
+        raise CorpusError(p, f"{field}[0]", "must be >= 0 s")
+    return t
+
+
+def downbeats_to_bars(downbeats: np.ndarray, duration_s: float | None = None) -> np.ndarray:
+    """Bar start times -> boundaries: append one median bar length (capped at the audio end)."""
+    d = np.asarray(downbeats, float)
+    if d.size < 2:
+        return d
+    end = d[-1] + float(np.median(np.diff(d)))
+    if duration_s is not None:
+        end = min(end, float(duration_s))
+    return np.append(d, end) if end > d[-1] + 1e-3 else d
+
+
+def track_bars(y: np.ndarray, sr: int, meter: int) -> np.ndarray:
+    """Bar boundaries (s) tracked in the audio: ``realtime.beats.track_offline`` when
+    available, else librosa's beat tracker grouped by ``meter`` from the strongest phase."""
+    duration = y.shape[0] / sr
+    try:
+        from learn2dance.realtime.beats import track_offline
+    except ModuleNotFoundError:
+        track_offline = None
+    if track_offline is not None:
+        r = track_offline(y, sr, meter=meter if meter in (2, 3, 4) else None)
+        bars = downbeats_to_bars(np.asarray(r.downbeats, float), duration)
+    else:  # pragma: no cover - fallback when the beat module is absent
+        import librosa
+
+        mono = y if y.ndim == 1 else y.mean(axis=1)
+        _, frames = librosa.beat.beat_track(y=mono, sr=sr, units="frames")
+        beats = librosa.frames_to_time(frames, sr=sr)
+        env = librosa.onset.onset_strength(y=mono, sr=sr)
+        strength = env[np.clip(frames, 0, len(env) - 1)]
+        phase = int(np.argmax([strength[k::meter].mean() for k in range(meter)]))
+        bars = downbeats_to_bars(beats[phase::meter], duration)
+    if bars.size < 2:
+        raise ParameterError("could not track at least one bar in the audio (try --bars)")
+    return bars
+
+
+def bar_frame_starts(bar_times: np.ndarray, fps: float) -> np.ndarray:
+    """First output frame of each bar (and of the end): ``ceil(t * fps)``."""
+    return np.ceil(np.asarray(bar_times, float) * fps - 1e-9).astype(int)
+
+
+def synthesize_motion(
+    fm: FigureModels,
+    units: list[str],
+    bar_times: np.ndarray,
+    frame_times: np.ndarray,
+    rng: np.random.Generator,
+    **gen: Any,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Motion at ``frame_times`` (s) for bars ``bar_times`` (T + 1,) with units (T,).
+
+    Each bar is generated on its own grid of ``round(duration * model fps)`` samples
+    (:meth:`FigureModels.generate_sequence`, which smooths the boundaries), then sampled at
+    the exact frame times (linear interpolation of the unwrapped angles), so the motion
+    is in phase with the bars to a fraction of a frame at any output fps. Frames before
+    the first bar hold the first pose, frames after the last bar hold the last one.
+
+    Returns ``(root_pos (F, 3), angles (F, J, 3))``.
+    """
+    bt = np.asarray(bar_times, float)
+    if len(units) != bt.size - 1:
+        raise ParameterError(f"{len(units)} units for {bt.size - 1} bars")
+    dur = np.diff(bt)
+    n = np.maximum(1, np.round(dur * fm.fps).astype(int))
+    root, ang = fm.generate_sequence(units, list(n), rng, **gen)
+    # sample times of the virtual frames
+    ts = np.concatenate([bt[i] + np.arange(n[i]) * dur[i] / n[i] for i in range(len(n))])
+    flat = np.unwrap(ang.reshape(ang.shape[0], -1), period=360.0, axis=0)
+    ft = np.asarray(frame_times, float)
+    out_a = np.stack([np.interp(ft, ts, flat[:, d]) for d in range(flat.shape[1])], axis=1)
+    out_r = np.stack([np.interp(ft, ts, root[:, d]) for d in range(3)], axis=1)
+    out_a = fm.clip(out_a.reshape(ft.size, -1, 3)) if gen.get("clip", True) else out_a
+    return out_r, out_a.reshape(ft.size, -1, 3)
+
+
+def decode_units(
+    model: Any,
+    y: np.ndarray,
+    sr: int,
+    bar_times: np.ndarray,
+    mode: str,
+    seed: int,
+) -> list[str]:
+    """Decode a bar-unit label per bar from the audio with the model's decoder ``mode``."""
+    from learn2dance.realtime.features import bar_features, cscc, frame_times
+
+    if mode not in MODES:
+        raise ParameterError(f"mode must be one of {sorted(MODES)}, got {mode!r}")
+    feats = cscc(y, sr, model.features)
+    times = frame_times(feats.shape[0], model.features)
+    bars = bar_features(feats, times, bar_times)
+    log_b = model.score_bars(bars)
+    return model.decode(log_b, mode=MODES[mode], seed=seed)
+
+
+def synth(
+    model_dir: str | Path,
+    audio: str | Path,
+    out: str | Path,
+    *,
+    mode: str = "best",
+    bars_file: str | Path | None = None,
+    seed: int = 0,
+    fps: float = 30.0,
+    progress: Callable[[str], None] | None = None,
+    **gen: Any,
+) -> dict[str, Any]:
+    """Run the whole pipeline and write ``OUT.json`` and ``OUT.bvh``; return the summary.
+
+    ``out`` is the output path stem (``.json`` / ``.bvh`` suffixes are replaced).
+    """
+    from learn2dance.realtime.audio_io import load_audio
+    from learn2dance.realtime.bvh import write_bvh
+    from learn2dance.realtime.model import DanceModel
+
+    if not fps > 0:
+        raise ParameterError(f"--fps must be > 0, got {fps}")
+    if mode not in MODES:
+        raise ParameterError(f"--mode must be one of {'|'.join(MODES)}, got {mode!r}")
+    say = progress or (lambda s: None)
+    model = DanceModel.load(model_dir)
+    if model.figure_models_meta is None or model.figure_models_arrays is None:
+        raise ModelError(
+            Path(model_dir) / "model.json",
+            "no figure_models section: train on a corpus with motion to synthesize motion",
+        )
+    fm = FigureModels.from_model(
+        model.figure_models_meta, model.figure_models_arrays, str(Path(model_dir) / "model.json")
+    )
+    y, sr = load_audio(audio, sr=model.sample_rate)
+    duration = y.shape[0] / sr
+    if bars_file is not None:
+        bar_times = read_bars_file(bars_file, duration)
+        bar_src = f"file {bars_file}"
+    else:
+        say("tracking beats and bars ...")
+        bar_times = track_bars(y, sr, int(model.meter))
+        bar_src = "tracked"
+    bar_times = bar_times[bar_times <= duration + 0.05]
+    if bar_times.size < 2:
+        raise ParameterError("no complete bar inside the audio")
+    say(f"{bar_times.size - 1} bars ({bar_src}); decoding figures ({mode}) ...")
+    units = decode_units(model, y, sr, bar_times, mode, seed)
+    say("generating motion ...")
+    n_out = max(1, int(np.ceil(duration * fps - 1e-9)))
+    ft = np.arange(n_out) / fps
+    root, ang = synthesize_motion(fm, units, bar_times, ft, np.random.default_rng(seed), **gen)
+    stem = Path(out)
+    if stem.suffix in (".json", ".bvh"):
+        stem = stem.with_suffix("")
+    stem.parent.mkdir(parents=True, exist_ok=True)
+    bvh_path = write_bvh(stem.with_suffix(".bvh"), fm.skeleton, root, ang, fps)
+    summary = {
+        "model": str(model_dir),
+        "audio": str(audio),
+        "mode": mode,
+        "decoder": MODES[mode],
+        "seed": int(seed),
+        "fps": float(fps),
+        "duration_s": round(duration, 6),
+        "bars_source": bar_src,
+        "n_frames": int(n_out),
+        "bvh": bvh_path.name,
+        "bars": [
+            {
+                "index": i,
+                "start_s": round(float(bar_times[i]), 6),
+                "duration_s": round(float(bar_times[i + 1] - bar_times[i]), 6),
+                "label": u,
+                "first_frame": int(np.ceil(bar_times[i] * fps - 1e-9)),
+            }
+            for i, u in enumerate(units)
+        ],
+    }
+    stem.with_suffix(".json").write_text(json.dumps(summary, indent=1) + "\n", encoding="utf-8")
+    return summary

@@ -1,0 +1,162 @@
+"""Motion-quality report: generated vs real held-out motion on the same music.
+
+    python tests/benchmarks/eval_motion.py CORPUS_DIR [--folds 4] [--fps 30] [--seed 0]
+        [--n-states 5] [--json OUT.json]
+
+For each fold, the figure models H^d are trained on the other pieces; every held-out piece
+with motion is then generated with its *true* bar units and bar times (so the comparison
+isolates motion quality from figure choice) at ``--fps``, and both the real and the
+generated motion are scored with :mod:`learn2dance.offline.motion_metrics` against the
+piece's music beats (``piece.json["beats"]`` when present, else tracked in its audio).
+
+Checks printed at the end (issue 5): generated BAS >= real BAS; the largest generated
+pose change at a bar boundary <= the 99th percentile of the real motion's frame-to-frame
+pose change; generated angles within the training range.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+
+import numpy as np
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    ap.add_argument("corpus")
+    ap.add_argument(
+        "--folds", type=int, default=4, help="cross-validation folds over pieces (default 4)"
+    )
+    ap.add_argument(
+        "--fps", type=float, default=30.0, help="output frame rate of generated motion (default 30)"
+    )
+    ap.add_argument(
+        "--seed", type=int, default=0, help="seed of training and generation (default 0)"
+    )
+    ap.add_argument("--n-states", type=int, default=5, help="HMM states per unit (default 5)")
+    ap.add_argument(
+        "--max-pieces", type=int, default=0, help="use only the first N pieces (0 = all)"
+    )
+    ap.add_argument("--json", help="write the full report as JSON")
+    a = ap.parse_args(argv)
+
+    from learn2dance.offline.corpus import load_corpus
+    from learn2dance.offline.figure_training import train_figure_models
+    from learn2dance.offline.motion_metrics import MotionClip, evaluate_clip
+    from learn2dance.offline.synth import synthesize_motion
+    from learn2dance.realtime.figure_models import FigureModels
+
+    corpus = load_corpus(a.corpus)
+    pieces = [p for p in corpus.pieces if p.has_motion]
+    if a.max_pieces:
+        pieces = pieces[: a.max_pieces]
+    labels = sorted({u for p in pieces for u in p.bar_unit_labels()})
+    folds = [pieces[i :: a.folds] for i in range(a.folds)]
+    rows = []
+    t0 = time.time()
+    for k, test in enumerate(folds):
+        if not test:
+            continue
+        ids = {p.id for p in test}
+        train = corpus.subset([p.id for p in pieces if p.id not in ids])
+        meta, arr = train_figure_models(train, labels, n_states=a.n_states, seed=a.seed)
+        fm = FigureModels.from_model(meta, arr)
+        print(
+            f"fold {k + 1}/{a.folds}: trained {len(meta['labels'])} units on {len(train.pieces)} pieces "
+            f"({time.time() - t0:.0f} s)",
+            file=sys.stderr,
+        )
+        for p in test:
+            m = p.load_motion()
+            if p.beats is not None and len(p.beats):
+                beats = p.beats[:, 0]
+            else:
+                from learn2dance.realtime.beats import track_offline
+
+                y, sr = p.load_audio()
+                beats = track_offline(y, sr, meter=p.meter).beats
+            units = p.bar_unit_labels()
+            real = MotionClip(m.root_pos, m.angles, m.fps, m.start_s, p.bar_times, units)
+            t_end = min(m.start_s + (m.n_frames - 1) / m.fps, p.bar_times[-1])
+            ft = np.arange(p.bar_times[0], t_end + 1e-9, 1.0 / a.fps)
+            rng = np.random.default_rng(
+                [a.seed, k, int(p.id.strip("p") or 0) if p.id.strip("p").isdigit() else 0]
+            )
+            root, ang = synthesize_motion(fm, units, p.bar_times, ft, rng, meter=p.meter)
+            gen = MotionClip(root, ang, a.fps, float(ft[0]), p.bar_times, units)
+            r_real = evaluate_clip(fm, real, beats)
+            r_gen = evaluate_clip(fm, gen, beats)
+            rows.append({"piece": p.id, "fold": k, "real": r_real, "generated": r_gen})
+            print(
+                f"  {p.id}: BAS real {r_real['bas']:.3f} gen {r_gen['bas']:.3f}; "
+                f"boundary change gen max {r_gen['boundary_change_max']:.2f} vs real p99 "
+                f"{r_real['change_p99']:.2f}; LL real {r_real['loglik_per_frame']:.1f} gen "
+                f"{r_gen['loglik_per_frame']:.1f}",
+                file=sys.stderr,
+            )
+    keys = [
+        "bas",
+        "bas_sigma_0.1",
+        "n_kinematic_beats",
+        "foot_skating",
+        "boundary_change_max",
+        "within_change_p99",
+        "change_p99",
+        "boundary_jump_max",
+        "within_jump_p99",
+        "jump_p99",
+        "loglik_per_frame",
+        "angle_outside_fraction",
+        "angle_max_excess_deg",
+    ]
+    summary = {}
+    for who in ("real", "generated"):
+        summary[who] = {}
+        for key in keys:
+            v = np.array([r[who][key] for r in rows], float)
+            agg = (
+                np.nanmax(v)
+                if key.endswith("_max") or key.endswith("excess_deg")
+                else np.nanmean(v)
+            )
+            summary[who][key] = float(agg)
+    real_p99 = float(np.percentile([r["real"]["change_p99"] for r in rows], 50))
+    checks = {
+        "bas_generated_ge_real": summary["generated"]["bas"] >= summary["real"]["bas"],
+        "bas_pieces_generated_ge_real": int(
+            sum(r["generated"]["bas"] >= r["real"]["bas"] for r in rows)
+        ),
+        "n_pieces": len(rows),
+        "boundary_change_le_real_p99_all_pieces": all(
+            r["generated"]["boundary_change_max"] <= r["real"]["change_p99"] for r in rows
+        ),
+        "boundary_jump_le_real_jump_p99_all_pieces": all(
+            r["generated"]["boundary_jump_max"] <= r["real"]["jump_p99"] for r in rows
+        ),
+        "angles_within_training_range": summary["generated"]["angle_outside_fraction"] == 0.0,
+    }
+    print(f"\n{'metric':34s} {'real':>10s} {'generated':>10s}")
+    for key in keys:
+        print(f"{key:34s} {summary['real'][key]:10.4f} {summary['generated'][key]:10.4f}")
+    print(f"median real change p99 {real_p99:.3f} (units/frame)")
+    for k2, v in checks.items():
+        print(f"check {k2}: {v}")
+    print(f"total {time.time() - t0:.0f} s", file=sys.stderr)
+    if a.json:
+        with open(a.json, "w", encoding="utf-8") as f:
+            json.dump(
+                {"args": vars(a), "summary": summary, "checks": checks, "pieces": rows}, f, indent=1
+            )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,217 @@
+"""Dance figure models H^d: training structure, seeded generation, continuity of batch and
+streaming generation, phase re-timing, log-likelihood, model-dir round trip."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from motion_helpers import tiny_corpus
+
+from learn2dance.offline.corpus import load_corpus
+from learn2dance.offline.figure_training import train_figure_models
+from learn2dance.realtime.errors import ParameterError
+from learn2dance.realtime.figure_models import FigureModels, FigureStream
+from learn2dance.realtime.kinematics import forward_kinematics
+from learn2dance.realtime.modelio import load_model_dir, save_model_dir
+from learn2dance.realtime.motion_features import motion_features
+
+UNITS = ["A", "B", "C#1/2", "C#2/2"]
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    root = tiny_corpus(tmp_path_factory.mktemp("tiny") / "c")
+    corpus = load_corpus(root)
+    meta, arrays = train_figure_models(corpus, UNITS + ["NEVER"], n_states=4, seed=0)
+    return corpus, meta, arrays
+
+
+@pytest.fixture(scope="module")
+def fm(trained):
+    _, meta, arrays = trained
+    return FigureModels.from_model(meta, arrays)
+
+
+def _step(x: np.ndarray) -> np.ndarray:
+    """Largest per-frame change (deg) of angles (F, J, 3), wrap-aware."""
+    d = np.diff(x.reshape(x.shape[0], -1), axis=0)
+    return np.abs((d + 180) % 360 - 180).max(axis=1)
+
+
+def test_left_to_right_zeros_stay_zero(trained):
+    _, meta, arrays = trained
+    assert meta["labels"] == UNITS
+    for i, lab in enumerate(meta["labels"]):
+        a = arrays[f"u{i}_transmat"]
+        p = a.shape[0]
+        assert p == meta["units"][lab]["n_states"] >= 2
+        allowed = np.eye(p, dtype=bool) | np.eye(p, k=1, dtype=bool)
+        assert np.all(a[~allowed] == 0.0), lab
+        assert np.all(a[allowed] > 0)
+        np.testing.assert_allclose(a.sum(axis=1), 1.0)
+        # EM did move the allowed entries away from the initial guess
+        assert np.all(np.diag(a)[:-1] < 1.0)
+        np.testing.assert_array_equal(arrays[f"u{i}_startprob"], np.eye(p)[0])
+        np.linalg.cholesky(arrays[f"u{i}_covars"])  # regularised: positive definite
+    assert meta["fallback"] == {"NEVER": "A"} or meta["fallback"]["NEVER"] in UNITS
+    assert any("NEVER" in n for n in meta["notes"])
+
+
+def test_hmmlearn_keeps_zeros_with_our_init():
+    """The property the training relies on, checked on hmmlearn itself."""
+    from hmmlearn.hmm import GaussianHMM
+
+    rng = np.random.default_rng(3)
+    x = np.concatenate([rng.normal(m, 1, size=(20, 2)) for m in (0, 4, 8)] * 5)
+    h = GaussianHMM(3, covariance_type="full", n_iter=10, init_params="", params="tmc")
+    h.startprob_ = np.array([1.0, 0, 0])
+    h.transmat_ = np.array([[0.9, 0.1, 0], [0, 0.9, 0.1], [0, 0, 1.0]])
+    h.means_ = np.array([[0.0, 0], [4, 4], [8, 8]])
+    h.covars_ = np.array([np.eye(2)] * 3)
+    h.fit(x, lengths=[60] * 5)
+    assert h.transmat_[0, 2] == 0 and np.all(np.tril(h.transmat_, -1) == 0)
+    np.testing.assert_array_equal(h.startprob_, [1, 0, 0])
+
+
+def test_model_dir_round_trip(trained, tmp_path):
+    _, meta, arrays = trained
+    save_model_dir(tmp_path / "m", {"figure_models": meta}, {"figure_models": arrays})
+    m2, a2 = load_model_dir(tmp_path / "m")
+    fm2 = FigureModels.from_model(m2["figure_models"], a2["figure_models"])
+    fm1 = FigureModels.from_model(meta, arrays)
+    g1 = fm1.generate("A", 40, np.random.default_rng(5))
+    g2 = fm2.generate("A", 40, np.random.default_rng(5))
+    np.testing.assert_array_equal(g1, g2)
+    assert fm2.skeleton.names == fm1.skeleton.names and fm2.fps == 30.0
+
+
+def test_same_seed_same_frames_different_seed_differs(fm):
+    a = fm.generate("B", 50, np.random.default_rng(7))
+    b = fm.generate("B", 50, np.random.default_rng(7))
+    c = fm.generate("B", 50, np.random.default_rng(8))
+    assert a.shape == (50, 5, 3)
+    np.testing.assert_array_equal(a, b)
+    assert np.abs(a - c).max() > 0.1
+    s1 = fm.generate_sequence(UNITS, [45, 50, 48, 52], np.random.default_rng(1))
+    s2 = fm.generate_sequence(UNITS, [45, 50, 48, 52], np.random.default_rng(1))
+    s3 = fm.generate_sequence(UNITS, [45, 50, 48, 52], np.random.default_rng(2))
+    np.testing.assert_array_equal(s1[1], s2[1])
+    np.testing.assert_array_equal(s1[0], s2[0])
+    assert np.abs(s1[1] - s3[1]).max() > 0.1
+
+
+def test_generation_follows_mean_and_stays_in_range(fm, trained):
+    corpus, _, _ = trained
+    rng = np.random.default_rng(0)
+    gens = np.stack([fm.generate("A", 48, rng) for _ in range(30)])
+    assert np.all(gens >= fm.angle_min - 1e-9) and np.all(gens <= fm.angle_max + 1e-9)
+    u = fm.units["A"]
+    mu = fm.wrap_to_range(u.mean_angles[:-1:1].reshape(-1, 5, 3))
+    # the spine's beat curve: generated average close to the mean trajectory (20 deg peak)
+    ph = np.arange(48) / 48
+    mu_s = np.interp(ph, np.linspace(0, 1, u.mean_angles.shape[0]), u.mean_angles[:, 3])
+    assert np.abs(gens.mean(axis=0)[:, 1, 0] - mu_s).max() < 3.0
+    assert mu.shape[1:] == (5, 3)
+    # bars start and end at the unit's mean pose: no drift within a bar
+    np.testing.assert_allclose(gens[:, 0, 1, 0], u.mean_angles[0, 3], atol=1e-6)
+
+
+def test_wrap_around_data_trains_without_jumps(fm):
+    # root yaw sits on the +-180 cut in the data; the mean trajectory must not average
+    # +179 and -179 into 0
+    for lab in ("A", "B"):
+        yaw = (fm.units[lab].mean_angles[:, 0] + 180) % 360 - 180
+        assert np.all(np.abs(np.abs(yaw) - 180) < 5), lab
+    r, a = fm.generate_sequence(UNITS * 2, [45] * 8, np.random.default_rng(3))
+    assert _step(a).max() < 15.0  # a wrap jump would be 180-360 deg
+
+
+def test_sequence_boundaries_are_smooth(fm):
+    lens = [44, 52, 47, 50, 46, 49]
+    labels = ["A", "B", "A", "C#1/2", "C#2/2", "B"]
+    root, ang = fm.generate_sequence(labels, lens, np.random.default_rng(4), delta=4)
+    assert ang.shape == (sum(lens), 5, 3) and root.shape == (sum(lens), 3)
+    st = _step(ang)
+    b = np.cumsum(lens)[:-1]
+    within = np.delete(st, b - 1)
+    assert st[b - 1].max() <= 1.5 * np.percentile(within, 99)
+    # FK positions too
+    pos, _ = forward_kinematics(fm.skeleton, root, ang)
+    ch = np.linalg.norm(np.diff(pos, axis=0), axis=2).max(axis=1)
+    assert ch[b - 1].max() <= 1.5 * np.percentile(np.delete(ch, b - 1), 99)
+
+
+def test_stream_continuity_and_seed(fm):
+    s = FigureStream(fm, seed=11)
+    frames = [
+        s.next_bar(lab, n_frames=n)
+        for lab, n in zip(["A", "B", "C#1/2", "C#2/2", "A"], [45, 50, 48, 52, 40], strict=True)
+    ]
+    ang = np.concatenate([f[1] for f in frames])
+    root = np.concatenate([f[0] for f in frames])
+    st = _step(ang)
+    b = np.cumsum([45, 50, 48, 52])
+    within = np.delete(st, b - 1)
+    assert st[b - 1].max() <= 1.5 * np.percentile(within, 99)
+    assert np.abs(np.diff(root, axis=0)).max() < 2.0
+    s.reset()
+    again = np.concatenate(
+        [
+            s.next_bar(lab, n_frames=n)[1]
+            for lab, n in zip(["A", "B", "C#1/2", "C#2/2", "A"], [45, 50, 48, 52, 40], strict=True)
+        ]
+    )
+    np.testing.assert_array_equal(ang, again)
+    other = FigureStream(fm, seed=12)
+    diff = other.next_bar("A", n_frames=45)[1]
+    assert np.abs(diff - ang[:45]).max() > 0.1
+
+
+def test_stream_phase_retiming_has_no_jump(fm):
+    s = FigureStream(fm, seed=2, fps=30.0)
+    s.begin_bar("A", duration_s=1.5)
+    # play 0.6 s at 30 fps, then the tempo drifts: the bar now lasts 1.8 s
+    t, poses = 0.0, []
+    dur = 1.5
+    while True:
+        ph = t / dur
+        if ph >= 1.0:
+            break
+        p = s.pose(ph)
+        poses.append(p.angles)
+        if abs(t - 0.6) < 1e-9:
+            before = s.pose(ph).angles
+            dur = 1.8
+            s.set_duration(dur)
+            after = s.pose(t / 1.5).angles  # same phase as the last frame: same pose
+            np.testing.assert_array_equal(before, after)
+            t_phase = t / 1.5
+            t = t_phase * dur  # keep the phase, continue at the new rate
+        t += 1 / 30
+    st = _step(np.stack(poses))
+    assert st.max() < 2.0 * np.percentile(st, 95) + 1e-6
+    # a bar cut short at phase 0.8: the next bar continues from the last pose returned
+    s.begin_bar("B", duration_s=1.5)
+    last = s.pose(0.8).angles
+    s.begin_bar("A", duration_s=1.5)
+    first = s.pose(0.0).angles
+    np.testing.assert_allclose(first, last, atol=1e-9)
+    with pytest.raises(ParameterError):
+        s.set_duration(0.0)
+
+
+def test_loglik_prefers_the_right_unit(fm, trained):
+    corpus, _, _ = trained
+    p = corpus.pieces[0]
+    m = p.load_motion()
+    f = motion_features(m.angles)
+    units = p.bar_unit_labels()
+    right = wrong = 0
+    for i, u in enumerate(units):
+        k0 = int(np.ceil((p.bar_times[i] - m.start_s) * 30))
+        k1 = int(np.ceil((p.bar_times[i + 1] - m.start_s) * 30))
+        ll = {lab: fm.log_likelihood(lab, f[k0:k1]) for lab in UNITS}
+        right += max(ll, key=ll.get) == u
+        wrong += max(ll, key=ll.get) != u
+        assert np.isfinite(ll[u])
+    assert right >= 0.8 * (right + wrong)
