@@ -77,7 +77,7 @@ TPOSE_DIRECTION: dict[str, tuple[float, float, float]] = {
     "Head": (0.0, 1.0, 0.0),
     "LeftUpperLeg": (0.0, -1.0, 0.0),
     "LeftLowerLeg": (0.0, -1.0, 0.0),
-    "LeftFoot": (0.0, -0.45, 0.89),
+    "LeftFoot": (0.0, -0.4472135955, 0.894427191),  # (0, -1, 2) / sqrt(5)
     "LeftToes": (0.0, 0.0, 1.0),
     "LeftShoulder": (1.0, 0.0, 0.0),
     "LeftUpperArm": (1.0, 0.0, 0.0),
@@ -91,6 +91,35 @@ for _side, _sx in (("Left", 1.0), ("Right", -1.0)):
     for _f in ("Thumb", "Index", "Middle", "Ring", "Little"):
         for _seg in ("Proximal", "Intermediate", "Distal"):
             TPOSE_DIRECTION[f"{_side}{_f}{_seg}"] = (_sx, 0.0, 0.0)
+
+#: metres per skeleton unit for the units strings we know
+UNIT_METRES = {"m": 1.0, "metre": 1.0, "meter": 1.0, "cm": 0.01, "mm": 0.001, "in": 0.0254}
+
+
+def rest_positions(skel: Skeleton) -> np.ndarray:
+    """Joint positions (J, 3) of the rest pose (all angles 0, root at the origin)."""
+    z = np.zeros((1, skel.n_joints, 3))
+    return forward_kinematics(skel, np.zeros((1, 3)), z)[0][0]
+
+
+def metres_per_unit(skel: Skeleton) -> float:
+    """Metres per skeleton length unit: from ``skel.units`` when known, else guessed from
+    the rest height (a standing human is 1.2-2.2 m: ~1.7 -> m, ~170 -> cm, ~1700 -> mm)."""
+    u = skel.units.lower().strip()
+    if u in UNIT_METRES:
+        return UNIT_METRES[u]
+    rest = rest_positions(skel)
+    pts = [rest]
+    for j, o in skel.end_sites.items():
+        pts.append(rest[j : j + 1] + o)
+    h = float(np.ptp(np.concatenate(pts)[:, 1]))
+    if h <= 0:
+        return 1.0
+    for scale in (1.0, 0.01, 0.001, 0.0254):
+        if 0.4 <= h * scale <= 3.0:
+            return scale
+    return 1.7 / h
+
 
 # ----------------------------------------------------------------------------- tables
 
