@@ -1,0 +1,241 @@
+"""Online decoding quality on held-out pieces (k-fold CV split by pieces).
+
+For each fold the choreography models are trained on the other pieces
+(``offline.train.train_choreography``, the code of ``l2d eval``), and each held-out piece
+is decoded from its bar features (the corpus bars, so the decoders and not the beat
+tracker are compared) in these ways:
+
+- ``offline_single_best``: the offline Viterbi path (what ``l2d synth`` / ``l2d eval`` give);
+- ``live``: the live engine's committed figures (:class:`OnlineDecoder`, look-ahead 0:
+  bar t is committed from the evidence of bars < t plus the anticipated emission);
+- ``lag_L`` (L = 0, 1, 2, 4): the fixed-lag smoothed stream (bar s published with the
+  evidence of bars <= s + L);
+- ``lookahead_N`` (N = 1, 2, 4): committed figures when replay may analyse N bars ahead
+  (evidence of bars < t + N);
+- ``live_flat``: ``live`` with anticipation off (flat emission for bar t), an ablation;
+- ``live_likely`` / ``live_exchangeable`` beside the offline ``likely`` / ``exchangeable``.
+
+Each is scored with the paper's assessment levels (APS, L0..L3 fractions) against the
+piece's true labels, and the gap ``APS(variant) - APS(offline_single_best)`` is reported
+(target for ``live``: <= 0.15).
+
+    python tests/benchmarks/eval_live.py CORPUS_DIR [--folds 5] [--json OUT.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+
+import numpy as np
+from threadpoolctl import threadpool_limits
+
+from learn2dance.offline.corpus import load_corpus
+from learn2dance.offline.evaluate import assessment_levels, level_summary
+from learn2dance.offline.exchangeable import group_lists
+from learn2dance.offline.train import (
+    ClusterCache,
+    FeatureCache,
+    TrainSettings,
+    train_choreography,
+)
+from learn2dance.realtime import decoding
+from learn2dance.realtime.engine import _descriptor
+from learn2dance.realtime.online_decoder import OnlineDecoder
+
+LAGS = (0, 1, 2, 4)
+LOOKAHEADS = (1, 2, 4)
+
+
+def committed(dec: OnlineDecoder, log_b: np.ndarray, desc: list, lookahead: int) -> list[int]:
+    """Drive the decoder as the engine does: commit bar t once bars < t + N are observed."""
+    T = log_b.shape[0]
+    out, k = [], 0
+    for t in range(T):
+        while k < min(T, t + lookahead):
+            dec.observe(k, log_b[k], desc[k])
+            k += 1
+        out.append(dec.commit(t).state)
+        if lookahead == 0:
+            dec.observe(k, log_b[k], desc[k])
+            k += 1
+    return out
+
+
+def smoothed(dec: OnlineDecoder, log_b: np.ndarray, desc: list) -> list[int]:
+    T = log_b.shape[0]
+    pub = {}
+    for t in range(T):
+        r = dec.observe(t, log_b[t], desc[t])
+        if r is not None:
+            pub[r[0]] = r[1]
+    for b, s in dec.flush():
+        pub[b] = s
+    return [pub[t] for t in range(T)]
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    ap.add_argument("corpus")
+    ap.add_argument("--folds", type=int, default=5)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--json", default=None)
+    args = ap.parse_args()
+    threadpool_limits(1)
+    t_start = time.perf_counter()
+    corpus = load_corpus(args.corpus)
+    pieces = [p for p in corpus.pieces if p.has_audio]
+    settings = TrainSettings(seed=args.seed)
+    feats = FeatureCache(settings.features, None)
+    clusters = ClusterCache(
+        settings.affinity_scale, (settings.k_min, settings.k_max), settings.seed
+    )
+    bars = {p.id: feats.get(p) for p in pieces}
+    ids = [p.id for p in pieces]
+    perm = np.random.default_rng(args.seed).permutation(len(ids))
+    split = [[ids[i] for i in part] for part in np.array_split(perm, args.folds)]
+    by_id = {p.id: p for p in pieces}
+    levels: dict[str, list[np.ndarray]] = {}
+    timing = []
+
+    def add(name: str, path: list[int], labels, ref, gdict, song) -> None:
+        pred = [labels[i] for i in path]
+        levels.setdefault(name, []).append(assessment_levels(pred, ref, gdict, song))
+
+    for f, test_ids in enumerate(split):
+        t0 = time.perf_counter()
+        train_c = corpus.subset([i for i in ids if i not in set(test_ids)])
+        train_c.pieces = [p for p in train_c.pieces if p.has_audio]
+        tr = train_choreography(train_c, settings, features=feats, clusters=clusters)
+        labels = tr.labels
+        A, pi, G = tr.ngram.log_A_, tr.ngram.log_start_, np.asarray(tr.groups, bool)
+        gdict = {u: set(v) for u, v in group_lists(tr.groups, labels).items()}
+        for pi_k, pid in enumerate(test_ids):
+            p = by_id[pid]
+            ref = p.bar_unit_labels()
+            song = set(ref)
+            bl = bars[pid]
+            log_b = tr.scorer.score_bars(bl)
+            desc = [_descriptor(b) for b in bl]
+            seed = int(np.random.default_rng([args.seed, f, pi_k]).integers(1 << 30))
+            add(
+                "offline_single_best",
+                list(decoding.single_best(log_b, A, pi)),
+                labels,
+                ref,
+                gdict,
+                song,
+            )
+            add(
+                "offline_likely",
+                list(decoding.likely(log_b, A, pi, seed)),
+                labels,
+                ref,
+                gdict,
+                song,
+            )
+            add(
+                "offline_exchangeable",
+                list(decoding.exchangeable(log_b, A, pi, G, seed)),
+                labels,
+                ref,
+                gdict,
+                song,
+            )
+            add(
+                "live",
+                committed(OnlineDecoder(A, pi, groups=G), log_b, desc, 0),
+                labels,
+                ref,
+                gdict,
+                song,
+            )
+            add(
+                "live_flat",
+                committed(OnlineDecoder(A, pi, groups=G, anticipate="flat"), log_b, desc, 0),
+                labels,
+                ref,
+                gdict,
+                song,
+            )
+            add(
+                "live_likely",
+                committed(OnlineDecoder(A, pi, mode="likely", seed=seed, groups=G), log_b, desc, 0),
+                labels,
+                ref,
+                gdict,
+                song,
+            )
+            add(
+                "live_exchangeable",
+                committed(
+                    OnlineDecoder(A, pi, mode="exchangeable", seed=seed, groups=G), log_b, desc, 0
+                ),
+                labels,
+                ref,
+                gdict,
+                song,
+            )
+            for L in LAGS:
+                add(
+                    f"lag_{L}",
+                    smoothed(OnlineDecoder(A, pi, lag=L, groups=G), log_b, desc),
+                    labels,
+                    ref,
+                    gdict,
+                    song,
+                )
+            for N in LOOKAHEADS:
+                add(
+                    f"lookahead_{N}",
+                    committed(OnlineDecoder(A, pi, groups=G), log_b, desc, N),
+                    labels,
+                    ref,
+                    gdict,
+                    song,
+                )
+            add(
+                "lookahead_all",
+                committed(OnlineDecoder(A, pi, groups=G), log_b, desc, len(bl)),
+                labels,
+                ref,
+                gdict,
+                song,
+            )
+        timing.append(round(time.perf_counter() - t0, 2))
+        print(
+            f"fold {f + 1}/{args.folds}: {len(test_ids)} test pieces, {len(labels)} labels "
+            f"({timing[-1]} s)",
+            file=sys.stderr,
+            flush=True,
+        )
+    res = {name: level_summary(np.concatenate(v)) for name, v in levels.items()}
+    base = res["offline_single_best"]["aps"]
+    for r in res.values():
+        r["gap_vs_offline_single_best"] = round(r["aps"] - base, 4)
+    out = {
+        "corpus": args.corpus,
+        "folds": args.folds,
+        "n_pieces": len(pieces),
+        "n_bars": int(sum(len(bars[i]) for i in ids)),
+        "results": res,
+        "fold_seconds": timing,
+        "seconds": round(time.perf_counter() - t_start, 1),
+        "note": "bars = the corpus's labelled bars (decoders compared, tracker excluded)",
+    }
+    print(f"{'variant':24s} {'APS':>6s} {'gap':>7s}  L0    L1    L2    L3")
+    for name, r in res.items():
+        lv = " ".join(f"{x:.2f}" for x in r["levels"])
+        print(f"{name:24s} {r['aps']:6.3f} {r['gap_vs_offline_single_best']:+7.3f}  {lv}")
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump(out, fh, indent=1)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
