@@ -221,6 +221,10 @@ class BeatTracker:
     hold_s : seconds of silence during which the beat phase is held before it is
         progressively forgotten (tempo is always held), default 2.0
     mix : uniform mixing per frame that lets the filter re-lock (default 1e-5)
+    comb_strength, comb_window_s : weight (nats per second per unit of comb score) and
+        length (s) of the autocorrelation tempo evidence (default 2.0, 6.0 s; 0 disables)
+    switch_ratio : the followed beat hypothesis changes to the global best one only when
+        that holds this many times more posterior mass (default 2.0)
 
     Attributes: ``latency_s`` (declared analysis latency, s), ``tempo_bpm`` (None until
     the first beat), ``meter``, ``locked`` (True while beats are confident), ``fps``.
@@ -238,6 +242,9 @@ class BeatTracker:
         tempo_prior_bpm: float = 110.0,
         hold_s: float = 2.0,
         mix: float = 1e-5,
+        switch_ratio: float = 2.0,
+        comb_strength: float = 2.0,
+        comb_window_s: float = 6.0,
     ) -> None:
         if not (8000 <= int(sample_rate) <= 192000):
             raise ParameterError(
@@ -274,6 +281,14 @@ class BeatTracker:
         self._tn = np.empty(ss.n_tempi)
         self._tt = np.empty((ss.n_tempi, ss.n_tempi))
         self.max_product = False
+        self.switch_ratio = float(switch_ratio)
+        self.comb_strength = float(comb_strength)
+        self._acf_ring = np.zeros(int(round(comb_window_s * self.fps)))
+        self._acf_nfft = 1 << int(np.ceil(np.log2(2 * self._acf_ring.size)))
+        self._comb_every = 25
+        self._comb_w = np.ones(ss.n_states)
+        self._koff = np.arange(-2, 3)
+        self._poff = np.arange(-2, 3)
         self._tb = np.empty(ss.beat_idx.size)
         self._tm = np.empty(ss.n_tempi)
         self._sw = np.empty_like(self._fwd)
@@ -298,6 +313,10 @@ class BeatTracker:
         self._last_beat_frame = -(10**9)
         self._beat_count = 0
         self._best = int(np.argmax(self._fwd))
+        self._track = -1
+        self._acf_ring[:] = 0.0
+        self._acf_n = 0
+        self._comb_w[:] = 1.0
         self._events: list[BeatEvent] = []
         self._block_end_s = 0.0
         self._odf_ring[:] = 0.0
@@ -411,11 +430,18 @@ class BeatTracker:
             np.dot(self._tl, ss.trans, out=self._tn)
         new[ss.first] = self._tn
         new *= ss.frame_prior
+        if self.comb_strength > 0:
+            new *= self._comb_w
         # --- observe
         if not fe.silent:
             self._silent_frames = 0
             self._sound_frames += 1
             act = _activation(self._level.update(fe.odf))
+            if self.comb_strength > 0:
+                self._acf_ring[self._acf_n % self._acf_ring.size] = act
+                self._acf_n += 1
+                if self._acf_n % self._comb_every == 0 and self._acf_n >= self._acf_ring.size // 2:
+                    self._update_comb()
             nb = (1.0 - act) / (ss.obs_lambda - 1.0)
             new *= nb
             np.take(new, ss.beat_idx, out=self._tb)
@@ -440,7 +466,7 @@ class BeatTracker:
         new *= (1.0 - self.mix) / s
         new += self.mix / ss.n_states
         self._fwd, self._new = new, fwd
-        best = int(np.argmax(new))
+        best = self._follow(new)
         self._best = best
         frac = ss.frac_of[best]
         # --- pending bar update (accents of a beat, a few frames after it)
@@ -459,6 +485,65 @@ class BeatTracker:
             and beat_frame - self._last_beat_frame >= 0.6 * tau
         ):
             self._emit(beat_frame, best)
+
+    def _update_comb(self) -> None:
+        """Tempo evidence from the autocorrelation of the last few seconds of activation
+        (comb over 4 multiples of each beat period); refreshed every ``_comb_every``
+        frames and applied as a per-frame weight on every tempo's states."""
+        ss = self._ss
+        L = self._acf_ring.size
+        k = self._acf_n % L
+        x = np.concatenate([self._acf_ring[k:], self._acf_ring[:k]])
+        n = min(self._acf_n, L)
+        x = x[L - n :]
+        x = x - x.mean()
+        spec = np.fft.rfft(x, self._acf_nfft)
+        r = np.fft.irfft(spec * np.conj(spec), self._acf_nfft)[:L]
+        if r[0] <= 1e-12:
+            self._comb_w[:] = 1.0
+            return
+        r = r / r[0]
+        r = r / np.maximum(1.0 - np.arange(L) / max(n, 1), 0.25)  # unbiased
+        rm = np.maximum(np.maximum(r[:-2], r[1:-1]), r[2:])  # rm[l-1] = max r[l-1..l+1]
+        score = np.zeros(ss.n_tempi)
+        wsum = np.zeros(ss.n_tempi)
+        for m in (1, 2, 3, 4):
+            lag = m * ss.intervals
+            ok = lag < n - 2
+            score[ok] += rm[lag[ok] - 1] / m
+            wsum[ok] += 1.0 / m
+        score = np.where(wsum > 0, score / np.maximum(wsum, 1e-9), 0.0)
+        ll = self.comb_strength / self.fps * 8.0 * (score - score.max())
+        np.exp(ll[ss.tempo_of], out=self._comb_w)
+
+    def _region(self, p: np.ndarray, s: int, advance: bool) -> tuple[int, float]:
+        """Best state and probability mass in the neighbourhood of state ``s`` (tempo
+        +-2 intervals, phase +-2 frames at the same phase fraction), one frame ahead if
+        ``advance``."""
+        ss = self._ss
+        k = int(ss.tempo_of[s])
+        ph = int(ss.phase_of[s]) + (1 if advance else 0)
+        frac = ph / ss.tau_of[s]
+        ks = np.clip(k + self._koff, 0, ss.n_tempi - 1)
+        taus = ss.intervals[ks]
+        phs = np.rint(frac * taus).astype(np.intp)
+        idx = ss.first[ks][:, None] + (phs[:, None] + self._poff[None, :]) % taus[:, None]
+        v = p[idx]
+        j = int(np.argmax(v))
+        return int(idx.flat[j]), float(v.sum())
+
+    def _follow(self, p: np.ndarray) -> int:
+        """The state the tracker follows: the best state near the previous one, unless the
+        global best region holds ``switch_ratio`` times more mass (hysteresis against
+        flipping between competing tempo / phase hypotheses)."""
+        g = int(np.argmax(p))
+        if self._track < 0:
+            self._track = g
+            return g
+        loc, m_loc = self._region(p, self._track, True)
+        g2, m_g = self._region(p, g, False)
+        self._track = g if m_g > self.switch_ratio * m_loc else loc
+        return self._track
 
     def _emit(self, beat_frame: int, best: int) -> None:
         ss, fe = self._ss, self._fe

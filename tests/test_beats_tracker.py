@@ -20,8 +20,10 @@ def run(bt: BeatTracker, y: np.ndarray, block: int) -> list[BeatEvent]:
 
 
 def match(ev: list[BeatEvent], tr, t_from: float, t_to: float = np.inf):
-    """(abs timing errors s, position correct) for events with t_from <= time < t_to."""
+    """(abs timing errors s, position correct) for events with t_from <= time < t_to,
+    inside the ground-truth span (a beat predicted after the music stops is not judged)."""
     err, ok = [], []
+    t_to = min(t_to, tr.beats[-1] + 0.2)
     for e in ev:
         if t_from <= e.time_s < t_to:
             j = int(np.argmin(np.abs(tr.beats - e.time_s)))
