@@ -227,11 +227,13 @@ def test_retarget_tpose_rest_is_identity_and_apose_rest_is_corrected():
         a.end_sites[a.index(f"{side}_wrist")] = np.array([sx, -1.0, 0.0]) / np.sqrt(2) * 9
     ret = VmcRetarget(a)
     _, _, names, _, lq = ret.solve(np.zeros(3), np.zeros((a.n_joints, 3)))
-    r_collar = _xyzw_to_matrix(lq[names.index("LeftShoulder")])
-    r_upper = r_collar @ _xyzw_to_matrix(lq[names.index("LeftUpperArm")])
-    np.testing.assert_allclose(
-        r_upper @ [-1.0, 0, 0], np.array([-1.0, -1.0, 0]) / np.sqrt(2), atol=1e-9
-    )
+    glob: dict[int, np.ndarray] = {}
+    for k, j in enumerate(ret.joints):
+        loc = _xyzw_to_matrix(lq[k])
+        glob[j] = loc if ret.parent[k] < 0 else glob[ret.parent[k]] @ loc
+    r_upper = glob[a.index("l_shoulder")]
+    want = np.array([-1.0, -1.0, 0]) / np.sqrt(2)  # mirrored A-pose arm, Unity frame
+    np.testing.assert_allclose(r_upper @ [-1.0, 0, 0], want, atol=1e-9)
     np.testing.assert_allclose(lq[names.index("LeftLowerArm")], [0, 0, 0, 1], atol=1e-9)
     _check_chain_directions(ret, *dance_pose(a, 0.3))
 
