@@ -26,7 +26,7 @@ the bar's features). At the bar end the bar's CSCC is computed over ``[S, E)`` w
 :func:`~learn2dance.realtime.features.bar_cscc` (context samples on both sides, as in
 training), scored, observed by the decoder, and the next bar's figure is committed.
 
-**Lost beat lock.** When no beat has been reported for ``lost_lock_s`` seconds of audio
+**Lost beat lock.** When no beat has been reported for ``max(lost_lock_s, 1.25 bars)`` of audio
 (silence, dropout, chaos), the next bars are *hold bars*: the avatar dances the model's
 hold figure (a label containing ``HOLD`` if the model has one, else its most likely
 start figure) at the last tempo, nothing is decoded, and the decoder restarts from its
@@ -162,7 +162,7 @@ class EngineConfig:
     seed: int = 0
     fps: float = 60.0  #: pose frames per second of audio
     pose_delay_s: float | None = None  #: None = tracker latency + one block
-    lost_lock_s: float = 4.0  #: no beat for this long -> hold bars
+    lost_lock_s: float = 2.0  #: no beat for max(this, 1.25 bars) -> hold bars
     history_s: float = 30.0  #: audio kept for bar features
     control_queue: int = 64
     max_log: int = 100_000  #: cap of the figure / bar logs
@@ -832,7 +832,8 @@ class Engine:
         if self._analysis is not None:
             self._next_replay_bar(end, t0)
             return
-        locked = (end - self._last_beat_t) < self.cfg.lost_lock_s
+        # lock = a beat reported within max(lost_lock_s, 1.25 bars) before this bar end
+        locked = (end - self._last_beat_t) < max(self.cfg.lost_lock_s, 1.25 * self._bar_dur)
         if not locked:
             if not bar.hold:
                 self.st.lost_lock_events += 1
