@@ -42,6 +42,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.fft as _sfft
 
 from .beats_dsp import ONSET_DELAY_FRAMES, BeatStateSpace, OnsetFrontend
 from .errors import ParameterError
@@ -223,8 +224,10 @@ class BeatTracker:
     mix : uniform mixing per frame that lets the filter re-lock (default 1e-5)
     comb_strength, comb_window_s : weight (nats per second per unit of comb score) and
         length (s) of the autocorrelation tempo evidence (default 2.0, 6.0 s; 0 disables)
-    switch_ratio : the followed beat hypothesis changes to the global best one only when
-        that holds this many times more posterior mass (default 2.0)
+    switch_ratio : > 1 follows the current beat hypothesis until the global best one
+        holds this many times more posterior mass; 1.0 (default) follows the global best
+        state (the hysteresis did not change results on synthetic tracks and costs ~60 us
+        per frame)
 
     Attributes: ``latency_s`` (declared analysis latency, s), ``tempo_bpm`` (None until
     the first beat), ``meter``, ``locked`` (True while beats are confident), ``fps``.
@@ -242,7 +245,7 @@ class BeatTracker:
         tempo_prior_bpm: float = 110.0,
         hold_s: float = 2.0,
         mix: float = 1e-5,
-        switch_ratio: float = 2.0,
+        switch_ratio: float = 1.0,
         comb_strength: float = 2.0,
         comb_window_s: float = 6.0,
     ) -> None:
@@ -287,6 +290,8 @@ class BeatTracker:
         self._acf_nfft = 1 << int(np.ceil(np.log2(2 * self._acf_ring.size)))
         self._comb_every = 25
         self._comb_w = np.ones(ss.n_states)
+        self._comb_lags = np.arange(1, 5)[:, None] * ss.intervals[None, :]
+        self._comb_wm = 1.0 / np.arange(1, 5)[:, None] * np.ones((1, ss.n_tempi))
         self._koff = np.arange(-2, 3)
         self._poff = np.arange(-2, 3)
         self._tb = np.empty(ss.beat_idx.size)
@@ -406,8 +411,10 @@ class BeatTracker:
                 buf[:] = seg
             if scale != 1.0:
                 buf *= scale
-            np.nan_to_num(buf, copy=False, nan=0.0, posinf=0.0, neginf=0.0)
-            np.clip(buf, -1.0, 1.0, out=buf)
+            if not np.isfinite(np.dot(buf, buf)):  # rare path: NaN / inf somewhere
+                buf[~np.isfinite(buf)] = 0.0
+            np.minimum(buf, 1.0, out=buf)
+            np.maximum(buf, -1.0, out=buf)
             self._fe.push(buf, self._on_frame)
         self._block_end_s = (self._fe.frames * self._fe.hop + self._fe._fill) / self.sample_rate
         for e in self._events:
@@ -466,7 +473,7 @@ class BeatTracker:
         new *= (1.0 - self.mix) / s
         new += self.mix / ss.n_states
         self._fwd, self._new = new, fwd
-        best = self._follow(new)
+        best = self._follow(new) if self.switch_ratio > 1.0 else int(np.argmax(new))
         self._best = best
         frac = ss.frac_of[best]
         # --- pending bar update (accents of a beat, a few frames after it)
@@ -497,24 +504,21 @@ class BeatTracker:
         n = min(self._acf_n, L)
         x = x[L - n :]
         x = x - x.mean()
-        spec = np.fft.rfft(x, self._acf_nfft)
-        r = np.fft.irfft(spec * np.conj(spec), self._acf_nfft)[:L]
+        spec = _sfft.rfft(x, self._acf_nfft)
+        r = _sfft.irfft(spec * np.conj(spec), self._acf_nfft)[:L]
         if r[0] <= 1e-12:
             self._comb_w[:] = 1.0
             return
         r = r / r[0]
         r = r / np.maximum(1.0 - np.arange(L) / max(n, 1), 0.25)  # unbiased
         rm = np.maximum(np.maximum(r[:-2], r[1:-1]), r[2:])  # rm[l-1] = max r[l-1..l+1]
-        score = np.zeros(ss.n_tempi)
-        wsum = np.zeros(ss.n_tempi)
-        for m in (1, 2, 3, 4):
-            lag = m * ss.intervals
-            ok = lag < n - 2
-            score[ok] += rm[lag[ok] - 1] / m
-            wsum[ok] += 1.0 / m
-        score = np.where(wsum > 0, score / np.maximum(wsum, 1e-9), 0.0)
-        ll = self.comb_strength / self.fps * 8.0 * (score - score.max())
-        np.exp(ll[ss.tempo_of], out=self._comb_w)
+        lag = self._comb_lags  # (4, n_tempi) multiples of each beat period
+        w = self._comb_wm * (lag < n - 2)
+        vals = rm[np.minimum(lag, rm.size) - 1] * w
+        wsum = w.sum(axis=0)
+        score = np.where(wsum > 0, vals.sum(axis=0) / np.maximum(wsum, 1e-9), 0.0)
+        ll = np.exp(self.comb_strength / self.fps * 8.0 * (score - score.max()))
+        np.take(ll, ss.tempo_of, out=self._comb_w)
 
     def _region(self, p: np.ndarray, s: int, advance: bool) -> tuple[int, float]:
         """Best state and probability mass in the neighbourhood of state ``s`` (tempo

@@ -20,6 +20,7 @@ beat state space : madmom-style (Krebs et al. 2015) states (interval tau, phase 
 from __future__ import annotations
 
 import numpy as np
+from scipy.fft import rfft as _rfft
 
 #: frames between the true onset and the frame the tracker dates it to (window centre)
 ONSET_DELAY_FRAMES = 1.8
@@ -154,7 +155,7 @@ class OnsetFrontend:
         np.multiply(self._ring[w:], win[: n - w], out=frame[: n - w])
         np.multiply(self._ring[:w], win[n - w :], out=frame[n - w :])
         energy = float(np.dot(frame, frame))
-        spec = np.fft.rfft(frame)
+        spec = _rfft(frame)  # scipy.fft: single precision, ~1.5x faster than numpy
         mag = self._mag
         np.abs(spec, out=mag)
         np.dot(self.fb, mag, out=self._melv)

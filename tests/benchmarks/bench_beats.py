@@ -3,7 +3,9 @@
 Feeds a synthetic 4/4 track (drums, bass, chords; 60 s by default) block by block, times
 every ``process`` call with ``perf_counter_ns`` and prints the real-time factor (tracker
 time / audio time), the median, p99 and max cost per block, and the same for other block
-sizes. Single thread (OMP/BLAS set to 1 thread).
+sizes. Wall-clock per-block costs include any time the OS gives other processes (on a
+shared machine p99/max grow with the load average, printed in the header); the thread
+CPU time is the tracker's own cost. Single thread (OMP/BLAS set to 1 thread).
 
 Usage::
 
@@ -31,17 +33,23 @@ from learn2dance.realtime.beats_synth import synth_track  # noqa: E402
 def bench(y: np.ndarray, sr: int, block: int, repeats: int = 1) -> dict:
     bt = BeatTracker(sr)
     costs = []
+    cpu_costs = []
     total = 0.0
+    cpu0 = time.thread_time()
     for _ in range(repeats):
         bt.reset()
         for i in range(0, y.shape[0] - block + 1, block):
             b = y[i : i + block]
+            c0 = time.thread_time_ns()
             t0 = time.perf_counter_ns()
             bt.process(b)
             dt = time.perf_counter_ns() - t0
+            cpu_costs.append(time.thread_time_ns() - c0)
             costs.append(dt)
             total += dt
+    cpu = time.thread_time() - cpu0
     c = np.asarray(costs) * 1e-3  # microseconds
+    cc = np.asarray(cpu_costs) * 1e-3
     audio_s = repeats * (y.shape[0] // block) * block / sr
     block_us = 1e6 * block / sr
     return {
@@ -49,10 +57,16 @@ def bench(y: np.ndarray, sr: int, block: int, repeats: int = 1) -> dict:
         "block": block,
         "audio_s": audio_s,
         "rtf": total * 1e-9 / audio_s,
+        "rtf_cpu": cpu / audio_s,
         "block_cost_us": {
             "median": float(np.median(c)),
             "p99": float(np.percentile(c, 99)),
             "max": float(c.max()),
+        },
+        "block_cpu_us": {
+            "median": float(np.median(cc)),
+            "p99": float(np.percentile(cc, 99)),
+            "max": float(cc.max()),
         },
         "block_duration_us": block_us,
         "p99_fraction_of_block": float(np.percentile(c, 99) / block_us),
@@ -81,14 +95,17 @@ def main(argv: list[str] | None = None) -> int:
         f"{os.cpu_count()} cpus, load avg {os.getloadavg()[0]:.2f}"
     )
     print(
-        "| sr | block | audio s | RTF | median us/block | p99 us/block | max us/block | block duration us |"
+        "| sr | block | audio s | RTF wall | RTF thread CPU | median us/block | p99 us/block "
+        "| max us/block | CPU p99 us/block | CPU max us/block | block duration us |"
     )
-    print("|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         c = r["block_cost_us"]
         print(
-            f"| {r['sr']} | {r['block']} | {r['audio_s']:.1f} | {r['rtf']:.4f} | {c['median']:.0f} | "
-            f"{c['p99']:.0f} | {c['max']:.0f} | {r['block_duration_us']:.0f} |"
+            f"| {r['sr']} | {r['block']} | {r['audio_s']:.1f} | {r['rtf']:.4f} | {r['rtf_cpu']:.4f} | "
+            f"{c['median']:.0f} | "
+            f"{c['p99']:.0f} | {c['max']:.0f} | {r['block_cpu_us']['p99']:.0f} | "
+            f"{r['block_cpu_us']['max']:.0f} | {r['block_duration_us']:.0f} |"
         )
     print(f"declared latency {1e3 * rows[0]['latency_s_declared']:.1f} ms (+ up to one block)")
     if args.json:

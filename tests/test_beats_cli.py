@@ -1,0 +1,51 @@
+"""`l2d beats` end to end on a synthetic wav written here."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import soundfile as sf
+
+from learn2dance.realtime.beats_synth import synth_track
+from learn2dance.realtime.cli import main
+
+
+@pytest.fixture(scope="module")
+def wav(tmp_path_factory):
+    tr = synth_track(22050, meter=3, bpm=90, bars=8, stereo=True, seed=21)
+    p = tmp_path_factory.mktemp("beats") / "waltz.wav"
+    sf.write(p, tr.y, tr.sr)
+    return p, tr
+
+
+@pytest.mark.parametrize("mode", ["--online", "--offline"])
+def test_cli_writes_json(wav, tmp_path, mode):
+    p, tr = wav
+    out = tmp_path / "b.json"
+    assert (
+        main(["beats", str(p), mode, "--meter", "auto", "--block", "300", "--json", str(out)]) == 0
+    )
+    d = json.loads(out.read_text())
+    assert set(d) >= {"tempo_bpm", "meter", "beats", "downbeats", "latency_ms"}
+    assert d["meter"] == 3
+    assert abs(d["tempo_bpm"] - 90) < 2
+    b = np.array(d["beats"])
+    late = b[b > tr.beats[0] + 4 * 2.0]
+    late = late[late < tr.beats[-1] + 0.2]
+    err = np.abs(late[:, None] - tr.beats[None, :]).min(axis=1)
+    assert late.size > 8 and np.all(err <= 0.02)
+    if mode == "--online":
+        assert d["latency_ms"]["declared"] > 0
+        assert d["latency_ms"]["max"] <= 1e3 * 300 / 22050 + 50
+
+
+def test_cli_rejects_bad_options(wav, tmp_path, capsys):
+    p, _ = wav
+    with pytest.raises(SystemExit):
+        main(["beats", str(p), "--meter", "5", "--json", str(tmp_path / "x.json")])
+    with pytest.raises(SystemExit):
+        main(["beats", str(p), "--block", "10", "--json", str(tmp_path / "x.json")])
+    assert main(["beats", str(tmp_path / "missing.wav"), "--json", str(tmp_path / "x.json")]) == 1
+    assert "missing.wav" in capsys.readouterr().err
