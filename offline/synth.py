@@ -182,6 +182,7 @@ def synth(
     bars_file: str | Path | None = None,
     seed: int = 0,
     fps: float = 30.0,
+    video: str | Path | None = None,
     progress: Callable[[str], None] | None = None,
     **gen: Any,
 ) -> dict[str, Any]:
@@ -224,6 +225,7 @@ def synth(
     say("generating motion ...")
     n_out = max(1, int(np.ceil(duration * fps - 1e-9)))
     ft = np.arange(n_out) / fps
+    gen.setdefault("meter", int(model.meter))
     root, ang = synthesize_motion(fm, units, bar_times, ft, np.random.default_rng(seed), **gen)
     stem = Path(out)
     if stem.suffix in (".json", ".bvh"):
@@ -253,4 +255,60 @@ def synth(
         ],
     }
     stem.with_suffix(".json").write_text(json.dumps(summary, indent=1) + "\n", encoding="utf-8")
+    if video is not None:
+        say(f"rendering {n_out} frames to {video} ...")
+        render_video(video, fm, root, ang, fps, audio=audio, bars=summary["bars"])
+        summary["video"] = str(video)
     return summary
+
+
+def render_video(
+    path: str | Path,
+    fm: FigureModels,
+    root_pos: np.ndarray,
+    angles: np.ndarray,
+    fps: float,
+    *,
+    audio: str | Path | None = None,
+    bars: list[dict] | None = None,
+    size: tuple[int, int] = (640, 360),
+    progress: Callable[[int, int], None] | None = None,
+) -> Path:
+    """Render motion (F frames at ``fps``) with the avatar renderer (headless EGL) to an
+    .mp4, muxing ``audio`` when given. ``bars`` (the OUT.json bar list) drives the HUD."""
+    import imageio_ffmpeg
+
+    from learn2dance.realtime.render import HeadlessBackend
+    from learn2dance.realtime.sinks import BarInfo
+
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    be = HeadlessBackend(size)
+    try:
+        r = be.renderer(fm.skeleton)
+        w = imageio_ffmpeg.write_frames(
+            str(p),
+            size,
+            fps=float(fps),
+            macro_block_size=8,
+            audio_path=str(audio) if audio else None,
+            audio_codec="aac" if audio else None,
+            output_params=["-shortest"] if audio else None,
+        )
+        w.send(None)
+        starts = [b["first_frame"] for b in bars] if bars else []
+        bi = -1
+        for k in range(angles.shape[0]):
+            while bi + 1 < len(starts) and starts[bi + 1] <= k:
+                bi += 1
+                b = bars[bi]
+                nxt = bars[bi + 1]["label"] if bi + 1 < len(bars) else ""
+                r.hud.on_bar(BarInfo(bi, b["start_s"], b["duration_s"], b["label"], nxt))
+            r.set_pose(root_pos[k], angles[k], k / fps)
+            w.send(np.ascontiguousarray(be.render(r)))
+            if progress is not None:
+                progress(k + 1, angles.shape[0])
+        w.close()
+    finally:
+        be.close()
+    return p

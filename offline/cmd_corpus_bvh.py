@@ -1,0 +1,225 @@
+"""``l2d corpus bvh BVH AUDIO LABELS OUT_DIR``: add a BVH take, its music and its figure
+labels to a corpus (a new one, or an existing one as a further piece).
+
+LABELS formats
+--------------
+JSON (``.json``)::
+
+    {"meter": 3,                                  # beats per bar (default: --meter)
+     "bars": [t_0, t_1, ..., t_T],                # T+1 bar boundaries, seconds of AUDIO time
+     "figures": [{"label": "W-22-1", "bars": 1}, {"label": "W-5-1", "bars": 2}, ...],
+     "beats": [[time_s, position_in_bar], ...]}   # optional
+
+``figures`` may be replaced by ``"labels": ["A", "B", ...]`` (one label per bar, each a
+one-bar figure). This is the corpus ``piece.json`` layout, so a piece's own bars and
+figures can be copied in.
+
+Text (any other suffix): one line per figure, ``start_s label [n_bars]``, then a last
+line with only the end time ``end_s``; a figure of ``n_bars`` bars is split into n equal
+bars. ``#`` starts a comment. Example::
+
+    0.52  W-0-2
+    2.61  W-22-1
+    4.70  W-5-1  2
+    8.88
+
+Motion time: BVH frame k is at audio time ``offset_s + k / fps`` (``--offset-s``,
+default 0). ``--fps`` resamples the motion (e.g. CMU 120 fps -> 30; angles are
+interpolated on their unwrapped values). Units: BVH has none; ``--units`` labels the
+skeleton (default: ``m`` if the rest skeleton is under 3 units tall, else ``cm``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import shutil
+from pathlib import Path
+
+import numpy as np
+
+from learn2dance.realtime.errors import CorpusError, ParameterError
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "bvh",
+        help="add a BVH take + its audio + figure labels to a corpus",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("bvh", metavar="BVH", help="motion file (.bvh or .bvh.gz)")
+    p.add_argument("audio", metavar="AUDIO", help="music file (wav, flac, ogg, mp3)")
+    p.add_argument("labels", metavar="LABELS", help="bar times + figure labels (.json or text)")
+    p.add_argument("out_dir", metavar="OUT_DIR", help="corpus directory (created or extended)")
+    p.add_argument("--id", help="piece id (default: next free 'bNNN')")
+    p.add_argument(
+        "--meter", type=int, default=4, help="beats per bar if LABELS has none (default 4)"
+    )
+    p.add_argument(
+        "--offset-s", type=float, default=0.0, help="audio time of BVH frame 0, s (default 0)"
+    )
+    p.add_argument(
+        "--fps", type=float, help="resample the motion to this frame rate (default: keep)"
+    )
+    p.add_argument("--skeleton", default="bvh", help="skeleton name in the corpus (default 'bvh')")
+    p.add_argument("--units", choices=["cm", "m", "mm", "in"], help="length unit of the BVH")
+    p.add_argument("--name", help="corpus name for a new corpus (default: OUT_DIR's name)")
+    p.set_defaults(func=run)
+
+
+def read_labels(
+    path: str | Path, meter: int
+) -> tuple[int, np.ndarray, list[tuple[str, int]], np.ndarray | None]:
+    """(meter, bar boundaries (T+1,), figures [(label, n_bars)], beats (B, 2) or None)."""
+    p = Path(path)
+    if not p.is_file():
+        raise CorpusError(p, None, "labels file not found")
+    text = p.read_text(encoding="utf-8")
+    if p.suffix.lower() == ".json":
+        try:
+            d = json.loads(text)
+        except json.JSONDecodeError as e:
+            raise CorpusError(p, None, f"not valid JSON ({e})") from e
+        if not isinstance(d, dict) or not isinstance(d.get("bars"), list):
+            raise CorpusError(p, "bars", "must be a list of bar boundary times (s)")
+        bars = np.array([float(x) for x in d["bars"]], float)
+        if "figures" in d:
+            figs = [(str(f["label"]), int(f.get("bars", 1))) for f in d["figures"]]
+        elif "labels" in d:
+            figs = [(str(x), 1) for x in d["labels"]]
+        else:
+            raise CorpusError(p, "figures", "give 'figures' [{label, bars}] or 'labels' [per bar]")
+        beats = np.array(d["beats"], float).reshape(-1, 2) if d.get("beats") else None
+        return int(d.get("meter", meter)), bars, figs, beats
+    starts: list[tuple[float, str, int]] = []
+    end = None
+    for ln, line in enumerate(text.splitlines(), 1):
+        line = line.split("#", 1)[0].strip()
+        if not line:
+            continue
+        parts = re.split(r"[\s,;]+", line)
+        try:
+            t = float(parts[0])
+        except ValueError:
+            raise CorpusError(
+                p, f"line {ln}", f"expected 'start_s label [n_bars]', got {line!r}"
+            ) from None
+        if len(parts) == 1:
+            end = t
+            break
+        n = int(parts[2]) if len(parts) > 2 else 1
+        if n < 1:
+            raise CorpusError(p, f"line {ln}", "n_bars must be >= 1")
+        starts.append((t, parts[1], n))
+    if not starts or end is None:
+        raise CorpusError(p, None, "need figure lines and a final line with the end time")
+    bars: list[float] = []
+    figs = []
+    edges = [s[0] for s in starts] + [end]
+    for i, (t, lab, n) in enumerate(starts):
+        t1 = edges[i + 1]
+        if t1 <= t:
+            raise CorpusError(p, f"figure {i + 1}", "start times must increase")
+        bars.extend(t + (t1 - t) * k / n for k in range(n))
+        figs.append((lab, n))
+    bars.append(end)
+    return meter, np.array(bars), figs, None
+
+
+def run(args: argparse.Namespace) -> int:
+    import soundfile as sf
+
+    from learn2dance.realtime.bvh import read_bvh
+    from learn2dance.realtime.kinematics import Skeleton, forward_kinematics
+
+    from .corpus import Motion, write_corpus_json, write_piece
+
+    out = Path(args.out_dir)
+    meter, bars, figs, beats = read_labels(args.labels, args.meter)
+    m = read_bvh(args.bvh)
+    sk = m.skeleton
+    rest, _ = forward_kinematics(sk, np.zeros((1, 3)), np.zeros((1, sk.n_joints, 3)))
+    tall = float(np.ptp(rest[0, :, 1]))
+    units = args.units or ("m" if tall < 3.0 else "cm")
+    sk = Skeleton(sk.names, sk.parents, sk.offsets, sk.orders, units, sk.end_sites)
+    ang = np.unwrap(m.angles.reshape(m.n_frames, -1), period=360.0, axis=0)
+    root = m.root_pos
+    fps = m.fps
+    if args.fps:
+        if not args.fps > 0:
+            raise ParameterError(f"--fps must be > 0, got {args.fps}")
+        t = np.arange(m.n_frames) / m.fps
+        tn = np.arange(int(np.floor(t[-1] * args.fps)) + 1) / args.fps
+        ang = np.stack([np.interp(tn, t, ang[:, d]) for d in range(ang.shape[1])], 1)
+        root = np.stack([np.interp(tn, t, root[:, d]) for d in range(3)], 1)
+        fps = float(args.fps)
+    ang = (ang + 180.0) % 360.0 - 180.0
+    motion = Motion(sk, fps, float(args.offset_s), root, ang.reshape(ang.shape[0], -1, 3))
+    # corpus: new or existing
+    cj = out / "corpus.json"
+    if cj.is_file():
+        meta = json.loads(cj.read_text(encoding="utf-8"))
+        ids = list(meta.get("pieces", []))
+        skels = {n: Skeleton.load(out / rel) for n, rel in (meta.get("skeletons") or {}).items()}
+        name = meta.get("name", out.name)
+        gt = meta.get("ground_truth")
+        if args.skeleton in skels and skels[args.skeleton].names != sk.names:
+            raise CorpusError(
+                cj,
+                "skeletons",
+                f"skeleton {args.skeleton!r} exists with other joints; use --skeleton NAME",
+            )
+    else:
+        ids, skels, name, gt = [], {}, args.name or out.name, None
+    skels.setdefault(args.skeleton, sk)
+    pid = args.id or next(f"b{i:03d}" for i in range(10000) if f"b{i:03d}" not in ids)
+    if pid in ids:
+        raise ParameterError(f"piece id {pid!r} already in {cj}")
+    pdir = out / "pieces" / pid
+    pdir.mkdir(parents=True, exist_ok=True)
+    src = Path(args.audio)
+    if not src.is_file():
+        raise CorpusError(src, None, "audio file not found")
+    suffix = "".join(src.suffixes[-1:]) or ".wav"
+    shutil.copyfile(src, pdir / f"audio{suffix}")
+    try:
+        info = sf.info(str(src))
+        sr, dur = int(info.samplerate), info.frames / info.samplerate
+    except Exception:
+        import librosa
+
+        y, sr = librosa.load(str(src), sr=None, mono=True)
+        dur = len(y) / sr
+    write_piece(
+        out,
+        pid,
+        meter=meter,
+        bar_times=bars,
+        figures=figs,
+        audio_file=f"audio{suffix}",
+        sample_rate=sr,
+        duration_s=dur,
+        beats=beats,
+        motion=motion,
+        skeleton_name=args.skeleton,
+        source={"bvh": str(args.bvh), "audio": str(args.audio), "labels": str(args.labels)},
+    )
+    # validate the new piece (bars vs audio, label count, shapes, NaN) before the corpus
+    # lists it, so a bad LABELS file never breaks an existing corpus
+    from .corpus import _load_piece
+
+    sk_dir = out / "skeletons"
+    sk_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        _load_piece(out, pid, skels, deep=True)
+    except CorpusError:
+        shutil.rmtree(pdir, ignore_errors=True)
+        raise
+    write_corpus_json(out, name, ids + [pid], skels, gt)
+    print(
+        f"added piece {pid} to {out}: {len(bars) - 1} bars, {len(figs)} figures, "
+        f"{motion.n_frames} frames at {fps:g} fps, skeleton {args.skeleton!r} ({units})"
+    )
+    return 0

@@ -1,0 +1,102 @@
+"""``l2d synth``: choreograph and animate a piece of music with a trained model."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+HELP = """\
+Synthesize a dance for AUDIO with the model in MODEL_DIR (trained by `l2d train` on a
+corpus with motion): track the bars (or read them with --bars), compute the CSCC music
+features per bar, decode a figure per bar with the chosen decoder, generate the joint
+angles with the dance figure models H^d, and write
+
+  OUT.json  per bar: index, start_s, duration_s (seconds), label, first_frame; plus mode,
+            seed, fps, model, bars_source, duration_s
+  OUT.bvh   standard BVH (Blender imports it), OUT fps, as long as the music; before the
+            first bar and after the last the first / last pose is held
+
+--bars FILE is JSON: {"bars": [t0, t1, ..., tT]} (T+1 boundaries in s, like a corpus
+piece.json), {"downbeats": [d0, ...]} (bar starts in s, like `l2d beats`), or a plain list
+of boundaries. Same --seed -> identical OUT.json and OUT.bvh.
+"""
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    from .synth import MODES
+
+    p = sub.add_parser(
+        "synth",
+        help="choreograph + animate a piece of music (writes OUT.json, OUT.bvh)",
+        description=HELP,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("model_dir", metavar="MODEL_DIR", help="model directory from `l2d train`")
+    p.add_argument("audio", metavar="AUDIO", help="music file (wav, flac, ogg, mp3)")
+    p.add_argument(
+        "--mode",
+        choices=list(MODES),
+        default="best",
+        help="figure decoder: best = single best path (paper eq. 12-16), likely = sampled "
+        "likely paths, exchangeable = with the exchangeable-figures model, acoustic = "
+        "music models only, figure = transition model only (default: best)",
+    )
+    p.add_argument("--bars", metavar="FILE", help="bar times as JSON instead of tracking")
+    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--fps", type=float, default=30.0, help="output frames per second (default 30)")
+    p.add_argument(
+        "-K",
+        dest="K",
+        type=int,
+        default=4,
+        help="oversampling factor of the figure-model sampling (paper IV-B; default 4)",
+    )
+    p.add_argument(
+        "--variation",
+        type=float,
+        default=1.0,
+        help="scale of the HMM-sampled variation around each figure's mean trajectory "
+        "(0 = mean trajectories only; default 1)",
+    )
+    p.add_argument(
+        "--delta",
+        type=int,
+        default=None,
+        help="half-width in model frames of the cubic smoothing at figure boundaries "
+        "(default: 0.2 s worth)",
+    )
+    p.add_argument("-o", "--out", required=True, metavar="OUT", help="output path stem")
+    p.add_argument(
+        "--video",
+        metavar="OUT.mp4",
+        help="also render the dance with the music to a video (headless EGL, 640x360)",
+    )
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from .synth import synth
+
+    def say(msg: str) -> None:
+        print(msg, file=sys.stderr, flush=True)
+
+    s = synth(
+        args.model_dir,
+        args.audio,
+        args.out,
+        mode=args.mode,
+        bars_file=args.bars,
+        seed=args.seed,
+        fps=args.fps,
+        video=args.video,
+        progress=say,
+        K=args.K,
+        variation=args.variation,
+        delta=args.delta,
+    )
+    labels = [b["label"] for b in s["bars"]]
+    print(
+        f"{len(labels)} bars, {len(set(labels))} distinct figures, {s['n_frames']} frames at "
+        f"{s['fps']:g} fps -> {s['bvh']} and {s['bvh'][:-4]}.json"
+    )
+    return 0

@@ -1,0 +1,145 @@
+"""`l2d corpus bvh`, the bars-file reader and the synthesis timeline (hold before/after,
+frame alignment, BVH written by the pipeline read back by two parsers)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import soundfile as sf
+from motion_helpers import tiny_corpus, tiny_skeleton
+
+from learn2dance.offline.corpus import load_corpus
+from learn2dance.offline.figure_training import train_figure_models
+from learn2dance.offline.synth import downbeats_to_bars, read_bars_file, synthesize_motion
+from learn2dance.realtime.bvh import read_bvh, write_bvh
+from learn2dance.realtime.cli import main
+from learn2dance.realtime.errors import CorpusError
+from learn2dance.realtime.figure_models import FigureModels
+
+
+def test_bars_file_formats(tmp_path):
+    p = tmp_path / "b.json"
+    p.write_text(json.dumps({"bars": [0.5, 2.0, 3.5]}))
+    np.testing.assert_allclose(read_bars_file(p), [0.5, 2.0, 3.5])
+    p.write_text(json.dumps({"downbeats": [1.0, 3.0, 5.0]}))
+    np.testing.assert_allclose(read_bars_file(p), [1.0, 3.0, 5.0, 7.0])
+    np.testing.assert_allclose(read_bars_file(p, duration_s=6.0), [1.0, 3.0, 5.0, 6.0])
+    p.write_text(json.dumps([0.0, 1.0, 2.0]))
+    np.testing.assert_allclose(read_bars_file(p), [0, 1, 2])
+    p.write_text(json.dumps({"bars": [0.0, 2.0, 1.0]}))
+    with pytest.raises(CorpusError, match=r"bars\[2\]"):
+        read_bars_file(p)
+    np.testing.assert_allclose(downbeats_to_bars(np.array([0.0, 2.0])), [0, 2, 4])
+
+
+@pytest.fixture(scope="module")
+def fm(tmp_path_factory):
+    root = tiny_corpus(tmp_path_factory.mktemp("tiny") / "c", n_pieces=2)
+    meta, arrays = train_figure_models(
+        load_corpus(root), ["A", "B", "C#1/2", "C#2/2"], n_states=3, seed=0
+    )
+    return FigureModels.from_model(meta, arrays)
+
+
+def test_synthesize_motion_holds_and_aligns(fm, tmp_path):
+    bars = np.array([1.0, 2.5, 4.1, 5.6])
+    units = ["A", "B", "A"]
+    fps = 24.0
+    ft = np.arange(int(7.0 * fps)) / fps
+    root, ang = synthesize_motion(fm, units, bars, ft, np.random.default_rng(0))
+    assert ang.shape == (ft.size, 5, 3) and root.shape == (ft.size, 3)
+    before = ft < bars[0]
+    after = ft > bars[-1] + 0.2
+    assert np.all(ang[before] == ang[0]) and np.all(ang[after] == ang[-1])
+    assert np.abs(ang[(ft > 1.2) & (ft < 5.0)].std(axis=0)).max() > 1.0  # it dances
+    r2, a2 = synthesize_motion(fm, units, bars, ft, np.random.default_rng(0))
+    np.testing.assert_array_equal(a2, ang)
+    # what l2d synth writes reads back identically with our reader and with `bvh`
+    out = write_bvh(tmp_path / "o.bvh", fm.skeleton, root, ang, fps)
+    m = read_bvh(out)
+    np.testing.assert_array_equal(m.angles, ang)
+    np.testing.assert_array_equal(m.root_pos, root)
+    bvh = pytest.importorskip("bvh")
+    other = bvh.Bvh(out.read_text())
+    assert other.nframes == ft.size and other.frame_time == pytest.approx(1 / fps)
+    for j, name in enumerate(fm.skeleton.names):
+        vals = np.array(
+            other.frames_joint_channels(name, ["Zrotation", "Xrotation", "Yrotation"]), float
+        )
+        np.testing.assert_array_equal(vals, ang[:, j])
+
+
+def test_corpus_bvh_command_new_and_existing(tmp_path, rng, capsys):
+    sk = tiny_skeleton()
+    n = 150
+    ang = np.cumsum(rng.normal(0, 1, size=(n, 5, 3)), axis=0)
+    root = np.zeros((n, 3))
+    bvh_path = write_bvh(tmp_path / "take.bvh", sk, root, ang, 30.0)
+    sr = 8000
+    sf.write(str(tmp_path / "music.wav"), np.zeros(int(5.5 * sr), np.float32), sr)
+    labels = tmp_path / "labels.txt"
+    labels.write_text("# start label [bars]\n0.5 A\n1.7 C 2\n4.1 B\n5.2\n")
+    out = tmp_path / "corpus"
+    rc = main(
+        [
+            "corpus",
+            "bvh",
+            str(bvh_path),
+            str(tmp_path / "music.wav"),
+            str(labels),
+            str(out),
+            "--meter",
+            "3",
+            "--units",
+            "cm",
+        ]
+    )
+    assert rc == 0
+    c = load_corpus(out, deep=True)
+    p = c.pieces[0]
+    assert p.figures == [("A", 1), ("C", 2), ("B", 1)]
+    np.testing.assert_allclose(p.bar_times, [0.5, 1.7, 2.9, 4.1, 5.2])
+    assert p.bar_unit_labels() == ["A", "C#1/2", "C#2/2", "B"]
+    mo = p.load_motion()
+    np.testing.assert_allclose(mo.angles, (ang + 180) % 360 - 180, atol=1e-4)
+    # a second take (JSON labels, resampled to 15 fps) goes into the same corpus
+    lj = tmp_path / "l.json"
+    lj.write_text(json.dumps({"meter": 3, "bars": [0.0, 1.0, 2.0], "labels": ["B", "A"]}))
+    rc = main(
+        [
+            "corpus",
+            "bvh",
+            str(bvh_path),
+            str(tmp_path / "music.wav"),
+            str(lj),
+            str(out),
+            "--fps",
+            "15",
+        ]
+    )
+    assert rc == 0
+    c = load_corpus(out, deep=True)
+    assert [q.id for q in c.pieces] == ["b000", "b001"]
+    assert c.pieces[1].load_motion().fps == 15.0 and c.pieces[1].load_motion().n_frames == 75
+    # labels that do not fit the audio are refused with the file and field named
+    lj.write_text(json.dumps({"bars": [0.0, 9.0], "labels": ["A"]}))
+    assert (
+        main(
+            [
+                "corpus",
+                "bvh",
+                str(bvh_path),
+                str(tmp_path / "music.wav"),
+                str(lj),
+                str(tmp_path / "c2"),
+            ]
+        )
+        == 1
+    )
+    assert "bars[1]" in capsys.readouterr().err
+    assert (
+        main(["corpus", "bvh", str(bvh_path), str(tmp_path / "music.wav"), str(lj), str(out)]) == 1
+    )
+    assert [q.id for q in load_corpus(out).pieces] == ["b000", "b001"]  # corpus unharmed
