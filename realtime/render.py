@@ -36,7 +36,6 @@ from .kinematics import Skeleton, forward_kinematics
 from .sinks import BarInfo, BeatInfo, PoseFrame, ShowInfo, Sink
 
 
-
 class RenderError(L2DError):
     """No OpenGL context could be created, or a shader failed to compile."""
 
@@ -48,8 +47,8 @@ _FINGERS = ("Thumb", "Index", "Middle", "Ring", "Little")
 
 #: part -> (radius at the parent end, radius at the child end) in metres for a 1.75 m body
 PART_RADII: dict[str, tuple[float, float]] = {
-    "pelvis": (0.105, 0.082),
-    "abdomen": (0.104, 0.1),
+    "pelvis": (0.092, 0.074),
+    "abdomen": (0.1, 0.096),
     "torso": (0.102, 0.11),
     "chest_top": (0.095, 0.052),
     "chest_side": (0.085, 0.058),
@@ -57,7 +56,7 @@ PART_RADII: dict[str, tuple[float, float]] = {
     "upper_arm": (0.05, 0.038),
     "forearm": (0.037, 0.027),
     "hand": (0.03, 0.022),
-    "thigh": (0.078, 0.052),
+    "thigh": (0.072, 0.05),
     "shin": (0.05, 0.036),
     "foot": (0.036, 0.03),
     "toe": (0.03, 0.024),
@@ -338,9 +337,7 @@ def perspective(fovy_deg: float, aspect: float, near: float, far: float) -> np.n
     return m
 
 
-def look_at(
-    eye: np.ndarray, target: np.ndarray, up: np.ndarray | None = None
-) -> np.ndarray:
+def look_at(eye: np.ndarray, target: np.ndarray, up: np.ndarray | None = None) -> np.ndarray:
     """View matrix (4, 4) of a camera at ``eye`` looking at ``target`` (``up`` default +y)."""
     up = np.array([0.0, 1.0, 0.0]) if up is None else up
     f = target - eye
