@@ -1126,7 +1126,7 @@ class WindowBackend:
     def read(self) -> np.ndarray:
         """The back buffer just drawn: (H, W, 3) uint8, row 0 at the top."""
         w, h = self.size
-        data = self.ctx.screen.read(components=3, alignment=1)
+        data = self.ctx.screen.read(viewport=(0, 0, w, h), components=3, alignment=1)
         return np.frombuffer(data, np.uint8).reshape(h, w, 3)[::-1]
 
     def close(self) -> None:
