@@ -32,7 +32,8 @@ from __future__ import annotations
 
 import time
 from collections import Counter
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
@@ -65,7 +66,7 @@ def assessment_levels(
     if len(pred) != len(ref):
         raise ParameterError(f"prediction has {len(pred)} bars, reference {len(ref)}")
     out = np.empty(len(ref), dtype=int)
-    for t, (p, r) in enumerate(zip(pred, ref)):
+    for t, (p, r) in enumerate(zip(pred, ref, strict=False)):
         if p == r:
             out[t] = 0
         elif p in groups.get(r, ()):
@@ -86,7 +87,9 @@ def level_summary(levels: np.ndarray) -> dict[str, Any]:
     return {"aps": float(lv.mean()), "levels": [float(f) for f in frac], "n_bars": int(lv.size)}
 
 
-def pair_level_matrix(labels: list[str], groups: dict[str, set[str]], pieces_units: list[set[str]]) -> np.ndarray:
+def pair_level_matrix(
+    labels: list[str], groups: dict[str, set[str]], pieces_units: list[set[str]]
+) -> np.ndarray:
     """Fig. 6: (N, N) level of every (reference, synthesized) label pair: 0 same, 1 in G,
     2 co-performed in some piece, 3 otherwise."""
     n = len(labels)
@@ -174,9 +177,13 @@ def _evaluate_pieces(
         ref = p.bar_unit_labels()
         song = set(ref)
         log_b = score(bars)
-        seeds = {name: np.random.default_rng([seed, fold, pi, k]) for k, name in enumerate(SCENARIOS)}
+        seeds = {
+            name: np.random.default_rng([seed, fold, pi, k]) for k, name in enumerate(SCENARIOS)
+        }
         paths = _decode_all(log_b, log_A, log_start, groups_mat, seeds)
-        paths["shuffled_music"] = decoding.single_best(score(_shuffled(shuffle_src[pi], len(bars))), log_A, log_start)
+        paths["shuffled_music"] = decoding.single_best(
+            score(_shuffled(shuffle_src[pi], len(bars))), log_A, log_start
+        )
         row: dict[str, Any] = {"piece": p.id, "fold": fold, "n_bars": len(ref)}
         for name, path in paths.items():
             pred = [labels[i] for i in path]
@@ -189,7 +196,9 @@ def _evaluate_pieces(
         piece_rows.append(row)
 
 
-def _ground_truth_pr(corpus: Corpus, groups_mat: np.ndarray, labels: list[str]) -> dict[str, Any] | None:
+def _ground_truth_pr(
+    corpus: Corpus, groups_mat: np.ndarray, labels: list[str]
+) -> dict[str, Any] | None:
     """Precision / recall of learned groups (collapsed to figure labels) against
     ``ground_truth.exchangeable_groups`` ({figure: [figures]} or a list of groups)."""
     gt = corpus.ground_truth.get("exchangeable_groups") if corpus.ground_truth else None
@@ -211,7 +220,12 @@ def _ground_truth_pr(corpus: Corpus, groups_mat: np.ndarray, labels: list[str]) 
         pairs_only = False
     if pairs_only:  # {f: G_f}: the true pairs are (f, g) for g in G_f, not whole cliques
         idx = fi
-        truth = {tuple(sorted((idx[f], idx[x]))) for f, v in gt.items() for x in v if f in idx and x in idx and f != x}
+        truth = {
+            tuple(sorted((idx[f], idx[x])))
+            for f, v in gt.items()
+            for x in v
+            if f in idx and x in idx and f != x
+        }
         sym = g | g.T
         pred = {(a, b) for a in range(len(figs)) for b in range(a + 1, len(figs)) if sym[a, b]}
         tp = len(pred & truth)
@@ -225,7 +239,9 @@ def _ground_truth_pr(corpus: Corpus, groups_mat: np.ndarray, labels: list[str]) 
     else:
         res = pair_precision_recall(g, figs, true_groups)
     res["level"] = "figure labels (bar units collapsed to their figure)"
-    res["learned_groups"] = {figs[a]: [figs[b] for b in np.nonzero(g[a])[0]] for a in range(len(figs))}
+    res["learned_groups"] = {
+        figs[a]: [figs[b] for b in np.nonzero(g[a])[0]] for a in range(len(figs))
+    }
     return res
 
 
@@ -257,7 +273,9 @@ def cross_validate(
     t_start = time.perf_counter()
     pieces, skipped = _audio_pieces(corpus, progress)
     feats = FeatureCache(settings.features, progress)
-    clusters = ClusterCache(settings.affinity_scale, (settings.k_min, settings.k_max), settings.seed)
+    clusters = ClusterCache(
+        settings.affinity_scale, (settings.k_min, settings.k_max), settings.seed
+    )
     bars = {p.id: feats.get(p) for p in pieces}
     by_id = {p.id: p for p in pieces}
     split = _fold_ids([p.id for p in pieces], folds, seed)
@@ -280,43 +298,61 @@ def cross_validate(
             src = [bars[other]]
             notes.append(f"fold {f}: one test piece; shuffled_music uses piece {other}")
         _evaluate_pieces(
-            tests, src, tr.labels, tr.scorer.score_bars, tr.ngram.log_A_, tr.ngram.log_start_,
-            tr.groups, majority, acc, seed, f, rows,
+            tests,
+            src,
+            tr.labels,
+            tr.scorer.score_bars,
+            tr.ngram.log_A_,
+            tr.ngram.log_start_,
+            tr.groups,
+            majority,
+            acc,
+            seed,
+            f,
+            rows,
         )
-        fold_info.append({
-            "fold": f,
-            "test_pieces": list(test_ids),
-            "n_labels": len(tr.labels),
-            "majority_unit": majority,
-            "seconds": round(time.perf_counter() - t0, 3),
-        })
+        fold_info.append(
+            {
+                "fold": f,
+                "test_pieces": list(test_ids),
+                "n_labels": len(tr.labels),
+                "majority_unit": majority,
+                "seconds": round(time.perf_counter() - t0, 3),
+            }
+        )
         if progress:
-            progress(f"fold {f + 1}/{folds}: trained on {len(train_c.pieces)} pieces, tested {len(test_ids)} ({time.perf_counter() - t0:.1f} s)")
+            progress(
+                f"fold {f + 1}/{folds}: trained on {len(train_c.pieces)} pieces, tested {len(test_ids)} ({time.perf_counter() - t0:.1f} s)"
+            )
     # whole-corpus exchangeable groups for Fig. 6 and the ground-truth comparison
     full = train_choreography(corpus.subset(order), settings, features=feats, clusters=clusters)
     gdict = {u: set(v) for u, v in group_lists(full.groups, full.labels).items()}
     out = _result_header(corpus, pieces, skipped)
     out.update(acc.summary())
-    out.update({
-        "mode": "cross_validation",
-        "folds": folds,
-        "seed": seed,
-        "fold_details": fold_info,
-        "per_piece": rows,
-        "exchangeable_groups": {u: sorted(v) for u, v in gdict.items()},
-        "exchangeable_ground_truth": _ground_truth_pr(corpus, full.groups, full.labels),
-        "labels": full.labels,
-        "level_matrix": pair_level_matrix(full.labels, gdict, [set(p.bar_unit_labels()) for p in pieces]).tolist(),
-        "figure_piece_counts": _figure_piece_counts(pieces),
-        "settings": settings.to_dict(),
-        "notes": notes,
-        "seconds": {
-            "total": round(time.perf_counter() - t_start, 3),
-            "features": round(feats.elapsed, 3),
-            "clustering": round(clusters.elapsed, 3),
-            "audio_seconds": round(feats.seconds, 3),
-        },
-    })
+    out.update(
+        {
+            "mode": "cross_validation",
+            "folds": folds,
+            "seed": seed,
+            "fold_details": fold_info,
+            "per_piece": rows,
+            "exchangeable_groups": {u: sorted(v) for u, v in gdict.items()},
+            "exchangeable_ground_truth": _ground_truth_pr(corpus, full.groups, full.labels),
+            "labels": full.labels,
+            "level_matrix": pair_level_matrix(
+                full.labels, gdict, [set(p.bar_unit_labels()) for p in pieces]
+            ).tolist(),
+            "figure_piece_counts": _figure_piece_counts(pieces),
+            "settings": settings.to_dict(),
+            "notes": notes,
+            "seconds": {
+                "total": round(time.perf_counter() - t_start, 3),
+                "features": round(feats.elapsed, 3),
+                "clustering": round(clusters.elapsed, 3),
+                "audio_seconds": round(feats.seconds, 3),
+            },
+        }
+    )
     return out
 
 
@@ -351,35 +387,61 @@ def evaluate_model(
     tests = [(p, bars[p.id]) for p in pieces]
     src = [bars[order[(k + 1) % len(order)]] for k in range(len(order))]
     counts = model.meta.get("training", {}).get("unit_counts", {})
-    majority = model.meta.get("training", {}).get("majority_unit") or (max(counts, key=counts.get) if counts else model.labels[0])
+    majority = model.meta.get("training", {}).get("majority_unit") or (
+        max(counts, key=counts.get) if counts else model.labels[0]
+    )
     acc = _Acc()
     rows: list[dict[str, Any]] = []
-    _evaluate_pieces(tests, src, model.labels, model.score_bars, model.log_A, model.log_start, model.groups, majority, acc, seed, 0, rows)
+    _evaluate_pieces(
+        tests,
+        src,
+        model.labels,
+        model.score_bars,
+        model.log_A,
+        model.log_start,
+        model.groups,
+        majority,
+        acc,
+        seed,
+        0,
+        rows,
+    )
     unknown = sorted({u for p in pieces for u in p.bar_unit_labels()} - set(model.labels))
     gdict = {u: set(v) for u, v in group_lists(model.groups, model.labels).items()}
     out = _result_header(corpus, pieces, skipped)
     out.update(acc.summary())
-    out.update({
-        "mode": "held_out",
-        "model": str(model.path),
-        "seed": seed,
-        "per_piece": rows,
-        "units_unknown_to_model": unknown,
-        "exchangeable_groups": {u: sorted(v) for u, v in gdict.items()},
-        "exchangeable_ground_truth": _ground_truth_pr(corpus, model.groups, model.labels),
-        "labels": list(model.labels),
-        "level_matrix": pair_level_matrix(model.labels, gdict, [set(p.bar_unit_labels()) for p in pieces]).tolist(),
-        "figure_piece_counts": _figure_piece_counts(pieces),
-        "notes": ["shuffled_music: each piece gets the next test piece's music"] if len(order) > 1 else ["shuffled_music: one test piece, so it gets its own music (not a control)"],
-        "seconds": {"total": round(time.perf_counter() - t_start, 3), "features": round(feats.elapsed, 3), "audio_seconds": round(feats.seconds, 3)},
-    })
+    out.update(
+        {
+            "mode": "held_out",
+            "model": str(model.path),
+            "seed": seed,
+            "per_piece": rows,
+            "units_unknown_to_model": unknown,
+            "exchangeable_groups": {u: sorted(v) for u, v in gdict.items()},
+            "exchangeable_ground_truth": _ground_truth_pr(corpus, model.groups, model.labels),
+            "labels": list(model.labels),
+            "level_matrix": pair_level_matrix(
+                model.labels, gdict, [set(p.bar_unit_labels()) for p in pieces]
+            ).tolist(),
+            "figure_piece_counts": _figure_piece_counts(pieces),
+            "notes": ["shuffled_music: each piece gets the next test piece's music"]
+            if len(order) > 1
+            else ["shuffled_music: one test piece, so it gets its own music (not a control)"],
+            "seconds": {
+                "total": round(time.perf_counter() - t_start, 3),
+                "features": round(feats.elapsed, 3),
+                "audio_seconds": round(feats.seconds, 3),
+            },
+        }
+    )
     return out
 
 
 def format_table(res: dict[str, Any]) -> str:
     """A text table like the paper's Table I (APS) with the level fractions (Fig. 7)."""
     lines = [
-        f"{'Synthesis scenario':<28} {'APS':>6}   " + "  ".join(f"{n.split()[0]:>5}" for n in LEVEL_NAMES),
+        f"{'Synthesis scenario':<28} {'APS':>6}   "
+        + "  ".join(f"{n.split()[0]:>5}" for n in LEVEL_NAMES),
         "-" * 62,
     ]
     for group in ("scenarios", "controls"):
@@ -399,10 +461,14 @@ def format_table(res: dict[str, Any]) -> str:
         f"recognition rate (acoustic-only accuracy) {pct(res['recognition_rate'])}; "
         f"majority {pct(res['majority_rate'])}; chance {pct(res.get('chance_rate'))}"
     )
-    lines.append(f"{res['n_pieces']} pieces, {res['n_bars']} bars, {res['n_figures']} figures ({res['n_units']} bar units)")
+    lines.append(
+        f"{res['n_pieces']} pieces, {res['n_bars']} bars, {res['n_figures']} figures ({res['n_units']} bar units)"
+    )
     gt = res.get("exchangeable_ground_truth")
     if gt:
-        lines.append(f"exchangeable groups vs designed: precision {pct(gt['precision'])}, recall {pct(gt['recall'])} ({gt['correct_pairs']}/{gt['predicted_pairs']} predicted pairs, {gt['true_pairs']} true)")
+        lines.append(
+            f"exchangeable groups vs designed: precision {pct(gt['precision'])}, recall {pct(gt['recall'])} ({gt['correct_pairs']}/{gt['predicted_pairs']} predicted pairs, {gt['true_pairs']} true)"
+        )
     return "\n".join(lines)
 
 

@@ -92,7 +92,9 @@ def dtw_score(a: np.ndarray, b: np.ndarray) -> float:
     a = np.ascontiguousarray(a, dtype=np.float64)
     b = np.ascontiguousarray(b, dtype=np.float64)
     if a.ndim != 2 or b.ndim != 2 or a.shape[1] != b.shape[1] or not a.size or not b.size:
-        raise ParameterError(f"dtw_score needs two non-empty (frames, D) matrices, got {a.shape}, {b.shape}")
+        raise ParameterError(
+            f"dtw_score needs two non-empty (frames, D) matrices, got {a.shape}, {b.shape}"
+        )
     return float(_dtw_pair(a, b))
 
 
@@ -191,7 +193,9 @@ def groups_from_clusterings(
     g = np.zeros((n, n), dtype=bool)
     for units, cl in clusterings:
         for c in np.unique(cl):
-            members = sorted({idx[u] for u, k in zip(units, cl) if k == c and u in idx})
+            members = sorted(
+                {idx[u] for u, k in zip(units, cl, strict=False) if k == c and u in idx}
+            )
             for a in members:
                 for b in members:
                     if a != b:

@@ -33,8 +33,9 @@ are small).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 from hmmlearn.hmm import GMMHMM
@@ -213,7 +214,8 @@ def train_one(
     prev_ll = -np.inf
     it = 0
     ll = float("nan")
-    for it in range(1, settings.n_iter + 1):
+    for _it in range(1, settings.n_iter + 1):
+        it = _it
         snap = {
             "transmat": h.transmat_.copy(),
             "weights": h.weights_.copy(),
@@ -263,9 +265,7 @@ class TrainedMeasureModels:
     models: list[GMMHMM]
 
 
-def pack(
-    models: list[GMMHMM], feat_mean: np.ndarray, feat_std: np.ndarray
-) -> MeasureScorer:
+def pack(models: list[GMMHMM], feat_mean: np.ndarray, feat_std: np.ndarray) -> MeasureScorer:
     """Pad a list of hmmlearn diag GMMHMMs into one :class:`MeasureScorer`."""
     n = len(models)
     s_max = max(h.n_components for h in models)
@@ -284,7 +284,9 @@ def pack(
             logw[j, :s, :m] = np.log(h.weights_)
             logt[j, :s, :s] = np.log(h.transmat_)
             logs[j, :s] = np.log(h.startprob_)
-    return MeasureScorer(means, covars, logw, logt, logs, feat_mean.astype(float), feat_std.astype(float))
+    return MeasureScorer(
+        means, covars, logw, logt, logs, feat_mean.astype(float), feat_std.astype(float)
+    )
 
 
 def train_measure_models(

@@ -24,14 +24,20 @@ from __future__ import annotations
 
 import time
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
 from learn2dance.offline.corpus import Corpus, Piece, split_unit_label
-from learn2dance.offline.exchangeable import Clustering, cluster_bars, group_lists, groups_from_clusterings
+from learn2dance.offline.exchangeable import (
+    Clustering,
+    cluster_bars,
+    group_lists,
+    groups_from_clusterings,
+)
 from learn2dance.offline.measure_models import MeasureModelSettings, train_measure_models
 from learn2dance.offline.transitions import NGramModel
 from learn2dance.realtime.errors import CorpusError, ParameterError
@@ -100,7 +106,9 @@ class FeatureCache:
                 t0 = time.perf_counter()
                 y, sr = piece.load_audio(sr=self.settings.sample_rate)
                 f = cscc(y, sr, self.settings)
-                self._bars[key] = bar_features(f, frame_times(len(f), self.settings), piece.bar_times)
+                self._bars[key] = bar_features(
+                    f, frame_times(len(f), self.settings), piece.bar_times
+                )
                 self.seconds += y.size / sr
                 self.elapsed += time.perf_counter() - t0
                 if self.progress:
@@ -120,7 +128,9 @@ class ClusterCache:
         key = str(piece.dir)
         if key not in self._c:
             t0 = time.perf_counter()
-            self._c[key] = cluster_bars(bars, k_range=self.k_range, scale=self.scale, seed=self.seed)
+            self._c[key] = cluster_bars(
+                bars, k_range=self.k_range, scale=self.scale, seed=self.seed
+            )
             self.elapsed += time.perf_counter() - t0
         return self._c[key]
 
@@ -153,7 +163,9 @@ def train_choreography(
     """
     settings = settings or TrainSettings()
     features = features or FeatureCache(settings.features, progress)
-    clusters = clusters or ClusterCache(settings.affinity_scale, (settings.k_min, settings.k_max), settings.seed)
+    clusters = clusters or ClusterCache(
+        settings.affinity_scale, (settings.k_min, settings.k_max), settings.seed
+    )
     t_start = time.perf_counter()
     if not corpus.pieces:
         raise CorpusError(corpus.dir, "pieces", "no pieces to train on")
@@ -170,7 +182,7 @@ def train_choreography(
             notes.append(f"piece {p.id}: no audio; used for transitions only")
             continue
         units = p.bar_unit_labels()
-        for u, b in zip(units, bars):
+        for u, b in zip(units, bars, strict=False):
             bars_by_unit[u].append(b)
         n_audio_bars += len(bars)
     t_feat = time.perf_counter() - t0
@@ -183,7 +195,10 @@ def train_choreography(
             continue
         c = clusters.get(p, bars)
         clist.append((p.bar_unit_labels(), c.labels))
-        cinfo[p.id] = {"k": c.k, "silhouette": None if not np.isfinite(c.silhouette) else round(c.silhouette, 4)}
+        cinfo[p.id] = {
+            "k": c.k,
+            "silhouette": None if not np.isfinite(c.silhouette) else round(c.silhouette, 4),
+        }
     groups = groups_from_clusterings(clist, labels)
     t_x = time.perf_counter() - t0
     if progress:
@@ -194,9 +209,16 @@ def train_choreography(
         if progress and (done == total or done % 5 == 0):
             progress(f"measure models {done}/{total}")
 
-    tm = train_measure_models(bars_by_unit, labels, settings.measure, seed=settings.seed, progress=_mm_progress)
+    tm = train_measure_models(
+        bars_by_unit, labels, settings.measure, seed=settings.seed, progress=_mm_progress
+    )
     t_mm = time.perf_counter() - t0
-    ng = NGramModel(labels, n=settings.ngram_order, smoothing=settings.smoothing, start_alpha=settings.start_alpha)
+    ng = NGramModel(
+        labels,
+        n=settings.ngram_order,
+        smoothing=settings.smoothing,
+        start_alpha=settings.start_alpha,
+    )
     ng.fit([p.bar_unit_labels() for p in corpus.pieces])
     counts = Counter(u for p in corpus.pieces for u in p.bar_unit_labels())
     audio_counts = {u: len(v) for u, v in bars_by_unit.items()}
@@ -267,12 +289,16 @@ def train_figure_section(
 ) -> tuple[dict[str, Any], dict[str, np.ndarray]] | None:
     """Call ``learn2dance.offline.figure_training.train_figure_models`` when it exists
     (the motion models H^d); None (with a progress note) when absent or no motion."""
+    import importlib
+
     try:
-        from learn2dance.offline import figure_training
+        figure_training = importlib.import_module("learn2dance.offline.figure_training")
     except ModuleNotFoundError as e:
         if e.name and e.name.endswith("figure_training"):
             if progress:
-                progress("figure models: learn2dance.offline.figure_training not installed, skipped")
+                progress(
+                    "figure models: learn2dance.offline.figure_training not installed, skipped"
+                )
             return None
         raise
     if not any(p.has_motion for p in corpus.pieces):
@@ -310,5 +336,7 @@ def train(
             meta["training"]["seconds"]["figure_models"] = round(time.perf_counter() - t1, 3)
         else:
             meta["training"]["notes"].append("figure models not trained")
+    else:
+        meta["training"]["notes"].append("figure models not trained (skipped on request)")
     meta["training"]["seconds"]["all"] = round(time.perf_counter() - t0, 3)
     return save_model_dir(out_dir, meta, arrays)

@@ -78,7 +78,7 @@ class NGramModel:
             if not ids:
                 continue
             start[ids[0]] += 1
-            for a, b in zip(ids[:-1], ids[1:]):
+            for a, b in zip(ids[:-1], ids[1:], strict=False):
                 big[a, b] += 1
             for k in range(self.n - 1, len(ids)):
                 hist = tuple(ids[k - self.n + 1 : k])

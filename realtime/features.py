@@ -168,7 +168,9 @@ def _check_audio(y: np.ndarray) -> np.ndarray:
     if y.ndim == 2:
         y = y.mean(axis=1)
     if y.ndim != 1:
-        raise ParameterError(f"audio must be 1-D (samples,) or 2-D (samples, channels), got {y.shape}")
+        raise ParameterError(
+            f"audio must be 1-D (samples,) or 2-D (samples, channels), got {y.shape}"
+        )
     if not np.all(np.isfinite(y)):
         y = np.nan_to_num(y, nan=0.0, posinf=0.0, neginf=0.0)
     return y
@@ -184,13 +186,11 @@ def _resample(y: np.ndarray, sr: int, settings: FeatureSettings) -> np.ndarray:
     return librosa.resample(y, orig_sr=int(sr), target_sr=settings.sample_rate, res_type="soxr_hq")
 
 
-def _static(y: np.ndarray, centres: np.ndarray, settings: FeatureSettings) -> np.ndarray:
-    """Static CSCC (len(centres), n_ceps) of frames centred on the sample indices ``centres``
-    (relative to ``y``; samples outside y are zero)."""
+def _log_energies(y: np.ndarray, centres: np.ndarray, settings: FeatureSettings) -> np.ndarray:
+    """Log semitone energies (len(centres), 60) of frames centred on the sample indices
+    ``centres`` (relative to ``y``; samples outside y are zero)."""
     w = settings.win_length
     half = w // 2
-    if centres.size == 0:
-        return np.zeros((0, settings.n_ceps))
     lo = int(centres.min()) - half
     hi = int(centres.max()) - half + w
     pad_l = max(0, -lo)
@@ -201,8 +201,26 @@ def _static(y: np.ndarray, centres: np.ndarray, settings: FeatureSettings) -> np
     frames = yp[idx] * np.hanning(w + 1)[:-1][None, :]  # periodic Hann
     spec = np.abs(rfft(frames, n=settings.n_fft, axis=1)) ** 2
     fb = semitone_filterbank(settings.sample_rate, settings.n_fft)
-    loge = np.log(spec @ fb.T + _EPS)
+    return np.log(spec @ fb.T + _EPS)
+
+
+def _static(y: np.ndarray, centres: np.ndarray, settings: FeatureSettings) -> np.ndarray:
+    """Static CSCC (len(centres), n_ceps): DCT-II (orthonormal) of the log energies."""
+    if centres.size == 0:
+        return np.zeros((0, settings.n_ceps))
+    loge = _log_energies(y, centres, settings)
     return dct(loge, type=2, norm="ortho", axis=1)[:, : settings.n_ceps]
+
+
+def log_semitone_energies(
+    y: np.ndarray, sr: int, settings: FeatureSettings | None = None
+) -> np.ndarray:
+    """The 60 log semitone energies (natural log) per frame, before the DCT:
+    (n_frames, 60), column i = filter centred on ``semitone_freqs()[i]``."""
+    settings = settings or FeatureSettings()
+    y = _resample(_check_audio(y), sr, settings)
+    centres = np.arange(n_frames(y.size, settings)) * settings.hop_length
+    return _log_energies(y, centres, settings)
 
 
 def delta(x: np.ndarray, width: int = DELTA_WIDTH) -> np.ndarray:
@@ -212,7 +230,10 @@ def delta(x: np.ndarray, width: int = DELTA_WIDTH) -> np.ndarray:
         return x.copy()
     xp = np.pad(x, ((width, width), (0, 0)), mode="edge")
     n = x.shape[0]
-    num = sum(r * (xp[width + r : width + r + n] - xp[width - r : width - r + n]) for r in range(1, width + 1))
+    num = sum(
+        r * (xp[width + r : width + r + n] - xp[width - r : width - r + n])
+        for r in range(1, width + 1)
+    )
     return num / (2 * sum(r * r for r in range(1, width + 1)))
 
 
@@ -244,9 +265,7 @@ def cscc(y: np.ndarray, sr: int, settings: FeatureSettings | None = None) -> np.
     return _with_deltas(_static(y, centres, settings))
 
 
-def bar_features(
-    feats: np.ndarray, times: np.ndarray, bar_times: np.ndarray
-) -> list[np.ndarray]:
+def bar_features(feats: np.ndarray, times: np.ndarray, bar_times: np.ndarray) -> list[np.ndarray]:
     """Split a feature matrix into per-bar matrices ``F^{m_t}`` (eq. 3).
 
     feats : (n_frames, D); times : (n_frames,) frame centre times (s);

@@ -78,7 +78,9 @@ class DanceModel:
         try:
             return self.labels.index(label)
         except ValueError:
-            raise ParameterError(f"unknown figure / bar unit {label!r}; the model has {self.labels}") from None
+            raise ParameterError(
+                f"unknown figure / bar unit {label!r}; the model has {self.labels}"
+            ) from None
 
     def allowed(self, prev: str | int, nxt: str | int) -> bool:
         """Whether the transition model allows ``prev -> nxt`` (labels or indices)."""
@@ -109,12 +111,19 @@ class DanceModel:
         if meta.get("kind") != KIND:
             raise ModelError(mj, f"field 'kind' must be {KIND!r}, got {meta.get('kind')!r}")
         if meta.get("choreo_version") != CHOREO_VERSION:
-            raise ModelError(mj, f"field 'choreo_version' {meta.get('choreo_version')!r} is not supported ({CHOREO_VERSION})")
+            raise ModelError(
+                mj,
+                f"field 'choreo_version' {meta.get('choreo_version')!r} is not supported ({CHOREO_VERSION})",
+            )
         for k in ("labels", "features", "meter", "figures"):
             if k not in meta:
                 raise ModelError(mj, f"missing field {k!r}")
         labels = meta["labels"]
-        if not isinstance(labels, list) or not labels or not all(isinstance(x, str) for x in labels):
+        if (
+            not isinstance(labels, list)
+            or not labels
+            or not all(isinstance(x, str) for x in labels)
+        ):
             raise ModelError(mj, "field 'labels' must be a non-empty list of strings")
         if len(set(labels)) != len(labels):
             raise ModelError(mj, "field 'labels' has duplicates")
@@ -125,7 +134,11 @@ class DanceModel:
             raise ModelError(mj, f"field 'features': {e}") from e
         if meta.get("sample_rate", feats.sample_rate) != feats.sample_rate:
             raise ModelError(mj, "field 'sample_rate' disagrees with features.sample_rate")
-        groups_needed = {"measure_models": ARRAY_NAMES, "transitions": ("log_A", "log_start"), "exchangeable": ("groups",)}
+        groups_needed = {
+            "measure_models": ARRAY_NAMES,
+            "transitions": ("log_A", "log_start"),
+            "exchangeable": ("groups",),
+        }
         for g, names in groups_needed.items():
             f = d / meta.get("arrays", {}).get(g, f"{g}.npz")
             if g not in arrays:
@@ -139,20 +152,30 @@ class DanceModel:
         except ParameterError as e:
             raise ModelError(mm_file, str(e)) from e
         if scorer.n_models != n:
-            raise ModelError(mm_file, f"has {scorer.n_models} models but model.json lists {n} labels")
+            raise ModelError(
+                mm_file, f"has {scorer.n_models} models but model.json lists {n} labels"
+            )
         if scorer.n_features != feats.n_features:
-            raise ModelError(mm_file, f"models use {scorer.n_features} features, settings give {feats.n_features}")
+            raise ModelError(
+                mm_file,
+                f"models use {scorer.n_features} features, settings give {feats.n_features}",
+            )
         tr_file = d / meta["arrays"]["transitions"]
         log_A = np.asarray(arrays["transitions"]["log_A"], float)
         log_start = np.asarray(arrays["transitions"]["log_start"], float)
         if log_A.shape != (n, n) or log_start.shape != (n,):
-            raise ModelError(tr_file, f"log_A must be ({n}, {n}) and log_start ({n},), got {log_A.shape}, {log_start.shape}")
+            raise ModelError(
+                tr_file,
+                f"log_A must be ({n}, {n}) and log_start ({n},), got {log_A.shape}, {log_start.shape}",
+            )
         if np.any(np.isnan(log_A)) or np.any(np.isnan(log_start)) or np.any(log_A > 1e-9):
             raise ModelError(tr_file, "log_A / log_start contain NaN or probabilities > 1")
         if not np.all(np.isfinite(log_A).any(axis=1)):
             bad = labels[int(np.nonzero(~np.isfinite(log_A).any(axis=1))[0][0])]
             raise ModelError(tr_file, f"log_A: unit {bad!r} has no allowed successor (dead end)")
-        if not np.allclose(np.exp(log_A).sum(1), 1.0, atol=1e-6) or not np.isclose(np.exp(log_start).sum(), 1.0, atol=1e-6):
+        if not np.allclose(np.exp(log_A).sum(1), 1.0, atol=1e-6) or not np.isclose(
+            np.exp(log_start).sum(), 1.0, atol=1e-6
+        ):
             raise ModelError(tr_file, "log_A rows and log_start must each sum to probability 1")
         ex_file = d / meta["arrays"]["exchangeable"]
         groups = np.asarray(arrays["exchangeable"]["groups"]).astype(bool)

@@ -69,7 +69,9 @@ class MeasureScorer:
         }
         for k, shp in shapes.items():
             if getattr(self, k).shape != shp:
-                raise ParameterError(f"measure model array {k!r} must have shape {shp}, got {getattr(self, k).shape}")
+                raise ParameterError(
+                    f"measure model array {k!r} must have shape {shp}, got {getattr(self, k).shape}"
+                )
         if not np.all(self.covars > 0) or not np.all(np.isfinite(self.covars)):
             raise ParameterError("measure model covars must be finite and > 0")
         if not np.all(self.feat_std > 0):
@@ -83,7 +85,9 @@ class MeasureScorer:
         mu = self.means.reshape(k, d)
         self._prec_t = np.ascontiguousarray(prec.T)  # (D, K)
         self._mp_t = np.ascontiguousarray((mu * prec).T)  # (D, K)
-        const = -0.5 * (d * _LOG_2PI + np.log(self.covars.reshape(k, d)).sum(1) + (mu * mu * prec).sum(1))
+        const = -0.5 * (
+            d * _LOG_2PI + np.log(self.covars.reshape(k, d)).sum(1) + (mu * mu * prec).sum(1)
+        )
         with np.errstate(invalid="ignore"):
             self._const = const + self.log_weights.reshape(k)  # (K,) incl. log weight
         self._trans = np.exp(self.log_transmat)  # (N, S, S)

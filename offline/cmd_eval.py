@@ -1,0 +1,95 @@
+"""``l2d eval``: cross-validation or held-out evaluation of the choreography models."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+HELP = """\
+Evaluate choreography synthesis as in Section V-A of the paper.
+
+  l2d eval CORPUS --folds K --json OUT.json [--plots DIR] [--seed N]
+      k-fold cross-validation split by pieces (default K = 5): train on K-1 folds,
+      synthesize the held-out pieces, compare with their labels.
+  l2d eval TEST_CORPUS --model MODEL_DIR --json OUT.json [--plots DIR]
+      a trained model on unseen pieces (L1 uses the model's groups G, L2 the test
+      piece's own labels).
+
+Every synthesized bar gets an assessment level: L0 exact, L1 exchangeable (in G of the
+reference), L2 performed in the same piece, L3 no match; penalty 0-3, APS = mean
+penalty (lower is better). Scenarios: single_best, likely, exchangeable, acoustic_only,
+figure_only. Controls: transitions_only (single best on flat emissions: no music) and
+shuffled_music (single best fed another test piece's music). If single best is not
+clearly below both controls, the music does not inform the figures in this corpus.
+
+The JSON holds n_pieces, n_bars, n_figures, recognition_rate (acoustic-only accuracy),
+majority_rate, chance_rate, scenarios {NAME: {aps, levels [f0..f3]}}, controls {...},
+exchangeable_groups, exchangeable_ground_truth (precision / recall against
+corpus.json ground_truth.exchangeable_groups, when present), per_piece, timings.
+A table like the paper's Table I is printed; progress goes to stderr.
+"""
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    from learn2dance.offline.cmd_train import add_model_options
+
+    p = sub.add_parser(
+        "eval",
+        help="evaluate choreography synthesis (k-fold CV or a trained model), Table I",
+        description=HELP,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument(
+        "corpus", metavar="CORPUS", help="corpus directory (the test corpus with --model)"
+    )
+    p.add_argument(
+        "--folds",
+        type=int,
+        default=5,
+        metavar="K",
+        help="cross-validation folds, split by pieces (default 5; ignored with --model)",
+    )
+    p.add_argument(
+        "--model",
+        metavar="MODEL_DIR",
+        help="evaluate this trained model instead of cross-validating",
+    )
+    p.add_argument("--json", required=True, metavar="OUT", help="write the results as JSON to OUT")
+    p.add_argument("--plots", metavar="DIR", help="also write Figs. 5, 6, 7 as PNG into DIR")
+    add_model_options(p)
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from learn2dance.offline.cmd_train import settings_from_args, stderr_progress
+    from learn2dance.offline.corpus import load_corpus
+    from learn2dance.offline.evaluate import cross_validate, evaluate_model, format_table
+
+    t0 = time.perf_counter()
+    corpus = load_corpus(args.corpus)
+    if args.model:
+        from learn2dance.realtime.model import DanceModel
+
+        model = DanceModel.load(args.model)
+        res = evaluate_model(model, corpus, seed=args.seed, progress=stderr_progress)
+    else:
+        res = cross_validate(
+            corpus,
+            settings_from_args(args),
+            folds=args.folds,
+            seed=args.seed,
+            progress=stderr_progress,
+        )
+    out = Path(args.json)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(res, indent=1) + "\n", encoding="utf-8")
+    print(format_table(res))
+    if args.plots:
+        from learn2dance.offline.plots import write_all
+
+        for f in write_all(res, args.plots):
+            stderr_progress(f"wrote {f}")
+    stderr_progress(f"wrote {out} ({time.perf_counter() - t0:.1f} s)")
+    return 0

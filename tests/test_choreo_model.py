@@ -1,0 +1,268 @@
+"""Model directory round trip, clear load errors, `l2d train` / `l2d eval` on a toy corpus."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import soundfile as sf
+
+from learn2dance.offline.corpus import load_corpus, write_corpus_json, write_piece
+from learn2dance.realtime.cli import main
+from learn2dance.realtime.errors import ModelError
+from learn2dance.realtime.model import DanceModel
+from learn2dance.realtime.modelio import load_model_dir, save_model_dir
+
+SR = 22050
+# figure -> chord (Hz) of its bars; B and C share a chord (exchangeable by the music)
+CHORDS = {
+    "A": (262.0, 330.0, 392.0),
+    "B": (294.0, 370.0, 440.0),
+    "C": (294.0, 370.0, 440.0),
+    "D": (349.0, 440.0, 523.0),
+}
+GRAMMAR = {"A": ["B", "C"], "B": ["D"], "C": ["D"], "D": ["A"]}
+
+
+def _toy_corpus(root: Path, n_pieces: int = 4, n_bars: int = 12, seed: int = 0) -> Path:
+    rng = np.random.default_rng(seed)
+    ids = []
+    for k in range(n_pieces):
+        labs = ["A"]
+        while len(labs) < n_bars:
+            labs.append(str(rng.choice(GRAMMAR[labs[-1]])))
+        bar_s = 1.0 + 0.1 * k
+        t = np.arange(int(bar_s * SR)) / SR
+        audio = []
+        for lab in labs:
+            x = sum(np.sin(2 * np.pi * f * t + rng.uniform(0, 6)) for f in CHORDS[lab])
+            audio.append(0.2 * x * np.exp(-2 * t) + 0.01 * rng.standard_normal(t.size))
+        y = np.concatenate(audio + [np.zeros(SR // 4)])
+        pid = f"t{k:02d}"
+        pdir = root / "pieces" / pid
+        pdir.mkdir(parents=True)
+        sf.write(pdir / "audio.wav", y.astype(np.float32), SR)
+        write_piece(
+            root,
+            pid,
+            meter=3,
+            bar_times=np.arange(n_bars + 1) * bar_s,
+            figures=[(lab, 1) for lab in labs],
+            audio_file="audio.wav",
+            sample_rate=SR,
+            duration_s=y.size / SR,
+        )
+        ids.append(pid)
+    write_corpus_json(
+        root, "toy", ids, {}, {"exchangeable_groups": {"A": [], "B": ["C"], "C": ["B"], "D": []}}
+    )
+    return root
+
+
+@pytest.fixture(scope="module")
+def toy(tmp_path_factory) -> Path:
+    return _toy_corpus(tmp_path_factory.mktemp("toy") / "corpus")
+
+
+@pytest.fixture(scope="module")
+def toy_model(toy, tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("toymodel") / "model"
+    rc = main(["train", str(toy), "-o", str(out), "--states", "3", "--mix", "1", "--iter", "4"])
+    assert rc == 0
+    return out
+
+
+def test_train_writes_a_loadable_model(toy, toy_model):
+    m = DanceModel.load(toy_model)
+    assert m.labels == ["A", "B", "C", "D"]
+    assert m.meter == 3 and m.sample_rate == 22050 and m.features.hop_length == 512
+    meta = json.loads((toy_model / "model.json").read_text())
+    assert meta["schema_version"] == 1 and meta["kind"] == "learn2dance.choreography"
+    assert meta["training"]["bars"] == 48 and "settings" in meta["training"]
+    assert m.figure_models_meta is None  # toy corpus has no motion
+    # the transition model forbids what the grammar never did
+    assert m.allowed("A", "B") and not m.allowed("A", "D") and not m.allowed("B", "C")
+    # B and C share their music: the exchangeable model groups them
+    assert m.groups[m.index("B"), m.index("C")]
+    # scoring + decoding of a training piece recovers most labels
+    from learn2dance.realtime.features import bar_features, cscc, frame_times
+
+    p = load_corpus(toy).pieces[0]
+    y, sr = p.load_audio(sr=m.sample_rate)
+    f = cscc(y, sr, m.features)
+    lb = m.score_bars(bar_features(f, frame_times(len(f), m.features), p.bar_times))
+    assert lb.shape == (12, 4)
+    best = m.decode(lb, "single_best")
+    ref = p.bar_unit_labels()
+    assert np.mean([a == b or {a, b} == {"B", "C"} for a, b in zip(best, ref, strict=False)]) == 1.0
+
+
+def test_eval_cross_validation_json_and_plots(toy, tmp_path):
+    out = tmp_path / "eval.json"
+    rc = main(
+        [
+            "eval",
+            str(toy),
+            "--folds",
+            "2",
+            "--json",
+            str(out),
+            "--plots",
+            str(tmp_path / "plots"),
+            "--states",
+            "3",
+            "--mix",
+            "1",
+            "--iter",
+            "3",
+        ]
+    )
+    assert rc == 0
+    r = json.loads(out.read_text())
+    for k in (
+        "n_pieces",
+        "n_bars",
+        "n_figures",
+        "recognition_rate",
+        "majority_rate",
+        "scenarios",
+        "controls",
+    ):
+        assert k in r
+    assert set(r["scenarios"]) == {
+        "single_best",
+        "likely",
+        "exchangeable",
+        "acoustic_only",
+        "figure_only",
+    }
+    assert set(r["controls"]) == {"transitions_only", "shuffled_music"}
+    for v in list(r["scenarios"].values()) + list(r["controls"].values()):
+        assert sum(v["levels"]) == pytest.approx(1.0)
+        assert v["aps"] == pytest.approx(sum(i * f for i, f in enumerate(v["levels"])))
+    assert r["n_pieces"] == 4 and r["n_bars"] == 48 and r["n_figures"] == 4
+    # the toy music determines the figure up to the B/C exchange
+    assert r["recognition_rate"] > r["majority_rate"]
+    assert r["scenarios"]["single_best"]["aps"] < r["controls"]["shuffled_music"]["aps"]
+    assert r["exchangeable_ground_truth"]["recall"] == 1.0
+    for name in (
+        "fig5_figure_piece_counts.png",
+        "fig6_level_matrix.png",
+        "fig7_level_fractions.png",
+    ):
+        assert (tmp_path / "plots" / name).read_bytes()[:4] == b"\x89PNG"
+
+
+def test_eval_held_out_with_model(toy, toy_model, tmp_path):
+    out = tmp_path / "held.json"
+    assert main(["eval", str(toy), "--model", str(toy_model), "--json", str(out)]) == 0
+    r = json.loads(out.read_text())
+    assert r["mode"] == "held_out" and r["units_unknown_to_model"] == []
+    assert r["recognition_rate"] >= 0.4
+
+
+# ------------------------------------------------------------------ load errors
+
+
+def _copy(src: Path, dst: Path) -> Path:
+    import shutil
+
+    shutil.copytree(src, dst)
+    return dst
+
+
+def test_missing_and_corrupt_files(toy_model, tmp_path):
+    with pytest.raises(ModelError, match="does not exist"):
+        DanceModel.load(tmp_path / "nope")
+    d = _copy(toy_model, tmp_path / "m1")
+    (d / "model.json").unlink()
+    with pytest.raises(ModelError, match="model.json"):
+        DanceModel.load(d)
+    d = _copy(toy_model, tmp_path / "m2")
+    (d / "model.json").write_text("{not json")
+    with pytest.raises(ModelError, match="corrupt JSON"):
+        DanceModel.load(d)
+    d = _copy(toy_model, tmp_path / "m3")
+    (d / "measure_models.npz").write_bytes(b"garbage")
+    with pytest.raises(ModelError, match="measure_models.npz"):
+        DanceModel.load(d)
+    d = _copy(toy_model, tmp_path / "m4")
+    (d / "transitions.npz").unlink()
+    with pytest.raises(ModelError, match="transitions.npz"):
+        DanceModel.load(d)
+
+
+def test_mismatched_contents(toy_model, tmp_path):
+    meta, arrays = load_model_dir(toy_model)
+    bad = dict(meta, labels=meta["labels"][:3])
+    save_model_dir(tmp_path / "a", bad, arrays)
+    with pytest.raises(ModelError, match="measure_models.npz.*4 models but model.json lists 3"):
+        DanceModel.load(tmp_path / "a")
+    arr2 = {k: dict(v) for k, v in arrays.items()}
+    del arr2["measure_models"]["means"]
+    save_model_dir(tmp_path / "b", meta, arr2)
+    with pytest.raises(ModelError, match="missing array 'means'"):
+        DanceModel.load(tmp_path / "b")
+    save_model_dir(tmp_path / "c", dict(meta, kind="something else"), arrays)
+    with pytest.raises(ModelError, match="kind"):
+        DanceModel.load(tmp_path / "c")
+    arr3 = {k: dict(v) for k, v in arrays.items()}
+    la = arr3["transitions"]["log_A"].copy()
+    la[0] = -np.inf
+    arr3["transitions"]["log_A"] = la
+    save_model_dir(tmp_path / "d", meta, arr3)
+    with pytest.raises(ModelError, match="dead end"):
+        DanceModel.load(tmp_path / "d")
+    save_model_dir(tmp_path / "e", dict(meta, features={"sample_rate": 8000}), arrays)
+    with pytest.raises(ModelError, match="features"):
+        DanceModel.load(tmp_path / "e")
+
+
+def test_figure_models_section_passes_through(toy_model, tmp_path):
+    meta, arrays = load_model_dir(toy_model)
+    meta["figure_models"] = {"version": 1, "labels": meta["labels"]}
+    arrays["figure_models"] = {"u0_means": np.zeros((2, 3))}
+    save_model_dir(tmp_path / "fm", meta, arrays)
+    m = DanceModel.load(tmp_path / "fm")
+    assert m.figure_models_meta == {"version": 1, "labels": meta["labels"]}
+    np.testing.assert_array_equal(m.figure_models_arrays["u0_means"], np.zeros((2, 3)))
+
+
+def test_train_calls_figure_training_when_present(monkeypatch):
+    import sys
+    import types
+
+    from learn2dance.offline.train import train_figure_section
+
+    calls = {}
+
+    def fake(corpus, labels, *, seed, progress):
+        calls.update(labels=labels, seed=seed)
+        progress(1, 1, labels[0])
+        return {"version": 1}, {"a": np.zeros(2)}
+
+    mod = types.ModuleType("learn2dance.offline.figure_training")
+    mod.train_figure_models = fake
+    monkeypatch.setitem(sys.modules, "learn2dance.offline.figure_training", mod)
+    corpus = types.SimpleNamespace(pieces=[types.SimpleNamespace(has_motion=True)])
+    msgs = []
+    meta, arr = train_figure_section(corpus, ["A", "B"], 7, msgs.append)
+    assert meta == {"version": 1} and calls == {"labels": ["A", "B"], "seed": 7}
+    assert msgs == ["figure models 1/1"]
+    corpus.pieces[0].has_motion = False
+    assert train_figure_section(corpus, ["A"], 0, msgs.append) is None
+    assert "no piece has motion" in msgs[-1]
+
+
+@pytest.mark.slow
+def test_train_on_demo_corpus(demo_corpus_dir, tmp_path):
+    out = tmp_path / "demo_model"
+    assert main(["train", str(demo_corpus_dir), "-o", str(out), "--no-figure-models"]) == 0
+    m = DanceModel.load(out)
+    assert len(m.labels) >= 10
+    assert set(m.meters) == {3, 4}
+    assert m.figure_models_meta is None
+    meta = json.loads((out / "model.json").read_text())
+    assert any("figure models not trained" in n for n in meta["training"]["notes"])
