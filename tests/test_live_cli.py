@@ -1,0 +1,152 @@
+"""`l2d live` end to end on a tiny trained demo model: stats keys, OSC control in, and
+`--lookahead` >= the piece reproducing `l2d synth` (same file, mode, seed)."""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+
+import pytest
+
+from learn2dance.realtime.cli import main
+
+pytestmark = pytest.mark.slow
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    d = tmp_path_factory.mktemp("live_cli")
+    corpus, model = d / "corpus", d / "model"
+    assert main(["corpus", "demo", str(corpus), "--pieces", "2"]) == 0
+    assert (
+        main(
+            [
+                "train",
+                str(corpus),
+                "-o",
+                str(model),
+                "--iter",
+                "3",
+                "--states",
+                "3",
+                "--mix",
+                "1",
+                "--k-max",
+                "4",
+            ]
+        )
+        == 0
+    )
+    audio = sorted((corpus / "pieces").glob("*/audio.wav"))[0]
+    return model, audio, d
+
+
+@pytest.mark.parametrize("mode,seed", [("exchangeable", 7), ("likely", 2)])
+def test_lookahead_equals_l2d_synth(tiny, mode, seed):
+    model, audio, d = tiny
+    out = d / f"synth_{mode}"
+    assert (
+        main(["synth", str(model), str(audio), "--mode", mode, "--seed", str(seed), "-o", str(out)])
+        == 0
+    )
+    syn = json.loads(out.with_suffix(".json").read_text())
+    ref = [b["label"] for b in syn["bars"]]
+    st_path = d / f"live_{mode}.json"
+    assert (
+        main(
+            [
+                "live",
+                str(model),
+                "--input",
+                str(audio),
+                "--speed",
+                "0",
+                "--headless",
+                "--quiet",
+                "--mode",
+                mode,
+                "--seed",
+                str(seed),
+                "--lookahead",
+                "100000",
+                "--stats",
+                str(st_path),
+            ]
+        )
+        == 0
+    )
+    st = json.loads(st_path.read_text())
+    assert [f["label"] for f in st["figures"]] == ref
+
+
+def test_live_stats_and_control(tiny):
+    from pythonosc.udp_client import SimpleUDPClient
+
+    model, audio, d = tiny
+    st_path = d / "live.json"
+    port = 39871
+    stop = threading.Event()
+
+    def sender():
+        time.sleep(2.5)  # model load + first blocks (speed 1: paced)
+        c = SimpleUDPClient("127.0.0.1", port)
+        c.send_message("/l2d/mode", "likely")
+        c.send_message("/l2d/lag", "x")  # wrong type: rejected
+        c.send_message("/l2d/nonsense", 1)  # unknown: rejected
+        time.sleep(1.0)
+        c.send_message("/l2d/stop", [])
+        stop.set()
+
+    th = threading.Thread(target=sender, daemon=True)
+    th.start()
+    rc = main(
+        [
+            "live",
+            str(model),
+            "--input",
+            str(audio),
+            "--speed",
+            "1",
+            "--headless",
+            "--quiet",
+            "--control",
+            f"127.0.0.1:{port}",
+            "--lag",
+            "1",
+            "--stats",
+            str(st_path),
+        ]
+    )
+    th.join(5)
+    assert rc == 0 and stop.is_set()
+    st = json.loads(st_path.read_text())
+    for k in (
+        "audio_seconds",
+        "wall_seconds",
+        "realtime_factor",
+        "blocks",
+        "block_ms",
+        "beats",
+        "bars",
+        "figures",
+        "pose_frames",
+        "osc_messages",
+        "dropped_blocks",
+        "control_messages",
+    ):
+        assert k in st, k
+    assert set(st["block_ms"]) >= {"p50", "p99", "max"}
+    assert st["control_messages"]["accepted"] >= 2  # mode + stop
+    assert st["control_messages"]["rejected"] == 2
+    assert st["decoder"]["mode"] == "likely"
+    assert 2.0 < st["audio_seconds"] < 10.0  # stopped early, paced in real time
+    assert 0.8 < st["realtime_factor"] < 1.5
+    assert st["pose_frames"] >= int(st["audio_seconds"] * 60) - 10
+
+
+def test_bad_input_is_a_clear_error(tiny, capsys):
+    model, _, d = tiny
+    assert main(["live", str(model), "--input", str(d / "missing.wav"), "--speed", "0"]) == 1
+    assert "not found" in capsys.readouterr().err
+    assert main(["live", str(d / "nomodel"), "--input", "default"]) == 1
