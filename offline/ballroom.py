@@ -647,6 +647,10 @@ def import_ballroom(
                 tempo_ratio=round(chk.ratio, 4),
                 drift_beats=round(chk.drift_beats, 2),
             )
+            tempos = list(bt.tempo_by_tracker.values())
+            if bt.residual_s > 0.1 * bt.period_s or max(tempos) > 1.03 * min(tempos):
+                # the beats do not fit one steady tempo, or the trackers disagree
+                flags.append("beat_tracking_uncertain")
             if chk.misaligned:
                 if not keep_misaligned:
                     rep.reason = f"misaligned: {chk.reason}"
