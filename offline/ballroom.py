@@ -627,9 +627,17 @@ def import_ballroom(
             try:
                 import soundfile as sf
 
-                sr_native = int(sf.info(str(mp)).samplerate)
+                hdr = sf.info(str(mp))
+                sr_native = int(hdr.samplerate)
+                header_s = hdr.frames / hdr.samplerate
             except Exception:
-                sr_native = sr
+                sr_native, header_s = sr, duration
+            if abs(header_s - duration) > 0.25:
+                # VBR mp3 whose header length is not the decoded length: the corpus
+                # gets a FLAC of the decoded audio so that every reader agrees
+                flags.append("audio_transcoded_flac")
+                info["mp3_header_s"] = round(header_s, 3)
+            info["audio_decoded_s"] = round(duration, 3)
             bt = track_beats(
                 y,
                 sr,
@@ -776,8 +784,15 @@ def import_ballroom(
         if s["mp"] is not None:
             import shutil
 
-            audio_name = "audio.mp3"
-            shutil.copyfile(s["mp"], pdir / audio_name)
+            if "audio_transcoded_flac" in s["flags"]:
+                import soundfile as sf
+
+                y_full, sr_full = load_audio(s["mp"], sr=None, mono=False)
+                audio_name = "audio.flac"
+                sf.write(str(pdir / audio_name), y_full, sr_full, format="FLAC")
+            else:
+                audio_name = "audio.mp3"
+                shutil.copyfile(s["mp"], pdir / audio_name)
         nb = s["n_bars"]
         beats = lay.beats[lay.beats[:, 0] < lay.bar_times[nb] - 1e-9]
         write_piece(
