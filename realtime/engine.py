@@ -265,6 +265,15 @@ def analyse_file(y: np.ndarray, sr: int, model: LiveModel) -> FileAnalysis:
     )
 
 
+def _loadavg() -> float | None:
+    try:
+        import os
+
+        return float(os.getloadavg()[0])
+    except (OSError, AttributeError):
+        return None
+
+
 def _descriptor(F: np.ndarray) -> np.ndarray:
     """Bar descriptor for anticipation: mean and std of the CSCC frames (2 D,)."""
     if F.shape[0] == 0:
@@ -547,8 +556,11 @@ class Engine:
             hasattr(sc, a) for a in ("normalise", "frame_log_emissions", "log_transmat")
         ):
             self._sbs = StreamingBarScorer(sc, model.features)
-        self.block_ms = _Timings()
+        self.block_ms = _Timings()  # wall time per block
+        self.block_cpu_ms = _Timings()  # CPU time of the engine thread per block
         self.bar_ms = _Timings(20_000)  # features tail + scores + decode + commit
+        self.bar_cpu_ms = _Timings(20_000)
+        self._c0 = 0.0
         self.gen_ms = _Timings(20_000)  # pose generation of a new bar (begin_bar)
         self.st = EngineStats()
         self._analysis: FileAnalysis | None = None
@@ -573,6 +585,8 @@ class Engine:
         self._next_pred: float | None = None
         self._wall0 = 0.0
         self._wall = 0.0
+        self._cpu0 = 0.0
+        self._cpu = 0.0
         self.extra_stats: dict[str, Any] = {}
 
     # ------------------------------------------------------------------ control
@@ -656,6 +670,7 @@ class Engine:
             self._call(s, "start", info)
         self._begin_hold(0.0)
         self._wall0 = time.perf_counter()
+        self._cpu0 = time.thread_time()
 
     def _call(self, sink: Sink, hook: str, arg: Any) -> None:
         try:
@@ -689,6 +704,7 @@ class Engine:
     def process_block(self, start_sample: int, block: np.ndarray) -> None:
         """Feed one block (mono float32, stamped by its first sample's index)."""
         t0 = time.perf_counter()
+        c0 = time.thread_time()
         x = np.asarray(block, dtype=np.float32)
         if x.ndim == 2:
             x = x.mean(axis=1)
@@ -724,6 +740,7 @@ class Engine:
             self._advance_to(tk)
             self._emit_frame(tk)
         self.block_ms.add((time.perf_counter() - t0) * 1e3)
+        self.block_cpu_ms.add((time.thread_time() - c0) * 1e3)
 
     def _write_hist(self, start: int, x: np.ndarray) -> None:
         cap = self._hist.size
@@ -827,6 +844,7 @@ class Engine:
         """Bar ``bar`` ends at ``bar.end``: observe it, commit the next one, begin it."""
         end = bar.end
         t0 = time.perf_counter()
+        self._c0 = time.thread_time()
         if not bar.hold and self._analysis is None:
             self._observe_live(bar)
         if self._analysis is not None:
@@ -928,6 +946,7 @@ class Engine:
         self._t_prev = start
         t1 = time.perf_counter()
         self.bar_ms.add((t1 - t0) * 1e3)
+        self.bar_cpu_ms.add((time.thread_time() - self._c0) * 1e3)
         self.gen.begin_bar(label, duration_s=max(end - start, 1e-3))
         self.gen_ms.add((time.perf_counter() - t1) * 1e3)
         self.st.bars += 1
@@ -1014,6 +1033,7 @@ class Engine:
             return
         self._finished = True
         self._wall = time.perf_counter() - self._wall0
+        self._cpu = time.thread_time() - self._cpu0
         for sm in self.decoder.flush():
             self._log_smoothed(sm)
         for s in self.sinks:
@@ -1044,7 +1064,12 @@ class Engine:
             "block_size": self.block_size,
             "sample_rate": self.sr,
             "block_ms": self.block_ms.summary(),
+            "block_cpu_ms": self.block_cpu_ms.summary(),
+            "cpu_seconds": self._cpu,
+            "cpu_realtime_factor": self._cpu / audio_s if audio_s > 0 else None,
+            "load_average_1min": _loadavg(),
             "bar_decision_ms": self.bar_ms.summary(),
+            "bar_decision_cpu_ms": self.bar_cpu_ms.summary(),
             "pose_generation_ms": self.gen_ms.summary(),
             "beats": self.st.beats,
             "bars": self.st.bars,

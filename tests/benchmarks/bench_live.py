@@ -49,6 +49,10 @@ def main() -> int:
         return 0
     l2d = [sys.executable, "-m", "learn2dance.realtime.cli"]
     rows = []
+    import json as _j
+
+    n_fig = len(_j.loads((Path(args.model) / "model.json").read_text())["labels"])
+    print(f"model {args.model}: {n_fig} figures (bar units)", flush=True)
     env = dict(os.environ, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
     with tempfile.TemporaryDirectory() as td:
         for f in files(args.per_dance):
@@ -77,7 +81,11 @@ def main() -> int:
                 "file": f"{f.parent.name}/{f.name}",
                 "audio_s": round(st["audio_seconds"], 1),
                 "rtf": st["realtime_factor"],
+                "cpu_rtf": st["cpu_realtime_factor"],
                 "block_ms": st["block_ms"],
+                "block_cpu_ms": st["block_cpu_ms"],
+                "bar_decision_cpu_ms": st["bar_decision_cpu_ms"],
+                "load_1min": st["load_average_1min"],
                 "bar_decision_ms": st["bar_decision_ms"],
                 "pose_generation_ms": st["pose_generation_ms"],
                 "bars": st["bars"],
@@ -87,7 +95,9 @@ def main() -> int:
             }
             rows.append(row)
             print(
-                f"{row['file'][:48]:48s} {row['audio_s']:6.1f} s  rtf {row['rtf']:.4f}  block "
+                f"{row['file'][:40]:40s} {row['audio_s']:6.1f} s  rtf {row['rtf']:.4f} (cpu "
+                f"{row['cpu_rtf']:.4f})  block cpu p99 {row['block_cpu_ms']['p99']:.3f}  bar cpu "
+                f"p99 {row['bar_decision_cpu_ms']['p99']:.2f}  load {row['load_1min']:.1f}  block "
                 f"p50 {row['block_ms']['p50']:.3f} p99 {row['block_ms']['p99']:.3f} max "
                 f"{row['block_ms']['max']:.2f} ms  bar p50 {row['bar_decision_ms']['p50']:.2f} "
                 f"p99 {row['bar_decision_ms']['p99']:.2f} ms  posegen p50 "
@@ -97,11 +107,19 @@ def main() -> int:
     ok = [r for r in rows if "error" not in r]
     audio = sum(r["audio_s"] for r in ok)
     summ = {
+        "model_figures": n_fig,
         "files": len(ok),
         "failed": len(rows) - len(ok),
         "audio_s": round(audio, 1),
         "rtf_overall": sum(r["rtf"] * r["audio_s"] for r in ok) / max(audio, 1e-9),
         "rtf_max": max(r["rtf"] for r in ok),
+        "cpu_rtf_overall": sum(r["cpu_rtf"] * r["audio_s"] for r in ok) / max(audio, 1e-9),
+        "block_cpu_p99_ms_median": float(np.median([r["block_cpu_ms"]["p99"] for r in ok])),
+        "block_cpu_p99_ms_max": max(r["block_cpu_ms"]["p99"] for r in ok),
+        "bar_decision_cpu_p50_ms_median": float(
+            np.median([r["bar_decision_cpu_ms"]["p50"] for r in ok])
+        ),
+        "bar_decision_cpu_p99_ms_max": max(r["bar_decision_cpu_ms"]["p99"] for r in ok),
         "block_p99_ms_median": float(np.median([r["block_ms"]["p99"] for r in ok])),
         "block_p99_ms_max": max(r["block_ms"]["p99"] for r in ok),
         "bar_decision_p50_ms_median": float(np.median([r["bar_decision_ms"]["p50"] for r in ok])),
