@@ -728,7 +728,7 @@ class Renderer:
         vp_bytes = vp.T.astype("f4").tobytes()
         # pass 2: soft blob shadows: capsule blobs into a small texture (blend MAX), then
         # one floor quad multiplies the floor by (1 - strength * coverage)
-        half = 0.8 * self.body.height_m
+        half = 0.65 * self.body.height_m
         sp = self._shadow_prog
         sp["u_center"].value = center
         sp["u_half"].value = half
@@ -896,7 +896,7 @@ _MAX_CAPS = 64  # must match MAX_CAPS in limb.vert
 
 
 def _floor_meshes(
-    radius_m: float = 26.0, half_grid_m: float = 8.0
+    radius_m: float = 26.0, half_grid_m: float = 6.0
 ) -> tuple[np.ndarray, np.ndarray]:
     """Floor geometry around the origin, metres: a radial disc as triangles (V, 2) (denser
     near the centre) and grid lines as line-segment vertex pairs (L, 2), subdivided so
@@ -915,7 +915,7 @@ def _floor_meshes(
             p11 = (r1 * np.cos(a1), r1 * np.sin(a1))
             tris.extend([p00, p10, p11, p00, p11, p01])
     ks = np.arange(-half_grid_m, half_grid_m + 1e-9, _GRID_STEP_M)
-    t = np.linspace(-half_grid_m, half_grid_m, 9)
+    t = np.linspace(-half_grid_m, half_grid_m, 7)
     segs = []
     for k in ks:
         for a, b in zip(t[:-1], t[1:], strict=True):

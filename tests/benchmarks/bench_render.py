@@ -1,0 +1,126 @@
+"""Benchmark: headless avatar rendering speed (EGL; Mesa llvmpipe on a CPU-only box).
+
+Renders N frames of a moving dancer at the given size, reading every frame back to a
+numpy image (what the video path does), and reports frames per second (wall clock),
+CPU milliseconds per frame (all threads of this process, llvmpipe's included: a
+load-independent measure of the work), the load average (other processes share the
+CPU), and the GL renderer. With --encode it also writes an .mp4 and reports that rate.
+
+    /work/venv/bin/python tests/benchmarks/bench_render.py --size 1280x720 --frames 600
+    /work/venv/bin/python tests/benchmarks/bench_render.py --skeleton cmu   # real CMU BVH
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # tests/ (render_helpers)
+
+
+def _cpu() -> float:
+    u = resource.getrusage(resource.RUSAGE_SELF)
+    return u.ru_utime + u.ru_stime
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--size", default="1280x720", help="WxH pixels (default 1280x720)")
+    ap.add_argument("--frames", type=int, default=600, help="frames to time (default 600)")
+    ap.add_argument("--warmup", type=int, default=30, help="untimed frames first (default 30)")
+    ap.add_argument(
+        "--skeleton",
+        choices=["procedural", "cmu"],
+        default="procedural",
+        help="hand-built 20-joint humanoid, or a real CMU salsa BVH (42 joints) from "
+        "../shared/data/cmu_salsa (default procedural)",
+    )
+    ap.add_argument("--no-hud", action="store_true", help="without the HUD")
+    ap.add_argument("--encode", metavar="OUT.mp4", help="also encode the frames to this .mp4")
+    ap.add_argument("--json", metavar="FILE", help="write the result as JSON here too")
+    args = ap.parse_args()
+
+    from learn2dance.realtime.render import HeadlessBackend
+    from learn2dance.realtime.sinks import BarInfo, BeatInfo
+
+    w, h = (int(v) for v in args.size.split("x"))
+    if args.skeleton == "cmu":
+        from learn2dance.realtime.bvh import read_bvh
+
+        data = Path(os.environ.get("L2D_SHARED_DATA", Path(__file__).resolve().parents[3] / "shared" / "data"))
+        mot = read_bvh(data / "cmu_salsa" / "60_01_scaled.bvh.gz")
+        skel, roots, angs = mot.skeleton, mot.root_pos[::2], mot.angles[::2]
+    else:
+        from render_helpers import dance_pose, humanoid_skeleton
+
+        skel = humanoid_skeleton()
+        poses = [dance_pose(skel, i / 60) for i in range(240)]
+        roots = np.array([p[0] for p in poses])
+        angs = np.array([p[1] for p in poses])
+    load0 = os.getloadavg()
+    t_ctx = time.perf_counter()
+    be = HeadlessBackend((w, h))
+    r = be.renderer(skel, hud=not args.no_hud)
+    setup_s = time.perf_counter() - t_ctx
+    r.hud.on_bar(BarInfo(index=0, t=0.0, duration_s=2.0, label="W-22-1", next_label="W-18-1", tempo_bpm=90.0, meter=3))
+    writer = None
+    if args.encode:
+        from learn2dance.realtime.video import VideoWriter
+
+        writer = VideoWriter(args.encode, (w, h), 60.0)
+
+    def frame(i: int) -> None:
+        t = i / 60.0
+        if i % 40 == 0:
+            r.hud.on_beat(BeatInfo(index=i // 40, t=t, position=(i // 40) % 3 + 1, tempo_bpm=90.0))
+        r.hud.t = t
+        r.hud.bar_phase = (t / 2.0) % 1.0
+        k = i % len(angs)
+        r.set_pose(roots[k], angs[k], t)
+        img = be.render(r)
+        if writer is not None:
+            writer.write(img)
+
+    for i in range(args.warmup):
+        frame(i)
+    be.ctx.finish()
+    t0, c0 = time.perf_counter(), _cpu()
+    for i in range(args.frames):
+        frame(args.warmup + i)
+    wall = time.perf_counter() - t0
+    cpu = _cpu() - c0
+    if writer is not None:
+        writer.close()
+    res = {
+        "size": f"{w}x{h}",
+        "skeleton": args.skeleton,
+        "joints": skel.n_joints,
+        "capsules": len(r.body.parts),
+        "hud": not args.no_hud,
+        "encode": bool(args.encode),
+        "frames": args.frames,
+        "fps": round(args.frames / wall, 1),
+        "ms_per_frame": round(1000 * wall / args.frames, 2),
+        "cpu_ms_per_frame": round(1000 * cpu / args.frames, 2),
+        "setup_s": round(setup_s, 2),
+        "renderer": be.ctx.info.get("GL_RENDERER", "?"),
+        "cpus": os.cpu_count(),
+        "loadavg_before": [round(x, 2) for x in load0],
+        "loadavg_after": [round(x, 2) for x in os.getloadavg()],
+    }
+    be.close()
+    print(json.dumps(res))
+    if args.json:
+        Path(args.json).write_text(json.dumps(res, indent=1) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
