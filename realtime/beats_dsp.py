@@ -24,6 +24,8 @@ from scipy.fft import rfft as _rfft
 
 #: frames between the true onset and the frame the tracker dates it to (window centre)
 ONSET_DELAY_FRAMES = 1.8
+#: use the SuperFlux maximum filter over bands of the previous frame
+SUPERFLUX = False  # tried: lower beat F with 48 mel bands (synthetic + sanity files)
 
 
 def frame_params(sr: int) -> tuple[int, int]:
@@ -114,6 +116,7 @@ class OnsetFrontend:
         self._logm = np.zeros(self.fb.shape[0], np.float32)
         self._logm_prev = np.zeros(self.fb.shape[0], np.float32)
         self._diff = np.zeros(self.fb.shape[0], np.float32)
+        self._pmax = np.zeros(self.fb.shape[0], np.float32)
         self.chroma = np.zeros(12, np.float32)
         self.reset()
 
@@ -163,7 +166,18 @@ class OnsetFrontend:
         np.multiply(self._melv, 1.0e4, out=lg)
         np.log1p(lg, out=lg)
         d = self._diff
-        np.subtract(lg, self._logm_prev, out=d)
+        if SUPERFLUX:
+            # SuperFlux (Boeck & Widmer 2013): compare with the maximum of the three
+            # neighbouring bands of the previous frame (suppresses vibrato)
+            pm = self._pmax
+            lp = self._logm_prev
+            np.maximum(lp[:-2], lp[1:-1], out=pm[1:-1])
+            np.maximum(pm[1:-1], lp[2:], out=pm[1:-1])
+            pm[0] = max(lp[0], lp[1])
+            pm[-1] = max(lp[-1], lp[-2])
+            np.subtract(lg, pm, out=d)
+        else:
+            np.subtract(lg, self._logm_prev, out=d)
         np.maximum(d, 0.0, out=d)
         self.odf = float(d.sum()) / d.shape[0]
         self._logm, self._logm_prev = self._logm_prev, self._logm

@@ -68,26 +68,41 @@ def _span(est: np.ndarray, ref: np.ndarray) -> np.ndarray:
     return est[(est >= ref[0] - half) & (est <= ref[-1] + half)]
 
 
-def local_f(ref: np.ndarray, est: np.ndarray, win_s: float = 8.0) -> float:
+def local_f(
+    ref: np.ndarray,
+    est: np.ndarray,
+    win_s: float = 8.0,
+    ref_db: np.ndarray | None = None,
+    est_db: np.ndarray | None = None,
+) -> tuple[float, float | None]:
     """Mean over 8 s windows of the beat F-measure after the best shift of the reference
-    by up to +-half a beat (one free offset per window, the same search for every method).
-    Meant for the ballroom grid, whose tempo drifts about 1 % from the audio."""
+    by up to +-half a beat (one free offset per window, the same search for every method),
+    and the downbeat F-measure in the same windows with the same shift (if downbeats are
+    given). Meant for the ballroom grid, whose tempo drifts about 1 % from the audio."""
     if ref.size < 4:
-        return float("nan")
+        return float("nan"), None
     ibi = float(np.median(np.diff(ref)))
-    fs = []
+    fs, dfs = [], []
     t = ref[0]
     while t + win_s <= ref[-1] + 1e-9:
         r = ref[(ref >= t) & (ref < t + win_s)]
         e = est[(est >= t - 0.5 * ibi) & (est < t + win_s + 0.5 * ibi)]
-        best = 0.0
+        best, best_sh = -1.0, 0.0
         for sh in np.linspace(-0.5, 0.5, 41) * ibi:
             rr = r + sh
             ee = e[(e >= rr[0] - 0.5 * ibi) & (e <= rr[-1] + 0.5 * ibi)]
-            best = max(best, mir_eval.beat.f_measure(rr, ee))
+            f = mir_eval.beat.f_measure(rr, ee)
+            if f > best:
+                best, best_sh = f, sh
         fs.append(best)
+        if ref_db is not None and est_db is not None:
+            rd = ref_db[(ref_db >= t) & (ref_db < t + win_s)] + best_sh
+            if rd.size:
+                ed = est_db[(est_db >= rd[0] - 0.5 * ibi) & (est_db <= rd[-1] + 0.5 * ibi)]
+                dfs.append(mir_eval.beat.f_measure(rd, ed))
         t += win_s
-    return float(np.mean(fs)) if fs else float("nan")
+    lf = float(np.mean(fs)) if fs else float("nan")
+    return lf, (float(np.mean(dfs)) if dfs else None)
 
 
 def tempo_acc(ref: np.ndarray, est: np.ndarray) -> dict:
@@ -101,7 +116,7 @@ def tempo_acc(ref: np.ndarray, est: np.ndarray) -> dict:
     return {"bpm": bpm, "acc1": float(ok[0]), "acc2": float(any(ok))}
 
 
-def scores(ref: np.ndarray, est: np.ndarray, local: bool = False) -> dict:
+def scores(ref: np.ndarray, est: np.ndarray, local: bool = False, ref_db=None, est_db=None) -> dict:
     est = _span(np.asarray(est, float), ref)
     f = mir_eval.beat.f_measure(ref, est)
     if ref.size >= 2 and est.size >= 2:
@@ -111,7 +126,9 @@ def scores(ref: np.ndarray, est: np.ndarray, local: bool = False) -> dict:
     out = {"F": float(f), "CMLt": float(cmlt), "AMLt": float(amlt)}
     out |= {"tempo_" + k: v for k, v in tempo_acc(ref, est).items()}
     if local:
-        out["localF"] = local_f(ref, est)
+        out["localF"], out["local_downbeat_F"] = local_f(
+            ref, est, ref_db=ref_db, est_db=None if est_db is None else np.asarray(est_db, float)
+        )
     return out
 
 
@@ -133,8 +150,9 @@ def evaluate_file(name, y, sr, ref, ref_db, meter=None, extra=None, local=False)
     row = {
         "file": name,
         "duration_s": y.shape[0] / sr,
-        "online": scores(ref, on_b, local) | {"downbeat_F": down_f(ref_db, on_db, ref)},
-        "offline": scores(ref, off.beats, local)
+        "online": scores(ref, on_b, local, ref_db, on_db)
+        | {"downbeat_F": down_f(ref_db, on_db, ref)},
+        "offline": scores(ref, off.beats, local, ref_db, off.downbeats)
         | {"downbeat_F": down_f(ref_db, off.downbeats, ref)},
         "librosa": scores(ref, lb, local),
         "online_rtf": t_on / (y.shape[0] / sr),
@@ -323,11 +341,16 @@ def print_table(title: str, rows: list) -> None:
 def print_ballroom_summary(rows: list) -> None:
     print("\n## ballroom summary (grid-robust measures)\n")
     print(
-        "| set | n | method | local F (8 s, best shift) | tempo Acc1 | tempo Acc2 | grid F | meter correct |"
+        "| set | n | method | local F (8 s, best shift) | local downbeat F | tempo Acc1 "
+        "| tempo Acc2 | grid F | meter correct |"
     )
-    print("|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for label, sel in (
         ("not flagged", [r for r in rows if not r["misaligned_flag"]]),
+        (
+            "not flagged, start_pos > 0",
+            [r for r in rows if not r["misaligned_flag"] and r["start_pos"] > 0],
+        ),
         ("flagged", [r for r in rows if r["misaligned_flag"]]),
         ("all", rows),
     ):
@@ -338,13 +361,17 @@ def print_ballroom_summary(rows: list) -> None:
             a1 = np.mean([r[k]["tempo_acc1"] for r in sel])
             a2 = np.mean([r[k]["tempo_acc2"] for r in sel])
             gf = np.mean([r[k]["F"] for r in sel])
+            ldb = [r[k].get("local_downbeat_F") for r in sel]
+            ldb = [v for v in ldb if v is not None]
+            ld = f"{np.mean(ldb):.3f}" if ldb else "-"
             if k == "librosa":
                 mc = "-"
             else:
                 mk = "online_meter" if k == "online" else "offline_meter"
                 mc = f"{np.mean([r[mk] == r['true_meter'] for r in sel]):.3f}"
             print(
-                f"| {label} | {len(sel)} | {k} | {lf:.3f} | {a1:.3f} | {a2:.3f} | {gf:.3f} | {mc} |"
+                f"| {label} | {len(sel)} | {k} | {lf:.3f} | {ld} | {a1:.3f} | {a2:.3f} | "
+                f"{gf:.3f} | {mc} |"
             )
 
 
@@ -385,6 +412,7 @@ def main(argv: list[str] | None = None) -> int:
                     "misaligned_flag": name in MISALIGNED,
                     "label_bpm": 60.0 / float(np.median(np.diff(ref))),
                     "true_meter": m,
+                    "start_pos": entry["start_pos"],
                 },
             )
             rows.append(r)
