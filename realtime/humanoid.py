@@ -226,16 +226,24 @@ KNOWN_TABLES: dict[str, dict[str, str | None]] = {
 }
 
 
-def register_table(family: str, table: dict[str, str | None]) -> None:
+def register_table(
+    family: str, table: dict[str, str | None], signature: tuple[str, ...] | None = None
+) -> None:
     """Add (or replace) an explicit table ``{joint name: HumanBodyBones name or None}``.
 
     Names are matched case-insensitively without namespace prefix; ``None`` means
     "this joint deliberately maps to nothing" (it is absorbed by its neighbours).
+    ``signature``: joint names of which at least one must be present for the table to be
+    used (default: any skeleton covered >= 60 % by the table).
     """
     bad = [v for v in table.values() if v is not None and v not in HUMAN_BONE_PARENT]
     if bad:
         raise ParameterError(f"register_table({family!r}): unknown HumanBodyBones {bad}")
     KNOWN_TABLES[family] = {_norm(k): v for k, v in table.items()}
+    if signature is not None:
+        TABLE_SIGNATURES[family] = tuple(_norm(n) for n in signature)
+    else:
+        TABLE_SIGNATURES.pop(family, None)
 
 
 def _norm(name: str) -> str:
@@ -324,11 +332,23 @@ def _guess(raw: str) -> tuple[str | None, int]:
     return None, 0
 
 
+#: names that identify a table's family (at least one must be present to use the table)
+TABLE_SIGNATURES: dict[str, tuple[str, ...]] = {
+    "cmu_scaled": ("abdomen", "lshldr", "rshldr", "lbuttock"),
+    "cmu_cgspeed": ("lowerback", "lhipjoint", "rhipjoint", "neck1"),
+    "mixamo": ("spine2",),
+}
+
+
 def _table_for(skel: Skeleton) -> dict[str, str | None] | None:
-    """The explicit table that covers most of this skeleton's names (>= 60 %), if any."""
+    """The explicit table whose signature names are present and that covers most of this
+    skeleton's names (>= 60 %), if any."""
     names = [_norm(n) for n in skel.names]
     best, best_frac = None, 0.0
-    for table in KNOWN_TABLES.values():
+    for family, table in KNOWN_TABLES.items():
+        sig = TABLE_SIGNATURES.get(family)
+        if sig is not None and not any(n in sig for n in names):
+            continue
         frac = sum(n in table for n in names) / max(len(names), 1)
         if frac > best_frac:
             best, best_frac = table, frac
@@ -409,6 +429,30 @@ def humanoid_map(skel: Skeleton, table: dict[str, str | None] | None = None) -> 
         owner[g] = (j, prio)
         out[j] = g
     return out
+
+
+def humanoid_parent(mapping: dict[int, str], j: int) -> int:
+    """The joint of the nearest ancestor of bone ``mapping[j]`` **in Unity's humanoid
+    hierarchy** (:data:`HUMAN_BONE_PARENT`) that is mapped (-1 for Hips / none).
+
+    This is the parent a receiver applies our local rotation under, so local rotations
+    are taken relative to it (e.g. arms hanging off our neck still count from the chest).
+    """
+    joint_of = {b: i for i, b in mapping.items()}
+    b = HUMAN_BONE_PARENT.get(mapping[j])
+    while b is not None:
+        if b in joint_of:
+            return joint_of[b]
+        b = HUMAN_BONE_PARENT[b]
+    return -1
+
+
+def humanoid_depth(bone: str) -> int:
+    """Depth of a HumanBodyBones name in Unity's hierarchy (Hips = 0)."""
+    d, b = 0, HUMAN_BONE_PARENT[bone]
+    while b is not None:
+        d, b = d + 1, HUMAN_BONE_PARENT[b]
+    return d
 
 
 def mapped_parent(skel: Skeleton, mapping: dict[int, str], j: int) -> int:

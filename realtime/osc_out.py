@@ -374,4 +374,5 @@ class OscSink(Sink):
             f"{self.name}_dropped": s.dropped,
             f"{self.name}_errors": s.errors,
             f"{self.name}_skeleton_requests": self.requests,
+            "messages": s.packets,  # datagrams sent (bundles), summed by the engine
         }

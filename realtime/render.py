@@ -225,6 +225,8 @@ class BodyModel:
                 part = None if (is_finger(bd) or bd is None) else "hand"
             elif is_finger(bp) or sp in ("Eye", "Jaw", "Head"):
                 part = None
+            elif sp == "Neck" and sd in ("Shoulder", "UpperArm"):
+                part = "chest_side"  # skeletons whose arms hang off the neck
             else:
                 part = {
                     "Shoulder": "clavicle",
@@ -284,23 +286,46 @@ class BodyModel:
             fwd = fwd - upv * float(fwd @ upv)
             fwd /= np.linalg.norm(fwd)
             u = k * unit_per_m
-            a = point(head, upv * 0.06 * u)
-            b = point(head, upv * 0.125 * u)
-            add(a, b, "head", 0.09, 0.088)
+            # the head joint is either at the skull base (CMU: a short neck bone) or at
+            # the head's centre (position-derived skeletons: a long neck bone, or
+            # lateral head points as children): c = head centre above the joint, metres
+            lateral = any(
+                abs(skel.offsets[c][0]) > 2 * abs(skel.offsets[c][1]) for c in skel.children(head)
+            )
+            centred = lateral or np.linalg.norm(off) * s > 0.11 * h_m
+            c = 0.01 if centred else 0.0925
             add(
-                point(head, (upv * 0.115 - fwd * 0.024) * u),
-                point(head, (upv * 0.14 - fwd * 0.03) * u),
+                point(head, upv * (c - 0.0325) * u),
+                point(head, upv * (c + 0.0325) * u),
+                "head",
+                0.09,
+                0.088,
+            )
+            add(
+                point(head, (upv * (c + 0.022) - fwd * 0.024) * u),
+                point(head, (upv * (c + 0.047) - fwd * 0.03) * u),
                 "hair",
                 0.089,
                 0.082,
             )
-            nose = point(head, (upv * 0.085 + fwd * 0.088) * u)
+            nose = point(head, (upv * (c - 0.0075) + fwd * 0.088) * u)
             add(nose, nose, "nose", 0.017, 0.017)
         # shadow casters first (the shadow pass draws the first n_shadow capsules)
         caps.sort(key=lambda c: c[4] in _NO_SHADOW)
         colors = np.array([getattr(style, _PART_COLOR.get(c[4], "generic")) for c in caps], float)
         parts = [c[4] for c in caps]
         n_shadow = sum(p not in _NO_SHADOW for p in parts)
+        # rest height of the drawn body (capsule extents), for the camera's framing
+        gpos0, grot0 = forward_kinematics(skel, np.zeros((1, 3)), np.zeros((1, skel.n_joints, 3)))
+        pts0 = (gpos0[0][pj] + np.einsum("pab,pb->pa", grot0[0][pj], np.array(po))) * s
+        ya = pts0[[c[0] for c in caps], 1]
+        yb = pts0[[c[1] for c in caps], 1]
+        ra, rb = np.array([c[2] for c in caps]), np.array([c[3] for c in caps])
+        drawn_h = float(
+            max((ya + ra).max(), (yb + rb).max()) - min((ya - ra).min(), (yb - rb).min())
+        )
+        if 0.3 <= drawn_h <= 4.0:
+            h_m = drawn_h
         return cls(
             point_joint=np.array(pj, int),
             point_offset=np.array(po, float).reshape(-1, 3),
@@ -367,6 +392,7 @@ class OrbitCamera:
     follow: bool = True
     follow_s: float = 0.6
     target: np.ndarray | None = None
+    extent: float | None = None  # smoothed height to frame (metres above the floor)
     _last_t: float | None = None
 
     def orbit(self, dyaw_deg: float, dpitch_deg: float) -> None:
@@ -379,14 +405,21 @@ class OrbitCamera:
     def recenter(self) -> None:
         self.target = None
 
-    def update(self, hips_xz: np.ndarray, t: float) -> None:
+    def update(self, hips_xz: np.ndarray, t: float, extent: float | None = None) -> None:
+        """Follow the floor point ``hips_xz`` (metres) and the body's current height
+        above the floor ``extent`` (metres; raised arms, jumps) at audio time ``t``."""
         goal = np.asarray(hips_xz, float)
         if self.target is None or self._last_t is None or not self.follow:
             self.target = goal.copy() if (self.target is None or self.follow) else self.target
+            self.extent = extent
         else:
             dt = float(np.clip(t - self._last_t, 0.0, 0.5))
             a = 1.0 - math.exp(-dt / max(self.follow_s, 1e-3))
             self.target = self.target + a * (goal - self.target)
+            if extent is not None:
+                self.extent = (
+                    extent if self.extent is None else self.extent + a * (extent - self.extent)
+                )
         self._last_t = t
 
     def matrices(
@@ -394,6 +427,8 @@ class OrbitCamera:
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(viewproj (4,4), inverse viewproj (4,4), eye (3,)) for this aspect ratio."""
         tgt_xz = self.target if self.target is not None else np.zeros(2)
+        if self.extent is not None:
+            height_m = max(height_m, self.extent)
         target = np.array([tgt_xz[0], floor_y + 0.47 * height_m, tgt_xz[1]])
         half = math.tan(math.radians(self.fovy_deg) / 2)
         dist = 0.5 * height_m * 1.5 / half
@@ -692,7 +727,9 @@ class Renderer:
         self._inst[:, 4:7], self._inst[:, 7] = b, r[:, 1]
         root_m = gpos[0, 0] * self.body.scale
         self._root_xz = np.array([root_m[0], root_m[2]])
-        self.camera.update(np.array([root_m[0], root_m[2]]), t)
+        top = float(max((a[:, 1] + r[:, 0]).max(), (b[:, 1] + r[:, 1]).max()))
+        floor = self._floor_y_m if self._floor_y_m is not None else top - self.body.height_m
+        self.camera.update(self._root_xz, t, extent=(top - floor) * 1.04)
 
     def on_frame(self, frame: PoseFrame) -> None:
         """Take a pose frame (pose + HUD time / bar phase)."""

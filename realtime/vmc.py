@@ -30,9 +30,10 @@ joint ``j`` (bone ``b``) we therefore compute once the rest correction ``C_j``: 
 smallest rotation taking the bone's T-pose direction (:data:`~.humanoid.TPOSE_DIRECTION`)
 to our rest direction from ``j`` to its mapped child. Per frame, with FK global rotations
 ``G_j``: the bone's global rotation relative to the T-pose is ``Q_b = G_j C_j``, and its
-local rotation is ``Q_parent^-1 Q_b`` where the parent is the nearest *mapped* ancestor
-(unmapped joints such as CMU's ``lButtock`` are absorbed; receivers keep the bones we do
-not send at identity). Local positions are the parent-frame offsets in metres.
+local rotation is ``Q_parent^-1 Q_b`` where the parent is the nearest ancestor **in
+Unity's humanoid hierarchy** that we send (:func:`~.humanoid.humanoid_parent`: that is
+the transform a receiver applies it under; unmapped joints such as CMU's ``lButtock``
+are absorbed, and receivers keep the bones we do not send at identity). Local positions are the parent-frame offsets in metres.
 
 The root is split so a receiver without bone-position sync still travels: ``Root/Pos``
 is the floor point under the hips ``(x, 0, z)`` with identity rotation, and the ``Hips``
@@ -49,7 +50,9 @@ from .errors import ParameterError
 from .humanoid import (
     HUMAN_BONE_PARENT,
     TPOSE_DIRECTION,
+    humanoid_depth,
     humanoid_map,
+    humanoid_parent,
     mapped_parent,
     metres_per_unit,
     rest_positions,
@@ -149,9 +152,10 @@ class VmcRetarget:
         if 0 not in self.mapping or self.mapping[0] != "Hips":
             raise ParameterError("VMC: the root joint must map to Hips")
         self.scale = metres_per_unit(skel)
-        self.joints = sorted(self.mapping)  # parents before children
+        # Unity parents before children
+        self.joints = sorted(self.mapping, key=lambda j: (humanoid_depth(self.mapping[j]), j))
         self.names = [self.mapping[j] for j in self.joints]
-        self.parent = [mapped_parent(skel, self.mapping, j) for j in self.joints]
+        self.parent = [humanoid_parent(self.mapping, j) for j in self.joints]
         rest = rest_positions(skel)
         corr = np.tile(np.eye(3), (len(self.joints), 1, 1))
         for k, j in enumerate(self.joints):
@@ -289,4 +293,5 @@ class VmcSink(Sink):
             "vmc_dropped": s.dropped,
             "vmc_errors": s.errors,
             "vmc_bones": 0 if self.retarget is None else len(self.retarget.names),
+            "messages": s.packets,  # datagrams sent (bundles), summed by the engine
         }
