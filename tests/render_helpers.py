@@ -114,3 +114,35 @@ def dance_pose(skel: Skeleton, phase: float) -> tuple[np.ndarray, np.ndarray]:
     a[0] = [8 * np.sin(w), 0.0, 30 * phase]
     root = np.array([10 * np.sin(w), 94 - 3 * abs(np.sin(w)), 6 * phase])
     return root, a
+
+
+def ballroom_like_skeleton() -> Skeleton:
+    """The 28-joint naming of the ballroom skeleton (offline/ballroom_skeleton.py): arms
+    hang straight down at rest and leave from the neck, the head joint is the head's
+    centre with lateral head points, feet have heel and toe points."""
+    spec: list[tuple[str, str | None, tuple[float, float, float]]] = [("pelvis", None, (0, 0, 0))]
+    for s, sx in (("r", -1.0), ("l", 1.0)):
+        spec += [
+            (f"{s}_hip", "pelvis", (sx * 10, 0, 0)),
+            (f"{s}_knee", f"{s}_hip", (0, -42, 0)),
+            (f"{s}_ankle", f"{s}_knee", (0, -41, 0)),
+            (f"{s}_foot", f"{s}_ankle", (0, -6, 4)),
+            (f"{s}_heel", f"{s}_foot", (0, 0, -8)),
+            (f"{s}_toe", f"{s}_foot", (0, 0, 11)),
+        ]
+    spec += [
+        ("spine", "pelvis", (0, 17, 0)),
+        ("neck", "spine", (0, 30, 3)),
+        ("head", "neck", (0, 16, 0)),
+        ("head_r", "head", (-5, 0, 0)),
+        ("head_l", "head", (5, 0, 0)),
+    ]
+    for s, sx in (("r", -1.0), ("l", 1.0)):
+        spec += [
+            (f"{s}_shoulder", "neck", (sx * 16, -2, 0)),
+            (f"{s}_elbow", f"{s}_shoulder", (0, -28, 0)),
+            (f"{s}_wrist", f"{s}_elbow", (0, -25, 0)),
+            (f"{s}_hand", f"{s}_wrist", (0, -7, 0)),
+            (f"{s}_hand_dir", f"{s}_hand", (0, -4, 2)),
+        ]
+    return _skel(spec, {})

@@ -301,3 +301,38 @@ def test_vmc_loopback_python_osc_receiver():
         server.server_close()
     assert sorted(got) == pytest.approx([i / 60 for i in range(5)], abs=1e-6)
     assert socket is not None
+
+
+def test_ballroom_like_skeleton_arms_from_the_neck():
+    from render_helpers import ballroom_like_skeleton
+
+    from learn2dance.realtime.humanoid import humanoid_parent
+
+    skel = ballroom_like_skeleton()
+    m = humanoid_map(skel)
+    by = {skel.names[j]: b for j, b in m.items()}
+    assert by["r_shoulder"] == "RightUpperArm" and by["l_wrist"] == "LeftHand"
+    assert by["l_ankle"] == "LeftFoot" and by["l_toe"] == "LeftToes"
+    assert by["spine"] == "Spine" and by["neck"] == "Neck" and by["head"] == "Head"
+    assert "head_l" not in by and "l_hand" not in by and "l_heel" not in by
+    # the receiver's UpperArm hangs under its chest chain, not under the neck
+    assert skel.names[humanoid_parent(m, skel.index("l_shoulder"))] == "spine"
+    ret = VmcRetarget(skel)
+    # arms rest down: the correction turns Unity's T-pose arm (-x for the left) down
+    _, _, names, _, lq = ret.solve(np.zeros(3), np.zeros((skel.n_joints, 3)))
+    r_up = _xyzw_to_matrix(lq[names.index("LeftUpperArm")])
+    r_sp = _xyzw_to_matrix(lq[names.index("Spine")])
+    r_hips = _xyzw_to_matrix(lq[names.index("Hips")])
+    np.testing.assert_allclose(r_hips @ r_sp @ r_up @ [-1.0, 0, 0], [0, -1.0, 0], atol=1e-9)
+    for ph in (0.1, 0.6):
+        _check_chain_directions(ret, *dance_pose(skel, ph))
+
+
+def test_demo_corpus_skeleton_maps_by_heuristics():
+    democorpus = pytest.importorskip("learn2dance.offline.democorpus")
+    skel = democorpus.demo_skeleton()
+    by = {skel.names[j]: b for j, b in humanoid_map(skel).items()}
+    assert by["Spine"] == "Spine" and by["Chest"] == "Chest"  # not the CMU table's meaning
+    assert by["LeftArm"] == "LeftUpperArm" and by["LeftToe"] == "LeftToes"
+    ret = VmcRetarget(skel)
+    _check_chain_directions(ret, *dance_pose(skel, 0.3))

@@ -145,3 +145,32 @@ def test_real_cmu_bvh_renders(backend, shared_data):
     ys, xs = np.nonzero(mask)
     assert ys.min() > 2 and ys.max() < 237 and xs.min() > 2 and xs.max() < 317
     r.release()
+
+
+@pytest.mark.gl
+def test_ballroom_like_skeleton_renders_with_a_centred_head(backend):
+    from render_helpers import ballroom_like_skeleton
+
+    skel = ballroom_like_skeleton()
+    r = backend.renderer(skel, hud=False)
+    parts = r.body.parts
+    assert "chest_side" in parts and parts.count("upper_arm") == 2
+    # the head capsule is centred on the head joint (it has lateral head points)
+    hi = parts.index("head")
+    pts = r.body.points(*_rest_fk(skel))
+    centre = 0.5 * (pts[r.body.cap_a[hi]] + pts[r.body.cap_b[hi]])
+    head_joint = _rest_fk(skel)[0][skel.index("head")] * r.body.scale
+    assert np.linalg.norm(centre - head_joint) < 0.03
+    root, ang = dance_pose(skel, 0.3)
+    img, bg = _render_pair(backend, r, root + np.array([0, 90, 0]), ang)
+    mask = _dancer_mask(img, bg)
+    ys, xs = np.nonzero(mask)
+    assert 0.02 < mask.mean() < 0.4 and ys.min() > 2 and ys.max() < 237
+    r.release()
+
+
+def _rest_fk(skel):
+    from learn2dance.realtime.kinematics import forward_kinematics
+
+    gp, gr = forward_kinematics(skel, np.zeros((1, 3)), np.zeros((1, skel.n_joints, 3)))
+    return gp[0], gr[0]
