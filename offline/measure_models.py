@@ -224,10 +224,12 @@ def train_one(
         }
         try:
             try:
-                h.fit(x, lens)
+                with np.errstate(divide="ignore", invalid="ignore"):  # repaired below
+                    h.fit(x, lens)
             except ValueError:  # "forward pass failed with underflow": retry in log domain
                 h.implementation = "log"
-                h.fit(x, lens)
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    h.fit(x, lens)
             _repair(h, snap)
             h.covars_ = np.maximum(h.covars_, settings.var_floor)
             if not _params_ok(h):

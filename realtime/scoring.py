@@ -34,6 +34,10 @@ import numpy as np
 from .errors import ParameterError
 
 _LOG_2PI = float(np.log(2.0 * np.pi))
+#: the fast forward pass rescales the forward variables every this many frames; if they
+#: underflow in between, the bar is recomputed in the log domain, so this setting trades
+#: speed only, never accuracy
+_RENORM = 4
 ARRAY_NAMES = (
     "means",
     "covars",
@@ -80,16 +84,16 @@ class MeasureScorer:
             if not np.all(np.isfinite(getattr(self, k))):
                 raise ParameterError(f"measure model array {k!r} contains NaN or inf")
         # precomputed terms of the Gaussian log density (quadratic expansion)
+        # components ordered (M, N, S): each mixture's block is contiguous, so the
+        # log-sum over mixtures is a few elementwise operations on (T, N*S) slices
         k = n * s * m
-        prec = 1.0 / self.covars.reshape(k, d)
-        mu = self.means.reshape(k, d)
-        self._prec_t = np.ascontiguousarray(prec.T)  # (D, K)
-        self._mp_t = np.ascontiguousarray((mu * prec).T)  # (D, K)
-        const = -0.5 * (
-            d * _LOG_2PI + np.log(self.covars.reshape(k, d)).sum(1) + (mu * mu * prec).sum(1)
-        )
+        cov = np.moveaxis(self.covars, 2, 0).reshape(k, d)
+        mu = np.moveaxis(self.means, 2, 0).reshape(k, d)
+        prec = 1.0 / cov
+        self._w = np.ascontiguousarray(np.vstack([prec.T, -2.0 * (mu * prec).T]))  # (2D, K)
+        const = -0.5 * (d * _LOG_2PI + np.log(cov).sum(1) + (mu * mu * prec).sum(1))
         with np.errstate(invalid="ignore"):
-            self._const = const + self.log_weights.reshape(k)  # (K,) incl. log weight
+            self._const = const + np.moveaxis(self.log_weights, 2, 0).reshape(k)  # (K,)
         self._trans = np.exp(self.log_transmat)  # (N, S, S)
         self._shape = (n, s, m)
 
@@ -118,15 +122,23 @@ class MeasureScorer:
 
         x : (T, D) normalised features -> (T, N, S); -inf for padded states.
         """
-        q = (x * x) @ self._prec_t - 2.0 * (x @ self._mp_t)  # (T, K)
+        q = np.hstack([x * x, x]) @ self._w  # (T, K): sum_d (x^2 prec - 2 x mu prec)
         lp = self._const[None, :] - 0.5 * q
         n, s, m = self._shape
-        lp = lp.reshape(x.shape[0], n, s, m)
-        mx = lp.max(axis=3)
+        t = x.shape[0]
+        lp = lp.reshape(t, m, n * s)
+        if m == 1:
+            return lp[:, 0].reshape(t, n, s)
         with np.errstate(invalid="ignore", divide="ignore"):
+            mx = lp[:, 0].copy()
+            for j in range(1, m):
+                np.maximum(mx, lp[:, j], out=mx)
             fin = np.where(np.isfinite(mx), mx, 0.0)
-            out = fin + np.log(np.exp(lp - fin[..., None]).sum(axis=3))
-        return np.where(np.isfinite(mx), out, -np.inf)
+            acc = np.exp(lp[:, 0] - fin)
+            for j in range(1, m):
+                acc += np.exp(lp[:, j] - fin)
+            out = fin + np.log(acc)
+        return out.reshape(t, n, s)
 
     def normalise(self, feats: np.ndarray) -> np.ndarray:
         f = np.asarray(feats, dtype=np.float64)
@@ -148,7 +160,59 @@ class MeasureScorer:
         return out
 
     def _score_chunk(self, bars: list[np.ndarray]) -> np.ndarray:
+        """Fast forward pass: emissions rescaled per (frame, model) by their maximum over
+        states, then a scaled linear-domain recursion. Where that underflows (a model whose
+        reachable states all lie > ~700 nats below its best state), the affected bars are
+        recomputed with :meth:`_score_chunk_log`; the results agree to float rounding."""
         xs = [self.normalise(b) for b in bars]
+        lens = np.array([x.shape[0] for x in xs])
+        if np.any(lens == 0):
+            raise ParameterError("a bar has no feature frames")
+        order = np.argsort(-lens, kind="stable")  # longest first: active bars are a prefix
+        xs_o = [xs[i] for i in order]
+        lens_o = lens[order]
+        emis = self.frame_log_emissions(np.concatenate(xs_o, axis=0))  # (sumT, N, S)
+        offs = np.concatenate([[0], np.cumsum(lens_o)])
+        nb = len(xs_o)
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore", under="ignore"):
+            mx = emis.max(axis=2)  # (sumT, N)
+            ok = np.isfinite(mx)
+            mx = np.where(ok, mx, 0.0)
+            e = np.exp(emis - mx[..., None])  # (sumT, N, S) in [0, 1]
+            ll = np.add.reduceat(mx, offs[:-1], axis=0)  # (nb, N)
+            a = np.exp(self.log_startprob)[None] * e[offs[:-1]]
+            c = a.sum(axis=2)
+            logc = np.log(c)
+            a /= c[..., None]
+            t_max = int(lens_o[0])
+            ks = np.searchsorted(-lens_o, -np.arange(t_max), side="left").tolist()  # len > t
+            starts = offs[:-1]
+            trans = self._trans
+            for t in range(1, t_max):
+                k = ks[t]
+                if k == nb:
+                    a = np.matmul(a[:, :, None, :], trans)[:, :, 0, :] * e[starts + t]
+                else:
+                    a[:k] = np.matmul(a[:k, :, None, :], trans)[:, :, 0, :] * e[starts[:k] + t]
+                if t % _RENORM == 0:  # rescale every few steps (values stay far from 0)
+                    c = a[:k].sum(axis=2)
+                    logc[:k] += np.log(c)
+                    a[:k] /= c[..., None]
+            logc += np.log(a.sum(axis=2))
+            ll += logc
+        bad = ~np.isfinite(ll).all(axis=1)
+        if np.any(bad):
+            ll[bad] = self._forward_log([xs_o[i] for i in np.nonzero(bad)[0]])
+        out = np.empty_like(ll)
+        out[order] = ll
+        out[~np.isfinite(out)] = -np.inf
+        return out
+
+    def _score_chunk_log(self, bars: list[np.ndarray]) -> np.ndarray:
+        """Reference forward pass entirely in the log domain (slower, never underflows)."""
+        return self._forward_log([self.normalise(b) for b in bars])
+
+    def _forward_log(self, xs: list[np.ndarray]) -> np.ndarray:
         lens = np.array([x.shape[0] for x in xs])
         if np.any(lens == 0):
             raise ParameterError("a bar has no feature frames")
@@ -174,7 +238,7 @@ class MeasureScorer:
                     idx = None
                     a_act = a
                     e = emis[offs[:-1] + t]
-                p = np.einsum("bns,nsk->bnk", a_act, self._trans)
+                p = np.matmul(a_act[:, :, None, :], self._trans)[:, :, 0, :]
                 la = np.log(p) + e
                 mx = la.max(axis=2)
                 a_new = np.exp(la - mx[..., None])

@@ -115,3 +115,22 @@ def test_few_examples_policy_never_crashes(rng):
     assert info["none"]["flags"] == ["backoff"]
     out = tm.scorer.score_bars(_bars(rng, 0.0, 3))
     assert np.all(np.isfinite(out))
+
+
+def test_fast_forward_falls_back_when_it_would_underflow(rng):
+    """A frame far from the only reachable state but close to an unreachable one makes the
+    rescaled linear forward pass underflow; the scorer must recompute it in the log domain."""
+    h = GMMHMM(n_components=4, n_mix=1, covariance_type="diag", init_params="", implementation="log")
+    h.n_features = 2
+    h.startprob_ = np.eye(4)[0]
+    h.transmat_ = left_to_right_transmat(4)
+    h.weights_ = np.ones((4, 1))
+    h.means_ = np.array([[[0.0, 0.0]], [[1.0, 1.0]], [[2.0, 2.0]], [[60.0, 60.0]]])
+    h.covars_ = np.full((4, 1, 2), 0.05)
+    sc = pack([h, h], np.zeros(2), np.ones(2))
+    x = np.array([[60.0, 60.0], [1.0, 1.0], [2.0, 2.0]])
+    want = h.score(x)
+    assert np.isfinite(want) and want < -1e4
+    got = sc.score_bars([x, rng.standard_normal((9, 2))])
+    assert got[0, 0] == pytest.approx(want, rel=1e-9)
+    np.testing.assert_allclose(sc._score_chunk([x]), sc._score_chunk_log([x]), rtol=1e-12)

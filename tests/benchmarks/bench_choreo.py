@@ -1,0 +1,158 @@
+"""Benchmark of the choreography stack on the procedural demo corpus.
+
+Times (wall clock, this machine):
+
+1. CSCC feature extraction of every piece (audio loading included), s per minute of audio;
+2. training H^m, X and F on the first pieces totalling >= 20 min of music (the issue's
+   target: < 60 s on 2 cores), optionally also the motion models H^d;
+3. 5-fold cross-validation (``l2d eval`` without the plots);
+4. one live bar decision for 32 figures: ``MeasureScorer.score_bar`` of a bar plus a
+   Viterbi step (the live engine's per-bar work; target <= 5 ms).
+
+Usage::
+
+    OMP_NUM_THREADS=1 python tests/benchmarks/bench_choreo.py [--corpus DIR] [--json OUT]
+        [--with-figure-models]
+
+Without ``--corpus`` the demo corpus (16 pieces, seed 0, ~26 min) is generated in a
+temporary directory first.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    ap.add_argument("--corpus", help="corpus directory (default: generate the demo corpus)")
+    ap.add_argument("--json", help="write the numbers as JSON here")
+    ap.add_argument(
+        "--with-figure-models", action="store_true", help="also time the motion models H^d"
+    )
+    ap.add_argument("--folds", type=int, default=5)
+    args = ap.parse_args()
+
+    from learn2dance.offline.corpus import load_corpus
+    from learn2dance.offline.evaluate import cross_validate, format_table
+    from learn2dance.offline.train import (
+        FeatureCache,
+        TrainSettings,
+        model_files,
+        train_choreography,
+        train_figure_section,
+    )
+    from learn2dance.realtime.decoding import viterbi_step
+    from learn2dance.realtime.scoring import MeasureScorer
+
+    res: dict = {"cpu_count": os.cpu_count()}
+    tmp = None
+    if args.corpus is None:
+        from learn2dance.offline.democorpus import generate_demo_corpus
+
+        tmp = tempfile.TemporaryDirectory()
+        t0 = time.perf_counter()
+        cdir = generate_demo_corpus(Path(tmp.name) / "demo", seed=0, n_pieces=16)
+        res["corpus_generation_s"] = round(time.perf_counter() - t0, 2)
+    else:
+        cdir = Path(args.corpus)
+    corpus = load_corpus(cdir)
+    settings = TrainSettings()
+
+    # 1. features
+    fc = FeatureCache(settings.features)
+    t0 = time.perf_counter()
+    for p in corpus.pieces:
+        fc.get(p)
+    t_feat = time.perf_counter() - t0
+    minutes = fc.seconds / 60
+    res["audio_minutes"] = round(minutes, 2)
+    res["features_s"] = round(t_feat, 2)
+    res["features_s_per_audio_min"] = round(t_feat / minutes, 3)
+    print(f"features: {t_feat:.2f} s for {minutes:.1f} min of audio ({t_feat / minutes:.3f} s/min)")
+
+    # 2. training on >= 20 min (features computed inside, fresh cache: the full cost)
+    ids, acc = [], 0.0
+    for p in corpus.pieces:
+        ids.append(p.id)
+        acc += p.duration_s or 0.0
+        if acc >= 20 * 60:
+            break
+    sub = corpus.subset(ids)
+    t0 = time.perf_counter()
+    tr = train_choreography(sub, settings)
+    model_files(sub, tr, settings)
+    t_train = time.perf_counter() - t0
+    res["train_audio_minutes"] = round(acc / 60, 2)
+    res["train_s"] = round(t_train, 2)
+    res["train_s_per_audio_min"] = round(t_train / (acc / 60), 3)
+    res["train_breakdown_s"] = tr.summary["seconds"]
+    print(f"train H^m + X + F on {acc / 60:.1f} min: {t_train:.2f} s ({tr.summary['seconds']})")
+    if args.with_figure_models:
+        t0 = time.perf_counter()
+        train_figure_section(sub, tr.labels, 0)
+        res["train_figure_models_s"] = round(time.perf_counter() - t0, 2)
+        print(f"train H^d on {acc / 60:.1f} min: {res['train_figure_models_s']:.2f} s")
+
+    # 3. cross-validation
+    t0 = time.perf_counter()
+    ev = cross_validate(corpus, settings, folds=args.folds, seed=0)
+    t_cv = time.perf_counter() - t0
+    res["cv_folds"] = args.folds
+    res["cv_s"] = round(t_cv, 2)
+    res["cv_s_per_audio_min"] = round(t_cv / minutes, 3)
+    res["cv_table"] = {k: v["aps"] for k, v in {**ev["scenarios"], **ev["controls"]}.items()}
+    print(f"{args.folds}-fold CV: {t_cv:.2f} s ({t_cv / minutes:.3f} s per min of audio)")
+    print(format_table(ev))
+
+    # 4. a live bar decision for 32 figures
+    arr = tr.scorer.to_arrays()
+    reps = int(np.ceil(32 / tr.scorer.n_models))
+    big = {
+        k: (np.concatenate([v] * reps)[:32] if k not in ("feat_mean", "feat_std") else v)
+        for k, v in arr.items()
+    }
+    sc32 = MeasureScorer.from_arrays(big)
+    bars = fc.get(corpus.pieces[0])
+    bar = bars[len(bars) // 2]
+    log_a = np.log(np.full((32, 32), 1 / 32))
+    phi = np.zeros(32)
+    times = []
+    for _ in range(200):
+        t0 = time.perf_counter()
+        lb = sc32.score_bar(bar)
+        viterbi_step(phi, log_a, lb)
+        times.append(time.perf_counter() - t0)
+    ms = 1000 * np.array(times)
+    res["bar_decision_32_figures_ms"] = {
+        "frames_per_bar": int(bar.shape[0]),
+        "states": int(sc32.means.shape[1]),
+        "mixtures": int(sc32.means.shape[2]),
+        "p50": round(float(np.median(ms)), 3),
+        "p99": round(float(np.percentile(ms, 99)), 3),
+    }
+    print(
+        f"bar decision, 32 figures, {bar.shape[0]} frames: p50 {np.median(ms):.2f} ms, p99 {np.percentile(ms, 99):.2f} ms"
+    )
+    if args.json:
+        Path(args.json).write_text(json.dumps(res, indent=1) + "\n")
+    if tmp is not None:
+        tmp.cleanup()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
