@@ -765,9 +765,21 @@ class Renderer:
         vp_bytes = vp.T.astype("f4").tobytes()
         # pass 2: soft blob shadows: capsule blobs into a small texture (blend MAX), then
         # one floor quad multiplies the floor by (1 - strength * coverage)
-        half = 0.65 * self.body.height_m
+        # the floor rectangle the shadow can reach: capsule footprints grown by their blur
+        ns = self.body.n_shadow
+        a4, b4 = self._inst[:ns, 0:4], self._inst[:ns, 4:8]
+        reach = (
+            np.maximum(a4[:, 3], b4[:, 3]) * 1.8
+            + 0.3 * np.maximum(np.maximum(a4[:, 1], b4[:, 1]) - floor_y, 0.0)
+            + 0.03
+        )
+        lo = np.minimum(a4[:, [0, 2]], b4[:, [0, 2]]) - reach[:, None]
+        hi = np.maximum(a4[:, [0, 2]], b4[:, [0, 2]]) + reach[:, None]
+        lo, hi = lo.min(axis=0), hi.max(axis=0)
+        s_center = (float(lo[0] + hi[0]) / 2, float(lo[1] + hi[1]) / 2)
+        half = (float(hi[0] - lo[0]) / 2 + 1e-3, float(hi[1] - lo[1]) / 2 + 1e-3)
         sp = self._shadow_prog
-        sp["u_center"].value = center
+        sp["u_center"].value = s_center
         sp["u_half"].value = half
         sp["u_floor_y"].value = floor_y
         ctx.enable(mgl.BLEND)
@@ -803,7 +815,7 @@ class Renderer:
         ctx.enable(mgl.BLEND)
         ap = self._apply_prog
         ap["u_viewproj"].write(vp_bytes)
-        ap["u_center"].value = center
+        ap["u_center"].value = s_center
         ap["u_half"].value = half
         ap["u_floor_y"].value = floor_y
         ap["u_strength"].value = 0.72

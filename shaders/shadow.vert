@@ -1,10 +1,10 @@
 #version 330
 // Soft blob shadow, one instanced quad per body capsule (light from straight above),
-// drawn into a small square texture that maps the floor square u_center +- u_half
+// drawn into a small texture that maps the floor rectangle u_center +- u_half
 // (blend MAX, so overlapping limbs do not darken twice). The quad covers the capsule's
 // footprint on the floor, grown by the blur radius.
 uniform vec2 u_center;
-uniform float u_half;
+uniform vec2 u_half;           // half extents (x, z) of the covered floor rectangle, metres
 uniform float u_floor_y;
 in vec4 in_a;   // capsule end A (world, metres), radius
 in vec4 in_b;   // capsule end B, radius

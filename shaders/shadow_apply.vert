@@ -2,7 +2,7 @@
 // One floor quad over the shadow square; its fragments multiply the floor colour.
 uniform mat4 u_viewproj;
 uniform vec2 u_center;
-uniform float u_half;
+uniform vec2 u_half;           // half extents (x, z) of the covered floor rectangle, metres
 uniform float u_floor_y;
 out vec2 v_uv;
 void main() {
