@@ -775,7 +775,10 @@ class Renderer:
         )
         lo = np.minimum(a4[:, [0, 2]], b4[:, [0, 2]]) - reach[:, None]
         hi = np.maximum(a4[:, [0, 2]], b4[:, [0, 2]]) + reach[:, None]
-        lo, hi = lo.min(axis=0), hi.max(axis=0)
+        if ns == 0:  # nothing casts a shadow: an empty rectangle far away
+            lo, hi = np.array([1e4, 1e4]), np.array([1e4 + 1e-3, 1e4 + 1e-3])
+        else:
+            lo, hi = lo.min(axis=0), hi.max(axis=0)
         s_center = (float(lo[0] + hi[0]) / 2, float(lo[1] + hi[1]) / 2)
         half = (float(hi[0] - lo[0]) / 2 + 1e-3, float(hi[1] - lo[1]) / 2 + 1e-3)
         sp = self._shadow_prog
