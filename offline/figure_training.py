@@ -45,6 +45,41 @@ from .corpus import Corpus, Piece
 N_MEAN = 64
 
 
+def _fast_full_hmm_class():
+    """hmmlearn's GaussianHMM with the full-covariance E-step statistics computed by
+    BLAS matrix products instead of a 3-operand ``np.einsum`` (same numbers, ~10x faster
+    for 100+ dimensional features)."""
+    from hmmlearn.hmm import GaussianHMM
+
+    class FastFullGaussianHMM(GaussianHMM):
+        _skip_cov = False
+
+        def _needs_sufficient_statistics_for_covars(self):
+            return False if self._skip_cov else super()._needs_sufficient_statistics_for_covars()
+
+        def _accumulate_sufficient_statistics(
+            self, stats, X, lattice, posteriors, fwdlattice, bwdlattice
+        ):
+            need = super()._needs_sufficient_statistics_for_covars()
+            self._skip_cov = True
+            try:
+                super()._accumulate_sufficient_statistics(
+                    stats=stats,
+                    X=X,
+                    lattice=lattice,
+                    posteriors=posteriors,
+                    fwdlattice=fwdlattice,
+                    bwdlattice=bwdlattice,
+                )
+            finally:
+                self._skip_cov = False
+            if need:
+                for c in range(self.n_components):
+                    stats["obs*obs.T"][c] += (X * posteriors[:, c : c + 1]).T @ X
+
+    return FastFullGaussianHMM
+
+
 @contextlib.contextmanager
 def _quiet_hmmlearn():
     """Silence hmmlearn's "model is not converging" log lines during training."""
@@ -139,8 +174,9 @@ def train_figure_models(
     (N_MEAN, 3); global ``active`` (2 J 3,) bool, ``angle_min``/``angle_max``/``centre``
     (J, 3) degrees, ``home_root`` (3,)).
     """
-    from hmmlearn.hmm import GaussianHMM
     from threadpoolctl import threadpool_limits
+
+    GaussianHMM = _fast_full_hmm_class()
 
     if n_states < 1:
         raise ParameterError(f"n_states must be >= 1, got {n_states}")
@@ -236,7 +272,7 @@ def train_figure_models(
                 n_components=p_u,
                 covariance_type="full",
                 n_iter=n_iter,
-                tol=1e-3,
+                tol=1e-3 * float(lens.sum()),  # 0.001 nats per frame
                 min_covar=1e-4,
                 init_params="",
                 params="tmc",

@@ -215,3 +215,24 @@ def test_loglik_prefers_the_right_unit(fm, trained):
         wrong += max(ll, key=ll.get) != u
         assert np.isfinite(ll[u])
     assert right >= 0.8 * (right + wrong)
+
+
+def test_fast_full_covariance_estep_equals_hmmlearn():
+    from hmmlearn.hmm import GaussianHMM
+
+    from learn2dance.offline.figure_training import _fast_full_hmm_class
+
+    rng = np.random.default_rng(9)
+    x = np.concatenate([rng.normal(m, 1 + m / 8, size=(15, 3)) for m in (0, 3, 6)] * 4)
+    fits = []
+    for cls in (GaussianHMM, _fast_full_hmm_class()):
+        h = cls(3, covariance_type="full", n_iter=5, init_params="", params="tmc")
+        h.startprob_ = np.array([1.0, 0, 0])
+        h.transmat_ = np.array([[0.8, 0.2, 0], [0, 0.8, 0.2], [0, 0, 1.0]])
+        h.means_ = np.array([[0.0] * 3, [3.0] * 3, [6.0] * 3])
+        h.covars_ = np.array([np.eye(3)] * 3)
+        fits.append(h.fit(x, lengths=[45] * 4))
+    a, b = fits
+    np.testing.assert_allclose(a.covars_, b.covars_, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(a.means_, b.means_, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(a.transmat_, b.transmat_, rtol=1e-9, atol=1e-12)
