@@ -13,6 +13,7 @@ tracker are compared) in these ways:
 - ``lookahead_N`` (N = 1, 2, 4): committed figures when replay may analyse N bars ahead
   (evidence of bars < t + N);
 - ``live_flat``: ``live`` with anticipation off (flat emission for bar t), an ablation;
+- ``live_recover_history``: ``live`` with the ``history`` recovery rule (ablation);
 - ``live_likely`` / ``live_exchangeable`` beside the offline ``likely`` / ``exchangeable``.
 
 Each is scored with the paper's assessment levels (APS, L0..L3 fractions) against the
@@ -149,6 +150,14 @@ def main() -> int:
             add(
                 "live",
                 committed(OnlineDecoder(A, pi, groups=G), log_b, desc, 0),
+                labels,
+                ref,
+                gdict,
+                song,
+            )
+            add(
+                "live_recover_history",
+                committed(OnlineDecoder(A, pi, groups=G, recover="history"), log_b, desc, 0),
                 labels,
                 ref,
                 gdict,
