@@ -558,6 +558,9 @@ class Engine:
             self._sbs = StreamingBarScorer(sc, model.features)
         self.block_ms = _Timings()  # wall time per block
         self.block_cpu_ms = _Timings()  # CPU time of the engine thread per block
+        self.block_cpu_ms_steady = _Timings()  # ... of blocks without a bar boundary
+        self.block_cpu_ms_bar = _Timings(20_000)  # ... of blocks with one
+        self._bars_at_block = 0
         self.bar_ms = _Timings(20_000)  # features tail + scores + decode + commit
         self.bar_cpu_ms = _Timings(20_000)
         self._c0 = 0.0
@@ -705,6 +708,7 @@ class Engine:
         """Feed one block (mono float32, stamped by its first sample's index)."""
         t0 = time.perf_counter()
         c0 = time.thread_time()
+        self._bars_at_block = self.st.bars + self.st.hold_bars
         x = np.asarray(block, dtype=np.float32)
         if x.ndim == 2:
             x = x.mean(axis=1)
@@ -740,7 +744,12 @@ class Engine:
             self._advance_to(tk)
             self._emit_frame(tk)
         self.block_ms.add((time.perf_counter() - t0) * 1e3)
-        self.block_cpu_ms.add((time.thread_time() - c0) * 1e3)
+        cpu = (time.thread_time() - c0) * 1e3
+        self.block_cpu_ms.add(cpu)
+        if self._bars_at_block == self.st.bars + self.st.hold_bars:
+            self.block_cpu_ms_steady.add(cpu)  # blocks without a bar boundary
+        else:
+            self.block_cpu_ms_bar.add(cpu)
 
     def _write_hist(self, start: int, x: np.ndarray) -> None:
         cap = self._hist.size
@@ -1065,6 +1074,8 @@ class Engine:
             "sample_rate": self.sr,
             "block_ms": self.block_ms.summary(),
             "block_cpu_ms": self.block_cpu_ms.summary(),
+            "block_cpu_ms_steady": self.block_cpu_ms_steady.summary(),
+            "block_cpu_ms_bar_boundary": self.block_cpu_ms_bar.summary(),
             "cpu_seconds": self._cpu,
             "cpu_realtime_factor": self._cpu / audio_s if audio_s > 0 else None,
             "load_average_1min": _loadavg(),
