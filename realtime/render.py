@@ -1192,6 +1192,16 @@ class WindowBackend:
 # ----------------------------------------------------------------------------- sink
 
 
+def _fit(img: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """Crop / pad (black) an (H, W, 3) image to ``size`` = (W, H), anchored top-left (a
+    window resized while recording keeps the recording's size)."""
+    w, h = size
+    out = np.zeros((h, w, 3), np.uint8)
+    hh, ww = min(h, img.shape[0]), min(w, img.shape[1])
+    out[:hh, :ww] = img[:hh, :ww]
+    return out
+
+
 class AvatarSink(Sink):
     """The avatar window as a live-engine sink.
 
@@ -1204,7 +1214,10 @@ class AvatarSink(Sink):
     ----------
     size : window size in pixels
     fullscreen, vsync : window options
-    record : optional .mp4 path; frames are written at ``record_fps`` (default: show fps)
+    record : optional .mp4 path, written at ``record_fps`` frames per second of audio
+        time (default 30; x264 "ultrafast", encoded in its own thread)
+    record_audio : audio file muxed into the recording at close (file replay: the input;
+        video time 0 = audio time 0)
     threaded : False draws inside ``on_frame`` instead (for tests / single-thread use)
     """
 
@@ -1218,11 +1231,12 @@ class AvatarSink(Sink):
         vsync: bool = True,
         record: str | None = None,
         record_fps: float | None = None,
+        record_audio: str | None = None,
         threaded: bool = True,
         visible: bool = True,
     ) -> None:
         self.size, self.fullscreen, self.vsync = size, fullscreen, vsync
-        self.record, self.record_fps = record, record_fps
+        self.record, self.record_fps, self.record_audio = record, record_fps, record_audio
         self.threaded, self.visible = threaded, visible
         self._latest: PoseFrame | None = None
         self._events: list = []
@@ -1238,6 +1252,7 @@ class AvatarSink(Sink):
         self._backend: WindowBackend | None = None
         self._renderer: Renderer | None = None
         self._writer = None
+        self._rec_k = 0
         self._info: ShowInfo | None = None
 
     def start(self, info: ShowInfo) -> None:
@@ -1264,10 +1279,19 @@ class AvatarSink(Sink):
         self._renderer.hud.title = info.title
         self._renderer.hud.meter = info.meter
         if self.record:
-            from .video import VideoWriter
+            from .video import AsyncWriter, VideoWriter
 
             w, h = self._backend.size
-            self._writer = VideoWriter(self.record, (w, h), fps=self.record_fps or info.fps)
+            w, h = w - w % 2, h - h % 2
+            self._writer = AsyncWriter(
+                VideoWriter(
+                    self.record,
+                    (w, h),
+                    fps=self.record_fps or 30.0,
+                    audio=self.record_audio,
+                    preset="ultrafast",
+                )
+            )
 
     def _drain(self) -> None:
         with self._lock:
@@ -1289,11 +1313,20 @@ class AvatarSink(Sink):
         self._drain()
         b.present(self._renderer)
         self.frames_shown += 1
-        if self._writer is not None and not b.paused:
-            img = b.read()
-            if img.shape[:2] == (self._writer.size[1], self._writer.size[0]):
-                self._writer.write(img)
-                self.frames_recorded += 1
+        if self._writer is not None and not b.paused and self._renderer.frames_drawn > 0:
+            # video frame k shows audio time k / fps: write every frame due by the newest
+            # pose's time (repeating this image when the display runs slower than fps)
+            due = int(np.floor(self._renderer.hud.t * self._writer.fps + 1e-6)) + 1
+            if due > self._rec_k:
+                img = b.read()
+                if img.shape[:2] != (self._writer.size[1], self._writer.size[0]):
+                    img = _fit(img, self._writer.size)
+                else:
+                    img = img.copy()  # the encoder thread keeps it
+                while self._rec_k < due:
+                    self._writer.write(img)
+                    self._rec_k += 1
+                    self.frames_recorded += 1
         if b.should_close:
             self.quit_requested = True
 

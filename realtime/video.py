@@ -44,6 +44,7 @@ class VideoWriter:
     audio : optional audio file to mux in at close (any format ffmpeg reads), starting at
         ``audio_offset_s`` seconds into the file; the result is cut to the shorter stream
     quality : imageio-ffmpeg quality 0-10 (10 best), default 7
+    preset : x264 speed preset ("ultrafast" for live recording, "veryfast" default)
     """
 
     def __init__(
@@ -55,6 +56,7 @@ class VideoWriter:
         audio: str | Path | None = None,
         audio_offset_s: float = 0.0,
         quality: float = 7.0,
+        preset: str = "veryfast",
     ) -> None:
         import imageio_ffmpeg
 
@@ -85,6 +87,7 @@ class VideoWriter:
             quality=quality,
             macro_block_size=2,
             ffmpeg_log_level="error",
+            output_params=["-preset", preset],
         )
         self._gen.send(None)
         self.frames = 0
@@ -147,6 +150,45 @@ def probe(path: str | Path) -> dict:
         "video": any("Video:" in s for s in streams),
         "audio": any("Audio:" in s for s in streams),
     }
+
+
+class AsyncWriter:
+    """Runs a writer's ``write`` in its own thread behind a bounded queue, so a display
+    loop never waits for the encoder's pipe. ``write`` blocks only when ``maxsize``
+    frames are pending (so the recording keeps every frame and stays in sync); the
+    frame passed must not be modified afterwards (pass a copy)."""
+
+    def __init__(self, writer, maxsize: int = 12) -> None:
+        self.writer = writer
+        self.size, self.fps = writer.size, writer.fps
+        self._q: queue.Queue = queue.Queue(maxsize=maxsize)
+        self._error: BaseException | None = None
+        self._t = threading.Thread(target=self._run, name="l2d-encoder", daemon=True)
+        self._t.start()
+
+    def _run(self) -> None:
+        while True:
+            img = self._q.get()
+            if img is None:
+                break
+            if self._error is None:
+                try:
+                    self.writer.write(img)
+                except BaseException as e:
+                    self._error = e
+
+    def write(self, image: np.ndarray) -> None:
+        if self._error is not None:
+            raise VideoError(f"encoder failed: {self._error}") from self._error
+        self._q.put(image)
+
+    def close(self) -> Path:
+        self._q.put(None)
+        self._t.join()
+        out = self.writer.close()
+        if self._error is not None:
+            raise VideoError(f"encoder failed: {self._error}") from self._error
+        return out
 
 
 class FrameDirWriter:
@@ -235,7 +277,8 @@ class VideoSink(Sink):
         if self.frames_dir is not None:
             self.writer = FrameDirWriter(self.frames_dir, self.size, fps)
         else:
-            self.writer = VideoWriter(self.path, self.size, fps, audio=self.audio)
+            preset = "ultrafast" if self.threaded else "veryfast"
+            self.writer = VideoWriter(self.path, self.size, fps, audio=self.audio, preset=preset)
 
     def _finish(self) -> None:
         try:

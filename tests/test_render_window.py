@@ -128,6 +128,8 @@ def test_avatar_sink_threaded_with_recording(display, tmp_path):
     assert st["avatar_error"] is None
     assert st["avatar_frames_in"] == 40 and st["avatar_frames_shown"] > 0
     assert worst < 0.01  # on_frame only hands the pose over
-    assert st["avatar_frames_recorded"] > 0
+    # the recording follows audio time at record_fps: the last pose is at 39/60 s, so at
+    # most floor(0.65 * 30) + 1 = 20 frames, however fast the window drew
+    assert 5 <= st["avatar_frames_recorded"] <= 20
     assert probe(out)["frames"] == st["avatar_frames_recorded"]
     assert np.isfinite(st["avatar_frames_shown"])
