@@ -130,58 +130,39 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def _sinks(args: argparse.Namespace) -> list[Any]:
+def _sinks(args: argparse.Namespace, audio_file: str | None) -> list[Any]:
+    """The sinks named on the command line (each module is imported only when used)."""
     from .control import parse_hostport
 
     sinks: list[Any] = []
-    for spec in args.osc:
+    if args.osc:
         from .osc_out import OscSink
 
-        host, port = parse_hostport(spec)
-        sinks.append(_make(OscSink, [(host, port)], host=host, port=port))
-    for spec in args.vmc:
+        sinks.append(OscSink([parse_hostport(s) for s in args.osc]))
+    if args.vmc:
         from .vmc import VmcSink
 
-        host, port = parse_hostport(spec)
-        sinks.append(_make(VmcSink, [(host, port)], host=host, port=port))
+        sinks.append(VmcSink([parse_hostport(s) for s in args.vmc]))
     rec = args.record
     if args.window:
         from .render import AvatarSink
 
-        mp4 = rec if rec and not rec.lower().endswith(".bvh") else None
+        mp4 = rec if rec and not rec.lower().endswith((".bvh", ".bvh.gz")) else None
         sinks.append(AvatarSink(record=mp4))
         if mp4:
             rec = None
     if rec:
-        if rec.lower().endswith(".bvh"):
+        if rec.lower().endswith((".bvh", ".bvh.gz")):
             from .bvh_recorder import BvhRecorderSink
 
-            sinks.append(_make(BvhRecorderSink, [], path=rec))
+            sinks.append(BvhRecorderSink(rec))
         else:
-            from . import video
+            from .video import VideoSink
 
-            cls = getattr(video, "VideoSink", None) or getattr(video, "VideoRecorderSink", None)
-            if cls is None:
-                raise ParameterError(
-                    "--record OUT.mp4 without --window needs realtime.video's sink"
-                )
-            sinks.append(_make(cls, [], path=rec))
+            # paced (live) runs render in a worker thread and drop frames when behind;
+            # --speed 0 renders every frame
+            sinks.append(VideoSink(rec, audio=audio_file, threaded=args.speed > 0))
     return sinks
-
-
-def _make(cls: Any, targets: list, **kw: Any) -> Any:
-    """Construct a sink whose exact signature belongs to its module: try the usual forms."""
-    tries = []
-    if targets:
-        tries += [((targets,), {}), ((), {"targets": targets}), ((), {"destinations": targets})]
-    tries += [((), kw), (tuple(kw.values()), {})]
-    last: Exception | None = None
-    for a, k in tries:
-        try:
-            return cls(*a, **k)
-        except TypeError as e:
-            last = e
-    raise ParameterError(f"cannot construct {cls.__name__}: {last}")
 
 
 def _progress(every_s: float = 5.0):
@@ -236,7 +217,7 @@ def run(args: argparse.Namespace) -> int:
         if args.lookahead:
             raise ParameterError("--lookahead needs a file --input (a device cannot look ahead)")
         src = SoundcardSource(inp, sample_rate=model.sample_rate, block_size=args.block)
-    sinks = _sinks(args)
+    sinks = _sinks(args, str(p) if is_file else None)
     eng = Engine(model, sinks, cfg, block_size=args.block)
     ctl = None
     if args.control:

@@ -1060,10 +1060,13 @@ class Engine:
         audio_s = self.st.audio_samples / self.sr
         wall = self._wall if self._wall > 0 else time.perf_counter() - self._wall0
         sink_stats = {getattr(s, "name", type(s).__name__): s.stats() for s in self.sinks}
+        # OSC + VMC datagrams sent (the sinks count "<name>_packets")
         osc = sum(
-            int(v.get("messages", v.get("osc_messages", 0)) or 0)
+            int(n or 0)
             for v in sink_stats.values()
             if isinstance(v, dict)
+            for k, n in v.items()
+            if k.endswith("_packets") and isinstance(n, (int, float))
         )
         return {
             "audio_seconds": audio_s,
