@@ -60,8 +60,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--meter",
         type=int,
         default=None,
-        help="beats per bar for the HUD's beat dots with SYNTH.json (default: its 'meter' "
-        "field, else 4)",
+        help="beats per bar for the HUD's beat dots and tempo with SYNTH.json (default: its "
+        "'meter' field, else the meter in its model's model.json, else 4)",
     )
     p.add_argument("--start", type=float, default=0.0, help="first second to render (default 0)")
     p.add_argument("--duration", type=float, default=None, help="seconds to render (default: all)")
@@ -119,6 +119,12 @@ def load_input(path: str | Path) -> dict:
         if isinstance(d.get("audio"), str) and Path(d["audio"]).is_file():
             audio = d["audio"]
         meter = d.get("meter")
+        if meter is None and isinstance(d.get("model"), str):  # the model's meter
+            mj = Path(d["model"]) / "model.json"
+            try:
+                meter = json.loads(mj.read_text(encoding="utf-8")).get("meter")
+            except (OSError, json.JSONDecodeError, UnicodeDecodeError, AttributeError):
+                meter = None
         mot = read_bvh(bvh)
     else:
         mot = read_bvh(p)
