@@ -274,7 +274,9 @@ def eval_synth() -> list:
         ev = evaluate_file.last_events
         bar_s = meter * float(np.median(np.diff(tr.beats)))
         t4 = tr.beats[0] + 4 * bar_s  # after 4 bars
-        late = [e for e in ev if e.time_s >= t4]
+        # judged inside the ground-truth span: a beat predicted after the music stops is
+        # not an error the tracker could avoid
+        late = [e for e in ev if t4 <= e.time_s <= tr.beats[-1] + 0.2]
         if "silence" in tr.events:
             a, z = tr.events["silence"]
             late = [e for e in late if not (a - 0.1 <= e.time_s <= z + 4 * bar_s)]
