@@ -398,6 +398,51 @@ def layout_bars(
     return BarLayout(g[bar_idx], figures, beats, starts, irregular)
 
 
+def bass_envelope(y: np.ndarray, sr: int) -> np.ndarray:
+    """Onset strength (M,) of the bass (mel bands below 200 Hz) at hop :data:`ANALYSIS_HOP`
+    of mono audio resampled to :data:`ANALYSIS_SR`."""
+    import librosa
+
+    if sr != ANALYSIS_SR:
+        y = librosa.resample(np.asarray(y, np.float32), orig_sr=sr, target_sr=ANALYSIS_SR)
+    return librosa.onset.onset_strength(
+        y=y, sr=ANALYSIS_SR, hop_length=ANALYSIS_HOP, fmax=200, n_mels=24
+    )
+
+
+def downbeat_phase(
+    beats: np.ndarray, env: np.ndarray, fps: float, meter: int, *, min_contrast: float = 1.25
+) -> int:
+    """Shift (beats, in ``-meter//2 .. meter//2``) that puts bar starts on the accented beat.
+
+    Parameters
+    ----------
+    beats : (B, 2) beat time (s) and position in bar (1 = bar start), as from
+        :func:`layout_bars`
+    env : (M,) onset strength (e.g. :func:`bass_envelope`) at ``fps`` frames per second
+    meter : beats per bar
+    min_contrast : the best position must be this many times stronger than position 1
+
+    The strength of a position is the mean over its beats of the envelope maximum within
+    +-35 ms. Returns 0 when position 1 is already the strongest or the contrast is
+    below ``min_contrast``; else ``best - 1`` wrapped to the nearest shift (a bar grid
+    whose bass downbeat falls on its beat 2 gets +1: the bars start one beat later).
+    """
+    b = np.asarray(beats, float)
+    fr = np.round(b[:, 0] * fps).astype(int)
+    w = max(1, int(round(0.035 * fps)))
+    v = np.array([env[max(f - w, 0) : f + w + 1].max() if 0 <= f < env.size else 0.0 for f in fr])
+    pos = b[:, 1].astype(int)
+    strength = np.array(
+        [v[pos == k].mean() if np.any(pos == k) else 0.0 for k in range(1, meter + 1)]
+    )
+    best = int(np.argmax(strength)) + 1
+    if best == 1 or strength[best - 1] < min_contrast * strength[0]:
+        return 0
+    shift = best - 1
+    return shift - meter if shift > meter // 2 else shift
+
+
 # ----------------------------------------------------------------------------- motion
 
 
@@ -544,6 +589,7 @@ def import_ballroom(
     tol: float = DEFAULT_TEMPO_TOL,
     tracker: str = "auto",
     skeleton: str = "piece",
+    downbeat: str = "label",
     progress: Any = None,
 ) -> dict[str, Any]:
     """Import the dances of type ``dance`` from ``src`` into the corpus directory ``out``.
@@ -563,6 +609,12 @@ def import_ballroom(
         that piece's medians; the dancers differ in size, so FK is closer), ``"shared"``:
         one skeleton ``ballroom_<dance>`` for the corpus. Both have the same joints and
         the joint angles are the same either way (rotations depend on bone directions only).
+    downbeat : ``"label"``: the first figure starts at the tracked beat nearest
+        ``start_pos`` (the labels' own phase); ``"bass"``: then shift the whole labelled
+        sequence by -1..+1 beats (W) / -2..+2 (4/4) so that bar starts fall on the beat
+        position with the strongest bass onsets (:func:`downbeat_phase`; flag
+        ``downbeat_shifted``). DATA.md found pieces with ``start_pos = 0`` whose labelled
+        bar starts are one beat off the bass downbeat.
     progress : optional callable ``progress(str)`` for one line per piece
 
     Returns the import report (also written to ``out/import_report.json``): per dance
@@ -577,6 +629,8 @@ def import_ballroom(
     say = progress or (lambda _s: None)
     if fps <= 0:
         raise ParameterError(f"fps must be > 0, got {fps}")
+    if downbeat not in ("label", "bass"):
+        raise ParameterError(f"downbeat must be 'label' or 'bass', got {downbeat!r}")
     if skeleton not in ("piece", "shared"):
         raise ParameterError(f"skeleton must be 'piece' or 'shared', got {skeleton!r}")
     src, out = Path(src), Path(out)
@@ -666,6 +720,17 @@ def import_ballroom(
                     continue
                 flags.append("misaligned")
             grid, shift = beat_grid(bt.times, bt.period_s, d.start_s, d.n_beats)
+            if downbeat == "bass":
+                lay0 = layout_bars(grid, d.movements, d.durations, meter)
+                ph = downbeat_phase(lay0.beats, bass_envelope(y, sr), bt.onset_fps, meter)
+                if ph and d.start_s + ph * bt.period_s < 0:
+                    ph += meter
+                if ph:
+                    start = d.start_s + ph * bt.period_s
+                    grid, shift = beat_grid(bt.times, bt.period_s, start, d.n_beats)
+                    shift += ph * bt.period_s
+                    flags.append("downbeat_shifted")
+                info["downbeat_shift_beats"] = int(ph)
             info["anchor_shift_s"] = round(shift, 4)
             info["end_error_s"] = round(float(grid[-1] - d.end_s), 4)
             # how far the tracked beats are from evenly spaced labelled beats (start..end)

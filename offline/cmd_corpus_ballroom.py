@@ -87,6 +87,14 @@ def register(csub: argparse._SubParsersAction) -> None:
         "dancers differ in size); shared: one skeleton for the whole corpus. Joint angles are "
         "the same either way",
     )
+    p.add_argument(
+        "--downbeat",
+        choices=["label", "bass"],
+        default="label",
+        help="bar phase: label = the first figure starts at the tracked beat nearest start_pos; "
+        "bass = then shift the labelled sequence by up to half a bar so bar starts fall on the "
+        "beat position with the strongest bass onsets (flag 'downbeat_shifted')",
+    )
     p.set_defaults(func=run)
 
 
@@ -110,6 +118,7 @@ def run(args: argparse.Namespace) -> int:
         tol=args.tempo_tol,
         tracker=args.tracker,
         skeleton=args.skeleton,
+        downbeat=args.downbeat,
         progress=say,
     )
     print(

@@ -211,3 +211,18 @@ def test_slerp_endpoints_and_midpoint() -> None:
 def test_expand_points_rejects_bad_shape() -> None:
     with pytest.raises(ParameterError, match="23"):
         bsk.expand_points(np.zeros((5, 22, 3)))
+
+
+@pytest.mark.parametrize(
+    ("accent", "meter", "shift"), [(1, 3, 0), (2, 3, 1), (3, 3, -1), (3, 4, 2), (4, 4, -1)]
+)
+def test_downbeat_phase_finds_the_accented_position(accent: int, meter: int, shift: int) -> None:
+    fps = 100.0
+    n = 12 * meter
+    beats = np.stack([0.5 + 0.6 * np.arange(n), np.tile(np.arange(1, meter + 1), 12)], axis=1)
+    env = np.full(int(fps * (beats[-1, 0] + 1)), 0.1)
+    for t, pos in beats:
+        env[int(round(t * fps))] = 3.0 if pos == accent else 1.0
+    assert br.downbeat_phase(beats, env, fps, meter) == shift
+    flat = np.ones_like(env)  # no accent: keep the labels' phase
+    assert br.downbeat_phase(beats, flat, fps, meter) == 0

@@ -136,6 +136,47 @@ def position_prior(cdir: Path, ev: dict) -> dict:
     return {"l0": hit / n, "l0_first4": first / nf, "l0_last4": last / nl, "n_bars": n}
 
 
+def downbeat_salience(cdir: Path) -> dict:
+    """Are the bar starts downbeats, not just beats? Per piece with audio: mean onset
+    strength (full band, and bass < 200 Hz) at the beats with position 1 divided by the
+    mean at the other beats (max of the envelope within +-35 ms of each beat). A ratio
+    above 1 means the bar grid's beat 1 is accented; the same ratio for position 2 is
+    the control (a grid off by one beat)."""
+    import librosa
+
+    from learn2dance.offline.corpus import load_corpus
+
+    out = {"full": [], "bass": [], "full_pos2": [], "bass_pos2": []}
+    for p in load_corpus(cdir).pieces:
+        if not p.has_audio or p.beats is None:
+            continue
+        y, sr = p.load_audio(sr=22050)
+        hop = 256
+        envs = {
+            "full": librosa.onset.onset_strength(y=y, sr=sr, hop_length=hop),
+            "bass": librosa.onset.onset_strength(y=y, sr=sr, hop_length=hop, fmax=200, n_mels=24),
+        }
+        fr = np.round(p.beats[:, 0] * sr / hop).astype(int)
+        pos = p.beats[:, 1].astype(int)
+        for k, env in envs.items():
+            w = 3  # frames = 35 ms
+            v = np.array(
+                [env[max(f - w, 0) : f + w + 1].max() if f < env.size else 0.0 for f in fr]
+            )
+            rest = v[pos != 1].mean()
+            out[k].append(float(v[pos == 1].mean() / max(rest, 1e-9)))
+            out[f"{k}_pos2"].append(float(v[pos == 2].mean() / max(v[pos != 2].mean(), 1e-9)))
+    res = {}
+    for k, v in out.items():
+        a = np.asarray(v)
+        res[k] = {
+            "median": float(np.median(a)),
+            "frac_above_1": float(np.mean(a > 1)),
+            "n": int(a.size),
+        }
+    return res
+
+
 def table(ev: dict, dance: str) -> str:
     out = [
         f"| {dance} ({ev['n_pieces']} pieces, {ev['n_bars']} bars, {ev['n_figures']} figures, "
@@ -220,6 +261,7 @@ def main() -> int:
         st = import_stats(rep)
         vd = verdict(ev)
         pp = position_prior(cdir, ev)
+        ds = downbeat_salience(cdir)
         vd["single_best_L0_above_position_prior"] = (
             ev["scenarios"]["single_best"]["levels"][0] > pp["l0"]
         )
@@ -241,6 +283,7 @@ def main() -> int:
                 )
             },
             "position_prior": pp,
+            "downbeat_salience": ds,
             "verdict": vd,
         }
         title = f"{dance}" + (" with --keep-misaligned (bars drift off the music!)" if keep else "")
@@ -262,6 +305,13 @@ def main() -> int:
             f"{st['anchor_shift_abs_median_ms']:.0f} ms; |end error| {st['end_error_abs_median_ms']:.0f} ms; "
             f"tempo ratio (tracked/label) of imported pieces {st['tempo_ratio_range'][0]:.3f}-{st['tempo_ratio_range'][1]:.3f}; "
             f"tracker chosen: {st['trackers']}."
+        )
+        md.append(
+            f"Downbeats: onset strength at bar starts / at the other beats, median over pieces: "
+            f"full band {ds['full']['median']:.2f} ({100 * ds['full']['frac_above_1']:.0f}% of pieces > 1), "
+            f"bass < 200 Hz {ds['bass']['median']:.2f} ({100 * ds['bass']['frac_above_1']:.0f}% > 1); "
+            f"control, the grid off by one beat (beat 2 as bar start): full {ds['full_pos2']['median']:.2f}, "
+            f"bass {ds['bass_pos2']['median']:.2f}."
         )
         if st["fk_error_cm_mean"] is not None:
             md.append(
