@@ -924,13 +924,11 @@ class Engine:
 
     def _log_bar(self, bar: _Bar, s: float, e: float) -> None:
         if len(self.st.bar_log) < self.cfg.max_log:
-            self.st.bar_log.append(
-                {"bar": bar.index, "start": round(s, 4), "end": round(e, 4), "label": bar.label}
-            )
+            self.st.bar_log.append((bar.index, round(s, 4), round(e, 4), bar.label))
 
     def _log_smoothed(self, sm: tuple[int, int]) -> None:
         if len(self.st.smoothed) < self.cfg.max_log:
-            self.st.smoothed.append({"bar": int(sm[0]), "label": self.labels[sm[1]]})
+            self.st.smoothed.append((int(sm[0]), int(sm[1])))
 
     def _commit(self, t0: float) -> tuple[int, Any]:
         force, self._force = self._force, None
@@ -960,9 +958,7 @@ class Engine:
         self.gen_ms.add((time.perf_counter() - t1) * 1e3)
         self.st.bars += 1
         if len(self.st.figures) < self.cfg.max_log:
-            self.st.figures.append(
-                {"bar": self._show_bar, "t": round(start, 4), "label": label, "how": c.how}
-            )
+            self.st.figures.append((self._show_bar, round(start, 4), state, c.how))
         self._announce(self._bar)
 
     def _begin_hold(self, start: float) -> None:
@@ -1088,9 +1084,14 @@ class Engine:
             "beats": self.st.beats,
             "bars": self.st.bars,
             "hold_bars": self.st.hold_bars,
-            "figures": self.st.figures,
-            "smoothed": self.st.smoothed,
-            "bar_log": self.st.bar_log,
+            "figures": [
+                {"bar": b, "t": t, "label": self.labels[i], "how": h}
+                for b, t, i, h in self.st.figures
+            ],
+            "smoothed": [{"bar": b, "label": self.labels[i]} for b, i in self.st.smoothed],
+            "bar_log": [
+                {"bar": b, "start": a, "end": e, "label": lab} for b, a, e, lab in self.st.bar_log
+            ],
             "pose_frames": self.st.pose_frames,
             "fps": self.cfg.fps,
             "pose_delay_ms": self.pose_delay_s * 1e3,
