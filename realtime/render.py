@@ -851,7 +851,7 @@ class Renderer:
         ui = max(height / 720.0, 0.35)
         hb = _HudBuilder(self.font, self._text_cache)
         pad = 18 * ui
-        panel = (0.02, 0.02, 0.04, 0.55)
+        panel = (0.06, 0.06, 0.085, 1.0)  # opaque: no blending over big areas (cheaper)
         white = (0.96, 0.96, 0.98, 1.0)
         dim = (0.75, 0.76, 0.82, 1.0)
         acc = st.accent + (1.0,)
@@ -859,7 +859,14 @@ class Renderer:
         meter = max(int(hud.meter), 1)
         dot = 22 * ui
         pw = max(250 * ui, pad * 2 + meter * dot * 1.6)
-        hb.quad(pad, pad, pad + pw, pad + 128 * ui, panel, 1)
+        now_s = _clip(hud.label or "-", 28)
+        next_s = _clip(hud.next_label or "-", 40)
+        need = max(self.font.width(now_s, 38 * ui), self.font.width(next_s, 24 * ui))
+        bw = min(width - 2 * pad, max(440 * ui, need + pad * 2 + 80 * ui))
+        x0, y1 = pad, height - pad
+        y0 = y1 - 104 * ui
+        hb.quad(pad, pad, pad + pw, pad + 128 * ui, panel, 1)  # opaque panels first
+        hb.quad(x0, y0, x0 + bw, y1, panel, 1)
         tempo = f"{hud.tempo_bpm:5.1f}" if hud.tempo_bpm > 0 else "  ---"
         x = hb.text(pad * 2, pad + 52 * ui, tempo, 44 * ui, white)
         hb.text(x + 8 * ui, pad + 52 * ui, "BPM", 20 * ui, dim)
@@ -882,14 +889,10 @@ class Renderer:
         hb.text(pad * 2, pad + 118 * ui, bar, 20 * ui, dim)
         hb.text(pad * 2 + 110 * ui, pad + 118 * ui, f"{hud.t:7.2f} s", 20 * ui, dim)
         # bottom: current and next figure, bar progress
-        bw = min(width - 2 * pad, 440 * ui)
-        x0, y1 = pad, height - pad
-        y0 = y1 - 104 * ui
-        hb.quad(x0, y0, x0 + bw, y1, panel, 1)
         hb.text(x0 + pad, y0 + 30 * ui, "NOW", 18 * ui, acc)
-        hb.text(x0 + pad + 70 * ui, y0 + 44 * ui, _clip(hud.label or "-", 28), 38 * ui, white)
+        hb.text(x0 + pad + 70 * ui, y0 + 44 * ui, now_s, 38 * ui, white)
         hb.text(x0 + pad, y0 + 78 * ui, "NEXT", 18 * ui, dim)
-        hb.text(x0 + pad + 70 * ui, y0 + 80 * ui, _clip(hud.next_label or "-", 40), 24 * ui, dim)
+        hb.text(x0 + pad + 70 * ui, y0 + 80 * ui, next_s, 24 * ui, dim)
         px0, px1 = x0 + pad, x0 + bw - pad
         py = y1 - 12 * ui
         hb.quad(px0, py, px1, py + 5 * ui, (0.3, 0.3, 0.36, 1.0), 1)
@@ -900,17 +903,19 @@ class Renderer:
         tw = self.font.width(title, 20 * ui)
         hb.text(width - pad - tw, pad + 24 * ui, title, 20 * ui, dim)
         arr = hb.array()
+        n_panels = 12  # the first two quads are the opaque panels
         nbytes = arr.nbytes
         if nbytes > self._hud_vbo.size:
             self._hud_vbo.orphan(nbytes * 2)
         self._hud_vbo.write(arr.tobytes())
-        ctx.disable(mgl.DEPTH_TEST)
-        ctx.enable(mgl.BLEND)
-        ctx.blend_func = mgl.SRC_ALPHA, mgl.ONE_MINUS_SRC_ALPHA
+        ctx.disable(mgl.DEPTH_TEST | mgl.BLEND)
         self._hud_prog["u_screen"].value = (float(width), float(height))
         self._font_tex.use(0)
         self._hud_prog["u_font"].value = 0
-        self._hud_vao.render(mgl.TRIANGLES, vertices=arr.shape[0])
+        self._hud_vao.render(mgl.TRIANGLES, vertices=n_panels)
+        ctx.enable(mgl.BLEND)
+        ctx.blend_func = mgl.SRC_ALPHA, mgl.ONE_MINUS_SRC_ALPHA
+        self._hud_vao.render(mgl.TRIANGLES, vertices=arr.shape[0] - n_panels, first=n_panels)
         ctx.disable(mgl.BLEND)
 
     def release(self) -> None:
