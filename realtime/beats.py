@@ -208,6 +208,42 @@ class _BarFilter:
         self.post = p / p.sum()
 
 
+_COMB_LAGS: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
+
+def comb_loglik(x: np.ndarray, ss: BeatStateSpace, strength: float) -> np.ndarray:
+    """Tempo evidence from a stretch of beat activation, shape (n_tempi,), in nats per
+    frame (0 for the best tempo, negative elsewhere).
+
+    The autocorrelation of ``x`` (unbiased, normalised) is scored with a comb over 4
+    multiples of each beat period (weights 1/k, the maximum within +-1 lag), BTrack-style
+    (Davies & Plumbley 2007); the score difference is weighted by ``8 * strength`` nats
+    per second.
+    """
+    n = x.shape[0]
+    if n < 8:
+        return np.zeros(ss.n_tempi)
+    x = x - x.mean()
+    nfft = 1 << int(np.ceil(np.log2(2 * n)))
+    spec = _sfft.rfft(x, nfft)
+    r = _sfft.irfft(spec * np.conj(spec), nfft)[:n]
+    if r[0] <= 1e-12:
+        return np.zeros(ss.n_tempi)
+    r = r / r[0]
+    r = r / np.maximum(1.0 - np.arange(n) / n, 0.25)  # unbiased
+    rm = np.maximum(np.maximum(r[:-2], r[1:-1]), r[2:])  # rm[l-1] = max r[l-1..l+1]
+    key = id(ss)
+    if key not in _COMB_LAGS or _COMB_LAGS[key][0].shape[1] != ss.n_tempi:
+        lags = np.arange(1, 5)[:, None] * ss.intervals[None, :]
+        _COMB_LAGS[key] = (lags, 1.0 / np.arange(1, 5)[:, None] * np.ones((1, ss.n_tempi)))
+    lag, wm = _COMB_LAGS[key]
+    w = wm * (lag < n - 2)
+    vals = rm[np.minimum(lag, rm.size) - 1] * w
+    wsum = w.sum(axis=0)
+    score = np.where(wsum > 0, vals.sum(axis=0) / np.maximum(wsum, 1e-9), 0.0)
+    return strength / ss.fps * 8.0 * (score - score.max())
+
+
 class BeatTracker:
     """Causal beat, bar and tempo tracker (one stage of the live engine).
 
@@ -290,8 +326,6 @@ class BeatTracker:
         self._acf_nfft = 1 << int(np.ceil(np.log2(2 * self._acf_ring.size)))
         self._comb_every = 25
         self._comb_w = np.ones(ss.n_states)
-        self._comb_lags = np.arange(1, 5)[:, None] * ss.intervals[None, :]
-        self._comb_wm = 1.0 / np.arange(1, 5)[:, None] * np.ones((1, ss.n_tempi))
         self._koff = np.arange(-2, 3)
         self._poff = np.arange(-2, 3)
         self._tb = np.empty(ss.beat_idx.size)
@@ -494,31 +528,13 @@ class BeatTracker:
             self._emit(beat_frame, best)
 
     def _update_comb(self) -> None:
-        """Tempo evidence from the autocorrelation of the last few seconds of activation
-        (comb over 4 multiples of each beat period); refreshed every ``_comb_every``
-        frames and applied as a per-frame weight on every tempo's states."""
-        ss = self._ss
+        """Refresh the comb tempo weights from the activation ring (oldest first)."""
         L = self._acf_ring.size
         k = self._acf_n % L
         x = np.concatenate([self._acf_ring[k:], self._acf_ring[:k]])
         n = min(self._acf_n, L)
-        x = x[L - n :]
-        x = x - x.mean()
-        spec = _sfft.rfft(x, self._acf_nfft)
-        r = _sfft.irfft(spec * np.conj(spec), self._acf_nfft)[:L]
-        if r[0] <= 1e-12:
-            self._comb_w[:] = 1.0
-            return
-        r = r / r[0]
-        r = r / np.maximum(1.0 - np.arange(L) / max(n, 1), 0.25)  # unbiased
-        rm = np.maximum(np.maximum(r[:-2], r[1:-1]), r[2:])  # rm[l-1] = max r[l-1..l+1]
-        lag = self._comb_lags  # (4, n_tempi) multiples of each beat period
-        w = self._comb_wm * (lag < n - 2)
-        vals = rm[np.minimum(lag, rm.size) - 1] * w
-        wsum = w.sum(axis=0)
-        score = np.where(wsum > 0, vals.sum(axis=0) / np.maximum(wsum, 1e-9), 0.0)
-        ll = np.exp(self.comb_strength / self.fps * 8.0 * (score - score.max()))
-        np.take(ll, ss.tempo_of, out=self._comb_w)
+        ll = comb_loglik(x[L - n :], self._ss, self.comb_strength)
+        np.take(np.exp(ll), self._ss.tempo_of, out=self._comb_w)
 
     def _region(self, p: np.ndarray, s: int, advance: bool) -> tuple[int, float]:
         """Best state and probability mass in the neighbourhood of state ``s`` (tempo
@@ -631,6 +647,7 @@ def track_offline(
     meter: int | None = None,
     min_bpm: float = 55.0,
     max_bpm: float = 215.0,
+    comb_strength: float = 2.0,
 ) -> OfflineBeats:
     """Beats and bars of a whole file, with look-ahead (Viterbi decoding).
 
@@ -639,6 +656,9 @@ def track_offline(
     y : (n,) or (n, channels) float samples; non-finite values become 0
     sr : sample rate (Hz)
     meter : 2, 3, 4, or None to choose among them by the best Viterbi score
+    min_bpm, max_bpm : tempo range (BPM)
+    comb_strength : weight of the autocorrelation comb tempo evidence (as live, but on a
+        6 s window centred on each frame); 0 disables it
     """
     if meter is not None and meter not in _METERS:
         raise ParameterError(f"track_offline: meter must be None, 2, 3 or 4, got {meter}")
@@ -667,7 +687,19 @@ def track_offline(
             act[t] = _activation(level.update(float(odf_a[t])))
     if T == 0 or not inf.any():
         return OfflineBeats(np.zeros(0), np.zeros(0, int), np.zeros(0), 0.0, meter or 4)
-    path = ss.viterbi(act, inf)
+    tll = None
+    if comb_strength > 0:
+        # same comb evidence as live, on a centred window (offline may look ahead);
+        # silent frames carry no activation
+        every, half = 25, int(round(3.0 * fe.fps))
+        xa = np.where(inf, act, 0.0)
+        tll = np.stack(
+            [
+                comb_loglik(xa[max(0, c - half) : c + half], ss, comb_strength)
+                for c in range(every // 2, T + every, every)
+            ]
+        )
+    path = ss.viterbi(act, inf, tempo_loglik=tll, every=25)
     bf = np.flatnonzero((ss.phase_of[path] == 0) & inf)
     if bf.size < 2:
         times = np.array([fe.frame_time(f) for f in bf])

@@ -258,11 +258,18 @@ class BeatStateSpace:
         p = (self.tempo_prior / self.intervals)[self.tempo_of]
         return p / p.sum()
 
-    def viterbi(self, act: np.ndarray, informative: np.ndarray) -> np.ndarray:
+    def viterbi(
+        self,
+        act: np.ndarray,
+        informative: np.ndarray,
+        tempo_loglik: np.ndarray | None = None,
+        every: int = 25,
+    ) -> np.ndarray:
         """Offline best path over frames: returns the state per frame, shape (T,).
 
         act : (T,) beat activation in (0, 1); informative : (T,) bool, False = silence
-        (no observation update).
+        (no observation update); tempo_loglik : optional (ceil(T / every) + 1, n_tempi)
+        extra log-likelihood per frame for each tempo, one row per ``every`` frames.
         """
         T = act.shape[0]
         S = self.n_states
@@ -277,6 +284,10 @@ class BeatStateSpace:
             bp[t] = arg
             new[self.first] = cand[arg, np.arange(self.n_tempi)]
             new += self.log_frame_prior
+            if tempo_loglik is not None:
+                if t % every == 0:
+                    tl = tempo_loglik[t // every][self.tempo_of]
+                new += tl
             if informative[t]:
                 a = act[t]
                 new += np.log((1.0 - a) / (lam - 1.0))
