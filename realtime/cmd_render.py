@@ -229,6 +229,7 @@ def run(args: argparse.Namespace) -> int:
         fps=args.fps or data["fps"],
         audio=audio if (audio and not args.frames) else None,
         hud=not args.no_hud,
+        threaded=False,  # offline: render every frame, drop nothing
     )
     if audio and start > 0 and not args.frames:
         sink.audio = None  # audio offset handled below by muxing from `start`

@@ -227,10 +227,11 @@ class VideoSink(Sink):
     fps : video frame rate; default: the show's pose rate
     audio : audio file muxed at close (video time 0 = audio time 0)
     hud : draw the HUD
-    threaded : render + encode in a worker thread behind a bounded queue (live use: the
-        engine never waits; frames are dropped and counted when the queue is full).
-        False renders inside ``on_frame`` (offline use: nothing is dropped).
-    queue_size : bound of that queue, in frames
+    threaded : default True: render + encode in a worker thread behind a bounded queue of
+        pose frames (the engine never waits; when the renderer falls behind, poses are
+        dropped and counted, and the video holds the last pose, staying in sync).
+        False renders inside ``on_frame`` (offline, e.g. ``l2d render``: nothing dropped).
+    queue_size : bound of that queue, in pose frames (default 240: 4 s at 60 Hz)
     """
 
     name = "video"
@@ -244,8 +245,8 @@ class VideoSink(Sink):
         fps: float | None = None,
         audio: str | Path | None = None,
         hud: bool = True,
-        threaded: bool = False,
-        queue_size: int = 8,
+        threaded: bool = True,
+        queue_size: int = 240,
     ) -> None:
         if path is None and frames_dir is None:
             raise ParameterError("VideoSink needs an output path or frames_dir")

@@ -39,7 +39,7 @@ def test_video_sink_frames_and_audio_stream(tmp_path):
     skel, root, ang = _motion(60, 60.0)  # 1 s of poses at 60 Hz
     wav = _wav(tmp_path / "a.wav", 2.0)
     out = tmp_path / "v.mp4"
-    sink = VideoSink(out, size=(160, 120), fps=30.0, audio=wav)
+    sink = VideoSink(out, size=(160, 120), fps=30.0, audio=wav, threaded=False)
     data = {"skeleton": skel, "root_pos": root, "angles": ang, "fps": 60.0, "bars": []}
     feed(sink, data, meter=4, start_s=0.0, end_s=1.0)
     pr = probe(out)
