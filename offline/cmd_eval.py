@@ -58,6 +58,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--json", required=True, metavar="OUT", help="write the results as JSON to OUT")
     p.add_argument("--plots", metavar="DIR", help="also write Figs. 5, 6, 7 as PNG into DIR")
+    p.add_argument(
+        "--meter-mask",
+        action="store_true",
+        help="decode each piece only with the figures danced in its meter in training "
+        "(default off: the paper's corpus has a single meter)",
+    )
     add_model_options(p)
     p.set_defaults(func=run)
 
@@ -73,13 +79,16 @@ def run(args: argparse.Namespace) -> int:
         from learn2dance.realtime.model import DanceModel
 
         model = DanceModel.load(args.model)
-        res = evaluate_model(model, corpus, seed=args.seed, progress=stderr_progress)
+        res = evaluate_model(
+            model, corpus, seed=args.seed, meter_mask=args.meter_mask, progress=stderr_progress
+        )
     else:
         res = cross_validate(
             corpus,
             settings_from_args(args),
             folds=args.folds,
             seed=args.seed,
+            meter_mask=args.meter_mask,
             progress=stderr_progress,
         )
     out = Path(args.json)

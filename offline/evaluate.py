@@ -120,7 +120,8 @@ def _decode_all(
     out = {}
     for name in SCENARIOS:
         out[name] = decoding.decode(name, log_b, log_A, log_start, groups=groups, seed=seeds[name])
-    out["transitions_only"] = decoding.single_best(np.zeros_like(log_b), log_A, log_start)
+    flat = np.where(np.isfinite(log_b), 0.0, -np.inf)  # no music (keeps a meter restriction)
+    out["transitions_only"] = decoding.single_best(flat, log_A, log_start)
     return out
 
 
@@ -265,10 +266,15 @@ def cross_validate(
     *,
     folds: int = 5,
     seed: int = 0,
+    meter_mask: bool = False,
     progress: Progress | None = None,
 ) -> dict[str, Any]:
     """k-fold cross-validation split by pieces. Returns the evaluation dict (the
-    ``l2d eval --json`` content; see the module docstring and docs/choreography.md)."""
+    ``l2d eval --json`` content; see the module docstring and docs/choreography.md).
+
+    meter_mask : decode each test piece only with the bar units that were danced in its
+        meter in training (:func:`learn2dance.realtime.decoding.restrict`); off by default
+        (the paper has one meter)."""
     settings = settings or TrainSettings(seed=seed)
     t_start = time.perf_counter()
     pieces, skipped = _audio_pieces(corpus, progress)
@@ -297,6 +303,12 @@ def cross_validate(
             other = order[(order.index(test_ids[0]) + 1) % len(order)]
             src = [bars[other]]
             notes.append(f"fold {f}: one test piece; shuffled_music uses piece {other}")
+        um = None
+        if meter_mask:
+            um = {u: [] for u in tr.labels}
+            for q in train_c.pieces:
+                for u in q.bar_unit_labels():
+                    um[u].append(q.meter)
         _evaluate_pieces(
             tests,
             src,
@@ -310,6 +322,7 @@ def cross_validate(
             seed,
             f,
             rows,
+            um,
         )
         fold_info.append(
             {
@@ -374,7 +387,12 @@ def _result_header(corpus: Corpus, pieces: list[Piece], skipped: list[str]) -> d
 
 
 def evaluate_model(
-    model: Any, corpus: Corpus, *, seed: int = 0, progress: Progress | None = None
+    model: Any,
+    corpus: Corpus,
+    *,
+    seed: int = 0,
+    meter_mask: bool = False,
+    progress: Progress | None = None,
 ) -> dict[str, Any]:
     """Held-out evaluation of a trained :class:`~learn2dance.realtime.model.DanceModel`
     on the pieces of ``corpus`` (L1 uses the model's G, L2 the test piece's own labels;
@@ -405,6 +423,7 @@ def evaluate_model(
         seed,
         0,
         rows,
+        model.unit_meters if meter_mask else None,
     )
     unknown = sorted({u for p in pieces for u in p.bar_unit_labels()} - set(model.labels))
     gdict = {u: set(v) for u, v in group_lists(model.groups, model.labels).items()}
@@ -413,6 +432,7 @@ def evaluate_model(
     out.update(
         {
             "mode": "held_out",
+            "meter_mask": meter_mask,
             "model": str(model.path),
             "seed": seed,
             "per_piece": rows,

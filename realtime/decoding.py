@@ -235,6 +235,30 @@ def figure_only(
     return path
 
 
+def restrict(
+    log_b: np.ndarray, log_A: np.ndarray, log_start: np.ndarray, allowed: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Restrict decoding to the figures ``allowed`` (N,) bool, e.g. those danced in the
+    music's meter. Emissions of the others become -inf; the rows of A and the start
+    distribution are renormalised over the allowed figures (a row with no allowed
+    successor is left unchanged, so nothing dead-ends). If no allowed path exists at all
+    (checked with Viterbi), the inputs are returned unchanged."""
+    ok = np.asarray(allowed, bool)
+    if ok.all() or not ok.any():
+        return log_b, log_A, log_start
+    lb = np.where(ok[None, :], log_b, -np.inf)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        a = np.where(ok[None, :], log_A, -np.inf)
+        norm = np.logaddexp.reduce(a, axis=1, keepdims=True)
+        la = np.where(np.isfinite(norm), a - norm, log_A)
+        st = np.where(ok, log_start, -np.inf)
+        sn = np.logaddexp.reduce(st)
+        ls = st - sn if np.isfinite(sn) else log_start
+    if not np.isfinite(viterbi(lb, la, ls)[1]):
+        return log_b, log_A, log_start
+    return lb, la, ls
+
+
 def decode(
     mode: str,
     log_b: np.ndarray,

@@ -82,6 +82,15 @@ class DanceModel:
                 f"unknown figure / bar unit {label!r}; the model has {self.labels}"
             ) from None
 
+    def meter_mask(self, meter: int) -> np.ndarray:
+        """(N,) bool: the bar units danced in ``meter`` (beats per bar) in training. Pass it
+        to :func:`learn2dance.realtime.decoding.restrict` to keep, e.g., 3/4 figures out
+        of 4/4 music. All True when the model lists no unit meters."""
+        um = self.unit_meters
+        if not um:
+            return np.ones(self.n_labels, bool)
+        return np.array([int(meter) in um.get(u, []) for u in self.labels])
+
     def allowed(self, prev: str | int, nxt: str | int) -> bool:
         """Whether the transition model allows ``prev -> nxt`` (labels or indices)."""
         i = prev if isinstance(prev, (int, np.integer)) else self.index(prev)

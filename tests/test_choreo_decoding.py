@@ -203,3 +203,20 @@ def test_viterbi_step_composes_to_viterbi():
     np.testing.assert_array_equal(
         dec.backtrack(psi, int(phi.argmax())), dec.single_best(log_b, log_a, log_s)
     )
+
+
+def test_restrict_keeps_decoding_inside_the_allowed_set():
+    rng = np.random.default_rng(5)
+    log_b, log_a, log_s = _lattice(rng, t=6)
+    ok = np.array([True, False, True, True])
+    lb, la, ls = dec.restrict(log_b, log_a, log_s, ok)
+    np.testing.assert_allclose(np.exp(la[ok][:, ok]).sum(1)[np.isfinite(la[ok][:, ok]).any(1)], 1.0)
+    for mode in dec.DECODERS:
+        p = dec.decode(mode, lb, la, ls, groups=np.ones((4, 4), bool), seed=2)
+        assert ok[p].all(), mode
+        if mode != "acoustic_only":  # the only decoder that ignores transitions
+            assert _allowed(p, log_a, log_s), mode
+    # no allowed path at all -> unchanged inputs
+    only = np.array([False, True, False, False])  # state 1 cannot follow itself
+    out = dec.restrict(log_b, log_a, log_s, only)
+    assert out[0] is log_b

@@ -120,7 +120,9 @@ def test_few_examples_policy_never_crashes(rng):
 def test_fast_forward_falls_back_when_it_would_underflow(rng):
     """A frame far from the only reachable state but close to an unreachable one makes the
     rescaled linear forward pass underflow; the scorer must recompute it in the log domain."""
-    h = GMMHMM(n_components=4, n_mix=1, covariance_type="diag", init_params="", implementation="log")
+    h = GMMHMM(
+        n_components=4, n_mix=1, covariance_type="diag", init_params="", implementation="log"
+    )
     h.n_features = 2
     h.startprob_ = np.eye(4)[0]
     h.transmat_ = left_to_right_transmat(4)
