@@ -1004,6 +1004,21 @@ def _box_mesh() -> np.ndarray:
 # ----------------------------------------------------------------------------- backends
 
 
+def _egl_release_thread() -> None:
+    """Unbind any EGL context from this thread (``eglReleaseThread``). A thread that
+    used the headless EGL backend must do this before GLX (glfw's window context) can
+    make a context current, or X fails with BadAccess in X_GLXMakeCurrent."""
+    import ctypes
+    import ctypes.util
+
+    name = ctypes.util.find_library("EGL") or "libEGL.so.1"
+    try:
+        lib = ctypes.CDLL(name)
+        lib.eglReleaseThread()
+    except (OSError, AttributeError):  # no EGL on this machine: nothing to release
+        pass
+
+
 class HeadlessBackend:
     """An offscreen EGL context (Mesa llvmpipe on CPU) and framebuffer.
 
@@ -1053,6 +1068,7 @@ class HeadlessBackend:
     def close(self) -> None:
         self.fbo.release()
         self.ctx.release()
+        _egl_release_thread()
 
 
 class WindowBackend:
@@ -1093,6 +1109,7 @@ class WindowBackend:
         if not self.window:
             glfw.terminate()
             raise RenderError("glfw could not create a window with an OpenGL 3.3 context")
+        _egl_release_thread()
         glfw.make_context_current(self.window)
         glfw.swap_interval(1 if vsync else 0)
         self.ctx = moderngl.create_context()

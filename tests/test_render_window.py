@@ -19,6 +19,17 @@ glfw = pytest.importorskip("glfw")
 pytest.importorskip("moderngl")
 
 
+def _die_with_parent() -> None:
+    """Linux: SIGTERM the Xvfb child if this test process dies (no orphan servers)."""
+    try:
+        import ctypes
+        import signal
+
+        ctypes.CDLL("libc.so.6").prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except OSError:
+        pass
+
+
 @pytest.fixture(scope="module")
 def display():
     if os.environ.get("DISPLAY"):
@@ -34,6 +45,7 @@ def display():
         [xvfb, f":{num}", "-screen", "0", "1280x800x24", "-nolisten", "tcp"],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
+        preexec_fn=_die_with_parent,
     )
     sock = Path(f"/tmp/.X11-unix/X{num}")
     for _ in range(100):
