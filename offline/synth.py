@@ -257,7 +257,9 @@ def synth(
     stem.with_suffix(".json").write_text(json.dumps(summary, indent=1) + "\n", encoding="utf-8")
     if video is not None:
         say(f"rendering {n_out} frames to {video} ...")
-        render_video(video, fm, root, ang, fps, audio=audio, bars=summary["bars"])
+        render_video(
+            video, fm, root, ang, fps, audio=audio, bars=summary["bars"], meter=int(model.meter)
+        )
         summary["video"] = str(video)
     return summary
 
@@ -271,6 +273,7 @@ def render_video(
     *,
     audio: str | Path | None = None,
     bars: list[dict] | None = None,
+    meter: int = 4,
     size: tuple[int, int] = (640, 360),
     progress: Callable[[int, int], None] | None = None,
 ) -> Path:
@@ -279,7 +282,7 @@ def render_video(
     import imageio_ffmpeg
 
     from learn2dance.realtime.render import HeadlessBackend
-    from learn2dance.realtime.sinks import BarInfo
+    from learn2dance.realtime.sinks import BarInfo, PoseFrame
 
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
@@ -303,8 +306,17 @@ def render_video(
                 bi += 1
                 b = bars[bi]
                 nxt = bars[bi + 1]["label"] if bi + 1 < len(bars) else ""
-                r.hud.on_bar(BarInfo(bi, b["start_s"], b["duration_s"], b["label"], nxt))
-            r.set_pose(root_pos[k], angles[k], k / fps)
+                bpm = 60.0 * meter / b["duration_s"]
+                r.hud.on_bar(
+                    BarInfo(bi, b["start_s"], b["duration_s"], b["label"], nxt, bpm, meter)
+                )
+            t = k / fps
+            ph = 0.0
+            if bi >= 0:
+                b = bars[bi]
+                ph = min(max((t - b["start_s"]) / b["duration_s"], 0.0), 1.0)
+            r.hud.on_frame(PoseFrame(k, t, root_pos[k], angles[k], bi, ph))
+            r.set_pose(root_pos[k], angles[k], t)
             w.send(np.ascontiguousarray(be.render(r)))
             if progress is not None:
                 progress(k + 1, angles.shape[0])
