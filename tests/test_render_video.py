@@ -121,16 +121,19 @@ def test_threaded_video_sink_never_blocks_and_counts_drops(tmp_path):
     from learn2dance.realtime.video import VideoSink, probe
 
     skel, root, ang = _motion(120, 60.0)
-    sink = VideoSink(tmp_path / "live.mp4", size=(160, 120), threaded=True, queue_size=4)
+    # 640x360: rendering + encoding one frame takes several ms here, so a sink that
+    # rendered inside on_frame could not meet the median below
+    sink = VideoSink(tmp_path / "live.mp4", size=(640, 360), threaded=True, queue_size=4)
     sink.start(ShowInfo(skeleton=skel, fps=60.0, labels=[]))
-    worst = 0.0
+    took = []
     for i in range(120):
         a = time.perf_counter()
         sink.on_frame(PoseFrame(index=i, t=i / 60.0, root_pos=root[i], angles=ang[i]))
-        worst = max(worst, time.perf_counter() - a)
+        took.append(time.perf_counter() - a)
     sink.close()
     st = sink.stats()
-    assert worst < 0.02
+    # a hand-over, not a render: (the max allows for the GIL held by the render thread)
+    assert np.median(took) < 0.001 and max(took) < 0.2, (np.median(took), max(took))
     assert st["video_frames_in"] == 120
     # every video frame up to the last pose exists (held poses fill the drops)
     assert probe(tmp_path / "live.mp4")["frames"] == st["video_frames_written"]

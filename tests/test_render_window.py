@@ -127,19 +127,20 @@ def test_avatar_sink_threaded_with_recording(display, tmp_path):
     sink = AvatarSink((320, 240), vsync=False, record=str(out), record_fps=30.0)
     sink.start(ShowInfo(skeleton=skel, fps=60.0, labels=["A"], meter=3))
     sink.on_bar(BarInfo(index=0, t=0.0, duration_s=2.0, label="A", next_label="A"))
-    worst = 0.0
+    took = []
     for i in range(40):
         root, ang = dance_pose(skel, i / 60)
         sink.on_beat(BeatInfo(index=i, t=i / 60, position=i % 3 + 1, tempo_bpm=90.0))
         a = time.perf_counter()
         sink.on_frame(PoseFrame(index=i, t=i / 60, root_pos=root, angles=ang))
-        worst = max(worst, time.perf_counter() - a)
+        took.append(time.perf_counter() - a)
         time.sleep(0.01)
     sink.close()
     st = sink.stats()
     assert st["avatar_error"] is None
     assert st["avatar_frames_in"] == 40 and st["avatar_frames_shown"] > 0
-    assert worst < 0.01  # on_frame only hands the pose over
+    # on_frame only hands the pose over (a render at this size takes milliseconds)
+    assert np.median(took) < 0.001 and max(took) < 0.2
     # the recording follows audio time at record_fps: the last pose is at 39/60 s, so at
     # most floor(0.65 * 30) + 1 = 20 frames, however fast the window drew
     assert 5 <= st["avatar_frames_recorded"] <= 20
