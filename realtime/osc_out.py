@@ -237,9 +237,9 @@ class UdpSender:
                 data, addr = self.sock.recvfrom(65536)
             except (BlockingIOError, InterruptedError):
                 break
-            except OSError:  # e.g. ECONNREFUSED reported from an earlier datagram
+            except OSError:  # e.g. an error reported from an earlier datagram
                 self.errors += 1
-                continue
+                break
             out.append((data, addr))
         return out
 
