@@ -47,7 +47,7 @@ _FINGERS = ("Thumb", "Index", "Middle", "Ring", "Little")
 
 #: part -> (radius at the parent end, radius at the child end) in metres for a 1.75 m body
 PART_RADII: dict[str, tuple[float, float]] = {
-    "pelvis": (0.092, 0.074),
+    "pelvis": (0.088, 0.062),
     "abdomen": (0.1, 0.096),
     "torso": (0.102, 0.11),
     "chest_top": (0.095, 0.052),
@@ -56,7 +56,7 @@ PART_RADII: dict[str, tuple[float, float]] = {
     "upper_arm": (0.05, 0.038),
     "forearm": (0.037, 0.027),
     "hand": (0.03, 0.022),
-    "thigh": (0.072, 0.05),
+    "thigh": (0.066, 0.048),
     "shin": (0.05, 0.036),
     "foot": (0.036, 0.03),
     "toe": (0.03, 0.024),
@@ -195,6 +195,7 @@ class BodyModel:
 
         min_len = 0.004 * h_m * unit_per_m
         hand_fingers: dict[int, list[np.ndarray]] = {}
+        seg_into: dict[int, tuple[str, float]] = {}  # joint -> (part, radius) of its bone
         for j in range(1, skel.n_joints):
             p = skel.parents[j]
             if np.linalg.norm(skel.offsets[j]) < min_len:
@@ -239,7 +240,13 @@ class BodyModel:
                     "Neck": "neck",
                 }.get(sp, "generic")
             if part is not None:
-                add(point(p), point(j), part)
+                prev = seg_into.get(p)
+                if prev is not None and prev[0] == part:  # a part split in links (CMU
+                    r1 = PART_RADII.get(part, PART_RADII["generic"])[1]  # lButtock): keep
+                    add(point(p), point(j), part, r1, r1)  # tapering, no bulge at the link
+                else:
+                    add(point(p), point(j), part)
+                seg_into[j] = (part, caps[-1][3])
         feet_done: set[int] = set()
         for j, off in skel.end_sites.items():
             b = side_less(up(j))
