@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 
 from learn2dance.realtime.errors import ModelError, ParameterError
-from learn2dance.realtime.figure_models import SECTION_VERSION
+from learn2dance.realtime.figure_models import SECTION_VERSION, heading_relative, root_heading
 from learn2dance.realtime.kinematics import Skeleton
 from learn2dance.realtime.motion_features import motion_features
 
@@ -210,12 +210,18 @@ def train_figure_models(
         # put every piece on the branch nearest the global circular mean
         ang = ang - 360.0 * np.round((ang.mean(axis=0) - centre) / 360.0)
         f = motion_features(ang)
+        heading = root_heading(skel, ang[:, :3])
         feats_all.append(f)
         for lab, k0, k1 in _piece_bars(p, ang.shape[0], fps, start_s):
             if lab not in bars:
                 unknown[lab] = unknown.get(lab, 0) + 1
                 continue
-            bars[lab].append((f[k0:k1], ang[k0 : k1 + 1], root[k0 : k1 + 1], k1 - k0, p.meter))
+            a_rel, r_rel = heading_relative(
+                skel, ang[k0 : k1 + 1], root[k0 : k1 + 1], float(heading[k0])
+            )
+            # Euler conversion resets the 360° branch: back to the one nearest the centre
+            a_rel[:, :3] -= 360.0 * np.round((a_rel[:, :3].mean(axis=0) - centre[:3]) / 360.0)
+            bars[lab].append((f[k0:k1], a_rel, r_rel, k1 - k0, p.meter))
     if unknown:
         notes.append(f"bar units not in labels, ignored: {sorted(unknown)}")
     fa = np.concatenate(feats_all)
@@ -225,6 +231,10 @@ def train_figure_models(
     wrapped = centre + (allang - centre + 180.0) % 360.0 - 180.0
     angle_min = wrapped.min(axis=0).reshape(-1, 3)
     angle_max = wrapped.max(axis=0).reshape(-1, 3)
+    # the root's orientation carries the dancer's heading, which accumulates over a dance
+    # (a waltz turns): no range for it
+    angle_min[0] = centre[:3] - 180.0
+    angle_max[0] = centre[:3] + 180.0
     home_root = np.concatenate([r for _, _, r, _ in pieces]).mean(axis=0)
 
     grid = np.linspace(0.0, 1.0, N_MEAN)
@@ -262,8 +272,7 @@ def train_figure_models(
             for _, a, r, n, _m in inst:
                 ph = np.arange(a.shape[0]) / n
                 ma.append(np.stack([np.interp(grid, ph, a[:, j]) for j in range(d)], axis=1))
-                rr = r.copy()
-                rr[:, [0, 2]] -= r[0, [0, 2]]
+                rr = r  # already x/z relative to the bar start, in its heading frame
                 mr.append(np.stack([np.interp(grid, ph, rr[:, j]) for j in range(3)], axis=1))
             mean_angles = np.mean(ma, axis=0)
             mean_root = np.mean(mr, axis=0)
@@ -379,6 +388,7 @@ def train_figure_models(
         "kind": "left-to-right GaussianHMM per bar unit, full covariances",
         "features": "[d1, d2] of joint angles (eq. 4-6), degrees/frame at fps; wrap rule",
         "rule": "wrap",
+        "root_heading": True,
         "skeleton": skel.to_dict(),
         "fps": float(fps),
         "n_states": int(n_states),

@@ -66,7 +66,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import ModelError, ParameterError
-from .kinematics import Skeleton
+from .kinematics import Skeleton, euler_to_matrix, matrix_to_euler
 from .motion_features import motion_features
 
 SECTION_VERSION = 1
@@ -101,6 +101,40 @@ class FigureHMM:
         o[fin] = 1.0 / (1.0 - a[fin])
         o[~fin] = np.maximum(self.occupancy[~fin], 1.0)
         return o
+
+
+def _ry(h: np.ndarray | float) -> np.ndarray:
+    """Rotation matrices about the vertical (y) axis by ``h`` radians."""
+    h = np.asarray(h, float)
+    c, s = np.cos(h), np.sin(h)
+    o, z = np.ones_like(h), np.zeros_like(h)
+    return np.moveaxis(np.array([[c, z, s], [z, o, z], [-s, z, c]]), (0, 1), (-2, -1))
+
+
+def root_heading(skel: Skeleton, root_angles: np.ndarray) -> np.ndarray:
+    """Heading (radians, unwrapped over time) of root rotations (F, 3) in the root's order:
+    the direction of the root's +z axis projected on the floor, ``atan2(x, z)``."""
+    r = euler_to_matrix(np.asarray(root_angles, float), skel.orders[0])
+    fwd = r[..., :, 2]
+    return np.unwrap(np.arctan2(fwd[..., 0], fwd[..., 2]))
+
+
+def heading_relative(
+    skel: Skeleton, angles: np.ndarray, root: np.ndarray, h0: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """A bar in the frame of its start heading ``h0``: the root rotation (first 3 angles)
+    pre-rotated by ``Ry(-h0)`` and the root x/z displacement from the bar start rotated the
+    same way (y stays absolute). ``angles`` (n, D) flat degrees, ``root`` (n, 3)."""
+    a = np.array(angles, float)
+    r = np.array(root, float)
+    order = skel.orders[0]
+    rel = _ry(-h0) @ euler_to_matrix(a[:, :3], order)
+    e = np.unwrap(matrix_to_euler(rel, order), period=360.0, axis=0)
+    a[:, :3] = e
+    d = r - r[0]
+    rot = _ry(-h0)
+    r[:, [0, 2]] = (d @ rot.T)[:, [0, 2]]
+    return a, r
 
 
 def _hermite(p0: np.ndarray, v0: np.ndarray, p1: np.ndarray, v1: np.ndarray, n: int) -> np.ndarray:
@@ -149,6 +183,7 @@ class FigureModels:
         *,
         fallback: dict[str, str] | None = None,
         rule: str = "wrap",
+        heading: bool = False,
     ) -> None:
         self.skeleton = skeleton
         self.fps = float(fps)
@@ -161,7 +196,9 @@ class FigureModels:
         self.home_root = np.asarray(home_root, float)
         self.fallback = dict(fallback or {})
         self.rule = rule
+        self.heading = bool(heading)
         self._d = skeleton.n_joints * 3
+        self.home_heading = float(root_heading(skeleton, self.centre.reshape(-1, 3)[:1])[0])
 
     # ------------------------------------------------------------------ loading
     @classmethod
@@ -218,6 +255,7 @@ class FigureModels:
                 arrays["home_root"],
                 fallback=meta.get("fallback", {}),
                 rule=str(meta.get("rule", "wrap")),
+                heading=bool(meta.get("root_heading", False)),
             )
         except KeyError as e:
             raise ModelError(source, f"figure_models: missing field or array {e}") from None
@@ -270,6 +308,35 @@ class FigureModels:
         return np.clip(self.wrap_to_range(angles), self.angle_min, self.angle_max)
 
     # ------------------------------------------------------------------ generation
+    def place_bar(
+        self, a: np.ndarray, r: np.ndarray, heading: float, pos: np.ndarray, recentre: float
+    ) -> tuple[np.ndarray, np.ndarray, float]:
+        """Put a generated bar (``a`` (n, D) flat degrees, ``r`` (n, 3) from
+        :meth:`generate_bar`) into the world: root rotation turned to ``heading`` (radians)
+        when the model is heading-relative, root x/z displacement rotated likewise and
+        added to ``pos`` minus the recentring pull. Returns ``(a, root, end heading)``."""
+        a = np.array(a, float)
+        n = a.shape[0]
+        ph = np.arange(n) / max(n - 1, 1)
+        d = np.zeros((n, 3))
+        d[:, [0, 2]] = r[:, [0, 2]] - r[0, [0, 2]]
+        end_h = heading
+        if self.heading:
+            order = self.skeleton.orders[0]
+            rel_h = root_heading(self.skeleton, a[:, :3])
+            end_h = heading + float(rel_h[-1] - rel_h[0])
+            rot = _ry(heading)
+            a[:, :3] = np.unwrap(
+                matrix_to_euler(rot @ euler_to_matrix(a[:, :3], order), order),
+                period=360.0,
+                axis=0,
+            )
+            d = d @ rot.T
+        pull = recentre * (pos[[0, 2]] - self.home_root[[0, 2]])
+        root = r.copy()
+        root[:, [0, 2]] = pos[[0, 2]] + d[:, [0, 2]] - ph[:, None] * pull
+        return a, root, end_h
+
     def generate_bar(
         self,
         label: str,
@@ -392,6 +459,7 @@ class FigureModels:
         delta = max(1, round(0.2 * self.fps)) if delta is None else int(delta)
         angs, roots = [], []
         pos = self.home_root.copy()
+        heading = self.home_heading
         prev_end = None
         for lab, n in zip(labels, bar_frames, strict=True):
             a, r = self.generate_bar(
@@ -404,13 +472,9 @@ class FigureModels:
                 envelope=envelope,
                 meter=meter,
             )
-            a = a.reshape(a.shape[0], -1)
+            a, rr, heading = self.place_bar(a.reshape(a.shape[0], -1), r, heading, pos, recentre)
             if prev_end is not None:  # align the 360° branch to the previous bar's end
                 a += 360.0 * np.round((prev_end - a[0]) / 360.0)
-            rr = r.copy()
-            ph = np.arange(r.shape[0]) / (r.shape[0] - 1)
-            pull = recentre * (pos[[0, 2]] - self.home_root[[0, 2]])
-            rr[:, [0, 2]] = pos[[0, 2]] + (r[:, [0, 2]] - r[0, [0, 2]]) - ph[:, None] * pull
             pos = rr[-1].copy()
             prev_end = a[-1]
             angs.append(a)
@@ -615,12 +679,12 @@ class FigureStream:
             meter=meter,
         )
         a = a.reshape(g + 1, -1)
-        home = self.models.home_root
         base = last[-3:] if last is not None else self._pos
-        ph = np.arange(g + 1) / g
-        pull = self.recentre * (base[[0, 2]] - home[[0, 2]])
-        rr = r.copy()
-        rr[:, [0, 2]] = base[[0, 2]] + (r[:, [0, 2]] - r[0, [0, 2]]) - ph[:, None] * pull
+        if last is not None:
+            heading = float(root_heading(self.models.skeleton, last[None, :3])[0])
+        else:
+            heading = self.models.home_heading
+        a, rr, _ = self.models.place_bar(a, r, heading, base, self.recentre)
         if last is not None:
             a += 360.0 * np.round((last[:-3] - a[0]) / 360.0)
         traj = np.concatenate([a, rr], axis=1)

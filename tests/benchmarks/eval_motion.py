@@ -76,6 +76,9 @@ def main(argv: list[str] | None = None) -> int:
         )
         for p in test:
             m = p.load_motion()
+            if not p.has_audio:
+                print(f"  {p.id}: no audio (no music beats), skipped", file=sys.stderr)
+                continue
             if p.beats is not None and len(p.beats):
                 beats = p.beats[:, 0]
             else:
