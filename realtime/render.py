@@ -919,7 +919,9 @@ class Renderer:
         self._hud_prog["u_screen"].value = (float(width), float(height))
         self._font_tex.use(0)
         self._hud_prog["u_font"].value = 0
+        self._hud_prog["u_solid"].value = 1
         self._hud_vao.render(mgl.TRIANGLES, vertices=n_panels)
+        self._hud_prog["u_solid"].value = 0
         ctx.enable(mgl.BLEND)
         ctx.blend_func = mgl.SRC_ALPHA, mgl.ONE_MINUS_SRC_ALPHA
         self._hud_vao.render(mgl.TRIANGLES, vertices=arr.shape[0] - n_panels, first=n_panels)
