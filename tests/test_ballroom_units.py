@@ -101,6 +101,7 @@ def _clicks(bpm: float, meter: int, seconds: float, sr: int = 22050) -> np.ndarr
     return y
 
 
+@pytest.mark.slow  # the first librosa beat_track call compiles numba code (~10 s)
 @pytest.mark.parametrize("tracker", ["librosa", "auto"])
 def test_track_beats_click_track(tracker: str) -> None:
     y = _clicks(90.0, 3, 25.0)
