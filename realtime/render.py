@@ -79,6 +79,9 @@ class Style:
     grid: tuple[float, float, float] = (0.62, 0.58, 0.54)
     background: tuple[float, float, float] = (0.11, 0.11, 0.15)
     accent: tuple[float, float, float] = (1.0, 0.72, 0.2)
+    #: opaque HUD panels behind the text (costs ~1.3 ms / frame on llvmpipe at 720p);
+    #: False draws the text with a drop shadow instead
+    hud_panels: bool = False
 
 
 _NO_SHADOW = ("nose", "hair", "knee", "elbow")
@@ -590,10 +593,17 @@ class _HudBuilder:
         self.cache[key] = (arr, x)
         return arr, x
 
-    def text(self, x, y, s, size, color) -> float:
-        """Draw ``s`` with its baseline at y; returns the pen x after the text."""
+    def text(self, x, y, s, size, color, shadow: float = 0.0) -> float:
+        """Draw ``s`` with its baseline at y (with a dark drop shadow offset by ``shadow``
+        px when > 0); returns the pen x after the text."""
         arr, w = self._run(s, size)
         if len(arr):
+            if shadow > 0:
+                d = arr.copy()
+                d[:, 0] += x + shadow
+                d[:, 1] += y + shadow
+                d[:, 4:8] = (0.0, 0.0, 0.0, 0.75)
+                self.parts.append(d)
             q = arr.copy()
             q[:, 0] += x
             q[:, 1] += y
@@ -872,11 +882,14 @@ class Renderer:
         bw = min(width - 2 * pad, max(440 * ui, need + pad * 2 + 80 * ui))
         x0, y1 = pad, height - pad
         y0 = y1 - 104 * ui
-        hb.quad(pad, pad, pad + pw, pad + 128 * ui, panel, 1)  # opaque panels first
-        hb.quad(x0, y0, x0 + bw, y1, panel, 1)
+        if st.hud_panels:  # opaque panels first (drawn without blending)
+            hb.quad(pad, pad, pad + pw, pad + 128 * ui, panel, 1)
+            hb.quad(x0, y0, x0 + bw, y1, panel, 1)
+        n_panels = len(hb.parts) * 6
+        sh = 0.0 if st.hud_panels else max(1.5 * ui, 1.0)  # drop shadow without panels
         tempo = f"{hud.tempo_bpm:5.1f}" if hud.tempo_bpm > 0 else "  ---"
-        x = hb.text(pad * 2, pad + 52 * ui, tempo, 44 * ui, white)
-        hb.text(x + 8 * ui, pad + 52 * ui, "BPM", 20 * ui, dim)
+        x = hb.text(pad * 2, pad + 52 * ui, tempo, 44 * ui, white, sh)
+        hb.text(x + 8 * ui, pad + 52 * ui, "BPM", 20 * ui, dim, sh)
         flash = (
             math.exp(-max(hud.t - hud.last_beat_t, 0.0) / 0.18) if hud.t >= hud.last_beat_t else 0.0
         )
@@ -891,26 +904,28 @@ class Renderer:
                 for b, cc in zip(base, col, strict=True)
             )
             r = dot / 2 * (1.0 + (0.35 * flash if on else 0.0))
+            if sh:
+                rr = r + sh
+                hb.quad(cx - rr, cy - rr, cx + rr, cy + rr, (0.0, 0.0, 0.0, 0.6), 2)
             hb.quad(cx - r, cy - r, cx + r, cy + r, c + (1.0,), 2)
         bar = f"bar {hud.bar_index + 1}" if hud.bar_index >= 0 else "bar -"
-        hb.text(pad * 2, pad + 118 * ui, bar, 20 * ui, dim)
-        hb.text(pad * 2 + 110 * ui, pad + 118 * ui, f"{hud.t:7.2f} s", 20 * ui, dim)
+        hb.text(pad * 2, pad + 118 * ui, bar, 20 * ui, dim, sh)
+        hb.text(pad * 2 + 110 * ui, pad + 118 * ui, f"{hud.t:7.2f} s", 20 * ui, dim, sh)
         # bottom: current and next figure, bar progress
-        hb.text(x0 + pad, y0 + 30 * ui, "NOW", 18 * ui, acc)
-        hb.text(x0 + pad + 70 * ui, y0 + 44 * ui, now_s, 38 * ui, white)
-        hb.text(x0 + pad, y0 + 78 * ui, "NEXT", 18 * ui, dim)
-        hb.text(x0 + pad + 70 * ui, y0 + 80 * ui, next_s, 24 * ui, dim)
+        hb.text(x0 + pad, y0 + 30 * ui, "NOW", 18 * ui, acc, sh)
+        hb.text(x0 + pad + 70 * ui, y0 + 44 * ui, now_s, 38 * ui, white, sh)
+        hb.text(x0 + pad, y0 + 78 * ui, "NEXT", 18 * ui, dim, sh)
+        hb.text(x0 + pad + 70 * ui, y0 + 80 * ui, next_s, 24 * ui, (0.88, 0.88, 0.92, 1.0), sh)
         px0, px1 = x0 + pad, x0 + bw - pad
         py = y1 - 12 * ui
-        hb.quad(px0, py, px1, py + 5 * ui, (0.3, 0.3, 0.36, 1.0), 1)
+        hb.quad(px0, py, px1, py + 5 * ui, (0.12, 0.12, 0.15, 0.85), 1)
         ph = float(np.clip(hud.bar_phase, 0.0, 1.0))
         hb.quad(px0, py, px0 + (px1 - px0) * ph, py + 5 * ui, acc, 1)
         # top-right: title and pause state
         title = hud.title + ("   PAUSED" if hud.paused else "")
         tw = self.font.width(title, 20 * ui)
-        hb.text(width - pad - tw, pad + 24 * ui, title, 20 * ui, dim)
+        hb.text(width - pad - tw, pad + 24 * ui, title, 20 * ui, dim, sh)
         arr = hb.array()
-        n_panels = 12  # the first two quads are the opaque panels
         nbytes = arr.nbytes
         if nbytes > self._hud_vbo.size:
             self._hud_vbo.orphan(nbytes * 2)
@@ -919,9 +934,10 @@ class Renderer:
         self._hud_prog["u_screen"].value = (float(width), float(height))
         self._font_tex.use(0)
         self._hud_prog["u_font"].value = 0
-        self._hud_prog["u_solid"].value = 1
-        self._hud_vao.render(mgl.TRIANGLES, vertices=n_panels)
-        self._hud_prog["u_solid"].value = 0
+        if n_panels:
+            self._hud_prog["u_solid"].value = 1
+            self._hud_vao.render(mgl.TRIANGLES, vertices=n_panels)
+            self._hud_prog["u_solid"].value = 0
         ctx.enable(mgl.BLEND)
         ctx.blend_func = mgl.SRC_ALPHA, mgl.ONE_MINUS_SRC_ALPHA
         self._hud_vao.render(mgl.TRIANGLES, vertices=arr.shape[0] - n_panels, first=n_panels)
