@@ -208,9 +208,6 @@ class _BarFilter:
         self.post = p / p.sum()
 
 
-_COMB_LAGS: dict[int, tuple[np.ndarray, np.ndarray]] = {}
-
-
 def comb_loglik(x: np.ndarray, ss: BeatStateSpace, strength: float) -> np.ndarray:
     """Tempo evidence from a stretch of beat activation, shape (n_tempi,), in nats per
     frame (0 for the best tempo, negative elsewhere).
@@ -232,11 +229,8 @@ def comb_loglik(x: np.ndarray, ss: BeatStateSpace, strength: float) -> np.ndarra
     r = r / r[0]
     r = r / np.maximum(1.0 - np.arange(n) / n, 0.25)  # unbiased
     rm = np.maximum(np.maximum(r[:-2], r[1:-1]), r[2:])  # rm[l-1] = max r[l-1..l+1]
-    key = id(ss)
-    if key not in _COMB_LAGS or _COMB_LAGS[key][0].shape[1] != ss.n_tempi:
-        lags = np.arange(1, 5)[:, None] * ss.intervals[None, :]
-        _COMB_LAGS[key] = (lags, 1.0 / np.arange(1, 5)[:, None] * np.ones((1, ss.n_tempi)))
-    lag, wm = _COMB_LAGS[key]
+    lag = np.arange(1, 5)[:, None] * ss.intervals[None, :]  # (4, n_tempi)
+    wm = 1.0 / np.arange(1, 5)[:, None]
     w = wm * (lag < n - 2)
     vals = rm[np.minimum(lag, rm.size) - 1] * w
     wsum = w.sum(axis=0)
