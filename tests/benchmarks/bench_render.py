@@ -31,7 +31,9 @@ def _cpu() -> float:
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     ap.add_argument("--size", default="1280x720", help="WxH pixels (default 1280x720)")
     ap.add_argument("--frames", type=int, default=600, help="frames to time (default 600)")
     ap.add_argument("--warmup", type=int, default=30, help="untimed frames first (default 30)")
@@ -54,7 +56,11 @@ def main() -> int:
     if args.skeleton == "cmu":
         from learn2dance.realtime.bvh import read_bvh
 
-        data = Path(os.environ.get("L2D_SHARED_DATA", Path(__file__).resolve().parents[3] / "shared" / "data"))
+        data = Path(
+            os.environ.get(
+                "L2D_SHARED_DATA", Path(__file__).resolve().parents[3] / "shared" / "data"
+            )
+        )
         mot = read_bvh(data / "cmu_salsa" / "60_01_scaled.bvh.gz")
         skel, roots, angs = mot.skeleton, mot.root_pos[::2], mot.angles[::2]
     else:
@@ -69,7 +75,17 @@ def main() -> int:
     be = HeadlessBackend((w, h))
     r = be.renderer(skel, hud=not args.no_hud)
     setup_s = time.perf_counter() - t_ctx
-    r.hud.on_bar(BarInfo(index=0, t=0.0, duration_s=2.0, label="W-22-1", next_label="W-18-1", tempo_bpm=90.0, meter=3))
+    r.hud.on_bar(
+        BarInfo(
+            index=0,
+            t=0.0,
+            duration_s=2.0,
+            label="W-22-1",
+            next_label="W-18-1",
+            tempo_bpm=90.0,
+            meter=3,
+        )
+    )
     writer = None
     if args.encode:
         from learn2dance.realtime.video import VideoWriter
