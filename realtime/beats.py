@@ -475,7 +475,7 @@ class BeatTracker:
             if self.comb_strength > 0:
                 self._acf_ring[self._acf_n % self._acf_ring.size] = act
                 self._acf_n += 1
-                if self._acf_n % self._comb_every == 0 and self._acf_n >= self._acf_ring.size // 2:
+                if self._acf_n % self._comb_every == 0 and self._acf_n >= self._acf_ring.size // 3:
                     self._update_comb()
             nb = (1.0 - act) / (ss.obs_lambda - 1.0)
             new *= nb
