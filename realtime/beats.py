@@ -7,13 +7,15 @@ Method (live, :class:`BeatTracker`)
    Hann window of 2048 samples (1024 below 32 kHz) gives a 48-band log-mel spectrum, its
    half-wave-rectified flux (onset strength), a bass (30-180 Hz) energy flux, a 12-bin
    chroma vector and a silence flag (window RMS below -60 dBFS).
-2. **Beat activation**: the flux divided by its running mean (3 s, over non-silent frames)
-   is squashed to ``a = x^2 / (x^2 + c^2)`` in (0, 1).
+2. **Beat activation**: the flux divided by the typical peak level (median of the
+   per-second maxima of the last 6 s) is squashed to ``a = x^3 / (x^3 + 0.86^3)``.
 3. **Beat filter**: a madmom-style bar-pointer state space over (beat period, phase)
-   (Krebs, Böck, Widmer 2015), tempo change allowed at beat boundaries, a log-normal
-   tempo prior around 110 BPM, run *forward only* (a normalised forward filter). A beat
-   is emitted when the most probable state's phase wraps past 0; its time is the frame of
-   phase 0. A small uniform mixing lets the filter re-lock after tempo jumps.
+   (Krebs, Böck, Widmer 2015), tempo change allowed at beat boundaries, run *forward
+   only* (a normalised forward filter). Two tempo terms, as log-densities per second of
+   audio: a log-normal prior around 110 BPM and an autocorrelation comb over the last
+   6 s of activation (:func:`comb_loglik`, refreshed every 25 frames). A beat is
+   emitted when the most probable state has just passed phase 0; its time is the frame
+   of phase 0. A small uniform mixing lets the filter re-lock after tempo jumps.
 4. **Bar filter**: a forward filter over (meter, position) states, one step per beat.
    Evidence per beat: bass-onset accent and overall onset accent at the beat (for "this
    beat is a downbeat"), harmonic change (chroma cosine distance between the beat segment
@@ -34,7 +36,8 @@ Predictions (``next_beat_s``, ``next_downbeat_s``, :meth:`BeatTracker.predict`) 
 one beat and up to one bar ahead.
 
 Offline (:func:`track_offline`) runs the same front end, then Viterbi decoding of the
-same beat state space over the whole file, and Viterbi over bar positions per meter.
+same beat state space (same prior, comb on a centred window) over the whole file, and
+Viterbi over bar positions per meter.
 """
 
 from __future__ import annotations
