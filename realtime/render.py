@@ -1099,8 +1099,9 @@ class HeadlessBackend:
 class WindowBackend:
     """A glfw window with an OpenGL 3.3 core context (vsync by default).
 
-    Keys: F toggles fullscreen, Space pauses, Q or Esc quits. Mouse: left-drag orbits,
-    wheel zooms, right-click re-centres. ``should_close`` and ``paused`` are the flags.
+    Keys: F toggles fullscreen, Space pauses, H hides the HUD, Q or Esc quits. Mouse:
+    left-drag orbits, wheel zooms, right-click re-centres. ``should_close`` and ``paused``
+    are the flags. ``samples``: MSAA samples of the window (4; use 0 on a CPU renderer).
     """
 
     def __init__(
@@ -1111,6 +1112,7 @@ class WindowBackend:
         vsync: bool = True,
         fullscreen: bool = False,
         visible: bool = True,
+        samples: int = 4,
     ) -> None:
         import glfw
         import moderngl
@@ -1126,7 +1128,7 @@ class WindowBackend:
         glfw.window_hint(glfw.OPENGL_FORWARD_COMPAT, True)
         glfw.window_hint(glfw.RESIZABLE, True)
         glfw.window_hint(glfw.VISIBLE, bool(visible))
-        glfw.window_hint(glfw.SAMPLES, 4)
+        glfw.window_hint(glfw.SAMPLES, int(samples))
         self._windowed_size = (int(size[0]), int(size[1]))
         self.window = glfw.create_window(
             self._windowed_size[0], self._windowed_size[1], title, None, None
@@ -1265,6 +1267,7 @@ class AvatarSink(Sink):
         time (default 30; x264 "ultrafast", encoded in its own thread)
     record_audio : audio file muxed into the recording at close (file replay: the input;
         video time 0 = audio time 0)
+    samples : MSAA samples of the window (4; 0 is faster on a CPU renderer)
     threaded : False draws inside ``on_frame`` instead (for tests / single-thread use)
     """
 
@@ -1279,12 +1282,13 @@ class AvatarSink(Sink):
         record: str | None = None,
         record_fps: float | None = None,
         record_audio: str | None = None,
+        samples: int = 4,
         threaded: bool = True,
         visible: bool = True,
     ) -> None:
         self.size, self.fullscreen, self.vsync = size, fullscreen, vsync
         self.record, self.record_fps, self.record_audio = record, record_fps, record_audio
-        self.threaded, self.visible = threaded, visible
+        self.threaded, self.visible, self.samples = threaded, visible, samples
         self._latest: PoseFrame | None = None
         self._events: list = []
         self._lock = threading.Lock()
@@ -1321,6 +1325,7 @@ class AvatarSink(Sink):
             vsync=self.vsync,
             fullscreen=self.fullscreen,
             visible=self.visible,
+            samples=self.samples,
         )
         self._renderer = self._backend.renderer(info.skeleton)
         self._renderer.hud.title = info.title
