@@ -172,19 +172,24 @@ def _evaluate_pieces(
     seed: int,
     fold: int,
     piece_rows: list[dict[str, Any]],
+    unit_meters: dict[str, list[int]] | None = None,
 ) -> None:
     gdict = {u: set(v) for u, v in group_lists(groups_mat, labels).items()}
     for pi, (p, bars) in enumerate(tests):
         ref = p.bar_unit_labels()
         song = set(ref)
         log_b = score(bars)
+        log_b_sh = score(_shuffled(shuffle_src[pi], len(bars)))
+        la, ls = log_A, log_start
+        if unit_meters is not None:  # only the units danced in this piece's meter
+            ok = np.array([p.meter in unit_meters.get(u, []) for u in labels])
+            log_b, la, ls = decoding.restrict(log_b, log_A, log_start, ok)
+            log_b_sh = decoding.restrict(log_b_sh, log_A, log_start, ok)[0]
         seeds = {
             name: np.random.default_rng([seed, fold, pi, k]) for k, name in enumerate(SCENARIOS)
         }
-        paths = _decode_all(log_b, log_A, log_start, groups_mat, seeds)
-        paths["shuffled_music"] = decoding.single_best(
-            score(_shuffled(shuffle_src[pi], len(bars))), log_A, log_start
-        )
+        paths = _decode_all(log_b, la, ls, groups_mat, seeds)
+        paths["shuffled_music"] = decoding.single_best(log_b_sh, la, ls)
         row: dict[str, Any] = {"piece": p.id, "fold": fold, "n_bars": len(ref)}
         for name, path in paths.items():
             pred = [labels[i] for i in path]
@@ -345,6 +350,7 @@ def cross_validate(
     out.update(
         {
             "mode": "cross_validation",
+            "meter_mask": meter_mask,
             "folds": folds,
             "seed": seed,
             "fold_details": fold_info,

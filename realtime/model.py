@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from .decoding import decode
+from .decoding import decode, restrict
 from .errors import ModelError, ParameterError
 from .features import FeatureSettings, bar_cscc
 from .modelio import load_model_dir
@@ -106,9 +106,17 @@ class DanceModel:
         """CSCC of one bar with this model's settings (see ``features.bar_cscc``)."""
         return bar_cscc(segment, sr, self.features, **kw)
 
-    def decode(self, log_b: np.ndarray, mode: str = "single_best", seed: int = 0) -> list[str]:
-        """Decode a figure (bar unit) label per bar with one of the five decoders."""
-        path = decode(mode, log_b, self.log_A, self.log_start, groups=self.groups, seed=seed)
+    def decode(
+        self, log_b: np.ndarray, mode: str = "single_best", seed: int = 0, meter: int | None = None
+    ) -> list[str]:
+        """Decode a figure (bar unit) label per bar with one of the five decoders.
+
+        meter : if given, only the units danced in that meter in training are used
+            (:meth:`meter_mask` + ``decoding.restrict``); default: all units (the paper)."""
+        log_A, log_start = self.log_A, self.log_start
+        if meter is not None:
+            log_b, log_A, log_start = restrict(log_b, log_A, log_start, self.meter_mask(meter))
+        path = decode(mode, log_b, log_A, log_start, groups=self.groups, seed=seed)
         return [self.labels[i] for i in path]
 
     # ------------------------------------------------------------------ loading

@@ -161,6 +161,19 @@ def test_eval_held_out_with_model(toy, toy_model, tmp_path):
     r = json.loads(out.read_text())
     assert r["mode"] == "held_out" and r["units_unknown_to_model"] == []
     assert r["recognition_rate"] >= 0.4
+    # one meter in the corpus: the meter restriction changes nothing
+    out2 = tmp_path / "held_mm.json"
+    assert (
+        main(["eval", str(toy), "--model", str(toy_model), "--json", str(out2), "--meter-mask"])
+        == 0
+    )
+    r2 = json.loads(out2.read_text())
+    assert r2["meter_mask"] is True
+    assert r2["scenarios"] == r["scenarios"] and r2["controls"] == r["controls"]
+    m = DanceModel.load(toy_model)
+    assert m.meter_mask(3).all() and not m.meter_mask(4).any()
+    lb = np.random.default_rng(0).normal(size=(5, 4))
+    assert m.decode(lb, "single_best", meter=3) == m.decode(lb, "single_best")
 
 
 # ------------------------------------------------------------------ load errors
