@@ -1,7 +1,8 @@
 """Benchmark: headless avatar rendering speed (EGL; Mesa llvmpipe on a CPU-only box).
 
 Renders N frames of a moving dancer at the given size, reading every frame back to a
-numpy image (what the video path does), and reports frames per second (wall clock),
+numpy image (what the video path does), and reports frames per second (wall clock, and
+over the fastest 100 consecutive frames: less sensitive to load spikes),
 CPU milliseconds per frame (all threads of this process, llvmpipe's included: a
 load-independent measure of the work), the load average (other processes share the
 CPU), and the GL renderer. With --encode it also writes an .mp4 and reports that rate.
@@ -108,9 +109,14 @@ def main() -> int:
         frame(i)
     be.ctx.finish()
     t0, c0 = time.perf_counter(), _cpu()
+    stamps = np.empty(args.frames + 1)
+    stamps[0] = t0
     for i in range(args.frames):
         frame(args.warmup + i)
+        stamps[i + 1] = time.perf_counter()
     wall = time.perf_counter() - t0
+    win = min(100, args.frames)
+    best = float(np.min(stamps[win:] - stamps[:-win])) if args.frames >= win else wall
     cpu = _cpu() - c0
     if writer is not None:
         writer.close()
@@ -123,6 +129,7 @@ def main() -> int:
         "encode": bool(args.encode),
         "frames": args.frames,
         "fps": round(args.frames / wall, 1),
+        "fps_best_100": round(win / best, 1),  # fastest 100 consecutive frames
         "ms_per_frame": round(1000 * wall / args.frames, 2),
         "cpu_ms_per_frame": round(1000 * cpu / args.frames, 2),
         "setup_s": round(setup_s, 2),
