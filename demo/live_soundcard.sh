@@ -27,6 +27,7 @@ case "${1:-}" in
 esac
 REPO="$(cd "$(dirname "$0")/.." && pwd)"
 L2D="${L2D:-$([ -x "$REPO/.venv/bin/l2d" ] && echo "$REPO/.venv/bin/l2d" || echo l2d)}"
+command -v "$L2D" >/dev/null || { echo "l2d not found: run bash demo/quickstart.sh (creates .venv) or set L2D=/path/to/l2d" >&2; exit 1; }
 PY="${PY:-$([ -x "$REPO/.venv/bin/python" ] && echo "$REPO/.venv/bin/python" || echo python3)}"
 if [ "${1:-}" = "--list" ]; then
   "$PY" -m sounddevice   # '>' marks the default input, '<' the default output

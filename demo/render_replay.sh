@@ -21,6 +21,7 @@ if [ $# -lt 2 ] || [ "$1" = "-h" ] || [ "$1" = "--help" ]; then
 fi
 REPO="$(cd "$(dirname "$0")/.." && pwd)"
 L2D="${L2D:-$([ -x "$REPO/.venv/bin/l2d" ] && echo "$REPO/.venv/bin/l2d" || echo l2d)}"
+command -v "$L2D" >/dev/null || { echo "l2d not found: run bash demo/quickstart.sh (creates .venv) or set L2D=/path/to/l2d" >&2; exit 1; }
 PY="${PY:-$([ -x "$REPO/.venv/bin/python" ] && echo "$REPO/.venv/bin/python" || echo python3)}"
 MODEL="$1"; SONG="$2"; OUT="${3:-replay}"
 mkdir -p "$OUT"

@@ -82,7 +82,9 @@ def test_timeline_rows_and_quality_against_truth():
     q = cmd_demo.timeline_quality(rows, track)
     assert q["decoded_bars"] == 4 and q["hold_bars"] == 1 and q["true_bars"] == 3
     assert q["true_bars_matched_100ms"] == 2  # the 150 ms early bar does not count
-    assert q["figure_fits_pattern"] == pytest.approx(2 / 3, abs=1e-3)  # F01 on P0 twice, F05 on P2 no
+    assert q["figure_fits_pattern"] == pytest.approx(
+        2 / 3, abs=1e-3
+    )  # F01 on P0 twice, F05 on P2 no
     assert q["figure_equals_reference"] == pytest.approx(1 / 3, abs=1e-3)
     assert sink.stats()["timeline_frame_label_mismatches"] == 0
 
@@ -263,3 +265,32 @@ def test_demo_second_run_reuses_corpus_and_model(demo_run):
     assert st["demo"]["cached"] == {"corpus": True, "model": True}
     assert "osc" not in st["demo"]["outputs"]
     assert st["demo"]["track"]["duration_s"] < 14.0
+
+
+@pytest.mark.slow
+@pytest.mark.gl
+def test_demo_window_real_time(demo_run):
+    """With a display (Xvfb in CI): the window show, paced in real time (played to the
+    output device when there is one: the PulseAudio null sink in CI)."""
+    ok, why = cmd_demo.window_available()
+    if not ok:
+        pytest.skip(f"no window: {why}")
+    out, r0, cmd, env = demo_run
+    assert r0.returncode == 0
+    r = subprocess.run(
+        [*cmd, "--window", "--fast", "--seconds", "8", "--no-osc"],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=300,
+    )
+    assert r.returncode == 0, r.stderr[-3000:]
+    st = json.loads((out / "stats.json").read_text())
+    assert st["demo"]["show"] == "window"
+    assert st["sinks"]["avatar"]["avatar_frames_shown"] > 0
+    assert st["sinks"]["avatar"]["avatar_error"] is None
+    # paced: not faster than the music (the device clock may run a little slow)
+    assert st["wall_seconds"] >= 0.9 * st["audio_seconds"]
+    assert st["decoder"]["lookahead"] == 0
+    tl = json.loads((out / "timeline.json").read_text())
+    assert len([b for b in tl["bars"] if not b["hold"]]) >= 2
