@@ -236,3 +236,51 @@ def test_fast_full_covariance_estep_equals_hmmlearn():
     np.testing.assert_allclose(a.covars_, b.covars_, rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(a.means_, b.means_, rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(a.transmat_, b.transmat_, rtol=1e-9, atol=1e-12)
+
+
+def test_turning_figure_accumulates_heading(tmp_path):
+    """A unit that turns the dancer 90 deg per bar keeps turning when generated (heading is
+    modelled relative to each bar's start), without a spin back at bar boundaries."""
+    from motion_helpers import FPS, tiny_skeleton
+
+    from learn2dance.offline.corpus import Motion, write_corpus_json, write_piece
+    from learn2dance.realtime.figure_models import root_heading
+
+    sk = tiny_skeleton()
+    rng = np.random.default_rng(0)
+    ids = []
+    for i in range(2):
+        bars = np.concatenate([[0.0], np.cumsum(rng.uniform(1.4, 1.6, size=8))])
+        t = np.arange(int(bars[-1] * FPS)) / FPS
+        ph = np.interp(t, bars, np.arange(9.0))  # bar position
+        ang = np.zeros((t.size, 5, 3))
+        ang[:, 0, 2] = 90.0 * ph + rng.normal(0, 0.2, t.size)  # root yaw (order ZXY: Y last)
+        ang[:, 1, 0] = 10 * np.sin(2 * np.pi * ph)
+        ang = (ang + 180) % 360 - 180
+        write_piece(
+            tmp_path,
+            f"t{i}",
+            meter=3,
+            bar_times=bars,
+            figures=[("T", 1)] * 8,
+            motion=Motion(sk, FPS, 0.0, np.zeros((t.size, 3)), ang),
+            skeleton_name="tiny",
+        )
+        ids.append(f"t{i}")
+    write_corpus_json(tmp_path, "turn", ids, {"tiny": sk})
+    meta, arrays = train_figure_models(load_corpus(tmp_path), ["T"], n_states=3)
+    fm = FigureModels.from_model(meta, arrays)
+    root, ang = fm.generate_sequence(["T"] * 6, [45] * 6, np.random.default_rng(1))
+    h = np.degrees(root_heading(fm.skeleton, ang[:, 0]))
+    assert 5 * 90 - 20 < h[-1] - h[0] < 6 * 90 + 20  # it kept turning: ~540 deg in 6 bars
+    assert np.abs(np.diff(h)).max() < 6.0  # ~2 deg/frame, no spin back at boundaries
+    s = FigureStream(fm, seed=0)
+    hs = np.concatenate(
+        [
+            np.degrees(root_heading(fm.skeleton, s.next_bar("T", n_frames=45)[1][:, 0]))
+            for _ in range(4)
+        ]
+    )
+    hs = np.degrees(np.unwrap(np.radians(hs)))
+    assert 3 * 90 - 20 < hs[-1] - hs[0] < 4 * 90 + 20
+    assert np.abs(np.diff(hs)).max() < 6.0
