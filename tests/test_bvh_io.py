@@ -130,6 +130,7 @@ def test_malformed_files_name_the_problem(tmp_path):
 
 
 @pytest.mark.shared_data
+@pytest.mark.slow
 def test_cmu_salsa_round_trip_all_files(shared_data, tmp_path):
     bvh = pytest.importorskip("bvh")
     files = sorted((shared_data / "cmu_salsa").glob("*.bvh.gz"))
