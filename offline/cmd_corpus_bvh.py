@@ -66,6 +66,15 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--skeleton", default="bvh", help="skeleton name in the corpus (default 'bvh')")
     p.add_argument("--units", choices=["cm", "m", "mm", "in"], help="length unit of the BVH")
     p.add_argument("--name", help="corpus name for a new corpus (default: OUT_DIR's name)")
+    p.add_argument(
+        "--reorder",
+        choices=["none", "root", "all"],
+        default="all",
+        help="re-express joint rotations in the Euler order whose middle angle stays "
+        "furthest from +-90 deg (gimbal lock) over the take; the rotations and FK are "
+        "unchanged. Averaging and differencing Euler angles near gimbal lock fails (the CMU "
+        "salsa root sits at ~87 deg in ZYX). Default: all joints",
+    )
     p.set_defaults(func=run)
 
 
@@ -128,6 +137,39 @@ def read_labels(
     return meter, np.array(bars), figs, None
 
 
+ORDERS = ("XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX")
+
+
+def reorder_joints(skeleton, angles: np.ndarray, joints: list[int]):
+    """Re-express each joint in ``joints`` in the Tait-Bryan order that keeps its middle
+    angle furthest from +-90 deg over the take (smallest max |middle|). Rotations, hence FK,
+    are unchanged. Returns ``(skeleton, angles (F, J, 3))``."""
+    from learn2dance.realtime.kinematics import Skeleton, euler_to_matrix, matrix_to_euler
+
+    ang = np.array(angles, float)
+    orders = list(skeleton.orders)
+    for j in joints:
+        r = euler_to_matrix(ang[:, j], orders[j])
+        best, best_e, best_m = orders[j], ang[:, j], np.inf
+        for o in ORDERS:
+            e = matrix_to_euler(r, o)
+            m = float(np.abs(e[:, 1]).max())
+            if m < best_m - 1e-6 or (o == orders[j] and m <= best_m + 1e-6):
+                best, best_e, best_m = o, e, m
+        if best != orders[j]:
+            orders[j] = best
+            ang[:, j] = np.unwrap(best_e, period=360.0, axis=0)
+    sk = Skeleton(
+        skeleton.names,
+        skeleton.parents,
+        skeleton.offsets,
+        orders,
+        skeleton.units,
+        skeleton.end_sites,
+    )
+    return sk, ang
+
+
 def run(args: argparse.Namespace) -> int:
     import soundfile as sf
 
@@ -144,7 +186,12 @@ def run(args: argparse.Namespace) -> int:
     tall = float(np.ptp(rest[0, :, 1]))
     units = args.units or ("m" if tall < 3.0 else "cm")
     sk = Skeleton(sk.names, sk.parents, sk.offsets, sk.orders, units, sk.end_sites)
-    ang = np.unwrap(m.angles.reshape(m.n_frames, -1), period=360.0, axis=0)
+    if args.reorder != "none":
+        joints = [0] if args.reorder == "root" else list(range(sk.n_joints))
+        sk, angles = reorder_joints(sk, m.angles, joints)
+    else:
+        angles = m.angles
+    ang = np.unwrap(angles.reshape(m.n_frames, -1), period=360.0, axis=0)
     root = m.root_pos
     fps = m.fps
     if args.fps:

@@ -143,3 +143,18 @@ def test_corpus_bvh_command_new_and_existing(tmp_path, rng, capsys):
         main(["corpus", "bvh", str(bvh_path), str(tmp_path / "music.wav"), str(lj), str(out)]) == 1
     )
     assert [q.id for q in load_corpus(out).pieces] == ["b000", "b001"]  # corpus unharmed
+
+
+def test_reorder_joints_keeps_fk_and_leaves_gimbal(rng):
+    from learn2dance.offline.cmd_corpus_bvh import reorder_joints
+    from learn2dance.realtime.kinematics import forward_kinematics
+
+    sk = tiny_skeleton()
+    sk.orders[0] = "ZYX"
+    ang = rng.normal(0, 20, size=(40, 5, 3))
+    ang[:, 0, 1] = 87 + rng.normal(0, 1, 40)  # root near gimbal lock (middle angle ~90)
+    sk2, ang2 = reorder_joints(sk, ang, list(range(5)))
+    assert sk2.orders[0] != "ZYX" and np.abs(ang2[:, 0, 1]).max() < 60
+    p1, _ = forward_kinematics(sk, np.zeros((40, 3)), ang)
+    p2, _ = forward_kinematics(sk2, np.zeros((40, 3)), ang2)
+    np.testing.assert_allclose(p1, p2, atol=1e-9)
