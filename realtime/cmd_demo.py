@@ -323,13 +323,7 @@ def ensure_model(
     }
     t0 = steps.begin("model", f"train the four models on {corpus['path']} -> {d}")
     st = read_stamp(d)
-    if (
-        not rebuild
-        and corpus["cached"]
-        and st
-        and all(st.get(k) == v for k, v in want.items())
-        and _model_loads(d)
-    ):
+    if not rebuild and st and all(st.get(k) == v for k, v in want.items()) and _model_loads(d):
         steps.end("model", t0, f"up to date (trained in {fmt_s(st.get('seconds', 0))}): reused")
         return {"path": d, "cached": True, "train_seconds": st.get("seconds")}
     if d.exists():
