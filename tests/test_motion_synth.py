@@ -103,7 +103,12 @@ def test_corpus_bvh_command_new_and_existing(tmp_path, rng, capsys):
     np.testing.assert_allclose(p.bar_times, [0.5, 1.7, 2.9, 4.1, 5.2])
     assert p.bar_unit_labels() == ["A", "C#1/2", "C#2/2", "B"]
     mo = p.load_motion()
-    np.testing.assert_allclose(mo.angles, (ang + 180) % 360 - 180, atol=1e-4)
+    from learn2dance.realtime.kinematics import forward_kinematics
+
+    # --reorder all (default) may change Euler orders; the motion (FK) is the same
+    p_in, _ = forward_kinematics(sk, root, ang)
+    p_out, _ = forward_kinematics(mo.skeleton, mo.root_pos, mo.angles)
+    np.testing.assert_allclose(p_out, p_in, atol=1e-3)
     # a second take (JSON labels, resampled to 15 fps) goes into the same corpus
     lj = tmp_path / "l.json"
     lj.write_text(json.dumps({"meter": 3, "bars": [0.0, 1.0, 2.0], "labels": ["B", "A"]}))
