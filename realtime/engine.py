@@ -973,14 +973,22 @@ class Engine:
         self._announce(self._bar)
 
     def _announce(self, bar: _Bar) -> None:
+        # the next figure is not decided yet (it is committed when its bar starts): announce
+        # the transition model's most likely successor as a prediction
+        nxt = ""
+        if not bar.hold and bar.label in self._label_index:
+            row = self.model.log_trans[self._label_index[bar.label]]
+            if np.isfinite(row).any():
+                nxt = self.labels[int(np.argmax(row))]
         info = BarInfo(
             bar.index,
             bar.start,
             bar.end - bar.start,
             bar.label,
+            next_label=nxt,
             tempo_bpm=self._tempo,
             meter=self.model.meter,
-            extra={"hold": bar.hold, "decoder_bar": bar.dec},
+            extra={"hold": bar.hold, "decoder_bar": bar.dec, "next_is_prediction": True},
         )
         for s in self.sinks:
             self._call(s, "on_bar", info)
