@@ -35,7 +35,12 @@ from typing import Any
 import numpy as np
 
 from learn2dance.realtime.errors import ModelError, ParameterError
-from learn2dance.realtime.figure_models import SECTION_VERSION, heading_relative, root_heading
+from learn2dance.realtime.figure_models import (
+    SECTION_VERSION,
+    bar_phase_knots,
+    heading_relative,
+    root_heading,
+)
 from learn2dance.realtime.kinematics import Skeleton
 from learn2dance.realtime.motion_features import motion_features
 
@@ -148,6 +153,7 @@ def train_figure_models(
     seed: int = 0,
     n_iter: int = 15,
     reg: float = 1e-3,
+    beat_phase: bool = True,
     progress: Callable[[int, int, str], None] | None = None,
 ) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     """Train one H^d model per bar-unit label.
@@ -163,6 +169,10 @@ def train_figure_models(
     seed : random state of hmmlearn
     n_iter : Baum-Welch iterations
     reg : covariance eigenvalue floor relative to the mean variance
+    beat_phase : average the bars on beat-warped phase (each of a bar's beats from
+        ``piece.json["beats"]`` at phase k / meter; see
+        :func:`~learn2dance.realtime.figure_models.bar_phase_knots`) instead of time-linear
+        phase, for pieces that list their beats
     progress : called as ``progress(done, total, label)`` after each unit
 
     Returns
@@ -212,7 +222,10 @@ def train_figure_models(
         f = motion_features(ang)
         heading = root_heading(skel, ang[:, :3])
         feats_all.append(f)
+        beats = p.beats[:, 0] if beat_phase and p.beats is not None and len(p.beats) else None
+        bar_i = {}
         for lab, k0, k1 in _piece_bars(p, ang.shape[0], fps, start_s):
+            bar_i[k0] = int(np.searchsorted(p.bar_times, start_s + k0 / fps, side="right") - 1)
             if lab not in bars:
                 unknown[lab] = unknown.get(lab, 0) + 1
                 continue
@@ -221,7 +234,12 @@ def train_figure_models(
             )
             # Euler conversion resets the 360° branch: back to the one nearest the centre
             a_rel[:, :3] -= 360.0 * np.round((a_rel[:, :3].mean(axis=0) - centre[:3]) / 360.0)
-            bars[lab].append((f[k0:k1], a_rel, r_rel, k1 - k0, p.meter))
+            tk = start_s + np.arange(k0, k1 + 1) / fps
+            kt, kp = bar_phase_knots(
+                p.bar_times[bar_i[k0]], p.bar_times[bar_i[k0] + 1], beats, p.meter
+            )
+            phases = np.interp(tk, kt, kp, left=0.0, right=1.0)
+            bars[lab].append((f[k0:k1], a_rel, r_rel, k1 - k0, p.meter, phases))
     if unknown:
         notes.append(f"bar units not in labels, ignored: {sorted(unknown)}")
     fa = np.concatenate(feats_all)
@@ -269,8 +287,7 @@ def train_figure_models(
             x = np.concatenate([f[:, active] for f, *_ in inst])
             # mean trajectories on the phase grid
             ma, mr = [], []
-            for _, a, r, n, _m in inst:
-                ph = np.arange(a.shape[0]) / n
+            for _, a, r, _n, _m, ph in inst:
                 ma.append(np.stack([np.interp(grid, ph, a[:, j]) for j in range(d)], axis=1))
                 rr = r  # already x/z relative to the bar start, in its heading frame
                 mr.append(np.stack([np.interp(grid, ph, rr[:, j]) for j in range(3)], axis=1))
@@ -389,6 +406,7 @@ def train_figure_models(
         "features": "[d1, d2] of joint angles (eq. 4-6), degrees/frame at fps; wrap rule",
         "rule": "wrap",
         "root_heading": True,
+        "beat_phase": bool(beat_phase),
         "skeleton": skel.to_dict(),
         "fps": float(fps),
         "n_states": int(n_states),

@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from learn2dance.realtime.errors import CorpusError, ModelError, ParameterError
-from learn2dance.realtime.figure_models import FigureModels
+from learn2dance.realtime.figure_models import FigureModels, bar_phase_knots
 
 #: CLI mode -> decoder name of learn2dance.realtime.decoding
 MODES = {
@@ -88,9 +88,10 @@ def downbeats_to_bars(downbeats: np.ndarray, duration_s: float | None = None) ->
     return np.append(d, end) if end > d[-1] + 1e-3 else d
 
 
-def track_bars(y: np.ndarray, sr: int, meter: int) -> np.ndarray:
+def track_bars(y: np.ndarray, sr: int, meter: int, *, with_beats: bool = False):
     """Bar boundaries (s) tracked in the audio: ``realtime.beats.track_offline`` when
-    available, else librosa's beat tracker grouped by ``meter`` from the strongest phase."""
+    available, else librosa's beat tracker grouped by ``meter`` from the strongest phase.
+    With ``with_beats=True`` returns ``(bars, beats)`` (both in seconds)."""
     duration = y.shape[0] / sr
     try:
         from learn2dance.realtime.beats import track_offline
@@ -99,6 +100,7 @@ def track_bars(y: np.ndarray, sr: int, meter: int) -> np.ndarray:
     if track_offline is not None:
         r = track_offline(y, sr, meter=meter if meter in (2, 3, 4) else None)
         bars = downbeats_to_bars(np.asarray(r.downbeats, float), duration)
+        beats = np.asarray(r.beats, float)
     else:  # pragma: no cover - fallback when the beat module is absent
         import librosa
 
@@ -111,7 +113,7 @@ def track_bars(y: np.ndarray, sr: int, meter: int) -> np.ndarray:
         bars = downbeats_to_bars(beats[phase::meter], duration)
     if bars.size < 2:
         raise ParameterError("could not track at least one bar in the audio (try --bars)")
-    return bars
+    return (bars, beats) if with_beats else bars
 
 
 def bar_frame_starts(bar_times: np.ndarray, fps: float) -> np.ndarray:
@@ -125,6 +127,8 @@ def synthesize_motion(
     bar_times: np.ndarray,
     frame_times: np.ndarray,
     rng: np.random.Generator,
+    *,
+    beats: np.ndarray | None = None,
     **gen: Any,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Motion at ``frame_times`` (s) for bars ``bar_times`` (T + 1,) with units (T,).
@@ -132,7 +136,9 @@ def synthesize_motion(
     Each bar is generated on its own grid of ``round(duration * model fps)`` samples
     (:meth:`FigureModels.generate_sequence`, which smooths the boundaries), then sampled at
     the exact frame times (linear interpolation of the unwrapped angles), so the motion
-    is in phase with the bars to a fraction of a frame at any output fps. Frames before
+    is in phase with the bars to a fraction of a frame at any output fps. With ``beats``
+    (s) and the ``meter`` keyword, each bar's phase is beat-warped
+    (:func:`~learn2dance.realtime.figure_models.bar_phase_knots`), as in training. Frames before
     the first bar hold the first pose, frames after the last bar hold the last one.
 
     Returns ``(root_pos (F, 3), angles (F, J, 3))``.
@@ -144,7 +150,13 @@ def synthesize_motion(
     n = np.maximum(1, np.round(dur * fm.fps).astype(int))
     root, ang = fm.generate_sequence(units, list(n), rng, **gen)
     # sample times of the virtual frames
-    ts = np.concatenate([bt[i] + np.arange(n[i]) * dur[i] / n[i] for i in range(len(n))])
+    # each bar's sample j is at bar phase j / n_i; with music beats, phase is beat-warped
+    meter = int(gen.get("meter") or 0)
+    ts = []
+    for i in range(len(n)):
+        kt, kp = bar_phase_knots(bt[i], bt[i + 1], beats, meter)
+        ts.append(np.interp(np.arange(n[i]) / n[i], kp, kt))
+    ts = np.concatenate(ts)
     flat = np.unwrap(ang.reshape(ang.shape[0], -1), period=360.0, axis=0)
     ft = np.asarray(frame_times, float)
     out_a = np.stack([np.interp(ft, ts, flat[:, d]) for d in range(flat.shape[1])], axis=1)
@@ -210,12 +222,13 @@ def synth(
     )
     y, sr = load_audio(audio, sr=model.sample_rate)
     duration = y.shape[0] / sr
+    beat_times = None
     if bars_file is not None:
         bar_times = read_bars_file(bars_file, duration)
         bar_src = f"file {bars_file}"
     else:
         say("tracking beats and bars ...")
-        bar_times = track_bars(y, sr, int(model.meter))
+        bar_times, beat_times = track_bars(y, sr, int(model.meter), with_beats=True)
         bar_src = "tracked"
     bar_times = bar_times[bar_times <= duration + 0.05]
     if bar_times.size < 2:
@@ -226,7 +239,9 @@ def synth(
     n_out = max(1, int(np.ceil(duration * fps - 1e-9)))
     ft = np.arange(n_out) / fps
     gen.setdefault("meter", int(model.meter))
-    root, ang = synthesize_motion(fm, units, bar_times, ft, np.random.default_rng(seed), **gen)
+    root, ang = synthesize_motion(
+        fm, units, bar_times, ft, np.random.default_rng(seed), beats=beat_times, **gen
+    )
     stem = Path(out)
     if stem.suffix in (".json", ".bvh"):
         stem = stem.with_suffix("")

@@ -103,6 +103,25 @@ class FigureHMM:
         return o
 
 
+def bar_phase_knots(
+    t0: float, t1: float, beats: np.ndarray | None, meter: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Knots ``(times, phases)`` of the piecewise-linear map from time to bar phase.
+
+    With ``beats`` (s) and exactly ``meter - 1`` of them strictly inside the bar
+    ``(t0, t1)`` (beyond 1 % of the bar from its ends), beat k of the bar is phase
+    ``k / meter`` (*beat-warped phase*: a bar whose beats are unevenly spaced, as in a
+    Viennese waltz or an expressive performance, keeps each beat's motion on its beat);
+    otherwise phase is linear in time."""
+    if beats is not None and meter > 1:
+        b = np.asarray(beats, float)
+        eps = 0.01 * (t1 - t0)
+        inner = b[(b > t0 + eps) & (b < t1 - eps)]
+        if inner.size == meter - 1:
+            return np.concatenate([[t0], inner, [t1]]), np.arange(meter + 1) / meter
+    return np.array([t0, t1]), np.array([0.0, 1.0])
+
+
 def _ry(h: np.ndarray | float) -> np.ndarray:
     """Rotation matrices about the vertical (y) axis by ``h`` radians."""
     h = np.asarray(h, float)

@@ -163,3 +163,31 @@ def test_reorder_joints_keeps_fk_and_leaves_gimbal(rng):
     p1, _ = forward_kinematics(sk, np.zeros((40, 3)), ang)
     p2, _ = forward_kinematics(sk2, np.zeros((40, 3)), ang2)
     np.testing.assert_allclose(p1, p2, atol=1e-9)
+
+
+def test_beat_warped_phase_knots():
+    from learn2dance.realtime.figure_models import bar_phase_knots
+
+    kt, kp = bar_phase_knots(0.0, 3.0, np.array([-0.5, 0.0, 0.8, 2.0, 3.0]), 3)
+    np.testing.assert_allclose(kt, [0.0, 0.8, 2.0, 3.0])
+    np.testing.assert_allclose(kp, [0, 1 / 3, 2 / 3, 1])
+    # wrong beat count or no beats: time-linear
+    for beats in (np.array([1.0]), None):
+        kt, kp = bar_phase_knots(0.0, 3.0, beats, 3)
+        np.testing.assert_allclose(kt, [0, 3]) and np.testing.assert_allclose(kp, [0, 1])
+
+
+def test_synthesize_motion_follows_uneven_beats(fm):
+    bars = np.array([0.0, 1.5, 3.0])
+    ft = np.arange(0, 3.0, 1 / 30)
+    even = synthesize_motion(
+        fm, ["A", "A"], bars, ft, np.random.default_rng(0), meter=3, variation=0.0
+    )[1]
+    beats = np.array([0.0, 0.3, 0.9, 1.5, 1.8, 2.4])  # second beat early in each bar
+    warped = synthesize_motion(
+        fm, ["A", "A"], bars, ft, np.random.default_rng(0), meter=3, variation=0.0, beats=beats
+    )[1]
+    # the pose of the second beat (phase 1/3) is at 0.3 s with these beats, at 0.5 s evenly
+    k_even, k_warp = 15, 9
+    np.testing.assert_allclose(warped[k_warp], even[k_even], atol=1.0)
+    assert np.abs(warped[k_even] - even[k_even]).max() > 1.0

@@ -46,6 +46,11 @@ def main(argv: list[str] | None = None) -> int:
         "--max-pieces", type=int, default=0, help="use only the first N pieces (0 = all)"
     )
     ap.add_argument("--json", help="write the full report as JSON")
+    ap.add_argument(
+        "--no-beat-phase",
+        action="store_true",
+        help="time-linear bar phase in training and generation",
+    )
     a = ap.parse_args(argv)
 
     from learn2dance.offline.corpus import load_corpus
@@ -67,7 +72,9 @@ def main(argv: list[str] | None = None) -> int:
             continue
         ids = {p.id for p in test}
         train = corpus.subset([p.id for p in pieces if p.id not in ids])
-        meta, arr = train_figure_models(train, labels, n_states=a.n_states, seed=a.seed)
+        meta, arr = train_figure_models(
+            train, labels, n_states=a.n_states, seed=a.seed, beat_phase=not a.no_beat_phase
+        )
         fm = FigureModels.from_model(meta, arr)
         print(
             f"fold {k + 1}/{a.folds}: trained {len(meta['labels'])} units on {len(train.pieces)} pieces "
@@ -93,7 +100,15 @@ def main(argv: list[str] | None = None) -> int:
             rng = np.random.default_rng(
                 [a.seed, k, int(p.id.strip("p") or 0) if p.id.strip("p").isdigit() else 0]
             )
-            root, ang = synthesize_motion(fm, units, p.bar_times, ft, rng, meter=p.meter)
+            root, ang = synthesize_motion(
+                fm,
+                units,
+                p.bar_times,
+                ft,
+                rng,
+                meter=p.meter,
+                beats=None if a.no_beat_phase else beats,
+            )
             gen = MotionClip(root, ang, a.fps, float(ft[0]), p.bar_times, units)
             r_real = evaluate_clip(fm, real, beats)
             r_gen = evaluate_clip(fm, gen, beats)
