@@ -947,11 +947,11 @@ def run_headless(
     ok, gl = headless_gl()
     video = None
     mp4 = out / "demo.mp4"
+    if mp4.exists():
+        mp4.unlink()  # never leave an old video next to a new timeline
     if ok:
         from .video import VideoSink
 
-        if mp4.exists():
-            mp4.unlink()
         video = VideoSink(
             mp4, size=plan.video_size, fps=plan.video_fps, audio=track, threaded=False
         )
@@ -1232,8 +1232,14 @@ def run(args: argparse.Namespace) -> int:
 
     stats_p.write_text(json.dumps(st, indent=1, default=_json_default) + "\n")
     print_summary(out, corpus, model, model_meta, track, res, quality, st, pt, pj, stats_p, show)
-    no_video = show.startswith("headless") and "video" not in res.outputs
-    return 1 if no_video else 0
+    if show.startswith("headless") and "video" not in res.outputs:
+        print(
+            "l2d demo: no video was made (see the OpenGL hints above); the timeline, "
+            "stats and OSC/VMC stream are there",
+            file=sys.stderr,
+        )
+        return 1
+    return 0
 
 
 def print_summary(

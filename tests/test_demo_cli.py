@@ -290,7 +290,37 @@ def test_demo_window_real_time(demo_run):
     assert st["sinks"]["avatar"]["avatar_frames_shown"] > 0
     assert st["sinks"]["avatar"]["avatar_error"] is None
     # paced: not faster than the music (the device clock may run a little slow)
-    assert st["wall_seconds"] >= 0.9 * st["audio_seconds"]
+    assert st["demo"]["steps_seconds"]["live"] >= 0.95 * st["audio_seconds"]
     assert st["decoder"]["lookahead"] == 0
     tl = json.loads((out / "timeline.json").read_text())
     assert len([b for b in tl["bars"] if not b["hold"]]) >= 2
+
+
+@pytest.mark.slow
+@pytest.mark.gl
+def test_demo_window_without_audio_device_still_dances(demo_run, tmp_path):
+    """No PortAudio at all (a stand-in `sounddevice` that fails to import): the window
+    show replays paced in real time, silent, and says so."""
+    ok, why = cmd_demo.window_available()
+    if not ok:
+        pytest.skip(f"no window: {why}")
+    out, r0, cmd, env = demo_run
+    assert r0.returncode == 0
+    fake = tmp_path / "nosd"
+    fake.mkdir()
+    (fake / "sounddevice.py").write_text('raise OSError("PortAudio library not found")\n')
+    env2 = dict(env, PYTHONPATH=os.pathsep.join([str(fake), env.get("PYTHONPATH", "")]))
+    r = subprocess.run(
+        [*cmd, "--window", "--fast", "--seconds", "8", "--no-osc"],
+        capture_output=True,
+        text=True,
+        env=env2,
+        timeout=300,
+    )
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert "no audio output device" in r.stderr
+    st = json.loads((out / "stats.json").read_text())
+    assert st["demo"]["show"] == "window"
+    assert any("no audio output device" in n for n in st["demo"]["notes"])
+    assert st["demo"]["steps_seconds"]["live"] >= 0.95 * st["audio_seconds"]
+    assert st["sinks"]["avatar"]["avatar_frames_shown"] > 0
