@@ -185,8 +185,7 @@ class LiveProgress:
         self.quiet = quiet
         self._bar = None
         self._last_line = time.perf_counter()
-        self._done = 0.0
-        if not quiet and sys.stderr.isatty():
+        if not quiet and sys.stderr.isatty() and shutil.get_terminal_size().columns >= 40:
             from tqdm import tqdm
 
             self._bar = tqdm(
@@ -196,7 +195,7 @@ class LiveProgress:
                 file=sys.stderr,
                 mininterval=0.5,
                 bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.1f}/{total:.1f} s audio "
-                "[{elapsed}<{remaining}]",
+                "[{elapsed}<{remaining}]{postfix}",
             )
 
     def update(self, t_s: float, figure: str = "") -> None:
@@ -204,10 +203,10 @@ class LiveProgress:
         if self.quiet:
             return
         if self._bar is not None:
-            self._bar.update(round(t - self._done, 3))
             if figure:
                 self._bar.set_postfix_str(figure, refresh=False)
-            self._done = t
+            self._bar.n = min(round(t, 2), self._bar.total)
+            self._bar.update(0)  # redraws at most every mininterval
         elif time.perf_counter() - self._last_line >= 5.0:
             self._last_line = time.perf_counter()
             print(
@@ -218,7 +217,8 @@ class LiveProgress:
 
     def close(self) -> None:
         if self._bar is not None:
-            self._bar.update(max(0.0, round(self.total - self._done, 3)))
+            self._bar.n = self._bar.total
+            self._bar.refresh()
             self._bar.close()
             self._bar = None
 
