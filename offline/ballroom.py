@@ -12,9 +12,11 @@ What the importer does per dance (``l2d corpus ballroom``):
 
 1. **Beats from the audio.** Beats are tracked offline in the music with the tempo
    search limited to [0.75, 1.33] x the label-implied tempo (so the tracker cannot
-   jump an octave; DATA.md warns librosa's unconstrained tempo doubles on waltzes).
-   The tracked tempo is the slope of a line fitted to the tracked beats inside the
-   labelled span (:func:`fit_beat_line`), not a histogram peak.
+   jump an octave; DATA.md warns librosa's unconstrained tempo doubles on waltzes), by
+   :func:`learn2dance.realtime.beats.track_offline` and by librosa's DP; the track that
+   fits a steady tempo best is kept (:func:`track_beats`). The tracked tempo is the
+   slope of a robust line fitted to the tracked beats inside the labelled span
+   (:func:`fit_beat_line`), not a histogram peak.
 2. **Misalignment check** (:func:`check_alignment`): label-implied tempo =
    ``sum(durations) / (end - start)``. A piece whose tracked tempo differs from it by more
    than ``tol`` (default 3 %) is *misaligned*: its labelled beats drift off the music by
