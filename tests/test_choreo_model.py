@@ -271,11 +271,62 @@ def test_train_calls_figure_training_when_present(monkeypatch):
 
 @pytest.mark.slow
 def test_train_on_demo_corpus(demo_corpus_dir, tmp_path):
-    out = tmp_path / "demo_model"
-    assert main(["train", str(demo_corpus_dir), "-o", str(out), "--no-figure-models"]) == 0
+    """Train on a few demo pieces of both meters (the full corpus is the benchmark's job)."""
+    from learn2dance.offline.train import train
+
+    corpus = load_corpus(demo_corpus_dir)
+    pick = [next(p.id for p in corpus.pieces if p.meter == m) for m in (3, 4)]
+    out = train(corpus.subset(pick), tmp_path / "demo_model", figure_models=False)
     m = DanceModel.load(out)
-    assert len(m.labels) >= 10
+    assert len(m.labels) >= 6
     assert set(m.meters) == {3, 4}
+    assert not (m.meter_mask(3) & m.meter_mask(4)).all()
     assert m.figure_models_meta is None
     meta = json.loads((out / "model.json").read_text())
     assert any("figure models not trained" in n for n in meta["training"]["notes"])
+
+
+def test_realtime_side_does_not_import_the_training_stack():
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, learn2dance.realtime.model, learn2dance.realtime.decoding, "
+        "learn2dance.realtime.features, learn2dance.realtime.scoring; "
+        "bad = [m for m in ('hmmlearn', 'sklearn', 'numba') if m in sys.modules]; "
+        "print(bad); sys.exit(1 if bad else 0)"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert r.returncode == 0, r.stdout + r.stderr
+
+
+def test_pieces_without_audio_inform_transitions_only(toy, tmp_path):
+    import shutil
+
+    from learn2dance.offline.evaluate import cross_validate
+    from learn2dance.offline.measure_models import MeasureModelSettings
+    from learn2dance.offline.train import TrainSettings, train
+
+    root = tmp_path / "c"
+    shutil.copytree(toy, root)
+    write_piece(
+        root,
+        "silent",
+        meter=3,
+        bar_times=np.arange(5) * 1.0,
+        figures=[("A", 1), ("C", 1), ("E", 2)],
+    )
+    meta = json.loads((root / "corpus.json").read_text())
+    meta["pieces"].append("silent")
+    (root / "corpus.json").write_text(json.dumps(meta))
+    corpus = load_corpus(root)
+    st = TrainSettings(measure=MeasureModelSettings(n_states=3, n_mix=1, n_iter=2))
+    m = DanceModel.load(train(corpus, tmp_path / "m", st, figure_models=False))
+    assert "E#1/2" in m.labels and m.allowed("E#1/2", "E#2/2")
+    info = {i["unit"]: i for i in m.meta["measure_models"]["units"]}
+    assert info["E#1/2"]["flags"] == ["backoff"]
+    assert any("silent" in n for n in m.meta["training"]["notes"])
+    msgs: list[str] = []
+    r = cross_validate(corpus, st, folds=2, progress=msgs.append)
+    assert r["skipped_pieces"] == ["silent"] and r["n_pieces"] == 4
+    assert any("silent" in x and "no audio" in x for x in msgs)
