@@ -95,6 +95,102 @@ def test_fmt_helpers():
     assert cmd_demo.fmt_bpm([124.0, 110.0]) == "124->110 BPM"
 
 
+class _FakeStatus:
+    output_underflow = False
+
+
+class _FakeOutputStream:
+    """A sounddevice.OutputStream stand-in whose 'device' takes `speed` x real time
+    (or stops calling back after `stall_after_s`)."""
+
+    played: list = []
+
+    def __init__(self, *, samplerate, blocksize, callback, speed=4.0, stall_after_s=None,
+                 **kw):  # fmt: skip
+        import threading
+
+        self.sr, self.bs, self.cb = samplerate, blocksize, callback
+        self.speed, self.stall_after_s = speed, stall_after_s
+        self.latency = 0.05
+        self._stop = threading.Event()
+        self._t = threading.Thread(target=self._run, daemon=True)
+
+    def _run(self):
+        t0 = time.monotonic()
+        while not self._stop.is_set():
+            if self.stall_after_s is not None and time.monotonic() - t0 > self.stall_after_s:
+                time.sleep(0.01)
+                continue
+            out = np.zeros((self.bs, 1), np.float32)
+            self.cb(out, self.bs, None, _FakeStatus())
+            _FakeOutputStream.played.append(out[:, 0].copy())
+            time.sleep(self.bs / self.sr / self.speed)
+
+    def start(self):
+        self._t.start()
+
+    def stop(self):
+        self._stop.set()
+        self._t.join(2)
+
+    def close(self):
+        pass
+
+
+def _fake_sd(monkeypatch, **stream_kw):
+    import types
+
+    fake = types.ModuleType("sounddevice")
+    fake.check_output_settings = lambda *a, **k: None
+    fake.query_devices = lambda *a, **k: {"name": "fake", "default_samplerate": 22050.0}
+    fake.OutputStream = lambda **kw: _FakeOutputStream(**kw, **stream_kw)
+    monkeypatch.setitem(sys.modules, "sounddevice", fake)
+    _FakeOutputStream.played = []
+
+
+def test_playback_source_is_paced_by_the_device(monkeypatch, tmp_path):
+    import soundfile as sf
+
+    _fake_sd(monkeypatch, speed=4.0)
+    sr = 22050
+    y = (0.1 * np.sin(np.arange(sr * 2) * 0.05)).astype(np.float32)  # 2 s
+    sf.write(str(tmp_path / "t.wav"), y, sr, subtype="FLOAT")
+    src = cmd_demo.PlaybackSource(tmp_path / "t.wav", sample_rate=sr, block_size=512)
+    src.start()
+    t0 = time.monotonic()
+    blocks = []
+    while (b := src.read()) is not None:
+        blocks.append(b)
+    wall = time.monotonic() - t0
+    rate = src.clock_rate()
+    src.stop()
+    assert [s for s, _ in blocks] == list(range(0, len(y), 512))
+    got = np.concatenate([b for _, b in blocks])[: len(y)]
+    np.testing.assert_allclose(got, y, atol=1e-6)  # the engine gets the track
+    played = np.concatenate(_FakeOutputStream.played)[: len(y)]
+    np.testing.assert_allclose(played, y, atol=1e-6)  # the device plays the track
+    # paced by the device (4x real time here): ~0.5 s, not as fast as possible
+    assert 0.35 < wall < 1.5
+    assert rate is None or 2.0 < rate < 6.0
+
+
+def test_playback_source_stalled_device_raises_audio_error(monkeypatch, tmp_path):
+    import soundfile as sf
+
+    from learn2dance.realtime.errors import AudioError
+
+    _fake_sd(monkeypatch, speed=4.0, stall_after_s=0.1)
+    sr = 22050
+    sf.write(str(tmp_path / "t.wav"), np.zeros(sr * 3, np.float32), sr)
+    src = cmd_demo.PlaybackSource(tmp_path / "t.wav", sample_rate=sr, block_size=512)
+    src.stall_s = 0.3
+    src.start()
+    with pytest.raises(AudioError, match="stalled"):
+        while src.read() is not None:
+            pass
+    src.stop()
+
+
 @pytest.mark.parametrize(
     "script", ["quickstart.sh", "train_your_corpus.sh", "live_soundcard.sh", "render_replay.sh"]
 )
