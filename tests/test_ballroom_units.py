@@ -1,13 +1,20 @@
 """Ballroom importer on synthetic input: bar layout, beat grid, tempo fit, misalignment
-check, the 28-joint hierarchy and the rotation derivation (no shared data needed)."""
+check, the 28-joint hierarchy and the rotation derivation, and the whole importer on a
+small synthetic data set in the ballroom layout (no shared data needed)."""
 
 from __future__ import annotations
 
+import gzip
+import json
+from pathlib import Path
+
 import numpy as np
 import pytest
+import soundfile as sf
 
 from learn2dance.offline import ballroom as br
 from learn2dance.offline import ballroom_skeleton as bsk
+from learn2dance.offline.corpus import load_corpus
 from learn2dance.realtime.errors import ParameterError
 from learn2dance.realtime.kinematics import Skeleton, euler_to_matrix, forward_kinematics
 
@@ -227,3 +234,130 @@ def test_downbeat_phase_finds_the_accented_position(accent: int, meter: int, shi
     assert br.downbeat_phase(beats, env, fps, meter) == shift
     flat = np.ones_like(env)  # no accent: keep the labels' phase
     assert br.downbeat_phase(beats, flat, fps, meter) == 0
+
+
+# ----------------------------------------------------------------------------- whole importer
+
+BPM = 90.0
+SR = 22050
+
+
+def _skeleton_file(path: Path, n_frames: int, rng: np.random.Generator) -> np.ndarray:
+    gen = _rigid_skeleton()
+    ang = np.cumsum(rng.normal(0, 3, (n_frames, 28, 3)), axis=0)
+    root = np.cumsum(rng.normal(0, 1, (n_frames, 3)), axis=0) + [0, 95, 0]
+    pos, _ = forward_kinematics(gen, root, ang)
+    pts = pos[:, bsk.POINT_TO_JOINT]
+    center = pts.mean(axis=1)
+    d = {
+        "length": n_frames,
+        "center": center.tolist(),
+        "skeletons": (pts - center[:, None]).tolist(),
+    }
+    with gzip.open(path, "wt", encoding="utf-8") as f:
+        json.dump(d, f)
+    return pts
+
+
+@pytest.fixture(scope="module")
+def synth(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
+    rng = np.random.default_rng(7)
+    src = tmp_path_factory.mktemp("ballroom_src")
+    for sub in ("choreography", "music/W", "skeletons"):
+        (src / sub).mkdir(parents=True)
+    beat = 60 / BPM
+    start = 0.5 + 2 * beat  # the clicks start at 0.5 s; the first figure on click 2
+    durations = [12, 3, 6, 3, 3, 3]  # 30 beats = 10 bars (4 + 1 + 2 + 1 + 1 + 1)
+    movements = ["W-0-2", "W-2-1", "W-1-1", "W-9-1", "W-22-1", "W-5-1"]
+    n_beats = sum(durations)
+    dances = []
+    # 1: aligned, music + skeleton; 2: labels at 81 BPM on 90 BPM music; 3: skeleton only
+    for did, label_bpm, music in [
+        (1, BPM, True),
+        (2, 81.0, True),
+        (3, BPM, False),
+    ]:
+        end = start + n_beats * 60 / label_bpm
+        dances.append(
+            {
+                "name": f"DANCE_W_{did}",
+                "dance_type": "W",
+                "dance_id": did,
+                "start_pos": round(start * 25),
+                "end_pos": round(end * 25),
+                "movements": movements,
+                "durations": durations,
+            }
+        )
+        if music:  # WAV data under an .mp3 name: soundfile reads by content
+            sf.write(
+                str(src / "music/W" / f"{did}.mp3"), _clicks(BPM, 3, 30.0, SR), SR, format="WAV"
+            )
+    (src / "choreography/W.json").write_text(json.dumps(dances))
+    pts = {}
+    for did in (1, 3):
+        pts[did] = _skeleton_file(
+            src / "skeletons" / f"DANCE_W_{did}.skeletons.json.gz", 4 * n_beats, rng
+        )
+    out = tmp_path_factory.mktemp("ballroom_out")
+    rep = br.import_ballroom(src, out, "W", tracker="librosa")
+    return out, {"report": rep, "pts": pts, "durations": durations, "start": start}
+
+
+def test_synthetic_import_report(synth: tuple[Path, dict]) -> None:
+    out, info = synth
+    rep = info["report"]
+    assert rep["imported"] == ["W_1", "W_3"]
+    assert list(rep["left_out"]) == ["W_2"] and "misaligned" in rep["left_out"]["W_2"]
+    assert rep["pieces"]["W_2"]["tempo_ratio"] == pytest.approx(BPM / 81.0, rel=0.01)
+    c = load_corpus(out, deep=True)
+    w1, w3 = c.pieces
+    assert w1.has_audio and w1.has_motion and not w1.flags
+    assert not w3.has_audio and w3.has_motion and "no_audio" in w3.flags
+
+
+def test_synthetic_bars_on_clicks(synth: tuple[Path, dict]) -> None:
+    out, info = synth
+    p = load_corpus(out).pieces[0]
+    assert p.n_bars == sum(info["durations"]) // 3 == 10
+    assert [n for _, n in p.figures] == [4, 1, 2, 1, 1, 1]
+    clicks = 0.5 + (60 / BPM) * np.arange(60)
+    assert br.median_distance(p.bar_times, clicks) < 0.025
+    assert p.bar_times[0] == pytest.approx(info["start"], abs=0.03)
+    np.testing.assert_allclose(np.diff(p.bar_times), 3 * 60 / BPM, atol=0.03)
+
+
+def test_synthetic_motion_warp_and_fk(synth: tuple[Path, dict]) -> None:
+    out, info = synth
+    p = load_corpus(out).pieces[0]
+    m = p.load_motion()
+    pts = info["pts"][1]
+    fpb = pts.shape[0] / sum(info["durations"])
+    # rigid input: FK of the derived angles reproduces every point
+    err = bsk.fk_error(m.skeleton, m.root_pos, m.angles, m.positions)
+    # cm; only slerped angles vs linearly interpolated positions between source frames differ
+    assert err["mean"] < 0.3 and err["max"] < 2.0
+    src_err = br.warp_motion(
+        pts - pts.mean(1, keepdims=True),
+        pts.mean(1),
+        p.beats[:, 0].tolist() + [p.bar_times[-1]],
+        30.0,
+        m.skeleton,
+    )
+    assert (
+        bsk.fk_error(
+            m.skeleton,
+            src_err["source_root"],
+            src_err["source_angles"],
+            src_err["source_positions"],
+        )["max"]
+        < 1e-6
+    )
+    # at each figure's bar start the motion shows the source frame of the figure's first beat
+    for (_lab, bar, _n), beat in zip(p.figure_spans(), p.source["figure_start_beats"], strict=True):
+        k = int(round((p.bar_times[bar] - m.start_s) * m.fps))
+        exact_src = (m.start_s + k / m.fps - p.bar_times[bar]) / (60 / BPM) * fpb + beat * fpb
+        i0 = int(np.floor(exact_src))
+        f = exact_src - i0
+        ref = (1 - f) * pts[i0] + f * pts[min(i0 + 1, pts.shape[0] - 1)]
+        np.testing.assert_allclose(m.positions[k][bsk.POINT_TO_JOINT], ref, atol=0.5)
