@@ -112,6 +112,8 @@ class DemoPlan:
 def make_plan(args: argparse.Namespace) -> DemoPlan:
     """The demo's settings from the command line (``--fast`` picks the small ones)."""
     fast = bool(args.fast)
+    if args.lookahead < 0:
+        raise ParameterError(f"--lookahead must be >= 0 bars, got {args.lookahead}")
     pieces = args.pieces if args.pieces is not None else (2 if fast else 8)
     if pieces < 1:
         raise ParameterError(f"--pieces must be >= 1, got {pieces}")
@@ -864,6 +866,7 @@ def run_show(
     quiet: bool,
     desc: str,
     watch: Any = None,
+    lookahead: int = 0,
 ) -> tuple[dict, list[str]]:
     """Run the live engine on ``track`` with ``sinks``; returns (stats, notes).
 
@@ -874,7 +877,7 @@ def run_show(
 
     notes: list[str] = []
     model = LiveModel.from_dir(model_dir)
-    cfg = EngineConfig(mode=mode, seed=seed, fps=plan.pose_fps)
+    cfg = EngineConfig(mode=mode, seed=seed, fps=plan.pose_fps, lookahead=lookahead)
     if play:
         src: Any = PlaybackSource(track, sample_rate=model.sample_rate, block_size=plan.block)
     else:
@@ -977,6 +980,7 @@ def run_headless(
         control=bool(args.realtime),
         quiet=args.quiet,
         desc="live+video" if video else "live",
+        lookahead=args.lookahead,
     )
     notes += n2
     if video is not None:
@@ -1038,6 +1042,7 @@ def run_window(
             quiet=args.quiet,
             desc="live (window)",
             watch=watch,
+            lookahead=args.lookahead,
         )
         return st, n2, timeline, avatar, outputs
 
@@ -1112,6 +1117,15 @@ def register(sub: argparse._SubParsersAction) -> None:
         default="best",
         choices=["best", "likely", "exchangeable"],
         help="online decoder path (paper Sec. III-B) (default: best)",
+    )
+    p.add_argument(
+        "--lookahead",
+        type=int,
+        default=0,
+        metavar="N",
+        help="bars of the track analysed ahead when a figure is committed, as `l2d live "
+        "--lookahead` (replay only; >= the bars of the track = `l2d synth`) (default: 0 = "
+        "live: bar t's figure is chosen before bar t is heard)",
     )
     p.add_argument(
         "--no-osc",
@@ -1203,7 +1217,11 @@ def run(args: argparse.Namespace) -> int:
     video_fps = plan.video_fps if "video" in res.outputs else None
     rows = timeline_rows(res.timeline, float(st["audio_seconds"]), track, video_fps)
     quality = timeline_quality(rows, track)
-    run_desc = f"mode {args.mode}, seed {args.seed}, {show}, live decoding (no look-ahead)"
+    run_desc = f"mode {args.mode}, seed {args.seed}, {show}, " + (
+        f"replay look-ahead {args.lookahead} bars"
+        if args.lookahead
+        else "live decoding (no look-ahead)"
+    )
     pj, pt = write_timeline(
         out, rows, {"track": str(track_wav), "model": str(model["path"]), "run": run_desc}
     )
@@ -1313,6 +1331,8 @@ def print_summary(
         f"--vmc 127.0.0.1:{VMC_PORT}   # dance to your sound card",
         f"  l2d live {m} --input {tw} --speed 1 --play --window --control {CONTROL_PORT}"
         f"   # then: python demo/osc_control.py --port {CONTROL_PORT} figure F03",
+        "  l2d demo --lookahead 4 --headless      # replay: each figure chosen with its bar's "
+        "music (compare timeline.txt)",
         f"  l2d synth {m} YOUR_SONG.wav -o out/song --video out/song.mp4   # choreograph your music",
         "  bash demo/train_your_corpus.sh YOUR_CORPUS_DIR                # train on your own corpus",
         "  bash demo/live_soundcard.sh --help   |   demo/vmc_vseeface_unity.md   |   docs/demo.md",

@@ -349,7 +349,7 @@ def test_demo_second_run_reuses_corpus_and_model(demo_run):
     out, r0, cmd, env = demo_run
     assert r0.returncode == 0
     r = subprocess.run(
-        [*cmd, "--headless", "--fast", "--seconds", "8", "--no-osc"],
+        [*cmd, "--headless", "--fast", "--seconds", "8", "--no-osc", "--lookahead", "2"],
         capture_output=True,
         text=True,
         env=env,
@@ -361,6 +361,7 @@ def test_demo_second_run_reuses_corpus_and_model(demo_run):
     assert st["demo"]["cached"] == {"corpus": True, "model": True}
     assert "osc" not in st["demo"]["outputs"]
     assert st["demo"]["track"]["duration_s"] < 14.0
+    assert st["decoder"]["lookahead"] == 2
 
 
 @pytest.mark.slow
