@@ -44,15 +44,16 @@ def register(csub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--dance",
         required=True,
+        default=argparse.SUPPRESS,
         choices=["W", "C", "R", "T"],
         help="dance type: W waltz (3/4), C cha-cha, R rumba, T tango (4/4)",
     )
     p.add_argument(
         "--ids",
         type=_ids,
-        default=None,
+        default=argparse.SUPPRESS,
         metavar="1,4,...",
-        help="import only these dance ids (default: all)",
+        help="import only these dance ids, comma-separated (default: all)",
     )
     p.add_argument(
         "--keep-misaligned",
@@ -111,7 +112,7 @@ def run(args: argparse.Namespace) -> int:
         args.src_dir,
         args.out_dir,
         args.dance,
-        ids=args.ids,
+        ids=getattr(args, "ids", None),
         keep_misaligned=args.keep_misaligned,
         require_audio=args.require_audio,
         fps=args.fps,
