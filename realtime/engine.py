@@ -672,8 +672,28 @@ class Engine:
         for s in self.sinks:
             self._call(s, "start", info)
         self._begin_hold(0.0)
+        self._warm_up()
         self._wall0 = time.perf_counter()
         self._cpu0 = time.thread_time()
+
+    def _warm_up(self) -> None:
+        """Run the bar-end code once on a throwaway scorer (first-call costs: FFT plans,
+        lazy imports) so the first real bar is not the slowest block of the show."""
+        if self._sbs is None or self._analysis is not None:
+            return
+        try:
+            z = np.zeros(int(1.5 * self.sr), np.float32)
+            tmp = StreamingBarScorer(self.model.scorer, self.model.features, ring_frames=256)
+
+            def seg(a: int, b: int) -> tuple[np.ndarray, int]:
+                a = max(a, 0)
+                return z[a : max(a, min(b, z.size))], a
+
+            tmp.push(seg, z.size)
+            tmp.begin_bar(0.1)
+            tmp.end_bar(1.2, seg, z.size)
+        except Exception:  # noqa: BLE001 - a warm-up must never stop the show
+            pass
 
     def _call(self, sink: Sink, hook: str, arg: Any) -> None:
         try:
