@@ -826,7 +826,7 @@ class Engine:
             return
         dur = max(bar.end - bar.start, 1e-3)
         if pos == 1:
-            if abs(t - bar.start) < 0.35 * dur:
+            if abs(t - bar.start) < 0.5 * dur / meter:  # within half a beat: re-date S
                 bar.confirmed_start = t
                 if self._sbs is not None:
                     self._sbs.begin_bar(t)
