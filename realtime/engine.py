@@ -21,7 +21,7 @@ frame that needs it. It is stated in the stats (``pose_delay_ms``).
 advances each frame by ``(1 - phase) * dt / (E - t)``: it reaches 1 exactly at ``E``, never
 jumps and never runs backwards, so a figure's motion spans exactly its bar even when the
 tempo drifts (a drift only changes how fast the remaining phase is covered). A downbeat
-that arrives early ends the bar at the next frame; one near ``S`` re-dates ``S`` (used for
+that arrives early ends the bar at the next frame; one within half a beat of ``S`` re-dates ``S`` (used for
 the bar's features). At the bar end the bar's CSCC is computed over ``[S, E)`` with
 :func:`~learn2dance.realtime.features.bar_cscc` (context samples on both sides, as in
 training), scored, observed by the decoder, and the next bar's figure is committed.
