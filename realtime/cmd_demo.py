@@ -266,10 +266,18 @@ def l2d_subprocess(argv: list[str], steps: Steps, *, quiet_stdout: bool = False)
     env.setdefault("OMP_NUM_THREADS", "1")
     env.setdefault("OPENBLAS_NUM_THREADS", "1")
     cmd = [sys.executable, "-m", "learn2dance.realtime.cli", *argv]
+    quiet = steps.quiet
     r = subprocess.run(
-        cmd, env=env, stdout=subprocess.DEVNULL if quiet_stdout else None, check=False
+        cmd,
+        env=env,
+        stdout=subprocess.DEVNULL if (quiet_stdout or quiet) else None,
+        stderr=subprocess.PIPE if quiet else None,
+        text=True,
+        check=False,
     )
     if r.returncode != 0:
+        if quiet and r.stderr:
+            print(r.stderr[-4000:], file=sys.stderr)
         raise L2DError(f"`l2d {' '.join(argv)}` failed (exit code {r.returncode}); see above")
 
 
@@ -1170,6 +1178,10 @@ def run(args: argparse.Namespace) -> int:
         raise L2DError(f"--out {out}: cannot create the directory ({e})") from e
     steps = Steps(4, args.quiet)
     steps.say(f"learn2dance demo -> {out.resolve()}")
+    if args.window:  # fail before the slow steps
+        ok, why = window_available()
+        if not ok:
+            raise L2DError(f"--window: {why}\n{GL_HINT}\n(or run `l2d demo --headless`)")
 
     corpus = ensure_corpus(out, plan, args.seed, args.rebuild, steps)
     model = ensure_model(out, corpus, plan, args.rebuild, steps)
@@ -1180,9 +1192,6 @@ def run(args: argparse.Namespace) -> int:
 
     # 4. the show: window or headless
     if args.window:
-        ok, why = window_available()
-        if not ok:
-            raise L2DError(f"--window: {why}\n{GL_HINT}\n(or run `l2d demo --headless`)")
         show = "window"
     elif args.headless:
         show, why = "headless", "--headless"
