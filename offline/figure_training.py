@@ -1,7 +1,8 @@
-"""Training the dance figure models H^d (paper Section IV-A) with hmmlearn.
+"""Training the dance figure models H^d (paper Section IV-A).
 
 :func:`train_figure_models` fits, for every bar-unit label, a left-to-right
-``hmmlearn.hmm.GaussianHMM`` (full covariances) on the motion features of that unit's bars
+Gaussian HMM (full covariances; Baum-Welch in numpy, :func:`_fit_left_to_right`, the
+same EM as ``hmmlearn.hmm.GaussianHMM`` but vectorised over the unit's bars) on the motion features of that unit's bars
 (:func:`learn2dance.realtime.motion_features.motion_features`: ``[Δf, Δ²f]`` of the joint
 angles, degrees/frame), plus the unit's mean joint-angle trajectory and mean root
 trajectory on a common phase grid. The result is plain JSON + arrays, loaded at run time
@@ -19,7 +20,7 @@ the velocity changes *within* the state (the figure's own shape, already in the 
 trajectory) and how one performance differs from another; generation samples the
 latter only, so generated bars vary as much as real repetitions do, not more.
 
-Covariances: hmmlearn's ``min_covar`` during EM, then every state covariance is made
+Covariances: hmmlearn's default covariance prior during EM, then every state covariance is made
 symmetric and its eigenvalues floored at ``max(reg * mean variance, 1e-6)`` so sampling
 and Cholesky factorisation never fail. Feature dimensions that never vary in training
 (unused channels, fingers) are dropped (``active`` mask) and generated as the mean.
@@ -27,12 +28,11 @@ and Cholesky factorisation never fail. Feature dimensions that never vary in tra
 
 from __future__ import annotations
 
-import contextlib
-import logging
 from collections.abc import Callable
 from typing import Any
 
 import numpy as np
+from scipy.linalg import solve_triangular
 
 from learn2dance.realtime.errors import ModelError, ParameterError
 from learn2dance.realtime.figure_models import (
@@ -48,53 +48,6 @@ from .corpus import Corpus, Piece
 
 #: phase samples of the stored mean trajectories (0 = bar start, 1 = next bar start)
 N_MEAN = 64
-
-
-def _fast_full_hmm_class():
-    """hmmlearn's GaussianHMM with the full-covariance E-step statistics computed by
-    BLAS matrix products instead of a 3-operand ``np.einsum`` (same numbers, ~10x faster
-    for 100+ dimensional features)."""
-    from hmmlearn.hmm import GaussianHMM
-
-    class FastFullGaussianHMM(GaussianHMM):
-        _skip_cov = False
-
-        def _needs_sufficient_statistics_for_covars(self):
-            return False if self._skip_cov else super()._needs_sufficient_statistics_for_covars()
-
-        def _accumulate_sufficient_statistics(
-            self, stats, X, lattice, posteriors, fwdlattice, bwdlattice
-        ):
-            need = super()._needs_sufficient_statistics_for_covars()
-            self._skip_cov = True
-            try:
-                super()._accumulate_sufficient_statistics(
-                    stats=stats,
-                    X=X,
-                    lattice=lattice,
-                    posteriors=posteriors,
-                    fwdlattice=fwdlattice,
-                    bwdlattice=bwdlattice,
-                )
-            finally:
-                self._skip_cov = False
-            if need:
-                for c in range(self.n_components):
-                    stats["obs*obs.T"][c] += (X * posteriors[:, c : c + 1]).T @ X
-
-    return FastFullGaussianHMM
-
-
-@contextlib.contextmanager
-def _quiet_hmmlearn():
-    """Silence hmmlearn's "model is not converging" log lines during training."""
-    log = logging.getLogger("hmmlearn")
-    old = log.level
-    log.setLevel(logging.ERROR)
-    try:
-        yield
-    finally:
-        log.setLevel(old)
 
 
 def _circ_mean_deg(a: np.ndarray, axis: int = 0) -> np.ndarray:
@@ -145,6 +98,138 @@ def _floor_cov(c: np.ndarray, reg: float) -> np.ndarray:
     return 0.5 * (out + out.T)
 
 
+class _LtrFit:
+    """Result of :func:`_fit_left_to_right`: parameters, posteriors, log-likelihoods."""
+
+    def __init__(self, transmat, means, covars, post, loglik, n_iter, history):
+        self.transmat = transmat  # (P, P)
+        self.means = means  # (P, D)
+        self.covars = covars  # (P, D, D)
+        self.post = post  # (T, P) state posteriors of the final parameters
+        self.loglik = loglik  # total log-likelihood of the final parameters
+        self.n_iter = n_iter  # EM iterations run
+        self.history = history  # log-likelihood before each M-step
+
+
+def _log_emissions(x: np.ndarray, means: np.ndarray, covars: np.ndarray, reg: float):
+    """Log N(x_t; mu_i, Sigma_i) for all frames and states: (T, D) -> (T, P).
+
+    One Cholesky factorisation and one triangular solve per state over all frames (no
+    per-sequence work). A covariance that is not positive definite is eigenvalue-floored
+    (``_floor_cov(c, reg)``) first.
+    """
+    t, d = x.shape
+    out = np.empty((t, means.shape[0]))
+    for i, (m, c) in enumerate(zip(means, covars, strict=True)):
+        try:
+            lc = np.linalg.cholesky(c)
+        except np.linalg.LinAlgError:
+            lc = np.linalg.cholesky(_floor_cov(c, reg))
+        li = solve_triangular(lc, np.eye(d), lower=True, check_finite=False)  # L^-1
+        z = li @ (x - m).T  # a GEMM: much faster than a triangular solve on T columns
+        logdet = 2.0 * np.log(np.diag(lc)).sum()
+        out[:, i] = -0.5 * (d * np.log(2.0 * np.pi) + logdet + np.einsum("ij,ij->j", z, z))
+    return out
+
+
+def _forward_backward(logb: np.ndarray, lens: np.ndarray, transmat: np.ndarray):
+    """Scaled forward-backward of a left-to-right HMM starting in state 0, vectorised over
+    sequences (padded to the longest; the time loop runs once for all of them).
+
+    logb : (T, P) log emission densities of the concatenated sequences; lens : (S,)
+    Returns ``(gamma (T, P), xi_sum (P, P), loglik)``.
+    """
+    t_all, p = logb.shape
+    s_n, l_max = len(lens), int(lens.max())
+    starts = np.concatenate([[0], np.cumsum(lens)[:-1]])
+    tt = np.arange(l_max)
+    valid = tt[None, :] < lens[:, None]  # (S, L)
+    idx = np.where(valid, starts[:, None] + tt[None, :], 0)
+    off = logb.max(axis=1)  # per-frame scale of the emissions
+    b = np.exp(logb - off[:, None])[idx]  # (S, L, P), b in (0, 1], max 1 per frame
+    b[~valid] = 1.0
+    alpha = np.empty((s_n, l_max, p))
+    c = np.ones((s_n, l_max))
+    a0 = np.zeros((s_n, p))
+    a0[:, 0] = b[:, 0, 0]
+    c[:, 0] = a0[:, 0]
+    alpha[:, 0] = a0 / np.maximum(c[:, 0:1], 1e-300)
+    for k in range(1, l_max):
+        a = (alpha[:, k - 1] @ transmat) * b[:, k]
+        ck = a.sum(axis=1)
+        v = valid[:, k]
+        c[:, k] = np.where(v, ck, 1.0)
+        alpha[:, k] = np.where(v[:, None], a / np.maximum(ck, 1e-300)[:, None], alpha[:, k - 1])
+    beta = np.ones((s_n, l_max, p))
+    for k in range(l_max - 2, -1, -1):
+        nb = ((b[:, k + 1] * beta[:, k + 1]) @ transmat.T) / np.maximum(c[:, k + 1 : k + 2], 1e-300)
+        beta[:, k] = np.where(valid[:, k + 1 : k + 2], nb, 1.0)
+    gamma = alpha * beta
+    gamma /= np.maximum(gamma.sum(axis=2, keepdims=True), 1e-300)
+    # xi summed over time: alpha_k(i) a_ij b_{k+1}(j) beta_{k+1}(j) / c_{k+1}
+    w = (b[:, 1:] * beta[:, 1:]) / np.maximum(c[:, 1:, None], 1e-300)
+    w = w * valid[:, 1:, None]
+    xi = transmat * np.einsum("ski,skj->ij", alpha[:, :-1], w)
+    loglik = float(np.log(np.maximum(c[valid], 1e-300)).sum() + off.sum())
+    return gamma[valid], xi, loglik
+
+
+def _fit_left_to_right(
+    x: np.ndarray,
+    lens: np.ndarray,
+    means: np.ndarray,
+    covars: np.ndarray,
+    transmat: np.ndarray,
+    *,
+    n_iter: int,
+    tol: float,
+    covars_prior: float = 1e-2,
+    reg: float = 1e-3,
+) -> _LtrFit:
+    """Baum-Welch for a left-to-right full-covariance Gaussian HMM (start in state 0).
+
+    The same EM as ``hmmlearn.hmm.GaussianHMM(covariance_type="full", params="tmc",
+    init_params="")`` with its default priors (means_weight 0, covars_prior added to
+    every entry of the scatter, transmat_prior 1; tested equal), but with the emission
+    densities computed for all frames at once and the forward-backward recursion
+    vectorised over sequences, instead of hmmlearn's per-sequence Python loop.
+    Zero transitions stay zero (xi of a zero transition is zero). Stops after ``n_iter``
+    iterations or when the log-likelihood gain is below ``tol`` (nats, whole data); if an
+    iteration lowers the likelihood (round-off only), the previous parameters are kept.
+
+    x : (T, D) features of the concatenated sequences; lens : (S,) their lengths;
+    means (P, D), covars (P, D, D), transmat (P, P): initial parameters.
+    """
+    lens = np.asarray(lens, int)
+    a, mu, cv = transmat.copy(), means.copy(), covars.copy()
+    hist: list[float] = []
+    it = 0
+    prev = None
+    while it < n_iter:
+        it += 1
+        gamma, xi, ll = _forward_backward(_log_emissions(x, mu, cv, reg), lens, a)
+        if hist and ll < hist[-1]:
+            # EM cannot decrease the likelihood except by round-off (a state collapsing
+            # on a near-singular covariance): keep the previous parameters and stop
+            a, mu, cv = prev
+            break
+        hist.append(ll)
+        prev = (a.copy(), mu.copy(), cv.copy())
+        # M-step
+        a = np.where(transmat == 0, 0.0, xi)
+        a /= np.maximum(a.sum(axis=1, keepdims=True), 1e-300)
+        w = gamma.sum(axis=0)  # (P,)
+        wd = np.maximum(w, 1e-300)
+        mu = (gamma.T @ x) / wd[:, None]
+        for i in range(mu.shape[0]):
+            xc = x - mu[i]
+            cv[i] = (covars_prior + (xc * gamma[:, i : i + 1]).T @ xc) / max(wd[i], 1e-5)
+        if len(hist) > 1 and hist[-1] - hist[-2] < tol:
+            break
+    gamma, _, ll = _forward_backward(_log_emissions(x, mu, cv, reg), lens, a)
+    return _LtrFit(a, mu, cv, gamma, ll, it, hist)
+
+
 def train_figure_models(
     corpus: Corpus,
     labels: list[str],
@@ -152,6 +237,7 @@ def train_figure_models(
     n_states: int = 5,
     seed: int = 0,
     n_iter: int = 15,
+    tol: float = 1e-3,
     reg: float = 1e-3,
     beat_phase: bool = True,
     progress: Callable[[int, int, str], None] | None = None,
@@ -166,8 +252,10 @@ def train_figure_models(
         frequent unit) recorded in ``meta["fallback"]``
     n_states : states P per left-to-right HMM (fewer for units with short bars: at most a
         quarter of the median bar length in frames, at least 1)
-    seed : random state of hmmlearn
-    n_iter : Baum-Welch iterations
+    seed : kept for API compatibility (training is deterministic: uniform-segmentation
+        initialisation, no random restarts)
+    n_iter : at most this many Baum-Welch iterations
+    tol : EM stops when the log-likelihood gains less than this per training frame (nats)
     reg : covariance eigenvalue floor relative to the mean variance
     beat_phase : average the bars on beat-warped phase (each of a bar's beats from
         ``piece.json["beats"]`` at phase k / meter; see
@@ -185,8 +273,6 @@ def train_figure_models(
     (J, 3) degrees, ``home_root`` (3,)).
     """
     from threadpoolctl import threadpool_limits
-
-    GaussianHMM = _fast_full_hmm_class()
 
     if n_states < 1:
         raise ParameterError(f"n_states must be >= 1, got {n_states}")
@@ -274,7 +360,7 @@ def train_figure_models(
             keys.append((f"{lab}@{m}", lab, [b for b in inst if b[4] == m]))
         meter_fallback[lab] = f"{lab}@{max(meters, key=lambda m: counts[m])}"
     total = len(keys)
-    with threadpool_limits(1), _quiet_hmmlearn():
+    with threadpool_limits(1):
         for done, (key, lab, inst) in enumerate(keys, start=1):
             if not inst:
                 notes.append(f"unit {lab}: no training bars with motion")
@@ -293,17 +379,8 @@ def train_figure_models(
                 mr.append(np.stack([np.interp(grid, ph, rr[:, j]) for j in range(3)], axis=1))
             mean_angles = np.mean(ma, axis=0)
             mean_root = np.mean(mr, axis=0)
-            # left-to-right HMM, uniform-segmentation initialisation
-            h = GaussianHMM(
-                n_components=p_u,
-                covariance_type="full",
-                n_iter=n_iter,
-                tol=1e-3 * float(lens.sum()),  # 0.001 nats per frame
-                min_covar=1e-4,
-                init_params="",
-                params="tmc",
-                random_state=seed,
-            )
+            # left-to-right HMM, uniform-segmentation initialisation (a near-converged
+            # start: EM then needs a few iterations)
             seg = [np.minimum((np.arange(n) * p_u) // n, p_u - 1) for n in lens]
             s = np.concatenate(seg)
             means = np.stack([x[s == i].mean(axis=0) for i in range(p_u)])
@@ -313,27 +390,33 @@ def train_figure_models(
                 xi = x[s == i]
                 c = np.cov(xi, rowvar=False) if xi.shape[0] > 1 else np.eye(x.shape[1]) * var
                 covs.append(_floor_cov(np.atleast_2d(c), max(reg, 1e-2)))
-            h.startprob_ = np.eye(p_u)[0]
-            h.transmat_ = _init_transmat(p_u, med)
-            h.means_ = means
-            h.covars_ = np.array(covs)
+            a0 = _init_transmat(p_u, med)
             try:
-                h.fit(x, lengths=lens)
+                fit = _fit_left_to_right(
+                    x,
+                    lens,
+                    means,
+                    np.array(covs),
+                    a0,
+                    n_iter=n_iter,
+                    tol=tol * float(lens.sum()),
+                    reg=reg,
+                )
+                a, fmeans, fcovs = fit.transmat, fit.means, fit.covars
+                post, ll = fit.post, fit.loglik / x.shape[0]
+                occ = post.sum(axis=0) / len(inst)
+                if not np.isfinite(ll):
+                    raise ValueError("non-finite log-likelihood")
             except (ValueError, np.linalg.LinAlgError) as e:
                 notes.append(f"unit {key}: EM failed ({e}); kept the initial segmentation model")
-            a = np.asarray(h.transmat_, float)
+                a, fmeans, fcovs = a0, means, np.array(covs)
+                post = np.eye(p_u)[s]
+                occ = np.full(p_u, med / p_u)
+                ll = float("nan")
             mask = np.eye(p_u, dtype=bool) | np.eye(p_u, k=1, dtype=bool)
             if np.any(a[~mask] != 0.0):
                 raise ModelError(corpus.dir, f"figure model {key}: left-to-right structure lost")
-            covs = np.array([_floor_cov(c, reg) for c in np.asarray(h.covars_)])
-            try:
-                post = h.predict_proba(x, lengths=lens)
-                occ = post.sum(axis=0) / len(inst)
-                ll = float(h.score(x, lengths=lens) / x.shape[0])
-            except (ValueError, np.linalg.LinAlgError):
-                post = np.repeat(np.eye(p_u), 1, axis=0)[s]
-                occ = np.full(p_u, med / p_u)
-                ll = float("nan")
+            covs = np.array([_floor_cov(c, reg) for c in fcovs])
             # instance variation per state: residuals of the features from the unit's mean
             # feature trajectory at the same phase, weighted by the state posteriors
             fbar = np.mean(
@@ -366,8 +449,8 @@ def train_figure_models(
             i = len(trained)
             g = f"u{i}_"
             arrays[g + "transmat"] = a
-            arrays[g + "startprob"] = np.asarray(h.startprob_, float)
-            arrays[g + "means"] = np.asarray(h.means_, float)
+            arrays[g + "startprob"] = np.eye(p_u)[0]
+            arrays[g + "means"] = np.asarray(fmeans, float)
             arrays[g + "covars"] = covs
             arrays[g + "resid_covars"] = np.array(rcov)
             arrays[g + "occupancy"] = occ
@@ -380,6 +463,7 @@ def train_figure_models(
                 "n_frames_median": med,
                 "n_states": p_u,
                 "train_loglik_per_frame": round(ll, 4) if np.isfinite(ll) else None,
+                "em_iterations": int(fit.n_iter) if np.isfinite(ll) else 0,
             }
             trained.append(key)
             if progress is not None:

@@ -217,25 +217,40 @@ def test_loglik_prefers_the_right_unit(fm, trained):
     assert right >= 0.8 * (right + wrong)
 
 
-def test_fast_full_covariance_estep_equals_hmmlearn():
+def test_vectorised_baum_welch_equals_hmmlearn():
+    """Our numpy Baum-Welch (all sequences at once) is hmmlearn's EM, number for number."""
     from hmmlearn.hmm import GaussianHMM
 
-    from learn2dance.offline.figure_training import _fast_full_hmm_class
+    from learn2dance.offline.figure_training import _fit_left_to_right
 
     rng = np.random.default_rng(9)
-    x = np.concatenate([rng.normal(m, 1 + m / 8, size=(15, 3)) for m in (0, 3, 6)] * 4)
-    fits = []
-    for cls in (GaussianHMM, _fast_full_hmm_class()):
-        h = cls(3, covariance_type="full", n_iter=5, init_params="", params="tmc")
-        h.startprob_ = np.array([1.0, 0, 0])
-        h.transmat_ = np.array([[0.8, 0.2, 0], [0, 0.8, 0.2], [0, 0, 1.0]])
-        h.means_ = np.array([[0.0] * 3, [3.0] * 3, [6.0] * 3])
-        h.covars_ = np.array([np.eye(3)] * 3)
-        fits.append(h.fit(x, lengths=[45] * 4))
-    a, b = fits
-    np.testing.assert_allclose(a.covars_, b.covars_, rtol=1e-9, atol=1e-12)
-    np.testing.assert_allclose(a.means_, b.means_, rtol=1e-9, atol=1e-12)
-    np.testing.assert_allclose(a.transmat_, b.transmat_, rtol=1e-9, atol=1e-12)
+    lens = np.array([45, 38, 52, 45])
+    x = np.concatenate(
+        [
+            np.concatenate(
+                [
+                    rng.normal(m, 1 + m / 8, size=(n // 3 + (i < n % 3), 3))
+                    for i, m in enumerate((0, 3, 6))
+                ]
+            )
+            for n in lens
+        ]
+    )
+    a0 = np.array([[0.8, 0.2, 0], [0, 0.8, 0.2], [0, 0, 1.0]])
+    m0 = np.array([[0.0] * 3, [3.0] * 3, [6.0] * 3])
+    c0 = np.array([np.eye(3)] * 3)
+    h = GaussianHMM(3, covariance_type="full", n_iter=3, tol=-np.inf, init_params="", params="tmc")
+    h.startprob_, h.transmat_, h.means_, h.covars_ = np.eye(3)[0], a0, m0, c0
+    h.fit(x, lengths=lens)
+    fit = _fit_left_to_right(x, lens, m0, c0, a0, n_iter=3, tol=-np.inf)
+    assert fit.n_iter == 3
+    np.testing.assert_allclose(fit.transmat, h.transmat_, rtol=1e-8, atol=1e-12)
+    np.testing.assert_allclose(fit.means, h.means_, rtol=1e-8, atol=1e-10)
+    np.testing.assert_allclose(fit.covars, h.covars_, rtol=1e-8, atol=1e-10)
+    np.testing.assert_allclose(fit.loglik, h.score(x, lengths=lens), rtol=1e-9)
+    np.testing.assert_allclose(fit.post, h.predict_proba(x, lengths=lens), atol=1e-8)
+    np.testing.assert_allclose(fit.history, h.monitor_.history, rtol=1e-9)
+    assert fit.transmat[0, 2] == 0 and np.all(np.tril(fit.transmat, -1) == 0)
 
 
 def test_turning_figure_accumulates_heading(tmp_path):
