@@ -13,6 +13,12 @@ Left-to-right structure: ``startprob = [1, 0, ...]`` and ``a_ik = 0`` unless
 at zero, and the start probabilities are not re-estimated (``params="tmc"``), so the
 structure survives training (checked after fitting; a violation raises).
 
+Mean root path: the bars' heading-relative root trajectories are averaged on the
+(beat-warped) phase grid, then the mean x/z path is re-timed to the instances' mean
+horizontal speed profile (``retime="root"``, :func:`_retime_root_path`): vector averaging
+keeps the path but flattens the per-step speed rhythm where the steps differ in direction
+(sways to either side), so the generated dancer glided at near-constant speed.
+
 Instance variation: besides the HMM, every state stores ``resid_covars``, the covariance
 of the features' residuals from the unit's mean feature trajectory at the same phase
 (weighted by the state posteriors). A state's emission covariance mixes two things: how
@@ -80,6 +86,70 @@ def _piece_bars(p: Piece, n_frames: int, fps: float, start_s: float):
     return out
 
 
+def _retime_root_path(mean_root: np.ndarray, inst_roots: list[np.ndarray]) -> np.ndarray:
+    """Re-time the mean root path so its horizontal speed follows the instances' mean
+    speed profile.
+
+    ``mean_root`` (N, 3) is the average of the bars' root trajectories ``inst_roots``
+    (each (N, 3), x/z from the bar start in its heading frame, on the same phase grid).
+    Averaging *vectors* keeps the path but flattens the per-step speed rhythm wherever
+    the instances' steps differ in direction or length (a dancer's per-beat steps:
+    accelerate, land, accelerate): ``|mean v| < mean |v|`` and its minima wash out.
+    Here the path stays the mean path (same start, end and shape) but the arc length
+    covered by phase φ is ``L * S(φ) / S(1)``, with L the mean path's length and S the
+    cumulative mean over instances of their own horizontal speed, so the stepping
+    rhythm (where the dancer slows and speeds up within the bar) is the instances'
+    average. Height (y) is left as the plain mean.
+    """
+    xz = mean_root[:, [0, 2]]
+    seg = np.linalg.norm(np.diff(xz, axis=0), axis=1)
+    c = np.concatenate([[0.0], np.cumsum(seg)])
+    sp = np.mean([np.linalg.norm(np.diff(r[:, [0, 2]], axis=0), axis=1) for r in inst_roots], 0)
+    if c[-1] < 1e-9 or sp.sum() < 1e-9:
+        return mean_root
+    target = np.concatenate([[0.0], np.cumsum(sp)]) / sp.sum() * c[-1]
+    k = np.arange(xz.shape[0], dtype=float)
+    phi = np.interp(target, c + 1e-12 * k, k)  # phase (grid index) at that arc length
+    out = mean_root.copy()
+    out[:, 0] = np.interp(phi, k, xz[:, 0])
+    out[:, 2] = np.interp(phi, k, xz[:, 1])
+    return out
+
+
+def _retime_pose_path(
+    skel: Skeleton, mean_angles: np.ndarray, mean_root: np.ndarray, ma: list, mr: list
+) -> tuple[np.ndarray, np.ndarray]:
+    """Re-time the whole mean trajectory (angles (N, D) and root (N, 3)) so that its mean
+    joint speed follows the instances' average speed profile (the speed BAS measures).
+
+    The same construction as :func:`_retime_root_path` with the pose path measured by
+    forward kinematics: arc length = cumulative mean over joints of the joint
+    displacement (a norm on the stacked joint positions); the mean trajectory keeps its
+    poses, in order, but passes them at the rate at which the instances, on average,
+    move: where every performance slows down (a step landing, a turn's end) the mean
+    slows down too, even where the instances' exact timing differs a little and plain
+    averaging blurs the slow-down.
+    """
+    from learn2dance.realtime.kinematics import forward_kinematics
+
+    n_j = skel.n_joints
+
+    def speed(a: np.ndarray, r: np.ndarray) -> np.ndarray:
+        pos, _ = forward_kinematics(skel, r, a.reshape(a.shape[0], n_j, 3))
+        return np.linalg.norm(np.diff(pos, axis=0), axis=2).mean(axis=1)
+
+    c = np.concatenate([[0.0], np.cumsum(speed(mean_angles, mean_root))])
+    sp = np.mean([speed(a, r) for a, r in zip(ma, mr, strict=True)], axis=0)
+    if c[-1] < 1e-9 or sp.sum() < 1e-9:
+        return mean_angles, mean_root
+    target = np.concatenate([[0.0], np.cumsum(sp)]) / sp.sum() * c[-1]
+    k = np.arange(c.size, dtype=float)
+    phi = np.interp(target, c + 1e-12 * k, k)
+    a_out = np.stack([np.interp(phi, k, mean_angles[:, j]) for j in range(mean_angles.shape[1])], 1)
+    r_out = np.stack([np.interp(phi, k, mean_root[:, j]) for j in range(3)], 1)
+    return a_out, r_out
+
+
 def _init_transmat(n_states: int, mean_len: float) -> np.ndarray:
     stay = float(np.clip(1.0 - n_states / max(mean_len, 1.0), 0.5, 0.98))
     a = np.zeros((n_states, n_states))
@@ -132,46 +202,52 @@ def _log_emissions(x: np.ndarray, means: np.ndarray, covars: np.ndarray, reg: fl
     return out
 
 
+def _lse(x: np.ndarray, axis: int) -> np.ndarray:
+    """log-sum-exp along ``axis`` that returns -inf (no warning) where all terms are -inf."""
+    m = np.max(x, axis=axis, keepdims=True)
+    m = np.where(np.isfinite(m), m, 0.0)
+    with np.errstate(divide="ignore"):
+        return np.log(np.exp(x - m).sum(axis=axis)) + np.squeeze(m, axis=axis)
+
+
 def _forward_backward(logb: np.ndarray, lens: np.ndarray, transmat: np.ndarray):
-    """Scaled forward-backward of a left-to-right HMM starting in state 0, vectorised over
+    """Forward-backward in the log domain of an HMM starting in state 0, vectorised over
     sequences (padded to the longest; the time loop runs once for all of them).
 
-    logb : (T, P) log emission densities of the concatenated sequences; lens : (S,)
-    Returns ``(gamma (T, P), xi_sum (P, P), loglik)``.
+    logb : (T, P) log emission densities of the concatenated sequences; lens : (S,);
+    transmat : (P, P) (zeros allowed: log 0 = -inf, as hmmlearn).
+    Returns ``(gamma (T, P), xi_sum (P, P), loglik)`` (loglik summed over sequences).
     """
-    t_all, p = logb.shape
+    p = logb.shape[1]
     s_n, l_max = len(lens), int(lens.max())
     starts = np.concatenate([[0], np.cumsum(lens)[:-1]])
     tt = np.arange(l_max)
     valid = tt[None, :] < lens[:, None]  # (S, L)
     idx = np.where(valid, starts[:, None] + tt[None, :], 0)
-    off = logb.max(axis=1)  # per-frame scale of the emissions
-    b = np.exp(logb - off[:, None])[idx]  # (S, L, P), b in (0, 1], max 1 per frame
-    b[~valid] = 1.0
+    lb = np.where(valid[:, :, None], logb[idx], 0.0)  # (S, L, P)
+    with np.errstate(divide="ignore"):
+        la_t = np.log(transmat)
+        log_start = np.log(np.eye(p)[0])
     alpha = np.empty((s_n, l_max, p))
-    c = np.ones((s_n, l_max))
-    a0 = np.zeros((s_n, p))
-    a0[:, 0] = b[:, 0, 0]
-    c[:, 0] = a0[:, 0]
-    alpha[:, 0] = a0 / np.maximum(c[:, 0:1], 1e-300)
+    alpha[:, 0] = log_start + lb[:, 0]
     for k in range(1, l_max):
-        a = (alpha[:, k - 1] @ transmat) * b[:, k]
-        ck = a.sum(axis=1)
-        v = valid[:, k]
-        c[:, k] = np.where(v, ck, 1.0)
-        alpha[:, k] = np.where(v[:, None], a / np.maximum(ck, 1e-300)[:, None], alpha[:, k - 1])
-    beta = np.ones((s_n, l_max, p))
+        a = _lse(alpha[:, k - 1, :, None] + la_t[None], axis=1) + lb[:, k]
+        alpha[:, k] = np.where(valid[:, k, None], a, alpha[:, k - 1])
+    beta = np.zeros((s_n, l_max, p))
     for k in range(l_max - 2, -1, -1):
-        nb = ((b[:, k + 1] * beta[:, k + 1]) @ transmat.T) / np.maximum(c[:, k + 1 : k + 2], 1e-300)
-        beta[:, k] = np.where(valid[:, k + 1 : k + 2], nb, 1.0)
-    gamma = alpha * beta
-    gamma /= np.maximum(gamma.sum(axis=2, keepdims=True), 1e-300)
-    # xi summed over time: alpha_k(i) a_ij b_{k+1}(j) beta_{k+1}(j) / c_{k+1}
-    w = (b[:, 1:] * beta[:, 1:]) / np.maximum(c[:, 1:, None], 1e-300)
-    w = w * valid[:, 1:, None]
-    xi = transmat * np.einsum("ski,skj->ij", alpha[:, :-1], w)
-    loglik = float(np.log(np.maximum(c[valid], 1e-300)).sum() + off.sum())
-    return gamma[valid], xi, loglik
+        nb = _lse(la_t[None] + (lb[:, k + 1] + beta[:, k + 1])[:, None, :], axis=2)
+        beta[:, k] = np.where(valid[:, k + 1, None], nb, 0.0)
+    ll_seq = _lse(alpha[np.arange(s_n), lens - 1], axis=1)  # (S,)
+    gamma = np.exp(alpha + beta - ll_seq[:, None, None])
+    # xi summed over time: alpha_k(i) a_ij b_{k+1}(j) beta_{k+1}(j) / P(sequence)
+    lx = (
+        alpha[:, :-1, :, None]
+        + la_t[None, None]
+        + (lb[:, 1:] + beta[:, 1:])[:, :, None, :]
+        - ll_seq[:, None, None, None]
+    )
+    xi = (np.exp(lx) * valid[:, 1:, None, None]).sum(axis=(0, 1))
+    return gamma[valid], xi, float(ll_seq.sum())
 
 
 def _fit_left_to_right(
@@ -208,9 +284,11 @@ def _fit_left_to_right(
     while it < n_iter:
         it += 1
         gamma, xi, ll = _forward_backward(_log_emissions(x, mu, cv, reg), lens, a)
-        if hist and ll < hist[-1]:
+        if not np.isfinite(ll) or (hist and ll < hist[-1]):
             # EM cannot decrease the likelihood except by round-off (a state collapsing
             # on a near-singular covariance): keep the previous parameters and stop
+            if prev is None:
+                raise ValueError("non-finite log-likelihood at the initial parameters")
             a, mu, cv = prev
             break
         hist.append(ll)
@@ -240,6 +318,7 @@ def train_figure_models(
     tol: float = 1e-3,
     reg: float = 1e-3,
     beat_phase: bool = True,
+    retime: str = "root",
     progress: Callable[[int, int, str], None] | None = None,
 ) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     """Train one H^d model per bar-unit label.
@@ -261,6 +340,11 @@ def train_figure_models(
         ``piece.json["beats"]`` at phase k / meter; see
         :func:`~learn2dance.realtime.figure_models.bar_phase_knots`) instead of time-linear
         phase, for pieces that list their beats
+    retime : ``"root"``: re-time the mean root path to the instances' mean horizontal
+        speed profile (:func:`_retime_root_path`), keeping the per-step speed rhythm
+        that vector averaging flattens; ``"pose"``: re-time the whole mean trajectory to
+        the instances' mean joint-speed profile (:func:`_retime_pose_path`);
+        ``"none"``: plain means
     progress : called as ``progress(done, total, label)`` after each unit
 
     Returns
@@ -276,6 +360,8 @@ def train_figure_models(
 
     if n_states < 1:
         raise ParameterError(f"n_states must be >= 1, got {n_states}")
+    if retime not in ("none", "root", "pose"):
+        raise ParameterError(f"retime must be 'none', 'root' or 'pose', got {retime!r}")
     notes: list[str] = []
     skel: Skeleton | None = None
     fps = None
@@ -379,6 +465,10 @@ def train_figure_models(
                 mr.append(np.stack([np.interp(grid, ph, rr[:, j]) for j in range(3)], axis=1))
             mean_angles = np.mean(ma, axis=0)
             mean_root = np.mean(mr, axis=0)
+            if retime == "root":
+                mean_root = _retime_root_path(mean_root, mr)
+            elif retime == "pose":
+                mean_angles, mean_root = _retime_pose_path(skel, mean_angles, mean_root, ma, mr)
             # left-to-right HMM, uniform-segmentation initialisation (a near-converged
             # start: EM then needs a few iterations)
             seg = [np.minimum((np.arange(n) * p_u) // n, p_u - 1) for n in lens]
@@ -491,6 +581,7 @@ def train_figure_models(
         "rule": "wrap",
         "root_heading": True,
         "beat_phase": bool(beat_phase),
+        "retime": retime,
         "skeleton": skel.to_dict(),
         "fps": float(fps),
         "n_states": int(n_states),

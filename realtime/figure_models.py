@@ -43,7 +43,11 @@ Generation of one bar of L frames (paper IV-B)
 4. Figure-to-figure boundaries: :meth:`FigureModels.generate_sequence` replaces the frames
    within ``delta`` frames of each boundary by a cubic Hermite curve that matches position
    and velocity at both ends of the window (the paper's cubic interpolation in a
-   Δ-neighbourhood). The streaming :class:`FigureStream` does the causal equivalent.
+   Δ-neighbourhood). With ``adaptive=True`` (default) the window of a boundary is widened
+   (up to half of the shorter bar) until the curve moves no joint (FK) faster than the
+   motion just outside the window: a large gap between two units' mean poses is spread
+   over more frames instead of being crossed in 2Δ frames. The streaming
+   :class:`FigureStream` does the causal equivalent (fixed window).
 5. Joint angles are clipped to the per-joint range seen in training (``clip=True``).
 
 Root translation: the root's height follows the unit's mean (absolute); its x/z motion is
@@ -447,6 +451,7 @@ class FigureModels:
         meter: int | None = None,
         recentre: float = 0.25,
         clip: bool = True,
+        adaptive: bool = True,
     ) -> tuple[np.ndarray, np.ndarray]:
         """Consecutive bars, smoothed at the boundaries.
 
@@ -464,6 +469,9 @@ class FigureModels:
         meter : beats per bar, to pick per-meter models of a unit (None: the default one)
         recentre : fraction of the root's offset from home removed per bar (0 = free travel)
         clip : clip angles to the training range
+        adaptive : widen a boundary's window (up to half of the shorter bar) until the
+            smoothing curve moves no joint faster than the motion around it
+            (:meth:`_boundary_window`); False: the fixed ``delta``
 
         Returns
         -------
@@ -509,14 +517,58 @@ class FigureModels:
             d = min(delta, n_a // 3, n_b // 3) if min(n_a, n_b) >= 3 else 0
             if d < 1:
                 continue
-            lo, hi = b - d, b + d
-            p0, p1 = both[lo], both[hi]
-            v0 = both[lo] - both[lo - 1] if lo >= 1 else both[lo + 1] - both[lo]
-            v1 = both[hi + 1] - both[hi] if hi + 1 < both.shape[0] else both[hi] - both[hi - 1]
-            both[lo : hi + 1] = _hermite(p0, v0 * 2 * d, p1, v1 * 2 * d, 2 * d)
+            if adaptive:
+                d = self._boundary_window(both, b, d, min(n_a, n_b) // 2 - 1)
+            both[b - d : b + d + 1] = self._boundary_curve(both, b, d)
         ang = both[:, : self._d].reshape(-1, self.skeleton.n_joints, 3)
         ang = self.clip(ang) if clip else self.wrap_to_range(ang)
         return both[:, self._d :], ang
+
+    @staticmethod
+    def _boundary_curve(both: np.ndarray, b: int, d: int) -> np.ndarray:
+        """Cubic Hermite replacing frames ``b - d .. b + d`` of ``both`` (F, D + 3): it
+        matches position and velocity at both window ends."""
+        lo, hi = b - d, b + d
+        p0, p1 = both[lo], both[hi]
+        v0 = both[lo] - both[lo - 1] if lo >= 1 else both[lo + 1] - both[lo]
+        v1 = both[hi + 1] - both[hi] if hi + 1 < both.shape[0] else both[hi] - both[hi - 1]
+        return _hermite(p0, v0 * 2 * d, p1, v1 * 2 * d, 2 * d)
+
+    def _boundary_window(self, both: np.ndarray, b: int, d0: int, d_max: int) -> int:
+        """Half-width of the smoothing window at boundary frame ``b``: the smallest
+        ``d >= d0`` (at most ``d_max``, the bars' half lengths) whose Hermite moves no
+        joint faster (largest FK joint step per frame) than the motion just outside the
+        window does; if none does, the ``d`` with the slowest window.
+
+        A fixed window must cover in 2 d frames both the figures' own motion and the gap
+        between the two units' mean poses at the boundary; where that gap is large the
+        curve would move faster than the dancer ever does. Widening the window spreads
+        the gap over more frames instead (no per-piece tuning)."""
+        from .kinematics import forward_kinematics
+
+        n_j = self.skeleton.n_joints
+        best, best_m = d0, math.inf
+        for d in range(d0, max(d0, d_max) + 1):
+            lo, hi = b - d, b + d
+            a0, a1 = max(lo - d, 0), min(hi + d, both.shape[0] - 1)
+            seg = both[a0 : a1 + 1].copy()
+            pos0, _ = forward_kinematics(
+                self.skeleton, seg[:, self._d :], seg[:, : self._d].reshape(-1, n_j, 3)
+            )
+            step0 = np.linalg.norm(np.diff(pos0, axis=0), axis=2).max(axis=1)
+            seg[lo - a0 : hi - a0 + 1] = self._boundary_curve(both, b, d)
+            pos, _ = forward_kinematics(
+                self.skeleton, seg[:, self._d :], seg[:, : self._d].reshape(-1, n_j, 3)
+            )
+            step = np.linalg.norm(np.diff(pos, axis=0), axis=2).max(axis=1)
+            inner = float(step[lo - a0 : hi - a0].max())
+            outer = np.concatenate([step0[: lo - a0], step0[hi - a0 :]])
+            ref = float(outer.max()) if outer.size else math.inf
+            if inner <= ref:
+                return d
+            if inner < best_m:
+                best, best_m = d, inner
+        return best
 
     # ------------------------------------------------------------------ scoring
     def log_likelihood(self, label: str, features: np.ndarray, meter: int | None = None) -> float:

@@ -299,3 +299,60 @@ def test_turning_figure_accumulates_heading(tmp_path):
     hs = np.degrees(np.unwrap(np.radians(hs)))
     assert 3 * 90 - 20 < hs[-1] - hs[0] < 4 * 90 + 20
     assert np.abs(np.diff(hs)).max() < 6.0
+
+
+def _window_step(fm, root, ang, b, d):
+    pos, _ = forward_kinematics(fm.skeleton, root, ang)
+    ch = np.linalg.norm(np.diff(pos, axis=0), axis=2).max(axis=1)
+    return ch[b - d - 1 : b + d + 1].max()
+
+
+def test_adaptive_boundary_window_is_never_faster_than_fixed(fm):
+    """The adaptive window starts from ``delta`` and only widens when that lowers the
+    fastest joint step in the window, so it is never faster than the fixed window; and
+    where the two units' poses differ a lot it is strictly slower."""
+    for labels in (["A", "B"], ["B", "C#1/2"], ["C#2/2", "A"]):
+        lens = [48, 48]
+        out = {}
+        for adaptive in (False, True):
+            r, a = fm.generate_sequence(
+                labels, lens, np.random.default_rng(5), delta=2, adaptive=adaptive
+            )
+            out[adaptive] = _window_step(fm, r, a, 48, 2)
+        assert out[True] <= out[False] + 1e-9, labels
+    # a large pose gap at the boundary: a 2-frame window must move fast, a wider one less
+    both = np.zeros((60, fm._d + 3))
+    both[30:, 3] = 40.0  # Spine's Z angle jumps by 40 degrees at frame 30
+    d = fm._boundary_window(both, 30, 2, 20)
+    assert d > 2
+    fixed = fm._boundary_curve(both, 30, 2)
+    wide = fm._boundary_curve(both, 30, d)
+    assert np.abs(np.diff(wide[:, 3])).max() < np.abs(np.diff(fixed[:, 3])).max()
+
+
+def test_root_path_retiming_keeps_path_and_restores_step_rhythm():
+    """Instances travel forward at a constant rate and sway left or right on every beat
+    (half start with either foot): the plain mean walks at constant speed, the re-timed
+    mean keeps the mean path (same start, end, shape, height) but slows and speeds up
+    with the instances' average stepping rhythm."""
+    from learn2dance.offline.figure_training import _retime_root_path
+
+    rng = np.random.default_rng(1)
+    ph = np.linspace(0, 1, 64)
+    inst = []
+    for k in range(10):
+        r = np.zeros((64, 3))
+        r[:, 0] = 30 * ph + rng.normal(0, 0.01, 64)
+        r[:, 1] = 90 + np.cos(6 * np.pi * ph)
+        r[:, 2] = (1 if k % 2 else -1) * 4 * np.sin(6 * np.pi * ph)
+        inst.append(r)
+    mean = np.mean(inst, axis=0)
+    out = _retime_root_path(mean, inst)
+    np.testing.assert_allclose(out[[0, -1]], mean[[0, -1]], atol=1e-9)
+    np.testing.assert_array_equal(out[:, 1], mean[:, 1])
+    assert np.all(np.diff(out[:, 0]) >= -1e-9)  # moves along the path, never back
+    sp_inst = np.mean([np.linalg.norm(np.diff(r[:, [0, 2]], axis=0), axis=1) for r in inst], 0)
+    sp_out = np.linalg.norm(np.diff(out[:, [0, 2]], axis=0), axis=1)
+    sp_mean = np.linalg.norm(np.diff(mean[:, [0, 2]], axis=0), axis=1)
+    assert np.corrcoef(sp_out, sp_inst)[0, 1] > 0.95
+    assert sp_mean.std() / sp_mean.mean() < 0.05 < sp_out.std() / sp_out.mean()

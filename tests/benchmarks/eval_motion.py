@@ -51,6 +51,17 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="time-linear bar phase in training and generation",
     )
+    ap.add_argument(
+        "--retime",
+        choices=("none", "root", "pose"),
+        default="root",
+        help="mean-trajectory re-timing in training (default root; see train_figure_models)",
+    )
+    ap.add_argument(
+        "--no-adaptive",
+        action="store_true",
+        help="fixed boundary smoothing window (delta = 0.2 s) instead of the adaptive one",
+    )
     a = ap.parse_args(argv)
 
     from learn2dance.offline.corpus import load_corpus
@@ -73,7 +84,12 @@ def main(argv: list[str] | None = None) -> int:
         ids = {p.id for p in test}
         train = corpus.subset([p.id for p in pieces if p.id not in ids])
         meta, arr = train_figure_models(
-            train, labels, n_states=a.n_states, seed=a.seed, beat_phase=not a.no_beat_phase
+            train,
+            labels,
+            n_states=a.n_states,
+            seed=a.seed,
+            beat_phase=not a.no_beat_phase,
+            retime=a.retime,
         )
         fm = FigureModels.from_model(meta, arr)
         print(
@@ -108,6 +124,7 @@ def main(argv: list[str] | None = None) -> int:
                 rng,
                 meter=p.meter,
                 beats=None if a.no_beat_phase else beats,
+                adaptive=not a.no_adaptive,
             )
             gen = MotionClip(root, ang, a.fps, float(ft[0]), p.bar_times, units)
             r_real = evaluate_clip(fm, real, beats)
