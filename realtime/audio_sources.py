@@ -20,10 +20,11 @@ clock. The engine does not know which source it drives::
   ``stall_timeout_s`` is reported (``AudioError``) or, with ``reconnect=True``, reopened
   (the sample counter keeps running across the gap, so time stays monotonic).
 - :class:`FileSource`: wav/flac/ogg/mp3 (anything :func:`load_audio` reads), replayed
-  block by block. ``speed=1`` paces blocks in real time (and ``play=True`` also plays them
-  to the output device so the audience hears the music); ``speed=0`` delivers them as fast
-  as the engine takes them (tests, batch runs, benchmarks). An :class:`ArraySource` replays
-  an in-memory array the same way.
+  block by block. ``speed=1`` paces blocks in real time; ``play=True`` also plays the
+  file to the output device through a callback-driven stream and paces the replay by the
+  device's clock (so the audience hears the music and the dancer follows what is
+  played); ``speed=0`` delivers them as fast as the engine takes them (tests, batch runs,
+  benchmarks). An :class:`ArraySource` replays an in-memory array the same way.
 """
 
 from __future__ import annotations
@@ -334,6 +335,90 @@ class SoundcardSource(AudioSource):
         }
 
 
+class StreamResampler:
+    """Block-wise rational resampling (``up / down``) equal to a whole-signal
+    :func:`scipy.signal.resample_poly` away from the signal's start.
+
+    Input is processed in chunks whose start is a multiple of ``down`` input samples (so
+    the output grid lines up) with ``ctx`` input samples of context on each side (longer
+    than the polyphase filter's half length), so the result does not depend on how the
+    input was cut into blocks. Latency: up to one chunk plus ``ctx`` input samples.
+    """
+
+    def __init__(self, rate_in: int, rate_out: int, chunk_s: float = 0.01) -> None:
+        from math import gcd
+
+        if rate_in < 1000 or rate_out < 1000:
+            raise ParameterError(f"sample rates must be >= 1000 Hz, got {rate_in} -> {rate_out}")
+        g = gcd(int(rate_in), int(rate_out))
+        self.up, self.down = int(rate_out) // g, int(rate_in) // g
+        half = 10 * max(self.up, self.down) // self.up + 2  # filter half length (input)
+        self.ctx = self.down * int(np.ceil(half / self.down))
+        self.chunk = self.down * max(1, int(round(chunk_s * rate_in / self.down)))
+        self._buf = np.zeros(self.ctx, np.float32)  # [ctx of past, pending input ...]
+
+    def process(self, x: np.ndarray) -> np.ndarray:
+        """Feed input samples; returns the output samples now final (float32)."""
+        from scipy.signal import resample_poly
+
+        self._buf = np.concatenate([self._buf, np.asarray(x, np.float32)])
+        n = (self._buf.size - 2 * self.ctx) // self.chunk * self.chunk
+        if n <= 0:
+            return np.zeros(0, np.float32)
+        seg = self._buf[: n + 2 * self.ctx]
+        y = resample_poly(seg.astype(np.float64), self.up, self.down)
+        a = self.ctx * self.up // self.down
+        out = y[a : a + n * self.up // self.down].astype(np.float32)
+        self._buf = self._buf[n:]
+        return out
+
+
+class ResampledSource(AudioSource):
+    """Wraps a source (a sound card opened at its own rate) and delivers blocks of
+    ``block_size`` samples at ``sample_rate`` (the model's rate), stamped with the
+    resampled sample counter. A gap in the inner counter (a reconnect) is carried over."""
+
+    def __init__(self, inner: AudioSource, sample_rate: int, block_size: int) -> None:
+        self.inner = inner
+        self.sample_rate = int(sample_rate)
+        self.block_size = int(block_size)
+        self.is_live = inner.is_live
+        self.name = f"{inner.name} ({inner.sample_rate} Hz -> {self.sample_rate} Hz)"
+        self._rs = StreamResampler(inner.sample_rate, self.sample_rate)
+        self._pending = np.zeros(0, np.float32)
+        self._next = 0  # output sample counter of the next block
+        self._inner_next = 0
+
+    def start(self) -> None:
+        self.inner.start()
+        self.name = f"{self.inner.name} ({self.inner.sample_rate} Hz -> {self.sample_rate} Hz)"
+
+    def read(self, timeout_s: float = 1.0) -> Block | None:
+        while self._pending.size < self.block_size:
+            b = self.inner.read(timeout_s)
+            if b is None:
+                return None
+            s0, x = b
+            if s0 > self._inner_next:  # the inner clock jumped (reconnect): keep the gap
+                gap = (s0 - self._inner_next) * self.sample_rate // self.inner.sample_rate
+                self._next += gap - gap % self.block_size
+            self._inner_next = s0 + x.shape[0]
+            self._pending = np.concatenate([self._pending, self._rs.process(x)])
+        blk = self._pending[: self.block_size].copy()
+        self._pending = self._pending[self.block_size :]
+        start = self._next
+        self._next += self.block_size
+        return start, blk
+
+    def stop(self) -> None:
+        self.inner.stop()
+
+    def stats(self) -> dict:
+        st = dict(self.inner.stats())
+        st["device_rate"] = self.inner.sample_rate
+        return st
+
+
 # --------------------------------------------------------------------------- files
 
 
@@ -342,8 +427,18 @@ class ArraySource(AudioSource):
 
     ``speed=0``: as fast as the consumer reads; ``speed>0``: paced so block k is delivered
     no earlier than ``k * block_size / sample_rate / speed`` wall seconds after start.
-    ``play=True`` (with ``speed=1``) also writes the audio to the default output device.
     The last partial block is zero-padded to ``block_size``.
+
+    ``play=True`` (needs ``speed=1``) plays the audio to ``output_device`` through a
+    **callback-driven** PortAudio output stream, and the replay is then **paced by the
+    device's clock**: the callback only copies the next samples of a buffer prepared at
+    :meth:`start` (the whole track, resampled once if the device does not take the
+    model's rate) and counts what it handed over; :meth:`read` releases block k once the
+    device has taken its samples (the count is interpolated with the wall clock between
+    callbacks so blocks flow evenly). The engine's audio clock thus follows what is
+    played, an engine hiccup never starves the device, and the device never runs dry
+    because of the engine. Stats: ``output_underflows``, ``output_latency_ms``,
+    ``output_rate``, ``device_clock_rate`` (audio seconds per wall second, ~1.0).
     """
 
     def __init__(
@@ -356,11 +451,14 @@ class ArraySource(AudioSource):
         play: bool = False,
         output_device: str | int | None = None,
         name: str = "array",
+        stall_timeout_s: float = 2.0,
     ) -> None:
         if block_size < 16 or block_size > 16384:
             raise ParameterError(f"block_size must be in 16..16384 samples, got {block_size}")
         if speed < 0:
             raise ParameterError(f"speed must be >= 0 (0 = as fast as possible), got {speed}")
+        if play and speed != 1.0:
+            raise ParameterError(f"play=True (--play) needs speed 1 (real time), got {speed}")
         y = np.asarray(samples, dtype=np.float32)
         if y.ndim == 2:
             y = y.mean(axis=1)
@@ -370,69 +468,146 @@ class ArraySource(AudioSource):
         self.sample_rate = int(sample_rate)
         self.block_size = int(block_size)
         self.speed = float(speed)
-        self.play = bool(play) and self.speed > 0
+        self.play = bool(play)
         self.output_device = output_device
         self.name = name
+        self.stall_timeout_s = float(stall_timeout_s)
         self._pos = 0
         self._t0 = 0.0
-        self._out = None
         self.blocks_read = 0
         self.late_blocks = 0
+        # playback (callback) state
+        self._stream = None
+        self._play_buf = self.samples
+        self.out_rate = self.sample_rate
+        self.latency_s = 0.0
+        self.underflows = 0
+        self._played = 0  # samples (at out_rate) handed to the device, written by callback
+        self._cb_t = 0.0
+        self._cb_n = 0
+        self._t_end = 0.0
 
     @property
     def duration_s(self) -> float:
         return len(self.samples) / self.sample_rate
 
+    # ---------------------------------------------------------------- playback
+    def _callback(self, outdata, frames, time_info, status) -> None:  # noqa: ANN001
+        # real-time thread: copy and count only (no allocation, no lock, never raise)
+        try:
+            if status.output_underflow:
+                self.underflows += 1
+            buf = self._play_buf
+            p, n = self._played, buf.shape[0]
+            k = max(0, min(frames, n - p))
+            outdata[:k, 0] = buf[p : p + k]
+            outdata[k:, 0] = 0.0
+            self._cb_t = time.monotonic()
+            self._cb_n = frames
+            self._played = p + frames
+        except BaseException:  # noqa: BLE001 - must never propagate into PortAudio
+            outdata.fill(0)
+
+    def _open_output(self) -> None:
+        import sounddevice as sd
+
+        dev = resolve_device(self.output_device, "output")
+        try:
+            try:  # the model's rate if the device takes it, else the device's own rate
+                sd.check_output_settings(dev, 1, "float32", None, self.sample_rate)
+                self.out_rate = self.sample_rate
+            except Exception:  # noqa: BLE001 - PortAudio says no: use the device rate
+                info = sd.query_devices(dev, "output")
+                self.out_rate = int(info["default_samplerate"]) or self.sample_rate
+            self._play_buf = self.samples
+            if self.out_rate != self.sample_rate:
+                from math import gcd
+
+                from scipy.signal import resample_poly
+
+                g = gcd(self.out_rate, self.sample_rate)
+                self._play_buf = np.ascontiguousarray(
+                    resample_poly(self.samples, self.out_rate // g, self.sample_rate // g),
+                    dtype=np.float32,
+                )
+            self._played = 0
+            self._stream = sd.OutputStream(
+                device=dev,
+                samplerate=self.out_rate,
+                channels=1,
+                dtype="float32",
+                blocksize=int(round(self.block_size * self.out_rate / self.sample_rate)),
+                latency="high",
+                callback=self._callback,
+            )
+            self._stream.start()
+        except Exception as e:  # noqa: BLE001
+            self._stream = None
+            raise AudioError(
+                f"audio output {self.output_device or 'default'}: cannot play at "
+                f"{self.out_rate} Hz ({type(e).__name__}: {e})"
+            ) from e
+        self.latency_s = float(self._stream.latency)
+        self._cb_t = self._t0 = time.monotonic()
+
+    def _device_position(self) -> float:
+        """Samples (at ``sample_rate``) the device has taken, interpolated since the last
+        callback."""
+        dt = time.monotonic() - self._cb_t
+        pos = self._played - self._cb_n + min(self._cb_n, dt * self.out_rate)
+        return pos * self.sample_rate / self.out_rate
+
+    def clock_rate(self) -> float | None:
+        """Audio seconds the device took per wall second so far (None before 1 s)."""
+        if not self.play or not self._t0:
+            return None
+        wall = (self._t_end or time.monotonic()) - self._t0
+        if wall < 1.0:
+            return None
+        pos = min(self._device_position(), self.samples.shape[0])
+        return round(pos / self.sample_rate / wall, 4)
+
+    # ---------------------------------------------------------------- interface
     def start(self) -> None:
         self._pos = 0
         self.blocks_read = 0
+        self._t_end = 0.0
         self._t0 = time.monotonic()
         if self.play:
-            import sounddevice as sd
-
-            try:
-                self._out = sd.OutputStream(
-                    device=resolve_device(self.output_device, "output"),
-                    samplerate=self.sample_rate,
-                    channels=1,
-                    dtype="float32",
-                    blocksize=self.block_size,
-                )
-                self._out.start()
-            except AudioError:
-                raise
-            except Exception as e:
-                raise AudioError(f"audio output {self.output_device!r}: {e}") from e
+            self._open_output()
 
     def read(self, timeout_s: float = 1.0) -> Block | None:
         n = len(self.samples)
         if self._pos >= n:
+            self._t_end = self._t_end or time.monotonic()
             return None
         start = self._pos
-        blk = self.samples[start : start + self.block_size]
-        if blk.shape[0] < self.block_size:
-            blk = np.concatenate([blk, np.zeros(self.block_size - blk.shape[0], np.float32)])
-        else:
-            blk = blk.copy()
-        self._pos += self.block_size
-        if self.speed > 0:
+        e = min(start + self.block_size, n)
+        if self._stream is not None:  # paced by the device clock
+            while self._device_position() < e:
+                if time.monotonic() - self._cb_t > self.stall_timeout_s:
+                    raise AudioError(
+                        f"audio output {self.output_device or 'default'} stalled: no "
+                        f"callback for {self.stall_timeout_s:g} s"
+                    )
+                time.sleep(0.002)
+        elif self.speed > 0:
             due = self._t0 + start / self.sample_rate / self.speed
             wait = due - time.monotonic()
             if wait > 0:
                 time.sleep(wait)
             elif wait < -0.1:
                 self.late_blocks += 1
-            if self._out is not None:
-                try:
-                    self._out.write(blk)  # blocking write paces playback by the device
-                except Exception as e:  # noqa: BLE001
-                    raise AudioError(f"audio output: {e}") from e
+        blk = np.zeros(self.block_size, np.float32)
+        blk[: e - start] = self.samples[start:e]
+        self._pos = start + self.block_size
         self.blocks_read += 1
         return start, blk
 
     def stop(self) -> None:
-        o, self._out = self._out, None
+        o, self._stream = self._stream, None
         if o is not None:
+            self._t_end = self._t_end or time.monotonic()
             try:
                 o.stop()
                 o.close()
@@ -440,7 +615,15 @@ class ArraySource(AudioSource):
                 pass
 
     def stats(self) -> dict:
-        return {"dropped_blocks": 0, "late_blocks": self.late_blocks, "overflows": 0}
+        st = {"dropped_blocks": 0, "late_blocks": self.late_blocks, "overflows": 0}
+        if self.play:
+            st.update(
+                output_underflows=self.underflows,
+                output_latency_ms=round(self.latency_s * 1e3, 1),
+                output_rate=self.out_rate,
+                device_clock_rate=self.clock_rate(),
+            )
+        return st
 
 
 class FileSource(ArraySource):
@@ -482,11 +665,19 @@ def open_source(
     speed: float = 1.0,
     play: bool = False,
     channels: int = 1,
+    output_device: str | int | None = None,
 ) -> AudioSource:
     """``spec`` is ``"default"``, a device index or name, or an existing audio file path."""
     p = Path(spec)
     if spec not in ("", "default") and p.suffix and (p.is_file() or "/" in spec):
-        return FileSource(p, sample_rate=sample_rate, block_size=block_size, speed=speed, play=play)
+        return FileSource(
+            p,
+            sample_rate=sample_rate,
+            block_size=block_size,
+            speed=speed,
+            play=play,
+            output_device=output_device,
+        )
     if speed == 0:
         raise ParameterError("--speed 0 (as fast as possible) needs a file --input, not a device")
     return SoundcardSource(spec, sample_rate=sample_rate, block_size=block_size, channels=channels)

@@ -55,7 +55,30 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--play",
         action="store_true",
-        help="with a file at --speed 1, also play it to the default output device",
+        help="with a file at --speed 1, also play it to the output device (--device-out); "
+        "the replay is then paced by that device's clock",
+    )
+    p.add_argument(
+        "--device-out",
+        default=None,
+        metavar="DEVICE",
+        help="output device for --play: an index or (part of) its name (default: the "
+        "system default output)",
+    )
+    p.add_argument(
+        "--samplerate",
+        type=int,
+        default=None,
+        metavar="HZ",
+        help="sound-card input: the rate to open the device at, in Hz (e.g. 48000); the "
+        "audio is resampled to the model's rate (default: the model's rate, usually 22050)",
+    )
+    p.add_argument(
+        "--channels",
+        type=int,
+        default=1,
+        metavar="N",
+        help="sound-card input: channels to open (mixed to mono) (default: 1)",
     )
     p.add_argument(
         "--mode",
@@ -124,7 +147,11 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--fps", type=float, default=60.0, help="pose frames per second of audio (default: 60)"
     )
     p.add_argument(
-        "--block", type=int, default=512, help="audio block size in samples (default: 512)"
+        "--block",
+        type=int,
+        default=512,
+        help="audio block size in samples at the model's rate (engine step; also the "
+        "sound card's block at --samplerate) (default: 512 = 23 ms at 22050 Hz)",
     )
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
     p.set_defaults(func=run)
@@ -148,7 +175,7 @@ def _sinks(args: argparse.Namespace, audio_file: str | None) -> list[Any]:
         from .render import AvatarSink
 
         mp4 = rec if rec and not rec.lower().endswith((".bvh", ".bvh.gz")) else None
-        sinks.append(AvatarSink(record=mp4))
+        sinks.append(AvatarSink(record=mp4, record_audio=audio_file if mp4 else None))
         if mp4:
             rec = None
     if rec:
@@ -188,12 +215,14 @@ def _progress(every_s: float = 5.0):
 
 
 def run(args: argparse.Namespace) -> int:
-    from .audio_sources import FileSource, SoundcardSource
+    from .audio_sources import FileSource, ResampledSource, SoundcardSource
     from .control import ControlServer, parse_hostport
     from .engine import Engine, EngineConfig, LiveModel
 
     if args.speed < 0:
         raise ParameterError(f"--speed must be >= 0, got {args.speed}")
+    if args.play and args.speed != 1:
+        raise ParameterError(f"--play needs --speed 1 (real time), got --speed {args.speed:g}")
     model = LiveModel.from_dir(args.model)
     cfg = EngineConfig(
         mode=args.mode, lag=args.lag, lookahead=args.lookahead, seed=args.seed, fps=args.fps
@@ -210,13 +239,24 @@ def run(args: argparse.Namespace) -> int:
             block_size=args.block,
             speed=args.speed,
             play=args.play,
+            output_device=_device(args.device_out),
         )
     else:
         if args.speed == 0:
             raise ParameterError("--speed 0 (as fast as possible) needs a file --input")
         if args.lookahead:
             raise ParameterError("--lookahead needs a file --input (a device cannot look ahead)")
-        src = SoundcardSource(inp, sample_rate=model.sample_rate, block_size=args.block)
+        if args.play:
+            raise ParameterError("--play needs a file --input (a sound card is not replayed)")
+        rate = int(args.samplerate or model.sample_rate)
+        if not 8000 <= rate <= 384000:
+            raise ParameterError(f"--samplerate must be 8000..384000 Hz, got {rate}")
+        if args.channels < 1:
+            raise ParameterError(f"--channels must be >= 1, got {args.channels}")
+        dev_block = max(16, round(args.block * rate / model.sample_rate))
+        src = SoundcardSource(inp, sample_rate=rate, block_size=dev_block, channels=args.channels)
+        if rate != model.sample_rate:
+            src = ResampledSource(src, model.sample_rate, args.block)
     sinks = _sinks(args, str(p) if is_file else None)
     eng = Engine(model, sinks, cfg, block_size=args.block)
     ctl = None
@@ -270,6 +310,13 @@ def run(args: argparse.Namespace) -> int:
         for m in st["messages"][-5:]:
             print(f"[live] {m}", file=sys.stderr)
     return 0
+
+
+def _device(spec: str | None) -> str | int | None:
+    """``--device-out`` value: None (default device), an index, or a name substring."""
+    if spec is None or spec in ("", "default"):
+        return None
+    return int(spec) if spec.isdigit() else spec
 
 
 def _json_default(o: Any) -> Any:

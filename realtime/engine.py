@@ -47,6 +47,7 @@ from __future__ import annotations
 
 import math
 import queue
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -168,6 +169,11 @@ class EngineConfig:
     max_log: int = 100_000  #: cap of the figure / bar logs
     anticipate: str = "structure"
     default_bar_s: float = 2.0  #: hold-bar length before any tempo is known
+    #: run the pose generator and the sink calls in their own thread (the "pose thread"):
+    #: the audio/block path only queues them. Frames are identical either way (the pose
+    #: thread executes the same calls in the same order); False runs them inline.
+    pose_thread: bool = True
+    pose_queue: int = 4096  #: bound of the pose thread's queue (calls; full = back-pressure)
 
     def __post_init__(self) -> None:
         self.mode = normalise_mode(self.mode)
@@ -449,6 +455,47 @@ class StreamingBarScorer:
         return score, feats
 
 
+# ============================================================================ pose thread
+
+
+class _PoseThread:
+    """Executes the engine's generator and sink calls in order, off the audio path.
+
+    The engine thread puts ``op`` tuples into a bounded queue (full = the engine waits:
+    back-pressure, never a drop, so the frames are exactly those of an inline run). An
+    exception is kept in :attr:`error` (re-raised by the engine at the next block) and
+    the thread keeps draining so the engine never blocks on a dead consumer."""
+
+    def __init__(self, do: Callable[[tuple], None], maxsize: int) -> None:
+        self._do = do
+        self.q: queue.Queue = queue.Queue(maxsize=max(16, int(maxsize)))
+        self.error: BaseException | None = None
+        self.cpu_s = 0.0
+        self.thread = threading.Thread(target=self._run, name="l2d-poses", daemon=True)
+        self.thread.start()
+
+    def put(self, op: tuple) -> None:
+        self.q.put(op)
+
+    def _run(self) -> None:
+        c0 = time.thread_time()
+        while True:
+            op = self.q.get()
+            if op is None:
+                break
+            if self.error is not None:
+                continue
+            try:
+                self._do(op)
+            except BaseException as e:  # noqa: BLE001 - reported on the engine thread
+                self.error = e
+        self.cpu_s = time.thread_time() - c0
+
+    def close(self) -> None:
+        self.q.put(None)
+        self.thread.join()
+
+
 # ============================================================================ engine
 
 
@@ -581,7 +628,9 @@ class Engine:
         self._tempo = 0.0
         self._bar_dur = self.cfg.default_bar_s
         self._paused = False
-        self._frozen: Any = None
+        self._frozen: Any = None  # pose thread: the pose held while paused
+        self._pose_thread: _PoseThread | None = None
+        self._pre: tuple[int, Any] | None = None  # look-ahead: next bar, committed early
         self._force: int | None = None
         self._stopped = False
         self._started = False
@@ -646,7 +695,6 @@ class Engine:
             self._paused = True
         elif cmd == "resume":
             self._paused = False
-            self._frozen = None
         elif cmd == "stop":
             self._stopped = True
         else:
@@ -669,8 +717,9 @@ class Engine:
         if skel is None and self.model.figure_models is not None:
             skel = self.model.figure_models.skeleton
         info = ShowInfo(skeleton=skel, fps=self.cfg.fps, labels=self.labels, meter=self.model.meter)
-        for s in self.sinks:
-            self._call(s, "start", info)
+        self._start_sinks(info)
+        if self.cfg.pose_thread:
+            self._pose_thread = _PoseThread(self._do, self.cfg.pose_queue)
         self._begin_hold(0.0)
         self._warm_up()
         self._wall0 = time.perf_counter()
@@ -694,6 +743,26 @@ class Engine:
             tmp.end_bar(1.2, seg, z.size)
         except Exception:  # noqa: BLE001 - a warm-up must never stop the show
             pass
+
+    def _start_sinks(self, info: ShowInfo) -> None:
+        """Start every sink. A sink that fails is an error (L2DError naming the sink and
+        the cause; the sinks already started are closed) unless it has ``optional = True``,
+        in which case it is logged, counted in ``sink_errors`` and dropped from the show."""
+        started: list[Sink] = []
+        for s in list(self.sinks):
+            try:
+                s.start(info)
+                started.append(s)
+            except Exception as e:  # noqa: BLE001 - reported below, by name
+                name = getattr(s, "name", type(s).__name__)
+                if getattr(s, "optional", False):
+                    self.st.sink_errors += 1
+                    self._log(f"optional sink {name} failed to start, dropped: {e!r}")
+                    self.sinks.remove(s)
+                    continue
+                for o in started:
+                    self._close(o)
+                raise L2DError(f"sink {name!r} failed to start: {e}") from e
 
     def _call(self, sink: Sink, hook: str, arg: Any) -> None:
         try:
@@ -728,6 +797,9 @@ class Engine:
         """Feed one block (mono float32, stamped by its first sample's index)."""
         t0 = time.perf_counter()
         c0 = time.thread_time()
+        if self._pose_thread is not None and self._pose_thread.error is not None:
+            e = self._pose_thread.error
+            raise L2DError(f"pose thread failed: {e!r}") from e
         self._bars_at_block = self.st.bars + self.st.hold_bars
         x = np.asarray(block, dtype=np.float32)
         if x.ndim == 2:
@@ -804,12 +876,9 @@ class Engine:
             self._tempo = tempo
         self._last_beat_t = t
         pos = int(ev.position)
-        for s in self.sinks:
-            self._call(
-                s,
-                "on_beat",
-                BeatInfo(int(ev.index), t, pos, tempo, float(getattr(ev, "confidence", 1.0))),
-            )
+        self._out(
+            ("beat", BeatInfo(int(ev.index), t, pos, tempo, float(getattr(ev, "confidence", 1.0))))
+        )
         nd = getattr(ev, "next_downbeat_s", None)
         bar = self._bar
         meter = max(1, int(getattr(self.tracker, "meter", self.model.meter) or self.model.meter))
@@ -839,17 +908,14 @@ class Engine:
         elif nd is not None and nd > cur and abs(nd - bar.end) < 0.5 * dur:
             bar.end = float(nd)
         if hasattr(self.gen, "set_duration"):
-            self.gen.set_duration(max(bar.end - bar.start, 1e-3))
+            self._out(("dur", max(bar.end - bar.start, 1e-3)))
 
     def _replay_beats(self, now: float) -> None:
         a = self._analysis
         while self._beat_i < a.beats.size and a.beats[self._beat_i] <= now:
             i = self._beat_i
             self.st.beats += 1
-            for s in self.sinks:
-                self._call(
-                    s, "on_beat", BeatInfo(i, float(a.beats[i]), int(a.positions[i]), a.tempo_bpm)
-                )
+            self._out(("beat", BeatInfo(i, float(a.beats[i]), int(a.positions[i]), a.tempo_bpm)))
             self._last_beat_t = float(a.beats[i])
             self._beat_i += 1
 
@@ -962,8 +1028,10 @@ class Engine:
         self._dec_next += 1
         return c.state, c
 
-    def _begin_decoded(self, start: float, end: float, t0: float) -> None:
-        state, c = self._commit(t0)
+    def _begin_decoded(
+        self, start: float, end: float, t0: float, pre: tuple[int, Any] | None = None
+    ) -> None:
+        state, c = pre if pre is not None else self._commit(t0)
         label = self.labels[state]
         self._show_bar += 1
         self._bar = _Bar(self._show_bar, c.bar, start, end, label)
@@ -971,15 +1039,39 @@ class Engine:
             self._sbs.begin_bar(start)
         self._phase = 0.0
         self._t_prev = start
-        t1 = time.perf_counter()
-        self.bar_ms.add((t1 - t0) * 1e3)
+        nxt = None
+        if self._analysis is not None:
+            # look-ahead replay: the next bar's figure is decided now (same calls, same
+            # order as committing it at its start), so the HUD / OSC get the real next one
+            # (after the last analysed bar the engine holds: the hold figure is next)
+            nxt = self._precommit(c.bar + 1) or self.hold_label
+        self.bar_ms.add((time.perf_counter() - t0) * 1e3)
         self.bar_cpu_ms.add((time.thread_time() - self._c0) * 1e3)
-        self.gen.begin_bar(label, duration_s=max(end - start, 1e-3))
-        self.gen_ms.add((time.perf_counter() - t1) * 1e3)
+        self._out(("begin", label, max(end - start, 1e-3)))
         self.st.bars += 1
         if len(self.st.figures) < self.cfg.max_log:
             self.st.figures.append((self._show_bar, round(start, 4), state, c.how))
-        self._announce(self._bar)
+        self._announce(self._bar, nxt)
+
+    def _precommit(self, t: int) -> str | None:
+        """Look-ahead replay: observe the bars bar ``t`` may see (``< t + lookahead``)
+        and commit it; kept in ``_pre`` until bar ``t`` starts. None after the last bar."""
+        a = self._analysis
+        T = a.log_b.shape[0]
+        if t >= T:
+            return None
+        self._observe_upto(min(T, t + self.cfg.lookahead))
+        self._pre = self._commit(0.0)
+        return self.labels[self._pre[0]]
+
+    def _observe_upto(self, limit: int) -> None:
+        a = self._analysis
+        while self._observed < limit:
+            k = self._observed
+            sm = self.decoder.observe(k, a.log_b[k], a.descriptors[k])
+            if sm is not None:
+                self._log_smoothed(sm)
+            self._observed += 1
 
     def _begin_hold(self, start: float) -> None:
         dur = self._bar_dur if self._bar_dur > 0 else self.cfg.default_bar_s
@@ -987,16 +1079,19 @@ class Engine:
         self._bar = _Bar(self._show_bar, -1, start, start + dur, self.hold_label, hold=True)
         self._phase = 0.0
         self._t_prev = start
-        self.gen.begin_bar(self.hold_label, duration_s=dur)
+        self._out(("begin", self.hold_label, dur))
         if start > 0:
             self.st.hold_bars += 1
         self._announce(self._bar)
 
-    def _announce(self, bar: _Bar) -> None:
-        # the next figure is not decided yet (it is committed when its bar starts): announce
-        # the transition model's most likely successor as a prediction
-        nxt = ""
-        if not bar.hold and bar.label in self._label_index:
+    def _announce(self, bar: _Bar, decided: str | None = None) -> None:
+        """Send ``on_bar``. ``next_label``: with look-ahead the figure already committed
+        for the next bar (``decided``); live, the next figure is committed only when its
+        bar starts, so it is a *prediction*: the transition model's most likely allowed
+        successor of this bar's figure (``extra["next_is_prediction"]``)."""
+        nxt = decided or ""
+        predicted = decided is None
+        if predicted and not bar.hold and bar.label in self._label_index:
             row = self.model.log_trans[self._label_index[bar.label]]
             if np.isfinite(row).any():
                 nxt = self.labels[int(np.argmax(row))]
@@ -1008,25 +1103,21 @@ class Engine:
             next_label=nxt,
             tempo_bpm=self._tempo,
             meter=self.model.meter,
-            extra={"hold": bar.hold, "decoder_bar": bar.dec, "next_is_prediction": True},
+            extra={"hold": bar.hold, "decoder_bar": bar.dec, "next_is_prediction": predicted},
         )
-        for s in self.sinks:
-            self._call(s, "on_bar", info)
+        self._out(("bar", info))
 
     def _next_replay_bar(self, end: float, t0: float) -> None:
         a = self._analysis
         T = a.log_b.shape[0]
-        t = self._dec_next
+        pre = self._pre
+        t = pre[1].bar if pre is not None else self._dec_next
         # the bar starting at `end` is analysed bar t when end == bars[t]
         if t < T and end >= a.bars[t] - 1e-6:
-            limit = min(T, t + self.cfg.lookahead)
-            while self._observed < limit:
-                k = self._observed
-                sm = self.decoder.observe(k, a.log_b[k], a.descriptors[k])
-                if sm is not None:
-                    self._log_smoothed(sm)
-                self._observed += 1
-            self._begin_decoded(float(a.bars[t]), float(a.bars[t + 1]), t0)
+            if pre is None:
+                self._observe_upto(min(T, t + self.cfg.lookahead))
+            self._pre = None
+            self._begin_decoded(float(a.bars[t]), float(a.bars[t + 1]), t0, pre)
             self._log_bar(self._bar, float(a.bars[t]), float(a.bars[t + 1]))
             return
         # before the first bar: hold until it; after the last: hold at the last tempo
@@ -1039,25 +1130,60 @@ class Engine:
     # ------------------------------------------------------------------ frames
     def _emit_frame(self, tk: float) -> None:
         bar = self._bar
-        if self._paused and self._frozen is not None:
-            p = self._frozen
-        else:
-            p = self.gen.pose(self._phase)
-            if self._paused:
-                self._frozen = p
-        frame = PoseFrame(
-            index=self._frame,
-            t=tk,
-            root_pos=np.asarray(p.root_pos),
-            angles=np.asarray(p.angles),
-            bar=bar.index if bar else -1,
-            bar_phase=float(self._phase),
-            label=bar.label if bar else "",
+        meta = (
+            self._frame,
+            tk,
+            bar.index if bar else -1,
+            float(self._phase),
+            bar.label if bar else "",
+            self._paused,
         )
-        for s in self.sinks:
-            self._call(s, "on_frame", frame)
+        self._out(("frame", meta))
         self._frame += 1
         self.st.pose_frames += 1
+
+    # ------------------------------------------------------------------ pose thread
+    def _out(self, op: tuple) -> None:
+        """A generator / sink call, executed in order by the pose thread (or inline)."""
+        pt = self._pose_thread
+        if pt is None:
+            self._do(op)
+        else:
+            pt.put(op)
+
+    def _do(self, op: tuple) -> None:
+        """Execute one queued call (pose thread, or the engine thread when inline)."""
+        kind = op[0]
+        if kind == "frame":
+            index, tk, bar, phase, label, paused = op[1]
+            if paused and self._frozen is not None:
+                p = self._frozen
+            else:
+                p = self.gen.pose(phase)
+                self._frozen = p if paused else None
+            frame = PoseFrame(
+                index=index,
+                t=tk,
+                root_pos=np.asarray(p.root_pos),
+                angles=np.asarray(p.angles),
+                bar=bar,
+                bar_phase=phase,
+                label=label,
+            )
+            for s in self.sinks:
+                self._call(s, "on_frame", frame)
+        elif kind == "begin":
+            t1 = time.perf_counter()
+            self.gen.begin_bar(op[1], duration_s=op[2])
+            self.gen_ms.add((time.perf_counter() - t1) * 1e3)
+        elif kind == "dur":
+            self.gen.set_duration(op[1])
+        elif kind == "beat":
+            for s in self.sinks:
+                self._call(s, "on_beat", op[1])
+        elif kind == "bar":
+            for s in self.sinks:
+                self._call(s, "on_bar", op[1])
 
     # ------------------------------------------------------------------ end
     def finish(self) -> None:
@@ -1065,12 +1191,19 @@ class Engine:
         if getattr(self, "_finished", False):
             return
         self._finished = True
+        pt, self._pose_thread = self._pose_thread, None
+        if pt is not None:
+            pt.close()
         self._wall = time.perf_counter() - self._wall0
         self._cpu = time.thread_time() - self._cpu0
+        if pt is not None:
+            self._cpu += pt.cpu_s
         for sm in self.decoder.flush():
             self._log_smoothed(sm)
         for s in self.sinks:
             self._close(s)
+        if pt is not None and pt.error is not None:
+            raise L2DError(f"pose thread failed: {pt.error!r}") from pt.error
 
     def _close(self, s: Sink) -> None:
         try:

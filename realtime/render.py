@@ -1256,8 +1256,12 @@ class AvatarSink(Sink):
 
     The window lives in its own render thread (it owns the GL context): ``on_frame`` only
     stores the newest frame, so the engine never waits for vsync or the GPU. The thread
-    redraws at the display rate, polls input, and (with ``record``) writes each shown
-    frame to a video through :class:`~.video.VideoWriter` (``l2d live --record``).
+    polls input about every 5 ms but **draws only when something changed** (a new pose,
+    a beat/bar event, the camera, the window size, pause or HUD toggles; and at least
+    every ``idle_redraw_s``), and at most ``max_fps`` times a second, so it does not spin
+    when vsync does not block (Xvfb, software GL) and leaves the CPU to the engine. With
+    ``record`` it writes each shown frame to a video through :class:`~.video.VideoWriter`
+    (``l2d live --record``).
 
     Parameters
     ----------
@@ -1269,6 +1273,8 @@ class AvatarSink(Sink):
         video time 0 = audio time 0)
     samples : MSAA samples of the window (4; 0 is faster on a CPU renderer)
     threaded : False draws inside ``on_frame`` instead (for tests / single-thread use)
+    max_fps : redraw cap in frames per second (default: the show's pose rate, at most 120)
+    idle_redraw_s : redraw at least this often when nothing changed (seconds, default 0.5)
     """
 
     name = "avatar"
@@ -1285,7 +1291,14 @@ class AvatarSink(Sink):
         samples: int = 4,
         threaded: bool = True,
         visible: bool = True,
+        max_fps: float | None = None,
+        idle_redraw_s: float = 0.5,
     ) -> None:
+        if max_fps is not None and not max_fps > 0:
+            raise ParameterError(f"AvatarSink max_fps must be > 0, got {max_fps}")
+        self.max_fps, self.idle_redraw_s = max_fps, float(idle_redraw_s)
+        self._dirty = True
+        self._view_key: tuple | None = None
         self.size, self.fullscreen, self.vsync = size, fullscreen, vsync
         self.record, self.record_fps, self.record_audio = record, record_fps, record_audio
         self.threaded, self.visible, self.samples = threaded, visible, samples
@@ -1359,10 +1372,30 @@ class AvatarSink(Sink):
         if frame is not None and not self._backend.paused:
             r.on_frame(frame)
 
+    def _view_state(self) -> tuple:
+        """What, besides new poses and events, changes the picture."""
+        b, r = self._backend, self._renderer
+        c = r.camera
+        tgt = None if c.target is None else tuple(np.round(np.asarray(c.target), 6))
+        return (
+            c.yaw_deg,
+            c.pitch_deg,
+            c.zoom,
+            tgt is None,
+            tuple(b.size),
+            b.paused,
+            r.hud.visible,
+            b.fullscreen,
+        )
+
     def _show(self) -> None:
         b = self._backend
         b.poll()
         self._drain()
+        self._present()
+
+    def _present(self) -> None:
+        b = self._backend
         b.present(self._renderer)
         self.frames_shown += 1
         if self._writer is not None and not b.paused and self._renderer.frames_drawn > 0:
@@ -1390,11 +1423,29 @@ class AvatarSink(Sink):
             self._ready.set()
             return
         self._ready.set()
+        fps = self.max_fps or min(120.0, float(self._info.fps or 60.0))
+        period = 1.0 / fps
+        last = -1e9
         try:
             while not self._stop.is_set():
-                self._show()
-                if not self.vsync:
-                    time.sleep(1 / 120)
+                b = self._backend
+                b.poll()
+                if b.should_close:
+                    self.quit_requested = True
+                key = self._view_state()
+                with self._lock:
+                    fresh = self._latest is not None or bool(self._events)
+                changed = fresh or key != self._view_key or self._dirty
+                now = time.monotonic()
+                if (changed and now - last >= period) or now - last >= self.idle_redraw_s:
+                    self._drain()
+                    self._present()
+                    self._view_key = self._view_state()
+                    self._dirty = False
+                    last = now
+                else:
+                    wait = period - (now - last) if changed else 0.005
+                    time.sleep(min(max(wait, 0.0005), 0.005))
         except BaseException as e:
             self._error = e
         finally:
@@ -1440,6 +1491,7 @@ class AvatarSink(Sink):
         return {
             "avatar_frames_in": self.frames_in,
             "avatar_frames_shown": self.frames_shown,
+            "avatar_max_fps": self.max_fps or min(120.0, float(getattr(self._info, "fps", 60.0))),
             "avatar_frames_recorded": self.frames_recorded,
             "avatar_quit_requested": self.quit_requested,
             "avatar_error": None if self._error is None else str(self._error),

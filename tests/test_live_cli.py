@@ -150,3 +150,34 @@ def test_bad_input_is_a_clear_error(tiny, capsys):
     assert main(["live", str(model), "--input", str(d / "missing.wav"), "--speed", "0"]) == 1
     assert "not found" in capsys.readouterr().err
     assert main(["live", str(d / "nomodel"), "--input", "default"]) == 1
+
+
+@pytest.mark.gl
+def test_headless_record_muxes_the_input_audio(tiny):
+    import numpy as np
+    import soundfile as sf
+
+    from learn2dance.realtime.video import probe
+
+    model, audio, d = tiny
+    y, sr = sf.read(str(audio), dtype="float32")
+    clip = d / "clip.wav"
+    sf.write(str(clip), y[: int(3 * sr)], sr)
+    out = d / "rec.mp4"
+    args = ["live", str(model), "--input", str(clip), "--speed", "0", "--headless"]
+    assert main(args + ["--quiet", "--fps", "15", "--record", str(out)]) == 0
+    p = probe(out)
+    assert p["video"] and p["audio"]
+    assert abs(p["frames"] - 15 * 3) <= 3 and np.isfinite(p["seconds"])
+
+
+def test_new_device_options_are_checked(tiny, capsys):
+    model, audio, d = tiny
+    base = ["live", str(model), "--quiet"]
+    # --play only with a file at --speed 1; --samplerate / --channels are validated
+    assert main(base + ["--input", str(audio), "--speed", "0", "--play"]) != 0
+    assert "--play needs --speed 1" in capsys.readouterr().err
+    assert main(base + ["--input", "default", "--samplerate", "100"]) != 0
+    assert "--samplerate" in capsys.readouterr().err
+    assert main(base + ["--input", "default", "--channels", "0"]) != 0
+    assert "--channels" in capsys.readouterr().err

@@ -168,3 +168,87 @@ def test_config_validation():
         EngineConfig(lag=-1)
     with pytest.raises(ParameterError):
         EngineConfig(fps=0)
+
+
+class _OrderedGenerator:
+    """A generator whose poses depend on every earlier call (like FigureStream's rng and
+    continuity): frames from the pose thread must equal the inline ones exactly."""
+
+    def __init__(self):
+        self.calls = []
+        self.acc = 0.0
+
+    def begin_bar(self, label, *, duration_s):
+        self.calls.append(("begin", label, round(duration_s, 9)))
+        self.acc = self.acc * 0.5 + len(self.calls) + duration_s
+
+    def set_duration(self, d):
+        self.calls.append(("dur", round(d, 9)))
+        self.acc += d
+
+    def pose(self, phase):
+        self.calls.append(("pose", round(phase, 12)))
+        self.acc = self.acc * 0.999 + phase
+
+        class P:
+            pass
+
+        p = P()
+        p.root_pos = np.array([self.acc, 0.0, 0.0])
+        p.angles = np.full((2, 3), self.acc)
+        return p
+
+
+class _PoseSink(RecordingSink):
+    def on_frame(self, f):
+        self.frames.append((f.index, f.t, f.bar, f.bar_phase, f.label, float(f.root_pos[0])))
+
+
+def test_pose_thread_frames_equal_inline():
+    out = []
+    for threaded in (True, False):
+        model = fake_model()
+        sink, gen = _PoseSink(), _OrderedGenerator()
+        cfg = EngineConfig(pose_thread=threaded)
+        tr = FakeTracker(SR, bpm=126.0, meter=model.meter)
+        eng = Engine(model, [sink], cfg, tracker=tr, generator=gen, block_size=512)
+        eng.run(ArraySource(music(SR, 8.0, 126.0), SR, block_size=512))
+        out.append((gen.calls, sink.frames, [(b.index, b.label) for b in sink.bars]))
+    assert out[0][0] == out[1][0]  # same generator calls in the same order
+    assert out[0][1] == out[1][1] and len(out[0][1]) > 400  # identical frames
+    assert out[0][2] == out[1][2]
+
+
+class _BrokenSink(RecordingSink):
+    name = "broken"
+
+    def start(self, info):
+        raise RuntimeError("no display")
+
+
+def test_sink_that_fails_to_start_is_an_error_unless_optional():
+    from learn2dance.realtime.errors import L2DError
+
+    ok = RecordingSink()
+    eng, *_, src = make(seconds=2.0)
+    eng.sinks = [ok, _BrokenSink()]
+    with pytest.raises(L2DError, match="broken.*no display"):
+        eng.run(src)
+    assert ok.closed  # the sinks already started are closed
+    eng, sink, *_, src = make(seconds=2.0)
+    bad = _BrokenSink()
+    bad.optional = True
+    eng.sinks = [sink, bad]
+    st = eng.run(src)
+    assert st["sink_errors"] == 1 and st["pose_frames"] > 0
+    assert any("optional sink broken" in m for m in st["messages"])
+
+
+def test_next_label_live_is_an_allowed_prediction():
+    eng, sink, gen, model, src = make(seconds=10.0)
+    eng.run(src)
+    dec = [b for b in sink.bars if not b.extra["hold"]]
+    assert dec and all(b.extra["next_is_prediction"] for b in dec)
+    for b in dec:
+        i, j = model.labels.index(b.label), model.labels.index(b.next_label)
+        assert np.isfinite(model.log_trans[i, j])

@@ -165,3 +165,133 @@ def test_parameters_validated():
         ArraySource(np.zeros(10), 8000, speed=-1)
     with pytest.raises(ParameterError):
         open_source("default", speed=0)
+
+
+class _FakeOutputStream:
+    """A PortAudio output stream stand-in: a thread calls the callback every block at a
+    device clock ``CLOCK`` times faster than real time, and keeps what it was given."""
+
+    CLOCK = 4.0
+    played: list = []
+
+    def __init__(self, *, device, samplerate, channels, dtype, blocksize, latency, callback):
+        import threading
+
+        self.samplerate, self.blocksize, self.cb = samplerate, blocksize, callback
+        self.latency = 0.05
+        self._stop = threading.Event()
+        self._t = threading.Thread(target=self._run, daemon=True)
+        _FakeOutputStream.played = []
+
+    def _run(self):
+        import time as _t
+
+        class St:
+            output_underflow = False
+
+        while not self._stop.is_set():
+            out = np.empty((self.blocksize, 1), np.float32)
+            self.cb(out, self.blocksize, None, St())
+            _FakeOutputStream.played.append(out[:, 0].copy())
+            _t.sleep(self.blocksize / self.samplerate / self.CLOCK)
+
+    def start(self):
+        self._t.start()
+
+    def stop(self):
+        self._stop.set()
+        self._t.join()
+
+    def close(self):
+        pass
+
+
+def _fake_sd(monkeypatch, device_rate=None):
+    import sounddevice as sd
+
+    def check(device, channels, dtype, extra, samplerate):
+        if device_rate is not None and samplerate != device_rate:
+            raise ValueError("invalid sample rate")
+
+    monkeypatch.setattr(sd, "OutputStream", _FakeOutputStream)
+    monkeypatch.setattr(sd, "check_output_settings", check)
+    monkeypatch.setattr(
+        sd, "query_devices", lambda *a, **k: {"default_samplerate": device_rate or 0}
+    )
+
+
+def test_play_is_callback_driven_and_paced_by_the_device_clock(monkeypatch):
+    import time
+
+    _fake_sd(monkeypatch)
+    sr = 22050
+    y = (np.random.default_rng(0).standard_normal(sr) * 0.1).astype(np.float32)  # 1 s
+    src = ArraySource(y, sr, block_size=512, speed=1.0, play=True)
+    src.start()
+    t0 = time.monotonic()
+    n = 0
+    while (b := src.read()) is not None:
+        assert b[0] == n
+        n += 512
+    wall = time.monotonic() - t0
+    src.stop()
+    # the device clock runs 4x: the replay follows it (0.25 s), not the wall clock (1 s)
+    assert 0.15 < wall < 0.6, wall
+    out = np.concatenate(_FakeOutputStream.played)
+    np.testing.assert_array_equal(out[: y.size], y)  # the callback handed over the track
+    st = src.stats()
+    assert st["output_rate"] == sr and st["output_underflows"] == 0
+
+
+def test_play_resamples_once_when_the_device_refuses_the_rate(monkeypatch):
+    _fake_sd(monkeypatch, device_rate=48000)
+    sr = 22050
+    y = np.sin(2 * np.pi * 440 * np.arange(sr // 2) / sr).astype(np.float32)
+    src = ArraySource(y, sr, block_size=512, speed=1.0, play=True)
+    src.start()
+    while src.read() is not None:
+        pass
+    src.stop()
+    assert src.stats()["output_rate"] == 48000
+    assert abs(src._play_buf.size - y.size * 48000 / sr) <= 2
+    with pytest.raises(ParameterError):
+        ArraySource(y, sr, speed=0.0, play=True)
+
+
+@pytest.mark.parametrize("rin,rout", [(48000, 22050), (44100, 22050), (16000, 22050)])
+def test_stream_resampler_equals_whole_signal_resample_poly(rin, rout):
+    from math import gcd
+
+    from scipy.signal import resample_poly
+
+    from learn2dance.realtime.audio_sources import StreamResampler
+
+    x = np.random.default_rng(1).standard_normal(rin).astype(np.float32)
+    rs = StreamResampler(rin, rout)
+    sizes = np.random.default_rng(2).integers(100, 900, 200)
+    out, i = [], 0
+    for n in sizes:
+        out.append(rs.process(x[i : i + n]))
+        i += n
+        if i >= x.size:
+            break
+    y = np.concatenate(out)
+    g = gcd(rin, rout)
+    ref = resample_poly(x.astype(np.float64), rout // g, rin // g)
+    assert y.size > 0.9 * ref.size
+    np.testing.assert_allclose(y, ref[: y.size], atol=1e-5)
+
+
+def test_resampled_source_blocks_at_the_model_rate():
+    from learn2dance.realtime.audio_sources import ResampledSource
+
+    x = np.sin(2 * np.pi * 5 * np.arange(48000) / 48000).astype(np.float32)
+    src = ResampledSource(ArraySource(x, 48000, block_size=480), 22050, 512)
+    src.start()
+    blocks = []
+    while (b := src.read()) is not None:
+        blocks.append(b)
+    src.stop()
+    assert [b[0] for b in blocks] == [512 * k for k in range(len(blocks))]
+    assert all(b[1].shape == (512,) for b in blocks)
+    assert len(blocks) >= 22050 // 512 - 2

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from live_fakes import FakeGenerator
+from live_fakes import FakeGenerator, RecordingSink
 
 from learn2dance.realtime.audio_sources import ArraySource
 from learn2dance.realtime.beats_synth import synth_track
@@ -73,13 +73,22 @@ def test_full_lookahead_equals_synth(track, mode, seed):
     bars = track_bars(y, SR, 3)
     ref = decode_units(dm, y, SR, bars, mode, seed)
     model = LiveModel.from_dance_model(dm, "random")
+    sink = RecordingSink()
     eng = Engine(
-        model, [], EngineConfig(mode=mode, seed=seed, lookahead=10_000), generator=FakeGenerator()
+        model,
+        [sink],
+        EngineConfig(mode=mode, seed=seed, lookahead=10_000),
+        generator=FakeGenerator(),
     )
     st = eng.run(ArraySource(y, SR, block_size=512, speed=0))
     got = [f["label"] for f in st["figures"]]
     starts = np.array([f["t"] for f in st["figures"]])
     assert got == ref
+    # with look-ahead, BarInfo.next_label is the figure actually committed for the next bar
+    dec = [b for b in sink.bars if not b.extra["hold"]]
+    assert [b.label for b in dec] == ref
+    assert [b.next_label for b in dec[:-1]] == ref[1:] and dec[-1].next_label == eng.hold_label
+    assert not any(b.extra["next_is_prediction"] for b in dec)
     np.testing.assert_allclose(starts, bars[:-1], atol=1e-4)
     # and a short look-ahead still only performs allowed transitions
     eng2 = Engine(

@@ -146,3 +146,40 @@ def test_avatar_sink_threaded_with_recording(display, tmp_path):
     assert 5 <= st["avatar_frames_recorded"] <= 20
     assert probe(out)["frames"] == st["avatar_frames_recorded"]
     assert np.isfinite(st["avatar_frames_shown"])
+
+
+@pytest.mark.gl
+def test_avatar_sink_redraws_only_on_change_and_at_most_max_fps(display):
+    """Without blocking vsync (Xvfb) the render thread must not spin: it draws when a pose
+    arrives, at most max_fps a second, and (nearly) never while nothing changes."""
+    from learn2dance.realtime.render import AvatarSink
+
+    skel = humanoid_skeleton()
+    sink = AvatarSink((160, 120), vsync=False, samples=0, max_fps=20.0, idle_redraw_s=10.0)
+    sink.start(ShowInfo(skeleton=skel, fps=60.0, labels=["A"], meter=3))
+    try:
+        root, ang = dance_pose(skel, 0.0)
+        sink.on_frame(PoseFrame(index=0, t=0.0, root_pos=root, angles=ang))
+        time.sleep(0.3)
+        idle0 = sink.frames_shown
+        time.sleep(0.6)  # nothing new: no redraw
+        assert sink.frames_shown == idle0 and 1 <= idle0 <= 3
+        # poses at 200 Hz for 1 s: drawn at most ~20 times
+        t0 = time.monotonic()
+        i = 0
+        while time.monotonic() - t0 < 1.0:
+            i += 1
+            root, ang = dance_pose(skel, i / 60)
+            sink.on_frame(PoseFrame(index=i, t=i / 60, root_pos=root, angles=ang))
+            time.sleep(0.005)
+        drawn = sink.frames_shown - idle0
+        assert 5 <= drawn <= 23, drawn
+        # a camera move alone triggers a redraw
+        time.sleep(0.2)
+        n0 = sink.frames_shown
+        sink._renderer.camera.orbit(10.0, 0.0)
+        time.sleep(0.2)
+        assert sink.frames_shown == n0 + 1
+    finally:
+        sink.close()
+    assert sink.stats()["avatar_error"] is None
