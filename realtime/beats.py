@@ -15,7 +15,10 @@ Method (live, :class:`BeatTracker`)
    audio: a log-normal prior around 110 BPM and an autocorrelation comb over the last
    6 s of activation (:func:`comb_loglik`, refreshed every 25 frames). A beat is
    emitted when the most probable state has just passed phase 0; its time is the frame
-   of phase 0. A small uniform mixing lets the filter re-lock after tempo jumps.
+   of phase 0. A tiny uniform mixing (1e-9 per frame) lets the filter re-lock after
+   tempo jumps; it is kept tiny because the floor it leaves under every dead hypothesis
+   (``mix / n_states``, -29 nats) is the log-odds a competing tempo or metrical level must
+   make up before the tracker switches to it.
 4. **Bar filter**: a forward filter over (meter, position) states, one step per beat.
    Evidence per beat: bass-onset accent and overall onset accent at the beat (for "this
    beat is a downbeat"), harmonic change (chroma cosine distance between the beat segment
@@ -254,7 +257,11 @@ class BeatTracker:
     tempo_prior_bpm : centre of the log-normal tempo prior (default 110 BPM, 0.8 octave sd)
     hold_s : seconds of silence during which the beat phase is held before it is
         progressively forgotten (tempo is always held), default 2.0
-    mix : uniform mixing per frame that lets the filter re-lock (default 1e-5)
+    mix : uniform mixing per frame that lets the filter re-lock on a new tempo or metrical
+        level (default 1e-9). ``log(mix / n_states)`` is the log-odds a competing
+        hypothesis must gain before the tracker follows it: at 1e-5 (-20 nats) the comb term
+        and a few off-beat onsets made it up within 1-2 s and the tracker flipped between
+        metrical levels; at 1e-9 (-29 nats) it holds its level unless the evidence persists
     comb_strength, comb_window_s : weight (nats per second per unit of comb score) and
         length (s) of the autocorrelation tempo evidence (default 2.0, 6.0 s; 0 disables)
     switch_ratio : > 1 follows the current beat hypothesis until the global best one
@@ -277,7 +284,7 @@ class BeatTracker:
         transition_lambda: float = 60.0,
         tempo_prior_bpm: float = 110.0,
         hold_s: float = 2.0,
-        mix: float = 1e-5,
+        mix: float = 1e-9,
         switch_ratio: float = 1.0,
         comb_strength: float = 2.0,
         comb_window_s: float = 6.0,
