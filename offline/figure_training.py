@@ -2,7 +2,8 @@
 
 :func:`train_figure_models` fits, for every bar-unit label, a left-to-right
 Gaussian HMM (full covariances; Baum-Welch in numpy, :func:`_fit_left_to_right`, the
-same EM as ``hmmlearn.hmm.GaussianHMM`` but vectorised over the unit's bars) on the motion features of that unit's bars
+same EM as ``hmmlearn.hmm.GaussianHMM`` but vectorised over the unit's bars) on the
+motion features of that unit's bars
 (:func:`learn2dance.realtime.motion_features.motion_features`: ``[Δf, Δ²f]`` of the joint
 angles, degrees/frame), plus the unit's mean joint-angle trajectory and mean root
 trajectory on a common phase grid. The result is plain JSON + arrays, loaded at run time
@@ -10,7 +11,7 @@ by :class:`learn2dance.realtime.figure_models.FigureModels` (no hmmlearn there).
 
 Left-to-right structure: ``startprob = [1, 0, ...]`` and ``a_ik = 0`` unless
 ``k in (i, i + 1)`` at initialisation; Baum-Welch re-estimation keeps zero transitions
-at zero, and the start probabilities are not re-estimated (``params="tmc"``), so the
+at zero, and the start probabilities are not re-estimated (hmmlearn's ``params="tmc"``), so the
 structure survives training (checked after fitting; a violation raises).
 
 Mean root path: the bars' heading-relative root trajectories are averaged on the
@@ -352,7 +353,8 @@ def train_figure_models(
     ``(meta, arrays)``: ``meta`` is the JSON section ``model.json["figure_models"]``
     (version, skeleton, fps, labels, per-unit info, notes, fallback); ``arrays`` the npz
     group ``figure_models`` (per unit ``u{i}_transmat``, ``_startprob``, ``_means``,
-    ``_covars``, ``_resid_covars`` (instance variation per state, see below), ``_occupancy``, ``_mean_angles`` (N_MEAN, J*3), ``_mean_root``
+    ``_covars``, ``_resid_covars`` (instance variation per state, see the module
+    docstring), ``_occupancy``, ``_mean_angles`` (N_MEAN, J*3), ``_mean_root``
     (N_MEAN, 3); global ``active`` (2 J 3,) bool, ``angle_min``/``angle_max``/``centre``
     (J, 3) degrees, ``home_root`` (3,)).
     """
