@@ -391,12 +391,17 @@ class FigureModels:
         root = _interp_rows(ph, grid, u.mean_root)
         # state sequence for K L oversampled frames
         counts = _alloc(u.expected_durations(), K * L)
-        states = np.repeat(np.arange(u.n_states), counts)
         z = rng.standard_normal((K * L, u.means.shape[1]))
         # each oversampled frame draws its state's Gaussian (instance-variation covariance,
         # see offline.figure_training); only the deviation from the state mean is used:
         # the mean motion itself comes from the mean trajectory
-        x = np.einsum("nab,nb->na", u.resid_chol[states], z)
+        # states are sorted (np.repeat of arange): one matrix product per state segment,
+        # not one gathered (D, D) factor per frame (which copied ~60 MB per bar)
+        x = np.empty_like(z)
+        ends = np.cumsum(counts)
+        for s_idx, (a, b) in enumerate(zip(ends - counts, ends, strict=True)):
+            if b > a:
+                x[a:b] = z[a:b] @ u.resid_chol[s_idx].T
         x = x.reshape(L, K, -1).mean(axis=1)  # downsample by K
         e = self._expand(x)[:, : self._d] * (u.n_train / L)  # degrees per output frame
         dmu = np.diff(mu, axis=0)  # (L, D): forward differences of the mean, per output frame
