@@ -437,8 +437,12 @@ class ArraySource(AudioSource):
     device has taken its samples (the count is interpolated with the wall clock between
     callbacks so blocks flow evenly). The engine's audio clock thus follows what is
     played, an engine hiccup never starves the device, and the device never runs dry
-    because of the engine. Stats: ``output_underflows``, ``output_latency_ms``,
-    ``output_rate``, ``device_clock_rate`` (audio seconds per wall second, ~1.0).
+    because of the engine. The track is preceded by ``preroll_s`` of silence and
+    :meth:`start` returns once the device has taken it: an output that is slow to start
+    (PulseAudio's ALSA plugin here takes ~70 ms, then nothing for ~2 s, then runs at
+    1.000x) delays the show instead of stalling it in its first bars. Stats:
+    ``output_underflows``, ``output_latency_ms``, ``output_rate``, ``output_start_s``
+    (the start-up wait), ``device_clock_rate`` (audio seconds per wall second, ~1.0).
     """
 
     def __init__(
@@ -452,6 +456,7 @@ class ArraySource(AudioSource):
         output_device: str | int | None = None,
         name: str = "array",
         stall_timeout_s: float = 2.0,
+        preroll_s: float = 0.3,
     ) -> None:
         if block_size < 16 or block_size > 16384:
             raise ParameterError(f"block_size must be in 16..16384 samples, got {block_size}")
@@ -472,6 +477,9 @@ class ArraySource(AudioSource):
         self.output_device = output_device
         self.name = name
         self.stall_timeout_s = float(stall_timeout_s)
+        self.preroll_s = max(0.0, float(preroll_s))
+        self._pre = 0  # silence samples (at out_rate) before the track in the play buffer
+        self.output_start_s = 0.0
         self._pos = 0
         self._t0 = 0.0
         self.blocks_read = 0
@@ -519,17 +527,18 @@ class ArraySource(AudioSource):
             except Exception:  # noqa: BLE001 - PortAudio says no: use the device rate
                 info = sd.query_devices(dev, "output")
                 self.out_rate = int(info["default_samplerate"]) or self.sample_rate
-            self._play_buf = self.samples
+            y = self.samples
             if self.out_rate != self.sample_rate:
                 from math import gcd
 
                 from scipy.signal import resample_poly
 
                 g = gcd(self.out_rate, self.sample_rate)
-                self._play_buf = np.ascontiguousarray(
-                    resample_poly(self.samples, self.out_rate // g, self.sample_rate // g),
-                    dtype=np.float32,
-                )
+                y = resample_poly(y, self.out_rate // g, self.sample_rate // g)
+            self._pre = int(round(self.preroll_s * self.out_rate))
+            buf = np.zeros(self._pre + y.shape[0], np.float32)  # silence, then the track
+            buf[self._pre :] = y
+            self._play_buf = buf
             self._played = 0
             self._stream = sd.OutputStream(
                 device=dev,
@@ -548,13 +557,24 @@ class ArraySource(AudioSource):
                 f"{self.out_rate} Hz ({type(e).__name__}: {e})"
             ) from e
         self.latency_s = float(self._stream.latency)
-        self._cb_t = self._t0 = time.monotonic()
+        t_open = self._cb_t = time.monotonic()
+        # wait for the device to take the pre-roll (its clock is running steadily then)
+        while self._played < self._pre:
+            if time.monotonic() - self._cb_t > self.stall_timeout_s + 3.0:
+                self.stop()
+                raise AudioError(
+                    f"audio output {self.output_device or 'default'}: the device did not "
+                    f"start (no callback for {self.stall_timeout_s + 3.0:g} s)"
+                )
+            time.sleep(0.002)
+        self._t0 = time.monotonic()
+        self.output_start_s = self._t0 - t_open
 
     def _device_position(self) -> float:
-        """Samples (at ``sample_rate``) the device has taken, interpolated since the last
-        callback."""
+        """Track samples (at ``sample_rate``) the device has taken, interpolated since
+        the last callback (the pre-roll excluded)."""
         dt = time.monotonic() - self._cb_t
-        pos = self._played - self._cb_n + min(self._cb_n, dt * self.out_rate)
+        pos = self._played - self._cb_n + min(self._cb_n, dt * self.out_rate) - self._pre
         return pos * self.sample_rate / self.out_rate
 
     def clock_rate(self) -> float | None:
@@ -621,6 +641,7 @@ class ArraySource(AudioSource):
                 output_underflows=self.underflows,
                 output_latency_ms=round(self.latency_s * 1e3, 1),
                 output_rate=self.out_rate,
+                output_start_s=round(self.output_start_s, 3),
                 device_clock_rate=self.clock_rate(),
             )
         return st

@@ -274,6 +274,11 @@ def run(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
     t0 = time.perf_counter()
+    # the pose thread (figure generation, sinks) runs Python code beside the engine
+    # thread: a 1 ms GIL switch interval (CPython's default is 5 ms) bounds how long a
+    # block waits for it (block wall p99 at --speed 0: ~10 -> ~5 ms, measured)
+    si = sys.getswitchinterval()
+    sys.setswitchinterval(min(si, 0.001))
     try:
         st = eng.run(src, progress=None if args.quiet else _progress())
     except KeyboardInterrupt:
@@ -281,6 +286,7 @@ def run(args: argparse.Namespace) -> int:
         st = eng.stats()
         st["interrupted"] = True
     finally:
+        sys.setswitchinterval(si)
         if ctl is not None:
             ctl.stop()
     st["wall_seconds_total"] = time.perf_counter() - t0

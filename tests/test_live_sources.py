@@ -238,7 +238,9 @@ def test_play_is_callback_driven_and_paced_by_the_device_clock(monkeypatch):
     # the device clock runs 4x: the replay follows it (0.25 s), not the wall clock (1 s)
     assert 0.15 < wall < 0.6, wall
     out = np.concatenate(_FakeOutputStream.played)
-    np.testing.assert_array_equal(out[: y.size], y)  # the callback handed over the track
+    pre = src._pre  # the pre-roll silence, then the track
+    assert pre == round(0.3 * sr) and not out[:pre].any()
+    np.testing.assert_array_equal(out[pre : pre + y.size], y)  # the track, handed over
     st = src.stats()
     assert st["output_rate"] == sr and st["output_underflows"] == 0
 
@@ -253,7 +255,7 @@ def test_play_resamples_once_when_the_device_refuses_the_rate(monkeypatch):
         pass
     src.stop()
     assert src.stats()["output_rate"] == 48000
-    assert abs(src._play_buf.size - y.size * 48000 / sr) <= 2
+    assert abs(src._play_buf.size - src._pre - y.size * 48000 / sr) <= 2
     with pytest.raises(ParameterError):
         ArraySource(y, sr, speed=0.0, play=True)
 
