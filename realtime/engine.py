@@ -471,18 +471,39 @@ class _PoseThread:
         self.q: queue.Queue = queue.Queue(maxsize=max(16, int(maxsize)))
         self.error: BaseException | None = None
         self.cpu_s = 0.0
+        self.c0 = 0.0
         self.thread = threading.Thread(target=self._run, name="l2d-poses", daemon=True)
         self.thread.start()
 
     def put(self, op: tuple) -> None:
         self.q.put(op)
 
+    def call(self, fn: Callable[..., Any], *args: Any) -> None:
+        """Run ``fn(*args)`` on the pose thread after everything queued; wait for it and
+        re-raise its exception here."""
+        done = threading.Event()
+        err: list[BaseException] = []
+        self.q.put(("call", fn, args, err, done))
+        while not done.wait(0.5):
+            if not self.thread.is_alive():
+                raise L2DError("pose thread died")
+        if err:
+            raise err[0]
+
     def _run(self) -> None:
-        c0 = time.thread_time()
+        c0 = self.c0 = time.thread_time()
         while True:
             op = self.q.get()
             if op is None:
                 break
+            if op[0] == "call":
+                try:
+                    op[1](*op[2])
+                except BaseException as e:  # noqa: BLE001 - re-raised by call()
+                    op[3].append(e)
+                finally:
+                    op[4].set()
+                continue
             if self.error is not None:
                 continue
             try:
@@ -717,9 +738,18 @@ class Engine:
         if skel is None and self.model.figure_models is not None:
             skel = self.model.figure_models.skeleton
         info = ShowInfo(skeleton=skel, fps=self.cfg.fps, labels=self.labels, meter=self.model.meter)
-        self._start_sinks(info)
         if self.cfg.pose_thread:
-            self._pose_thread = _PoseThread(self._do, self.cfg.pose_queue)
+            # every sink call (start included) is made on the pose thread: sinks that own
+            # a thread-bound resource (a GL context) see one thread only
+            pt = _PoseThread(self._do, self.cfg.pose_queue)
+            try:
+                pt.call(self._start_sinks, info)
+            except BaseException:
+                pt.close()
+                raise
+            self._pose_thread = pt
+        else:
+            self._start_sinks(info)
         self._begin_hold(0.0)
         self._warm_up()
         self._wall0 = time.perf_counter()
@@ -1192,18 +1222,28 @@ class Engine:
             return
         self._finished = True
         pt, self._pose_thread = self._pose_thread, None
-        if pt is not None:
-            pt.close()
+        pose_cpu = 0.0
+        if pt is not None:  # wait until every queued frame went out
+            box: list[float] = []
+            pt.call(lambda: box.append(time.thread_time()))
+            pose_cpu = box[0] - pt.c0
         self._wall = time.perf_counter() - self._wall0
-        self._cpu = time.thread_time() - self._cpu0
-        if pt is not None:
-            self._cpu += pt.cpu_s
+        self._cpu = time.thread_time() - self._cpu0 + pose_cpu
         for sm in self.decoder.flush():
             self._log_smoothed(sm)
+        if pt is not None:
+            try:
+                pt.call(self._close_sinks)  # on the thread that made all the sink calls
+            finally:
+                pt.close()
+            if pt.error is not None:
+                raise L2DError(f"pose thread failed: {pt.error!r}") from pt.error
+        else:
+            self._close_sinks()
+
+    def _close_sinks(self) -> None:
         for s in self.sinks:
             self._close(s)
-        if pt is not None and pt.error is not None:
-            raise L2DError(f"pose thread failed: {pt.error!r}") from pt.error
 
     def _close(self, s: Sink) -> None:
         try:
