@@ -153,6 +153,14 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="audio block size in samples at the model's rate (engine step; also the "
         "sound card's block at --samplerate) (default: 512 = 23 ms at 22050 Hz)",
     )
+    p.add_argument(
+        "--pose-thread",
+        action="store_true",
+        help="run the pose generator and the outputs in their own thread (frames are "
+        "identical; helps when a bar's pose generation is slow, costs ~50%% more CPU "
+        "in thread hand-offs). Default: inline, with a new bar's pose generation run in "
+        "the block after its bar decision",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
     p.set_defaults(func=run)
 
@@ -225,7 +233,12 @@ def run(args: argparse.Namespace) -> int:
         raise ParameterError(f"--play needs --speed 1 (real time), got --speed {args.speed:g}")
     model = LiveModel.from_dir(args.model)
     cfg = EngineConfig(
-        mode=args.mode, lag=args.lag, lookahead=args.lookahead, seed=args.seed, fps=args.fps
+        mode=args.mode,
+        lag=args.lag,
+        lookahead=args.lookahead,
+        seed=args.seed,
+        fps=args.fps,
+        pose_thread=args.pose_thread,
     )
     inp = str(args.input)
     p = Path(inp)
@@ -274,11 +287,11 @@ def run(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
     t0 = time.perf_counter()
-    # the pose thread (figure generation, sinks) runs Python code beside the engine
-    # thread: a 1 ms GIL switch interval (CPython's default is 5 ms) bounds how long a
-    # block waits for it (block wall p99 at --speed 0: ~10 -> ~5 ms, measured)
+    # --pose-thread: the pose thread runs Python code beside the engine thread; a 1 ms
+    # GIL switch interval (CPython's default is 5 ms) bounds how long a block waits for it
     si = sys.getswitchinterval()
-    sys.setswitchinterval(min(si, 0.001))
+    if args.pose_thread:
+        sys.setswitchinterval(min(si, 0.001))
     try:
         st = eng.run(src, progress=None if args.quiet else _progress())
     except KeyboardInterrupt:

@@ -172,8 +172,11 @@ class EngineConfig:
     #: run the pose generator and the sink calls in their own thread (the "pose thread"):
     #: the audio/block path only queues them. Frames are identical either way (the pose
     #: thread executes the same calls in the same order); False runs them inline.
-    pose_thread: bool = True
-    pose_queue: int = 4096  #: bound of the pose thread's queue (calls; full = back-pressure)
+    pose_thread: bool = False
+    #: inline (no pose thread): run the pose generation of a newly decided bar (and the
+    #: frames after it) at the start of the next block, not in the block of the decision
+    defer_bar_poses: bool = True
+    pose_queue: int = 256  #: bound of the pose thread's queue (blocks; full = back-pressure)
 
     def __post_init__(self) -> None:
         self.mode = normalise_mode(self.mode)
@@ -461,7 +464,8 @@ class StreamingBarScorer:
 class _PoseThread:
     """Executes the engine's generator and sink calls in order, off the audio path.
 
-    The engine thread puts ``op`` tuples into a bounded queue (full = the engine waits:
+    The engine thread puts the ``op`` tuples of each block, as one list, into a bounded
+    queue (``maxsize`` lists; full = the engine waits:
     back-pressure, never a drop, so the frames are exactly those of an inline run). An
     exception is kept in :attr:`error` (re-raised by the engine at the next block) and
     the thread keeps draining so the engine never blocks on a dead consumer."""
@@ -507,7 +511,8 @@ class _PoseThread:
             if self.error is not None:
                 continue
             try:
-                self._do(op)
+                for o in op:  # the calls of one block, in order
+                    self._do(o)
             except BaseException as e:  # noqa: BLE001 - reported on the engine thread
                 self.error = e
         self.cpu_s = time.thread_time() - c0
@@ -651,6 +656,9 @@ class Engine:
         self._paused = False
         self._frozen: Any = None  # pose thread: the pose held while paused
         self._pose_thread: _PoseThread | None = None
+        self._ops: list[tuple] = []  # generator / sink calls queued in this block
+        self._carry: list[tuple] = []  # ... deferred to the next block (inline mode)
+        self._in_block = False
         self._pre: tuple[int, Any] | None = None  # look-ahead: next bar, committed early
         self._force: int | None = None
         self._stopped = False
@@ -751,6 +759,7 @@ class Engine:
         else:
             self._start_sinks(info)
         self._begin_hold(0.0)
+        self._flush_ops()
         self._warm_up()
         self._wall0 = time.perf_counter()
         self._cpu0 = time.thread_time()
@@ -831,6 +840,8 @@ class Engine:
             e = self._pose_thread.error
             raise L2DError(f"pose thread failed: {e!r}") from e
         self._bars_at_block = self.st.bars + self.st.hold_bars
+        self._run_carry()  # the previous block's deferred pose calls, first
+        self._in_block = True
         x = np.asarray(block, dtype=np.float32)
         if x.ndim == 2:
             x = x.mean(axis=1)
@@ -865,6 +876,8 @@ class Engine:
                 break
             self._advance_to(tk)
             self._emit_frame(tk)
+        self._in_block = False
+        self._flush_ops()
         self.block_ms.add((time.perf_counter() - t0) * 1e3)
         cpu = (time.thread_time() - c0) * 1e3
         self.block_cpu_ms.add(cpu)
@@ -1174,12 +1187,35 @@ class Engine:
 
     # ------------------------------------------------------------------ pose thread
     def _out(self, op: tuple) -> None:
-        """A generator / sink call, executed in order by the pose thread (or inline)."""
-        pt = self._pose_thread
-        if pt is None:
-            self._do(op)
+        """A generator / sink call: queued during a block, executed in order (by the pose
+        thread, or inline at the block end / the next block's start); else at once."""
+        if self._in_block:
+            self._ops.append(op)
         else:
-            pt.put(op)
+            self._run_carry()
+            self._do(op)
+
+    def _flush_ops(self) -> None:
+        """End of a block: hand its calls over. Inline with ``defer_bar_poses``, the calls
+        of a block that decided a bar and begins its poses (``begin``) are run at the start
+        of the next block instead, so the bar decision and the pose generation of the new
+        bar never land in the same block (same calls, same order: identical frames)."""
+        if not self._ops:
+            return
+        ops, self._ops = self._ops, []
+        if self._pose_thread is not None:
+            self._pose_thread.put(ops)
+        elif self.cfg.defer_bar_poses and any(o[0] == "begin" for o in ops):
+            self._carry.extend(ops)
+        else:
+            for o in ops:
+                self._do(o)
+
+    def _run_carry(self) -> None:
+        if self._carry:
+            ops, self._carry = self._carry, []
+            for o in ops:
+                self._do(o)
 
     def _do(self, op: tuple) -> None:
         """Execute one queued call (pose thread, or the engine thread when inline)."""
@@ -1223,6 +1259,9 @@ class Engine:
         self._finished = True
         pt, self._pose_thread = self._pose_thread, None
         pose_cpu = 0.0
+        self._in_block = False
+        self._flush_ops()
+        self._run_carry()
         if pt is not None:  # wait until every queued frame went out
             box: list[float] = []
             pt.call(lambda: box.append(time.thread_time()))

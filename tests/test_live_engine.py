@@ -204,19 +204,20 @@ class _PoseSink(RecordingSink):
         self.frames.append((f.index, f.t, f.bar, f.bar_phase, f.label, float(f.root_pos[0])))
 
 
-def test_pose_thread_frames_equal_inline():
+def test_pose_thread_and_deferred_frames_equal_inline():
     out = []
-    for threaded in (True, False):
+    for threaded, defer in ((True, False), (False, True), (False, False)):
         model = fake_model()
         sink, gen = _PoseSink(), _OrderedGenerator()
-        cfg = EngineConfig(pose_thread=threaded)
+        cfg = EngineConfig(pose_thread=threaded, defer_bar_poses=defer)
         tr = FakeTracker(SR, bpm=126.0, meter=model.meter)
         eng = Engine(model, [sink], cfg, tracker=tr, generator=gen, block_size=512)
         eng.run(ArraySource(music(SR, 8.0, 126.0), SR, block_size=512))
         out.append((gen.calls, sink.frames, [(b.index, b.label) for b in sink.bars]))
-    assert out[0][0] == out[1][0]  # same generator calls in the same order
-    assert out[0][1] == out[1][1] and len(out[0][1]) > 400  # identical frames
-    assert out[0][2] == out[1][2]
+    for o in out[1:]:  # pose thread, deferred inline, plain inline
+        assert o[0] == out[0][0]  # same generator calls in the same order
+        assert o[1] == out[0][1] and len(o[1]) > 400  # identical frames
+        assert o[2] == out[0][2]
 
 
 class _BrokenSink(RecordingSink):
