@@ -297,6 +297,7 @@ def run(args: argparse.Namespace) -> int:
     except KeyboardInterrupt:
         eng.finish()
         st = eng.stats()
+        st["source"] = src.stats()
         st["interrupted"] = True
     finally:
         sys.setswitchinterval(si)
