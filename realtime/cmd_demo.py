@@ -680,162 +680,6 @@ def output_device() -> tuple[bool, str]:
         return False, str(e).strip() or type(e).__name__
 
 
-class PlaybackSource:
-    """File replay paced by the sound card that plays it (an ``AudioSource``).
-
-    The output stream's callback hands the track to the device and counts the samples
-    handed over; :meth:`read` releases block k to the engine once the device has taken
-    its samples (the count is interpolated with the wall clock between callbacks, so
-    blocks flow evenly). The engine's audio clock thus follows what is being played,
-    whatever the engine thread does, and an engine hiccup never starves the device
-    (``FileSource(play=True)`` writes to the device from the engine thread instead).
-
-    Parameters
-    ----------
-    path : audio file; sample_rate : Hz to resample to (the model's rate)
-    block_size : samples per block (engine and device)
-    device : output device (None: the default)
-    """
-
-    is_live = False
-
-    def __init__(
-        self,
-        path: str | Path,
-        *,
-        sample_rate: int,
-        block_size: int = 512,
-        device: str | int | None = None,
-    ) -> None:
-        from .audio_io import load_audio
-
-        y, sr = load_audio(path, sr=sample_rate, mono=True)
-        self.samples = np.ascontiguousarray(y, dtype=np.float32)
-        self.sample_rate = int(sr)
-        self.block_size = int(block_size)
-        self.device = device
-        self.path = Path(path)
-        self.name = f"{path} (played to the audio output)"
-        self.out_rate = self.sample_rate
-        self._out: np.ndarray = self.samples
-        self.latency_s = 0.0
-        self.underflows = 0
-        self.stall_s = 2.0
-        self._stream: Any = None
-        self._pos = 0
-        self._played = 0  # samples handed to the device (written by the callback)
-        self._cb_t = 0.0
-        self._cb_n = 0
-
-    @property
-    def duration_s(self) -> float:
-        return len(self.samples) / self.sample_rate
-
-    def _callback(self, outdata, frames, time_info, status) -> None:  # noqa: ANN001
-        if status.output_underflow:
-            self.underflows += 1
-        p, n = self._played, self._out.shape[0]
-        k = max(0, min(frames, n - p))
-        outdata[:k, 0] = self._out[p : p + k]
-        outdata[k:, 0] = 0.0
-        self._cb_t = time.monotonic()
-        self._cb_n = frames
-        self._played = p + frames
-
-    def start(self) -> None:
-        import sounddevice as sd
-
-        from .errors import AudioError
-
-        self._pos = self._played = 0
-        try:
-            try:  # the model's rate if the device takes it, else the device's own rate
-                sd.check_output_settings(self.device, 1, "float32", None, self.sample_rate)
-                self.out_rate = self.sample_rate
-            except Exception:  # noqa: BLE001
-                info = sd.query_devices(self.device, "output")
-                self.out_rate = int(info["default_samplerate"]) or self.sample_rate
-            if self.out_rate != self.sample_rate:
-                from .audio_io import load_audio
-
-                y, _ = load_audio(self.path, sr=self.out_rate, mono=True)
-                self._out = np.ascontiguousarray(y, dtype=np.float32)
-            self._stream = sd.OutputStream(
-                device=self.device,
-                samplerate=self.out_rate,
-                channels=1,
-                dtype="float32",
-                blocksize=int(round(self.block_size * self.out_rate / self.sample_rate)),
-                latency="high",
-                callback=self._callback,
-            )
-            self._stream.start()
-        except Exception as e:  # noqa: BLE001
-            self._stream = None
-            raise AudioError(f"audio output {self.device or 'default'}: {e}") from e
-        self.latency_s = float(self._stream.latency)
-        self._cb_t = self._t0 = time.monotonic()
-        self._t_end = 0.0
-
-    def _position(self) -> float:
-        """Samples (at ``sample_rate``) the device has taken, interpolated since the last
-        callback."""
-        dt = time.monotonic() - self._cb_t
-        pos = self._played - self._cb_n + min(self._cb_n, dt * self.out_rate)
-        return pos * self.sample_rate / self.out_rate
-
-    def read(self, timeout_s: float = 1.0) -> tuple[int, np.ndarray] | None:
-        from .errors import AudioError
-
-        n = self.samples.shape[0]
-        if self._pos >= n:
-            self._t_end = self._t_end or time.monotonic()
-            return None
-        s = self._pos
-        e = min(s + self.block_size, n)
-        while self._position() < e:
-            if time.monotonic() - self._cb_t > self.stall_s:
-                raise AudioError(
-                    f"audio output stalled: no callback for {self.stall_s:g} s "
-                    f"(device {self.device or 'default'})"
-                )
-            time.sleep(0.002)
-        blk = np.zeros(self.block_size, np.float32)
-        blk[: e - s] = self.samples[s:e]
-        self._pos = s + self.block_size
-        return s, blk
-
-    def clock_rate(self) -> float | None:
-        """Audio seconds played per wall second so far (None before 1 s)."""
-        wall = (self._t_end or time.monotonic()) - getattr(self, "_t0", 0.0)
-        if not getattr(self, "_t0", 0.0) or wall < 1.0:
-            return None
-        return round(min(self._position(), self.samples.shape[0]) / self.sample_rate / wall, 4)
-
-    def stop(self) -> None:
-        st, self._stream = self._stream, None
-        if st is not None:
-            try:
-                st.stop()
-                st.close()
-            except Exception:  # noqa: BLE001
-                pass
-
-    def stats(self) -> dict:
-        return {
-            "dropped_blocks": 0,
-            "overflows": 0,
-            "output_underflows": self.underflows,
-            "output_latency_ms": round(self.latency_s * 1e3, 1),
-            "output_rate": self.out_rate,
-            # audio seconds the device took per wall second (1.0 for a real sound card)
-            "device_clock_rate": self.clock_rate(),
-        }
-
-
-# ============================================================================ the show
-
-
 @dataclass
 class ShowResult:
     stats: dict
@@ -887,7 +731,10 @@ def run_show(
     model = LiveModel.from_dir(model_dir)
     cfg = EngineConfig(mode=mode, seed=seed, fps=plan.pose_fps, lookahead=lookahead)
     if play:
-        src: Any = PlaybackSource(track, sample_rate=model.sample_rate, block_size=plan.block)
+        # replay paced by the sound card that plays it (callback output, device clock)
+        src: Any = FileSource(
+            track, sample_rate=model.sample_rate, block_size=plan.block, speed=1.0, play=True
+        )
     else:
         src = FileSource(track, sample_rate=model.sample_rate, block_size=plan.block, speed=speed)
     eng = Engine(model, sinks, cfg, block_size=plan.block)

@@ -155,7 +155,9 @@ def test_playback_source_is_paced_by_the_device(monkeypatch, tmp_path):
     sr = 22050
     y = (0.1 * np.sin(np.arange(sr * 2) * 0.05)).astype(np.float32)  # 2 s
     sf.write(str(tmp_path / "t.wav"), y, sr, subtype="FLOAT")
-    src = cmd_demo.PlaybackSource(tmp_path / "t.wav", sample_rate=sr, block_size=512)
+    from learn2dance.realtime.audio_sources import FileSource
+
+    src = FileSource(tmp_path / "t.wav", sample_rate=sr, block_size=512, speed=1.0, play=True)
     src.start()
     t0 = time.monotonic()
     blocks = []
@@ -167,7 +169,8 @@ def test_playback_source_is_paced_by_the_device(monkeypatch, tmp_path):
     assert [s for s, _ in blocks] == list(range(0, len(y), 512))
     got = np.concatenate([b for _, b in blocks])[: len(y)]
     np.testing.assert_allclose(got, y, atol=1e-6)  # the engine gets the track
-    played = np.concatenate(_FakeOutputStream.played)[: len(y)]
+    pre = src._pre  # the pre-roll silence, then the track
+    played = np.concatenate(_FakeOutputStream.played)[pre : pre + len(y)]
     np.testing.assert_allclose(played, y, atol=1e-6)  # the device plays the track
     # paced by the device (4x real time here): ~0.5 s, not as fast as possible
     assert 0.35 < wall < 1.5
@@ -182,8 +185,10 @@ def test_playback_source_stalled_device_raises_audio_error(monkeypatch, tmp_path
     _fake_sd(monkeypatch, speed=4.0, stall_after_s=0.1)
     sr = 22050
     sf.write(str(tmp_path / "t.wav"), np.zeros(sr * 3, np.float32), sr)
-    src = cmd_demo.PlaybackSource(tmp_path / "t.wav", sample_rate=sr, block_size=512)
-    src.stall_s = 0.3
+    from learn2dance.realtime.audio_sources import FileSource
+
+    src = FileSource(tmp_path / "t.wav", sample_rate=sr, block_size=512, speed=1.0, play=True)
+    src.stall_timeout_s = 0.3
     src.start()
     with pytest.raises(AudioError, match="stalled"):
         while src.read() is not None:
