@@ -234,10 +234,10 @@ def run(args: argparse.Namespace) -> int:
     try:
         info = sf.info(str(src))
         sr, dur = int(info.samplerate), info.frames / info.samplerate
-    except Exception:
-        import librosa
+    except Exception:  # a format libsndfile cannot probe: decode it (audio_io's fallback)
+        from learn2dance.realtime.audio_io import load_audio
 
-        y, sr = librosa.load(str(src), sr=None, mono=True)
+        y, sr = load_audio(src)
         dur = len(y) / sr
     write_piece(
         out,

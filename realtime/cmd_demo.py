@@ -382,6 +382,8 @@ def ensure_track(
     (plus a 1 s fade-out). Returns the track's JSON (ground truth included)."""
     import soundfile as sf
 
+    from .audio_io import load_audio
+
     wav, meta_p = out / "demo_track.wav", out / "demo_track.json"
     tseed = TRACK_SEED_OFFSET + seed
     want = {
@@ -425,7 +427,7 @@ def ensure_track(
     if not pieces:
         raise L2DError(f"{src}: `l2d corpus demo` wrote no pieces")
     piece = next((p for p in pieces if int(p["meter"]) == meter), pieces[0])
-    y, sr = sf.read(str(src / "pieces" / piece["id"] / piece["audio"]["file"]), dtype="float32")
+    y, sr = load_audio(src / "pieces" / piece["id"] / piece["audio"]["file"])
     bars = np.asarray(piece["bars"], float)
     units = unit_labels(piece["figures"])
     patterns = list(piece.get("source", {}).get("bar_patterns", []))
