@@ -57,14 +57,32 @@ keeps the Viterbi lattice of the discrete HMM C = (A, B, pi) up to the last obse
 **Anticipation of bar t's emission (live, K = t-1).** Music repeats: bars recur, and
 phrases of 4 and 8 bars repeat. The decoder keeps the descriptors (mean and standard
 deviation of the CSCC frames) of the recent bars. For the just-finished bar ``t-1`` it
-finds the most similar earlier bar ``k`` (Euclidean distance of z-normalised descriptors;
-the bars one phrase earlier, ``t-1-4`` and ``t-1-8``, get their distance scaled by
-``phrase_bonus`` = 0.8 so that structure breaks ties) and predicts that bar ``t`` sounds
-like bar ``k+1``, the successor of that match: the anticipated log-emission is
-``w * (log_b[k+1] - max log_b[k+1])`` with a confidence ``w = exp(-d_k / median_d)`` in
+finds the most similar earlier bars ``k`` (Euclidean distance of z-normalised descriptors;
+optionally the bars one phrase earlier, ``t-1-4`` and ``t-1-8``, get their distance scaled
+by ``phrase_bonus`` < 1; default 1 = off, it did not help in CV) and predicts that bar
+``t`` sounds like bar ``k+1``, the successor of a match. For the lattice (rule 2-3, and
+``commit_rule="path"``) the anticipated log-emission is that of the best match,
+``w * (log_b[k+1] - max log_b[k+1])``, with a confidence ``w = exp(-d_k / median_d)`` in
 (0, 1] that shrinks as the match gets worse. Before two bars have been heard, or when no
 descriptor is given, the anticipated emission is flat (zeros): the transition model and
 the history alone decide.
+
+**Committing an anticipated bar (``commit_rule="risk"``, default for best /
+exchangeable).** An anticipated emission is a guess, and a wrong confident guess commits a
+figure that fits neither the music nor its exchangeable group (level L2 of the paper's
+assessment). So when bar ``t`` has not been heard, the decoder minimises the *expected*
+assessment penalty instead of following the guessed lattice: with ``p`` =
+:meth:`predictive` (a tempered forward filter of the bars heard, one transition ahead,
+times a mixture of the successors of *all* matches weighted by their distances, plus a
+flat part ``risk_floor``), it commits the allowed figure ``c`` minimising
+``sum_i p_i * pen(c, i)``, ``pen`` = 0 for ``c = i``, 1 for ``c`` in ``G_i``, 2 otherwise.
+So under doubt it prefers a figure that is exchangeable with most of the likely ones.
+The temperature that turns the measure models' log-likelihoods (which differ by hundreds
+of nats between figures) into probabilities is the median best-minus-second gap of the
+recent bars, so it adapts to the bar length and the feature scale. CV on the demo corpus:
+live gap +0.49 APS vs +0.56 for ``"path"``; on the real Waltz both stay within +0.05.
+With bar ``t``'s own evidence (look-ahead >= 1) the lattice rules 2-3 apply, so full
+look-ahead still equals offline decoding.
 
 Randomness (``likely``'s U(i1, i2), ``exchangeable``'s U') comes from one
 ``np.random.default_rng(seed)``, consumed in the same order as the offline decoders, so
@@ -158,7 +176,7 @@ class Commit:
 
     bar: int
     state: int
-    how: str  # "path" | "constrained" | "forced" | "restart"
+    how: str  # "path" | "constrained" | "risk" | "forced" | "restart"
     evidence_until: int  # last bar whose evidence was used (K)
     anticipated: bool
     weight: float = 0.0  # anticipation confidence (0 = flat / none)
@@ -176,7 +194,14 @@ class OnlineDecoder:
     seed : seeds the likely / exchangeable randomisation
     groups : (N, N) bool, groups[i, j] = l_j in G_i (exchangeable mode; i in G_i is implied)
     anticipate : "structure" (default, see above) or "flat"
+    phrase_bonus : distance factor for the bars one phrase (4, 8 bars) earlier
     history_bars : bars of descriptors kept for anticipation (bounded memory)
+    recover : "auto" | "filter" | "history" (rule 3 above, used by ``commit_rule="path"``
+        and whenever bar t's own evidence is in)
+    commit_rule : "risk" (default) or "path": how a bar whose evidence is anticipated is
+        committed (module docstring, "Committing an anticipated bar")
+    risk_tau : width of the anticipation mixture, relative to the median match distance
+    risk_floor : weight of a flat emission mixed into the anticipated one (0..1)
     """
 
     def __init__(
@@ -189,9 +214,12 @@ class OnlineDecoder:
         seed: int = 0,
         groups: np.ndarray | None = None,
         anticipate: str = "structure",
-        phrase_bonus: float = 0.8,
+        phrase_bonus: float = 1.0,
         history_bars: int = 64,
         recover: str = "auto",
+        commit_rule: str = "risk",
+        risk_tau: float = 0.02,
+        risk_floor: float = 0.1,
     ) -> None:
         A = np.asarray(log_trans, dtype=float)
         pi = np.asarray(log_start, dtype=float)
@@ -217,6 +245,19 @@ class OnlineDecoder:
         if recover not in ("auto", "history", "filter"):
             raise ParameterError(f"recover must be 'auto', 'history' or 'filter', got {recover!r}")
         self._recover = recover
+        if commit_rule not in ("risk", "path"):
+            raise ParameterError(f"commit_rule must be 'risk' or 'path', got {commit_rule!r}")
+        if not (risk_tau > 0 and 0 <= risk_floor < 1):
+            raise ParameterError(
+                f"need risk_tau > 0 and 0 <= risk_floor < 1, got {risk_tau}, {risk_floor}"
+            )
+        self.commit_rule = commit_rule
+        self.risk_tau = float(risk_tau)
+        self.risk_floor = float(risk_floor)
+        # expected-penalty matrix of the paper's assessment levels, as the model sees them:
+        # pen[c, i] = 0 if c == i, 1 if c is in G_i (exchangeable), 2 otherwise
+        self._pen = 2.0 - self.groups.T.astype(float) - np.eye(self.n)
+        self._expA = np.exp(A)
         self.phrase_bonus = float(phrase_bonus)
         self.history_bars = int(history_bars)
         self.seed = int(seed)
@@ -234,6 +275,10 @@ class OnlineDecoder:
         self._psi: dict[int, np.ndarray] = {}
         self._logb: dict[int, np.ndarray] = {}
         self._phis: dict[int, np.ndarray] = {}
+        # tempered forward filter (sum-product) over the true figure of bar K, and the
+        # recent best-minus-second log-emission gaps that set its temperature
+        self._alpha: np.ndarray | None = None
+        self._gaps: deque[float] = deque(maxlen=self.history_bars)
         # (bar, descriptor, log_b) of recent bars, for anticipation
         self._desc: deque[tuple[int, np.ndarray, np.ndarray]] = deque(maxlen=self.history_bars)
         self.committed: dict[int, int] = {}
@@ -248,6 +293,7 @@ class OnlineDecoder:
             "refused": 0,
             "dead_end": 0,
             "anticipated": 0,
+            "risk": 0,
         }
 
     def restart(self, at_bar: int) -> None:
@@ -256,6 +302,7 @@ class OnlineDecoder:
         self._base = int(at_bar)
         self.K = at_bar - 1
         self._phi = None
+        self._alpha = None
         self._psi.clear()
         self._logb.clear()
         self._phis.clear()
@@ -290,6 +337,7 @@ class OnlineDecoder:
         logbs = [self._logb[b] for b in bars]
         self.K = self._base - 1
         self._phi = None
+        self._alpha = None
         self._psi.clear()
         self._logb.clear()
         self._phis.clear()
@@ -313,6 +361,29 @@ class OnlineDecoder:
         self._logb[t] = lb
         self._phis[t] = self._phi.copy()
         self.K = t
+        self._filter_update(lb)
+
+    def _temperature(self) -> float:
+        """Scale (nats) that turns log-emissions into calibrated-ish posteriors: the median
+        gap between the best and second-best figure of the recent bars (the measure models'
+        bar log-likelihoods differ by hundreds of nats, so the raw posterior is one-hot)."""
+        return max(float(np.median(self._gaps)), 1e-6) if self._gaps else 1.0
+
+    def _soft(self, lb: np.ndarray) -> np.ndarray:
+        z = lb / self._temperature()
+        e = np.exp(z - np.max(z))
+        return e / e.sum()
+
+    def _filter_update(self, lb: np.ndarray) -> None:
+        if self.n > 1:
+            top2 = np.partition(lb, self.n - 2)[-2:]
+            gap = float(top2[1] - top2[0])
+            if np.isfinite(gap) and gap > 0:
+                self._gaps.append(gap)
+        prior = np.exp(self.log_start) if self._alpha is None else self._alpha @ self._expA
+        post = prior * self._soft(lb)
+        tot = post.sum()
+        self._alpha = post / tot if tot > 0 and np.isfinite(tot) else prior / prior.sum()
 
     def observe(
         self, t: int, log_b: np.ndarray, descriptor: np.ndarray | None = None
@@ -387,34 +458,78 @@ class OnlineDecoder:
             del self.committed[b]
 
     # ------------------------------------------------------------------ anticipation
-    def anticipated_emission(self, t: int) -> tuple[np.ndarray, float]:
-        """The anticipated log-emission (N,) of bar ``t`` (its evidence not yet observed)
-        and its confidence weight in [0, 1]. See the module docstring."""
-        flat = np.zeros(self.n)
+    def _matches(self, t: int) -> tuple[list[int], np.ndarray] | None:
+        """Candidate earlier bars for anticipating bar ``t``: indices ``i`` into the
+        descriptor history whose successor ``i + 1`` is also in it, and their distances to
+        the just-finished bar ``t - 1`` (z-normalised descriptors; the bars one phrase
+        earlier scaled by ``phrase_bonus``). None when nothing can be matched."""
         if self.anticipate == "flat" or len(self._desc) < 3:
-            return flat, 0.0
-        hist = list(self._desc)
+            return None
+        hist = self._desc
         bars = [h[0] for h in hist]
-        D = np.stack([h[1] for h in hist])
         last_bar = bars[-1]
         if last_bar != t - 1:
-            return flat, 0.0
+            return None
+        cand = [i for i in range(len(bars) - 1) if bars[i + 1] == bars[i] + 1]
+        if not cand:
+            return None
+        D = np.stack([h[1] for h in hist])
         mu = D.mean(axis=0)
         sd = D.std(axis=0) + 1e-9
         Z = (D - mu) / sd
-        q = Z[-1]
-        cand = [i for i in range(len(bars) - 1) if bars[i + 1] == bars[i] + 1]
-        if not cand:
-            return flat, 0.0
-        dist = np.array([np.linalg.norm(Z[i] - q) for i in cand])
+        dist = np.linalg.norm(Z[cand] - Z[-1], axis=1)
         for k, i in enumerate(cand):
             if bars[i] in (last_bar - 4, last_bar - 8):
                 dist[k] *= self.phrase_bonus
+        return cand, dist
+
+    def anticipated_emission(self, t: int) -> tuple[np.ndarray, float]:
+        """The anticipated log-emission (N,) of bar ``t`` (its evidence not yet observed)
+        and its confidence weight in [0, 1]: the log-emission of the successor of the
+        single best match, scaled by its confidence. See the module docstring."""
+        m = self._matches(t)
+        if m is None:
+            return np.zeros(self.n), 0.0
+        cand, dist = m
         best = int(np.argmin(dist))
         med = float(np.median(dist)) if dist.size > 1 else float(dist[0]) + 1.0
         w = float(np.exp(-dist[best] / max(med, 1e-9)))
-        lb = hist[cand[best] + 1][2]
+        lb = self._desc[cand[best] + 1][2]
         return w * (lb - np.max(lb)), w
+
+    def predictive(self, t: int) -> np.ndarray:
+        """P(figure of bar ``t`` | the evidence of bars < t), (N,): the tempered forward
+        filter of the bars heard so far, one transition ahead, times the anticipated
+        emission as a mixture over all matches (weights ``exp(-(d - d_min) / (risk_tau *
+        median d))``, each match contributing the tempered posterior of its successor bar)
+        with a flat part of weight ``risk_floor``. Before any match it is the transition
+        model's prediction alone."""
+        if self._alpha is None or t != self.K + 1:
+            prior = np.exp(self.log_start)
+        else:
+            prior = self._alpha @ self._expA
+        emit = np.full(self.n, 1.0 / self.n)
+        m = self._matches(t)
+        if m is not None:
+            cand, dist = m
+            med = float(np.median(dist)) if dist.size > 1 else 1.0
+            w = np.exp(-(dist - dist.min()) / (self.risk_tau * max(med, 1e-9)))
+            w /= w.sum()
+            mix = np.zeros(self.n)
+            for wk, i in zip(w, cand, strict=True):
+                if wk > 1e-6:
+                    mix += wk * self._soft(self._desc[i + 1][2])
+            emit = (1.0 - self.risk_floor) * mix + self.risk_floor * emit
+        p = prior * emit
+        tot = p.sum()
+        return p / tot if tot > 0 and np.isfinite(tot) else np.full(self.n, 1.0 / self.n)
+
+    def _risk_choice(self, t: int, allowed: np.ndarray) -> int:
+        """The allowed figure with the least expected assessment penalty under
+        :meth:`predictive` (ties go to the more probable figure)."""
+        p = self.predictive(t)
+        r = self._pen @ p - 1e-9 * p
+        return int(np.argmin(np.where(allowed, r, np.inf)))
 
     # ------------------------------------------------------------------ commit
     def commit(self, t: int, force: int | None = None) -> Commit:
@@ -476,6 +591,11 @@ class OnlineDecoder:
         def lb_of(b: int) -> np.ndarray:
             return logbs[b] if b in logbs else self._logb[b]
 
+        if anticipated and self.commit_rule == "risk" and self.mode != "likely":
+            state = self._risk_choice(t, allowed)
+            if self.mode == "exchangeable":
+                state = exchange_draw(state, lb_of(t), self.groups, allowed, self.rng)
+            return self._record(Commit(t, state, "risk", self.K, True, w))
         first = t if fresh else t - 1
         first = max(first, self._base)
         path = self._backtrack(end, first, phi=phi, extra_psi=extra_psi)

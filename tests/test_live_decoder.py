@@ -116,7 +116,33 @@ def test_committed_never_forbidden(rng, mode, lookahead):
     assert np.isfinite(pi[path[0]])
     for a, b in zip(path[:-1], path[1:], strict=True):
         assert np.isfinite(logA[a, b]), (a, b)
-    assert dec.counts["constrained"] + dec.counts["path"] == 60
+    assert dec.counts["constrained"] + dec.counts["path"] + dec.counts["risk"] == 60
+    if lookahead == 0 and mode != "likely":
+        assert dec.counts["risk"] > 0
+
+
+def test_risk_commit_prefers_figure_exchangeable_with_the_likely_ones():
+    """Unheard bar, predictive (0.45, 0.45, 0.1): the path rule commits figure 0 or 1 (each
+    wrong half the time: penalty 2), the risk rule commits 2, exchangeable with both
+    (expected penalty 0.9 < 1.1)."""
+    A = np.log(np.tile([0.45, 0.45, 0.1], (3, 1)))
+    pi = np.log(np.full(3, 1 / 3))
+    groups = np.zeros((3, 3), bool)
+    groups[[0, 1], 2] = True
+    groups[2, [0, 1]] = True
+    picks = {}
+    for rule in ("risk", "path"):
+        dec = OnlineDecoder(A, pi, groups=groups, anticipate="flat", commit_rule=rule)
+        dec.commit(0)
+        dec.observe(0, np.array([0.0, -50.0, -80.0]))
+        c = dec.commit(1)
+        assert c.anticipated
+        picks[rule] = c.state
+        p = dec.predictive(2) if rule == "risk" else None
+        if p is not None:
+            assert p.shape == (3,) and abs(p.sum() - 1) < 1e-9
+    assert picks["risk"] == 2
+    assert picks["path"] in (0, 1)
 
 
 def test_commit_is_final_and_seeded(rng):

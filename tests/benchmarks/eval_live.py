@@ -13,6 +13,13 @@ tracker are compared) in these ways:
 - ``lookahead_N`` (N = 1, 2, 4): committed figures when replay may analyse N bars ahead
   (evidence of bars < t + N);
 - ``live_flat``: ``live`` with anticipation off (flat emission for bar t), an ablation;
+- ``live_path``: ``live`` with ``commit_rule="path"`` (follow the lattice with the single
+  best match's emission instead of minimising the expected penalty), an ablation;
+- ``live_oracle_structure`` (only for corpora whose pieces record their form, i.e. the
+  demo corpus's ``source.bar_sections``): a bound, not a method: anticipation is told
+  exactly which earlier bars repeat bar t (same section letter and position in the
+  phrase); bars of a section heard for the first time get no anticipation. It shows how
+  much of the live gap any structure-based anticipation could remove;
 - ``live_recover_history``: ``live`` with the ``history`` recovery rule (ablation);
 - ``live_likely`` / ``live_exchangeable`` beside the offline ``likely`` / ``exchangeable``.
 
@@ -63,6 +70,34 @@ def committed(dec: OnlineDecoder, log_b: np.ndarray, desc: list, lookahead: int)
             dec.observe(k, log_b[k], desc[k])
             k += 1
     return out
+
+
+class StructureOracle(OnlineDecoder):
+    """Anticipation told the piece's true repetition structure (a bound; see docstring)."""
+
+    def __init__(self, *a, keys: list, **kw) -> None:
+        self._keys = keys
+        super().__init__(*a, **kw)
+
+    def _matches(self, t: int):
+        bars = [h[0] for h in self._desc]
+        if not bars or bars[-1] != t - 1:
+            return None
+        cand = [
+            i
+            for i in range(len(bars) - 1)
+            if bars[i + 1] == bars[i] + 1 and self._keys[bars[i + 1]] == self._keys[t]
+        ]
+        return (cand, np.zeros(len(cand))) if cand else None
+
+
+def structure_keys(piece) -> list | None:
+    """(section letter, position in phrase) per bar from a demo piece's ``source``."""
+    src = piece.source or {}
+    sec, plen = src.get("bar_sections"), src.get("phrase_bars")
+    if not sec or not plen:
+        return None
+    return [(s[0], i % int(plen)) for i, s in enumerate(sec)]
 
 
 def smoothed(dec: OnlineDecoder, log_b: np.ndarray, desc: list) -> list[int]:
@@ -171,6 +206,24 @@ def main() -> int:
                 gdict,
                 song,
             )
+            add(
+                "live_path",
+                committed(OnlineDecoder(A, pi, groups=G, commit_rule="path"), log_b, desc, 0),
+                labels,
+                ref,
+                gdict,
+                song,
+            )
+            keys = structure_keys(p)
+            if keys is not None and len(keys) == len(bl):
+                add(
+                    "live_oracle_structure",
+                    committed(StructureOracle(A, pi, groups=G, keys=keys), log_b, desc, 0),
+                    labels,
+                    ref,
+                    gdict,
+                    song,
+                )
             add(
                 "live_likely",
                 committed(OnlineDecoder(A, pi, mode="likely", seed=seed, groups=G), log_b, desc, 0),
