@@ -298,6 +298,11 @@ def eval_synth() -> list:
             "meter_online": row["online_meter"],
             "first_lock_bars": _relock(ev, tr, tr.beats[0], bar_s)["bars_bars"],
         }
+        # the live engine passes the model's meter (3 for a waltz model): lock with it given
+        ev_m = run_online(tr.y, sr, meter=meter)
+        row["synth"]["first_lock_bars_meter_given"] = _relock(ev_m, tr, tr.beats[0], bar_s)[
+            "bars_bars"
+        ]
         if "jump_s" in tr.events:
             row["synth"]["relock_jump"] = _relock(ev, tr, tr.events["jump_s"], bar_s)
         if "silence" in tr.events:
@@ -440,16 +445,17 @@ def main(argv: list[str] | None = None) -> int:
         print_table("synthetic (exact ground truth)", rows)
         print(
             "\n| case | beats <=20 ms (after 4 bars) | max err ms | bar pos correct | meter | "
-            "first bar lock (bars) | re-lock beats / bars (bars after event) |"
+            "first bar lock (bars) | same, meter given | re-lock beats / bars (bars after event) |"
         )
-        print("|---|---|---|---|---|---|---|")
+        print("|---|---|---|---|---|---|---|---|")
         for r in rows:
             s = r["synth"]
             rl = s.get("relock_jump") or s.get("relock_silence")
             rl_s = "-" if rl is None else f"{fmt(rl['beats_bars'])} / {fmt(rl['bars_bars'])}"
             print(
                 f"| {r['file']} | {s['within_20ms']:.3f} | {fmt(s['max_err_ms'])} | "
-                f"{s['bar_pos_correct']:.3f} | {s['meter_online']} | {fmt(s['first_lock_bars'])} | {rl_s} |"
+                f"{s['bar_pos_correct']:.3f} | {s['meter_online']} | {fmt(s['first_lock_bars'])} | "
+                f"{fmt(s['first_lock_bars_meter_given'])} | {rl_s} |"
             )
     if args.json:
         Path(args.json).write_text(json.dumps(out, indent=1, default=float))
