@@ -68,7 +68,9 @@ descriptor is given, the anticipated emission is flat (zeros): the transition mo
 the history alone decide.
 
 **Committing an anticipated bar (``commit_rule="risk"``, default for best /
-exchangeable).** An anticipated emission is a guess, and a wrong confident guess commits a
+exchangeable; ``likely`` keeps the lattice rule, whose U(i1, i2) randomisation is its
+point: the risk rule with a uniform pick among the two least-penalty figures was measured
+better on the demo corpus, +0.61 vs +0.64, and worse on the Waltz, +0.05-0.10 vs 0.00).** An anticipated emission is a guess, and a wrong confident guess commits a
 figure that fits neither the music nor its exchangeable group (level L2 of the paper's
 assessment). So when bar ``t`` has not been heard, the decoder minimises the *expected*
 assessment penalty instead of following the guessed lattice: with ``p`` =
