@@ -467,7 +467,7 @@ class OnlineDecoder:
         earlier scaled by ``phrase_bonus``). None when nothing can be matched."""
         if self.anticipate == "flat" or len(self._desc) < 3:
             return None
-        hist = self._desc
+        hist = list(self._desc)
         bars = [h[0] for h in hist]
         last_bar = bars[-1]
         if last_bar != t - 1:
@@ -516,12 +516,13 @@ class OnlineDecoder:
             cand, dist = m
             med = float(np.median(dist)) if dist.size > 1 else 1.0
             w = np.exp(-(dist - dist.min()) / (self.risk_tau * max(med, 1e-9)))
-            w /= w.sum()
-            mix = np.zeros(self.n)
-            for wk, i in zip(w, cand, strict=True):
-                if wk > 1e-6:
-                    mix += wk * self._soft(self._desc[i + 1][2])
-            emit = (1.0 - self.risk_floor) * mix + self.risk_floor * emit
+            keep = w > 1e-6 * w.max()
+            w = w[keep] / w[keep].sum()
+            z = np.stack([self._desc[i + 1][2] for i, k in zip(cand, keep, strict=True) if k])
+            z = z / self._temperature()
+            e = np.exp(z - z.max(axis=1, keepdims=True))
+            e /= e.sum(axis=1, keepdims=True)
+            emit = (1.0 - self.risk_floor) * (w @ e) + self.risk_floor * emit
         p = prior * emit
         tot = p.sum()
         return p / tot if tot > 0 and np.isfinite(tot) else np.full(self.n, 1.0 / self.n)
