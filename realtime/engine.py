@@ -421,15 +421,21 @@ class StreamingBarScorer:
         hi = max(self.frame_of(t_end), lo + 1)
         if hi - lo > self.cap // 2:
             return None
-        b0, self.batch = self.batch, 1
-        self.push(hist, written)
-        self.batch = b0
-        # frames of the bar not final yet: statics from the audio there is (zero beyond)
-        n_avail = self.n_static
+        # one static pass over the frames completed since the last push *and* the bar's
+        # frames not final yet (statics from the audio there is, zero beyond); only the
+        # completed ones count as final (push recomputes the others later)
+        last = (written - self.half) // self.hop
         need = hi + self.k
-        if need > self.n_static:
-            self._compute_static(hist, self.n_static, need)
-            n_avail = need
+        top = max(last + 1, need)
+        if top > self.n_static:
+            self._compute_static(hist, self.n_static, top)
+        self.n_static = max(self.n_static, last + 1)
+        fin = self.n_static - self.k
+        if fin > self.n_final:
+            self._finalise(self.n_final, fin)
+            self.n_final = fin
+            self._advance_forward()
+        n_avail = max(top, self.n_static)
         fw = self._fw
         nxt = self._fw_next
         if nxt > hi:  # the forward ran past the bar end (audio ahead of the clock): replay

@@ -281,6 +281,7 @@ class OnlineDecoder:
         # recent best-minus-second log-emission gaps that set its temperature
         self._alpha: np.ndarray | None = None
         self._gaps: deque[float] = deque(maxlen=self.history_bars)
+        self._match_cache: tuple | None = None
         # (bar, descriptor, log_b) of recent bars, for anticipation
         self._desc: deque[tuple[int, np.ndarray, np.ndarray]] = deque(maxlen=self.history_bars)
         self.committed: dict[int, int] = {}
@@ -465,6 +466,14 @@ class OnlineDecoder:
         descriptor history whose successor ``i + 1`` is also in it, and their distances to
         the just-finished bar ``t - 1`` (z-normalised descriptors; the bars one phrase
         earlier scaled by ``phrase_bonus``). None when nothing can be matched."""
+        key = (t, self.K, len(self._desc))
+        if self._match_cache is not None and self._match_cache[0] == key:
+            return self._match_cache[1]
+        m = self._compute_matches(t)
+        self._match_cache = (key, m)
+        return m
+
+    def _compute_matches(self, t: int) -> tuple[list[int], np.ndarray] | None:
         if self.anticipate == "flat" or len(self._desc) < 3:
             return None
         hist = list(self._desc)
@@ -559,6 +568,15 @@ class OnlineDecoder:
                 else f"figure index {force} out of range"
             )
 
+        if self.K < t and self.commit_rule == "risk" and self.mode != "likely":
+            # an unheard bar: least expected penalty (no provisional lattice needed)
+            self.counts["anticipated"] += 1
+            lb, w = self.anticipated_emission(t)
+            state = self._risk_choice(t, allowed)
+            if self.mode == "exchangeable":
+                state = exchange_draw(state, lb, self.groups, allowed, self.rng)
+            return self._record(Commit(t, state, "risk", self.K, True, w))
+
         # evidence through K', with an anticipated step for bar t if unobserved
         anticipated = False
         w = 0.0
@@ -594,11 +612,6 @@ class OnlineDecoder:
         def lb_of(b: int) -> np.ndarray:
             return logbs[b] if b in logbs else self._logb[b]
 
-        if anticipated and self.commit_rule == "risk" and self.mode != "likely":
-            state = self._risk_choice(t, allowed)
-            if self.mode == "exchangeable":
-                state = exchange_draw(state, lb_of(t), self.groups, allowed, self.rng)
-            return self._record(Commit(t, state, "risk", self.K, True, w))
         first = t if fresh else t - 1
         first = max(first, self._base)
         path = self._backtrack(end, first, phi=phi, extra_psi=extra_psi)

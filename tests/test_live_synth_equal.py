@@ -131,3 +131,45 @@ def test_streaming_scores_equal_batch_scores(track):
     F = bar_cscc(y[a:n], SR, dm.features, segment_start_s=a / SR, bar_start_s=t0, bar_end_s=t1)
     np.testing.assert_allclose(feats, F, rtol=1e-9, atol=1e-9)
     np.testing.assert_allclose(score, dm.scorer.score_bar(F), rtol=1e-9, atol=1e-6)
+
+
+def test_streaming_scores_with_unfinished_tail_then_next_bar(track):
+    """A bar ended as soon as its end time is reached (its last frames are not final yet,
+    computed from the audio there is), then the next bar, ended with audio beyond it: the
+    next bar's features and scores must be the final ones (bar_cscc + score_bar on the
+    whole audio), i.e. the provisional frames of the first bar's tail never leak."""
+    from learn2dance.realtime.engine import StreamingBarScorer
+    from learn2dance.realtime.features import bar_cscc, context_samples
+
+    dm = random_dance_model()
+    y = np.asarray(track.y, np.float32)
+    sbs = StreamingBarScorer(dm.scorer, dm.features)
+    state = {"n": 0}
+
+    def seg(a, b):
+        a = max(a, 0)
+        b = min(b, state["n"])
+        return y[a:b], a
+
+    def feed(until: int) -> None:
+        while state["n"] < until:
+            state["n"] += 512
+            sbs.push(seg, state["n"])
+
+    ctx = context_samples(dm.features)
+    t0, t1, t2 = 2.0, 3.4, 4.7
+    feed(int(t0 * SR))
+    sbs.begin_bar(t0)
+    feed(int(t1 * SR))  # the bar's end just reached: its tail is provisional
+    score1, feats1 = sbs.end_bar(t1, seg, state["n"])
+    assert np.all(np.isfinite(feats1)) and feats1.shape[0] > 40
+    np.testing.assert_allclose(score1, dm.scorer.score_bar(feats1), rtol=1e-9, atol=1e-6)
+    sbs.begin_bar(t1)
+    feed(int((t2 + 0.3) * SR))
+    score2, feats2 = sbs.end_bar(t2, seg, state["n"])
+    a = int(t1 * SR) - ctx
+    F = bar_cscc(
+        y[a : state["n"]], SR, dm.features, segment_start_s=a / SR, bar_start_s=t1, bar_end_s=t2
+    )
+    np.testing.assert_allclose(feats2, F, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(score2, dm.scorer.score_bar(F), rtol=1e-9, atol=1e-6)
