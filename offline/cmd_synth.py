@@ -65,6 +65,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="half-width in model frames of the cubic smoothing at figure boundaries "
         "(default: 0.2 s worth)",
     )
+    p.add_argument(
+        "--no-model-tempo",
+        dest="model_tempo",
+        action="store_false",
+        help="track bars with the tracker's generic tempo prior (110 BPM, 0.8 octave) "
+        "instead of one centred on the tempo the model was trained at (default)",
+    )
     p.add_argument("-o", "--out", required=True, metavar="OUT", help="output path stem")
     p.add_argument(
         "--video",
@@ -90,6 +97,7 @@ def run(args: argparse.Namespace) -> int:
         fps=args.fps,
         video=args.video,
         progress=say,
+        model_tempo=args.model_tempo,
         K=args.K,
         variation=args.variation,
         delta=args.delta,

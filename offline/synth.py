@@ -88,17 +88,32 @@ def downbeats_to_bars(downbeats: np.ndarray, duration_s: float | None = None) ->
     return np.append(d, end) if end > d[-1] + 1e-3 else d
 
 
-def track_bars(y: np.ndarray, sr: int, meter: int, *, with_beats: bool = False):
+def track_bars(
+    y: np.ndarray,
+    sr: int,
+    meter: int,
+    *,
+    with_beats: bool = False,
+    tempo_prior: tuple[float, float] | None = None,
+):
     """Bar boundaries (s) tracked in the audio: ``realtime.beats.track_offline`` when
     available, else librosa's beat tracker grouped by ``meter`` from the strongest phase.
-    With ``with_beats=True`` returns ``(bars, beats)`` (both in seconds)."""
+    With ``with_beats=True`` returns ``(bars, beats)`` (both in seconds). ``tempo_prior``
+    (BPM, octaves): the model's training tempo as the tracker's prior (see
+    ``DanceModel.tempo_prior``); None = the tracker's default."""
     duration = y.shape[0] / sr
     try:
         from learn2dance.realtime.beats import track_offline
     except ModuleNotFoundError:
         track_offline = None
     if track_offline is not None:
-        r = track_offline(y, sr, meter=meter if meter in (2, 3, 4) else None)
+        kw = {}
+        if tempo_prior is not None:
+            kw = {
+                "tempo_prior_bpm": float(np.clip(tempo_prior[0], 56.0, 214.0)),
+                "tempo_prior_octaves": float(tempo_prior[1]),
+            }
+        r = track_offline(y, sr, meter=meter if meter in (2, 3, 4) else None, **kw)
         bars = downbeats_to_bars(np.asarray(r.downbeats, float), duration)
         beats = np.asarray(r.beats, float)
     else:  # pragma: no cover - fallback when the beat module is absent
@@ -196,11 +211,13 @@ def synth(
     fps: float = 30.0,
     video: str | Path | None = None,
     progress: Callable[[str], None] | None = None,
+    model_tempo: bool = True,
     **gen: Any,
 ) -> dict[str, Any]:
     """Run the whole pipeline and write ``OUT.json`` and ``OUT.bvh``; return the summary.
 
     ``out`` is the output path stem (``.json`` / ``.bvh`` suffixes are replaced).
+    ``model_tempo``: centre the beat tracker's tempo prior on the model's training tempo.
     """
     from learn2dance.realtime.audio_io import load_audio
     from learn2dance.realtime.bvh import write_bvh
@@ -228,7 +245,13 @@ def synth(
         bar_src = f"file {bars_file}"
     else:
         say("tracking beats and bars ...")
-        bar_times, beat_times = track_bars(y, sr, int(model.meter), with_beats=True)
+        bar_times, beat_times = track_bars(
+            y,
+            sr,
+            int(model.meter),
+            with_beats=True,
+            tempo_prior=model.tempo_prior if model_tempo else None,
+        )
         bar_src = "tracked"
     bar_times = bar_times[bar_times <= duration + 0.05]
     if bar_times.size < 2:

@@ -51,6 +51,16 @@ CHOREO_VERSION = 1
 Progress = Callable[[str], None]
 
 
+def _tempo_summary(corpus: Any) -> dict[str, float] | None:
+    from learn2dance.realtime.beats import tempo_prior_from_bars
+
+    durs = [np.diff(np.asarray(p.bar_times, float)) for p in corpus.pieces]
+    meters = [np.full(len(d), p.meter) for d, p in zip(durs, corpus.pieces, strict=True)]
+    if not durs:
+        return None
+    return tempo_prior_from_bars(np.concatenate(durs), np.concatenate(meters))
+
+
 @dataclass(frozen=True)
 class TrainSettings:
     """All training options (stored in model.json["training"]["settings"])."""
@@ -230,6 +240,8 @@ def train_choreography(
         "unit_counts": {u: int(counts[u]) for u in labels},
         "unit_audio_counts": audio_counts,
         "majority_unit": max(labels, key=lambda u: (counts[u], -labels.index(u))),
+        # the beat tempo the figures were danced at: the live tracker's prior
+        "tempo_bpm": _tempo_summary(corpus),
         "seconds": {
             "features": round(t_feat, 3),
             "exchangeable": round(t_x, 3),

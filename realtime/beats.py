@@ -53,7 +53,7 @@ import scipy.fft as _sfft
 from .beats_dsp import ONSET_DELAY_FRAMES, BeatStateSpace, OnsetFrontend
 from .errors import ParameterError
 
-__all__ = ["BeatEvent", "BeatTracker", "OfflineBeats", "track_offline"]
+__all__ = ["BeatEvent", "BeatTracker", "OfflineBeats", "tempo_prior_from_bars", "track_offline"]
 
 _METERS = (2, 3, 4)
 #: per-beat log bias per meter in auto mode (see module docstring)
@@ -254,7 +254,9 @@ class BeatTracker:
     channels : 1 (blocks (n,) or (n, 1)) or more (blocks (n, channels), averaged)
     min_bpm, max_bpm : tempo range of the search (beats per minute, default 55..215)
     transition_lambda : tempo-change stiffness per beat (higher = steadier, default 60)
-    tempo_prior_bpm : centre of the log-normal tempo prior (default 110 BPM, 0.8 octave sd)
+    tempo_prior_bpm : centre of the log-normal tempo prior (default 110 BPM)
+    tempo_prior_octaves : its standard deviation in octaves (default 0.8; the live engine
+        narrows it around the tempo a dance model was trained on, see ``tempo_prior_for``)
     hold_s : seconds of silence during which the beat phase is held before it is
         progressively forgotten (tempo is always held), default 2.0
     mix : uniform mixing per frame that lets the filter re-lock on a new tempo or metrical
@@ -283,6 +285,7 @@ class BeatTracker:
         max_bpm: float = 215.0,
         transition_lambda: float = 60.0,
         tempo_prior_bpm: float = 110.0,
+        tempo_prior_octaves: float = 0.8,
         hold_s: float = 2.0,
         mix: float = 1e-9,
         switch_ratio: float = 1.0,
@@ -301,6 +304,11 @@ class BeatTracker:
             )
         if meter is not None and meter not in _METERS:
             raise ParameterError(f"BeatTracker: meter must be None, 2, 3 or 4, got {meter}")
+        if not (tempo_prior_octaves > 0 and min_bpm <= tempo_prior_bpm <= max_bpm):
+            raise ParameterError(
+                "BeatTracker: need tempo_prior_octaves > 0 and min_bpm <= tempo_prior_bpm <= "
+                f"max_bpm, got {tempo_prior_octaves}, {tempo_prior_bpm}"
+            )
         self.sample_rate = int(sample_rate)
         self.channels = int(channels)
         self.hold_s = float(hold_s)
@@ -313,6 +321,7 @@ class BeatTracker:
             max_bpm=max_bpm,
             transition_lambda=transition_lambda,
             tempo_prior_bpm=tempo_prior_bpm,
+            tempo_prior_octaves=tempo_prior_octaves,
         )
         ss = self._ss
         # a beat is emitted on the frame that completes ONSET_DELAY_FRAMES after it
@@ -628,6 +637,38 @@ class BeatTracker:
 
 
 # ---------------------------------------------------------------------- offline
+def tempo_prior_from_bars(
+    bar_durations_s: np.ndarray, meters: np.ndarray | int, *, min_octaves: float = 0.3
+) -> dict[str, float] | None:
+    """The tempo a dance model was trained on, as a tracker prior.
+
+    ``bar_durations_s`` (B,) and the meter of each bar give the beat tempi
+    ``60 * meter / duration``. Returns ``{"median", "p10", "p90", "prior_bpm",
+    "prior_octaves", "bars"}`` (BPM; ``prior_octaves`` = 1.5 x the standard deviation of
+    log2 tempo, at least ``min_octaves``, at most 0.8 = the default prior), or None without
+    a usable bar. A waltz model trained at ~87 BPM then makes the tracker prefer waltz
+    tempo over the double tempo the default prior (110 BPM, 0.8 octave) often picks.
+    """
+    d = np.asarray(bar_durations_s, float).ravel()
+    m = np.broadcast_to(np.asarray(meters, float), d.shape)
+    ok = np.isfinite(d) & (d > 0.2) & (d < 20.0) & np.isfinite(m) & (m > 0)
+    if not ok.any():
+        return None
+    bpm = 60.0 * m[ok] / d[ok]
+    bpm = bpm[(bpm >= 20.0) & (bpm <= 400.0)]
+    if bpm.size == 0:
+        return None
+    sd = float(np.std(np.log2(bpm)))
+    return {
+        "median": round(float(np.median(bpm)), 3),
+        "p10": round(float(np.percentile(bpm, 10)), 3),
+        "p90": round(float(np.percentile(bpm, 90)), 3),
+        "prior_bpm": round(float(np.median(bpm)), 3),
+        "prior_octaves": round(float(np.clip(1.5 * sd, min_octaves, 0.8)), 3),
+        "bars": int(bpm.size),
+    }
+
+
 def _sanitize(y: np.ndarray) -> np.ndarray:
     x = np.asarray(y, dtype=np.float64)
     if x.ndim == 2:
@@ -652,6 +693,8 @@ def track_offline(
     min_bpm: float = 55.0,
     max_bpm: float = 215.0,
     comb_strength: float = 2.0,
+    tempo_prior_bpm: float = 110.0,
+    tempo_prior_octaves: float = 0.8,
 ) -> OfflineBeats:
     """Beats and bars of a whole file, with look-ahead (Viterbi decoding).
 
@@ -663,6 +706,7 @@ def track_offline(
     min_bpm, max_bpm : tempo range (BPM)
     comb_strength : weight of the autocorrelation comb tempo evidence (as live, but on a
         6 s window centred on each frame); 0 disables it
+    tempo_prior_bpm, tempo_prior_octaves : the log-normal tempo prior (as live)
     """
     if meter is not None and meter not in _METERS:
         raise ParameterError(f"track_offline: meter must be None, 2, 3 or 4, got {meter}")
@@ -683,7 +727,13 @@ def track_offline(
     inf = ~np.asarray(silent, dtype=bool)
     ch = np.asarray(chroma).reshape(-1, 12)
     T = odf_a.size
-    ss = BeatStateSpace(fe.fps, min_bpm=min_bpm, max_bpm=max_bpm)
+    ss = BeatStateSpace(
+        fe.fps,
+        min_bpm=min_bpm,
+        max_bpm=max_bpm,
+        tempo_prior_bpm=tempo_prior_bpm,
+        tempo_prior_octaves=tempo_prior_octaves,
+    )
     act = np.full(T, 0.5)
     level = _PeakLevel(fe.fps)
     for t in range(T):

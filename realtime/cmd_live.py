@@ -96,6 +96,15 @@ def register(sub: argparse._SubParsersAction) -> None:
         "the avatar always dances the committed figures) (default: 0)",
     )
     p.add_argument(
+        "--no-model-tempo",
+        dest="model_tempo",
+        action="store_false",
+        help="do not centre the beat tracker's tempo prior on the tempo the model was "
+        "trained at (default: on when the model records it, `l2d train` does; e.g. a waltz "
+        "model makes the tracker prefer ~87 BPM over the double tempo); off = the "
+        "tracker's generic prior (110 BPM, 0.8 octave)",
+    )
+    p.add_argument(
         "--lookahead",
         type=int,
         default=0,
@@ -239,6 +248,7 @@ def run(args: argparse.Namespace) -> int:
         seed=args.seed,
         fps=args.fps,
         pose_thread=args.pose_thread,
+        model_tempo=args.model_tempo,
     )
     inp = str(args.input)
     p = Path(inp)

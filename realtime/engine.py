@@ -105,6 +105,16 @@ class LiveModel:
     score_bars: Any = None
     source: str = ""
     scorer: Any = None  #: a MeasureScorer (enables per-block streaming scores)
+    #: (BPM, octaves) the figures were trained at: the beat tracker's tempo prior
+    tempo_prior: tuple[float, float] | None = None
+
+    def tracker_kwargs(self, use_prior: bool = True) -> dict[str, float]:
+        """Tempo-prior arguments for ``BeatTracker`` / ``track_offline`` (empty when the
+        model has none, or ``use_prior`` is False: the tracker's default prior)."""
+        if not use_prior or self.tempo_prior is None:
+            return {}
+        bpm, octv = self.tempo_prior
+        return {"tempo_prior_bpm": float(np.clip(bpm, 56.0, 214.0)), "tempo_prior_octaves": octv}
 
     @property
     def sample_rate(self) -> int:
@@ -141,6 +151,7 @@ class LiveModel:
             figure_models=fm,
             skeleton=fm.skeleton if fm is not None else None,
             source=source,
+            tempo_prior=getattr(m, "tempo_prior", None),
         )
 
     def hold_label(self) -> str:
@@ -177,6 +188,9 @@ class EngineConfig:
     #: frames after it) at the start of the next block, not in the block of the decision
     defer_bar_poses: bool = True
     pose_queue: int = 256  #: bound of the pose thread's queue (blocks; full = back-pressure)
+    #: centre the beat tracker's tempo prior on the tempo the model was trained at
+    #: (``--no-model-tempo`` turns it off: the tracker's default 110 BPM / 0.8 octave)
+    model_tempo: bool = True
 
     def __post_init__(self) -> None:
         self.mode = normalise_mode(self.mode)
@@ -246,7 +260,9 @@ def downbeats_to_bars(downbeats: np.ndarray, duration_s: float | None = None) ->
     return np.append(d, end) if end > d[-1] + 1e-3 else d
 
 
-def analyse_file(y: np.ndarray, sr: int, model: LiveModel) -> FileAnalysis:
+def analyse_file(
+    y: np.ndarray, sr: int, model: LiveModel, *, model_tempo: bool = True
+) -> FileAnalysis:
     """Track beats and bars offline, cut the whole-file CSCC into bars, score every bar:
     the analysis ``l2d synth`` does (``track_offline`` with the model meter, downbeats to
     boundaries, bars ending after the audio dropped, ``cscc`` + ``bar_features``), so both
@@ -256,7 +272,7 @@ def analyse_file(y: np.ndarray, sr: int, model: LiveModel) -> FileAnalysis:
 
     duration = y.shape[0] / sr
     meter = model.meter if model.meter in (2, 3, 4) else None
-    ob = track_offline(y, sr, meter=meter)
+    ob = track_offline(y, sr, meter=meter, **model.tracker_kwargs(model_tempo))
     bars = downbeats_to_bars(np.asarray(ob.downbeats, float), duration)
     bars = bars[bars <= duration + 0.05]
     if bars.size < 2:
@@ -598,7 +614,9 @@ class Engine:
         if tracker is None:
             from .beats import BeatTracker
 
-            tracker = BeatTracker(self.sr, meter=model.meter)
+            tracker = BeatTracker(
+                self.sr, meter=model.meter, **model.tracker_kwargs(self.cfg.model_tempo)
+            )
         self.tracker = tracker
         if generator is None:
             if model.figure_models is None:
@@ -747,7 +765,9 @@ class Engine:
                 raise ParameterError(
                     f"source rate {source.sample_rate} Hz != model rate {self.sr} Hz"
                 )
-            self._analysis = analyse_file(source.samples, source.sample_rate, self.model)
+            self._analysis = analyse_file(
+                source.samples, source.sample_rate, self.model, model_tempo=self.cfg.model_tempo
+            )
         skel = self.model.skeleton
         if skel is None and self.model.figure_models is not None:
             skel = self.model.figure_models.skeleton

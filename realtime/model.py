@@ -97,6 +97,20 @@ class DanceModel:
         j = nxt if isinstance(nxt, (int, np.integer)) else self.index(nxt)
         return bool(np.isfinite(self.log_A[i, j]))
 
+    @property
+    def tempo_prior(self) -> tuple[float, float] | None:
+        """(BPM, octaves): the beat tempo the figures were trained at, as a tracker prior
+        (``model.json["training"]["tempo_bpm"]``, written by ``l2d train``); None for a
+        model without it (older models: the tracker's default prior is used)."""
+        t = (self.meta.get("training") or {}).get("tempo_bpm") or {}
+        try:
+            bpm, octv = float(t["prior_bpm"]), float(t["prior_octaves"])
+        except (KeyError, TypeError, ValueError):
+            return None
+        if not (20.0 <= bpm <= 400.0 and 0.0 < octv <= 2.0):
+            return None
+        return bpm, octv
+
     # ------------------------------------------------------------------ use
     def score_bars(self, bars: list[np.ndarray]) -> np.ndarray:
         """log b_t(j) of T bars (each (frames, 36) CSCC) -> (T, N)."""

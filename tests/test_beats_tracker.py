@@ -194,3 +194,43 @@ def test_offline_mode_matches_ground_truth():
     assert np.mean(d <= 0.02) > 0.95
     dd = np.abs(res.downbeats[:, None] - tr.beats[tr.positions == 1][None, :]).min(axis=1)
     assert np.mean(dd <= 0.02) > 0.9
+
+
+def test_tempo_prior_from_bars():
+    from learn2dance.realtime.beats import tempo_prior_from_bars
+
+    # waltz bars at 87 BPM +- 2 %, one broken bar ignored
+    rng = np.random.default_rng(0)
+    d = 3 * 60.0 / (87.0 * (1 + 0.02 * rng.standard_normal(200)))
+    t = tempo_prior_from_bars(np.append(d, 0.0), 3)
+    assert abs(t["median"] - 87.0) < 1.0 and t["bars"] == 200
+    assert t["p10"] < t["median"] < t["p90"]
+    assert t["prior_octaves"] == 0.3  # narrow spread -> the floor
+    # mixed tempi 70..140 BPM (4/4): a wider prior, capped at the default 0.8
+    d2 = 4 * 60.0 / rng.uniform(70, 140, 300)
+    t2 = tempo_prior_from_bars(d2, np.full(300, 4))
+    assert 0.3 < t2["prior_octaves"] <= 0.8 and 90 < t2["prior_bpm"] < 115
+    assert tempo_prior_from_bars(np.array([]), 3) is None
+    assert tempo_prior_from_bars(np.array([np.nan, -1.0]), 3) is None
+
+
+@pytest.mark.parametrize("bpm", [60.0, 72.0])
+def test_model_tempo_prior_keeps_the_trained_metrical_level(bpm):
+    """A slow 3/4 track with accented off-beat hi-hats: centred on the tempo a model was
+    trained at (here the true tempo +5 %), the tracker reports that level, online and
+    offline, instead of any other (the generic prior at 110 BPM may prefer the double)."""
+    tr = synth_track(22050, meter=3, bpm=bpm, bars=16, seed=1, syncopation=True)
+    kw = {"tempo_prior_bpm": bpm * 1.05, "tempo_prior_octaves": 0.3}
+    bt = BeatTracker(22050, meter=3, **kw)
+    ev = []
+    for i in range(0, tr.y.shape[0], 512):
+        ev += bt.process(tr.y[i : i + 512])
+    b = np.array([e.time_s for e in ev])
+    est = 60.0 / np.median(np.diff(b[b.size // 2 :]))
+    assert abs(est / bpm - 1) < 0.03, est
+    off = track_offline(tr.y, 22050, meter=3, **kw)
+    assert abs(off.tempo_bpm / bpm - 1) < 0.03, off.tempo_bpm
+    with pytest.raises(ParameterError):
+        BeatTracker(22050, tempo_prior_octaves=0.0)
+    with pytest.raises(ParameterError):
+        BeatTracker(22050, tempo_prior_bpm=300.0)

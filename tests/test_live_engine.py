@@ -253,3 +253,24 @@ def test_next_label_live_is_an_allowed_prediction():
     for b in dec:
         i, j = model.labels.index(b.label), model.labels.index(b.next_label)
         assert np.isfinite(model.log_trans[i, j])
+
+
+def test_engine_tracker_uses_the_model_tempo_prior():
+    """The default tracker's tempo prior is centred on the model's training tempo (unless
+    ``model_tempo=False``); a model without one gets the tracker's generic prior."""
+    import dataclasses
+
+    def prior_peak(eng):
+        ss = eng.tracker._ss
+        return float(ss.bpm_of_tempo[int(np.argmax(ss.tempo_prior))])
+
+    base = fake_model()
+    m = dataclasses.replace(base, tempo_prior=(87.0, 0.3))
+    eng = Engine(m, [RecordingSink()], EngineConfig(), generator=FakeGenerator())
+    assert abs(prior_peak(eng) / 87.0 - 1) < 0.03
+    eng = Engine(m, [RecordingSink()], EngineConfig(model_tempo=False), generator=FakeGenerator())
+    assert abs(prior_peak(eng) / 110.0 - 1) < 0.03
+    eng = Engine(base, [RecordingSink()], EngineConfig(), generator=FakeGenerator())
+    assert abs(prior_peak(eng) / 110.0 - 1) < 0.03
+    assert m.tracker_kwargs() == {"tempo_prior_bpm": 87.0, "tempo_prior_octaves": 0.3}
+    assert m.tracker_kwargs(False) == {} and base.tracker_kwargs() == {}

@@ -10,8 +10,11 @@ Datasets
   as misaligned in DATA.md are reported separately.
 - ``synth``: synthetic tracks with exact ground truth (beats_synth.synth_track).
 
-Per file: ours online (fed block by block, 512 samples), ours offline (Viterbi), librosa
-(offline). Scores: mir_eval beat F-measure (70 ms), CMLt, AMLt, downbeat F. No 5 s
+Per file: ours online (fed block by block, 512 samples, meter estimated, generic tempo
+prior), ours offline (Viterbi), librosa (offline). Ballroom also: ``online_model`` = the
+live engine's configuration with a model trained on the *other* (not flagged) pieces of
+the same dance: meter given, tempo prior centred on their tempo
+(``beats.tempo_prior_from_bars``; a leave-one-piece-out prior, never the piece's own). Scores: mir_eval beat F-measure (70 ms), CMLt, AMLt, downbeat F. No 5 s
 trimming (the online tracker's warm-up counts against it). Estimated beats are kept only
 inside the annotated span (first beat - half a beat .. last beat + half a beat).
 
@@ -36,7 +39,11 @@ import mir_eval  # noqa: E402
 import numpy as np  # noqa: E402
 
 from learn2dance.realtime.audio_io import load_audio  # noqa: E402
-from learn2dance.realtime.beats import BeatTracker, track_offline  # noqa: E402
+from learn2dance.realtime.beats import (  # noqa: E402
+    BeatTracker,
+    tempo_prior_from_bars,
+    track_offline,
+)
 from learn2dance.realtime.beats_synth import synth_track  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[2]
@@ -44,9 +51,9 @@ DATA = Path(os.environ.get("L2D_SHARED_DATA", REPO.parent / "shared" / "data"))
 MISALIGNED = {"C_1", "C_3", "C_4", "C_8", "R_1", "R_7", "W_14", "W_16", "W_18"}
 
 
-def run_online(y: np.ndarray, sr: int, block: int = 512, meter: int | None = None):
+def run_online(y: np.ndarray, sr: int, block: int = 512, meter: int | None = None, **kw):
     ch = 1 if y.ndim == 1 else y.shape[1]
-    bt = BeatTracker(sr, meter=meter, channels=ch)
+    bt = BeatTracker(sr, meter=meter, channels=ch, **kw)
     ev = []
     for i in range(0, y.shape[0], block):
         ev += bt.process(y[i : i + block])
@@ -138,7 +145,9 @@ def down_f(ref_db: np.ndarray | None, est_db: np.ndarray, ref: np.ndarray) -> fl
     return float(mir_eval.beat.f_measure(ref_db, _span(np.asarray(est_db, float), ref)))
 
 
-def evaluate_file(name, y, sr, ref, ref_db, meter=None, extra=None, local=False) -> dict:
+def evaluate_file(
+    name, y, sr, ref, ref_db, meter=None, extra=None, local=False, model_prior=None
+) -> dict:
     mono = y if y.ndim == 1 else y.mean(axis=1)
     t0 = time.perf_counter()
     ev = run_online(y, sr, meter=meter)
@@ -163,6 +172,17 @@ def evaluate_file(name, y, sr, ref, ref_db, meter=None, extra=None, local=False)
         else None,
     }
     evaluate_file.last_events = ev
+    if model_prior is not None:
+        # the live engine's configuration: the model's meter and training-tempo prior
+        ev_m = run_online(y, sr, meter=model_prior["meter"], **model_prior["kw"])
+        row["online_model"] = scores(
+            ref,
+            np.array([e.time_s for e in ev_m]),
+            local,
+            ref_db,
+            np.array([e.time_s for e in ev_m if e.position == 1]),
+        )
+        row["online_model_prior"] = model_prior["kw"]
     if extra:
         row.update(extra)
     return row
@@ -363,7 +383,9 @@ def print_ballroom_summary(rows: list) -> None:
     ):
         if not sel:
             continue
-        for k in ("online", "offline", "librosa"):
+        for k in ("online", "online_model", "offline", "librosa"):
+            if not all(k in r for r in sel):
+                continue
             lf = np.nanmean([r[k]["localF"] for r in sel])
             a1 = np.mean([r[k]["tempo_acc1"] for r in sel])
             a2 = np.mean([r[k]["tempo_acc2"] for r in sel])
@@ -373,6 +395,8 @@ def print_ballroom_summary(rows: list) -> None:
             ld = f"{np.mean(ldb):.3f}" if ldb else "-"
             if k == "librosa":
                 mc = "-"
+            elif k == "online_model":
+                mc = "given"
             else:
                 mk = "online_meter" if k == "online" else "offline_meter"
                 mc = f"{np.mean([r[mk] == r['true_meter'] for r in sel]):.3f}"
@@ -404,8 +428,29 @@ def main(argv: list[str] | None = None) -> int:
     if "ballroom" in args.datasets:
         rows = []
         items = ds_ballroom(args.limit)
+        bars_of = {}
+        for name, _, entry in items:
+            r_, _, m_ = ballroom_truth(entry)
+            bars_of[name] = (np.full(max(len(r_) // m_, 1), m_ * float(np.median(np.diff(r_)))), m_)
         for i, (name, mp3, entry) in enumerate(items):
             ref, ref_db, m = ballroom_truth(entry)
+            # a model trained on the other (not flagged) pieces of the same dance
+            others = [
+                bars_of[n]
+                for n, _, _ in items
+                if n != name and n[0] == name[0] and n not in MISALIGNED
+            ]
+            tp = tempo_prior_from_bars(
+                np.concatenate([b for b, _ in others]),
+                np.concatenate([np.full(b.size, mm) for b, mm in others]),
+            )
+            prior = {
+                "meter": m,
+                "kw": {
+                    "tempo_prior_bpm": float(np.clip(tp["prior_bpm"], 56, 214)),
+                    "tempo_prior_octaves": tp["prior_octaves"],
+                },
+            }
             y, sr = load_audio(mp3, mono=False)
             y = y[: int((ref[-1] + 3.0) * sr)]  # audio up to the end of the labelled span
             r = evaluate_file(
@@ -415,6 +460,7 @@ def main(argv: list[str] | None = None) -> int:
                 ref,
                 ref_db,
                 local=True,
+                model_prior=prior,
                 extra={
                     "misaligned_flag": name in MISALIGNED,
                     "label_bpm": 60.0 / float(np.median(np.diff(ref))),
@@ -424,8 +470,11 @@ def main(argv: list[str] | None = None) -> int:
             )
             rows.append(r)
             print(
-                f"[{i + 1}/{len(items)}] {name}: localF online {r['online']['localF']:.3f}  offline "
-                f"{r['offline']['localF']:.3f}  librosa {r['librosa']['localF']:.3f}",
+                f"[{i + 1}/{len(items)}] {name}: localF online {r['online']['localF']:.3f}  "
+                f"online+model {r['online_model']['localF']:.3f}  offline "
+                f"{r['offline']['localF']:.3f}  librosa {r['librosa']['localF']:.3f}  tempo "
+                f"{r['online']['tempo_bpm'] or 0:.1f} / {r['online_model']['tempo_bpm'] or 0:.1f} "
+                f"(labels {r['label_bpm']:.1f})",
                 file=sys.stderr,
                 flush=True,
             )
