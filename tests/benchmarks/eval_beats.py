@@ -371,7 +371,7 @@ def print_ballroom_summary(rows: list) -> None:
         "| set | n | method | local F (8 s, best shift) | local downbeat F | tempo Acc1 "
         "| tempo Acc2 | grid F | meter correct |"
     )
-    print("|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|")
     for label, sel in (
         ("not flagged", [r for r in rows if not r["misaligned_flag"]]),
         (
