@@ -18,6 +18,11 @@ Times are seconds of audio from the start of the file.
 does (latency_ms gives the declared analysis latency and the measured report latency
 reported_s - time_s per beat: median, p95, max). --offline decodes the whole file with
 look-ahead (Viterbi), for corpus import and comparison.
+
+The tempo prior is generic (110 BPM, 0.8 octave) unless --tempo BPM[:OCTAVES] centres
+it elsewhere, or --model MODEL_DIR takes the meter and the training tempo of a dance
+model, exactly as `l2d live` / `l2d synth` track with that model (use it to check what
+the live engine will hear).
 """
 
 
@@ -31,6 +36,22 @@ def _meter(s: str) -> int | None:
     if m not in (2, 3, 4):
         raise argparse.ArgumentTypeError(f"--meter must be auto, 2, 3 or 4, got {m}")
     return m
+
+
+def _tempo(s: str) -> tuple[float, float]:
+    bpm_s, _, oct_s = s.partition(":")
+    try:
+        bpm = float(bpm_s)
+        octv = float(oct_s) if oct_s else 0.3
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"--tempo must be BPM or BPM:OCTAVES (e.g. 87 or 87:0.3), got {s!r}"
+        ) from None
+    if not (55.0 <= bpm <= 215.0 and 0.0 < octv <= 2.0):
+        raise argparse.ArgumentTypeError(
+            f"--tempo needs 55 <= BPM <= 215 and 0 < OCTAVES <= 2, got {bpm}:{octv}"
+        )
+    return bpm, octv
 
 
 def _block(s: str) -> int:
@@ -81,6 +102,20 @@ def register(sub) -> None:
         metavar="N",
         help="online block size in samples, 64..4096 (default 512)",
     )
+    t = p.add_mutually_exclusive_group()
+    t.add_argument(
+        "--tempo",
+        type=_tempo,
+        default=None,
+        metavar="BPM[:OCT]",
+        help="centre the tempo prior on BPM, standard deviation OCT octaves (default 0.3)",
+    )
+    t.add_argument(
+        "--model",
+        metavar="MODEL_DIR",
+        help="track as `l2d live` does with this model: its meter (unless --meter is "
+        "given) and the tempo it was trained at",
+    )
     p.add_argument("--json", required=True, metavar="OUT", help="output JSON file")
     p.set_defaults(func=run)
 
@@ -91,11 +126,28 @@ def run(args: argparse.Namespace) -> int:
     from .audio_io import load_audio
     from .beats import BeatTracker, track_offline
 
+    kw: dict[str, float] = {}
+    meter = args.meter
+    if args.tempo is not None:
+        kw = {"tempo_prior_bpm": args.tempo[0], "tempo_prior_octaves": args.tempo[1]}
+    elif args.model:
+        from .engine import LiveModel
+
+        lm = LiveModel.from_dir(args.model)
+        kw = lm.tracker_kwargs()
+        if meter is None and lm.meter in (2, 3, 4):
+            meter = lm.meter
+        if not kw:
+            print(
+                f"l2d beats: {args.model} records no training tempo (trained before it was "
+                "stored): generic tempo prior",
+                file=sys.stderr,
+            )
     y, sr = load_audio(args.audio, mono=False)
     dur = y.shape[0] / sr
     t0 = time.perf_counter()
     if args.mode == "offline":
-        res = track_offline(y, sr, meter=args.meter)
+        res = track_offline(y, sr, meter=meter, **kw)
         out = {
             "mode": "offline",
             "tempo_bpm": float(res.tempo_bpm),
@@ -105,8 +157,9 @@ def run(args: argparse.Namespace) -> int:
             "positions": [int(p) for p in res.positions],
             "latency_ms": {"declared": None, "note": "offline: whole file, look-ahead"},
         }
+        out["tempo_prior"] = kw or None
     else:
-        bt = BeatTracker(sr, meter=args.meter, channels=1 if y.ndim == 1 else y.shape[1])
+        bt = BeatTracker(sr, meter=meter, channels=1 if y.ndim == 1 else y.shape[1], **kw)
         ev = []
         step = args.block
         next_report = time.perf_counter() + 2.0
@@ -133,6 +186,7 @@ def run(args: argparse.Namespace) -> int:
                 "p95": float(np.percentile(lat, 95)) if lat.size else None,
                 "max": float(lat.max()) if lat.size else None,
             },
+            "tempo_prior": kw or None,
         }
     el = time.perf_counter() - t0
     Path(args.json).write_text(json.dumps(out, indent=1))

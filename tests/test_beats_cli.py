@@ -49,3 +49,20 @@ def test_cli_rejects_bad_options(wav, tmp_path, capsys):
         main(["beats", str(p), "--block", "10", "--json", str(tmp_path / "x.json")])
     assert main(["beats", str(tmp_path / "missing.wav"), "--json", str(tmp_path / "x.json")]) == 1
     assert "missing.wav" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("mode", ["--online", "--offline"])
+def test_cli_tempo_prior(tmp_path, mode):
+    """--tempo centres the prior: a slow 3/4 track with accented off-beat hats is reported
+    at its own tempo; the prior used is written to the JSON."""
+    tr = synth_track(22050, meter=3, bpm=72, bars=16, seed=1, syncopation=True)
+    p = tmp_path / "slow.wav"
+    sf.write(p, tr.y, tr.sr)
+    out = tmp_path / "b.json"
+    args = ["beats", str(p), mode, "--meter", "3", "--tempo", "75:0.3", "--json", str(out)]
+    assert main(args) == 0
+    d = json.loads(out.read_text())
+    assert abs(d["tempo_bpm"] / 72 - 1) < 0.03
+    assert d["tempo_prior"] == {"tempo_prior_bpm": 75.0, "tempo_prior_octaves": 0.3}
+    with pytest.raises(SystemExit):
+        main(["beats", str(p), "--tempo", "fast", "--json", str(out)])
