@@ -54,11 +54,17 @@ Progress = Callable[[str], None]
 def _tempo_summary(corpus: Any) -> dict[str, float] | None:
     from learn2dance.realtime.beats import tempo_prior_from_bars
 
+    if not corpus.pieces:
+        return None
     durs = [np.diff(np.asarray(p.bar_times, float)) for p in corpus.pieces]
     meters = [np.full(len(d), p.meter) for d, p in zip(durs, corpus.pieces, strict=True)]
-    if not durs:
-        return None
-    return tempo_prior_from_bars(np.concatenate(durs), np.concatenate(meters))
+    # labelled beats where every piece has them (a 2-beat figure makes a half bar, whose
+    # duration would read as double tempo), else bar durations / meter
+    beats = [p.beats for p in corpus.pieces]
+    ivs = None
+    if all(b is not None and len(b) > 1 for b in beats):
+        ivs = np.concatenate([np.diff(np.asarray(b, float)[:, 0]) for b in beats])
+    return tempo_prior_from_bars(np.concatenate(durs), np.concatenate(meters), beat_intervals_s=ivs)
 
 
 @dataclass(frozen=True)

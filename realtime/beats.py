@@ -638,34 +638,44 @@ class BeatTracker:
 
 # ---------------------------------------------------------------------- offline
 def tempo_prior_from_bars(
-    bar_durations_s: np.ndarray, meters: np.ndarray | int, *, min_octaves: float = 0.3
+    bar_durations_s: np.ndarray,
+    meters: np.ndarray | int,
+    *,
+    min_octaves: float = 0.3,
+    beat_intervals_s: np.ndarray | None = None,
 ) -> dict[str, float] | None:
-    """The tempo a dance model was trained on, as a tracker prior.
+    """The tempo a dance model was trained at, as a tracker prior.
 
-    ``bar_durations_s`` (B,) and the meter of each bar give the beat tempi
-    ``60 * meter / duration``. Returns ``{"median", "p10", "p90", "prior_bpm",
-    "prior_octaves", "bars"}`` (BPM; ``prior_octaves`` = 1.5 x the standard deviation of
-    log2 tempo, at least ``min_octaves``, at most 0.8 = the default prior), or None without
-    a usable bar. A waltz model trained at ~87 BPM then makes the tracker prefer waltz
+    The beat tempi are ``60 / interval`` of ``beat_intervals_s`` when given (a corpus's
+    labelled beats: exact even where a figure splits a bar), else ``60 * meter /
+    duration`` of the bars. Returns ``{"median", "p10", "p90", "prior_bpm",
+    "prior_octaves", "n"}`` (BPM; ``prior_octaves`` = 1.5 x a robust standard deviation
+    of log2 tempo, the interquartile range / 1.349, at least ``min_octaves``, at most 0.8 =
+    the default prior; ``n`` = how many bars or beat intervals were used), or None without a
+    usable value. A waltz model trained at ~87 BPM then makes the tracker prefer waltz
     tempo over the double tempo the default prior (110 BPM, 0.8 octave) often picks.
     """
-    d = np.asarray(bar_durations_s, float).ravel()
-    m = np.broadcast_to(np.asarray(meters, float), d.shape)
-    ok = np.isfinite(d) & (d > 0.2) & (d < 20.0) & np.isfinite(m) & (m > 0)
-    if not ok.any():
-        return None
-    bpm = 60.0 * m[ok] / d[ok]
+    if beat_intervals_s is not None and np.size(beat_intervals_s):
+        iv = np.asarray(beat_intervals_s, float).ravel()
+        ok = np.isfinite(iv) & (iv > 0.1) & (iv < 4.0)
+        bpm = 60.0 / iv[ok]
+    else:
+        d = np.asarray(bar_durations_s, float).ravel()
+        m = np.broadcast_to(np.asarray(meters, float), d.shape)
+        ok = np.isfinite(d) & (d > 0.2) & (d < 20.0) & np.isfinite(m) & (m > 0)
+        bpm = 60.0 * m[ok] / d[ok]
     bpm = bpm[(bpm >= 20.0) & (bpm <= 400.0)]
     if bpm.size == 0:
         return None
-    sd = float(np.std(np.log2(bpm)))
+    q25, q75 = np.percentile(np.log2(bpm), [25, 75])
+    sd = float(q75 - q25) / 1.349
     return {
         "median": round(float(np.median(bpm)), 3),
         "p10": round(float(np.percentile(bpm, 10)), 3),
         "p90": round(float(np.percentile(bpm, 90)), 3),
         "prior_bpm": round(float(np.median(bpm)), 3),
         "prior_octaves": round(float(np.clip(1.5 * sd, min_octaves, 0.8)), 3),
-        "bars": int(bpm.size),
+        "n": int(bpm.size),
     }
 
 

@@ -203,13 +203,19 @@ def test_tempo_prior_from_bars():
     rng = np.random.default_rng(0)
     d = 3 * 60.0 / (87.0 * (1 + 0.02 * rng.standard_normal(200)))
     t = tempo_prior_from_bars(np.append(d, 0.0), 3)
-    assert abs(t["median"] - 87.0) < 1.0 and t["bars"] == 200
+    assert abs(t["median"] - 87.0) < 1.0 and t["n"] == 200
     assert t["p10"] < t["median"] < t["p90"]
     assert t["prior_octaves"] == 0.3  # narrow spread -> the floor
     # mixed tempi 70..140 BPM (4/4): a wider prior, capped at the default 0.8
     d2 = 4 * 60.0 / rng.uniform(70, 140, 300)
     t2 = tempo_prior_from_bars(d2, np.full(300, 4))
     assert 0.3 < t2["prior_octaves"] <= 0.8 and 90 < t2["prior_bpm"] < 115
+    # half bars (a 2-beat figure in 4/4) read as double tempo from bar durations; the
+    # labelled beat intervals give the true tempo, and the robust spread ignores outliers
+    d3 = np.r_[np.full(90, 2.0), np.full(10, 1.0)]  # 4/4 at 120 BPM, 10 half bars
+    assert tempo_prior_from_bars(d3, 4)["prior_octaves"] == 0.3
+    t3 = tempo_prior_from_bars(d3, 4, beat_intervals_s=np.full(380, 0.5))
+    assert t3["p90"] == 120.0 and t3["n"] == 380
     assert tempo_prior_from_bars(np.array([]), 3) is None
     assert tempo_prior_from_bars(np.array([np.nan, -1.0]), 3) is None
 
