@@ -32,18 +32,20 @@ _AXES = {"X": 0, "Y": 1, "Z": 2}
 
 def axis_rotation(axis: str, angle_deg: np.ndarray) -> np.ndarray:
     """Rotation matrices (..., 3, 3) about one of ``"X"``, ``"Y"``, ``"Z"`` by degrees."""
+    if axis not in _AXES:
+        raise ParameterError(f"axis must be X, Y or Z, got {axis!r}")
     a = np.deg2rad(np.asarray(angle_deg, dtype=float))
     c, s = np.cos(a), np.sin(a)
-    o, z = np.ones_like(a), np.zeros_like(a)
-    if axis == "X":
-        m = [[o, z, z], [z, c, -s], [z, s, c]]
-    elif axis == "Y":
-        m = [[c, z, s], [z, o, z], [-s, z, c]]
-    elif axis == "Z":
-        m = [[c, -s, z], [s, c, z], [z, z, o]]
-    else:
-        raise ParameterError(f"axis must be X, Y or Z, got {axis!r}")
-    return np.moveaxis(np.array(m), (0, 1), (-2, -1))
+    m = np.zeros(a.shape + (3, 3))
+    # filled entry by entry (no nested-list array + moveaxis: this is on the live path)
+    i = _AXES[axis]
+    j, k = (i + 1) % 3, (i + 2) % 3  # the rotated plane, in right-handed order
+    m[..., i, i] = 1.0
+    m[..., j, j] = c
+    m[..., k, k] = c
+    m[..., j, k] = -s
+    m[..., k, j] = s
+    return m
 
 
 def euler_to_matrix(angles_deg: np.ndarray, order: str) -> np.ndarray:
