@@ -157,6 +157,34 @@ def semitone_filterbank(sample_rate: int, n_fft: int) -> np.ndarray:
     return fb
 
 
+_FBT_CACHE: dict[tuple[int, int], tuple[int, int, np.ndarray]] = {}
+_HANN_CACHE: dict[int, np.ndarray] = {}
+
+
+def _filterbank_band(sample_rate: int, n_fft: int) -> tuple[int, int, np.ndarray]:
+    """(b0, b1, W): the FFT bins b0..b1-1 where any filter is non-zero and the contiguous
+    (b1 - b0, 60) transposed weights there, so ``spec[:, b0:b1] @ W`` equals
+    ``spec @ fb.T`` (the other weights are exact zeros) with a third of the work."""
+    key = (int(sample_rate), int(n_fft))
+    out = _FBT_CACHE.get(key)
+    if out is None:
+        fb = semitone_filterbank(sample_rate, n_fft)
+        nz = np.flatnonzero(fb.any(axis=0))
+        b0, b1 = (int(nz[0]), int(nz[-1]) + 1) if nz.size else (0, fb.shape[1])
+        out = (b0, b1, np.ascontiguousarray(fb[:, b0:b1].T))
+        _FBT_CACHE[key] = out
+    return out
+
+
+def _hann(w: int) -> np.ndarray:
+    """Periodic Hann window of length w (cached: it is on the live path)."""
+    h = _HANN_CACHE.get(w)
+    if h is None:
+        h = np.hanning(w + 1)[:-1]
+        _HANN_CACHE[w] = h
+    return h
+
+
 def context_samples(settings: FeatureSettings) -> int:
     """Samples of audio needed on each side of a bar for :func:`bar_cscc` to equal the
     batch path exactly: half a window plus 2 * DELTA_WIDTH hops (Δ and Δ²) and one hop."""
@@ -198,10 +226,10 @@ def _log_energies(y: np.ndarray, centres: np.ndarray, settings: FeatureSettings)
     yp = np.pad(y, (pad_l, pad_r)) if (pad_l or pad_r) else y
     starts = centres - half + pad_l
     idx = starts[:, None] + np.arange(w)[None, :]
-    frames = yp[idx] * np.hanning(w + 1)[:-1][None, :]  # periodic Hann
+    frames = yp[idx] * _hann(w)[None, :]  # periodic Hann
     spec = np.abs(rfft(frames, n=settings.n_fft, axis=1)) ** 2
-    fb = semitone_filterbank(settings.sample_rate, settings.n_fft)
-    return np.log(spec @ fb.T + _EPS)
+    b0, b1, wt = _filterbank_band(settings.sample_rate, settings.n_fft)
+    return np.log(spec[:, b0:b1] @ wt + _EPS)
 
 
 def _static(y: np.ndarray, centres: np.ndarray, settings: FeatureSettings) -> np.ndarray:
