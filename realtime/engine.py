@@ -447,11 +447,25 @@ class StreamingBarScorer:
             self._compute_static(hist, self.n_static, top)
         self.n_static = max(self.n_static, last + 1)
         fin = self.n_static - self.k
+        n_avail = max(top, self.n_static)
+        pre: tuple[int, np.ndarray, np.ndarray] | None = None  # (first frame, feats, emis)
         if fin > self.n_final:
-            self._finalise(self.n_final, fin)
+            # the newly final frames and the bar's tail in one Δ/Δ² + emission pass: the
+            # final ones' regression context lies below n_static either way, so they are
+            # exactly what _finalise gives; rows from fin on are the provisional tail
+            f0 = self.n_final
+            b = max(fin, hi)
+            feats = self._deltas(f0, b, n_avail)
+            e_all = self.sc.frame_log_emissions(self.sc.normalise(feats))
+            nf = fin - f0
+            idx = np.arange(f0, fin) % self.cap
+            self._feat[idx] = feats[:nf]
+            if self._emis is None:
+                self._emis = np.zeros((self.cap,) + e_all.shape[1:])
+            self._emis[idx] = e_all[:nf]
+            pre = (fin, feats[nf:], e_all[nf:])
             self.n_final = fin
             self._advance_forward()
-        n_avail = max(top, self.n_static)
         fw = self._fw
         nxt = self._fw_next
         if nxt > hi:  # the forward ran past the bar end (audio ahead of the clock): replay
@@ -463,8 +477,12 @@ class StreamingBarScorer:
         tail0 = max(nxt, lo)
         tail_f = None
         if tail0 < hi:
-            tail_f = self._deltas(tail0, hi, n_avail)
-            e_tail = self.sc.frame_log_emissions(self.sc.normalise(tail_f))
+            if pre is not None and pre[0] <= tail0 and hi <= pre[0] + pre[1].shape[0]:
+                tail_f = pre[1][tail0 - pre[0] : hi - pre[0]]
+                e_tail = pre[2][tail0 - pre[0] : hi - pre[0]]
+            else:
+                tail_f = self._deltas(tail0, hi, n_avail)
+                e_tail = self.sc.frame_log_emissions(self.sc.normalise(tail_f))
             for e in e_tail:
                 fw = self._fw_init(e) if fw is None else self._fw_step(fw, e)
         if fw is None:
