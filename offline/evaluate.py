@@ -173,26 +173,31 @@ def _evaluate_pieces(
     fold: int,
     piece_rows: list[dict[str, Any]],
     unit_meters: dict[str, list[int]] | None = None,
+    state_label: np.ndarray | None = None,
 ) -> None:
+    """``log_A`` / ``log_start`` are over decoding states: the labels (``state_label`` None,
+    a bigram) or an n-gram's expanded histories, state s emitting label ``state_label[s]``."""
     gdict = {u: set(v) for u, v in group_lists(groups_mat, labels).items()}
+    sl = np.arange(len(labels)) if state_label is None else np.asarray(state_label)
+    groups_x = groups_mat[np.ix_(sl, sl)]
     for pi, (p, bars) in enumerate(tests):
         ref = p.bar_unit_labels()
         song = set(ref)
-        log_b = score(bars)
-        log_b_sh = score(_shuffled(shuffle_src[pi], len(bars)))
+        log_b = score(bars)[:, sl]
+        log_b_sh = score(_shuffled(shuffle_src[pi], len(bars)))[:, sl]
         la, ls = log_A, log_start
         if unit_meters is not None:  # only the units danced in this piece's meter
-            ok = np.array([p.meter in unit_meters.get(u, []) for u in labels])
+            ok = np.array([p.meter in unit_meters.get(u, []) for u in labels])[sl]
             log_b, la, ls = decoding.restrict(log_b, log_A, log_start, ok)
             log_b_sh = decoding.restrict(log_b_sh, log_A, log_start, ok)[0]
         seeds = {
             name: np.random.default_rng([seed, fold, pi, k]) for k, name in enumerate(SCENARIOS)
         }
-        paths = _decode_all(log_b, la, ls, groups_mat, seeds)
+        paths = _decode_all(log_b, la, ls, groups_x, seeds)
         paths["shuffled_music"] = decoding.single_best(log_b_sh, la, ls)
         row: dict[str, Any] = {"piece": p.id, "fold": fold, "n_bars": len(ref)}
         for name, path in paths.items():
-            pred = [labels[i] for i in path]
+            pred = [labels[sl[i]] for i in path]
             lv = assessment_levels(pred, ref, gdict, song)
             acc.levels[name].append(lv)
             row[name] = round(float(lv.mean()), 4)
@@ -314,13 +319,18 @@ def cross_validate(
             for q in train_c.pieces:
                 for u in q.bar_unit_labels():
                     um[u].append(q.meter)
+        if tr.ngram.n > 2:
+            ex = tr.ngram.expanded()
+            la, ls, sl = ex["log_A"], ex["log_start"], ex["state_label"]
+        else:
+            la, ls, sl = tr.ngram.log_A_, tr.ngram.log_start_, None
         _evaluate_pieces(
             tests,
             src,
             tr.labels,
             tr.scorer.score_bars,
-            tr.ngram.log_A_,
-            tr.ngram.log_start_,
+            la,
+            ls,
             tr.groups,
             majority,
             acc,
@@ -328,6 +338,7 @@ def cross_validate(
             f,
             rows,
             um,
+            sl,
         )
         fold_info.append(
             {
@@ -416,13 +427,14 @@ def evaluate_model(
     )
     acc = _Acc()
     rows: list[dict[str, Any]] = []
+    sl, la, ls = model.states()
     _evaluate_pieces(
         tests,
         src,
         model.labels,
         model.score_bars,
-        model.log_A,
-        model.log_start,
+        la,
+        ls,
         model.groups,
         majority,
         acc,
@@ -430,6 +442,7 @@ def evaluate_model(
         0,
         rows,
         model.unit_meters if meter_mask else None,
+        None if model.state_label is None else sl,
     )
     unknown = sorted({u for p in pieces for u in p.bar_unit_labels()} - set(model.labels))
     gdict = {u: set(v) for u, v in group_lists(model.groups, model.labels).items()}

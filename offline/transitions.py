@@ -157,13 +157,22 @@ class NGramModel:
         }
 
     def to_arrays(self) -> dict[str, np.ndarray]:
+        """Arrays for the model directory. For n > 2 also the expanded first-order form
+        the decoders use (:meth:`expanded`): ``state_label`` (S,), ``state_log_A`` (S, S),
+        ``state_log_start`` (S,)."""
         self._fitted()
-        return {
+        out = {
             "log_A": self.log_A_,
             "log_start": self.log_start_,
             "bigram_counts": self.bigram_counts_,
             "start_counts": self.start_counts_,
         }
+        if self.n > 2:
+            ex = self.expanded()
+            out["state_label"] = np.asarray(ex["state_label"], np.int64)
+            out["state_log_A"] = ex["log_A"]
+            out["state_log_start"] = ex["log_start"]
+        return out
 
     def summary(self) -> dict[str, Any]:
         self._fitted()
@@ -172,6 +181,8 @@ class NGramModel:
             "smoothing": self.smoothing,
             "start_alpha": self.start_alpha,
             "n_histories": len(self.counts_),
+            # decoding state space: the labels for n = 2, the expanded histories for n > 2
+            "n_states": len(self.labels) if self.n == 2 else len(self.expanded()["states"]),
             "allowed_transitions": int(np.isfinite(self.log_A_).sum()),
             "dead_ends": list(self.dead_ends_),
         }

@@ -107,6 +107,10 @@ class LiveModel:
     scorer: Any = None  #: a MeasureScorer (enables per-block streaming scores)
     #: (BPM, octaves) the figures were trained at: the beat tracker's tempo prior
     tempo_prior: tuple[float, float] | None = None
+    #: n-gram models (n > 2): decoding state s is the history emitting measure model
+    #: ``state_label[s]`` (labels / log_trans / groups / score are then per state, and
+    #: ``scorer`` still scores the N measure models); None = states are the labels
+    state_label: np.ndarray | None = None
 
     def tracker_kwargs(self, use_prior: bool = True) -> dict[str, float]:
         """Tempo-prior arguments for ``BeatTracker`` / ``track_offline`` (empty when the
@@ -137,6 +141,27 @@ class LiveModel:
 
             fm = FigureModels.from_model(
                 m.figure_models_meta, m.figure_models_arrays, str(Path(source) / "model.json")
+            )
+        sl = getattr(m, "state_label", None)
+        if sl is not None:
+            # an n-gram (n > 2): decode over its expanded histories
+            sl = np.asarray(sl, np.intp)
+            sc = m.scorer
+            return cls(
+                labels=[m.labels[k] for k in sl],
+                log_trans=np.asarray(m.state_log_A, float),
+                log_start=np.asarray(m.state_log_start, float),
+                groups=np.asarray(m.groups, dtype=bool)[np.ix_(sl, sl)],
+                score=lambda F: sc.score_bar(F)[sl],
+                score_bars=lambda bars: sc.score_bars(bars)[:, sl],
+                scorer=sc,
+                features=m.features,
+                meter=int(m.meter),
+                figure_models=fm,
+                skeleton=fm.skeleton if fm is not None else None,
+                source=source,
+                tempo_prior=getattr(m, "tempo_prior", None),
+                state_label=sl,
             )
         return cls(
             labels=list(m.labels),
@@ -651,6 +676,7 @@ class Engine:
             seed=self.cfg.seed,
             groups=model.groups,
             anticipate=self.cfg.anticipate,
+            state_label=model.state_label,
         )
         self.control: queue.Queue = queue.Queue(maxsize=self.cfg.control_queue)
         self.hold_label = model.hold_label()
@@ -1068,6 +1094,8 @@ class Engine:
                 lb, desc = np.zeros(len(self.labels)), None
             else:
                 lb, desc = r[0], _descriptor(r[1])
+                if self.model.state_label is not None:
+                    lb = lb[self.model.state_label]
             self.decoder.observe(bar.dec, lb, desc)
             self._after_observe(bar, s, e)
             return
@@ -1103,8 +1131,22 @@ class Engine:
         if len(self.st.smoothed) < self.cfg.max_log:
             self.st.smoothed.append((int(sm[0]), int(sm[1])))
 
+    def _resolve_force(self, force: int) -> int:
+        """n-gram models: ``/l2d/figure X`` names a label; several decoding states emit it
+        (one per history). Pick the one the committed history can reach (else the first:
+        the decoder then refuses it and says why)."""
+        if self.model.state_label is None:
+            return force
+        lab = self.labels[force]
+        cand = [i for i, x in enumerate(self.labels) if x == lab]
+        prev = self.decoder.committed.get(self._dec_next - 1)
+        ok = np.isfinite(self.model.log_start) if prev is None else self.decoder.allowed[prev]
+        return next((i for i in cand if ok[i]), cand[0])
+
     def _commit(self, t0: float) -> tuple[int, Any]:
         force, self._force = self._force, None
+        if force is not None:
+            force = self._resolve_force(force)
         c = self.decoder.commit(self._dec_next, force=force)
         if force is not None and self.decoder.last_refusal:
             self.st.control_refused += 1
@@ -1179,7 +1221,9 @@ class Engine:
         nxt = decided or ""
         predicted = decided is None
         if predicted and not bar.hold and bar.label in self._label_index:
-            row = self.model.log_trans[self._label_index[bar.label]]
+            # the decoding state committed for this bar (an n-gram history, or the label)
+            state = self.decoder.committed.get(bar.dec, self._label_index[bar.label])
+            row = self.model.log_trans[state]
             if np.isfinite(row).any():
                 nxt = self.labels[int(np.argmax(row))]
         info = BarInfo(

@@ -8,6 +8,10 @@
 - ``features`` (:class:`FeatureSettings`) and ``sample_rate`` (Hz);
 - ``scorer`` (:class:`MeasureScorer`): ``score_bars(list of (frames, 36)) -> (T, N)``;
 - ``log_A`` (N, N), ``log_start`` (N,): the figure transition model (bigram);
+- for an n-gram with n > 2 (``l2d train --ngram N``): ``state_label`` (S,),
+  ``state_log_A`` (S, S), ``state_log_start`` (S,), its expanded first-order form (states
+  = the (n-1)-label histories seen in training, each emitting its last label), which
+  :meth:`DanceModel.decode` and the live engine decode with; None for a bigram;
 - ``groups`` (N, N) bool: ``groups[j, i]`` = l_i in G_j;
 - ``figure_models_meta`` / ``figure_models_arrays``: the motion models' section
   (``meta["figure_models"]`` and the ``figure_models`` array group) passed through for
@@ -48,8 +52,18 @@ class DanceModel:
     groups: np.ndarray
     figure_models_meta: dict[str, Any] | None = None
     figure_models_arrays: dict[str, np.ndarray] | None = None
+    state_label: np.ndarray | None = None
+    state_log_A: np.ndarray | None = None
+    state_log_start: np.ndarray | None = None
 
     # ------------------------------------------------------------------ properties
+    def states(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The decoding state space ``(state_label (S,), log_A (S, S), log_start (S,))``:
+        the labels themselves for a bigram, the expanded histories for n > 2."""
+        if self.state_label is None:
+            return np.arange(self.n_labels), self.log_A, self.log_start
+        return self.state_label, self.state_log_A, self.state_log_start
+
     @property
     def n_labels(self) -> int:
         return len(self.labels)
@@ -127,11 +141,13 @@ class DanceModel:
 
         meter : if given, only the units danced in that meter in training are used
             (:meth:`meter_mask` + ``decoding.restrict``); default: all units (the paper)."""
-        log_A, log_start = self.log_A, self.log_start
+        sl, log_A, log_start = self.states()
+        log_b = np.asarray(log_b, float)[:, sl]
+        groups = self.groups[np.ix_(sl, sl)]
         if meter is not None:
-            log_b, log_A, log_start = restrict(log_b, log_A, log_start, self.meter_mask(meter))
-        path = decode(mode, log_b, log_A, log_start, groups=self.groups, seed=seed)
-        return [self.labels[i] for i in path]
+            log_b, log_A, log_start = restrict(log_b, log_A, log_start, self.meter_mask(meter)[sl])
+        path = decode(mode, log_b, log_A, log_start, groups=groups, seed=seed)
+        return [self.labels[sl[i]] for i in path]
 
     # ------------------------------------------------------------------ loading
     @classmethod
@@ -214,4 +230,34 @@ class DanceModel:
             raise ModelError(ex_file, f"groups must be ({n}, {n}), got {groups.shape}")
         fm_meta = meta.get("figure_models")
         fm_arr = arrays.get("figure_models")
-        return cls(d, meta, labels, feats, scorer, log_A, log_start, groups, fm_meta, fm_arr)
+        st = _load_states(arrays["transitions"], n, tr_file)
+        return cls(d, meta, labels, feats, scorer, log_A, log_start, groups, fm_meta, fm_arr, *st)
+
+
+def _load_states(tr: dict[str, np.ndarray], n: int, f: Path) -> tuple:
+    """The optional expanded n-gram arrays of ``transitions.npz``, validated."""
+    names = ("state_label", "state_log_A", "state_log_start")
+    have = [k in tr for k in names]
+    if not any(have):
+        return (None, None, None)
+    if not all(have):
+        raise ModelError(f, f"needs all of {names} or none, has {[k for k in names if k in tr]}")
+    sl = np.asarray(tr["state_label"])
+    la = np.asarray(tr["state_log_A"], float)
+    ls = np.asarray(tr["state_log_start"], float)
+    m = sl.shape[0] if sl.ndim == 1 else -1
+    if m < 1 or not np.issubdtype(sl.dtype, np.integer) or sl.min() < 0 or sl.max() >= n:
+        raise ModelError(f, f"state_label must be (S,) integers in 0..{n - 1}")
+    if la.shape != (m, m) or ls.shape != (m,):
+        raise ModelError(
+            f,
+            f"state_log_A must be ({m}, {m}) and state_log_start ({m},), got {la.shape}, "
+            f"{ls.shape}",
+        )
+    if np.any(np.isnan(la)) or np.any(la > 1e-9) or not np.isfinite(la).any(axis=1).all():
+        raise ModelError(f, "state_log_A has NaN, probabilities > 1 or a dead-end state")
+    if not np.allclose(np.exp(la).sum(1), 1.0, atol=1e-6) or not np.isclose(
+        np.exp(ls).sum(), 1.0, atol=1e-6
+    ):
+        raise ModelError(f, "state_log_A rows and state_log_start must each sum to 1")
+    return (sl.astype(np.intp), la, ls)

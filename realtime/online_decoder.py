@@ -204,6 +204,8 @@ class OnlineDecoder:
         committed (module docstring, "Committing an anticipated bar")
     risk_tau : width of the anticipation mixture, relative to the median match distance
     risk_floor : weight of a flat emission mixed into the anticipated one (0..1)
+    state_label : (N,) the figure each state dances, when the states are an n-gram's
+        histories (several states per figure); default: state i is figure i
     """
 
     def __init__(
@@ -222,6 +224,7 @@ class OnlineDecoder:
         commit_rule: str = "risk",
         risk_tau: float = 0.02,
         risk_floor: float = 0.1,
+        state_label: np.ndarray | None = None,
     ) -> None:
         A = np.asarray(log_trans, dtype=float)
         pi = np.asarray(log_start, dtype=float)
@@ -257,8 +260,14 @@ class OnlineDecoder:
         self.risk_tau = float(risk_tau)
         self.risk_floor = float(risk_floor)
         # expected-penalty matrix of the paper's assessment levels, as the model sees them:
-        # pen[c, i] = 0 if c == i, 1 if c is in G_i (exchangeable), 2 otherwise
-        self._pen = 2.0 - self.groups.T.astype(float) - np.eye(self.n)
+        # pen[c, i] = 0 if c and i dance the same figure, 1 if c is in G_i (exchangeable),
+        # 2 otherwise. States are figures, or an n-gram's histories (``state_label``: the
+        # figure each state dances; groups then relate the states' figures)
+        sl = np.arange(self.n) if state_label is None else np.asarray(state_label)
+        if sl.shape != (self.n,):
+            raise ParameterError(f"state_label must be ({self.n},), got {sl.shape}")
+        same = sl[:, None] == sl[None, :]
+        self._pen = np.where(same, 0.0, 2.0 - self.groups.T.astype(float))
         self._expA = np.exp(A)
         self.phrase_bonus = float(phrase_bonus)
         self.history_bars = int(history_bars)

@@ -330,3 +330,84 @@ def test_pieces_without_audio_inform_transitions_only(toy, tmp_path):
     r = cross_validate(corpus, st, folds=2, progress=msgs.append)
     assert r["skipped_pieces"] == ["silent"] and r["n_pieces"] == 4
     assert any("silent" in x and "no audio" in x for x in msgs)
+
+
+def _cycle_corpus(root: Path, n_pieces: int = 3, n_bars: int = 16) -> Path:
+    """Pieces dancing A B A C A B A C ...: after A, B or C alternate. B and C share their
+    music, so only a trigram (what came before the A) can tell which one is next."""
+    rng = np.random.default_rng(3)
+    ids = []
+    cyc = ["A", "B", "A", "C"]
+    for k in range(n_pieces):
+        labs = [cyc[(i + 2 * k) % 4] for i in range(n_bars)]
+        t = np.arange(SR) / SR
+        audio = [
+            0.2
+            * sum(np.sin(2 * np.pi * f * t + rng.uniform(0, 6)) for f in CHORDS[lab])
+            * np.exp(-2 * t)
+            + 0.01 * rng.standard_normal(t.size)
+            for lab in labs
+        ]
+        y = np.concatenate(audio + [np.zeros(SR // 4)])
+        pid = f"c{k:02d}"
+        pdir = root / "pieces" / pid
+        pdir.mkdir(parents=True)
+        sf.write(pdir / "audio.wav", y.astype(np.float32), SR)
+        write_piece(
+            root,
+            pid,
+            meter=3,
+            bar_times=np.arange(n_bars + 1) * 1.0,
+            figures=[(lab, 1) for lab in labs],
+            audio_file="audio.wav",
+            sample_rate=SR,
+            duration_s=y.size / SR,
+        )
+        ids.append(pid)
+    write_corpus_json(root, "cycle", ids, {}, {})
+    return root
+
+
+def test_ngram_order_3_is_decoded(tmp_path):
+    """`l2d train --ngram 3` stores the expanded trigram and every decoder uses it: on music
+    where B and C sound the same, the trigram decoder alternates B / C after A as danced;
+    the bigram cannot (A -> B and A -> C are equally likely)."""
+    from learn2dance.realtime.engine import LiveModel
+    from learn2dance.realtime.features import bar_features, cscc, frame_times
+
+    corpus = _cycle_corpus(tmp_path / "corpus")
+    paths = {}
+    for n in (2, 3):
+        out = tmp_path / f"m{n}"
+        args = ["train", str(corpus), "-o", str(out), "--states", "3", "--mix", "1"]
+        assert main(args + ["--iter", "4", "--ngram", str(n)]) == 0
+        paths[n] = out
+    m2, m3 = DanceModel.load(paths[2]), DanceModel.load(paths[3])
+    assert m2.state_label is None
+    sl, la, ls = m3.states()
+    assert m3.state_label is not None and la.shape == (sl.size, sl.size) and sl.size > 4
+    meta = json.loads((paths[3] / "model.json").read_text())
+    assert meta["transitions"]["order"] == 3 and meta["transitions"]["n_states"] == sl.size
+    p = load_corpus(corpus).pieces[0]
+    y, sr = p.load_audio(sr=m3.sample_rate)
+    f = cscc(y, sr, m3.features)
+    lb = m3.score_bars(bar_features(f, frame_times(len(f), m3.features), p.bar_times))
+    # make B and C sound exactly alike to the decoders (the measure models, trained on
+    # this very piece, could otherwise tell them apart by its noise)
+    ib, ic = m3.index("B"), m3.index("C")
+    lb[:, ib] = lb[:, ic] = np.maximum(lb[:, ib], lb[:, ic])
+
+    def after_a(seq):
+        return [seq[i + 1] for i in range(len(seq) - 1) if seq[i] == "A"]
+
+    for mode in ("single_best", "likely", "exchangeable", "figure_only"):
+        got = m3.decode(lb, mode, seed=1)
+        nxt = after_a(got)
+        assert set(nxt) <= {"B", "C"} and len(nxt) >= 3, (mode, got)
+        assert all(a != b for a, b in zip(nxt[:-1], nxt[1:], strict=True)), (mode, got)
+    best2 = after_a(m2.decode(lb, "single_best"))
+    assert len(set(best2)) == 1  # the bigram breaks the B / C tie the same way every time
+    # the live engine's model decodes over the same states
+    lm = LiveModel.from_dir(paths[3])
+    assert lm.state_label is not None and len(lm.labels) == sl.size
+    assert lm.log_trans.shape == (sl.size, sl.size)

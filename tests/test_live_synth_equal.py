@@ -59,16 +59,45 @@ def random_dance_model(n=7, seed=0) -> DanceModel:
     )
 
 
+def random_trigram_model(n=7, seed=0) -> DanceModel:
+    """random_dance_model with a trigram transition model (expanded states) fitted on
+    random walks of its bigram."""
+    import dataclasses
+
+    from learn2dance.offline.transitions import NGramModel
+
+    dm = random_dance_model(n, seed)
+    rng = np.random.default_rng(seed + 1)
+    A = np.exp(dm.log_A)
+    seqs = []
+    for _ in range(12):
+        s = [int(rng.integers(n))]
+        for _ in range(30):
+            s.append(int(rng.choice(n, p=A[s[-1]])))
+        seqs.append([dm.labels[i] for i in s])
+    ng = NGramModel(dm.labels, n=3).fit(seqs)
+    ex = ng.expanded()
+    return dataclasses.replace(
+        dm,
+        log_A=ng.log_A_,
+        log_start=ng.log_start_,
+        state_label=np.asarray(ex["state_label"], np.intp),
+        state_log_A=ex["log_A"],
+        state_log_start=ex["log_start"],
+    )
+
+
 @pytest.fixture(scope="module")
 def track():
     return synth_track(SR, meter=3, bpm=126.0, bars=18, lead_in_s=0.3, seed=5)
 
 
+@pytest.mark.parametrize("order", [2, 3])
 @pytest.mark.parametrize("mode,seed", [("best", 0), ("likely", 3), ("exchangeable", 4)])
-def test_full_lookahead_equals_synth(track, mode, seed):
+def test_full_lookahead_equals_synth(track, mode, seed, order):
     from learn2dance.offline.synth import decode_units, track_bars
 
-    dm = random_dance_model()
+    dm = random_dance_model() if order == 2 else random_trigram_model()
     y = np.asarray(track.y, np.float32)
     bars = track_bars(y, SR, 3)
     ref = decode_units(dm, y, SR, bars, mode, seed)
