@@ -74,7 +74,8 @@ def add_model_options(p: argparse.ArgumentParser) -> None:
         type=int,
         default=2,
         metavar="N",
-        help="order of the figure n-gram (default 2: the paper's bigram; decoders use the bigram)",
+        help="order of the figure n-gram (default 2: the paper's bigram; N > 2 is decoded "
+        "through its expanded history states everywhere: synth, eval, live)",
     )
     g.add_argument(
         "--smoothing",
