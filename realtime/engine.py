@@ -142,41 +142,37 @@ class LiveModel:
             fm = FigureModels.from_model(
                 m.figure_models_meta, m.figure_models_arrays, str(Path(source) / "model.json")
             )
+        sc = m.scorer
         sl = getattr(m, "state_label", None)
-        if sl is not None:
-            # an n-gram (n > 2): decode over its expanded histories
+        if sl is None:  # a bigram: the decoding states are the labels
+            states: dict[str, Any] = {
+                "labels": list(m.labels),
+                "log_trans": np.asarray(m.log_A, float),
+                "log_start": np.asarray(m.log_start, float),
+                "groups": np.asarray(m.groups, dtype=bool),
+                "score": sc.score_bar,
+                "score_bars": sc.score_bars,
+            }
+        else:  # an n-gram (n > 2): decode over its expanded histories
             sl = np.asarray(sl, np.intp)
-            sc = m.scorer
-            return cls(
-                labels=[m.labels[k] for k in sl],
-                log_trans=np.asarray(m.state_log_A, float),
-                log_start=np.asarray(m.state_log_start, float),
-                groups=np.asarray(m.groups, dtype=bool)[np.ix_(sl, sl)],
-                score=lambda F: sc.score_bar(F)[sl],
-                score_bars=lambda bars: sc.score_bars(bars)[:, sl],
-                scorer=sc,
-                features=m.features,
-                meter=int(m.meter),
-                figure_models=fm,
-                skeleton=fm.skeleton if fm is not None else None,
-                source=source,
-                tempo_prior=getattr(m, "tempo_prior", None),
-                state_label=sl,
-            )
+            states = {
+                "labels": [m.labels[k] for k in sl],
+                "log_trans": np.asarray(m.state_log_A, float),
+                "log_start": np.asarray(m.state_log_start, float),
+                "groups": np.asarray(m.groups, dtype=bool)[np.ix_(sl, sl)],
+                "score": lambda F: sc.score_bar(F)[sl],
+                "score_bars": lambda bars: sc.score_bars(bars)[:, sl],
+            }
         return cls(
-            labels=list(m.labels),
-            log_trans=np.asarray(m.log_A, float),
-            log_start=np.asarray(m.log_start, float),
-            groups=np.asarray(m.groups, dtype=bool),
-            score=m.scorer.score_bar,
-            score_bars=m.scorer.score_bars,
-            scorer=m.scorer,
+            **states,
+            scorer=sc,
             features=m.features,
             meter=int(m.meter),
             figure_models=fm,
             skeleton=fm.skeleton if fm is not None else None,
             source=source,
             tempo_prior=getattr(m, "tempo_prior", None),
+            state_label=sl,
         )
 
     def hold_label(self) -> str:

@@ -26,6 +26,29 @@ CHORDS = {
 GRAMMAR = {"A": ["B", "C"], "B": ["D"], "C": ["D"], "D": ["A"]}
 
 
+def _write_chord_piece(root: Path, pid: str, labs: list[str], bar_s: float, rng) -> None:
+    """One piece: each bar plays its figure's chord (CHORDS), one figure per bar."""
+    t = np.arange(int(bar_s * SR)) / SR
+    audio = []
+    for lab in labs:
+        x = sum(np.sin(2 * np.pi * f * t + rng.uniform(0, 6)) for f in CHORDS[lab])
+        audio.append(0.2 * x * np.exp(-2 * t) + 0.01 * rng.standard_normal(t.size))
+    y = np.concatenate(audio + [np.zeros(SR // 4)])
+    pdir = root / "pieces" / pid
+    pdir.mkdir(parents=True)
+    sf.write(pdir / "audio.wav", y.astype(np.float32), SR)
+    write_piece(
+        root,
+        pid,
+        meter=3,
+        bar_times=np.arange(len(labs) + 1) * bar_s,
+        figures=[(lab, 1) for lab in labs],
+        audio_file="audio.wav",
+        sample_rate=SR,
+        duration_s=y.size / SR,
+    )
+
+
 def _toy_corpus(root: Path, n_pieces: int = 4, n_bars: int = 12, seed: int = 0) -> Path:
     rng = np.random.default_rng(seed)
     ids = []
@@ -33,27 +56,8 @@ def _toy_corpus(root: Path, n_pieces: int = 4, n_bars: int = 12, seed: int = 0) 
         labs = ["A"]
         while len(labs) < n_bars:
             labs.append(str(rng.choice(GRAMMAR[labs[-1]])))
-        bar_s = 1.0 + 0.1 * k
-        t = np.arange(int(bar_s * SR)) / SR
-        audio = []
-        for lab in labs:
-            x = sum(np.sin(2 * np.pi * f * t + rng.uniform(0, 6)) for f in CHORDS[lab])
-            audio.append(0.2 * x * np.exp(-2 * t) + 0.01 * rng.standard_normal(t.size))
-        y = np.concatenate(audio + [np.zeros(SR // 4)])
         pid = f"t{k:02d}"
-        pdir = root / "pieces" / pid
-        pdir.mkdir(parents=True)
-        sf.write(pdir / "audio.wav", y.astype(np.float32), SR)
-        write_piece(
-            root,
-            pid,
-            meter=3,
-            bar_times=np.arange(n_bars + 1) * bar_s,
-            figures=[(lab, 1) for lab in labs],
-            audio_file="audio.wav",
-            sample_rate=SR,
-            duration_s=y.size / SR,
-        )
+        _write_chord_piece(root, pid, labs, 1.0 + 0.1 * k, rng)
         ids.append(pid)
     write_corpus_json(
         root, "toy", ids, {}, {"exchangeable_groups": {"A": [], "B": ["C"], "C": ["B"], "D": []}}
@@ -339,30 +343,8 @@ def _cycle_corpus(root: Path, n_pieces: int = 3, n_bars: int = 16) -> Path:
     ids = []
     cyc = ["A", "B", "A", "C"]
     for k in range(n_pieces):
-        labs = [cyc[(i + 2 * k) % 4] for i in range(n_bars)]
-        t = np.arange(SR) / SR
-        audio = [
-            0.2
-            * sum(np.sin(2 * np.pi * f * t + rng.uniform(0, 6)) for f in CHORDS[lab])
-            * np.exp(-2 * t)
-            + 0.01 * rng.standard_normal(t.size)
-            for lab in labs
-        ]
-        y = np.concatenate(audio + [np.zeros(SR // 4)])
         pid = f"c{k:02d}"
-        pdir = root / "pieces" / pid
-        pdir.mkdir(parents=True)
-        sf.write(pdir / "audio.wav", y.astype(np.float32), SR)
-        write_piece(
-            root,
-            pid,
-            meter=3,
-            bar_times=np.arange(n_bars + 1) * 1.0,
-            figures=[(lab, 1) for lab in labs],
-            audio_file="audio.wav",
-            sample_rate=SR,
-            duration_s=y.size / SR,
-        )
+        _write_chord_piece(root, pid, [cyc[(i + 2 * k) % 4] for i in range(n_bars)], 1.0, rng)
         ids.append(pid)
     write_corpus_json(root, "cycle", ids, {}, {})
     return root
