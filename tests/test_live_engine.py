@@ -274,3 +274,54 @@ def test_engine_tracker_uses_the_model_tempo_prior():
     assert abs(prior_peak(eng) / 110.0 - 1) < 0.03
     assert m.tracker_kwargs() == {"tempo_prior_bpm": 87.0, "tempo_prior_octaves": 0.3}
     assert m.tracker_kwargs(False) == {} and base.tracker_kwargs() == {}
+
+
+def test_forced_figure_with_ngram_states_picks_the_reachable_state():
+    """n-gram models: several decoding states dance the same figure. States 0..5 dance
+    F0 F1 F2 F0 F1 F2 and each state may only go to the next one, so after state 0 (F0)
+    only state 1 dances F1: /l2d/figure F1 must commit state 1, not be refused because
+    another state of F1 (state 4) is not reachable from there."""
+    import dataclasses
+
+    base = fake_model(n=6, p_forbid=0.0)
+    with np.errstate(divide="ignore"):
+        A = np.log(np.roll(np.eye(6), 1, axis=1))  # s -> s + 1 only
+    model = dataclasses.replace(
+        base,
+        labels=["F0", "F1", "F2"] * 2,
+        log_trans=A,
+        log_start=np.log(np.full(6, 1 / 6)),
+        groups=np.zeros((6, 6), bool),
+        state_label=np.array([0, 1, 2, 0, 1, 2]),
+    )
+    sink = RecordingSink()
+    eng = Engine(
+        model,
+        [sink],
+        EngineConfig(),
+        tracker=FakeTracker(SR, bpm=120.0, meter=3),
+        generator=FakeGenerator(),
+        block_size=512,
+    )
+    src = ArraySource(music(SR, 14.0, 120.0), SR, block_size=512)
+    src.start()
+    eng.start(src)
+    forced_at = None
+    while (blk := src.read()) is not None:
+        eng.process_block(*blk)
+        if forced_at is None and eng.st.bars >= 2 and eng.decoder.committed:
+            last = max(eng.decoder.committed)
+            if eng.decoder.committed[last] == 0:  # F0 in state 0: only state 1 (F1) next
+                eng.submit("figure", "F1")
+                forced_at = last + 1
+    eng.finish()
+    st = eng.stats()
+    assert forced_at is not None
+    assert st["control_messages"]["refused_figures"] == 0
+    got = {f["bar"]: f for f in st["figures"]}
+    forced = [f for f in st["figures"] if f["how"] == "forced"]
+    assert forced and forced[0]["label"] == "F1"
+    # every committed state followed the only allowed transition
+    states = [eng.decoder.committed[b] for b in sorted(eng.decoder.committed)]
+    assert all(b == (a + 1) % 6 for a, b in zip(states[:-1], states[1:], strict=True))
+    assert got
