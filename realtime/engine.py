@@ -75,6 +75,9 @@ class Tracker(Protocol):
 
 
 class Generator(Protocol):
+    """The pose generator. Optional: ``prepare(duration_s)``, called once mid-bar in a
+    block without a bar decision, to do the next bar's random draws ahead of time."""
+
     def begin_bar(self, label: str, *, duration_s: float) -> None: ...
     def set_duration(self, duration_s: float) -> None: ...
     def pose(self, phase: float) -> Any: ...  # .root_pos (3,), .angles (J, 3)
@@ -708,6 +711,7 @@ class Engine:
         self._observed = 0  # look-ahead: bars observed
         self._frame = 0
         self._bar: _Bar | None = None
+        self._prepared_bar = -2  # show bar whose successor's random draws are done
         self._phase = 0.0
         self._t_prev = 0.0
         self._show_bar = -1
@@ -942,6 +946,7 @@ class Engine:
                 break
             self._advance_to(tk)
             self._emit_frame(tk)
+        self._maybe_prepare()
         self._in_block = False
         self._flush_ops()
         self.block_ms.add((time.perf_counter() - t0) * 1e3)
@@ -951,6 +956,23 @@ class Engine:
             self.block_cpu_ms_steady.add(cpu)  # blocks without a bar boundary
         else:
             self.block_cpu_ms_bar.add(cpu)
+
+    def _maybe_prepare(self) -> None:
+        """Once per bar, past its middle and in a block without a bar boundary, let the
+        generator draw the next bar's random numbers (``prepare``), so the block that
+        begins the next bar only does arithmetic. Same calls in the same order whatever
+        runs them (inline, deferred or the pose thread): identical frames."""
+        bar = self._bar
+        if (
+            bar is None
+            or self._phase < 0.5
+            or self._prepared_bar == bar.index
+            or self._bars_at_block != self.st.bars + self.st.hold_bars
+            or not hasattr(self.gen, "prepare")
+        ):
+            return
+        self._prepared_bar = bar.index
+        self._out(("prepare", max(bar.end - bar.start, 1e-3)))
 
     def _write_hist(self, start: int, x: np.ndarray) -> None:
         cap = self._hist.size
@@ -1328,6 +1350,8 @@ class Engine:
             self.gen_ms.add((time.perf_counter() - t1) * 1e3)
         elif kind == "dur":
             self.gen.set_duration(op[1])
+        elif kind == "prepare":
+            self.gen.prepare(op[1])
         elif kind == "beat":
             for s in self.sinks:
                 self._call(s, "on_beat", op[1])

@@ -371,9 +371,14 @@ class FigureModels:
         smooth: float = 0.0,
         envelope: bool = False,
         meter: int | None = None,
+        z: np.ndarray | None = None,
     ) -> tuple[np.ndarray, np.ndarray]:
         """One bar as L + 1 samples at phases k / L, k = 0..L (the last one is the pose
         at the next bar's start), unwrapped, unclipped.
+
+        ``z``: standard normal draws to use, at least (K L, D) (the first K L rows are
+        used); default: drawn from ``rng`` here. (The live stream draws them ahead, in a
+        quiet audio block, see :meth:`FigureStream.prepare`.)
 
         Returns ``(angles (L+1, J, 3) degrees, root (L+1, 3))`` with root x/z relative to
         the bar start and y absolute.
@@ -391,7 +396,11 @@ class FigureModels:
         root = _interp_rows(ph, grid, u.mean_root)
         # state sequence for K L oversampled frames
         counts = _alloc(u.expected_durations(), K * L)
-        z = rng.standard_normal((K * L, u.means.shape[1]))
+        d = u.means.shape[1]
+        if z is not None and z.ndim == 2 and z.shape[0] >= K * L and z.shape[1] == d:
+            z = z[: K * L]
+        else:
+            z = rng.standard_normal((K * L, d))
         # each oversampled frame draws its state's Gaussian (instance-variation covariance,
         # see offline.figure_training); only the deviation from the state mean is used:
         # the mean motion itself comes from the mean trajectory
@@ -710,6 +719,18 @@ class FigureStream:
         self._last_vel = np.zeros(0)  # per second
         self._pos = self.models.home_root.copy()
         self._phase = 0.0
+        self._z: np.ndarray | None = None  # normals drawn ahead for the next bar
+
+    def prepare(self, duration_s: float) -> None:
+        """Draw the next bar's random numbers now (the live engine calls it mid-bar, in a
+        block without a bar decision, so that the bar-start block only does arithmetic).
+        Sized for a bar of up to 1.5 x ``duration_s``; a longer next bar draws afresh.
+        Deterministic: the same calls in the same order give the same frames."""
+        if self._z is not None or not duration_s > 0:
+            return
+        d = int(self.models.active.sum())  # the units' feature dimension
+        g = max(8, round(1.5 * duration_s * self.models.fps))
+        self._z = self._rng.standard_normal((self.K * g, d))
 
     @property
     def duration_s(self) -> float:
@@ -744,6 +765,7 @@ class FigureStream:
         else:
             last, vel = None, None
         g = max(8, round(duration_s * self.models.fps))
+        z, self._z = self._z, None
         a, r = self.models.generate_bar(
             label,
             g,
@@ -753,6 +775,7 @@ class FigureStream:
             smooth=self.smooth,
             envelope=self.envelope,
             meter=meter,
+            z=z,
         )
         a = a.reshape(g + 1, -1)
         base = last[-3:] if last is not None else self._pos
