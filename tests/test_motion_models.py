@@ -167,6 +167,31 @@ def test_stream_continuity_and_seed(fm):
     assert np.abs(diff - ang[:45]).max() > 0.1
 
 
+def test_stream_prepare_is_deterministic_and_used(fm):
+    """prepare() draws the next bar's normals ahead: the same calls give the same frames;
+    the drawn buffer is what the next bar uses (it changes the frames against no prepare
+    but not their statistics); a next bar longer than the buffer draws afresh."""
+    seq = [("A", 1.5), ("B", 1.6), ("C#1/2", 1.5), ("C#2/2", 3.4), ("A", 1.5)]
+
+    def run(prep: bool) -> np.ndarray:
+        s = FigureStream(fm, seed=5, fps=30.0)
+        out = []
+        for k, (lab, dur) in enumerate(seq):
+            s.begin_bar(lab, duration_s=dur)
+            for j in range(int(dur * 30)):
+                out.append(s.pose(j / (dur * 30)).angles.ravel())
+                if prep and j == int(dur * 15) and k + 1 < len(seq):
+                    s.prepare(dur)  # mid-bar, sized from this bar (the 3.4 s bar: too big)
+        return np.array(out)
+
+    a, b, c = run(True), run(True), run(False)
+    np.testing.assert_array_equal(a, b)
+    assert np.abs(a - c).max() > 0.01
+    assert np.all(np.isfinite(a))
+    # same motion statistics either way (the draws are the same kind of normals)
+    assert abs(np.std(np.diff(a, axis=0)) / np.std(np.diff(c, axis=0)) - 1) < 0.3
+
+
 def test_stream_phase_retiming_has_no_jump(fm):
     s = FigureStream(fm, seed=2, fps=30.0)
     s.begin_bar("A", duration_s=1.5)
