@@ -26,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from learn2dance.realtime.beats import downbeats_to_bars, tempo_prior_kwargs, track_offline
 from learn2dance.realtime.errors import CorpusError, ModelError, ParameterError
 from learn2dance.realtime.figure_models import FigureModels, bar_phase_knots
 
@@ -77,17 +78,6 @@ def read_bars_file(path: str | Path, duration_s: float | None = None) -> np.ndar
     return t
 
 
-def downbeats_to_bars(downbeats: np.ndarray, duration_s: float | None = None) -> np.ndarray:
-    """Bar start times -> boundaries: append one median bar length (capped at the audio end)."""
-    d = np.asarray(downbeats, float)
-    if d.size < 2:
-        return d
-    end = d[-1] + float(np.median(np.diff(d)))
-    if duration_s is not None:
-        end = min(end, float(duration_s))
-    return np.append(d, end) if end > d[-1] + 1e-3 else d
-
-
 def track_bars(
     y: np.ndarray,
     sr: int,
@@ -96,36 +86,15 @@ def track_bars(
     with_beats: bool = False,
     tempo_prior: tuple[float, float] | None = None,
 ):
-    """Bar boundaries (s) tracked in the audio: ``realtime.beats.track_offline`` when
-    available, else librosa's beat tracker grouped by ``meter`` from the strongest phase.
+    """Bar boundaries (s) tracked in the audio with ``realtime.beats.track_offline``.
     With ``with_beats=True`` returns ``(bars, beats)`` (both in seconds). ``tempo_prior``
     (BPM, octaves): the model's training tempo as the tracker's prior (see
     ``DanceModel.tempo_prior``); None = the tracker's default."""
     duration = y.shape[0] / sr
-    try:
-        from learn2dance.realtime.beats import track_offline
-    except ModuleNotFoundError:
-        track_offline = None
-    if track_offline is not None:
-        kw = {}
-        if tempo_prior is not None:
-            kw = {
-                "tempo_prior_bpm": float(np.clip(tempo_prior[0], 56.0, 214.0)),
-                "tempo_prior_octaves": float(tempo_prior[1]),
-            }
-        r = track_offline(y, sr, meter=meter if meter in (2, 3, 4) else None, **kw)
-        bars = downbeats_to_bars(np.asarray(r.downbeats, float), duration)
-        beats = np.asarray(r.beats, float)
-    else:  # pragma: no cover - fallback when the beat module is absent
-        import librosa
-
-        mono = y if y.ndim == 1 else y.mean(axis=1)
-        _, frames = librosa.beat.beat_track(y=mono, sr=sr, units="frames")
-        beats = librosa.frames_to_time(frames, sr=sr)
-        env = librosa.onset.onset_strength(y=mono, sr=sr)
-        strength = env[np.clip(frames, 0, len(env) - 1)]
-        phase = int(np.argmax([strength[k::meter].mean() for k in range(meter)]))
-        bars = downbeats_to_bars(beats[phase::meter], duration)
+    kw = tempo_prior_kwargs(tempo_prior)
+    r = track_offline(y, sr, meter=meter if meter in (2, 3, 4) else None, **kw)
+    bars = downbeats_to_bars(np.asarray(r.downbeats, float), duration)
+    beats = np.asarray(r.beats, float)
     if bars.size < 2:
         raise ParameterError("could not track at least one bar in the audio (try --bars)")
     return (bars, beats) if with_beats else bars

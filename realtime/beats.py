@@ -53,7 +53,15 @@ import scipy.fft as _sfft
 from .beats_dsp import ONSET_DELAY_FRAMES, BeatStateSpace, OnsetFrontend
 from .errors import ParameterError
 
-__all__ = ["BeatEvent", "BeatTracker", "OfflineBeats", "tempo_prior_from_bars", "track_offline"]
+__all__ = [
+    "BeatEvent",
+    "BeatTracker",
+    "OfflineBeats",
+    "downbeats_to_bars",
+    "tempo_prior_from_bars",
+    "tempo_prior_kwargs",
+    "track_offline",
+]
 
 _METERS = (2, 3, 4)
 #: per-beat log bias per meter in auto mode (see module docstring)
@@ -677,6 +685,30 @@ def tempo_prior_from_bars(
         "prior_octaves": round(float(np.clip(1.5 * sd, min_octaves, 0.8)), 3),
         "n": int(bpm.size),
     }
+
+
+def tempo_prior_kwargs(prior: tuple[float, float] | None) -> dict[str, float]:
+    """``(BPM, octaves)`` (e.g. ``DanceModel.tempo_prior``) -> the ``tempo_prior_bpm`` /
+    ``tempo_prior_octaves`` arguments of :class:`BeatTracker` and :func:`track_offline`,
+    the centre kept inside the default tempo range; ``{}`` (the generic prior) for None."""
+    if prior is None:
+        return {}
+    return {
+        "tempo_prior_bpm": float(np.clip(prior[0], 56.0, 214.0)),
+        "tempo_prior_octaves": float(prior[1]),
+    }
+
+
+def downbeats_to_bars(downbeats: np.ndarray, duration_s: float | None = None) -> np.ndarray:
+    """Bar start times -> boundaries (T+1,): one median bar length is appended, capped at
+    the audio end (the rule of both ``l2d synth`` and the live engine's look-ahead)."""
+    d = np.asarray(downbeats, float)
+    if d.size < 2:
+        return d
+    end = d[-1] + float(np.median(np.diff(d)))
+    if duration_s is not None:
+        end = min(end, float(duration_s))
+    return np.append(d, end) if end > d[-1] + 1e-3 else d
 
 
 def _sanitize(y: np.ndarray) -> np.ndarray:

@@ -124,12 +124,12 @@ def run(args: argparse.Namespace) -> int:
     import numpy as np
 
     from .audio_io import load_audio
-    from .beats import BeatTracker, track_offline
+    from .beats import BeatTracker, tempo_prior_kwargs, track_offline
 
     kw: dict[str, float] = {}
     meter = args.meter
     if args.tempo is not None:
-        kw = {"tempo_prior_bpm": args.tempo[0], "tempo_prior_octaves": args.tempo[1]}
+        kw = tempo_prior_kwargs(args.tempo)
     elif args.model:
         from .engine import LiveModel
 

@@ -297,15 +297,18 @@ def run(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         tk = model.tracker_kwargs(cfg.model_tempo)
-        prior = (
-            f"{tk['tempo_prior_bpm']:.1f} BPM +- {tk['tempo_prior_octaves']:.2f} octave "
-            "(the model's training tempo)"
-            if tk
-            else "generic 110 BPM +- 0.8 octave"
-            + ("" if cfg.model_tempo else " (--no-model-tempo)")
-        )
-        if not tk and cfg.model_tempo and model.tempo_prior is None:
-            prior += " (the model records no training tempo: retrain it to use one)"
+        if tk:
+            prior = (
+                f"{tk['tempo_prior_bpm']:.1f} BPM +- {tk['tempo_prior_octaves']:.2f} octave "
+                "(the model's training tempo)"
+            )
+        elif not cfg.model_tempo:
+            prior = "generic 110 BPM +- 0.8 octave (--no-model-tempo)"
+        else:
+            prior = (
+                "generic 110 BPM +- 0.8 octave (the model records no training tempo: "
+                "retrain it to use one)"
+            )
         print(f"[live] beat tracker tempo prior: {prior}", file=sys.stderr)
     t0 = time.perf_counter()
     # --pose-thread: the pose thread runs Python code beside the engine thread; a 1 ms

@@ -57,6 +57,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from .audio_sources import AudioSource
+from .beats import downbeats_to_bars, tempo_prior_kwargs
 from .errors import L2DError, ModelError, ParameterError
 from .online_decoder import OnlineDecoder, normalise_mode
 from .sinks import BarInfo, BeatInfo, PoseFrame, ShowInfo, Sink
@@ -118,10 +119,7 @@ class LiveModel:
     def tracker_kwargs(self, use_prior: bool = True) -> dict[str, float]:
         """Tempo-prior arguments for ``BeatTracker`` / ``track_offline`` (empty when the
         model has none, or ``use_prior`` is False: the tracker's default prior)."""
-        if not use_prior or self.tempo_prior is None:
-            return {}
-        bpm, octv = self.tempo_prior
-        return {"tempo_prior_bpm": float(np.clip(bpm, 56.0, 214.0)), "tempo_prior_octaves": octv}
+        return tempo_prior_kwargs(self.tempo_prior if use_prior else None)
 
     @property
     def sample_rate(self) -> int:
@@ -270,18 +268,6 @@ class FileAnalysis:
     log_b: np.ndarray
     descriptors: np.ndarray
     tempo_bpm: float
-
-
-def downbeats_to_bars(downbeats: np.ndarray, duration_s: float | None = None) -> np.ndarray:
-    """Bar start times -> boundaries (T+1,): one median bar length is appended, capped at
-    the audio end. The same rule as ``l2d synth`` (``offline.synth.downbeats_to_bars``)."""
-    d = np.asarray(downbeats, float)
-    if d.size < 2:
-        return d
-    end = d[-1] + float(np.median(np.diff(d)))
-    if duration_s is not None:
-        end = min(end, float(duration_s))
-    return np.append(d, end) if end > d[-1] + 1e-3 else d
 
 
 def analyse_file(
@@ -667,6 +653,7 @@ class Engine:
 
             generator = FigureStream(model.figure_models, seed=self.cfg.seed, fps=self.cfg.fps)
         self.gen = generator
+        self._gen_prepares = hasattr(generator, "prepare")  # optional Generator method
         self.decoder = OnlineDecoder(
             model.log_trans,
             model.log_start,
@@ -968,7 +955,7 @@ class Engine:
             or self._phase < 0.5
             or self._prepared_bar == bar.index
             or self._bars_at_block != self.st.bars + self.st.hold_bars
-            or not hasattr(self.gen, "prepare")
+            or not self._gen_prepares
         ):
             return
         self._prepared_bar = bar.index

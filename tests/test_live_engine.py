@@ -318,10 +318,8 @@ def test_forced_figure_with_ngram_states_picks_the_reachable_state():
     st = eng.stats()
     assert forced_at is not None
     assert st["control_messages"]["refused_figures"] == 0
-    got = {f["bar"]: f for f in st["figures"]}
     forced = [f for f in st["figures"] if f["how"] == "forced"]
     assert forced and forced[0]["label"] == "F1"
     # every committed state followed the only allowed transition
     states = [eng.decoder.committed[b] for b in sorted(eng.decoder.committed)]
     assert all(b == (a + 1) % 6 for a, b in zip(states[:-1], states[1:], strict=True))
-    assert got

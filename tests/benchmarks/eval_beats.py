@@ -42,6 +42,7 @@ from learn2dance.realtime.audio_io import load_audio  # noqa: E402
 from learn2dance.realtime.beats import (  # noqa: E402
     BeatTracker,
     tempo_prior_from_bars,
+    tempo_prior_kwargs,
     track_offline,
 )
 from learn2dance.realtime.beats_synth import synth_track  # noqa: E402
@@ -446,10 +447,7 @@ def main(argv: list[str] | None = None) -> int:
             )
             prior = {
                 "meter": m,
-                "kw": {
-                    "tempo_prior_bpm": float(np.clip(tp["prior_bpm"], 56, 214)),
-                    "tempo_prior_octaves": tp["prior_octaves"],
-                },
+                "kw": tempo_prior_kwargs((tp["prior_bpm"], tp["prior_octaves"])),
             }
             y, sr = load_audio(mp3, mono=False)
             y = y[: int((ref[-1] + 3.0) * sr)]  # audio up to the end of the labelled span
