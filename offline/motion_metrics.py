@@ -16,7 +16,8 @@ glossary) at ``fps`` frames per second, frame k at time ``start_s + k / fps``.
   frame) and the velocity jump ``max_j |v[k] - v[k-1]|`` with ``v[k] = p[k+1] - p[k]``;
   their maxima at bar-start frames are compared with their 99th percentile within bars.
 - **Log-likelihood** under H^d: mean per-frame log-likelihood of each bar's motion
-  features under its unit's HMM (:meth:`FigureModels.log_likelihood`).
+  features under its unit's HMM (:meth:`FigureModels.log_likelihood`), overall and per
+  figure label (``loglik_by_figure``).
 - **Angle range**: fraction of angle values outside the per-joint range seen in training
   (after 360° wrapping to the training branch) and the largest excess (degrees).
 """
@@ -27,6 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from learn2dance.offline.corpus import split_unit_label
 from learn2dance.realtime.errors import ParameterError
 from learn2dance.realtime.figure_models import FigureModels
 from learn2dance.realtime.kinematics import Skeleton
@@ -203,10 +205,12 @@ def evaluate_clip(
         scale = 1.0
     feats = models.features(ang)
     ll = []
+    by_figure: dict[str, list[float]] = {}
     for k0, k1, u in bars:
         a0, a1 = round(k0 * scale), round(k1 * scale)
         if a1 - a0 >= 2 and u in models.units:
             ll.append(models.log_likelihood(u, feats[a0:a1]))
+            by_figure.setdefault(split_unit_label(u)[0], []).append(ll[-1])
     return {
         "frames": int(clip.angles.shape[0]),
         "fps": float(clip.fps),
@@ -219,5 +223,7 @@ def evaluate_clip(
         "jump_p99": float(np.percentile(jump, 99)),
         "loglik_per_frame": float(np.mean(ll)) if ll else float("nan"),
         "loglik_bars": len(ll),
+        # per figure label (all bars of a multi-bar figure): [sum of per-frame LL, bars]
+        "loglik_by_figure": {f: [float(np.sum(v)), len(v)] for f, v in sorted(by_figure.items())},
         **{f"angle_{k}": v for k, v in angle_range_violation(models, clip.angles).items()},
     }

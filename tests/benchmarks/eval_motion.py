@@ -9,6 +9,9 @@ isolates motion quality from figure choice) at ``--fps``, and both the real and 
 generated motion are scored with :mod:`learn2dance.offline.motion_metrics` against the
 piece's music beats (``piece.json["beats"]`` when present, else tracked in its audio).
 
+The report also gives the per-frame log-likelihood under H^d of the real and of the
+generated bars of every figure label (mean over all held-out bars of the figure).
+
 Checks printed at the end (issue 5): generated BAS >= real BAS; the largest generated
 pose change at a bar boundary <= the 99th percentile of the real motion's frame-to-frame
 pose change; generated angles within the training range.
@@ -163,6 +166,22 @@ def main(argv: list[str] | None = None) -> int:
                 else np.nanmean(v)
             )
             summary[who][key] = float(agg)
+    # per-figure log-likelihood under H^d: mean per-frame LL over every bar of the figure
+    by_fig: dict[str, dict[str, list[float]]] = {}
+    for r in rows:
+        for who in ("real", "generated"):
+            for fig, (tot, n) in r[who]["loglik_by_figure"].items():
+                acc = by_fig.setdefault(fig, {"real": [0.0, 0], "generated": [0.0, 0]})[who]
+                acc[0] += tot
+                acc[1] += n
+    summary["loglik_by_figure"] = {
+        fig: {
+            "bars": v["real"][1],
+            "real": v["real"][0] / max(v["real"][1], 1),
+            "generated": v["generated"][0] / max(v["generated"][1], 1),
+        }
+        for fig, v in sorted(by_fig.items())
+    }
     real_p99 = float(np.percentile([r["real"]["change_p99"] for r in rows], 50))
     checks = {
         "bas_generated_ge_real": summary["generated"]["bas"] >= summary["real"]["bas"],
@@ -181,6 +200,9 @@ def main(argv: list[str] | None = None) -> int:
     print(f"\n{'metric':34s} {'real':>10s} {'generated':>10s}")
     for key in keys:
         print(f"{key:34s} {summary['real'][key]:10.4f} {summary['generated'][key]:10.4f}")
+    print(f"\n{'figure':16s} {'bars':>5s} {'LL/frame real':>14s} {'generated':>10s}")
+    for fig, v in summary["loglik_by_figure"].items():
+        print(f"{fig:16s} {v['bars']:5d} {v['real']:14.1f} {v['generated']:10.1f}")
     print(f"median real change p99 {real_p99:.3f} (units/frame)")
     for k2, v in checks.items():
         print(f"check {k2}: {v}")
