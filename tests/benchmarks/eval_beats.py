@@ -8,6 +8,10 @@ Datasets
   of sum(durations) beats from start_pos to end_pos (25 fps frames), downbeats at figure
   starts and every meter (3 for W, 4 for C/R) beats inside a figure. The pieces flagged
   as misaligned in DATA.md are reported separately.
+- ``excerpts``: 30 s excerpts of the not-flagged ballroom pieces, starting 5 s and 40 s
+  after the labelled start (as a 30 s dataset excerpt starts mid-song): local F per 8 s
+  window (0-8, 8-16, 16-24 s), online (generic and live configuration) and librosa, to
+  measure the online tracker's warm-up.
 - ``synth``: synthetic tracks with exact ground truth (beats_synth.synth_track).
 
 Per file: ours online (fed block by block, 512 samples, meter estimated, generic tempo
@@ -20,7 +24,7 @@ inside the annotated span (first beat - half a beat .. last beat + half a beat).
 
 Usage::
 
-    python tests/benchmarks/eval_beats.py --datasets beats ballroom synth --json out.json
+    python tests/benchmarks/eval_beats.py --datasets beats ballroom excerpts synth --json out.json
 """
 
 from __future__ import annotations
@@ -246,6 +250,89 @@ def ds_ballroom(limit: int | None) -> list:
     return out
 
 
+def loo_model_prior(items: list, name: str) -> dict:
+    """The live engine's tracker configuration for ballroom piece ``name``: the dance's
+    meter and the tempo prior of a model trained on the *other* (not flagged) pieces of the
+    same dance (leave one piece out), as ``l2d train`` computes it from their bars."""
+    bars = []
+    meter = 4
+    for n, _, entry in items:
+        r_, _, m_ = ballroom_truth(entry)
+        if n == name:
+            meter = m_
+        elif n[0] == name[0] and n not in MISALIGNED:
+            bars.append((np.full(max(len(r_) // m_, 1), m_ * float(np.median(np.diff(r_)))), m_))
+    tp = tempo_prior_from_bars(
+        np.concatenate([b for b, _ in bars]),
+        np.concatenate([np.full(b.size, mm) for b, mm in bars]),
+    )
+    return {"meter": meter, "kw": tempo_prior_kwargs((tp["prior_bpm"], tp["prior_octaves"]))}
+
+
+EXCERPT_S = 30.0
+EXCERPT_OFFSETS_S = (5.0, 40.0)
+EXCERPT_WINDOWS_S = ((0.0, 8.0), (8.0, 16.0), (16.0, 24.0))
+
+
+def eval_excerpts(limit: int | None) -> list:
+    """30 s excerpts of the not-flagged ballroom pieces, starting 5 s and 40 s after the
+    labelled start (the tracker starts mid-song, as on a 30 s dataset excerpt): local F per
+    8 s window (0-8, 8-16, 16-24 s) for the online tracker (generic, and in the live
+    engine's configuration) and librosa, so the online tracker's warm-up is measured."""
+    items = ds_ballroom(limit)
+    rows = []
+    for name, mp3, entry in items:
+        if name in MISALIGNED:
+            continue
+        ref, _, _ = ballroom_truth(entry)
+        prior = loo_model_prior(items, name)
+        y_all, sr = load_audio(mp3, mono=True)
+        for off in EXCERPT_OFFSETS_S:
+            t0 = float(ref[0]) + off
+            if t0 + EXCERPT_S > ref[-1]:
+                continue
+            y = y_all[int(t0 * sr) : int((t0 + EXCERPT_S) * sr)]
+            r = ref[(ref >= t0) & (ref < t0 + EXCERPT_S)] - t0
+            est = {
+                "online": np.array([e.time_s for e in run_online(y, sr)]),
+                "online_model": np.array(
+                    [e.time_s for e in run_online(y, sr, meter=prior["meter"], **prior["kw"])]
+                ),
+                "librosa": run_librosa(y, sr),
+            }
+            row = {"file": f"{name}@{off:.0f}s", "offset_s": off}
+            for k, b in est.items():
+                win = []
+                for w0, w1 in EXCERPT_WINDOWS_S:
+                    rr = r[(r >= w0) & (r < w1)]
+                    ee = b[(b >= w0 - 0.3) & (b < w1 + 0.3)]
+                    win.append(
+                        local_f(rr, ee, win_s=float(rr[-1] - rr[0]) - 1e-6)[0]
+                        if rr.size >= 4
+                        else float("nan")
+                    )
+                row[k] = {"localF": local_f(r, b)[0], "window_localF": win}
+            rows.append(row)
+            print(
+                f"{row['file']}: first 8 s online {row['online']['window_localF'][0]:.3f} "
+                f"librosa {row['librosa']['window_localF'][0]:.3f}",
+                file=sys.stderr,
+                flush=True,
+            )
+    return rows
+
+
+def print_excerpts(rows: list) -> None:
+    print(f"\n## ballroom 30 s excerpts, mid-song start ({len(rows)} excerpts)\n")
+    print("| method | local F, whole excerpt | 0-8 s | 8-16 s | 16-24 s |")
+    print("|---|---|---|---|---|")
+    for k in ("online", "online_model", "librosa"):
+        w = np.array([r[k]["window_localF"] for r in rows], float)
+        lf = np.nanmean([r[k]["localF"] for r in rows])
+        ws = " | ".join(f"{v:.3f}" for v in np.nanmean(w, axis=0))
+        print(f"| {k} | {lf:.3f} | {ws} |")
+
+
 SYNTH_CASES = [
     ("4/4 120", dict(meter=4, bpm=120)),
     ("3/4 88 (waltz)", dict(meter=3, bpm=88)),
@@ -414,8 +501,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--datasets",
         nargs="+",
-        default=["beats", "ballroom", "synth"],
-        choices=["beats", "ballroom", "synth"],
+        default=["beats", "ballroom", "excerpts", "synth"],
+        choices=["beats", "ballroom", "excerpts", "synth"],
         help="which sets to run (default all)",
     )
     ap.add_argument("--limit", type=int, default=None, help="ballroom: first N pieces only")
@@ -429,26 +516,9 @@ def main(argv: list[str] | None = None) -> int:
     if "ballroom" in args.datasets:
         rows = []
         items = ds_ballroom(args.limit)
-        bars_of = {}
-        for name, _, entry in items:
-            r_, _, m_ = ballroom_truth(entry)
-            bars_of[name] = (np.full(max(len(r_) // m_, 1), m_ * float(np.median(np.diff(r_)))), m_)
         for i, (name, mp3, entry) in enumerate(items):
             ref, ref_db, m = ballroom_truth(entry)
-            # a model trained on the other (not flagged) pieces of the same dance
-            others = [
-                bars_of[n]
-                for n, _, _ in items
-                if n != name and n[0] == name[0] and n not in MISALIGNED
-            ]
-            tp = tempo_prior_from_bars(
-                np.concatenate([b for b, _ in others]),
-                np.concatenate([np.full(b.size, mm) for b, mm in others]),
-            )
-            prior = {
-                "meter": m,
-                "kw": tempo_prior_kwargs((tp["prior_bpm"], tp["prior_octaves"])),
-            }
+            prior = loo_model_prior(items, name)
             y, sr = load_audio(mp3, mono=False)
             y = y[: int((ref[-1] + 3.0) * sr)]  # audio up to the end of the labelled span
             r = evaluate_file(
@@ -486,6 +556,10 @@ def main(argv: list[str] | None = None) -> int:
             [r for r in rows if r["misaligned_flag"]],
         )
         print_ballroom_summary(rows)
+    if "excerpts" in args.datasets:
+        rows = eval_excerpts(args.limit)
+        out["excerpts"] = rows
+        print_excerpts(rows)
     if "synth" in args.datasets:
         rows = eval_synth()
         out["synth"] = rows
