@@ -27,9 +27,12 @@ Method (live, :class:`BeatTracker`)
    the meters 2, 3 and 4 side by side and reports the one with the largest posterior
    mass (switching only when another meter holds twice the mass); meter 2 carries a small
    per-beat penalty because 4/4 music with accents on beats 1 and 3 looks like 2/4.
-5. **Silence**: no observation update (the filter only predicts, tempo is held); after
-   ``hold_s`` of silence the phase is progressively forgotten (tempo kept), no beats are
-   emitted while silent and tracking resumes when sound returns.
+5. **Silence** (window RMS below -60 dBFS before the first sound, or for longer than
+   ``gap_bridge_s`` = 1.2 s; a shorter quiet stretch after sound, such as the digital silence between the clicks of a click track
+   or a gated drum machine, is tracked as sound with no onset): no observation update
+   (the filter only predicts, tempo is held); after ``hold_s`` of quiet the phase is
+   progressively forgotten (tempo kept), no beat is emitted in a quiet frame and tracking
+   resumes when sound returns.
 
 Latency: a beat is emitted on the analysis frame that completes at the beat's audio time
 plus :attr:`BeatTracker.latency_s` (the front end's analysis delay), plus the wait until
@@ -188,6 +191,7 @@ class _BarFilter:
         self.post = np.full(self.n, 1.0 / self.n)
         self.prior = self.post.copy()
         self.meter = 4 if 4 in self.meters else self.meters[0]
+        self._last: tuple[int, int] | None = None  # (meter, 0-based position) last reported
 
     def marg(self, p: np.ndarray) -> dict[int, float]:
         return {m: float(p[self.m_of == m].sum()) for m in self.meters}
@@ -203,14 +207,23 @@ class _BarFilter:
         self.prior = pr / pr.sum()
         self.post = self.prior.copy()
 
-    def position(self) -> tuple[int, int]:
-        """(meter, 1-based position) of the current beat from the current belief."""
+    def position(self, same_beat: bool = False) -> tuple[int, int]:
+        """(meter, 1-based position) of the current beat from the current belief
+        (``same_beat``: again for the beat last asked about, after its evidence)."""
         mm = self.marg(self.post)
         best = max(mm, key=mm.get)
         if best != self.meter and mm[best] > 2.0 * mm.get(self.meter, 0.0):
             self.meter = best
         sel = np.flatnonzero(self.m_of == self.meter)
-        p = int(self.p_of[sel[np.argmax(self.post[sel])]])
+        ps = self.post[sel]
+        p = int(np.argmax(ps))
+        # a tie (no evidence yet, e.g. the first beats, or identical clicks) keeps counting
+        # on from the last position instead of reporting position 1 at every beat
+        if self._last is not None and self._last[0] == self.meter:
+            c = (self._last[1] + (0 if same_beat else 1)) % self.meter
+            if ps[c] >= (1.0 - 1e-6) * ps[p]:
+                p = c
+        self._last = (self.meter, p)
         return self.meter, p + 1
 
     def update(self, down_now: float, down_prev: float) -> None:
@@ -267,6 +280,9 @@ class BeatTracker:
         narrows it around the tempo a dance model was trained on, see ``tempo_prior_for``)
     hold_s : seconds of silence during which the beat phase is held before it is
         progressively forgotten (tempo is always held), default 2.0
+    gap_bridge_s : a quiet stretch (window below -60 dBFS) shorter than this is tracked as
+        sound without onsets, not as silence (default 1.2 s, longer than the beat period
+        at 55 BPM), so music with digital silence between its beats is tracked
     mix : uniform mixing per frame that lets the filter re-lock on a new tempo or metrical
         level (default 1e-9). ``log(mix / n_states)`` is the log-odds a competing
         hypothesis must gain before the tracker follows it: at 1e-5 (-20 nats) the comb term
@@ -295,6 +311,7 @@ class BeatTracker:
         tempo_prior_bpm: float = 110.0,
         tempo_prior_octaves: float = 0.8,
         hold_s: float = 2.0,
+        gap_bridge_s: float = 1.2,
         mix: float = 1e-9,
         switch_ratio: float = 1.0,
         comb_strength: float = 2.0,
@@ -320,9 +337,13 @@ class BeatTracker:
         self.sample_rate = int(sample_rate)
         self.channels = int(channels)
         self.hold_s = float(hold_s)
+        if not gap_bridge_s >= 0:
+            raise ParameterError(f"BeatTracker: gap_bridge_s must be >= 0, got {gap_bridge_s}")
+        self.gap_bridge_s = float(gap_bridge_s)
         self.mix = float(mix)
         self._fe = OnsetFrontend(self.sample_rate)
         self.fps = self._fe.fps
+        self._bridge_frames = int(round(self.gap_bridge_s * self.fps))
         self._ss = BeatStateSpace(
             self.fps,
             min_bpm=min_bpm,
@@ -367,7 +388,8 @@ class BeatTracker:
         self._fe.reset()
         self._fwd[:] = self._init_fwd
         self._level.reset()
-        self._silent_frames = 0
+        self._silent_frames = 0  # consecutive frames of (bridged) silence
+        self._quiet_frames = 0  # consecutive frames below the silence level
         self._sound_frames = 0
         self._last_frac = 0.0
         self._last_beat_frame = -(10**9)
@@ -495,7 +517,9 @@ class BeatTracker:
         if self.comb_strength > 0:
             new *= self._comb_w
         # --- observe
-        if not fe.silent:
+        # quiet before the first sound, or longer than the bridge, is silence
+        self._quiet_frames = self._quiet_frames + 1 if fe.silent else 0
+        if self._quiet_frames <= self._bridge_frames and (self._sound_frames or not fe.silent):
             self._silent_frames = 0
             self._sound_frames += 1
             act = _activation(self._level.update(fe.odf))
@@ -512,7 +536,7 @@ class BeatTracker:
             self._chroma_acc += fe.chroma
         else:
             self._silent_frames += 1
-            if self._silent_frames > self.hold_s * self.fps:
+            if self._quiet_frames > self.hold_s * self.fps:
                 # forget the phase progressively (time constant 1 s), keep the tempo
                 np.add.reduceat(new, ss.first, out=self._tm)
                 self._tm /= ss.intervals
@@ -542,7 +566,7 @@ class BeatTracker:
         beat_frame = t - int(ss.phase_of[best])
         if (
             frac < 0.2
-            and self._silent_frames == 0
+            and self._quiet_frames == 0  # never a beat in a quiet frame
             and self._sound_frames >= self.fps  # 1 s of sound before the first beat
             and beat_frame - self._last_beat_frame >= 0.6 * tau
         ):
@@ -641,7 +665,7 @@ class BeatTracker:
         zb = self._z_bass.z(float(self._bass_ring[idx].max()))
         zl = self._z_loud.z(float(self._odf_ring[idx].max()))
         self._bar.update(_W_BASS * zb + _W_LOUD * zl, _W_HARM * self._h_prev)
-        self._bar.position()
+        self._bar.position(same_beat=True)
 
 
 # ---------------------------------------------------------------------- offline
@@ -727,6 +751,22 @@ def _zs(x: np.ndarray) -> np.ndarray:
     return np.clip((x - x.mean()) / (x.std() + 1e-9), -3.0, 3.0)
 
 
+def bridged_silence(quiet: np.ndarray, bridge_frames: int) -> np.ndarray:
+    """Per frame: silent for the tracker, i.e. before the first sound, or below the
+    silence level for more than ``bridge_frames`` consecutive frames up to and including
+    this one (causal, as live)."""
+    q = np.asarray(quiet, dtype=bool)
+    run = np.zeros(q.size, dtype=np.int64)
+    n = 0
+    for t, v in enumerate(q):
+        n = n + 1 if v else 0
+        run[t] = n
+    out = run > bridge_frames
+    heard = np.flatnonzero(~q)
+    out[: heard[0] if heard.size else q.size] = True
+    return out
+
+
 def track_offline(
     y: np.ndarray,
     sr: int,
@@ -737,6 +777,7 @@ def track_offline(
     comb_strength: float = 2.0,
     tempo_prior_bpm: float = 110.0,
     tempo_prior_octaves: float = 0.8,
+    gap_bridge_s: float = 1.2,
 ) -> OfflineBeats:
     """Beats and bars of a whole file, with look-ahead (Viterbi decoding).
 
@@ -749,6 +790,7 @@ def track_offline(
     comb_strength : weight of the autocorrelation comb tempo evidence (as live, but on a
         6 s window centred on each frame); 0 disables it
     tempo_prior_bpm, tempo_prior_octaves : the log-normal tempo prior (as live)
+    gap_bridge_s : quiet stretches up to this long are tracked as sound (as live)
     """
     if meter is not None and meter not in _METERS:
         raise ParameterError(f"track_offline: meter must be None, 2, 3 or 4, got {meter}")
@@ -766,7 +808,8 @@ def track_offline(
         fe.push(x[i : i + 65536], grab)
     odf_a = np.asarray(odf)
     bass_a = np.asarray(bass)
-    inf = ~np.asarray(silent, dtype=bool)
+    quiet = np.asarray(silent, dtype=bool)
+    inf = ~bridged_silence(quiet, int(round(gap_bridge_s * fe.fps)))
     ch = np.asarray(chroma).reshape(-1, 12)
     T = odf_a.size
     ss = BeatStateSpace(
@@ -796,7 +839,7 @@ def track_offline(
             ]
         )
     path = ss.viterbi(act, inf, tempo_loglik=tll, every=25)
-    bf = np.flatnonzero((ss.phase_of[path] == 0) & inf)
+    bf = np.flatnonzero((ss.phase_of[path] == 0) & ~quiet)
     if bf.size < 2:
         times = np.array([fe.frame_time(f) for f in bf])
         return OfflineBeats(times, np.ones(bf.size, int), times, 0.0, meter or 4)

@@ -125,6 +125,49 @@ def test_silence_gap_holds_tempo_and_recovers():
     assert np.all(err <= 0.02) and np.all(ok)
 
 
+def _click_track(sr: int, bpm: float, dur_s: float = 14.0) -> tuple[np.ndarray, np.ndarray]:
+    """Identical 10 ms noise bursts on the beats, exact zeros between: (y, beat times)."""
+    rng = np.random.default_rng(1)
+    beats = np.arange(0.25, dur_s, 60.0 / bpm)
+    y = np.zeros(int((dur_s + 0.5) * sr), np.float32)
+    n = int(0.01 * sr)
+    burst = (rng.standard_normal(n) * np.exp(-np.arange(n) / (0.003 * sr))).astype(np.float32)
+    for b in beats:
+        k = int(round(b * sr))
+        y[k : k + n] += 0.5 * burst
+    return y, beats
+
+
+@pytest.mark.parametrize("meter", [None, 3])
+def test_bar_position_counts_on_without_accent_evidence(meter):
+    """With nothing to tell the downbeat (the first beats of a song; identical clicks) the
+    bar filter's belief is a tie: the reported positions must count on (1, 2, 3, ...), not
+    report every beat as a downbeat (which made the live engine dance 1-beat bars at the
+    start of songs)."""
+    y, _ = _click_track(44100, 120.0, dur_s=6.0)
+    ev = run(BeatTracker(44100, meter=meter), y, 512)
+    pos = [e.position for e in ev[:3]]
+    assert len(pos) == 3 and pos == [1, 2, 3], pos
+
+
+@pytest.mark.parametrize("bpm", [70.0, 120.0])
+def test_click_track_with_digital_silence_between_clicks(bpm):
+    """A metronome / gated drum machine: 10 ms noise bursts on the beats and exact zeros
+    between them. The quiet between two clicks is not a silence gap: beats must come, on
+    the clicks, online and offline (before the gap bridge the online tracker reported
+    none on a 12 s click track at 120 BPM)."""
+    sr = 44100
+    y, beats = _click_track(sr, bpm)
+    for est in (
+        np.array([e.time_s for e in run(BeatTracker(sr), y, 512)]),
+        track_offline(y, sr).beats,
+    ):
+        late = est[est > 5.0]
+        assert late.size >= 0.9 * np.sum(beats > 5.0)
+        d = np.min(np.abs(late[:, None] - beats[None, :]), axis=1)
+        assert np.all(d <= 0.02), d.max()
+
+
 def test_nonfinite_and_clipped_samples_recover():
     tr = synth_track(44100, meter=4, bpm=120, bars=12, seed=7)
     y = tr.y.copy()
