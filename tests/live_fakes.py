@@ -1,8 +1,11 @@
 """Small fakes for the live-engine tests: a tracker with beats at a known tempo, a model
-with random measure models, and a pose generator that records what it was asked."""
+with random measure models, a pose generator that records what it was asked, and a
+PortAudio output stream driven by its own device clock."""
 
 from __future__ import annotations
 
+import threading
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -162,3 +165,57 @@ def music(sr, seconds, bpm=120.0, offset=0.25, seed=0):
         y[seg] += 0.3 * np.sin(2 * np.pi * f * tt) * np.exp(-3 * tt)
         k += 1
     return y.astype(np.float32)
+
+
+class _OutputStatus:
+    output_underflow = False
+
+
+class FakeOutputStream:
+    """A ``sounddevice.OutputStream`` stand-in: a thread calls the callback every block at
+    a device clock ``speed`` times faster than real time (and stops calling back after
+    ``stall_after_s``, a stalled device); every block it was given is appended to the
+    class attribute ``played`` (clear it before a run). Takes exactly the arguments
+    ``audio_sources`` opens the stream with, plus the two fake settings."""
+
+    played: list = []
+
+    def __init__(
+        self,
+        *,
+        device,
+        samplerate,
+        channels,
+        dtype,
+        blocksize,
+        latency,
+        callback,
+        speed: float = 4.0,
+        stall_after_s: float | None = None,
+    ) -> None:
+        self.samplerate, self.blocksize, self.cb = samplerate, blocksize, callback
+        self.speed, self.stall_after_s = speed, stall_after_s
+        self.latency = 0.05
+        self._stop = threading.Event()
+        self._t = threading.Thread(target=self._run, daemon=True)
+
+    def _run(self) -> None:
+        t0 = time.monotonic()
+        while not self._stop.is_set():
+            if self.stall_after_s is not None and time.monotonic() - t0 > self.stall_after_s:
+                time.sleep(0.01)
+                continue
+            out = np.empty((self.blocksize, 1), np.float32)
+            self.cb(out, self.blocksize, None, _OutputStatus())
+            FakeOutputStream.played.append(out[:, 0].copy())
+            time.sleep(self.blocksize / self.samplerate / self.speed)
+
+    def start(self) -> None:
+        self._t.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._t.join(2)
+
+    def close(self) -> None:
+        pass

@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from live_fakes import FakeOutputStream
 
 from learn2dance.realtime import cmd_demo
 from learn2dance.realtime.cli import main
@@ -95,57 +96,15 @@ def test_fmt_helpers():
     assert cmd_demo.fmt_bpm([124.0, 110.0]) == "124->110 BPM"
 
 
-class _FakeStatus:
-    output_underflow = False
-
-
-class _FakeOutputStream:
-    """A sounddevice.OutputStream stand-in whose 'device' takes `speed` x real time
-    (or stops calling back after `stall_after_s`)."""
-
-    played: list = []
-
-    def __init__(self, *, samplerate, blocksize, callback, speed=4.0, stall_after_s=None,
-                 **kw):  # fmt: skip
-        import threading
-
-        self.sr, self.bs, self.cb = samplerate, blocksize, callback
-        self.speed, self.stall_after_s = speed, stall_after_s
-        self.latency = 0.05
-        self._stop = threading.Event()
-        self._t = threading.Thread(target=self._run, daemon=True)
-
-    def _run(self):
-        t0 = time.monotonic()
-        while not self._stop.is_set():
-            if self.stall_after_s is not None and time.monotonic() - t0 > self.stall_after_s:
-                time.sleep(0.01)
-                continue
-            out = np.zeros((self.bs, 1), np.float32)
-            self.cb(out, self.bs, None, _FakeStatus())
-            _FakeOutputStream.played.append(out[:, 0].copy())
-            time.sleep(self.bs / self.sr / self.speed)
-
-    def start(self):
-        self._t.start()
-
-    def stop(self):
-        self._stop.set()
-        self._t.join(2)
-
-    def close(self):
-        pass
-
-
 def _fake_sd(monkeypatch, **stream_kw):
     import types
 
     fake = types.ModuleType("sounddevice")
     fake.check_output_settings = lambda *a, **k: None
     fake.query_devices = lambda *a, **k: {"name": "fake", "default_samplerate": 22050.0}
-    fake.OutputStream = lambda **kw: _FakeOutputStream(**kw, **stream_kw)
+    fake.OutputStream = lambda **kw: FakeOutputStream(**kw, **stream_kw)
     monkeypatch.setitem(sys.modules, "sounddevice", fake)
-    _FakeOutputStream.played = []
+    FakeOutputStream.played = []
 
 
 def test_playback_source_is_paced_by_the_device(monkeypatch, tmp_path):
@@ -170,7 +129,7 @@ def test_playback_source_is_paced_by_the_device(monkeypatch, tmp_path):
     got = np.concatenate([b for _, b in blocks])[: len(y)]
     np.testing.assert_allclose(got, y, atol=1e-6)  # the engine gets the track
     pre = src._pre  # the pre-roll silence, then the track
-    played = np.concatenate(_FakeOutputStream.played)[pre : pre + len(y)]
+    played = np.concatenate(FakeOutputStream.played)[pre : pre + len(y)]
     np.testing.assert_allclose(played, y, atol=1e-6)  # the device plays the track
     # paced by the device (4x real time here): ~0.5 s, not as fast as possible
     assert 0.35 < wall < 1.5
@@ -369,6 +328,19 @@ def test_demo_second_run_reuses_corpus_and_model(demo_run):
     assert st["decoder"]["lookahead"] == 2
 
 
+def _window_show(cmd: list, env: dict, out: Path):
+    """Run the 8 s window show (no OSC) and return (completed process, stats.json)."""
+    r = subprocess.run(
+        [*cmd, "--window", "--fast", "--seconds", "8", "--no-osc"],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=300,
+    )
+    assert r.returncode == 0, r.stderr[-3000:]
+    return r, json.loads((out / "stats.json").read_text())
+
+
 @pytest.mark.slow
 @pytest.mark.gl
 def test_demo_window_real_time(demo_run):
@@ -379,15 +351,7 @@ def test_demo_window_real_time(demo_run):
         pytest.skip(f"no window: {why}")
     out, r0, cmd, env = demo_run
     assert r0.returncode == 0
-    r = subprocess.run(
-        [*cmd, "--window", "--fast", "--seconds", "8", "--no-osc"],
-        capture_output=True,
-        text=True,
-        env=env,
-        timeout=300,
-    )
-    assert r.returncode == 0, r.stderr[-3000:]
-    st = json.loads((out / "stats.json").read_text())
+    r, st = _window_show(cmd, env, out)
     assert st["demo"]["show"] == "window"
     assert st["sinks"]["avatar"]["avatar_frames_shown"] > 0
     assert st["sinks"]["avatar"]["avatar_error"] is None
@@ -412,16 +376,8 @@ def test_demo_window_without_audio_device_still_dances(demo_run, tmp_path):
     fake.mkdir()
     (fake / "sounddevice.py").write_text('raise OSError("PortAudio library not found")\n')
     env2 = dict(env, PYTHONPATH=os.pathsep.join([str(fake), env.get("PYTHONPATH", "")]))
-    r = subprocess.run(
-        [*cmd, "--window", "--fast", "--seconds", "8", "--no-osc"],
-        capture_output=True,
-        text=True,
-        env=env2,
-        timeout=300,
-    )
-    assert r.returncode == 0, r.stderr[-3000:]
+    r, st = _window_show(cmd, env2, out)
     assert "no audio output device" in r.stderr
-    st = json.loads((out / "stats.json").read_text())
     assert st["demo"]["show"] == "window"
     assert any("no audio output device" in n for n in st["demo"]["notes"])
     assert st["demo"]["steps_seconds"]["live"] >= 0.95 * st["audio_seconds"]

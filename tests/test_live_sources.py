@@ -7,6 +7,7 @@ import time
 
 import numpy as np
 import pytest
+from live_fakes import FakeOutputStream
 
 from learn2dance.realtime.audio_sources import (
     ArraySource,
@@ -167,45 +168,6 @@ def test_parameters_validated():
         open_source("default", speed=0)
 
 
-class _FakeOutputStream:
-    """A PortAudio output stream stand-in: a thread calls the callback every block at a
-    device clock ``CLOCK`` times faster than real time, and keeps what it was given."""
-
-    CLOCK = 4.0
-    played: list = []
-
-    def __init__(self, *, device, samplerate, channels, dtype, blocksize, latency, callback):
-        import threading
-
-        self.samplerate, self.blocksize, self.cb = samplerate, blocksize, callback
-        self.latency = 0.05
-        self._stop = threading.Event()
-        self._t = threading.Thread(target=self._run, daemon=True)
-        _FakeOutputStream.played = []
-
-    def _run(self):
-        import time as _t
-
-        class St:
-            output_underflow = False
-
-        while not self._stop.is_set():
-            out = np.empty((self.blocksize, 1), np.float32)
-            self.cb(out, self.blocksize, None, St())
-            _FakeOutputStream.played.append(out[:, 0].copy())
-            _t.sleep(self.blocksize / self.samplerate / self.CLOCK)
-
-    def start(self):
-        self._t.start()
-
-    def stop(self):
-        self._stop.set()
-        self._t.join()
-
-    def close(self):
-        pass
-
-
 def _fake_sd(monkeypatch, device_rate=None):
     import sounddevice as sd
 
@@ -213,7 +175,8 @@ def _fake_sd(monkeypatch, device_rate=None):
         if device_rate is not None and samplerate != device_rate:
             raise ValueError("invalid sample rate")
 
-    monkeypatch.setattr(sd, "OutputStream", _FakeOutputStream)
+    monkeypatch.setattr(sd, "OutputStream", FakeOutputStream)
+    FakeOutputStream.played = []
     monkeypatch.setattr(sd, "check_output_settings", check)
     monkeypatch.setattr(
         sd, "query_devices", lambda *a, **k: {"default_samplerate": device_rate or 0}
@@ -237,7 +200,7 @@ def test_play_is_callback_driven_and_paced_by_the_device_clock(monkeypatch):
     src.stop()
     # the device clock runs 4x: the replay follows it (0.25 s), not the wall clock (1 s)
     assert 0.15 < wall < 0.6, wall
-    out = np.concatenate(_FakeOutputStream.played)
+    out = np.concatenate(FakeOutputStream.played)
     pre = src._pre  # the pre-roll silence, then the track
     assert pre == round(0.3 * sr) and not out[:pre].any()
     np.testing.assert_array_equal(out[pre : pre + y.size], y)  # the track, handed over
