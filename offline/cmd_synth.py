@@ -19,10 +19,16 @@ angles with the dance figure models H^d, and write
 --bars FILE is JSON: {"bars": [t0, t1, ..., tT]} (T+1 boundaries in s, like a corpus
 piece.json), {"downbeats": [d0, ...]} (bar starts in s, like `l2d beats`), or a plain list
 of boundaries. Same --seed -> identical OUT.json and OUT.bvh.
+
+The motion is beat-accented by default (--beat-accent): within each beat it slows on
+the beat and speeds up mid-beat, so its kinematic beats (speed minima) fall on the
+music beats; --beat-accent 0 gives the paper's generation unchanged.
 """
 
 
 def register(sub: argparse._SubParsersAction) -> None:
+    from learn2dance.realtime.figure_models import DEFAULT_BEAT_ACCENT
+
     from .synth import MODES
 
     p = sub.add_parser(
@@ -57,6 +63,16 @@ def register(sub: argparse._SubParsersAction) -> None:
         default=1.0,
         help="scale of the HMM-sampled variation around each figure's mean trajectory "
         "(0 = mean trajectories only; default 1)",
+    )
+    p.add_argument(
+        "--beat-accent",
+        type=float,
+        default=DEFAULT_BEAT_ACCENT,
+        metavar="A",
+        help="time-warp the generated motion within each beat so that it slows to (1 - A)x its "
+        "speed on the beat and runs (1 + A)x mid-beat: its speed minima (kinematic beats) "
+        "land on the music beats. 0 = the paper's plain generation; 0 <= A < 1 "
+        f"(default: {DEFAULT_BEAT_ACCENT:g})",
     )
     p.add_argument(
         "--delta",
@@ -101,6 +117,7 @@ def run(args: argparse.Namespace) -> int:
         K=args.K,
         variation=args.variation,
         delta=args.delta,
+        accent=args.beat_accent,
     )
     labels = [b["label"] for b in s["bars"]]
     print(

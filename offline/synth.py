@@ -28,7 +28,12 @@ import numpy as np
 
 from learn2dance.realtime.beats import downbeats_to_bars, tempo_prior_kwargs, track_offline
 from learn2dance.realtime.errors import CorpusError, ModelError, ParameterError
-from learn2dance.realtime.figure_models import FigureModels, bar_phase_knots
+from learn2dance.realtime.figure_models import (
+    DEFAULT_BEAT_ACCENT,
+    FigureModels,
+    bar_phase_knots,
+    beat_accent_inverse,
+)
 
 #: CLI mode -> decoder name of learn2dance.realtime.decoding
 MODES = {
@@ -113,6 +118,7 @@ def synthesize_motion(
     rng: np.random.Generator,
     *,
     beats: np.ndarray | None = None,
+    accent: float = 0.0,
     **gen: Any,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Motion at ``frame_times`` (s) for bars ``bar_times`` (T + 1,) with units (T,).
@@ -122,11 +128,15 @@ def synthesize_motion(
     the exact frame times (linear interpolation of the unwrapped angles), so the motion
     is in phase with the bars to a fraction of a frame at any output fps. With ``beats``
     (s) and the ``meter`` keyword, each bar's phase is beat-warped
-    (:func:`~learn2dance.realtime.figure_models.bar_phase_knots`), as in training. Frames before
+    (:func:`~learn2dance.realtime.figure_models.bar_phase_knots`), as in training. ``accent``
+    (with ``meter``) time-warps each beat (:func:`~learn2dance.realtime.figure_models.beat_accent`;
+    0 = none). Frames before
     the first bar hold the first pose, frames after the last bar hold the last one.
 
     Returns ``(root_pos (F, 3), angles (F, J, 3))``.
     """
+    if not 0.0 <= float(accent) < 1.0:
+        raise ParameterError(f"--beat-accent must be in [0, 1), got {accent}")
     bt = np.asarray(bar_times, float)
     if len(units) != bt.size - 1:
         raise ParameterError(f"{len(units)} units for {bt.size - 1} bars")
@@ -139,7 +149,8 @@ def synthesize_motion(
     ts = []
     for i in range(len(n)):
         kt, kp = bar_phase_knots(bt[i], bt[i + 1], beats, meter)
-        ts.append(np.interp(np.arange(n[i]) / n[i], kp, kt))
+        ph = beat_accent_inverse(np.arange(n[i]) / n[i], meter, accent)
+        ts.append(np.interp(ph, kp, kt))
     ts = np.concatenate(ts)
     flat = np.unwrap(ang.reshape(ang.shape[0], -1), period=360.0, axis=0)
     ft = np.asarray(frame_times, float)
@@ -231,6 +242,7 @@ def synth(
     n_out = max(1, int(np.ceil(duration * fps - 1e-9)))
     ft = np.arange(n_out) / fps
     gen.setdefault("meter", int(model.meter))
+    gen.setdefault("accent", DEFAULT_BEAT_ACCENT)
     root, ang = synthesize_motion(
         fm, units, bar_times, ft, np.random.default_rng(seed), beats=beat_times, **gen
     )

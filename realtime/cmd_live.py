@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from .errors import L2DError, ParameterError
+from .figure_models import DEFAULT_BEAT_ACCENT
 
 HELP = "dance live to a sound card or a file: beats -> figures -> poses -> avatar / OSC / VMC"
 
@@ -156,6 +157,16 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--fps", type=float, default=60.0, help="pose frames per second of audio (default: 60)"
     )
     p.add_argument(
+        "--beat-accent",
+        type=float,
+        default=DEFAULT_BEAT_ACCENT,
+        metavar="A",
+        help="time-warp the generated motion within each beat so that it slows to (1 - A)x its "
+        "speed on the beat and runs (1 + A)x mid-beat: its speed minima (kinematic beats) "
+        "land on the music beats. 0 = the paper's plain generation; 0 <= A < 1 "
+        f"(default: {DEFAULT_BEAT_ACCENT:g})",
+    )
+    p.add_argument(
         "--block",
         type=int,
         default=512,
@@ -249,6 +260,7 @@ def run(args: argparse.Namespace) -> int:
         fps=args.fps,
         pose_thread=args.pose_thread,
         model_tempo=args.model_tempo,
+        beat_accent=args.beat_accent,
     )
     inp = str(args.input)
     p = Path(inp)

@@ -59,6 +59,7 @@ import numpy as np
 from .audio_sources import AudioSource
 from .beats import downbeats_to_bars, tempo_prior_kwargs
 from .errors import L2DError, ModelError, ParameterError
+from .figure_models import DEFAULT_BEAT_ACCENT
 from .online_decoder import OnlineDecoder, normalise_mode
 from .sinks import BarInfo, BeatInfo, PoseFrame, ShowInfo, Sink
 
@@ -213,9 +214,14 @@ class EngineConfig:
     #: centre the beat tracker's tempo prior on the tempo the model was trained at
     #: (``--no-model-tempo`` turns it off: the tracker's default 110 BPM / 0.8 octave)
     model_tempo: bool = True
+    #: beat-accent time warp of the generated motion (``figure_models.beat_accent``):
+    #: 0 = none; the motion runs at (1 - a)x its speed on each beat, (1 + a)x mid-beat
+    beat_accent: float = DEFAULT_BEAT_ACCENT
 
     def __post_init__(self) -> None:
         self.mode = normalise_mode(self.mode)
+        if not 0.0 <= self.beat_accent < 1.0:
+            raise ParameterError(f"--beat-accent must be in [0, 1), got {self.beat_accent}")
         if self.lag < 0:
             raise ParameterError(f"--lag must be >= 0 bars, got {self.lag}")
         if self.lookahead < 0:
@@ -651,7 +657,13 @@ class Engine:
                 raise ModelError(model.source, "model has no figure models: cannot make poses")
             from .figure_models import FigureStream
 
-            generator = FigureStream(model.figure_models, seed=self.cfg.seed, fps=self.cfg.fps)
+            generator = FigureStream(
+                model.figure_models,
+                seed=self.cfg.seed,
+                fps=self.cfg.fps,
+                accent=self.cfg.beat_accent,
+                meter=model.meter,
+            )
         self.gen = generator
         self._gen_prepares = hasattr(generator, "prepare")  # optional Generator method
         self.decoder = OnlineDecoder(
@@ -768,6 +780,8 @@ class Engine:
         elif cmd == "meter":
             m = int(args[0])
             self.tracker.set_meter(m)
+            if hasattr(self.gen, "meter"):
+                self.gen.meter = m  # the beat accent's beats per bar, from the next bar on
             if m != self.model.meter:
                 self._log(f"meter set to {m}; the model was trained in {self.model.meter}")
         elif cmd == "tempo":

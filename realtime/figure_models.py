@@ -126,6 +126,45 @@ def bar_phase_knots(
     return np.array([t0, t1]), np.array([0.0, 1.0])
 
 
+_ACCENT_GRID = np.linspace(0.0, 1.0, 2049)
+
+#: beat-accent strength of the product commands (``l2d synth``, ``l2d live``): the motion
+#: runs at 0.8x its speed on each beat and 1.2x mid-beat (see :func:`beat_accent`)
+DEFAULT_BEAT_ACCENT = 0.2
+
+
+def beat_accent(phase: np.ndarray | float, meter: int, accent: float) -> np.ndarray:
+    """Motion phase for bar phase ``phase`` with a *beat accent* time warp.
+
+    Within each of the bar's ``meter`` beats (beat phase ψ in [0, 1)) the motion phase is
+    ``w(ψ) = ψ - accent / (2π) · sin(2πψ)``: the motion slows to ``1 - accent`` of its speed
+    on the beat and speeds up to ``1 + accent`` mid-beat, so the speed minima of the
+    generated motion (its kinematic beats) fall on the music beats, as the motion beats
+    of Kim et al. (SIGGRAPH 2003) and Shiratori et al. (2006) are aligned to the music by
+    time warping. ``w(0) = 0`` and ``w(1) = 1``: every beat and bar boundary keeps its
+    time, and the warp's slope is the same at both ends of a beat, so the motion's
+    velocity stays continuous. ``accent = 0`` is the identity; ``0 <= accent < 1``.
+    """
+    ph = np.asarray(phase, float)
+    if accent <= 0.0 or meter < 1:
+        return ph
+    x = np.clip(ph, 0.0, 1.0) * meter
+    k = np.minimum(np.floor(x), meter - 1)
+    psi = x - k
+    return (k + psi - accent / (2.0 * np.pi) * np.sin(2.0 * np.pi * psi)) / meter
+
+
+def beat_accent_inverse(phase: np.ndarray | float, meter: int, accent: float) -> np.ndarray:
+    """The bar phase whose :func:`beat_accent` motion phase is ``phase`` (its inverse)."""
+    ph = np.asarray(phase, float)
+    if accent <= 0.0 or meter < 1:
+        return ph
+    x = np.clip(ph, 0.0, 1.0) * meter
+    k = np.minimum(np.floor(x), meter - 1)
+    wg = _ACCENT_GRID - accent / (2.0 * np.pi) * np.sin(2.0 * np.pi * _ACCENT_GRID)
+    return (k + np.interp(x - k, wg, _ACCENT_GRID)) / meter
+
+
 def _ry(h: np.ndarray | float) -> np.ndarray:
     """Rotation matrices about the vertical (y) axis by ``h`` radians."""
     h = np.asarray(h, float)
@@ -680,6 +719,8 @@ class FigureStream:
     K, variation, recentre, clip : as in :meth:`FigureModels.generate_sequence`
     delta_s : smoothing time at each bar start (s); at most half of the bar
     fps : output frame rate for frame-based calls (default: the model fps)
+    accent : beat-accent strength (:func:`beat_accent`; 0 = none, the paper's generation)
+    meter : beats per bar for the accent (the live engine passes the model's meter)
     """
 
     def __init__(
@@ -695,8 +736,16 @@ class FigureStream:
         delta_s: float = 0.2,
         clip: bool = True,
         fps: float | None = None,
+        accent: float = 0.0,
+        meter: int | None = None,
     ) -> None:
+        if not 0.0 <= float(accent) < 1.0:
+            raise ParameterError(f"beat accent must be in [0, 1), got {accent}")
         self.models = models
+        self.accent = float(accent)
+        #: beats per bar for the beat accent (None or 0: no accent); ``begin_bar(meter=)``
+        #: overrides it for one bar
+        self.meter = int(meter) if meter else 0
         self.seed = int(seed)
         self.K = int(K)
         self.variation = float(variation)
@@ -720,6 +769,7 @@ class FigureStream:
         self._pos = self.models.home_root.copy()
         self._phase = 0.0
         self._z: np.ndarray | None = None  # normals drawn ahead for the next bar
+        self._bar_beats = self.meter
 
     def prepare(self, duration_s: float) -> None:
         """Draw the next bar's random numbers now (the live engine calls it mid-bar, in a
@@ -791,11 +841,14 @@ class FigureStream:
         self._dur = float(duration_s)
         self._label = label
         self._corr = None
+        self._bar_beats = int(meter) if meter else self.meter
         if last is not None:
             d_phase = min(0.5, self.delta_s / self._dur)
-            v_new = (traj[1] - traj[0]) * g  # per phase
+            v_new = (traj[1] - traj[0]) * g  # per motion phase
             dp = last - traj[0]
-            dv = vel * self._dur - v_new  # per phase
+            # the previous bar's velocity, per motion phase of this bar (the accent warp
+            # runs the motion phase at 1 - accent of the bar phase rate at a bar start)
+            dv = vel * self._dur / self._slope(0.0) - v_new
             self._corr = (dp, dv, d_phase)
         self._last = None
 
@@ -825,13 +878,31 @@ class FigureStream:
                 vel = vel + dh00 * dp + dh10 * dph * dv
         return val, vel
 
+    def _motion_phase(self, phase: float) -> float:
+        """Scalar :func:`beat_accent` of the current bar (no array allocation)."""
+        n, a = self._bar_beats, self.accent
+        if a <= 0.0 or n < 1:
+            return phase
+        x = min(max(phase, 0.0), 1.0) * n
+        k = min(math.floor(x), n - 1)
+        psi = x - k
+        return (k + psi - a / (2.0 * math.pi) * math.sin(2.0 * math.pi * psi)) / n
+
+    def _slope(self, phase: float) -> float:
+        """d(motion phase) / d(bar phase) of the beat accent at ``phase``."""
+        n, a = self._bar_beats, self.accent
+        if a <= 0.0 or n < 1:
+            return 1.0
+        return 1.0 - a * math.cos(2.0 * math.pi * min(max(phase, 0.0), 1.0) * n)
+
     def pose(self, phase: float) -> StreamPose:
-        """The pose at bar phase ``phase`` (0 = bar start, 1 = next bar start)."""
+        """The pose at bar phase ``phase`` (0 = bar start, 1 = next bar start); with a
+        beat accent the motion is evaluated at :func:`beat_accent` of it."""
         if self._traj is None:
             raise ParameterError("pose: call begin_bar first")
-        val, vel = self._eval(float(phase))
+        val, vel = self._eval(self._motion_phase(float(phase)))
         self._last = val
-        self._last_vel = vel / self._dur  # per second
+        self._last_vel = vel * self._slope(float(phase)) / self._dur  # per second
         self._phase = float(phase)
         d = self.models.skeleton.n_joints
         ang = val[:-3].reshape(d, 3)
@@ -864,4 +935,4 @@ class FigureStream:
     def _eval_end(self) -> None:
         val, vel = self._eval(1.0)
         self._last = val
-        self._last_vel = vel / self._dur
+        self._last_vel = vel * self._slope(1.0) / self._dur

@@ -381,3 +381,49 @@ def test_root_path_retiming_keeps_path_and_restores_step_rhythm():
     sp_mean = np.linalg.norm(np.diff(mean[:, [0, 2]], axis=0), axis=1)
     assert np.corrcoef(sp_out, sp_inst)[0, 1] > 0.95
     assert sp_mean.std() / sp_mean.mean() < 0.05 < sp_out.std() / sp_out.mean()
+
+
+def test_beat_accent_warp_keeps_beats_and_inverts():
+    from learn2dance.realtime.figure_models import beat_accent, beat_accent_inverse
+
+    ph = np.linspace(0.0, 1.0, 601)
+    for meter in (2, 3, 4):
+        np.testing.assert_array_equal(beat_accent(ph, meter, 0.0), ph)  # 0 = identity
+        w = beat_accent(ph, meter, 0.4)
+        assert np.all(np.diff(w) > 0) and w[0] == 0.0 and w[-1] == pytest.approx(1.0)
+        beats = np.arange(meter + 1) / meter
+        np.testing.assert_allclose(beat_accent(beats, meter, 0.4), beats, atol=1e-12)
+        np.testing.assert_allclose(beat_accent_inverse(w, meter, 0.4), ph, atol=1e-5)
+        # slope 1 - a on the beat, 1 + a mid-beat (per beat of the bar)
+        h = 1e-6
+        on = (beat_accent(h, meter, 0.4) - beat_accent(0.0, meter, 0.4)) / h
+        mid_ph = 0.5 / meter
+        mid = (beat_accent(mid_ph + h, meter, 0.4) - beat_accent(mid_ph - h, meter, 0.4)) / (2 * h)
+        assert on == pytest.approx(0.6, abs=1e-4) and mid == pytest.approx(1.4, abs=1e-4)
+
+
+def test_stream_beat_accent_slows_on_the_beats_and_stays_continuous(fm):
+    """With an accent the stream shows the same pose on every beat as without it, moves
+    slower around the beats than mid-beat (by the warp's slope), and is as continuous
+    across bar boundaries."""
+    n, meter = 90, 3
+    seq = ["A", "B", "A", "B"]
+    plain = FigureStream(fm, seed=3, fps=30.0)
+    acc = FigureStream(fm, seed=3, fps=30.0, accent=0.4, meter=meter)
+    pa = np.concatenate([plain.next_bar(lab, n_frames=n)[1] for lab in seq])
+    aa = np.concatenate([acc.next_bar(lab, n_frames=n)[1] for lab in seq])
+    # the first bar has no start correction: beat poses are identical
+    for k in range(meter):
+        np.testing.assert_allclose(aa[k * n // meter], pa[k * n // meter], atol=1e-9)
+    sp, sa = _step(pa), _step(aa)
+    ph = (np.arange(sp.size) + 0.5) % n / n * meter % 1.0  # beat phase of each step
+    near = (ph < 0.12) | (ph > 0.88)
+    midb = np.abs(ph - 0.5) < 0.12
+    ratio_plain = sp[near].mean() / sp[midb].mean()
+    ratio_acc = sa[near].mean() / sa[midb].mean()
+    assert ratio_acc < 0.7 * ratio_plain
+    # boundaries: no larger step than the plain stream's worst step
+    b = np.arange(1, len(seq)) * n
+    assert sa[b - 1].max() <= max(1.5 * np.percentile(np.delete(sa, b - 1), 99), sp.max())
+    with pytest.raises(ParameterError):
+        FigureStream(fm, accent=1.0)

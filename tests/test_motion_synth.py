@@ -15,7 +15,7 @@ from learn2dance.offline.figure_training import train_figure_models
 from learn2dance.offline.synth import downbeats_to_bars, read_bars_file, synthesize_motion
 from learn2dance.realtime.bvh import read_bvh, write_bvh
 from learn2dance.realtime.cli import main
-from learn2dance.realtime.errors import CorpusError
+from learn2dance.realtime.errors import CorpusError, ParameterError
 from learn2dance.realtime.figure_models import FigureModels
 
 
@@ -191,3 +191,29 @@ def test_synthesize_motion_follows_uneven_beats(fm):
     k_even, k_warp = 15, 9
     np.testing.assert_allclose(warped[k_warp], even[k_even], atol=1.0)
     assert np.abs(warped[k_even] - even[k_even]).max() > 1.0
+
+
+def test_synthesize_motion_beat_accent_puts_kinematic_beats_on_beats(fm):
+    """The beat accent time warp moves the generated motion's speed minima (kinematic
+    beats, AIST++) onto the music beats: BAS rises, the beat poses stay where they were."""
+    from learn2dance.offline.motion_metrics import beat_alignment_score, kinematic_beats
+    from learn2dance.realtime.kinematics import forward_kinematics
+
+    bars = np.arange(0.0, 13.5, 1.5)  # 8 bars of 3 beats at 120 BPM
+    beats = np.arange(0.0, 12.0 + 1e-9, 0.5)
+    ft = np.arange(0, 12.0, 1 / 30)
+    units = ["A", "B"] * 4
+
+    def run(accent: float) -> tuple[np.ndarray, np.ndarray]:
+        return synthesize_motion(
+            fm, units, bars, ft, np.random.default_rng(0), meter=3, beats=beats, accent=accent
+        )
+
+    (r0, a0), (r1, a1) = run(0.0), run(0.4)
+    bas = []
+    for root, ang in ((r0, a0), (r1, a1)):
+        pos, _ = forward_kinematics(fm.skeleton, root, ang)
+        bas.append(beat_alignment_score(kinematic_beats(pos, 30.0), beats, sigma_s=0.05))
+    assert bas[1] > bas[0] + 0.1, bas
+    with pytest.raises(ParameterError):
+        run(1.2)

@@ -31,6 +31,8 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 
 def main(argv: list[str] | None = None) -> int:
+    from learn2dance.realtime.figure_models import DEFAULT_BEAT_ACCENT
+
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
@@ -64,6 +66,12 @@ def main(argv: list[str] | None = None) -> int:
         "--no-adaptive",
         action="store_true",
         help="fixed boundary smoothing window (delta = 0.2 s) instead of the adaptive one",
+    )
+    ap.add_argument(
+        "--accent",
+        type=float,
+        default=DEFAULT_BEAT_ACCENT,
+        help=f"beat-accent strength of the generated motion (default {DEFAULT_BEAT_ACCENT:g}, 0 = none)",
     )
     a = ap.parse_args(argv)
 
@@ -128,6 +136,7 @@ def main(argv: list[str] | None = None) -> int:
                 meter=p.meter,
                 beats=None if a.no_beat_phase else beats,
                 adaptive=not a.no_adaptive,
+                accent=a.accent,
             )
             gen = MotionClip(root, ang, a.fps, float(ft[0]), p.bar_times, units)
             r_real = evaluate_clip(fm, real, beats)
