@@ -20,7 +20,13 @@ frame that needs it. It is stated in the stats (``pose_delay_ms``).
 (the tracker's prediction of the next downbeat, refreshed at every beat). The bar phase
 advances each frame by ``(1 - phase) * dt / (E - t)``: it reaches 1 exactly at ``E``, never
 jumps and never runs backwards, so a figure's motion spans exactly its bar even when the
-tempo drifts (a drift only changes how fast the remaining phase is covered). A downbeat
+tempo drifts (a drift only changes how fast the remaining phase is covered). Within the
+bar the clock is also *beat-locked*: a reported beat at ``t`` that is beat k of the bar (by
+its time in the bar) makes the clock aim at phase ``k / meter`` at ``t`` and ``(k + 1) /
+meter`` at the tracker's predicted next beat, the same rule, with the beat points as
+targets before the bar end. So the figure's beats (and the beat accent of the generated
+motion, ``--beat-accent``) fall on the music beats, as the offline synthesis warps the bar
+phase onto the beats. A downbeat
 that arrives early ends the bar at the next frame; one within half a beat of ``S`` re-dates ``S`` (used for
 the bar's features). At the bar end the bar's CSCC is computed over ``[S, E)`` with
 :func:`~learn2dance.realtime.features.bar_cscc` (context samples on both sides, as in
@@ -713,6 +719,9 @@ class Engine:
         self._prepared_bar = -2  # show bar whose successor's random draws are done
         self._phase = 0.0
         self._t_prev = 0.0
+        #: beat lock of the bar phase: (bar index, audio time, bar phase) points the phase
+        #: must pass (the current bar's reported beat and the predicted next one)
+        self._aims: list[tuple[int, float, float]] = []
         self._show_bar = -1
         self._dec_next = 0  # next decoder bar index
         self._need_restart = False
@@ -1039,8 +1048,29 @@ class Engine:
                 self._next_pred = float(nd) if nd is not None else None
         elif nd is not None and nd > cur and abs(nd - bar.end) < 0.5 * dur:
             bar.end = float(nd)
+        self._aim_beats(t, getattr(ev, "next_beat_s", None), meter)
         if hasattr(self.gen, "set_duration"):
             self._out(("dur", max(bar.end - bar.start, 1e-3)))
+
+    def _aim_beats(self, t: float, next_t: float | None, meter: int) -> None:
+        """Beat-lock the bar phase: the beat at ``t`` is beat k of the current bar (k by
+        its time within the bar), so the phase should be ``k / meter`` at ``t`` and
+        ``(k + 1) / meter`` at the predicted next beat: the bar clock aims at those points
+        (:meth:`_advance_to`) instead of running linearly to the bar end, as the offline
+        synthesis warps the bar phase onto the beats (``bar_phase_knots``)."""
+        bar = self._bar
+        if bar is None or bar.hold or meter < 2:
+            return
+        dur = bar.end - bar.start
+        if not dur > 0:
+            return
+        k = round(meter * (t - bar.start) / dur)
+        aims = []
+        if 1 <= k <= meter - 1:
+            aims.append((bar.index, t, k / meter))
+        if next_t is not None and 0 <= k <= meter - 2 and next_t > t:
+            aims.append((bar.index, float(next_t), (k + 1) / meter))
+        self._aims = aims
 
     def _replay_beats(self, now: float) -> None:
         a = self._analysis
@@ -1049,6 +1079,8 @@ class Engine:
             self.st.beats += 1
             self._out(("beat", BeatInfo(i, float(a.beats[i]), int(a.positions[i]), a.tempo_bpm)))
             self._last_beat_t = float(a.beats[i])
+            nxt = float(a.beats[i + 1]) if i + 1 < a.beats.size else None
+            self._aim_beats(float(a.beats[i]), nxt, max(1, int(self.model.meter)))
             self._beat_i += 1
 
     # ------------------------------------------------------------------ bar clock
@@ -1061,9 +1093,14 @@ class Engine:
             bar = self._bar
             guard += 1
         dt = t - self._t_prev
-        rem = bar.end - self._t_prev
+        t_aim, ph_aim = bar.end, 1.0
+        for b_i, ta, pa in self._aims:  # the next beat point of this bar still ahead
+            if b_i == bar.index and self._t_prev + 1e-9 < ta < bar.end and pa > self._phase:
+                t_aim, ph_aim = ta, pa
+                break
+        rem = t_aim - self._t_prev
         if dt > 0:
-            self._phase += (1.0 - self._phase) * min(1.0, dt / max(rem, dt))
+            self._phase += (ph_aim - self._phase) * min(1.0, dt / max(rem, dt))
         self._phase = min(self._phase, 1.0 - 1e-9)
         self._t_prev = t
 

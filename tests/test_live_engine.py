@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from live_fakes import FakeGenerator, FakeTracker, RecordingSink, fake_model, music
+from live_fakes import FakeBeat, FakeGenerator, FakeTracker, RecordingSink, fake_model, music
 
 from learn2dance.realtime.audio_sources import ArraySource
 from learn2dance.realtime.engine import Engine, EngineConfig
@@ -59,6 +59,52 @@ def test_bars_phase_locked_to_tracked_downbeats():
         last_phase[f[2]] = f[3]
     full = [last_phase[b] for b in sorted(last_phase)[1:-1]]
     assert min(full) > 0.95
+
+
+class _SwingTracker(FakeTracker):
+    """Bars of 1.5 s from 0.25 s whose beats are uneven: at 0, 0.35 and 1.0 s of the bar
+    (evenly they would be at 0, 0.5 and 1.0), each predicting the next one exactly."""
+
+    inner = (0.0, 0.35, 1.0)
+
+    def process(self, block):
+        x = np.asarray(block)
+        self.n += x.shape[0]
+        end = self.n / self.sr
+        out = []
+        while True:
+            bar, k = divmod(self.k, 3)
+            t = self.offset + 1.5 * bar + self.inner[k]
+            if t + self.latency_s > end:
+                break
+            nb_bar, nb_k = divmod(self.k + 1, 3)
+            nxt = self.offset + 1.5 * nb_bar + self.inner[nb_k]
+            out.append(
+                FakeBeat(self.k, t, k + 1, 1.0, 120.0, end, nxt, self.offset + 1.5 * (bar + 1))
+            )
+            self.k += 1
+        return out
+
+
+def test_bar_phase_is_beat_locked_to_uneven_beats():
+    """Beat k of a bar is at bar phase k / meter when it is played, even when the beats are
+    unevenly spaced (the bar clock aims at each reported beat, then at the predicted next
+    one), and the phase still never runs backwards."""
+    eng, sink, gen, model, src = make(seconds=12.0, tracker=_SwingTracker(SR, meter=3))
+    st = eng.run(src)
+    assert st["bars"] >= 5
+    t = np.array([f[1] for f in sink.frames])
+    bar = np.array([f[2] for f in sink.frames])
+    ph = np.array([f[3] for f in sink.frames])
+    checked = 0
+    for b0 in 0.25 + 1.5 * np.arange(2, 7):
+        for k, off in ((1, 0.35), (2, 1.0)):
+            i = int(np.argmin(np.abs(t - (b0 + off))))
+            assert abs(ph[i] - k / 3) < 0.02, (b0, k, ph[i])
+            checked += 1
+    assert checked == 10
+    same = bar[1:] == bar[:-1]
+    assert np.all(np.diff(ph)[same] >= -1e-12)
 
 
 def test_committed_transitions_always_allowed():
