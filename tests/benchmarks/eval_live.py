@@ -27,6 +27,9 @@ Each is scored with the paper's assessment levels (APS, L0..L3 fractions) agains
 piece's true labels, and the gap ``APS(variant) - APS(offline_single_best)`` is reported
 (target for ``live``: <= 0.15).
 
+The gap's 95 % interval is a paired bootstrap over the held-out pieces (``--bootstrap``):
+with a handful of pieces the gaps of the real corpora are within it of 0.
+
     python tests/benchmarks/eval_live.py CORPUS_DIR [--folds 5] [--json OUT.json]
 """
 
@@ -55,6 +58,33 @@ from learn2dance.realtime.online_decoder import OnlineDecoder
 
 LAGS = (0, 1, 2, 4)
 LOOKAHEADS = (1, 2, 4)
+
+
+def gap_bootstrap(levels: dict, n_boot: int = 2000, seed: int = 0) -> dict:
+    """95 % interval of each variant's APS gap to offline single best, by a paired
+    bootstrap over held-out pieces (resample pieces with replacement; the gap of a
+    resample is computed over all bars of its pieces, as the reported gap is)."""
+    base = levels["offline_single_best"]
+    n = len(base)
+    if n < 2 or n_boot < 1:
+        return {}
+    rng = np.random.default_rng(seed)
+    draws = rng.integers(0, n, size=(n_boot, n))
+    nb = np.array([len(x) for x in base], float)
+    out = {}
+    for name, v in levels.items():
+        if name == "offline_single_best" or len(v) != n:
+            continue
+        # per piece: sum of (variant - offline) penalties over its bars
+        d = np.array(
+            [
+                np.sum(np.asarray(a, float)) - np.sum(np.asarray(b, float))
+                for a, b in zip(v, base, strict=True)
+            ]
+        )
+        g = d[draws].sum(axis=1) / nb[draws].sum(axis=1)
+        out[name] = [round(float(x), 4) for x in np.percentile(g, [2.5, 97.5])]
+    return out
 
 
 def committed(dec: OnlineDecoder, log_b: np.ndarray, desc: list, lookahead: int) -> list[int]:
@@ -120,6 +150,12 @@ def main() -> int:
     ap.add_argument("--folds", type=int, default=5)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--json", default=None)
+    ap.add_argument(
+        "--bootstrap",
+        type=int,
+        default=2000,
+        help="paired bootstrap resamples over pieces for the gap's 95%% interval (0 = off)",
+    )
     args = ap.parse_args()
     threadpool_limits(1)
     t_start = time.perf_counter()
@@ -279,6 +315,10 @@ def main() -> int:
     base = res["offline_single_best"]["aps"]
     for r in res.values():
         r["gap_vs_offline_single_best"] = round(r["aps"] - base, 4)
+    ci = gap_bootstrap(levels, n_boot=args.bootstrap, seed=0)
+    for name, r in res.items():
+        if name in ci:
+            r["gap_ci95"] = ci[name]
     out = {
         "corpus": args.corpus,
         "folds": args.folds,
@@ -289,10 +329,12 @@ def main() -> int:
         "seconds": round(time.perf_counter() - t_start, 1),
         "note": "bars = the corpus's labelled bars (decoders compared, tracker excluded)",
     }
-    print(f"{'variant':24s} {'APS':>6s} {'gap':>7s}  L0    L1    L2    L3")
+    print(f"{'variant':24s} {'APS':>6s} {'gap':>7s}  L0    L1    L2    L3   gap 95% CI (pieces)")
     for name, r in res.items():
         lv = " ".join(f"{x:.2f}" for x in r["levels"])
-        print(f"{name:24s} {r['aps']:6.3f} {r['gap_vs_offline_single_best']:+7.3f}  {lv}")
+        c = r.get("gap_ci95")
+        cs = f"  [{c[0]:+.3f}, {c[1]:+.3f}]" if c else ""
+        print(f"{name:24s} {r['aps']:6.3f} {r['gap_vs_offline_single_best']:+7.3f}  {lv}{cs}")
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(out, fh, indent=1)
