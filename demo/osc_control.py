@@ -14,6 +14,7 @@ then send it commands (one per call, or a timed cue list)::
     python demo/osc_control.py seed 7            # re-seed likely / exchangeable
     python demo/osc_control.py meter 3           # beats per bar for the tracker
     python demo/osc_control.py tempo 120         # tempo hint (BPM)
+    python demo/osc_control.py accent 0.4        # beat accent of the motion (0..<1)
     python demo/osc_control.py pause | resume | stop
     python demo/osc_control.py cues              # a short scripted show (see CUES)
     python demo/osc_control.py listen            # print /l2d/bar, /l2d/tempo from the show
@@ -66,6 +67,7 @@ COMMANDS = {
     "seed": ("/l2d/seed", int),
     "meter": ("/l2d/meter", int),
     "tempo": ("/l2d/tempo", float),
+    "accent": ("/l2d/accent", float),
     "pause": ("/l2d/pause", None),
     "resume": ("/l2d/resume", None),
     "stop": ("/l2d/stop", None),

@@ -14,6 +14,7 @@ address            args    effect
                            the model forbids the transition from the current figure
 ``/l2d/meter``     i       beats per bar for the tracker: 2, 3 or 4
 ``/l2d/tempo``     f       tempo hint in BPM (20..400; an int is accepted)
+``/l2d/accent``    f       beat accent of the motion, 0 <= A < 1 (from the next bar)
 ``/l2d/pause``     -       freeze the avatar (pose frames keep flowing, frozen pose)
 ``/l2d/resume``    -       continue dancing (the bar clock never stopped)
 ``/l2d/stop``      -       end the show cleanly (sinks closed, stats written)
@@ -43,6 +44,7 @@ NAMESPACE: dict[str, tuple[str, tuple[tuple[type, ...], ...]]] = {
     "/l2d/figure": ("figure", ((str,),)),
     "/l2d/meter": ("meter", ((int,),)),
     "/l2d/tempo": ("tempo", ((float, int),)),
+    "/l2d/accent": ("accent", ((float, int),)),
     "/l2d/pause": ("pause", ()),
     "/l2d/resume": ("resume", ()),
     "/l2d/stop": ("stop", ()),
@@ -76,7 +78,7 @@ def validate(address: str, params: list[Any]) -> tuple[str, tuple] | None:
         if isinstance(v, bool) or not isinstance(v, ok):
             return None
         out.append(v)
-    if cmd == "tempo":
+    if cmd in ("tempo", "accent"):
         out[0] = float(out[0])
     return cmd, tuple(out)
 

@@ -793,6 +793,13 @@ class Engine:
                 self.gen.meter = m  # the beat accent's beats per bar, from the next bar on
             if m != self.model.meter:
                 self._log(f"meter set to {m}; the model was trained in {self.model.meter}")
+        elif cmd == "accent":
+            a = float(args[0])
+            if not 0.0 <= a < 1.0:
+                raise ParameterError(f"beat accent must be in [0, 1), got {a}")
+            if not hasattr(self.gen, "accent"):
+                raise ParameterError("this pose generator has no beat accent")
+            self.gen.accent = a  # FigureStream applies it from the next bar on
         elif cmd == "tempo":
             bpm = float(args[0])
             if not (math.isfinite(bpm) and 20 <= bpm <= 400):

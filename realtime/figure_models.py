@@ -742,6 +742,7 @@ class FigureStream:
         if not 0.0 <= float(accent) < 1.0:
             raise ParameterError(f"beat accent must be in [0, 1), got {accent}")
         self.models = models
+        #: beat-accent strength; a change (e.g. ``/l2d/accent``) applies from the next bar
         self.accent = float(accent)
         #: beats per bar for the beat accent (None or 0: no accent); ``begin_bar(meter=)``
         #: overrides it for one bar
@@ -770,6 +771,7 @@ class FigureStream:
         self._phase = 0.0
         self._z: np.ndarray | None = None  # normals drawn ahead for the next bar
         self._bar_beats = self.meter
+        self._bar_accent = self.accent
 
     def prepare(self, duration_s: float) -> None:
         """Draw the next bar's random numbers now (the live engine calls it mid-bar, in a
@@ -842,6 +844,7 @@ class FigureStream:
         self._label = label
         self._corr = None
         self._bar_beats = int(meter) if meter else self.meter
+        self._bar_accent = min(max(float(self.accent), 0.0), 0.95)  # set between bars
         if last is not None:
             d_phase = min(0.5, self.delta_s / self._dur)
             v_new = (traj[1] - traj[0]) * g  # per motion phase
@@ -880,7 +883,7 @@ class FigureStream:
 
     def _motion_phase(self, phase: float) -> float:
         """Scalar :func:`beat_accent` of the current bar (no array allocation)."""
-        n, a = self._bar_beats, self.accent
+        n, a = self._bar_beats, self._bar_accent
         if a <= 0.0 or n < 1:
             return phase
         x = min(max(phase, 0.0), 1.0) * n
@@ -890,7 +893,7 @@ class FigureStream:
 
     def _slope(self, phase: float) -> float:
         """d(motion phase) / d(bar phase) of the beat accent at ``phase``."""
-        n, a = self._bar_beats, self.accent
+        n, a = self._bar_beats, self._bar_accent
         if a <= 0.0 or n < 1:
             return 1.0
         return 1.0 - a * math.cos(2.0 * math.pi * min(max(phase, 0.0), 1.0) * n)

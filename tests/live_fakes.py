@@ -80,6 +80,7 @@ class FakeGenerator:
 
     def __init__(self, n_joints=3):
         self.j = n_joints
+        self.accent = 0.0  # set by /l2d/accent
         self.bars = []
         self.durations = []
 

@@ -34,6 +34,8 @@ class Sink:
 def test_validate_namespace():
     assert validate("/l2d/mode", ["likely"]) == ("mode", ("likely",))
     assert validate("/l2d/tempo", [120]) == ("tempo", (120.0,))
+    assert validate("/l2d/accent", [0]) == ("accent", (0.0,))
+    assert validate("/l2d/accent", ["0.3"]) is None
     assert validate("/l2d/lag", [2.0]) is None
     assert validate("/l2d/lag", [True]) is None
     assert validate("/l2d/pause", []) == ("pause", ())

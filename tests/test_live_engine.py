@@ -158,6 +158,8 @@ def test_controls_mode_lag_figure_pause_stop():
     eng.submit("figure", "NOPE")  # rejected
     eng.submit("tempo", 128.0)
     eng.submit("meter", 3)
+    eng.submit("accent", 0.35)
+    eng.submit("accent", 1.5)  # rejected: out of range
     src.start()
     eng.start(src)
     while (blk := src.read()) is not None:
@@ -171,9 +173,10 @@ def test_controls_mode_lag_figure_pause_stop():
     eng.finish()
     st = eng.stats()
     assert st["decoder"]["mode"] == "likely" and st["decoder"]["lag"] == 2
-    assert st["control_messages"]["accepted"] >= 7
-    assert st["control_messages"]["rejected"] == 2
+    assert st["control_messages"]["accepted"] >= 8
+    assert st["control_messages"]["rejected"] == 3
     assert eng.tracker.hints == [128.0]
+    assert gen.accent == 0.35
     assert st["figures"][0]["label"] == "F4" and st["figures"][0]["how"] == "forced"
     # paused: frames keep coming with a frozen pose; stop ends the run early
     assert st["audio_seconds"] < 11.0

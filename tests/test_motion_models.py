@@ -425,5 +425,13 @@ def test_stream_beat_accent_slows_on_the_beats_and_stays_continuous(fm):
     # boundaries: no larger step than the plain stream's worst step
     b = np.arange(1, len(seq)) * n
     assert sa[b - 1].max() <= max(1.5 * np.percentile(np.delete(sa, b - 1), 99), sp.max())
+    # a change of the accent (``/l2d/accent``) applies from the next bar: no jump mid-bar
+    s = FigureStream(fm, seed=4, fps=30.0, accent=0.2, meter=meter)
+    s.begin_bar("A", duration_s=3.0)
+    before = s.pose(0.4).angles
+    s.accent = 0.6
+    np.testing.assert_array_equal(s.pose(0.4).angles, before)
+    s.begin_bar("B", duration_s=3.0)
+    assert s._bar_accent == 0.6
     with pytest.raises(ParameterError):
         FigureStream(fm, accent=1.0)
