@@ -27,7 +27,7 @@ music beats; --beat-accent 0 gives the paper's generation unchanged.
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from learn2dance.realtime.figure_models import DEFAULT_BEAT_ACCENT
+    from learn2dance.realtime.cmd_live import add_beat_accent_option
 
     from .synth import MODES
 
@@ -64,16 +64,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="scale of the HMM-sampled variation around each figure's mean trajectory "
         "(0 = mean trajectories only; default 1)",
     )
-    p.add_argument(
-        "--beat-accent",
-        type=float,
-        default=DEFAULT_BEAT_ACCENT,
-        metavar="A",
-        help="time-warp the generated motion within each beat so that it slows to (1 - A)x its "
-        "speed on the beat and runs (1 + A)x mid-beat: its speed minima (kinematic beats) "
-        "land on the music beats. 0 = the paper's plain generation; 0 <= A < 1 "
-        f"(default: {DEFAULT_BEAT_ACCENT:g})",
-    )
+    add_beat_accent_option(p)
     p.add_argument(
         "--delta",
         type=int,

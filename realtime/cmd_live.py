@@ -10,7 +10,23 @@ from pathlib import Path
 from typing import Any
 
 from .errors import L2DError, ParameterError
-from .figure_models import DEFAULT_BEAT_ACCENT
+
+
+def add_beat_accent_option(p: argparse.ArgumentParser) -> None:
+    """``--beat-accent A`` (shared by ``l2d live`` and ``l2d synth``)."""
+    from .figure_models import DEFAULT_BEAT_ACCENT
+
+    p.add_argument(
+        "--beat-accent",
+        type=float,
+        default=DEFAULT_BEAT_ACCENT,
+        metavar="A",
+        help="time-warp the generated motion within each beat so that it slows to (1 - A)x its "
+        "speed on the beat and runs (1 + A)x mid-beat: its speed minima (kinematic beats) "
+        "land on the music beats. 0 = the paper's plain generation; 0 <= A < 1 "
+        f"(default: {DEFAULT_BEAT_ACCENT:g})",
+    )
+
 
 HELP = "dance live to a sound card or a file: beats -> figures -> poses -> avatar / OSC / VMC"
 
@@ -156,16 +172,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--fps", type=float, default=60.0, help="pose frames per second of audio (default: 60)"
     )
-    p.add_argument(
-        "--beat-accent",
-        type=float,
-        default=DEFAULT_BEAT_ACCENT,
-        metavar="A",
-        help="time-warp the generated motion within each beat so that it slows to (1 - A)x its "
-        "speed on the beat and runs (1 + A)x mid-beat: its speed minima (kinematic beats) "
-        "land on the music beats. 0 = the paper's plain generation; 0 <= A < 1 "
-        f"(default: {DEFAULT_BEAT_ACCENT:g})",
-    )
+    add_beat_accent_option(p)
     p.add_argument(
         "--block",
         type=int,
