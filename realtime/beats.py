@@ -528,11 +528,15 @@ class BeatTracker:
                 self._acf_n += 1
                 if self._acf_n % self._comb_every == 0 and self._acf_n >= self._acf_ring.size // 3:
                     self._update_comb()
-            nb = (1.0 - act) / (ss.obs_lambda - 1.0)
-            new *= nb
-            np.take(new, ss.beat_idx, out=self._tb)
-            self._tb *= act / nb
-            new[ss.beat_idx] = self._tb
+            if not fe.silent:
+                # a bridged quiet frame carries no beat evidence either way: the filter
+                # predicts through it (a pause in the music must not argue against the
+                # beats that continue through it), but it counts as sound
+                nb = (1.0 - act) / (ss.obs_lambda - 1.0)
+                new *= nb
+                np.take(new, ss.beat_idx, out=self._tb)
+                self._tb *= act / nb
+                new[ss.beat_idx] = self._tb
             self._chroma_acc += fe.chroma
         else:
             self._silent_frames += 1
@@ -838,7 +842,9 @@ def track_offline(
                 for c in range(every // 2, T + every, every)
             ]
         )
-    path = ss.viterbi(act, inf, tempo_loglik=tll, every=25)
+    # quiet frames carry no beat evidence (as live: bridged ones count as sound for the
+    # activation level and the comb, but argue neither for nor against a beat)
+    path = ss.viterbi(act, inf & ~quiet, tempo_loglik=tll, every=25)
     bf = np.flatnonzero((ss.phase_of[path] == 0) & ~quiet)
     if bf.size < 2:
         times = np.array([fe.frame_time(f) for f in bf])
