@@ -49,6 +49,10 @@ Generation of one bar of L frames (paper IV-B)
    over more frames instead of being crossed in 2Δ frames. The streaming
    :class:`FigureStream` does the causal equivalent (fixed window).
 5. Joint angles are clipped to the per-joint range seen in training (``clip=True``).
+6. Optional *beat accent* (not in the paper; :func:`beat_accent`, ``accent`` of
+   :class:`FigureStream` and ``offline.synth.synthesize_motion``; the product commands
+   use :data:`DEFAULT_BEAT_ACCENT`): a time warp within each beat that slows the motion
+   on the beat and speeds it up mid-beat, so its speed minima fall on the music beats.
 
 Root translation: the root's height follows the unit's mean (absolute); its x/z motion is
 the unit's mean displacement relative to the bar start, and each bar also removes a
