@@ -278,7 +278,8 @@ def eval_excerpts(limit: int | None) -> list:
     """30 s excerpts of the not-flagged ballroom pieces, starting 5 s and 40 s after the
     labelled start (the tracker starts mid-song, as on a 30 s dataset excerpt): local F per
     8 s window (0-8, 8-16, 16-24 s) for the online tracker (generic, and in the live
-    engine's configuration) and librosa, so the online tracker's warm-up is measured."""
+    engine's configuration), our offline mode (generic) and librosa, so the online
+    tracker's warm-up is measured."""
     items = ds_ballroom(limit)
     rows = []
     for name, mp3, entry in items:
@@ -298,6 +299,7 @@ def eval_excerpts(limit: int | None) -> list:
                 "online_model": np.array(
                     [e.time_s for e in run_online(y, sr, meter=prior["meter"], **prior["kw"])]
                 ),
+                "offline": np.asarray(track_offline(y, sr).beats, float),
                 "librosa": run_librosa(y, sr),
             }
             row = {"file": f"{name}@{off:.0f}s", "offset_s": off}
@@ -326,7 +328,9 @@ def print_excerpts(rows: list) -> None:
     print(f"\n## ballroom 30 s excerpts, mid-song start ({len(rows)} excerpts)\n")
     print("| method | local F, whole excerpt | 0-8 s | 8-16 s | 16-24 s |")
     print("|---|---|---|---|---|")
-    for k in ("online", "online_model", "librosa"):
+    for k in ("online", "online_model", "offline", "librosa"):
+        if k not in rows[0]:
+            continue
         w = np.array([r[k]["window_localF"] for r in rows], float)
         lf = np.nanmean([r[k]["localF"] for r in rows])
         ws = " | ".join(f"{v:.3f}" for v in np.nanmean(w, axis=0))
