@@ -283,3 +283,33 @@ def test_model_tempo_prior_keeps_the_trained_metrical_level(bpm):
         BeatTracker(22050, tempo_prior_octaves=0.0)
     with pytest.raises(ParameterError):
         BeatTracker(22050, tempo_prior_bpm=300.0)
+
+
+def test_short_quiet_stretch_carries_no_beat_evidence():
+    """A quiet stretch shorter than the bridge (a pause, a zeroed NaN burst) counts as
+    sound but must not argue against the beats inside it: the beat belief after it is
+    exactly the one a tracker that only predicts through it (silence) ends with. Before,
+    its near-zero activation penalised every hypothesis with a beat in the stretch."""
+    import copy
+
+    sr = 44100
+    tr = synth_track(sr, meter=4, bpm=120, bars=8, seed=3)
+    bt = BeatTracker(sr)
+    hop = 441  # one analysis frame per block at 44.1 kHz
+    k = int(6.0 * sr) // hop
+    for i in range(k):
+        bt.process(tr.y[i * hop : (i + 1) * hop])
+    # start the pause right after a comb refresh so none falls inside it
+    while bt._acf_n % bt._comb_every != 1:
+        bt.process(tr.y[k * hop : (k + 1) * hop])
+        k += 1
+    silent = copy.deepcopy(bt)
+    silent._bridge_frames = 0  # the same stretch as silence: prediction only
+    zeros = np.zeros(hop, np.float32)
+    for _ in range(12):  # 0.12 s of digital zeros after the window has emptied
+        bt.process(zeros)
+        silent.process(zeros)
+    assert bt._quiet_frames > 0 and bt._sound_frames > silent._sound_frames  # bridged
+    a = bt._fwd / bt._fwd.sum()
+    b = silent._fwd / silent._fwd.sum()
+    np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-15)
