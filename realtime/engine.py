@@ -20,7 +20,10 @@ frame that needs it. It is stated in the stats (``pose_delay_ms``).
 (the tracker's prediction of the next downbeat, refreshed at every beat). The bar phase
 advances each frame by ``(1 - phase) * dt / (E - t)``: it reaches 1 exactly at ``E``, never
 jumps and never runs backwards, so a figure's motion spans exactly its bar even when the
-tempo drifts (a drift only changes how fast the remaining phase is covered). Within the
+tempo drifts (a drift only changes how fast the remaining phase is covered). The rate is
+capped at twice the rate of a bar at the current tempo: a bar cut far short (the hold bar when beats
+return, a downbeat much earlier than predicted) ends at the phase it reached and the next
+bar continues from that pose, instead of playing the rest of the figure in a frame. Within the
 bar the clock is also *beat-locked*: a reported beat at ``t`` that is beat k of the bar (by
 its time in the bar) makes the clock aim at phase ``k / meter`` at ``t`` and ``(k + 1) /
 meter`` at the tracker's predicted next beat, the same rule, with the beat points as
@@ -596,6 +599,10 @@ class _Bar:
     label: str
     confirmed_start: float | None = None
     hold: bool = False
+    planned: float = 0.0  # duration planned at the bar's start (s), before any tempo
+
+    def __post_init__(self) -> None:
+        self.planned = max(self.end - self.start, 1e-3)
 
 
 @dataclass
@@ -1075,8 +1082,13 @@ class Engine:
         aims = []
         if 1 <= k <= meter - 1:
             aims.append((bar.index, t, k / meter))
-        if next_t is not None and 0 <= k <= meter - 2 and next_t > t:
-            aims.append((bar.index, float(next_t), (k + 1) / meter))
+        if next_t is not None and next_t > t:
+            if 0 <= k <= meter - 2:
+                aims.append((bar.index, float(next_t), (k + 1) / meter))
+            elif k == meter:
+                # the downbeat that ends this bar (reported before the frames reach it):
+                # the next beat is the second beat of the next bar
+                aims.append((bar.index + 1, float(next_t), 1.0 / meter))
         self._aims = aims
 
     def _replay_beats(self, now: float) -> None:
@@ -1107,7 +1119,14 @@ class Engine:
                 break
         rem = t_aim - self._t_prev
         if dt > 0:
-            self._phase += (ph_aim - self._phase) * min(1.0, dt / max(rem, dt))
+            step = (ph_aim - self._phase) * min(1.0, dt / max(rem, dt))
+            # never faster than twice the rate of a bar at the current tempo: a bar cut
+            # short (beats return during a hold bar, a downbeat far earlier than
+            # predicted) ends where its phase is, and the next bar continues from that
+            # pose, instead of rushing the rest of the figure (a whole bar of travel)
+            # into a frame or two
+            nominal = self._bar_dur if self._bar_dur > 0 else bar.planned
+            self._phase += min(step, 2.0 * dt / nominal)
         self._phase = min(self._phase, 1.0 - 1e-9)
         self._t_prev = t
 

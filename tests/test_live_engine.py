@@ -372,3 +372,18 @@ def test_forced_figure_with_ngram_states_picks_the_reachable_state():
     # every committed state followed the only allowed transition
     states = [eng.decoder.committed[b] for b in sorted(eng.decoder.committed)]
     assert all(b == (a + 1) % 6 for a, b in zip(states[:-1], states[1:], strict=True))
+
+
+def test_bar_cut_short_does_not_rush_the_figure():
+    """Beats that return 50 ms into a hold bar cut it short. The bar clock must not rush
+    the rest of the figure into a frame or two (on a real model that was a whole bar of
+    root travel, ~70 cm, in one frame): the phase never advances faster than twice the
+    rate of a bar at the current tempo, and the next bar continues from there."""
+    tr = FakeTracker(SR, bpm=120.0, meter=3, offset_s=2.05)
+    eng, sink, gen, model, src = make(seconds=8.0, tracker=tr)
+    st = eng.run(src)
+    assert st["bars"] >= 2 and st["hold_bars"] >= 1
+    fr = sink.frames
+    steps = [b[3] - a[3] for a, b in zip(fr[:-1], fr[1:], strict=True) if a[2] == b[2]]
+    cap = 2.0 * (1 / 60) / min(EngineConfig().default_bar_s, 3 * 60 / 120.0)
+    assert max(steps) <= cap + 1e-9, max(steps)
