@@ -1125,7 +1125,8 @@ class Engine:
             # predicted) ends where its phase is, and the next bar continues from that
             # pose, instead of rushing the rest of the figure (a whole bar of travel)
             # into a frame or two
-            nominal = self._bar_dur if self._bar_dur > 0 else bar.planned
+            # (the shorter of that and the bar's planned length: replay bars are exact)
+            nominal = min(self._bar_dur, bar.planned) if self._bar_dur > 0 else bar.planned
             self._phase += min(step, 2.0 * dt / nominal)
         self._phase = min(self._phase, 1.0 - 1e-9)
         self._t_prev = t

@@ -387,3 +387,18 @@ def test_bar_cut_short_does_not_rush_the_figure():
     steps = [b[3] - a[3] for a, b in zip(fr[:-1], fr[1:], strict=True) if a[2] == b[2]]
     cap = 2.0 * (1 / 60) / min(EngineConfig().default_bar_s, 3 * 60 / 120.0)
     assert max(steps) <= cap + 1e-9, max(steps)
+
+
+def test_rate_cap_lets_an_exact_short_bar_complete():
+    """The rate cap uses the shorter of the tempo's bar and the bar's planned length, so a
+    short bar planned exactly (look-ahead replay, where the tempo estimate is not updated
+    per beat) still plays its whole figure."""
+    from learn2dance.realtime.engine import _Bar
+
+    eng, *_ = make(seconds=2.0)
+    eng._bar_dur = 2.0  # a stale tempo-based bar length
+    eng._bar = _Bar(0, 0, 0.0, 0.8, "F0")
+    eng._phase, eng._t_prev = 0.0, 0.0
+    for k in range(1, 48):  # up to 0.783 s, before the bar's end
+        eng._advance_to(k / 60)
+    assert eng._phase > 0.95, eng._phase
