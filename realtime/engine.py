@@ -21,7 +21,8 @@ frame that needs it. It is stated in the stats (``pose_delay_ms``).
 advances each frame by ``(1 - phase) * dt / (E - t)``: it reaches 1 exactly at ``E``, never
 jumps and never runs backwards, so a figure's motion spans exactly its bar even when the
 tempo drifts (a drift only changes how fast the remaining phase is covered). The rate is
-capped at twice the rate of a bar at the current tempo: a bar cut far short (the hold bar when beats
+capped at twice the rate of a bar at the current tempo (or of its planned length, if
+shorter): a bar cut far short (the hold bar when beats
 return, a downbeat much earlier than predicted) ends at the phase it reached and the next
 bar continues from that pose, instead of playing the rest of the figure in a frame. Within the
 bar the clock is also *beat-locked*: a reported beat at ``t`` that is beat k of the bar (by
