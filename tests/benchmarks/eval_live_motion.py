@@ -1,0 +1,108 @@
+"""Beat alignment of the *live* engine's motion (issue 5 / 7): BAS of the pose stream.
+
+For each song, the first ``--seconds`` of audio are replayed through the live engine
+(``Engine.run``, ``--speed 0``, the pose stream at ``--fps``) once per beat-accent value;
+the frames are put through forward kinematics and their kinematic beats (AIST++: local
+minima of the mean joint speed) are scored with the Beat Alignment Score against
+
+- the beats the engine itself tracked (``own``): what the avatar is locked to, and
+- the offline tracker's beats of the same audio (``offline``, the model's meter and
+  tempo prior, as ``l2d synth`` tracks them): an independent reference.
+
+Kinematic beats before ``--skip`` seconds (the hold bar before beat lock) are ignored.
+
+    python tests/benchmarks/eval_live_motion.py MODEL_DIR SONG [SONG ...] [--seconds 60]
+        [--accents 0 0.2] [--json OUT.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    ap.add_argument("model")
+    ap.add_argument("songs", nargs="+")
+    ap.add_argument("--seconds", type=float, default=60.0, help="audio per song (default 60)")
+    ap.add_argument("--skip", type=float, default=4.0, help="ignore the first S s (default 4)")
+    ap.add_argument("--fps", type=float, default=30.0, help="pose rate (default 30)")
+    ap.add_argument("--accents", type=float, nargs="+", default=[0.0, 0.2])
+    ap.add_argument("--json")
+    a = ap.parse_args(argv)
+
+    from learn2dance.offline.motion_metrics import beat_alignment_score, kinematic_beats
+    from learn2dance.realtime.audio_io import load_audio
+    from learn2dance.realtime.audio_sources import ArraySource
+    from learn2dance.realtime.beats import track_offline
+    from learn2dance.realtime.engine import Engine, EngineConfig, LiveModel
+    from learn2dance.realtime.kinematics import forward_kinematics
+    from learn2dance.realtime.sinks import Sink
+
+    class Capture(Sink):
+        def __init__(self) -> None:
+            self.root: list[np.ndarray] = []
+            self.ang: list[np.ndarray] = []
+            self.beats: list[float] = []
+
+        def on_frame(self, f) -> None:  # noqa: ANN001
+            self.root.append(np.array(f.root_pos))
+            self.ang.append(np.array(f.angles))
+
+        def on_beat(self, b) -> None:  # noqa: ANN001
+            self.beats.append(float(b.t))
+
+    model = LiveModel.from_dir(a.model)
+    sk = model.figure_models.skeleton
+    rows = []
+    for song in a.songs:
+        y, sr = load_audio(song, sr=model.sample_rate)
+        y = y[: int(a.seconds * sr)]
+        meter = model.meter if model.meter in (2, 3, 4) else None
+        off = np.asarray(track_offline(y, sr, meter=meter, **model.tracker_kwargs(True)).beats)
+        row = {"song": song, "seconds": y.size / sr, "offline_beats": int(off.size)}
+        for acc in a.accents:
+            cap = Capture()
+            eng = Engine(model, [cap], EngineConfig(fps=a.fps, beat_accent=acc))
+            eng.run(ArraySource(y, sr, block_size=512, speed=0))
+            pos, _ = forward_kinematics(sk, np.array(cap.root), np.array(cap.ang))
+            kb = kinematic_beats(pos, a.fps)
+            kb = kb[(kb > a.skip) & (kb < y.size / sr - 1.0)]
+            own = np.array(cap.beats)
+            row[f"accent_{acc:g}"] = {
+                "kinematic_beats": int(kb.size),
+                "own_beats": int(own.size),
+                "bas_own": beat_alignment_score(kb, own),
+                "bas_offline": beat_alignment_score(kb, off),
+            }
+        rows.append(row)
+        parts = [
+            f"A={acc:g}: own {row[f'accent_{acc:g}']['bas_own']:.3f} "
+            f"offline {row[f'accent_{acc:g}']['bas_offline']:.3f}"
+            for acc in a.accents
+        ]
+        name = os.path.join(*song.replace(os.sep, "/").split("/")[-2:])
+        print(f"{name[-36:]:36s} " + " | ".join(parts), flush=True)
+    for acc in a.accents:
+        k = f"accent_{acc:g}"
+        print(
+            f"mean A={acc:g}: BAS vs own beats {np.nanmean([r[k]['bas_own'] for r in rows]):.3f}, "
+            f"vs offline beats {np.nanmean([r[k]['bas_offline'] for r in rows]):.3f}"
+        )
+    if a.json:
+        with open(a.json, "w") as fh:
+            json.dump({"model": a.model, "args": vars(a), "songs": rows}, fh, indent=1)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
