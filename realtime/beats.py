@@ -845,11 +845,19 @@ def track_offline(
     # quiet frames carry no beat evidence (as live: bridged ones count as sound for the
     # activation level and the comb, but argue neither for nor against a beat)
     path = ss.viterbi(act, inf & ~quiet, tempo_loglik=tll, every=25)
-    bf = np.flatnonzero((ss.phase_of[path] == 0) & ~quiet)
+    # as live: a beat is kept when a frame with sound comes within 0.2 of its period
+    # (live emits it there, dated back to its phase-0 frame); so a beat dated one frame
+    # before a click is kept, and none falls in a quiet stretch longer than that
+    b0 = np.flatnonzero(ss.phase_of[path] == 0)
+    tau0 = ss.tau_of[path[b0]]
+    loud = np.concatenate([[0], np.cumsum(~quiet)])  # loud frames before index
+    hi = np.minimum(b0 + np.maximum(1, np.ceil(0.2 * tau0).astype(int)), T)
+    bf = b0[loud[hi] - loud[b0] > 0]
     if bf.size < 2:
-        times = np.array([fe.frame_time(f) for f in bf])
+        times = np.maximum(np.array([fe.frame_time(f) for f in bf]), 0.0)
         return OfflineBeats(times, np.ones(bf.size, int), times, 0.0, meter or 4)
-    times = np.array([fe.frame_time(f) for f in bf])
+    # a beat in the first frame can date a few ms before the file's start: clip to 0
+    times = np.maximum(np.array([fe.frame_time(f) for f in bf]), 0.0)
     tempo = 60.0 / float(np.median(np.diff(times)))
     # bar features per beat
     B = bf.size

@@ -170,7 +170,14 @@ def run(args: argparse.Namespace) -> int:
                 next_report += 2.0
         lat = np.array([1e3 * (e.reported_s - e.time_s) for e in ev]) if ev else np.zeros(0)
         ibis = np.diff([e.time_s for e in ev])
-        tempo = 60.0 / float(np.median(ibis[len(ibis) // 2 :])) if ibis.size else 0.0
+        # the second half's beat intervals; with fewer than two beats, the tracker's own
+        # current tempo estimate (the last beat's, else the filter's)
+        if ibis.size:
+            tempo = 60.0 / float(np.median(ibis[len(ibis) // 2 :]))
+        elif ev:
+            tempo = float(ev[-1].tempo_bpm)
+        else:
+            tempo = 0.0
         out = {
             "mode": "online",
             "tempo_bpm": float(tempo),

@@ -313,3 +313,21 @@ def test_short_quiet_stretch_carries_no_beat_evidence():
     a = bt._fwd / bt._fwd.sum()
     b = silent._fwd / silent._fwd.sum()
     np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-15)
+
+
+@pytest.mark.parametrize("cut_s", [0.242, 0.245])
+def test_offline_click_track_beats_kept_and_never_before_the_start(cut_s):
+    """A click track cut so its first click is at the file's start: every click is a
+    beat and none is dated before 0 s. Before, the onset-delay correction dated the first
+    beat at -0.008 s (cut 0.245), and a beat whose phase-0 frame fell one frame before a
+    click (a quiet frame) was dropped, losing every beat of the track (cut 0.242)."""
+    sr = 44100
+    y, clicks = _click_track(sr, 120.0, dur_s=8.0)
+    y = y[int(cut_s * sr) :]
+    clicks = clicks - cut_s
+    res = track_offline(y, sr)
+    assert res.beats.size >= 14 and res.beats.min() >= 0.0
+    assert np.all(np.asarray(res.downbeats) >= 0.0)
+    late = res.beats[res.beats > 0.4]
+    d = np.min(np.abs(late[:, None] - clicks[None, :]), axis=1)
+    assert np.all(d <= 0.02), d.max()
