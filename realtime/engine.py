@@ -224,6 +224,9 @@ class EngineConfig:
     #: centre the beat tracker's tempo prior on the tempo the model was trained at
     #: (``--no-model-tempo`` turns it off: the tracker's default 110 BPM / 0.8 octave)
     model_tempo: bool = True
+    #: after ``/l2d/resume`` the avatar blends from the held pose into the dance over this
+    #: long (s of audio; 0 = snap back at once)
+    resume_blend_s: float = 0.3
     #: beat-accent time warp of the generated motion (``figure_models.beat_accent``):
     #: 0 = none; the motion runs at (1 - a)x its speed on each beat, (1 + a)x mid-beat
     beat_accent: float = DEFAULT_BEAT_ACCENT
@@ -232,6 +235,8 @@ class EngineConfig:
         self.mode = normalise_mode(self.mode)
         if not 0.0 <= self.beat_accent < 1.0:
             raise ParameterError(f"--beat-accent must be in [0, 1), got {self.beat_accent}")
+        if not self.resume_blend_s >= 0:
+            raise ParameterError(f"resume_blend_s must be >= 0 s, got {self.resume_blend_s}")
         if self.lag < 0:
             raise ParameterError(f"--lag must be >= 0 bars, got {self.lag}")
         if self.lookahead < 0:
@@ -739,6 +744,7 @@ class Engine:
         self._bar_dur = self.cfg.default_bar_s
         self._paused = False
         self._frozen: Any = None  # pose thread: the pose held while paused
+        self._blend: tuple[Any, int] | None = None  # (held pose, frames blended) on resume
         self._pose_thread: _PoseThread | None = None
         self._ops: list[tuple] = []  # generator / sink calls queued in this block
         self._carry: list[tuple] = []  # ... deferred to the next block (inline mode)
@@ -1389,6 +1395,21 @@ class Engine:
             for o in ops:
                 self._do(o)
 
+    def _blended(self, root: np.ndarray, ang: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """After ``/l2d/resume``: the live pose mixed with the held one, the held one's
+        weight easing from 1 to 0 over ``resume_blend_s`` (both poses come from the same
+        generator, clipped to the training range, so their angles share a branch)."""
+        held, k = self._blend
+        n = max(1, round(self.cfg.resume_blend_s * self.cfg.fps))
+        if k >= n:
+            self._blend = None
+            return root, ang
+        self._blend = (held, k + 1)
+        s = (k + 1) / (n + 1)
+        w = 1.0 - s * s * (3.0 - 2.0 * s)  # held pose's weight, smoothstep from 1 to 0
+        h_ang = np.asarray(held.angles)
+        return root + w * (np.asarray(held.root_pos) - root), ang + w * (h_ang - ang)
+
     def _do(self, op: tuple) -> None:
         """Execute one queued call (pose thread, or the engine thread when inline)."""
         kind = op[0]
@@ -1396,14 +1417,21 @@ class Engine:
             index, tk, bar, phase, label, paused = op[1]
             if paused and self._frozen is not None:
                 p = self._frozen
+                root, ang = np.asarray(p.root_pos), np.asarray(p.angles)
             else:
                 p = self.gen.pose(phase)
+                root, ang = np.asarray(p.root_pos), np.asarray(p.angles)
+                if not paused and self._frozen is not None and self.cfg.resume_blend_s > 0:
+                    # resumed: blend from the held pose into the dance over resume_blend_s
+                    self._blend = (self._frozen, 0)
                 self._frozen = p if paused else None
+                if self._blend is not None:
+                    root, ang = self._blended(root, ang)
             frame = PoseFrame(
                 index=index,
                 t=tk,
-                root_pos=np.asarray(p.root_pos),
-                angles=np.asarray(p.angles),
+                root_pos=root,
+                angles=ang,
                 bar=bar,
                 bar_phase=phase,
                 label=label,

@@ -402,3 +402,49 @@ def test_rate_cap_lets_an_exact_short_bar_complete():
     for k in range(1, 48):  # up to 0.783 s, before the bar's end
         eng._advance_to(k / 60)
     assert eng._phase > 0.95, eng._phase
+
+
+def test_resume_blends_from_the_held_pose():
+    """/l2d/resume eases from the held pose into the live dance over resume_blend_s
+    instead of snapping; the blend ends exactly on the live pose."""
+
+    class AngleSink(RecordingSink):
+        def on_frame(self, f):
+            self.frames.append((f.index, f.t, f.bar, f.bar_phase, float(f.angles[0, 0])))
+
+    for blend_s in (0.3, 0.0):
+        model = fake_model()
+        sink = AngleSink()
+        eng = Engine(
+            model,
+            [sink],
+            EngineConfig(resume_blend_s=blend_s),
+            tracker=FakeTracker(SR, meter=model.meter),
+            generator=FakeGenerator(),  # pose angles = the bar phase
+            block_size=512,
+        )
+        src = ArraySource(music(SR, 10.0), SR, block_size=512)
+        src.start()
+        eng.start(src)
+        while (blk := src.read()) is not None:
+            # bars of 1.5 s from 0.25 s: paused at phase ~0.7, resumed at phase ~0.2 of
+            # the next bar, so the held and the live pose differ by half a bar
+            if 4.3 * SR < blk[0] < 4.5 * SR and not eng._paused:
+                eng.submit("pause")
+            if blk[0] > 5.05 * SR and eng._paused:
+                eng.submit("resume")
+            eng.process_block(*blk)
+        eng.finish()
+        fr = sink.frames
+        held = [f for f in fr if 4.45 < f[1] < 5.0]
+        assert len(held) > 20 and len({f[4] for f in held}) == 1  # frozen while paused
+        i0 = next(i for i, f in enumerate(fr) if f[1] > 5.0 and f[4] != held[0][4])
+        n = round(blend_s * 60)
+        for k in range(i0 + n + 1, i0 + n + 10):  # after the blend: the live pose
+            assert fr[k][4] == pytest.approx(fr[k][3], abs=1e-12)
+        if blend_s > 0:
+            jumps = [abs(fr[k][4] - fr[k - 1][4]) for k in range(i0, i0 + n)]
+            gap = abs(fr[i0 + n][3] - held[0][4])
+            assert gap > 0.2 and max(jumps) < 0.25 * gap  # no single-frame snap
+        else:
+            assert fr[i0][4] == pytest.approx(fr[i0][3], abs=1e-12)  # snaps back at once
