@@ -313,7 +313,13 @@ def eval_excerpts(limit: int | None) -> list:
                         if rr.size >= 4
                         else float("nan")
                     )
-                row[k] = {"localF": local_f(r, b)[0], "window_localF": win}
+                # mir_eval's standard protocol also ignores the first 5 s (trim_beats)
+                r5 = r[r >= 5.0]
+                row[k] = {
+                    "localF": local_f(r, b)[0],
+                    "window_localF": win,
+                    "localF_trim5": local_f(r5, b[b >= 5.0 - 0.3])[0],
+                }
             rows.append(row)
             print(
                 f"{row['file']}: first 8 s online {row['online']['window_localF'][0]:.3f} "
@@ -326,15 +332,19 @@ def eval_excerpts(limit: int | None) -> list:
 
 def print_excerpts(rows: list) -> None:
     print(f"\n## ballroom 30 s excerpts, mid-song start ({len(rows)} excerpts)\n")
-    print("| method | local F, whole excerpt | 0-8 s | 8-16 s | 16-24 s |")
-    print("|---|---|---|---|---|")
+    print(
+        "| method | local F, whole excerpt | 0-8 s | 8-16 s | 16-24 s "
+        "| whole, first 5 s ignored (mir_eval's trim) |"
+    )
+    print("|---|---|---|---|---|---|")
     for k in ("online", "online_model", "offline", "librosa"):
         if k not in rows[0]:
             continue
         w = np.array([r[k]["window_localF"] for r in rows], float)
         lf = np.nanmean([r[k]["localF"] for r in rows])
+        l5 = np.nanmean([r[k].get("localF_trim5", np.nan) for r in rows])
         ws = " | ".join(f"{v:.3f}" for v in np.nanmean(w, axis=0))
-        print(f"| {k} | {lf:.3f} | {ws} |")
+        print(f"| {k} | {lf:.3f} | {ws} | {l5:.3f} |")
 
 
 SYNTH_CASES = [
