@@ -33,6 +33,7 @@ from learn2dance.realtime.figure_models import (
     FigureModels,
     bar_phase_knots,
     beat_accent_inverse,
+    check_beat_accent,
 )
 
 #: CLI mode -> decoder name of learn2dance.realtime.decoding
@@ -135,8 +136,7 @@ def synthesize_motion(
 
     Returns ``(root_pos (F, 3), angles (F, J, 3))``.
     """
-    if not 0.0 <= float(accent) < 1.0:
-        raise ParameterError(f"--beat-accent must be in [0, 1), got {accent}")
+    accent = check_beat_accent(accent)
     bt = np.asarray(bar_times, float)
     if len(units) != bt.size - 1:
         raise ParameterError(f"{len(units)} units for {bt.size - 1} bars")

@@ -28,8 +28,9 @@ Method (live, :class:`BeatTracker`)
    mass (switching only when another meter holds twice the mass); meter 2 carries a small
    per-beat penalty because 4/4 music with accents on beats 1 and 3 looks like 2/4.
 5. **Silence** (window RMS below -60 dBFS before the first sound, or for longer than
-   ``gap_bridge_s`` = 1.2 s; a shorter quiet stretch after sound, such as the digital silence between the clicks of a click track
-   or a gated drum machine, is tracked as sound with no onset): no observation update
+   ``gap_bridge_s`` = 1.2 s; a shorter quiet stretch after sound, such as the digital
+   silence between the clicks of a click track or a pause, counts as sound but carries
+   no beat evidence: the filter predicts through it): no observation update
    (the filter only predicts, tempo is held); after ``hold_s`` of quiet the phase is
    progressively forgotten (tempo kept), no beat is emitted in a quiet frame and tracking
    resumes when sound returns.
@@ -280,9 +281,10 @@ class BeatTracker:
         narrows it around the tempo a dance model was trained on, see ``tempo_prior_for``)
     hold_s : seconds of silence during which the beat phase is held before it is
         progressively forgotten (tempo is always held), default 2.0
-    gap_bridge_s : a quiet stretch (window below -60 dBFS) shorter than this is tracked as
-        sound without onsets, not as silence (default 1.2 s, longer than the beat period
-        at 55 BPM), so music with digital silence between its beats is tracked
+    gap_bridge_s : a quiet stretch (window below -60 dBFS) shorter than this counts as
+        sound (warm-up, activation level, comb) with no beat evidence, not as silence
+        (default 1.2 s, longer than the beat period at 55 BPM), so music with digital
+        silence between its beats is tracked
     mix : uniform mixing per frame that lets the filter re-lock on a new tempo or metrical
         level (default 1e-9). ``log(mix / n_states)`` is the log-odds a competing
         hypothesis must gain before the tracker follows it: at 1e-5 (-20 nats) the comb term
@@ -794,7 +796,7 @@ def track_offline(
     comb_strength : weight of the autocorrelation comb tempo evidence (as live, but on a
         6 s window centred on each frame); 0 disables it
     tempo_prior_bpm, tempo_prior_octaves : the log-normal tempo prior (as live)
-    gap_bridge_s : quiet stretches up to this long are tracked as sound (as live)
+    gap_bridge_s : quiet stretches up to this long count as sound (as live)
     """
     if meter is not None and meter not in _METERS:
         raise ParameterError(f"track_offline: meter must be None, 2, 3 or 4, got {meter}")

@@ -22,16 +22,15 @@ advances each frame by ``(1 - phase) * dt / (E - t)``: it reaches 1 exactly at `
 jumps and never runs backwards, so a figure's motion spans exactly its bar even when the
 tempo drifts (a drift only changes how fast the remaining phase is covered). The rate is
 capped at twice the rate of a bar at the current tempo (or of its planned length, if
-shorter): a bar cut far short (the hold bar when beats
-return, a downbeat much earlier than predicted) ends at the phase it reached and the next
-bar continues from that pose, instead of playing the rest of the figure in a frame. Within the
-bar the clock is also *beat-locked*: a reported beat at ``t`` that is beat k of the bar (by
-its time in the bar) makes the clock aim at phase ``k / meter`` at ``t`` and ``(k + 1) /
-meter`` at the tracker's predicted next beat, the same rule, with the beat points as
-targets before the bar end. So the figure's beats (and the beat accent of the generated
-motion, ``--beat-accent``) fall on the music beats, as the offline synthesis warps the bar
-phase onto the beats. A downbeat
-that arrives early ends the bar at the next frame; one within half a beat of ``S`` re-dates ``S`` (used for
+shorter): a bar cut far short (the hold bar when beats return, a downbeat much earlier
+than predicted) ends at the phase it reached and the next bar continues from that pose,
+instead of playing the rest of the figure in a frame. Within the bar the clock is also
+*beat-locked*: a reported beat at ``t`` that is beat k of the bar (by its time in the bar)
+makes the clock aim at phase ``k / meter`` at ``t`` and ``(k + 1) / meter`` at the
+tracker's predicted next beat, the same rule, with the beat points as targets before the
+bar end. So the figure's beats (and the beat accent of the generated motion,
+``--beat-accent``) fall on the music beats, as the offline synthesis warps the bar phase
+onto the beats. A downbeat that arrives early ends the bar at the next frame; one within half a beat of ``S`` re-dates ``S`` (used for
 the bar's features). At the bar end the bar's CSCC is computed over ``[S, E)`` with
 :func:`~learn2dance.realtime.features.bar_cscc` (context samples on both sides, as in
 training), scored, observed by the decoder, and the next bar's figure is committed.
@@ -69,7 +68,7 @@ import numpy as np
 from .audio_sources import AudioSource
 from .beats import downbeats_to_bars, tempo_prior_kwargs
 from .errors import L2DError, ModelError, ParameterError
-from .figure_models import DEFAULT_BEAT_ACCENT
+from .figure_models import DEFAULT_BEAT_ACCENT, check_beat_accent
 from .online_decoder import OnlineDecoder, normalise_mode
 from .sinks import BarInfo, BeatInfo, PoseFrame, ShowInfo, Sink
 
@@ -233,8 +232,7 @@ class EngineConfig:
 
     def __post_init__(self) -> None:
         self.mode = normalise_mode(self.mode)
-        if not 0.0 <= self.beat_accent < 1.0:
-            raise ParameterError(f"--beat-accent must be in [0, 1), got {self.beat_accent}")
+        self.beat_accent = check_beat_accent(self.beat_accent)
         if not self.resume_blend_s >= 0:
             raise ParameterError(f"resume_blend_s must be >= 0 s, got {self.resume_blend_s}")
         if self.lag < 0:
@@ -605,7 +603,7 @@ class _Bar:
     label: str
     confirmed_start: float | None = None
     hold: bool = False
-    planned: float = 0.0  # duration planned at the bar's start (s), before any tempo
+    planned: float = field(init=False)  # duration planned at the bar's start (s)
 
     def __post_init__(self) -> None:
         self.planned = max(self.end - self.start, 1e-3)
@@ -808,9 +806,7 @@ class Engine:
             if m != self.model.meter:
                 self._log(f"meter set to {m}; the model was trained in {self.model.meter}")
         elif cmd == "accent":
-            a = float(args[0])
-            if not 0.0 <= a < 1.0:
-                raise ParameterError(f"beat accent must be in [0, 1), got {a}")
+            a = check_beat_accent(args[0])
             if not hasattr(self.gen, "accent"):
                 raise ParameterError("this pose generator has no beat accent")
             self.gen.accent = a  # FigureStream applies it from the next bar on
@@ -1127,12 +1123,11 @@ class Engine:
         rem = t_aim - self._t_prev
         if dt > 0:
             step = (ph_aim - self._phase) * min(1.0, dt / max(rem, dt))
-            # never faster than twice the rate of a bar at the current tempo: a bar cut
-            # short (beats return during a hold bar, a downbeat far earlier than
-            # predicted) ends where its phase is, and the next bar continues from that
-            # pose, instead of rushing the rest of the figure (a whole bar of travel)
-            # into a frame or two
-            # (the shorter of that and the bar's planned length: replay bars are exact)
+            # never faster than twice the rate of a bar at the current tempo (or of the
+            # bar's planned length, if shorter: replay bars are exact): a bar cut short
+            # (beats return during a hold bar, a downbeat far earlier than predicted)
+            # ends where its phase is and the next bar continues from that pose, instead
+            # of rushing the rest of the figure (a whole bar of travel) into a frame
             nominal = min(self._bar_dur, bar.planned) if self._bar_dur > 0 else bar.planned
             self._phase += min(step, 2.0 * dt / nominal)
         self._phase = min(self._phase, 1.0 - 1e-9)

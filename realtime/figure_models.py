@@ -137,6 +137,15 @@ _ACCENT_GRID = np.linspace(0.0, 1.0, 2049)
 DEFAULT_BEAT_ACCENT = 0.2
 
 
+def check_beat_accent(accent: float) -> float:
+    """``accent`` as a float, or a :class:`ParameterError` unless ``0 <= accent < 1`` (the
+    warp must stay monotone)."""
+    a = float(accent)
+    if not 0.0 <= a < 1.0:
+        raise ParameterError(f"beat accent must be in [0, 1), got {accent}")
+    return a
+
+
 def beat_accent(phase: np.ndarray | float, meter: int, accent: float) -> np.ndarray:
     """Motion phase for bar phase ``phase`` with a *beat accent* time warp.
 
@@ -743,11 +752,8 @@ class FigureStream:
         accent: float = 0.0,
         meter: int | None = None,
     ) -> None:
-        if not 0.0 <= float(accent) < 1.0:
-            raise ParameterError(f"beat accent must be in [0, 1), got {accent}")
         self.models = models
-        #: beat-accent strength; a change (e.g. ``/l2d/accent``) applies from the next bar
-        self.accent = float(accent)
+        self.accent = accent  # validated by the property
         #: beats per bar for the beat accent (None or 0: no accent); ``begin_bar(meter=)``
         #: overrides it for one bar
         self.meter = int(meter) if meter else 0
@@ -776,6 +782,15 @@ class FigureStream:
         self._z: np.ndarray | None = None  # normals drawn ahead for the next bar
         self._bar_beats = self.meter
         self._bar_accent = self.accent
+
+    @property
+    def accent(self) -> float:
+        """Beat-accent strength; a change (e.g. ``/l2d/accent``) applies from the next bar."""
+        return self._accent
+
+    @accent.setter
+    def accent(self, value: float) -> None:
+        self._accent = check_beat_accent(value)
 
     def prepare(self, duration_s: float) -> None:
         """Draw the next bar's random numbers now (the live engine calls it mid-bar, in a
@@ -848,7 +863,7 @@ class FigureStream:
         self._label = label
         self._corr = None
         self._bar_beats = int(meter) if meter else self.meter
-        self._bar_accent = min(max(float(self.accent), 0.0), 0.95)  # set between bars
+        self._bar_accent = self.accent  # a change applies from the next bar
         if last is not None:
             d_phase = min(0.5, self.delta_s / self._dur)
             v_new = (traj[1] - traj[0]) * g  # per motion phase
