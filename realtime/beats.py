@@ -176,7 +176,12 @@ class _BarFilter:
     """Forward filter over (meter, position) states, one step per beat."""
 
     def __init__(
-        self, meters: tuple[int, ...], *, eps: float = 0.02, switch: float = 0.002
+        self,
+        meters: tuple[int, ...],
+        *,
+        eps: float = 0.02,
+        switch: float = 0.002,
+        hold_ratio: float = 3.0,
     ) -> None:
         self.meters = tuple(meters)
         self.m_of = np.concatenate([[m] * m for m in self.meters])
@@ -187,6 +192,10 @@ class _BarFilter:
         self.start_of = np.repeat(starts, self.meters)
         self.succ = self.start_of + (self.p_of + 1) % self.m_of
         self.eps, self.switch = eps, switch
+        #: the reported bar position counts on (1, 2, 3, 1, ...) until another
+        #: alignment holds this many times its belief (hysteresis: two near-equal
+        #: alignments otherwise alternate beat by beat, each swap an irregular bar)
+        self.hold_ratio = float(hold_ratio)
         self.auto = len(self.meters) > 1
         self.bias = np.array([_METER_BIAS[m] if self.auto else 0.0 for m in self.m_of])
         self.post = np.full(self.n, 1.0 / self.n)
@@ -218,11 +227,13 @@ class _BarFilter:
         sel = np.flatnonzero(self.m_of == self.meter)
         ps = self.post[sel]
         p = int(np.argmax(ps))
-        # a tie (no evidence yet, e.g. the first beats, or identical clicks) keeps counting
-        # on from the last position instead of reporting position 1 at every beat
+        # counting on from the last position wins unless another alignment holds
+        # hold_ratio times its belief: a tie (no evidence yet, e.g. the first beats, or
+        # identical clicks) keeps counting instead of reporting position 1 at every beat,
+        # and two near-equal alignments do not alternate beat by beat
         if self._last is not None and self._last[0] == self.meter:
             c = (self._last[1] + (0 if same_beat else 1)) % self.meter
-            if ps[c] >= (1.0 - 1e-6) * ps[p]:
+            if ps[p] <= self.hold_ratio * ps[c] * (1.0 + 1e-6):
                 p = c
         self._last = (self.meter, p)
         return self.meter, p + 1

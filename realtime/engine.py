@@ -226,6 +226,11 @@ class EngineConfig:
     #: after ``/l2d/resume`` the avatar blends from the held pose into the dance over this
     #: long (s of audio; 0 = snap back at once)
     resume_blend_s: float = 0.3
+    #: the bar clock never runs faster than this many times the rate of a bar at the
+    #: current tempo: a bar cut short (a downbeat earlier than predicted) ends where its
+    #: phase is and the next figure continues from that pose (2.0 until session 6; 1.5
+    #: halved the frames with a joint moving > 10 cm, docs/live.md)
+    max_phase_rate: float = 1.5
     #: beat-accent time warp of the generated motion (``figure_models.beat_accent``):
     #: 0 = none; the motion runs at (1 - a)x its speed on each beat, (1 + a)x mid-beat
     beat_accent: float = DEFAULT_BEAT_ACCENT
@@ -233,6 +238,8 @@ class EngineConfig:
     def __post_init__(self) -> None:
         self.mode = normalise_mode(self.mode)
         self.beat_accent = check_beat_accent(self.beat_accent)
+        if not self.max_phase_rate >= 1.0:
+            raise ParameterError(f"max_phase_rate must be >= 1, got {self.max_phase_rate}")
         if not self.resume_blend_s >= 0:
             raise ParameterError(f"resume_blend_s must be >= 0 s, got {self.resume_blend_s}")
         if self.lag < 0:
@@ -1123,13 +1130,14 @@ class Engine:
         rem = t_aim - self._t_prev
         if dt > 0:
             step = (ph_aim - self._phase) * min(1.0, dt / max(rem, dt))
-            # never faster than twice the rate of a bar at the current tempo (or of the
-            # bar's planned length, if shorter: replay bars are exact): a bar cut short
+            # never faster than max_phase_rate (1.5) x the rate of a bar at the current
+            # tempo (or of the bar's planned length, if shorter: replay bars are exact): a
+            # bar cut short
             # (beats return during a hold bar, a downbeat far earlier than predicted)
             # ends where its phase is and the next bar continues from that pose, instead
             # of rushing the rest of the figure (a whole bar of travel) into a frame
             nominal = min(self._bar_dur, bar.planned) if self._bar_dur > 0 else bar.planned
-            self._phase += min(step, 2.0 * dt / nominal)
+            self._phase += min(step, self.cfg.max_phase_rate * dt / nominal)
         self._phase = min(self._phase, 1.0 - 1e-9)
         self._t_prev = t
 

@@ -331,3 +331,40 @@ def test_offline_click_track_beats_kept_and_never_before_the_start(cut_s):
     late = res.beats[res.beats > 0.4]
     d = np.min(np.abs(late[:, None] - clicks[None, :]), axis=1)
     assert np.all(d <= 0.02), d.max()
+
+
+def _bar_positions(evidence: np.ndarray, **kw) -> np.ndarray:
+    """Reported positions of the bar filter fed one downbeat log-LR per beat (3/4)."""
+    from learn2dance.realtime.beats import _BarFilter
+
+    f = _BarFilter((3,), **kw)
+    out = []
+    for i, dn in enumerate(evidence):
+        if i:
+            f.advance()
+        out.append(f.position()[1])
+        f.update(float(dn), 0.0)
+        f.position(same_beat=True)
+    return np.array(out)
+
+
+def test_bar_position_hysteresis_no_flip_flop_and_still_realigns():
+    """Two near-equal bar alignments must not alternate beat by beat (each swap is a bar
+    of the wrong length that the live engine has to dance): the default filter swaps
+    alignment under noisy accent evidence at most half as often as the old arg-max rule
+    (hold_ratio=1), with no loss of accuracy, and still follows a real downbeat shift
+    within 4 bars."""
+    for seed in range(3):
+        rng = np.random.default_rng(seed)
+        truth = np.arange(300) % 3 == 0
+        ev = 0.6 * truth + rng.normal(0.0, 1.0, truth.size)  # weak, noisy accents
+        new, old = _bar_positions(ev), _bar_positions(ev, hold_ratio=1.0)
+        jumps = [int(np.sum(p[1:] != p[:-1] % 3 + 1)) for p in (new, old)]
+        assert jumps[0] <= jumps[1] / 2, (seed, jumps)
+        acc = [float(np.mean((p == 1) == truth)) for p in (new, old)]
+        assert acc[0] >= acc[1] - 0.01, (seed, acc)
+    ev = np.where(np.arange(300) % 3 == 0, 1.5, -0.75)
+    ev[150:] = np.where(np.arange(150, 300) % 3 == 1, 1.5, -0.75)  # the downbeat moves
+    p = _bar_positions(ev)
+    wrong = [i for i in range(150, 300) if (p[i] == 1) != (i % 3 == 1)]
+    assert wrong and max(wrong) < 150 + 12, wrong

@@ -9,6 +9,7 @@ from live_fakes import FakeBeat, FakeGenerator, FakeTracker, RecordingSink, fake
 
 from learn2dance.realtime.audio_sources import ArraySource
 from learn2dance.realtime.engine import Engine, EngineConfig
+from learn2dance.realtime.errors import ParameterError
 
 SR = 22050
 
@@ -377,16 +378,44 @@ def test_forced_figure_with_ngram_states_picks_the_reachable_state():
 def test_bar_cut_short_does_not_rush_the_figure():
     """Beats that return 50 ms into a hold bar cut it short. The bar clock must not rush
     the rest of the figure into a frame or two (on a real model that was a whole bar of
-    root travel, ~70 cm, in one frame): the phase never advances faster than twice the
-    rate of a bar at the current tempo, and the next bar continues from there."""
+    root travel, ~70 cm, in one frame): the phase never advances faster than
+    ``max_phase_rate`` (default 1.5) times the rate of a bar at the current tempo, and the
+    next bar continues from there."""
     tr = FakeTracker(SR, bpm=120.0, meter=3, offset_s=2.05)
     eng, sink, gen, model, src = make(seconds=8.0, tracker=tr)
     st = eng.run(src)
     assert st["bars"] >= 2 and st["hold_bars"] >= 1
     fr = sink.frames
     steps = [b[3] - a[3] for a, b in zip(fr[:-1], fr[1:], strict=True) if a[2] == b[2]]
-    cap = 2.0 * (1 / 60) / min(EngineConfig().default_bar_s, 3 * 60 / 120.0)
+    cap = EngineConfig().max_phase_rate * (1 / 60) / min(EngineConfig().default_bar_s, 1.5)
+    assert EngineConfig().max_phase_rate <= 1.5
     assert max(steps) <= cap + 1e-9, max(steps)
+
+
+def test_max_phase_rate_bounds_a_shortened_bar():
+    """A downbeat far earlier than predicted shortens the bar: the clock speeds up to at
+    most max_phase_rate x the tempo's bar rate (a figure played at 2x made a heel move
+    20+ cm in one frame on real songs), and the setting is validated."""
+    from learn2dance.realtime.engine import _Bar
+
+    for rate in (1.5, 1.2):
+        eng, *_ = make(seconds=2.0, cfg=EngineConfig(max_phase_rate=rate))
+        eng._bar_dur = 2.0
+        eng._bar = _Bar(0, 0, 0.0, 2.0, "F0")
+        eng._phase, eng._t_prev = 0.0, 0.0
+        for k in range(1, 31):
+            eng._advance_to(k / 60)
+        eng._bar.end = 1.0  # the next downbeat comes at 1.0 s instead of 2.0 s
+        ph0 = eng._phase
+        steps = []
+        for k in range(31, 60):
+            eng._advance_to(k / 60)
+            steps.append(eng._phase - ph0)
+            ph0 = eng._phase
+        assert max(steps) <= rate / 60 / 2.0 + 1e-9, (rate, max(steps))
+        assert max(steps) >= 0.99 * rate / 60 / 2.0, (rate, max(steps))  # it does hurry
+    with pytest.raises(ParameterError):
+        EngineConfig(max_phase_rate=0.5)
 
 
 def test_rate_cap_lets_an_exact_short_bar_complete():

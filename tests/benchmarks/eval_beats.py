@@ -144,6 +144,16 @@ def scores(ref: np.ndarray, est: np.ndarray, local: bool = False, ref_db=None, e
     return out
 
 
+def irregular_bars(ev: list, meter: int) -> float | None:
+    """Fraction of the online tracker's bars (downbeat to downbeat) that do not hold
+    ``meter`` beats: every such bar is a figure the live engine must play faster or
+    slower than the music's bar (a downbeat slip of the bar filter)."""
+    d = np.flatnonzero(np.array([e.position for e in ev]) == 1)
+    if d.size < 2:
+        return None
+    return float(np.mean(np.diff(d) != meter))
+
+
 def down_f(ref_db: np.ndarray | None, est_db: np.ndarray, ref: np.ndarray) -> float | None:
     if ref_db is None or ref_db.size == 0:
         return None
@@ -171,6 +181,7 @@ def evaluate_file(
         "librosa": scores(ref, lb, local),
         "online_rtf": t_on / (y.shape[0] / sr),
         "online_meter": run_online.last_meter,
+        "online_irregular_bars": irregular_bars(ev, run_online.last_meter),
         "offline_meter": off.meter,
         "online_latency_ms": float(np.median([1e3 * (e.reported_s - e.time_s) for e in ev]))
         if ev
@@ -188,6 +199,7 @@ def evaluate_file(
             np.array([e.time_s for e in ev_m if e.position == 1]),
         )
         row["online_model_prior"] = model_prior["kw"]
+        row["online_model_irregular_bars"] = irregular_bars(ev_m, model_prior["meter"])
     if extra:
         row.update(extra)
     return row
@@ -471,9 +483,9 @@ def print_ballroom_summary(rows: list) -> None:
     print("\n## ballroom summary (grid-robust measures)\n")
     print(
         "| set | n | method | local F (8 s, best shift) | local downbeat F | tempo Acc1 "
-        "| tempo Acc2 | grid F | meter correct |"
+        "| tempo Acc2 | grid F | meter correct | irregular bars |"
     )
-    print("|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for label, sel in (
         ("not flagged", [r for r in rows if not r["misaligned_flag"]]),
         (
@@ -502,9 +514,12 @@ def print_ballroom_summary(rows: list) -> None:
             else:
                 mk = "online_meter" if k == "online" else "offline_meter"
                 mc = f"{np.mean([r[mk] == r['true_meter'] for r in sel]):.3f}"
+            irr = [r.get(f"{k}_irregular_bars") for r in sel]
+            irr = [v for v in irr if v is not None]
+            ib = f"{np.mean(irr):.3f}" if irr else "-"
             print(
                 f"| {label} | {len(sel)} | {k} | {lf:.3f} | {ld} | {a1:.3f} | {a2:.3f} | "
-                f"{gf:.3f} | {mc} |"
+                f"{gf:.3f} | {mc} | {ib} |"
             )
 
 

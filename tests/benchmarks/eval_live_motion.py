@@ -9,6 +9,9 @@ minima of the mean joint speed) are scored with the Beat Alignment Score against
 - the offline tracker's beats of the same audio (``offline``, the model's meter and
   tempo prior, as ``l2d synth`` tracks them): an independent reference.
 
+Smoothness of the same frames: the speed of the fastest joint per frame (p99, max, and
+frames above 6 m/s, i.e. 10 cm per frame at 60 fps), after ``--skip``.
+
 Kinematic beats before ``--skip`` seconds (the hold bar before beat lock) are ignored.
 
     python tests/benchmarks/eval_live_motion.py MODEL_DIR SONG [SONG ...] [--seconds 60]
@@ -78,17 +81,25 @@ def main(argv: list[str] | None = None) -> int:
             kb = kinematic_beats(pos, a.fps)
             kb = kb[(kb > a.skip) & (kb < y.size / sr - 1.0)]
             own = np.array(cap.beats)
+            # smoothness: speed of the fastest joint per frame (m/s), after the hold bar
+            t_fr = np.arange(pos.shape[0]) / a.fps
+            sp = np.linalg.norm(np.diff(pos, axis=0), axis=2).max(axis=1) * a.fps / 100.0
+            sp = sp[t_fr[1:] > a.skip]
             row[f"accent_{acc:g}"] = {
                 "kinematic_beats": int(kb.size),
                 "own_beats": int(own.size),
                 "bas_own": beat_alignment_score(kb, own),
                 "bas_offline": beat_alignment_score(kb, off),
+                "speed_p99_ms": float(np.percentile(sp, 99)) if sp.size else None,
+                "speed_max_ms": float(sp.max()) if sp.size else None,
+                "frames_over_6ms": int(np.sum(sp > 6.0)),
             }
         rows.append(row)
         parts = [
-            f"A={acc:g}: own {row[f'accent_{acc:g}']['bas_own']:.3f} "
-            f"offline {row[f'accent_{acc:g}']['bas_offline']:.3f}"
-            for acc in a.accents
+            f"A={acc:g}: own {r['bas_own']:.3f} offline {r['bas_offline']:.3f} "
+            f"speed p99 {r['speed_p99_ms']:.2f} max {r['speed_max_ms']:.2f} m/s "
+            f"> 6 m/s {r['frames_over_6ms']}"
+            for r in (row[f"accent_{acc:g}"] for acc in a.accents)
         ]
         name = os.path.join(*song.replace(os.sep, "/").split("/")[-2:])
         print(f"{name[-36:]:36s} " + " | ".join(parts), flush=True)
@@ -96,7 +107,10 @@ def main(argv: list[str] | None = None) -> int:
         k = f"accent_{acc:g}"
         print(
             f"mean A={acc:g}: BAS vs own beats {np.nanmean([r[k]['bas_own'] for r in rows]):.3f}, "
-            f"vs offline beats {np.nanmean([r[k]['bas_offline'] for r in rows]):.3f}"
+            f"vs offline beats {np.nanmean([r[k]['bas_offline'] for r in rows]):.3f}; "
+            f"fastest joint p99 {np.nanmean([r[k]['speed_p99_ms'] for r in rows]):.2f} m/s, "
+            f"max {np.nanmean([r[k]['speed_max_ms'] for r in rows]):.2f} m/s, "
+            f"frames > 6 m/s {np.mean([r[k]['frames_over_6ms'] for r in rows]):.1f} per song"
         )
     if a.json:
         with open(a.json, "w") as fh:
