@@ -99,7 +99,7 @@ def main(argv: list[str] | None = None) -> int:
             f"A={acc:g}: own {r['bas_own']:.3f} offline {r['bas_offline']:.3f} "
             f"speed p99 {r['speed_p99_ms']:.2f} max {r['speed_max_ms']:.2f} m/s "
             f"> 6 m/s {r['frames_over_6ms']}"
-            for r in (row[f"accent_{acc:g}"] for acc in a.accents)
+            for acc, r in ((x, row[f"accent_{x:g}"]) for x in a.accents)
         ]
         name = os.path.join(*song.replace(os.sep, "/").split("/")[-2:])
         print(f"{name[-36:]:36s} " + " | ".join(parts), flush=True)
