@@ -74,7 +74,7 @@ def run(args: argparse.Namespace) -> int:
     from learn2dance.offline.evaluate import cross_validate, evaluate_model, format_table
 
     t0 = time.perf_counter()
-    corpus = load_corpus(args.corpus)
+    corpus = load_corpus(args.corpus, deep=True)  # what `l2d corpus check` validates
     if args.model:
         from learn2dance.realtime.model import DanceModel
 

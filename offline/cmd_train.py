@@ -18,7 +18,11 @@ directory (model.json + .npz arrays, no pickle; docs/choreography.md):
   H^d  dance figure (motion) models, when learn2dance.offline.figure_training is
        installed and the corpus has motion (--no-figure-models skips them).
 
-Pieces without audio inform F and the label set only. Progress goes to stderr.
+The corpus is validated first as `l2d corpus check` does (every JSON field, motion
+arrays, NaN, audio length): the first problem stops the command (exit 1) with a message
+naming the file and field, before any training. A model whose arrays came out NaN or
+infinite is never written. Pieces without audio inform F and the label set only.
+Progress goes to stderr.
 """
 
 
@@ -182,7 +186,9 @@ def run(args: argparse.Namespace) -> int:
 
     settings = settings_from_args(args)
     t0 = time.perf_counter()
-    corpus = load_corpus(args.corpus)
+    # the validation `l2d corpus check` does (motion arrays, NaN, audio headers vs
+    # duration_s): a broken corpus fails here, naming file and field, before any training
+    corpus = load_corpus(args.corpus, deep=True)
     out = train(
         corpus,
         args.out,

@@ -40,7 +40,7 @@ from learn2dance.offline.exchangeable import (
 )
 from learn2dance.offline.measure_models import MeasureModelSettings, train_measure_models
 from learn2dance.offline.transitions import NGramModel
-from learn2dance.realtime.errors import CorpusError, ParameterError
+from learn2dance.realtime.errors import CorpusError, ModelError, ParameterError
 from learn2dance.realtime.features import FeatureSettings, bar_features, cscc, frame_times
 from learn2dance.realtime.modelio import save_model_dir
 from learn2dance.realtime.scoring import MeasureScorer
@@ -357,4 +357,28 @@ def train(
     else:
         meta["training"]["notes"].append("figure models not trained (skipped on request)")
     meta["training"]["seconds"]["all"] = round(time.perf_counter() - t0, 3)
+    check_model_arrays(arrays, out_dir)
     return save_model_dir(out_dir, meta, arrays)
+
+
+def check_model_arrays(arrays: dict[str, dict[str, np.ndarray]], out_dir: str | Path) -> None:
+    """Refuse a model with NaN or infinite numbers (the last line of defence against a
+    corpus that slipped through validation): raises :class:`ModelError` naming the array
+    file, the array and the first bad index. ``-inf`` is allowed only in log-probability
+    arrays (names starting with ``log_``), where it means "impossible"."""
+    for group, arrs in arrays.items():
+        for name, v in arrs.items():
+            a = np.asarray(v)
+            if a.dtype.kind not in "fc":
+                continue
+            bad = np.isnan(a) | np.isposinf(a)
+            if not name.startswith("log_"):
+                bad |= np.isneginf(a)
+            if bad.any():
+                idx = tuple(int(i) for i in np.argwhere(bad)[0])
+                raise ModelError(
+                    Path(out_dir) / f"{group}.npz",
+                    f"array {name!r} contains {a[idx]} at index {idx} "
+                    f"({int(bad.sum())} non-finite values): refusing to write the model; "
+                    "check the corpus with `l2d corpus check`",
+                )
