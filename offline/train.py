@@ -365,14 +365,15 @@ def check_model_arrays(arrays: dict[str, dict[str, np.ndarray]], out_dir: str | 
     """Refuse a model with NaN or infinite numbers (the last line of defence against a
     corpus that slipped through validation): raises :class:`ModelError` naming the array
     file, the array and the first bad index. ``-inf`` is allowed only in log-probability
-    arrays (names starting with ``log_``), where it means "impossible"."""
+    arrays (a ``log`` word in the name: ``log_A``, ``state_log_A``), where it means
+    "impossible"."""
     for group, arrs in arrays.items():
         for name, v in arrs.items():
             a = np.asarray(v)
             if a.dtype.kind not in "fc":
                 continue
             bad = np.isnan(a) | np.isposinf(a)
-            if not name.startswith("log_"):
+            if "log" not in name.split("_"):
                 bad |= np.isneginf(a)
             if bad.any():
                 idx = tuple(int(i) for i in np.argwhere(bad)[0])

@@ -149,7 +149,13 @@ def test_train_refuses_to_write_non_finite_arrays(tmp_path, monkeypatch, capsys)
 def test_check_model_arrays_allows_minus_inf_only_in_log_arrays(tmp_path):
     from learn2dance.offline.train import check_model_arrays
 
-    ok = {"transitions": {"log_A": np.array([[0.0, -np.inf]]), "counts": np.arange(2)}}
+    ok = {
+        "transitions": {
+            "log_A": np.array([[0.0, -np.inf]]),
+            "state_log_A": np.array([-np.inf]),
+            "counts": np.arange(2),
+        }
+    }
     check_model_arrays(ok, tmp_path)
     for bad in (
         {"g": {"log_A": np.array([np.nan])}},
