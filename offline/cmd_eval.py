@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 from pathlib import Path
 
@@ -12,10 +13,21 @@ Evaluate choreography synthesis as in Section V-A of the paper.
 
   l2d eval CORPUS --folds K --json OUT.json [--plots DIR] [--seed N]
       k-fold cross-validation split by pieces (default K = 5): train on K-1 folds,
-      synthesize the held-out pieces, compare with their labels.
+      synthesize the held-out pieces, compare with their labels. The pieces are
+      shuffled with --seed and cut into K folds; if that would put every piece of a
+      meter (with 2 or more pieces) into one test fold, the folds are stratified by
+      meter instead (each meter's pieces, in the shuffled order, spread evenly over the
+      folds; JSON "fold_split": "stratified_by_meter"). Otherwise, and always for a
+      single-meter corpus, the shuffled split is used as is ("shuffled").
   l2d eval TEST_CORPUS --model MODEL_DIR --json OUT.json [--plots DIR]
       a trained model on unseen pieces (L1 uses the model's groups G, L2 the test
       piece's own labels).
+
+The corpus is validated first as `l2d corpus check` does. When test bars carry a bar
+unit or a meter that their training data (the other folds, or the model) never saw,
+they can never be synthesized exactly: a warning on stderr says how many, and the JSON
+gets "warnings" (the same text) and "unseen_in_training" {bars, of_bars, units, meters
+(, folds: per fold)}.
 
 Every synthesized bar gets an assessment level: L0 exact, L1 exchangeable (in G of the
 reference), L2 performed in the same piece, L3 no match; penalty 0-3, APS = mean
@@ -49,7 +61,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         type=int,
         default=5,
         metavar="K",
-        help="cross-validation folds, split by pieces (default 5; ignored with --model)",
+        help="cross-validation folds, split by pieces (shuffled with --seed; stratified by "
+        "meter when needed, see above) (default 5; ignored with --model)",
     )
     p.add_argument(
         "--model",
@@ -72,7 +85,9 @@ def run(args: argparse.Namespace) -> int:
     from learn2dance.offline.cmd_train import settings_from_args, stderr_progress
     from learn2dance.offline.corpus import load_corpus
     from learn2dance.offline.evaluate import cross_validate, evaluate_model, format_table
+    from learn2dance.realtime.cliargs import check_output_args
 
+    check_output_args(args, json="file", plots="dir")
     t0 = time.perf_counter()
     corpus = load_corpus(args.corpus, deep=True)  # what `l2d corpus check` validates
     if args.model:
@@ -95,6 +110,8 @@ def run(args: argparse.Namespace) -> int:
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(res, indent=1) + "\n", encoding="utf-8")
     print(format_table(res))
+    for w in res.get("warnings", []):
+        print(f"l2d eval: warning: {w}", file=sys.stderr, flush=True)
     if args.plots:
         from learn2dance.offline.plots import write_all
 

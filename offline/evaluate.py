@@ -23,9 +23,17 @@ The recognition rate is the accuracy of acoustic-only (argmax_j b_t(j)), the maj
 rate the accuracy of always answering the training set's most frequent bar unit, and the
 chance rate 1 / N (averaged over folds, weighted by test bars).
 
-Cross-validation splits by pieces (k folds, default 5; pieces shuffled with the seed).
+Cross-validation splits by pieces (k folds, default 5; pieces shuffled with the seed,
+:func:`fold_split`). When that split would put every piece of a meter (with two or more
+pieces) in one test fold, the folds are stratified by meter instead (each meter's pieces
+spread evenly over the folds); otherwise, and always for a single meter, the shuffled
+split is kept unchanged.
 Features and per-piece clusterings are computed once and shared by all folds. Random
 decoders are seeded per (seed, fold, piece, scenario).
+
+Bars whose bar unit, or whose piece's meter, never occurs in the training data (of their
+fold, or of the model) cannot be synthesized correctly: the result's ``unseen_in_training``
+counts them (per fold for cross-validation) and ``warnings`` says so in words.
 """
 
 from __future__ import annotations
@@ -33,6 +41,7 @@ from __future__ import annotations
 import time
 from collections import Counter
 from collections.abc import Callable
+from fractions import Fraction
 from typing import Any
 
 import numpy as np
@@ -125,13 +134,80 @@ def _decode_all(
     return out
 
 
-def _fold_ids(ids: list[str], folds: int, seed: int) -> list[list[str]]:
+def fold_split(
+    ids: list[str], folds: int, seed: int, meters: list[int] | None = None
+) -> tuple[list[list[str]], str]:
+    """Split ``ids`` into ``folds`` test folds; returns ``(folds, how)``.
+
+    The plain split (``how = "shuffled"``): a permutation seeded with ``seed`` cut into
+    consecutive parts (``numpy.array_split`` sizes). With ``meters`` (one per id) it is
+    kept unless it puts every piece of a meter that has two or more pieces into one test
+    fold (whose training folds would then never see that meter); in that case the split
+    is stratified by meter (``how = "stratified_by_meter"``): the permuted pieces are
+    reordered so that each meter's pieces (in permutation order) are spread evenly along
+    the sequence (piece r of a meter's n sits at (r + 1/2) / n, ties by meter), the
+    sequence is cut into the same part sizes, and each part keeps permutation order.
+    A single-meter corpus always gets the plain split."""
     if folds < 2:
         raise ParameterError(f"--folds must be >= 2, got {folds}")
     if folds > len(ids):
         raise ParameterError(f"--folds {folds} is more than the {len(ids)} pieces with audio")
-    perm = np.random.default_rng(seed).permutation(len(ids))
-    return [[ids[i] for i in part] for part in np.array_split(perm, folds)]
+    perm = [int(i) for i in np.random.default_rng(seed).permutation(len(ids))]
+    parts = [[int(i) for i in part] for part in np.array_split(np.array(perm, int), folds)]
+    how = "shuffled"
+    if meters is not None:
+        count = Counter(int(m) for m in meters)
+        alone = any(
+            count[m] >= 2 and sum(1 for i in part if meters[i] == m) == count[m]
+            for part in parts
+            for m in count
+        )
+        if alone:
+            members: dict[int, list[int]] = {}
+            for i in perm:
+                members.setdefault(int(meters[i]), []).append(i)
+            key = {
+                i: (Fraction(2 * r + 1, 2 * len(mem)), m)
+                for m, mem in members.items()
+                for r, i in enumerate(mem)
+            }
+            pos = {i: k for k, i in enumerate(perm)}
+            seq = np.array(sorted(perm, key=lambda i: key[i]), int)
+            parts = [
+                sorted((int(i) for i in part), key=pos.get) for part in np.array_split(seq, folds)
+            ]
+            how = "stratified_by_meter"
+    return [[ids[i] for i in part] for part in parts], how
+
+
+def _unseen(tests: list[Piece], units: set[str], meters: set[int]) -> dict[str, Any]:
+    """Bar units / meters of ``tests`` absent from the training ``units`` / ``meters``, and
+    how many test bars carry one (such a bar can never be synthesized exactly)."""
+    uu = sorted({u for p in tests for u in p.bar_unit_labels()} - units)
+    um = sorted({p.meter for p in tests} - meters)
+    bars = sum(
+        1 for p in tests for u in p.bar_unit_labels() if u not in units or p.meter not in meters
+    )
+    return {
+        "units": uu,
+        "meters": um,
+        "bars": int(bars),
+        "of_bars": int(sum(p.n_bars for p in tests)),
+    }
+
+
+def _unseen_message(where: str, un: dict[str, Any], trained_on: str) -> str:
+    what = []
+    if un["units"]:
+        shown = ", ".join(un["units"][:8]) + (" ..." if len(un["units"]) > 8 else "")
+        what.append(f"{len(un['units'])} bar unit(s) ({shown})")
+    if un["meters"]:
+        what.append("meter(s) " + ", ".join(f"{m}/4" for m in un["meters"]))
+    return (
+        f"{where}: {' and '.join(what)} never seen in {trained_on}; {un['bars']} of "
+        f"{un['of_bars']} test bars are affected (they can never be synthesized exactly, "
+        "so APS and recognition rate say little about them)"
+    )
 
 
 class _Acc:
@@ -294,17 +370,34 @@ def cross_validate(
     )
     bars = {p.id: feats.get(p) for p in pieces}
     by_id = {p.id: p for p in pieces}
-    split = _fold_ids([p.id for p in pieces], folds, seed)
+    notes: list[str] = []
+    split, split_how = fold_split([p.id for p in pieces], folds, seed, [p.meter for p in pieces])
+    if split_how != "shuffled":
+        notes.append(
+            "folds stratified by meter: the shuffled split put every piece of a meter in "
+            "one test fold"
+        )
     acc = _Acc()
     rows: list[dict[str, Any]] = []
     fold_info = []
-    notes: list[str] = []
+    warnings: list[str] = []
+    unseen_folds: list[dict[str, Any]] = []
     order = [p.id for p in pieces]
     for f, test_ids in enumerate(split):
         t0 = time.perf_counter()
         train_c = corpus.subset([i for i in order if i not in set(test_ids)])
         train_c.pieces = [p for p in train_c.pieces if p.has_audio]
         tr = train_choreography(train_c, settings, features=feats, clusters=clusters)
+        un = _unseen(
+            [by_id[i] for i in test_ids], set(tr.labels), {q.meter for q in train_c.pieces}
+        )
+        if un["bars"]:
+            unseen_folds.append({"fold": f, "test_pieces": list(test_ids), **un})
+            warnings.append(
+                _unseen_message(
+                    f"fold {f} (test pieces {', '.join(test_ids)})", un, "its training folds"
+                )
+            )
         majority = tr.summary["majority_unit"]
         tests = [(by_id[i], bars[i]) for i in test_ids]
         if len(test_ids) > 1:
@@ -346,6 +439,7 @@ def cross_validate(
                 "test_pieces": list(test_ids),
                 "n_labels": len(tr.labels),
                 "majority_unit": majority,
+                "unseen_in_training": un,
                 "seconds": round(time.perf_counter() - t0, 3),
             }
         )
@@ -363,6 +457,7 @@ def cross_validate(
             "mode": "cross_validation",
             "meter_mask": meter_mask,
             "folds": folds,
+            "fold_split": split_how,
             "seed": seed,
             "fold_details": fold_info,
             "per_piece": rows,
@@ -375,6 +470,14 @@ def cross_validate(
             "figure_piece_counts": _figure_piece_counts(pieces),
             "settings": settings.to_dict(),
             "notes": notes,
+            "unseen_in_training": {
+                "bars": int(sum(u["bars"] for u in unseen_folds)),
+                "of_bars": int(sum(p.n_bars for p in pieces)),
+                "units": sorted({x for u in unseen_folds for x in u["units"]}),
+                "meters": sorted({x for u in unseen_folds for x in u["meters"]}),
+                "folds": unseen_folds,
+            },
+            "warnings": warnings,
             "seconds": {
                 "total": round(time.perf_counter() - t_start, 3),
                 "features": round(feats.elapsed, 3),
@@ -445,6 +548,8 @@ def evaluate_model(
         None if model.state_label is None else sl,
     )
     unknown = sorted({u for p in pieces for u in p.bar_unit_labels()} - set(model.labels))
+    un = _unseen(pieces, set(model.labels), set(model.meters))
+    warnings = [_unseen_message("test corpus", un, "the model's training")] if un["bars"] else []
     gdict = {u: set(v) for u, v in group_lists(model.groups, model.labels).items()}
     out = _result_header(corpus, pieces, skipped)
     out.update(acc.summary())
@@ -456,6 +561,8 @@ def evaluate_model(
             "seed": seed,
             "per_piece": rows,
             "units_unknown_to_model": unknown,
+            "unseen_in_training": un,
+            "warnings": warnings,
             "exchangeable_groups": {u: sorted(v) for u, v in gdict.items()},
             "exchangeable_ground_truth": _ground_truth_pr(corpus, model.groups, model.labels),
             "labels": list(model.labels),
