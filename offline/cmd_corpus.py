@@ -28,9 +28,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         "check",
         help="validate a corpus and print a summary",
         description="Validate every file of a corpus (JSON fields, bar times, labels, audio, "
-        "motion shapes, NaN) and print a summary: pieces, bars, figures, meters, total "
-        "audio and motion duration. Exits 1 with a message naming the file and field on "
-        "the first problem.",
+        "motion shapes, NaN, motion with no frame inside the bars) and print a summary: "
+        "pieces, bars, figures, meters, total audio and motion duration. Exits 1 with a "
+        "message naming the file and field on the first problem.",
     )
     c.add_argument("corpus_dir", metavar="CORPUS_DIR", help="corpus directory (with corpus.json)")
     c.add_argument("--json", metavar="OUT", help="also write the summary as JSON to OUT")

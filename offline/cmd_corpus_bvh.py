@@ -23,10 +23,14 @@ bars. ``#`` starts a comment. Example::
     4.70  W-5-1  2
     8.88
 
+The labels are validated like a corpus piece.json (meter 1-16, increasing bar times,
+label count = bar count, bars within the audio); a problem names LABELS and the field.
+
 Motion time: BVH frame k is at audio time ``offset_s + k / fps`` (``--offset-s``,
-default 0). ``--fps`` resamples the motion (e.g. CMU 120 fps -> 30; angles are
-interpolated on their unwrapped values). Units: BVH has none; ``--units`` labels the
-skeleton (default: ``m`` if the rest skeleton is under 3 units tall, else ``cm``).
+default 0); some frame must fall inside the bars. ``--fps`` (> 0) resamples the motion
+(e.g. CMU 120 fps -> 30; angles are interpolated on their unwrapped values); leave it out
+to keep the BVH's frame rate. Units: BVH has none; ``--units`` labels the skeleton
+(default: ``m`` if the rest skeleton is under 3 units tall, else ``cm``).
 """
 
 from __future__ import annotations
@@ -55,13 +59,18 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("out_dir", metavar="OUT_DIR", help="corpus directory (created or extended)")
     p.add_argument("--id", help="piece id (default: next free 'bNNN')")
     p.add_argument(
-        "--meter", type=int, default=4, help="beats per bar if LABELS has none (default 4)"
+        "--meter",
+        type=int,
+        default=4,
+        help="beats per bar (1-16) if LABELS has none (default 4)",
     )
     p.add_argument(
         "--offset-s", type=float, default=0.0, help="audio time of BVH frame 0, s (default 0)"
     )
     p.add_argument(
-        "--fps", type=float, help="resample the motion to this frame rate (default: keep)"
+        "--fps",
+        type=float,
+        help="resample the motion to this frame rate, > 0 (default: keep the BVH's rate)",
     )
     p.add_argument("--skeleton", default="bvh", help="skeleton name in the corpus (default 'bvh')")
     p.add_argument("--units", choices=["cm", "m", "mm", "in"], help="length unit of the BVH")
@@ -78,10 +87,26 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
+def check_meter_option(meter: int) -> int:
+    """``--meter`` must be a whole number of beats per bar, 1-16 (the corpus format's range)."""
+    if isinstance(meter, bool) or not isinstance(meter, int) or not 1 <= meter <= 16:
+        raise ParameterError(
+            f"--meter must be an integer number of beats per bar (1-16), got {meter!r}"
+        )
+    return meter
+
+
 def read_labels(
     path: str | Path, meter: int
 ) -> tuple[int, np.ndarray, list[tuple[str, int]], np.ndarray | None]:
-    """(meter, bar boundaries (T+1,), figures [(label, n_bars)], beats (B, 2) or None)."""
+    """(meter, bar boundaries (T+1,), figures [(label, n_bars)], beats (B, 2) or None).
+
+    ``meter`` (the ``--meter`` option, 1-16) is used when the file gives none. The result
+    is validated like a piece.json (:func:`~learn2dance.offline.corpus.check_piece_fields`):
+    a problem raises :class:`CorpusError` naming this file and the field."""
+    from .corpus import check_piece_fields
+
+    check_meter_option(meter)
     p = Path(path)
     if not p.is_file():
         raise CorpusError(p, None, "labels file not found")
@@ -91,17 +116,17 @@ def read_labels(
             d = json.loads(text)
         except json.JSONDecodeError as e:
             raise CorpusError(p, None, f"not valid JSON ({e})") from e
-        if not isinstance(d, dict) or not isinstance(d.get("bars"), list):
-            raise CorpusError(p, "bars", "must be a list of bar boundary times (s)")
-        bars = np.array([float(x) for x in d["bars"]], float)
-        if "figures" in d:
-            figs = [(str(f["label"]), int(f.get("bars", 1))) for f in d["figures"]]
-        elif "labels" in d:
-            figs = [(str(x), 1) for x in d["labels"]]
-        else:
+        if not isinstance(d, dict):
+            raise CorpusError(p, None, "must be a JSON object with 'bars' and 'figures'")
+        if "figures" not in d and "labels" in d:
+            labs = d["labels"]
+            if not isinstance(labs, list):
+                raise CorpusError(p, "labels", "must be a list of labels, one per bar")
+            d = dict(d, figures=[{"label": str(x), "bars": 1} for x in labs])
+        elif "figures" not in d:
             raise CorpusError(p, "figures", "give 'figures' [{label, bars}] or 'labels' [per bar]")
-        beats = np.array(d["beats"], float).reshape(-1, 2) if d.get("beats") else None
-        return int(d.get("meter", meter)), bars, figs, beats
+        d.setdefault("meter", meter)
+        return check_piece_fields(d, p)
     starts: list[tuple[float, str, int]] = []
     end = None
     for ln, line in enumerate(text.splitlines(), 1):
@@ -111,14 +136,16 @@ def read_labels(
         parts = re.split(r"[\s,;]+", line)
         try:
             t = float(parts[0])
+            n = int(parts[2]) if len(parts) > 2 else 1
         except ValueError:
             raise CorpusError(
                 p, f"line {ln}", f"expected 'start_s label [n_bars]', got {line!r}"
             ) from None
+        if not np.isfinite(t):
+            raise CorpusError(p, f"line {ln}", f"time must be a finite number, got {parts[0]!r}")
         if len(parts) == 1:
             end = t
             break
-        n = int(parts[2]) if len(parts) > 2 else 1
         if n < 1:
             raise CorpusError(p, f"line {ln}", "n_bars must be >= 1")
         starts.append((t, parts[1], n))
@@ -134,7 +161,8 @@ def read_labels(
         bars.extend(t + (t1 - t) * k / n for k in range(n))
         figs.append((lab, n))
     bars.append(end)
-    return meter, np.array(bars), figs, None
+    d = {"meter": meter, "bars": bars, "figures": [{"label": f, "bars": n} for f, n in figs]}
+    return check_piece_fields(d, p)
 
 
 ORDERS = ("XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX")
@@ -176,10 +204,36 @@ def run(args: argparse.Namespace) -> int:
     from learn2dance.realtime.bvh import read_bvh
     from learn2dance.realtime.kinematics import Skeleton, forward_kinematics
 
-    from .corpus import Motion, write_corpus_json, write_piece
+    from .corpus import (
+        Motion,
+        check_bars_in_audio,
+        motion_overlap_problem,
+        write_corpus_json,
+        write_piece,
+    )
 
     out = Path(args.out_dir)
+    check_meter_option(args.meter)
+    if args.fps is not None and not (np.isfinite(args.fps) and args.fps > 0):
+        raise ParameterError(
+            f"--fps must be a frame rate > 0, got {args.fps:g} (leave --fps out to keep the "
+            "BVH's frame rate)"
+        )
+    if not np.isfinite(args.offset_s):
+        raise ParameterError(f"--offset-s must be a finite time in seconds, got {args.offset_s}")
     meter, bars, figs, beats = read_labels(args.labels, args.meter)
+    src = Path(args.audio)
+    if not src.is_file():
+        raise CorpusError(src, None, "audio file not found")
+    try:
+        info = sf.info(str(src))
+        sr, dur = int(info.samplerate), info.frames / info.samplerate
+    except Exception:  # a format libsndfile cannot probe: decode it (audio_io's fallback)
+        from learn2dance.realtime.audio_io import load_audio
+
+        y, sr = load_audio(src)
+        dur = len(y) / sr
+    check_bars_in_audio(bars, dur, args.labels, f"the audio {src}")
     m = read_bvh(args.bvh)
     sk = m.skeleton
     rest, _ = forward_kinematics(sk, np.zeros((1, 3)), np.zeros((1, sk.n_joints, 3)))
@@ -194,9 +248,7 @@ def run(args: argparse.Namespace) -> int:
     ang = np.unwrap(angles.reshape(m.n_frames, -1), period=360.0, axis=0)
     root = m.root_pos
     fps = m.fps
-    if args.fps:
-        if not args.fps > 0:
-            raise ParameterError(f"--fps must be > 0, got {args.fps}")
+    if args.fps is not None:
         t = np.arange(m.n_frames) / m.fps
         tn = np.arange(int(np.floor(t[-1] * args.fps)) + 1) / args.fps
         ang = np.stack([np.interp(tn, t, ang[:, d]) for d in range(ang.shape[1])], 1)
@@ -204,6 +256,9 @@ def run(args: argparse.Namespace) -> int:
         fps = float(args.fps)
     ang = (ang + 180.0) % 360.0 - 180.0
     motion = Motion(sk, fps, float(args.offset_s), root, ang.reshape(ang.shape[0], -1, 3))
+    problem = motion_overlap_problem(bars, motion.start_s, fps, motion.n_frames)
+    if problem:
+        raise ParameterError(f"--offset-s {args.offset_s:g}: {args.bvh}: {problem}")
     # corpus: new or existing
     cj = out / "corpus.json"
     if cj.is_file():
@@ -226,19 +281,8 @@ def run(args: argparse.Namespace) -> int:
         raise ParameterError(f"piece id {pid!r} already in {cj}")
     pdir = out / "pieces" / pid
     pdir.mkdir(parents=True, exist_ok=True)
-    src = Path(args.audio)
-    if not src.is_file():
-        raise CorpusError(src, None, "audio file not found")
     suffix = "".join(src.suffixes[-1:]) or ".wav"
     shutil.copyfile(src, pdir / f"audio{suffix}")
-    try:
-        info = sf.info(str(src))
-        sr, dur = int(info.samplerate), info.frames / info.samplerate
-    except Exception:  # a format libsndfile cannot probe: decode it (audio_io's fallback)
-        from learn2dance.realtime.audio_io import load_audio
-
-        y, sr = load_audio(src)
-        dur = len(y) / sr
     write_piece(
         out,
         pid,
@@ -261,9 +305,19 @@ def run(args: argparse.Namespace) -> int:
     sk_dir.mkdir(parents=True, exist_ok=True)
     try:
         _load_piece(out, pid, skels, deep=True)
-    except CorpusError:
+    except CorpusError as e:
         shutil.rmtree(pdir, ignore_errors=True)
-        raise
+        # name the input the problem came from, not the piece file that is now removed
+        fld = e.field or ""
+        if fld.startswith("audio"):
+            origin = args.audio
+        elif fld.startswith(("bars", "beats", "figures", "meter")):
+            origin = args.labels
+        else:
+            origin = args.bvh
+        raise CorpusError(
+            origin, e.field, f"{e.message} (in the imported piece {pid}; nothing was added)"
+        ) from e
     write_corpus_json(out, name, ids + [pid], skels, gt)
     print(
         f"added piece {pid} to {out}: {len(bars) - 1} bars, {len(figs)} figures, "

@@ -216,7 +216,8 @@ def load_corpus(corpus_dir: str | Path, *, deep: bool = False) -> Corpus:
     """Load and validate a corpus directory.
 
     With ``deep=True`` every motion file is opened and checked too (shapes, joint names,
-    NaN) and audio headers are read; ``l2d corpus check`` uses this. Raises
+    NaN, at least one frame inside the bars) and audio headers are read; ``l2d corpus
+    check`` (and ``l2d train`` / ``l2d eval``) use this. Raises
     :class:`CorpusError` naming the file and field on the first problem.
     """
     root = Path(corpus_dir)
@@ -247,44 +248,48 @@ def load_corpus(corpus_dir: str | Path, *, deep: bool = False) -> Corpus:
     )
 
 
-def _load_piece(root: Path, pid: str, skels: dict[str, Skeleton], *, deep: bool) -> Piece:
-    pdir = root / "pieces" / pid
-    pj = pdir / "piece.json"
-    d = _read_json(pj)
-    if not isinstance(d, dict):
-        raise CorpusError(pj, None, "must be a JSON object")
+def check_piece_fields(
+    d: dict[str, Any], path: str | Path
+) -> tuple[int, np.ndarray, list[tuple[str, int]], np.ndarray | None]:
+    """Validate the ``meter``, ``bars``, ``figures`` and ``beats`` of a ``piece.json``-like
+    dict (``l2d corpus bvh`` labels files use the same layout). Returns ``(meter, bar
+    times (T+1,), [(label, n_bars)], beats (B, 2) or None)``; raises :class:`CorpusError`
+    naming ``path`` and the field on the first problem."""
+    path = Path(path)
     meter = d.get("meter")
     if not isinstance(meter, int) or isinstance(meter, bool) or not 1 <= meter <= 16:
         raise CorpusError(
-            pj, "meter", f"must be an integer number of beats per bar (1-16), got {meter!r}"
+            path, "meter", f"must be an integer number of beats per bar (1-16), got {meter!r}"
         )
     # bars
     bars = d.get("bars")
     if not isinstance(bars, list) or len(bars) < 2:
-        raise CorpusError(pj, "bars", "must be a list of at least 2 bar boundary times (s)")
-    bt = np.array([_num(v, pj, f"bars[{i}]") for i, v in enumerate(bars)])
+        raise CorpusError(path, "bars", "must be a list of at least 2 bar boundary times (s)")
+    bt = np.array([_num(v, path, f"bars[{i}]") for i, v in enumerate(bars)])
     nonincr = np.nonzero(np.diff(bt) <= 0)[0]
     if nonincr.size:
         i = int(nonincr[0])
-        raise CorpusError(pj, f"bars[{i + 1}]", f"times must increase: {bt[i + 1]} follows {bt[i]}")
+        raise CorpusError(
+            path, f"bars[{i + 1}]", f"times must increase: {bt[i + 1]} follows {bt[i]}"
+        )
     if bt[0] < 0:
-        raise CorpusError(pj, "bars[0]", f"must be >= 0 s, got {bt[0]}")
+        raise CorpusError(path, "bars[0]", f"must be >= 0 s, got {bt[0]}")
     # figures
     figs = d.get("figures")
     if not isinstance(figs, list) or not figs:
-        raise CorpusError(pj, "figures", "must be a non-empty list of {label, bars}")
+        raise CorpusError(path, "figures", "must be a non-empty list of {label, bars}")
     figures: list[tuple[str, int]] = []
     for i, f in enumerate(figs):
         if not isinstance(f, dict) or not isinstance(f.get("label"), str) or not f["label"]:
-            raise CorpusError(pj, f"figures[{i}].label", "must be a non-empty string")
+            raise CorpusError(path, f"figures[{i}].label", "must be a non-empty string")
         nb = f.get("bars", 1)
         if not isinstance(nb, int) or isinstance(nb, bool) or nb < 1:
-            raise CorpusError(pj, f"figures[{i}].bars", f"must be an integer >= 1, got {nb!r}")
+            raise CorpusError(path, f"figures[{i}].bars", f"must be an integer >= 1, got {nb!r}")
         figures.append((f["label"], nb))
     n_lab = sum(n for _, n in figures)
     if n_lab != len(bt) - 1:
         raise CorpusError(
-            pj,
+            path,
             "figures",
             f"the figures cover {n_lab} bars but 'bars' defines {len(bt) - 1} bars "
             f"({len(bt)} boundaries): label count must equal bar count",
@@ -294,16 +299,54 @@ def _load_piece(root: Path, pid: str, skels: dict[str, Skeleton], *, deep: bool)
     if d.get("beats") is not None:
         bl = d["beats"]
         if not isinstance(bl, list):
-            raise CorpusError(pj, "beats", "must be a list of [time_s, position_in_bar]")
+            raise CorpusError(path, "beats", "must be a list of [time_s, position_in_bar]")
         rows = []
         for i, b in enumerate(bl):
             if not (isinstance(b, list) and len(b) == 2):
-                raise CorpusError(pj, f"beats[{i}]", "must be [time_s, position_in_bar]")
-            rows.append((_num(b[0], pj, f"beats[{i}][0]"), _num(b[1], pj, f"beats[{i}][1]")))
+                raise CorpusError(path, f"beats[{i}]", "must be [time_s, position_in_bar]")
+            rows.append((_num(b[0], path, f"beats[{i}][0]"), _num(b[1], path, f"beats[{i}][1]")))
         beats = np.array(rows, float).reshape(-1, 2)
         if beats.shape[0] > 1 and np.any(np.diff(beats[:, 0]) <= 0):
             i = int(np.nonzero(np.diff(beats[:, 0]) <= 0)[0][0]) + 1
-            raise CorpusError(pj, f"beats[{i}]", "beat times must increase")
+            raise CorpusError(path, f"beats[{i}]", "beat times must increase")
+    return meter, bt, figures, beats
+
+
+def check_bars_in_audio(
+    bt: np.ndarray, duration_s: float, path: str | Path, audio: str = "the audio"
+) -> None:
+    """Raise :class:`CorpusError` (``path``, ``bars[i]``) if a bar boundary lies more than
+    :data:`BAR_END_TOLERANCE_S` after the end of the audio (``duration_s`` long)."""
+    if bt[-1] > duration_s + BAR_END_TOLERANCE_S:
+        over = int(np.nonzero(bt > duration_s + BAR_END_TOLERANCE_S)[0][0])
+        raise CorpusError(
+            path,
+            f"bars[{over}]",
+            f"bar boundary {bt[over]:.3f} s lies outside {audio} ({duration_s:.3f} s long)",
+        )
+
+
+def motion_overlap_problem(bt: np.ndarray, start_s: float, fps: float, n_frames: int) -> str | None:
+    """None if some motion frame (frame k at ``start_s + k / fps``) falls inside the bars
+    ``[bt[0], bt[-1])``, else a sentence saying where the motion and the bars are."""
+    t = start_s + np.arange(n_frames) / fps
+    if n_frames and np.any((t >= bt[0]) & (t < bt[-1])):
+        return None
+    span = f"{t[0]:.3f}-{t[-1]:.3f} s" if n_frames else "no frames"
+    return (
+        f"the motion ({n_frames} frames at {fps:g} fps from start_s = {start_s:g} s: "
+        f"{span}) does not overlap the bars ({bt[0]:.3f}-{bt[-1]:.3f} s); "
+        "motion frame k is at start_s + k / fps"
+    )
+
+
+def _load_piece(root: Path, pid: str, skels: dict[str, Skeleton], *, deep: bool) -> Piece:
+    pdir = root / "pieces" / pid
+    pj = pdir / "piece.json"
+    d = _read_json(pj)
+    if not isinstance(d, dict):
+        raise CorpusError(pj, None, "must be a JSON object")
+    meter, bt, figures, beats = check_piece_fields(d, pj)
     # audio
     audio_file = sr = dur = None
     a = d.get("audio")
@@ -319,13 +362,7 @@ def _load_piece(root: Path, pid: str, skels: dict[str, Skeleton], *, deep: bool)
         if "duration_s" not in a:
             raise CorpusError(pj, "audio.duration_s", "missing audio duration (s)")
         dur = _num(a["duration_s"], pj, "audio.duration_s", positive=True)
-        if bt[-1] > dur + BAR_END_TOLERANCE_S:
-            over = int(np.nonzero(bt > dur + BAR_END_TOLERANCE_S)[0][0])
-            raise CorpusError(
-                pj,
-                f"bars[{over}]",
-                f"bar boundary {bt[over]:.3f} s lies outside the audio ({dur:.3f} s long)",
-            )
+        check_bars_in_audio(bt, dur, pj)
         if deep:
             import soundfile as sf
 
@@ -350,8 +387,8 @@ def _load_piece(root: Path, pid: str, skels: dict[str, Skeleton], *, deep: bool)
             )
         if "fps" not in minfo:
             raise CorpusError(pj, "motion.fps", "missing motion frame rate (frames per second)")
-        _num(minfo["fps"], pj, "motion.fps", positive=True)
-        _num(minfo.get("start_s", 0.0), pj, "motion.start_s")
+        fps = _num(minfo["fps"], pj, "motion.fps", positive=True)
+        start_s = _num(minfo.get("start_s", 0.0), pj, "motion.start_s")
         sk = minfo.get("skeleton")
         if sk not in skels:
             raise CorpusError(
@@ -364,7 +401,9 @@ def _load_piece(root: Path, pid: str, skels: dict[str, Skeleton], *, deep: bool)
         if not mf.is_file():
             raise CorpusError(mf, None, f"motion file named in {pj} (motion.file) not found")
         if deep:
-            _check_motion(mf, skel)
+            problem = motion_overlap_problem(bt, start_s, fps, _check_motion(mf, skel))
+            if problem:
+                raise CorpusError(pj, "motion.start_s", f"piece {pid!r}: {problem}")
     flags = d.get("flags", []) or []
     return Piece(
         id=str(d.get("id", pid)),
@@ -383,7 +422,8 @@ def _load_piece(root: Path, pid: str, skels: dict[str, Skeleton], *, deep: bool)
     )
 
 
-def _check_motion(mf: Path, skel: Skeleton) -> None:
+def _check_motion(mf: Path, skel: Skeleton) -> int:
+    """Check a motion file against its skeleton; returns its number of frames."""
     arr = _load_npz(mf)
     for k in ("root_pos", "angles", "joint_names"):
         if k not in arr:
@@ -410,6 +450,7 @@ def _check_motion(mf: Path, skel: Skeleton) -> None:
         raise CorpusError(
             mf, "positions", f"must be ({f}, {skel.n_joints}, 3), got {arr['positions'].shape}"
         )
+    return int(f)
 
 
 # ----------------------------------------------------------------------------- writing
