@@ -50,6 +50,7 @@ Viterbi over bar positions per meter.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import scipy.fft as _sfft
@@ -70,6 +71,23 @@ __all__ = [
 _METERS = (2, 3, 4)
 #: per-beat log bias per meter in auto mode (see module docstring)
 _METER_BIAS = {2: -0.15, 3: 0.0, 4: 0.0}
+
+
+def _candidate_meters(meters: Any, where: str) -> tuple[int, ...]:
+    """The meters estimated among when the meter is not given (default 2, 3, 4)."""
+    if meters is None:
+        return _METERS
+    try:
+        ms = tuple(sorted({int(m) for m in meters}))
+    except (TypeError, ValueError):
+        ms = ()
+    if not ms or any(m not in _METERS for m in ms):
+        raise ParameterError(
+            f"{where}: meters must be a non-empty subset of 2, 3, 4, got {meters!r}"
+        )
+    return ms
+
+
 _W_BASS, _W_LOUD, _W_HARM = 1.0, 0.5, 1.0
 _ACT_C, _ACT_P = 0.86, 3.0  # activation half point (x peak level) and steepness
 
@@ -329,7 +347,9 @@ class BeatTracker:
         switch_ratio: float = 1.0,
         comb_strength: float = 2.0,
         comb_window_s: float = 6.0,
+        meters: tuple[int, ...] | None = None,
     ) -> None:
+        self._meters = _candidate_meters(meters, "BeatTracker")
         if not (8000 <= int(sample_rate) <= 192000):
             raise ParameterError(
                 f"BeatTracker: sample_rate must be 8000..192000 Hz, got {sample_rate}"
@@ -421,7 +441,7 @@ class BeatTracker:
         self._pending: tuple[int, float] | None = None  # (frame to update at, beat frame)
         self._z_bass, self._z_loud, self._z_harm = _RunningZ(), _RunningZ(), _RunningZ()
         self._h_prev = 0.0
-        meters = _METERS if self._meter_arg is None else (self._meter_arg,)
+        meters = self._meters if self._meter_arg is None else (self._meter_arg,)
         self._bar = _BarFilter(meters)
         self._position = 0  # position (1-based) of the last emitted beat, 0 = none yet
         self._conf = 0.0
@@ -438,7 +458,7 @@ class BeatTracker:
             raise ParameterError(f"set_meter: meter must be None, 2, 3 or 4, got {meter}")
         self._meter_arg = meter
         old_pos = self._position
-        self._bar = _BarFilter(_METERS if meter is None else (meter,))
+        self._bar = _BarFilter(self._meters if meter is None else (meter,))
         if old_pos > 0 and meter is not None:
             post = np.full(self._bar.n, 0.3 / self._bar.n)
             post[(old_pos - 1) % meter] += 0.7
@@ -795,6 +815,7 @@ def track_offline(
     tempo_prior_bpm: float = 110.0,
     tempo_prior_octaves: float = 0.8,
     gap_bridge_s: float = 1.2,
+    meters: tuple[int, ...] | None = None,
 ) -> OfflineBeats:
     """Beats and bars of a whole file, with look-ahead (Viterbi decoding).
 
@@ -808,9 +829,12 @@ def track_offline(
         6 s window centred on each frame); 0 disables it
     tempo_prior_bpm, tempo_prior_octaves : the log-normal tempo prior (as live)
     gap_bridge_s : quiet stretches up to this long count as sound (as live)
+    meters : with ``meter=None``, the meters to choose among (default 2, 3, 4; e.g. the
+        meters a dance model was trained in)
     """
     if meter is not None and meter not in _METERS:
         raise ParameterError(f"track_offline: meter must be None, 2, 3 or 4, got {meter}")
+    cand_meters = _candidate_meters(meters, "track_offline")
     x = _sanitize(y)
     fe = OnsetFrontend(int(sr))
     odf, bass, silent, chroma = [], [], [], []
@@ -885,7 +909,7 @@ def track_offline(
     zh = _zs(hc)
     down = _W_BASS * zb + _W_LOUD * zl + _W_HARM * zh
     best = None
-    for m in _METERS if meter is None else (meter,):
+    for m in cand_meters if meter is None else (meter,):
         eps = 0.02
         ltr = np.full((m, m), np.log(eps / max(m - 1, 1)))
         for p in range(m):

@@ -69,8 +69,11 @@ from .audio_sources import AudioSource
 from .beats import downbeats_to_bars, tempo_prior_kwargs
 from .errors import L2DError, ModelError, ParameterError
 from .figure_models import DEFAULT_BEAT_ACCENT, check_beat_accent
-from .online_decoder import OnlineDecoder, normalise_mode
+from .online_decoder import METER_PENALTY, OnlineDecoder, normalise_mode
 from .sinks import BarInfo, BeatInfo, PoseFrame, ShowInfo, Sink
+
+#: meters the beat tracker follows
+_METERS = (2, 3, 4)
 
 # ============================================================================ protocols
 
@@ -125,6 +128,34 @@ class LiveModel:
     #: ``state_label[s]`` (labels / log_trans / groups / score are then per state, and
     #: ``scorer`` still scores the N measure models); None = states are the labels
     state_label: np.ndarray | None = None
+    #: the meters the model was trained in (model.json "meters"; () = just ``meter``)
+    meters: tuple[int, ...] = ()
+    #: meter -> (N,) bool over the decoding states: the units danced in that meter
+    meter_masks: dict[int, np.ndarray] | None = None
+
+    @property
+    def tracked_meters(self) -> tuple[int, ...]:
+        """The model's meters that the beat tracker can follow (2, 3, 4)."""
+        return tuple(sorted({int(m) for m in (self.meters or (self.meter,)) if int(m) in _METERS}))
+
+    @property
+    def multi_meter(self) -> bool:
+        """Trained in several trackable meters (e.g. the demo corpus: 3/4 and 4/4): the
+        tracker then estimates the meter among them and each bar is danced with the
+        figures of its meter (:meth:`meter_penalty`)."""
+        return len(self.tracked_meters) > 1 and bool(self.meter_masks)
+
+    def meter_penalty(self, meter: int | None) -> np.ndarray | None:
+        """(N,) offsets added to a bar's log-emissions: 0 for the units danced in
+        ``meter``, ``-METER_PENALTY`` for the others (so they are chosen only where the
+        transition model allows nothing else). None for single-meter models, or a meter
+        with no units."""
+        if not self.multi_meter or meter is None:
+            return None
+        mask = self.meter_masks.get(int(meter)) if self.meter_masks else None
+        if mask is None or not mask.any():
+            return None
+        return np.where(mask, 0.0, -METER_PENALTY)
 
     def tracker_kwargs(self, use_prior: bool = True) -> dict[str, float]:
         """Tempo-prior arguments for ``BeatTracker`` / ``track_offline`` (empty when the
@@ -174,11 +205,20 @@ class LiveModel:
                 "score": lambda F: sc.score_bar(F)[sl],
                 "score_bars": lambda bars: sc.score_bars(bars)[:, sl],
             }
+        meters = tuple(int(x) for x in getattr(m, "meters", [m.meter]))
+        masks = None
+        if hasattr(m, "meter_mask") and len(meters) > 1:
+            masks = {}
+            for mm in meters:
+                lm = np.asarray(m.meter_mask(mm), bool)
+                masks[mm] = lm if sl is None else lm[sl]
         return cls(
             **states,
             scorer=sc,
             features=m.features,
             meter=int(m.meter),
+            meters=meters,
+            meter_masks=masks,
             figure_models=fm,
             skeleton=fm.skeleton if fm is not None else None,
             source=source,
@@ -294,6 +334,7 @@ class FileAnalysis:
     log_b: np.ndarray
     descriptors: np.ndarray
     tempo_bpm: float
+    meter: int = 0  #: the meter tracked (the model's, or estimated among its meters)
 
 
 def analyse_file(
@@ -307,8 +348,13 @@ def analyse_file(
     from .features import bar_features, cscc, frame_times
 
     duration = y.shape[0] / sr
-    meter = model.meter if model.meter in (2, 3, 4) else None
-    ob = track_offline(y, sr, meter=meter, **model.tracker_kwargs(model_tempo))
+    if model.multi_meter:  # estimated among the model's meters, as l2d synth does
+        ob = track_offline(
+            y, sr, meter=None, meters=model.tracked_meters, **model.tracker_kwargs(model_tempo)
+        )
+    else:
+        meter = model.meter if model.meter in _METERS else None
+        ob = track_offline(y, sr, meter=meter, **model.tracker_kwargs(model_tempo))
     bars = downbeats_to_bars(np.asarray(ob.downbeats, float), duration)
     bars = bars[bars <= duration + 0.05]
     if bars.size < 2:
@@ -320,9 +366,18 @@ def analyse_file(
         log_b = np.asarray(model.score_bars(segs))
     else:
         log_b = np.stack([model.score(s) for s in segs])
+    pen = model.meter_penalty(ob.meter)
+    if pen is not None:
+        log_b = log_b + pen[None, :]
     desc = np.stack([_descriptor(s) for s in segs])
     return FileAnalysis(
-        bars, np.asarray(ob.beats), np.asarray(ob.positions), log_b, desc, float(ob.tempo_bpm)
+        bars,
+        np.asarray(ob.beats),
+        np.asarray(ob.positions),
+        log_b,
+        desc,
+        float(ob.tempo_bpm),
+        int(ob.meter),
     )
 
 
@@ -610,6 +665,7 @@ class _Bar:
     label: str
     confirmed_start: float | None = None
     hold: bool = False
+    meter: int | None = None  # the bar's meter when committed (multi-meter models)
     planned: float = field(init=False)  # duration planned at the bar's start (s)
 
     def __post_init__(self) -> None:
@@ -672,9 +728,17 @@ class Engine:
         if tracker is None:
             from .beats import BeatTracker
 
-            tracker = BeatTracker(
-                self.sr, meter=model.meter, **model.tracker_kwargs(self.cfg.model_tempo)
-            )
+            if model.multi_meter:  # estimate the meter among those the model was trained in
+                tracker = BeatTracker(
+                    self.sr,
+                    meter=None,
+                    meters=model.tracked_meters,
+                    **model.tracker_kwargs(self.cfg.model_tempo),
+                )
+            else:
+                tracker = BeatTracker(
+                    self.sr, meter=model.meter, **model.tracker_kwargs(self.cfg.model_tempo)
+                )
         self.tracker = tracker
         if generator is None:
             if model.figure_models is None:
@@ -756,6 +820,7 @@ class Engine:
         self._in_block = False
         self._pre: tuple[int, Any] | None = None  # look-ahead: next bar, committed early
         self._force: int | None = None
+        self._commit_meter: int | None = None  # meter of the bar last committed
         self._stopped = False
         self._started = False
         self._next_pred: float | None = None
@@ -1189,6 +1254,7 @@ class Engine:
                 lb, desc = r[0], _descriptor(r[1])
                 if self.model.state_label is not None:
                     lb = lb[self.model.state_label]
+                lb = self._meter_penalised(lb, bar)
             self.decoder.observe(bar.dec, lb, desc)
             self._after_observe(bar, s, e)
             return
@@ -1205,10 +1271,15 @@ class Engine:
                 bar_start_s=s,
                 bar_end_s=e,
             )
-            lb = np.asarray(self.model.score(F), float)
+            lb = self._meter_penalised(np.asarray(self.model.score(F), float), bar)
             desc = _descriptor(F)
         self.decoder.observe(bar.dec, lb, desc)
         self._after_observe(bar, s, e)
+
+    def _meter_penalised(self, lb: np.ndarray, bar: _Bar) -> np.ndarray:
+        """Multi-meter models: a bar's emissions favour the units of the bar's meter."""
+        pen = self.model.meter_penalty(bar.meter)
+        return lb if pen is None else lb + pen
 
     def _after_observe(self, bar: _Bar, s: float, e: float) -> None:
         sm = self.decoder.smoothed[-1] if self.decoder.smoothed else None
@@ -1236,11 +1307,27 @@ class Engine:
         ok = np.isfinite(self.model.log_start) if prev is None else self.decoder.allowed[prev]
         return next((i for i in cand if ok[i]), cand[0])
 
+    def _current_meter(self) -> int | None:
+        """Multi-meter models: the meter of the bar being committed (the offline analysis's
+        in replay, else the tracker's current estimate); None otherwise."""
+        if not self.model.multi_meter:
+            return None
+        if self._analysis is not None:
+            return int(self._analysis.meter)
+        return int(getattr(self.tracker, "meter", self.model.meter) or self.model.meter)
+
     def _commit(self, t0: float) -> tuple[int, Any]:
         force, self._force = self._force, None
         if force is not None:
             force = self._resolve_force(force)
-        c = self.decoder.commit(self._dec_next, force=force)
+        meter = self._current_meter()
+        mask = None
+        # (a heard bar's emissions carry its meter already: replay with look-ahead)
+        heard = self._analysis is not None and self.cfg.lookahead > 0
+        if meter is not None and not heard and self.model.meter_penalty(meter) is not None:
+            mask = self.model.meter_masks[meter]
+        self._commit_meter = meter
+        c = self.decoder.commit(self._dec_next, force=force, meter_mask=mask)
         if force is not None and self.decoder.last_refusal:
             self.st.control_refused += 1
             self._log(
@@ -1256,7 +1343,7 @@ class Engine:
         state, c = pre if pre is not None else self._commit(t0)
         label = self.labels[state]
         self._show_bar += 1
-        self._bar = _Bar(self._show_bar, c.bar, start, end, label)
+        self._bar = _Bar(self._show_bar, c.bar, start, end, label, meter=self._commit_meter)
         if self._sbs is not None and self._analysis is None:
             self._sbs.begin_bar(start)
         self._phase = 0.0
@@ -1269,7 +1356,7 @@ class Engine:
             nxt = self._precommit(c.bar + 1) or self.hold_label
         self.bar_ms.add((time.perf_counter() - t0) * 1e3)
         self.bar_cpu_ms.add((time.thread_time() - self._c0) * 1e3)
-        self._out(("begin", label, max(end - start, 1e-3)))
+        self._out(("begin", label, max(end - start, 1e-3), self._bar.meter))
         self.st.bars += 1
         if len(self.st.figures) < self.cfg.max_log:
             self.st.figures.append((self._show_bar, round(start, 4), state, c.how))
@@ -1326,7 +1413,7 @@ class Engine:
             bar.label,
             next_label=nxt,
             tempo_bpm=self._tempo,
-            meter=self.model.meter,
+            meter=bar.meter or self.model.meter,
             extra={"hold": bar.hold, "decoder_bar": bar.dec, "next_is_prediction": predicted},
         )
         self._out(("bar", info))
@@ -1443,7 +1530,10 @@ class Engine:
                 self._call(s, "on_frame", frame)
         elif kind == "begin":
             t1 = time.perf_counter()
-            self.gen.begin_bar(op[1], duration_s=op[2])
+            if len(op) > 3 and op[3] is not None:  # multi-meter model: the bar's meter
+                self.gen.begin_bar(op[1], duration_s=op[2], meter=op[3])
+            else:
+                self.gen.begin_bar(op[1], duration_s=op[2])
             self.gen_ms.add((time.perf_counter() - t1) * 1e3)
         elif kind == "dur":
             self.gen.set_duration(op[1])

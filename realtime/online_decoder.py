@@ -114,6 +114,8 @@ __all__ = [
 MODES = ("best", "likely", "exchangeable")
 _MODE_ALIASES = {"single_best": "best", "single": "best", "exch": "exchangeable"}
 NEG_INF = -np.inf
+#: log-emission offset (nats) of a figure not danced in the bar's meter (multi-meter models)
+METER_PENALTY = 1e6
 
 
 def normalise_mode(mode: str) -> str:
@@ -553,8 +555,16 @@ class OnlineDecoder:
         return int(np.argmin(np.where(allowed, r, np.inf)))
 
     # ------------------------------------------------------------------ commit
-    def commit(self, t: int, force: int | None = None) -> Commit:
-        """Decide the figure of bar ``t`` (once; a second call returns the same commit)."""
+    def commit(
+        self, t: int, force: int | None = None, meter_mask: np.ndarray | None = None
+    ) -> Commit:
+        """Decide the figure of bar ``t`` (once; a second call returns the same commit).
+
+        ``meter_mask`` (N,) bool, optional: the figures danced in bar ``t``'s meter
+        (multi-meter models). When bar ``t`` is unheard its anticipated emission and the
+        least-expected-penalty choice keep to them (if the transition model allows any);
+        a heard bar's emission already carries the meter (the engine penalises it). A
+        forced figure is not restricted."""
         if t in self.committed and self.last_commit is not None and self.last_commit.bar == t:
             return self.last_commit
         if t in self.committed:
@@ -566,6 +576,11 @@ class OnlineDecoder:
             self.counts["dead_end"] += 1  # no allowed successor: restart from pi
             fresh = True
         allowed = self.allowed[prev] if not fresh else np.isfinite(self.log_start)
+        pref = allowed
+        if meter_mask is not None:
+            meter_mask = np.asarray(meter_mask, bool)
+            if (allowed & meter_mask).any():
+                pref = allowed & meter_mask
 
         if force is not None:
             if 0 <= force < self.n and allowed[force]:
@@ -581,9 +596,9 @@ class OnlineDecoder:
             # an unheard bar: least expected penalty (no provisional lattice needed)
             self.counts["anticipated"] += 1
             lb, w = self.anticipated_emission(t)
-            state = self._risk_choice(t, allowed)
+            state = self._risk_choice(t, pref)
             if self.mode == "exchangeable":
-                state = exchange_draw(state, lb, self.groups, allowed, self.rng)
+                state = exchange_draw(state, lb, self.groups, pref, self.rng)
             return self._record(Commit(t, state, "risk", self.K, True, w))
 
         # evidence through K', with an anticipated step for bar t if unobserved
@@ -601,6 +616,8 @@ class OnlineDecoder:
             for b in range(max(self.K + 1, self._base), t + 1):
                 if b == t:
                     lb, w = self.anticipated_emission(t)
+                    if meter_mask is not None:
+                        lb = np.where(meter_mask, lb, lb - METER_PENALTY)
                 else:
                     lb = np.zeros(self.n)
                 logbs[b] = lb
@@ -643,7 +660,7 @@ class OnlineDecoder:
             state = int(constrained_best(None, self.log_start, self.log_trans, seq)[0])
             how = "constrained"
         if self.mode == "exchangeable":
-            state = exchange_draw(state, lb_of(t), self.groups, allowed, self.rng)
+            state = exchange_draw(state, lb_of(t), self.groups, pref, self.rng)
         if fresh and t > 0 and prev is None and self.committed:
             how = "restart"
         return self._record(Commit(t, state, how, self.K, anticipated, w))

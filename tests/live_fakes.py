@@ -82,10 +82,12 @@ class FakeGenerator:
         self.j = n_joints
         self.accent = 0.0  # set by /l2d/accent
         self.bars = []
+        self.meters = []  # the meter passed with each bar (multi-meter models), else None
         self.durations = []
 
-    def begin_bar(self, label, *, duration_s):
+    def begin_bar(self, label, *, duration_s, meter=None):
         self.bars.append((label, duration_s))
+        self.meters.append(meter)
 
     def set_duration(self, d):
         self.durations.append(d)

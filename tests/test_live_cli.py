@@ -181,3 +181,36 @@ def test_new_device_options_are_checked(tiny, capsys):
     assert "--samplerate" in capsys.readouterr().err
     assert main(base + ["--input", "default", "--channels", "0"]) != 0
     assert "--channels" in capsys.readouterr().err
+
+
+def test_multi_meter_model_tracks_the_music_meter(tiny):
+    """The tiny demo model was trained on a 3/4 and a 4/4 piece: `l2d synth` and
+    `l2d live` estimate the music's meter among the model's meters (before: fixed to the
+    model's most common one) and dance each bar with units of that meter."""
+    import numpy as np
+    import soundfile as sf
+
+    from learn2dance.realtime.beats_synth import synth_track
+
+    model, _, d = tiny
+    meta = json.loads((model / "model.json").read_text())
+    assert sorted(meta["meters"]) == [3, 4]
+    um = meta["unit_meters"]
+    for meter in (3, 4):
+        tr = synth_track(22050, meter=meter, bpm=100, bars=12, seed=5)
+        wav = d / f"click{meter}.wav"
+        sf.write(wav, tr.y, 22050)
+        out = d / f"mm{meter}"
+        assert main(["synth", str(model), str(wav), "-o", str(out)]) == 0
+        syn = json.loads(out.with_suffix(".json").read_text())
+        assert syn["meter"] == meter
+        durs = [b["duration_s"] for b in syn["bars"]]
+        assert abs(float(np.median(durs)) - meter * 0.6) < 0.1, durs
+        labels = [b["label"] for b in syn["bars"]]
+        assert all(meter in um[lab] for lab in labels), labels
+        st_path = d / f"mm_live{meter}.json"
+        args = ["live", str(model), "--input", str(wav), "--speed", "0", "--headless"]
+        assert main(args + ["--quiet", "--stats", str(st_path)]) == 0
+        live = [f["label"] for f in json.loads(st_path.read_text())["figures"]]
+        right = [meter in um[lab] for lab in live[2:]]  # after the meter is settled
+        assert len(right) >= 6 and all(right), live

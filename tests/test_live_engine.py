@@ -477,3 +477,49 @@ def test_resume_blends_from_the_held_pose():
             assert gap > 0.2 and max(jumps) < 0.25 * gap  # no single-frame snap
         else:
             assert fr[i0][4] == pytest.approx(fr[i0][3], abs=1e-12)  # snaps back at once
+
+
+def test_multi_meter_model_dances_each_bar_with_its_meters_figures():
+    """A model trained in 3/4 and 4/4 (the demo corpus): the tracker estimates the meter
+    among the model's meters, and every bar is danced with figures of the tracked meter
+    (and told the meter), also after the meter changes. Before, the tracker was fixed to
+    the model's most common meter and any figure could land on any bar."""
+    from dataclasses import replace
+
+    from learn2dance.realtime.beats import BeatTracker
+
+    base = fake_model(n=6, p_forbid=0.0, meter=4)
+    masks = {3: np.array([1, 1, 1, 0, 0, 0], bool), 4: np.array([0, 0, 0, 1, 1, 1], bool)}
+    model = replace(base, meters=(3, 4), meter_masks=masks)
+    assert model.multi_meter and model.tracked_meters == (3, 4)
+    # the default tracker estimates the meter among the model's meters
+    eng0 = Engine(model, [], EngineConfig(), generator=FakeGenerator(), block_size=512)
+    assert isinstance(eng0.tracker, BeatTracker) and eng0.tracker._bar.meters == (3, 4)
+    tr = FakeTracker(SR, bpm=120.0, meter=3)
+    gen = FakeGenerator()
+    eng = Engine(model, [], EngineConfig(), tracker=tr, generator=gen, block_size=512)
+    src = ArraySource(music(SR, 24.0, 120.0), SR, block_size=512)
+    src.start()
+    eng.start(src)
+    switched = False
+    while (blk := src.read(timeout_s=1.0)) is not None:
+        if not switched and blk[0] >= 12 * SR:
+            eng.submit("meter", 4)  # the music turns 4/4
+            switched = True
+        eng.process_block(*blk)
+    eng.finish()
+    st = eng.stats()
+    figs = [(f["t"], f["label"]) for f in st["figures"]]
+    assert len(figs) >= 8
+    for t, lab in figs:
+        want = masks[3] if t < 12.0 else masks[4]
+        if t > 12.0 + 1.6:  # the bar running at the switch may end under either meter
+            assert want[int(lab[1:])], (t, lab)
+        elif t < 12.0:
+            assert want[int(lab[1:])], (t, lab)
+    got = [m for m in gen.meters if m is not None]
+    assert 3 in got and 4 in got and got[0] == 3
+    # single-meter models: nothing changes (no meter passed to the generator)
+    eng2, _, gen2, _, src2 = make(seconds=6.0)
+    eng2.run(src2)
+    assert gen2.meters and all(m is None for m in gen2.meters)
