@@ -3,9 +3,14 @@
 from __future__ import annotations
 
 import argparse
+import re
 import sys
+from collections import Counter
 
-from learn2dance.realtime.errors import ParameterError
+from learn2dance.realtime.errors import CorpusError, ParameterError
+
+#: the importer's progress line for a piece it leaves out
+_LEFT_OUT = re.compile(r"^\[\d+/\d+\] (\S+): left out: (.*)$")
 
 
 def _ids(s: str) -> list[int]:
@@ -33,7 +38,8 @@ def register(csub: argparse._SubParsersAction) -> None:
             "angles (28-joint hierarchy, see docs/ballroom.md). Pieces with music but no "
             "skeleton, or a skeleton but no music, are imported and flagged. Writes "
             "OUT_DIR/import_report.json (per piece: imported or why not, tempos, bar-to-onset "
-            "distance, FK error)."
+            "distance, FK error). If no piece can be imported nothing is written; the error "
+            "sums up why the pieces were left out (one line per piece above it)."
         ),
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
@@ -105,23 +111,42 @@ def run(args: argparse.Namespace) -> int:
     if args.fps <= 0:
         raise ParameterError(f"--fps must be > 0, got {args.fps}")
 
+    left_out: dict[str, str] = {}
+
     def say(line: str) -> None:
         print(line, file=sys.stderr, flush=True)
+        m = _LEFT_OUT.match(line)
+        if m:
+            left_out[m.group(1)] = m.group(2)
 
-    rep = import_ballroom(
-        args.src_dir,
-        args.out_dir,
-        args.dance,
-        ids=getattr(args, "ids", None),
-        keep_misaligned=args.keep_misaligned,
-        require_audio=args.require_audio,
-        fps=args.fps,
-        tol=args.tempo_tol,
-        tracker=args.tracker,
-        skeleton=args.skeleton,
-        downbeat=args.downbeat,
-        progress=say,
-    )
+    try:
+        rep = import_ballroom(
+            args.src_dir,
+            args.out_dir,
+            args.dance,
+            ids=getattr(args, "ids", None),
+            keep_misaligned=args.keep_misaligned,
+            require_audio=args.require_audio,
+            fps=args.fps,
+            tol=args.tempo_tol,
+            tracker=args.tracker,
+            skeleton=args.skeleton,
+            downbeat=args.downbeat,
+            progress=say,
+        )
+    except CorpusError as e:
+        if e.field != "pieces" or not e.message.startswith(f"no {args.dance} piece"):
+            raise
+        # nothing imported, so no import_report.json is written: say why here instead
+        why = Counter(left_out.values())
+        reasons = "; ".join(f"{n} x {r}" for r, n in why.most_common())
+        raise CorpusError(
+            e.path,
+            e.field,
+            f"no {args.dance} piece could be imported"
+            + (f" ({len(left_out)} left out: {reasons})" if left_out else "")
+            + "; nothing was written (each piece's reason is on the lines above)",
+        ) from e
     print(
         f"ballroom {args.dance}: imported {len(rep['imported'])} pieces into {args.out_dir}: "
         + ", ".join(rep["imported"])
