@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
+from pathlib import Path
 
 SUBCOMMANDS = [
     "learn2dance.offline.cmd_corpus_demo",
@@ -66,12 +67,21 @@ def print_summary(s: dict) -> None:
 
 
 def run_check(args: argparse.Namespace) -> int:
+    from learn2dance.realtime.cliargs import check_output_args
+    from learn2dance.realtime.errors import L2DError
+
     from .corpus import load_corpus, summarize
 
+    check_output_args(args, json="file")
     corpus = load_corpus(args.corpus_dir, deep=True)
     s = summarize(corpus)
     print_summary(s)
     if args.json:
-        with open(args.json, "w", encoding="utf-8") as f:
-            json.dump(s, f, indent=1)
+        out = Path(args.json)
+        try:
+            out.parent.mkdir(parents=True, exist_ok=True)
+            with open(out, "w", encoding="utf-8") as f:
+                json.dump(s, f, indent=1)
+        except OSError as e:
+            raise L2DError(f"--json {out}: cannot write ({e})") from e
     return 0

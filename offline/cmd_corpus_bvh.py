@@ -43,6 +43,7 @@ from pathlib import Path
 
 import numpy as np
 
+from learn2dance.realtime.cliargs import check_output_path
 from learn2dance.realtime.errors import CorpusError, ParameterError
 
 
@@ -212,7 +213,7 @@ def run(args: argparse.Namespace) -> int:
         write_piece,
     )
 
-    out = Path(args.out_dir)
+    out = check_output_path(args.out_dir, kind="dir", option="OUT_DIR")
     check_meter_option(args.meter)
     if args.fps is not None and not (np.isfinite(args.fps) and args.fps > 0):
         raise ParameterError(

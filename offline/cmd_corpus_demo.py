@@ -6,6 +6,8 @@ import argparse
 import sys
 import time
 
+from learn2dance.realtime.cliargs import SEED_MAX, check_output_path, seed_type
+
 
 def register(csub: argparse._SubParsersAction) -> None:
     p = csub.add_parser(
@@ -19,7 +21,7 @@ def register(csub: argparse._SubParsersAction) -> None:
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     p.add_argument("out_dir", metavar="OUT_DIR", help="directory to write (created if missing)")
-    p.add_argument("--seed", type=int, default=0, help="random seed (integer >= 0)")
+    p.add_argument("--seed", type=seed_type, default=0, help=f"random seed (integer 0..{SEED_MAX})")
     p.add_argument(
         "--pieces",
         type=int,
@@ -37,6 +39,7 @@ def run(args: argparse.Namespace) -> int:
     from .corpus import load_corpus, summarize
     from .democorpus import generate_demo_corpus
 
+    check_output_path(args.out_dir, kind="dir", option="OUT_DIR")
     t0 = time.perf_counter()
 
     def progress(i: int, n: int, pid: str) -> None:

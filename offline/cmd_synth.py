@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import sys
 
+from learn2dance.realtime.cliargs import SEED_MAX, seed_type
+
 HELP = """\
 Synthesize a dance for AUDIO with the model in MODEL_DIR (trained by `l2d train` on a
 corpus with motion): track the bars (or read them with --bars), compute the CSCC music
@@ -48,7 +50,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         "music models only, figure = transition model only (default: best)",
     )
     p.add_argument("--bars", metavar="FILE", help="bar times as JSON instead of tracking")
-    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument(
+        "--seed", type=seed_type, default=0, help=f"random seed, 0..{SEED_MAX} (default 0)"
+    )
     p.add_argument("--fps", type=float, default=30.0, help="output frames per second (default 30)")
     p.add_argument(
         "-K",

@@ -48,9 +48,11 @@ def _nonneg(s: str) -> float:
 
 def add_model_options(p: argparse.ArgumentParser) -> None:
     """Options shared by ``l2d train`` and ``l2d eval`` (model settings)."""
+    from learn2dance.realtime.cliargs import seed_type
+
     g = p.add_argument_group("model settings")
     g.add_argument(
-        "--seed", type=int, default=0, help="random seed of every training step (default 0)"
+        "--seed", type=seed_type, default=0, help="random seed of every training step (default 0)"
     )
     g.add_argument(
         "--states",
@@ -183,7 +185,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     from learn2dance.offline.corpus import load_corpus
     from learn2dance.offline.train import train
+    from learn2dance.realtime.cliargs import check_output_args
 
+    check_output_args(args, out="dir")
     settings = settings_from_args(args)
     t0 = time.perf_counter()
     # the validation `l2d corpus check` does (motion arrays, NaN, audio headers vs

@@ -20,6 +20,7 @@ first pose is held, after the last bar the last pose (the BVH lasts as long as t
 from __future__ import annotations
 
 import json
+import os
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -27,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from learn2dance.realtime.beats import downbeats_to_bars, tempo_prior_kwargs, track_offline
+from learn2dance.realtime.cliargs import check_output_path
 from learn2dance.realtime.errors import CorpusError, ModelError, ParameterError
 from learn2dance.realtime.figure_models import (
     DEFAULT_BEAT_ACCENT,
@@ -180,6 +182,36 @@ def decode_units(
     return model.decode(log_b, mode=MODES[mode], seed=seed)
 
 
+def output_stem(out: str | Path) -> Path:
+    """The path stem of ``OUT.json`` / ``OUT.bvh`` (a ``.json`` / ``.bvh`` suffix is dropped)."""
+    stem = Path(out)
+    return stem.with_suffix("") if stem.suffix in (".json", ".bvh") else stem
+
+
+def relative_to_dir(path: str | Path, base: str | Path) -> str:
+    """``path`` written relative to the directory ``base`` (absolute when that is not
+    possible, e.g. another drive), so that a JSON in ``base`` finds it from any cwd."""
+    p = Path(path).absolute()
+    try:
+        return Path(os.path.relpath(p, Path(base).absolute())).as_posix()
+    except ValueError:
+        return str(p)
+
+
+def resolve_synth_path(json_path: str | Path, value: str) -> Path | None:
+    """Find a path stored in an ``l2d synth`` OUT.json (its "audio" / "model" field): an
+    absolute path, else relative to the JSON's directory (files written since the paths
+    are stored that way), else relative to the current directory (older files stored
+    them as given on the command line). None when it exists nowhere."""
+    p = Path(value)
+    if p.is_absolute():
+        return p if p.exists() else None
+    for cand in (Path(json_path).parent / p, p):
+        if cand.exists():
+            return cand
+    return None
+
+
 def synth(
     model_dir: str | Path,
     audio: str | Path,
@@ -202,11 +234,17 @@ def synth(
     from learn2dance.realtime.audio_io import load_audio
     from learn2dance.realtime.bvh import write_bvh
     from learn2dance.realtime.model import DanceModel
+    from learn2dance.realtime.video import check_video_path
 
     if not fps > 0:
         raise ParameterError(f"--fps must be > 0, got {fps}")
     if mode not in MODES:
         raise ParameterError(f"--mode must be one of {'|'.join(MODES)}, got {mode!r}")
+    stem = output_stem(out)
+    for suffix in (".json", ".bvh"):  # before the slow steps, not when writing them
+        check_output_path(stem.with_suffix(suffix), kind="file", option="-o")
+    if video is not None:
+        check_video_path(video, option="--video")
     say = progress or (lambda s: None)
     model = DanceModel.load(model_dir)
     if model.figure_models_meta is None or model.figure_models_arrays is None:
@@ -224,6 +262,11 @@ def synth(
         bar_times = read_bars_file(bars_file, duration)
         bar_src = f"file {bars_file}"
     else:
+        if int(model.meter) not in (2, 3, 4):
+            say(
+                f"note: the model's meter ({model.meter} beats per bar) is not one the beat "
+                "tracker follows (2, 3, 4): it estimates the meter of the music"
+            )
         say("tracking beats and bars ...")
         bar_times, beat_times = track_bars(
             y,
@@ -246,14 +289,15 @@ def synth(
     root, ang = synthesize_motion(
         fm, units, bar_times, ft, np.random.default_rng(seed), beats=beat_times, **gen
     )
-    stem = Path(out)
-    if stem.suffix in (".json", ".bvh"):
-        stem = stem.with_suffix("")
-    stem.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        stem.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise ParameterError(f"-o {out}: cannot create {stem.parent} ({e})") from e
     bvh_path = write_bvh(stem.with_suffix(".bvh"), fm.skeleton, root, ang, fps)
     summary = {
-        "model": str(model_dir),
-        "audio": str(audio),
+        # relative to OUT.json's directory, as "bvh" is (see resolve_synth_path)
+        "model": relative_to_dir(model_dir, stem.parent),
+        "audio": relative_to_dir(audio, stem.parent),
         "mode": mode,
         "decoder": MODES[mode],
         "seed": int(seed),
@@ -302,8 +346,9 @@ def render_video(
 
     from learn2dance.realtime.render import HeadlessBackend
     from learn2dance.realtime.sinks import BarInfo, PoseFrame
+    from learn2dance.realtime.video import check_video_path
 
-    p = Path(path)
+    p = check_video_path(path, option="--video")
     p.parent.mkdir(parents=True, exist_ok=True)
     be = HeadlessBackend(size)
     try:

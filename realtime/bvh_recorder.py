@@ -70,6 +70,7 @@ class BvhRecorderSink(Sink):
             return
         from .bvh import write_bvh
 
+        self.path.parent.mkdir(parents=True, exist_ok=True)
         self.written = write_bvh(
             self.path, self.skeleton, self._root[: self.n], self._ang[: self.n], self.fps
         )

@@ -125,7 +125,10 @@ def run(args: argparse.Namespace) -> int:
 
     from .audio_io import load_audio
     from .beats import BeatTracker, tempo_prior_kwargs, track_offline
+    from .cliargs import check_output_path
+    from .errors import L2DError
 
+    check_output_path(args.json, kind="file", option="--json")
     kw: dict[str, float] = {}
     meter = args.meter
     if args.tempo is not None:
@@ -137,6 +140,12 @@ def run(args: argparse.Namespace) -> int:
         kw = lm.tracker_kwargs()
         if meter is None and lm.meter in (2, 3, 4):
             meter = lm.meter
+        elif meter is None:
+            print(
+                f"l2d beats: {args.model}: the model's meter ({lm.meter} beats per bar) is not "
+                "one the tracker follows (2, 3, 4): estimating the meter",
+                file=sys.stderr,
+            )
         if not kw:
             print(
                 f"l2d beats: {args.model} records no training tempo (trained before it was "
@@ -196,7 +205,11 @@ def run(args: argparse.Namespace) -> int:
             "tempo_prior": kw or None,
         }
     el = time.perf_counter() - t0
-    Path(args.json).write_text(json.dumps(out, indent=1))
+    try:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(out, indent=1))
+    except OSError as e:
+        raise L2DError(f"--json {args.json}: cannot write ({e})") from e
     print(
         f"l2d beats: {args.audio}: {len(out['beats'])} beats, {out['tempo_bpm']:.1f} BPM, "
         f"meter {out['meter']} ({args.mode}, {el:.1f} s for {dur:.1f} s of audio) -> {args.json}",

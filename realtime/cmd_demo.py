@@ -46,6 +46,7 @@ from typing import Any
 
 import numpy as np
 
+from .cliargs import SEED_MAX, seed_type
 from .errors import L2DError, ParameterError
 from .sinks import BarInfo, BeatInfo, PoseFrame, ShowInfo, Sink
 
@@ -385,7 +386,7 @@ def ensure_track(
     from .audio_io import load_audio
 
     wav, meta_p = out / "demo_track.wav", out / "demo_track.json"
-    tseed = TRACK_SEED_OFFSET + seed
+    tseed = (TRACK_SEED_OFFSET + seed) % (SEED_MAX + 1)  # stays a valid --seed
     want = {
         "version": DEMO_CACHE_VERSION,
         "seed": tseed,
@@ -964,7 +965,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--seed",
-        type=int,
+        type=seed_type,
         default=0,
         help="seed of the corpus, the training, the decoder and the pose generator; the "
         f"track uses corpus seed {TRACK_SEED_OFFSET}+N (default: 0)",

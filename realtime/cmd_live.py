@@ -9,6 +9,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from .cliargs import check_output_path, seed_type
 from .errors import L2DError, ParameterError
 
 
@@ -132,7 +133,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--seed",
-        type=int,
+        type=seed_type,
         default=0,
         help="seed of the decoder randomisation and the pose generator (default: 0)",
     )
@@ -165,8 +166,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--record",
         metavar="OUT",
-        help="record the show: OUT.bvh (motion) or "
-        "OUT.mp4 (what the window shows; headless rendering without --window)",
+        help="record the show: OUT.bvh / OUT.bvh.gz (motion) or OUT.mp4 / .m4v / .mov / "
+        ".mkv (what the window shows; headless rendering without --window); checked before "
+        "the show, and a recording that cannot be written makes the command exit 1",
     )
     p.add_argument("--stats", metavar="OUT.json", help="write run statistics as JSON")
     p.add_argument(
@@ -227,6 +229,39 @@ def _sinks(args: argparse.Namespace, audio_file: str | None) -> list[Any]:
     return sinks
 
 
+#: the motion recording's file endings (the video ones are ``video.VIDEO_SUFFIXES``)
+BVH_SUFFIXES = (".bvh", ".bvh.gz")
+
+
+def check_outputs(args: argparse.Namespace) -> None:
+    """``--stats`` and ``--record`` can be written (and --record has a known type): checked
+    before the model is loaded, not found out at the end of the show."""
+    from .video import VIDEO_SUFFIXES
+
+    if args.stats:
+        check_output_path(args.stats, kind="file", option="--stats")
+    if args.record:
+        check_output_path(
+            args.record, kind="file", option="--record", suffixes=BVH_SUFFIXES + VIDEO_SUFFIXES
+        )
+
+
+def watch_close(sink: Any, failures: list[tuple[Any, BaseException]]) -> None:
+    """Make ``sink.close`` record its exception in ``failures`` (the engine logs and
+    swallows a failing close so that the other sinks still close; a lost recording must
+    still fail the command)."""
+    close = sink.close
+
+    def watched() -> None:
+        try:
+            close()
+        except Exception as e:
+            failures.append((sink, e))
+            raise
+
+    sink.close = watched
+
+
 def _progress(every_s: float = 5.0):
     state = {"next": every_s}
 
@@ -258,6 +293,7 @@ def run(args: argparse.Namespace) -> int:
         raise ParameterError(f"--speed must be >= 0, got {args.speed}")
     if args.play and args.speed != 1:
         raise ParameterError(f"--play needs --speed 1 (real time), got --speed {args.speed:g}")
+    check_outputs(args)
     model = LiveModel.from_dir(args.model)
     cfg = EngineConfig(
         mode=args.mode,
@@ -300,6 +336,10 @@ def run(args: argparse.Namespace) -> int:
         if rate != model.sample_rate:
             src = ResampledSource(src, model.sample_rate, args.block)
     sinks = _sinks(args, str(p) if is_file else None)
+    close_failures: list[tuple[Any, BaseException]] = []
+    for s in sinks:
+        if getattr(s, "name", "") in ("bvh", "video") or getattr(s, "record", None):
+            watch_close(s, close_failures)  # the sinks that write --record
     eng = Engine(model, sinks, cfg, block_size=args.block)
     ctl = None
     if args.control:
@@ -329,6 +369,12 @@ def run(args: argparse.Namespace) -> int:
                 "retrain it to use one)"
             )
         print(f"[live] beat tracker tempo prior: {prior}", file=sys.stderr)
+        if model.meter not in (2, 3, 4):
+            print(
+                f"[live] note: the model's meter ({model.meter} beats per bar) is not one the "
+                "beat tracker follows (2, 3, 4): it estimates the meter of the music",
+                file=sys.stderr,
+            )
     t0 = time.perf_counter()
     # --pose-thread: the pose thread runs Python code beside the engine thread; a 1 ms
     # GIL switch interval (CPython's default is 5 ms) bounds how long a block waits for it
@@ -355,8 +401,8 @@ def run(args: argparse.Namespace) -> int:
     st["model"] = str(args.model)
     if args.stats:
         out = Path(args.stats)
-        out.parent.mkdir(parents=True, exist_ok=True)
         try:
+            out.parent.mkdir(parents=True, exist_ok=True)
             out.write_text(json.dumps(st, indent=1, default=_json_default) + "\n")
         except OSError as e:
             raise L2DError(f"{out}: cannot write stats ({e})") from e
@@ -372,6 +418,13 @@ def run(args: argparse.Namespace) -> int:
         )
         for m in st["messages"][-5:]:
             print(f"[live] {m}", file=sys.stderr)
+    if close_failures:
+        s, e = close_failures[0]
+        msg = (str(e).splitlines() or [type(e).__name__])[0]
+        raise L2DError(
+            f"--record {args.record}: the recording was lost "
+            f"(sink {getattr(s, 'name', type(s).__name__)!r} failed to close: {msg})"
+        )
     return 0
 
 

@@ -24,6 +24,10 @@ Video time 0 is motion frame 0 (= audio time 0 for `l2d synth` output).
 """
 
 
+#: largest --size side in pixels (also capped by the GL driver's GL_MAX_RENDERBUFFER_SIZE)
+MAX_SIDE = 8192
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "render",
@@ -43,7 +47,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--size",
         default="1280x720",
         metavar="WxH",
-        help="frame size in pixels, both even (default: 1280x720)",
+        help=f"frame size in pixels, both even, at most {MAX_SIDE} (and the OpenGL "
+        "renderbuffer limit) (default: 1280x720)",
     )
     p.add_argument(
         "--fps",
@@ -79,13 +84,17 @@ def parse_size(s: str) -> tuple[int, int]:
         raise ParameterError(f"--size must look like 1280x720, got {s!r}") from None
     if w < 16 or h < 16 or w % 2 or h % 2:
         raise ParameterError(f"--size: width and height must be even and >= 16, got {s!r}")
+    if w > MAX_SIDE or h > MAX_SIDE:
+        raise ParameterError(f"--size: width and height must be <= {MAX_SIDE}, got {s!r}")
     return w, h
 
 
 def load_input(path: str | Path) -> dict:
-    """Read MOTION.bvh or SYNTH.json -> {skeleton, root_pos, angles, fps, bars, audio, meter}.
+    """Read MOTION.bvh or SYNTH.json -> {skeleton, root_pos, angles, fps, bars, audio,
+    audio_missing, meter}.
 
-    ``bars`` is the synth bar list (index, start_s, duration_s, label) or [].
+    ``bars`` is the synth bar list (index, start_s, duration_s, label) or [];
+    ``audio_missing`` is the JSON's "audio" field when that file was not found, else None.
     """
     from .bvh import read_bvh
     from .errors import CorpusError
@@ -95,6 +104,7 @@ def load_input(path: str | Path) -> dict:
         raise CorpusError(p, None, "file not found")
     bars: list[dict] = []
     audio = None
+    audio_missing = None
     meter = None
     if p.suffix.lower() == ".json":
         try:
@@ -116,14 +126,21 @@ def load_input(path: str | Path) -> dict:
             raise CorpusError(
                 p, "bvh", f"no BVH beside it (looked for {', '.join(map(str, cands))})"
             )
-        if isinstance(d.get("audio"), str) and Path(d["audio"]).is_file():
-            audio = d["audio"]
+        # "audio" / "model": relative to the JSON (older files: to the cwd of `l2d synth`)
+        from learn2dance.offline.synth import resolve_synth_path
+
+        if isinstance(d.get("audio"), str) and d["audio"]:
+            found = resolve_synth_path(p, d["audio"])
+            if found is not None and found.is_file():
+                audio = str(found)
+            else:
+                audio_missing = d["audio"]
         meter = d.get("meter")
         if meter is None and isinstance(d.get("model"), str):  # the model's meter
-            mj = Path(d["model"]) / "model.json"
+            md = resolve_synth_path(p, d["model"])
             try:
-                meter = json.loads(mj.read_text(encoding="utf-8")).get("meter")
-            except (OSError, json.JSONDecodeError, UnicodeDecodeError, AttributeError):
+                meter = json.loads((md / "model.json").read_text(encoding="utf-8")).get("meter")
+            except (OSError, TypeError, json.JSONDecodeError, UnicodeDecodeError, AttributeError):
                 meter = None
         mot = read_bvh(bvh)
     else:
@@ -135,6 +152,7 @@ def load_input(path: str | Path) -> dict:
         "fps": mot.fps,
         "bars": bars,
         "audio": audio,
+        "audio_missing": audio_missing,
         "meter": meter,
     }
 
@@ -199,21 +217,33 @@ def feed(sink, data: dict, *, meter: int, start_s: float, end_s: float, progress
 
 
 def run(args: argparse.Namespace) -> int:
+    from .cliargs import check_output_path
     from .errors import ParameterError
-    from .video import VideoSink, probe
+    from .video import VideoSink, check_video_path, probe
 
     if not args.output and not args.frames:
         raise ParameterError("give -o OUT.mp4 or --frames DIR")
+    if args.frames:
+        check_output_path(args.frames, kind="dir", option="--frames")
+    else:
+        check_video_path(args.output, option="-o")
     size = parse_size(args.size)
     data = load_input(args.input)
     audio = args.audio if args.audio not in (None, "none") else None
     if args.audio is None and data["audio"]:
         audio = data["audio"]
+    if args.audio is None and data.get("audio_missing") and not args.frames:
+        print(
+            f"l2d render: warning: {args.input}: its audio {data['audio_missing']!r} was not "
+            "found (looked beside the JSON and in the current directory); rendering without "
+            "audio (give --audio FILE)",
+            file=sys.stderr,
+        )
     if args.fps is not None and not args.fps > 0:
         raise ParameterError(f"--fps must be > 0, got {args.fps}")
-    meter = int(args.meter or data["meter"] or 4)
-    if meter < 1:
-        raise ParameterError(f"--meter must be >= 1, got {meter}")
+    meter = args.meter or data["meter"] or 4
+    if not isinstance(meter, int) or isinstance(meter, bool) or meter < 1:
+        raise ParameterError(f"--meter must be an integer >= 1, got {meter!r}")
     n = data["angles"].shape[0]
     total_s = n / data["fps"]
     start = max(0.0, float(args.start))

@@ -175,6 +175,7 @@ class DanceModel:
         if len(set(labels)) != len(labels):
             raise ModelError(mj, "field 'labels' has duplicates")
         n = len(labels)
+        _check_meters(meta, mj, labels)
         try:
             feats = FeatureSettings.from_dict(meta["features"])
         except ParameterError as e:
@@ -232,6 +233,47 @@ class DanceModel:
         fm_arr = arrays.get("figure_models")
         st = _load_states(arrays["transitions"], n, tr_file)
         return cls(d, meta, labels, feats, scorer, log_A, log_start, groups, fm_meta, fm_arr, *st)
+
+
+#: beats per bar a model may record: the corpus format's range (docs/corpus-format.md)
+METER_RANGE = (1, 16)
+
+
+def _is_meter(m: Any) -> bool:
+    lo, hi = METER_RANGE
+    return isinstance(m, int) and not isinstance(m, bool) and lo <= m <= hi
+
+
+def _check_meters(meta: dict[str, Any], mj: Path, labels: list[str]) -> None:
+    """Validate model.json's 'meter', 'meters', 'unit_meters' and 'figures' fields."""
+    lo, hi = METER_RANGE
+    want = f"an integer number of beats per bar ({lo}-{hi})"
+    if not _is_meter(meta["meter"]):
+        raise ModelError(mj, f"field 'meter' must be {want}, got {meta['meter']!r}")
+    meters = meta.get("meters", [meta["meter"]])
+    if not isinstance(meters, list) or not meters or not all(_is_meter(m) for m in meters):
+        raise ModelError(mj, f"field 'meters' must be a non-empty list of {want}, got {meters!r}")
+    if meta["meter"] not in meters:  # 'meter' is the most common of the trained 'meters'
+        raise ModelError(
+            mj, f"field 'meter' ({meta['meter']}) is not one of field 'meters' {meters}"
+        )
+    um = meta.get("unit_meters", {})
+    if not isinstance(um, dict) or not all(
+        isinstance(v, list) and all(_is_meter(m) for m in v) for v in um.values()
+    ):
+        raise ModelError(mj, f"field 'unit_meters' must map each unit to a list of {want}")
+    figs = meta["figures"]
+    if not isinstance(figs, dict):
+        raise ModelError(mj, "field 'figures' must map each unit to [figure, part, n_bars]")
+    for u in labels:
+        v = figs.get(u)
+        if (
+            not isinstance(v, list)
+            or len(v) != 3
+            or not isinstance(v[0], str)
+            or not all(isinstance(x, int) and not isinstance(x, bool) for x in v[1:])
+        ):
+            raise ModelError(mj, f"field 'figures.{u}' must be [figure, part, n_bars], got {v!r}")
 
 
 def _load_states(tr: dict[str, np.ndarray], n: int, f: Path) -> tuple:

@@ -82,16 +82,22 @@ def load_model_dir(
         meta = json.loads(mj.read_text(encoding="utf-8"))
     except (json.JSONDecodeError, UnicodeDecodeError) as e:
         raise ModelError(mj, f"corrupt JSON ({e})") from e
-    if not isinstance(meta, dict) or meta.get("schema") != SCHEMA:
+    if not isinstance(meta, dict):
+        raise ModelError(mj, f"must hold a JSON object, got a JSON {type(meta).__name__}")
+    if meta.get("schema") != SCHEMA:
         raise ModelError(mj, f"field 'schema' must be {SCHEMA!r}, got {meta.get('schema')!r}")
     ver = meta.get("schema_version")
     if ver != SCHEMA_VERSION:
         raise ModelError(
             mj, f"schema_version {ver!r} is not supported (this learn2dance reads {SCHEMA_VERSION})"
         )
+    files = meta.get("arrays")
+    files = {} if files is None else files
+    if not isinstance(files, dict):
+        raise ModelError(mj, "field 'arrays' must be an object {group: file.npz}")
     arrays: dict[str, dict[str, np.ndarray]] = {}
-    for group, fname in (meta.get("arrays") or {}).items():
-        f = d / fname
+    for group, fname in files.items():
+        f = _array_file(d, mj, group, fname)
         if not f.is_file():
             raise ModelError(f, f"array file for {group!r} named in model.json is missing")
         try:
@@ -99,4 +105,44 @@ def load_model_dir(
                 arrays[group] = {k: z[k] for k in z.files}
         except Exception as e:  # zipfile.BadZipFile, ValueError, OSError ...
             raise ModelError(f, f"corrupt array file ({type(e).__name__}: {e})") from e
+        for k, a in arrays[group].items():
+            check_finite(f, k, a)
     return meta, arrays
+
+
+def _array_file(d: Path, mj: Path, group: str, fname: Any) -> Path:
+    """``d / fname`` for the ``arrays`` entry ``group``: a relative file name that stays
+    inside the model directory (no absolute paths, no ``..`` out of it)."""
+    where = f"field 'arrays.{group}'"
+    if not isinstance(fname, str) or not fname:
+        raise ModelError(mj, f"{where} must be a file name, got {fname!r}")
+    rel = Path(fname)
+    if rel.is_absolute() or rel.drive or ".." in rel.parts:
+        raise ModelError(mj, f"{where}: {fname!r} must be a file inside the model directory")
+    f = d / rel
+    try:
+        inside = f.resolve().is_relative_to(d.resolve())
+    except OSError:
+        inside = False
+    if not inside:  # e.g. a symbolic link out of the directory
+        raise ModelError(mj, f"{where}: {fname!r} must be a file inside the model directory")
+    return f
+
+
+def check_finite(f: str | Path, name: str, a: np.ndarray) -> None:
+    """Reject NaN / infinite numbers in array ``name`` of file ``f`` (:class:`ModelError`
+    naming both and the first bad index). ``-inf`` is allowed only in log-probability
+    arrays (a ``log`` word in the name: ``log_A``, ``state_log_A``), where it means
+    "impossible" (the rule ``l2d train`` writes models by)."""
+    if a.dtype.kind not in "fc" or a.size == 0:
+        return
+    bad = np.isnan(a) | np.isposinf(a) if a.dtype.kind == "f" else ~np.isfinite(a)
+    if a.dtype.kind == "f" and "log" not in name.split("_"):
+        bad |= np.isneginf(a)
+    if bad.any():
+        idx = tuple(int(i) for i in np.argwhere(bad)[0])
+        raise ModelError(
+            f,
+            f"array {name!r} contains {a[idx]} at index {idx} ({int(bad.sum())} non-finite "
+            "values): the model is corrupt (retrain it with `l2d train`)",
+        )

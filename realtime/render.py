@@ -1065,6 +1065,14 @@ class HeadlessBackend:
             raise RenderError(
                 f"cannot create a headless EGL context ({e}); is Mesa EGL installed?"
             ) from e
+        limit = int(self.ctx.info.get("GL_MAX_RENDERBUFFER_SIZE") or 0)
+        if limit and max(w, h) > limit:
+            self.ctx.release()
+            _egl_release_thread()
+            raise ParameterError(
+                f"render size {w}x{h} is larger than this OpenGL driver's limit "
+                f"({limit} px per side)"
+            )
         self.size = (w, h)
         self.samples = int(samples)
         self._color = self.ctx.renderbuffer((w, h), 4, samples=self.samples)
@@ -1449,7 +1457,10 @@ class AvatarSink(Sink):
         except BaseException as e:
             self._error = e
         finally:
-            self._shutdown()
+            try:
+                self._shutdown()
+            except BaseException as e:  # e.g. the recording's encoder: reported by close()
+                self._error = self._error or e
 
     def _shutdown(self) -> None:
         if self._writer is not None:
@@ -1484,6 +1495,8 @@ class AvatarSink(Sink):
             self._stop.set()
             self._thread.join(timeout=10.0)
             self._thread = None
+            if self.record and self._error is not None:
+                raise RenderError(f"recording {self.record} failed: {self._error}") from self._error
         elif not self.threaded:
             self._shutdown()
 

@@ -26,6 +26,19 @@ class VideoError(L2DError):
     """ffmpeg failed to encode or mux."""
 
 
+#: containers :class:`VideoWriter` writes (H.264 video + AAC audio); ``.webm`` / ``.avi``
+#: and anything else are refused up front (ffmpeg would fail, or mis-time, at the end)
+VIDEO_SUFFIXES = (".mp4", ".m4v", ".mov", ".mkv")
+
+
+def check_video_path(path: str | Path, option: str | None = None) -> Path:
+    """Check up front that ``path`` is a writable video file name with a suffix in
+    :data:`VIDEO_SUFFIXES` (raises :class:`ParameterError` naming ``option``)."""
+    from .cliargs import check_output_path
+
+    return check_output_path(path, kind="file", option=option, suffixes=VIDEO_SUFFIXES)
+
+
 def ffmpeg_exe() -> str:
     """Path of the ffmpeg binary bundled with imageio-ffmpeg."""
     import imageio_ffmpeg
@@ -65,8 +78,11 @@ class VideoWriter:
             raise ParameterError(f"video size must be even and >= 16 px, got {w}x{h}")
         if not fps > 0:
             raise ParameterError(f"video fps must be > 0, got {fps}")
-        self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.path = check_video_path(path)
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+        except OSError as e:
+            raise ParameterError(f"{self.path}: cannot create its directory ({e})") from e
         self.size = (w, h)
         self.fps = float(fps)
         self.audio = Path(audio) if audio else None
@@ -385,7 +401,11 @@ class VideoSink(Sink):
             if self._error is not None:
                 raise VideoError(f"video sink failed: {self._error}") from self._error
         else:
-            self._finish()
+            try:
+                self._finish()
+            except BaseException as e:
+                self._error = self._error or e
+                raise
 
     def stats(self) -> dict:
         return {

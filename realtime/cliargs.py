@@ -1,0 +1,107 @@
+"""Option types and checks shared by the ``l2d`` subcommands.
+
+Light on purpose (argparse, os, pathlib only): every command module imports it at
+registration time.
+
+- :func:`seed_type`: the ``type=`` of every ``--seed`` option (0 .. 2**32 - 1, the
+  range numpy and scikit-learn accept);
+- :func:`check_output_path`: called while a command validates its arguments, before
+  the long work starts, so that an output that cannot be written is one clear
+  :class:`~.errors.ParameterError` instead of a traceback (or a lost result) at the end.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+from collections.abc import Iterable
+from pathlib import Path
+from typing import Literal
+
+from .errors import ParameterError
+
+#: largest ``--seed`` (numpy's SeedSequence and scikit-learn take 32-bit seeds)
+SEED_MAX = 2**32 - 1
+
+
+def seed_type(s: str) -> int:
+    """argparse ``type`` of ``--seed``: an integer in 0 .. 2**32 - 1."""
+    try:
+        v = int(s)
+    except (TypeError, ValueError):
+        raise argparse.ArgumentTypeError(
+            f"expected an integer in 0..{SEED_MAX} (2**32 - 1), got {s!r}"
+        ) from None
+    if not 0 <= v <= SEED_MAX:
+        raise argparse.ArgumentTypeError(
+            f"must be an integer in 0..{SEED_MAX} (2**32 - 1), got {v}"
+        )
+    return v
+
+
+def _has_suffix(p: Path, suffixes: Iterable[str]) -> bool:
+    name = p.name.lower()
+    return any(name.endswith(s.lower()) for s in suffixes)
+
+
+def check_output_path(
+    path: str | Path,
+    *,
+    kind: Literal["file", "dir"] = "file",
+    option: str | None = None,
+    suffixes: Iterable[str] | None = None,
+) -> Path:
+    """Check, without writing anything, that ``path`` can be written; return it as a Path.
+
+    kind : ``"file"``: a file to (over)write: ``path`` must not be a directory;
+        ``"dir"``: a directory to create or write into: ``path`` must not be a file.
+    option : how the command line names the path (e.g. ``"--json"``), for the message
+    suffixes : allowed file name endings (e.g. ``(".mp4", ".mkv")``), case-insensitive
+
+    The missing parent directories must be creatable: the nearest existing ancestor must
+    be a writable directory. Raises :class:`ParameterError` (one line, naming the option
+    and the path) otherwise.
+    """
+    p = Path(path)
+    what = f"{option} {p}" if option else str(p)
+    if str(path) == "":
+        raise ParameterError(f"{option or 'output path'}: empty path")
+    if suffixes is not None:
+        suffixes = tuple(suffixes)
+        if not _has_suffix(p, suffixes):
+            raise ParameterError(f"{what}: unsupported file type; use {', '.join(suffixes)}")
+    if kind == "file":
+        if p.is_dir():
+            raise ParameterError(f"{what}: is a directory (expected a file name)")
+        if p.exists() and not os.access(p, os.W_OK):
+            raise ParameterError(f"{what}: file exists and is not writable")
+    elif kind == "dir":
+        if p.exists() and not p.is_dir():
+            raise ParameterError(f"{what}: exists and is not a directory")
+        if p.is_dir():
+            if not os.access(p, os.W_OK | os.X_OK):
+                raise ParameterError(f"{what}: directory is not writable")
+            return p
+    else:
+        raise ParameterError(f"check_output_path: kind must be 'file' or 'dir', got {kind!r}")
+    # the nearest existing ancestor must be a writable directory (the rest is created)
+    for a in p.absolute().parents:
+        if not a.exists():
+            if a.is_symlink():
+                raise ParameterError(f"{what}: {a} is a broken symbolic link")
+            continue
+        if not a.is_dir():
+            raise ParameterError(f"{what}: {a} is not a directory")
+        if not os.access(a, os.W_OK | os.X_OK):
+            raise ParameterError(f"{what}: directory {a} is not writable")
+        break
+    return p
+
+
+def check_output_args(args: argparse.Namespace, **kinds: Literal["file", "dir"]) -> None:
+    """:func:`check_output_path` on each named option of ``args`` that is set, e.g.
+    ``check_output_args(args, json="file", plots="dir")`` checks ``--json`` and ``--plots``."""
+    for dest, kind in kinds.items():
+        v = getattr(args, dest, None)
+        if v:
+            check_output_path(v, kind=kind, option="--" + dest.replace("_", "-"))
