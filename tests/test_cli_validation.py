@@ -20,11 +20,11 @@ from learn2dance.realtime.errors import ModelError, ParameterError
 
 @pytest.fixture(scope="module")
 def tiny(tmp_path_factory):
-    """A tiny trained model (2 demo pieces, small HMMs: ~6 s) and a 3 s clip."""
+    """A tiny trained model (1 demo piece, small HMMs: ~4 s) and a 3 s clip."""
     d = tmp_path_factory.mktemp("cli_validation")
     corpus, model = d / "corpus", d / "model"
-    assert main(["corpus", "demo", str(corpus), "--pieces", "2"]) == 0
-    train = ["train", str(corpus), "-o", str(model), "--iter", "2", "--states", "2"]
+    assert main(["corpus", "demo", str(corpus), "--pieces", "1"]) == 0
+    train = ["train", str(corpus), "-o", str(model), "--iter", "1", "--states", "2"]
     assert main(train + ["--mix", "1", "--k-max", "4"]) == 0
     audio = sorted((corpus / "pieces").glob("*/audio.wav"))[0]
     y, sr = sf.read(str(audio), dtype="float32")
@@ -325,7 +325,9 @@ def test_synth_stores_paths_relative_to_its_json(tiny, tmp_path, monkeypatch):
     model, clip = tiny
     monkeypatch.chdir(tmp_path)
     shutil.copy(clip, tmp_path / "clip.wav")
-    assert main(["synth", str(model), "clip.wav", "-o", "out/s", "--fps", "10"]) == 0
+    (tmp_path / "bars.json").write_text(json.dumps({"bars": [0.0, 1.0, 2.0, 3.0]}))
+    argv = ["synth", str(model), "clip.wav", "-o", "out/s", "--fps", "10", "--bars", "bars.json"]
+    assert main(argv) == 0
     js = tmp_path / "out" / "s.json"
     d = json.loads(js.read_text())
     assert d["audio"] == "../clip.wav" and d["bvh"] == "s.bvh"
