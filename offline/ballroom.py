@@ -806,7 +806,12 @@ def import_ballroom(
             + (f" [{', '.join(flags)}]" if flags else "")
         )
     if not staged:
-        raise CorpusError(src, "pieces", f"no {dance} piece could be imported (see the report)")
+        raise CorpusError(
+            src,
+            "pieces",
+            f"no {dance} piece could be imported (nothing was written; each piece's reason "
+            "is in the progress lines)",
+        )
     # skeletons: one per piece, or one shared by all imported motion
     with_motion = [s for s in staged if s["pts"] is not None]
     skeletons: dict[str, Any] = {}
