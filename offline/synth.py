@@ -93,19 +93,50 @@ def track_bars(
     *,
     with_beats: bool = False,
     tempo_prior: tuple[float, float] | None = None,
+    meters: tuple[int, ...] | None = None,
+    with_meter: bool = False,
 ):
     """Bar boundaries (s) tracked in the audio with ``realtime.beats.track_offline``.
-    With ``with_beats=True`` returns ``(bars, beats)`` (both in seconds). ``tempo_prior``
+    With ``with_beats=True`` returns ``(bars, beats)`` (both in seconds), with
+    ``with_meter=True`` also the tracked meter: ``(bars, beats, meter)``. ``tempo_prior``
     (BPM, octaves): the model's training tempo as the tracker's prior (see
-    ``DanceModel.tempo_prior``); None = the tracker's default."""
+    ``DanceModel.tempo_prior``); None = the tracker's default. ``meters``: estimate the
+    meter among these (a multi-meter model's, :func:`tracked_meters`) instead of ``meter``."""
     duration = y.shape[0] / sr
     kw = tempo_prior_kwargs(tempo_prior)
-    r = track_offline(y, sr, meter=meter if meter in (2, 3, 4) else None, **kw)
+    if meters is not None and len(meters) > 1:
+        r = track_offline(y, sr, meter=None, meters=tuple(meters), **kw)
+    else:
+        r = track_offline(y, sr, meter=meter if meter in (2, 3, 4) else None, **kw)
     bars = downbeats_to_bars(np.asarray(r.downbeats, float), duration)
     beats = np.asarray(r.beats, float)
     if bars.size < 2:
         raise ParameterError("could not track at least one bar in the audio (try --bars)")
+    if with_meter:
+        return bars, beats, int(r.meter)
     return (bars, beats) if with_beats else bars
+
+
+def tracked_meters(model: Any) -> tuple[int, ...]:
+    """A model trained in several meters the tracker follows (2, 3, 4; e.g. the demo
+    corpus's 3/4 and 4/4): those meters, which the music's meter is estimated among (as
+    the live engine does); () for a single-meter model."""
+    ms = tuple(sorted({int(m) for m in getattr(model, "meters", [model.meter]) if m in (2, 3, 4)}))
+    return ms if len(ms) > 1 else ()
+
+
+def meter_penalty(model: Any, meter: int | None) -> np.ndarray | None:
+    """(N,) log-emission offsets of a multi-meter model for bars in ``meter``: 0 for the
+    units danced in that meter, ``-METER_PENALTY`` for the others (the live engine's rule,
+    ``LiveModel.meter_penalty``); None for single-meter models."""
+    from learn2dance.realtime.online_decoder import METER_PENALTY
+
+    if meter is None or not tracked_meters(model):
+        return None
+    mask = np.asarray(model.meter_mask(int(meter)), bool)
+    if not mask.any():
+        return None
+    return np.where(mask, 0.0, -METER_PENALTY)
 
 
 def bar_frame_starts(bar_times: np.ndarray, fps: float) -> np.ndarray:
@@ -169,8 +200,11 @@ def decode_units(
     bar_times: np.ndarray,
     mode: str,
     seed: int,
+    meter: int | None = None,
 ) -> list[str]:
-    """Decode a bar-unit label per bar from the audio with the model's decoder ``mode``."""
+    """Decode a bar-unit label per bar from the audio with the model's decoder ``mode``.
+    ``meter``: the bars' tracked meter; a multi-meter model then dances them with the
+    units of that meter (:func:`meter_penalty`)."""
     from learn2dance.realtime.features import bar_features, cscc, frame_times
 
     if mode not in MODES:
@@ -179,6 +213,9 @@ def decode_units(
     times = frame_times(feats.shape[0], model.features)
     bars = bar_features(feats, times, bar_times)
     log_b = model.score_bars(bars)
+    pen = meter_penalty(model, meter)
+    if pen is not None:
+        log_b = np.asarray(log_b) + pen[None, :]
     return model.decode(log_b, mode=MODES[mode], seed=seed)
 
 
@@ -258,6 +295,7 @@ def synth(
     y, sr = load_audio(audio, sr=model.sample_rate)
     duration = y.shape[0] / sr
     beat_times = None
+    meter: int | None = None  # the music's meter, when estimated (multi-meter models)
     if bars_file is not None:
         bar_times = read_bars_file(bars_file, duration)
         bar_src = f"file {bars_file}"
@@ -267,24 +305,32 @@ def synth(
                 f"note: the model's meter ({model.meter} beats per bar) is not one the beat "
                 "tracker follows (2, 3, 4): it estimates the meter of the music"
             )
-        say("tracking beats and bars ...")
-        bar_times, beat_times = track_bars(
+        multi = tracked_meters(model)
+        say(
+            "tracking beats and bars"
+            + (f" (meter estimated among the model's {multi})" if multi else "")
+            + " ..."
+        )
+        bar_times, beat_times, bar_meter = track_bars(
             y,
             sr,
             int(model.meter),
-            with_beats=True,
+            with_meter=True,
             tempo_prior=model.tempo_prior if model_tempo else None,
+            meters=multi or None,
         )
+        if multi:
+            meter = bar_meter
         bar_src = "tracked"
     bar_times = bar_times[bar_times <= duration + 0.05]
     if bar_times.size < 2:
         raise ParameterError("no complete bar inside the audio")
     say(f"{bar_times.size - 1} bars ({bar_src}); decoding figures ({mode}) ...")
-    units = decode_units(model, y, sr, bar_times, mode, seed)
+    units = decode_units(model, y, sr, bar_times, mode, seed, meter=meter)
     say("generating motion ...")
     n_out = max(1, int(np.ceil(duration * fps - 1e-9)))
     ft = np.arange(n_out) / fps
-    gen.setdefault("meter", int(model.meter))
+    gen.setdefault("meter", int(meter or model.meter))
     gen.setdefault("accent", DEFAULT_BEAT_ACCENT)
     root, ang = synthesize_motion(
         fm, units, bar_times, ft, np.random.default_rng(seed), beats=beat_times, **gen
@@ -304,6 +350,7 @@ def synth(
         "fps": float(fps),
         "duration_s": round(duration, 6),
         "bars_source": bar_src,
+        "meter": int(meter or model.meter),
         "n_frames": int(n_out),
         "bvh": bvh_path.name,
         "bars": [
@@ -321,7 +368,14 @@ def synth(
     if video is not None:
         say(f"rendering {n_out} frames to {video} ...")
         render_video(
-            video, fm, root, ang, fps, audio=audio, bars=summary["bars"], meter=int(model.meter)
+            video,
+            fm,
+            root,
+            ang,
+            fps,
+            audio=audio,
+            bars=summary["bars"],
+            meter=int(meter or model.meter),
         )
         summary["video"] = str(video)
     return summary
