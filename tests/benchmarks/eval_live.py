@@ -54,7 +54,7 @@ from learn2dance.offline.train import (
 )
 from learn2dance.realtime import decoding
 from learn2dance.realtime.engine import _descriptor
-from learn2dance.realtime.online_decoder import OnlineDecoder
+from learn2dance.realtime.online_decoder import METER_PENALTY, OnlineDecoder
 
 LAGS = (0, 1, 2, 4)
 LOOKAHEADS = (1, 2, 4)
@@ -87,15 +87,19 @@ def gap_bootstrap(levels: dict, n_boot: int = 2000, seed: int = 0) -> dict:
     return out
 
 
-def committed(dec: OnlineDecoder, log_b: np.ndarray, desc: list, lookahead: int) -> list[int]:
-    """Drive the decoder as the engine does: commit bar t once bars < t + N are observed."""
+def committed(
+    dec: OnlineDecoder, log_b: np.ndarray, desc: list, lookahead: int, mask=None
+) -> list[int]:
+    """Drive the decoder as the engine does: commit bar t once bars < t + N are observed
+    (``mask``: the piece's meter's units, passed to every commit as the engine does for
+    multi-meter models; unheard bars only use it)."""
     T = log_b.shape[0]
     out, k = [], 0
     for t in range(T):
         while k < min(T, t + lookahead):
             dec.observe(k, log_b[k], desc[k])
             k += 1
-        out.append(dec.commit(t).state)
+        out.append(dec.commit(t, meter_mask=mask if lookahead == 0 else None).state)
         if lookahead == 0:
             dec.observe(k, log_b[k], desc[k])
             k += 1
@@ -151,6 +155,13 @@ def main() -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--json", default=None)
     ap.add_argument(
+        "--meter-mask",
+        choices=("auto", "on", "off"),
+        default="auto",
+        help="dance each bar with the units of its piece's meter, as l2d live / l2d synth do "
+        "for multi-meter models (auto: on when the training pieces have several meters)",
+    )
+    ap.add_argument(
         "--bootstrap",
         type=int,
         default=2000,
@@ -186,12 +197,24 @@ def main() -> int:
         labels = tr.labels
         A, pi, G = tr.ngram.log_A_, tr.ngram.log_start_, np.asarray(tr.groups, bool)
         gdict = {u: set(v) for u, v in group_lists(tr.groups, labels).items()}
+        um: dict[str, set[int]] = {u: set() for u in labels}
+        for q in train_c.pieces:
+            for u in q.bar_unit_labels():
+                um.setdefault(u, set()).add(q.meter)
+        n_meters = len({q.meter for q in train_c.pieces if q.meter in (2, 3, 4)})
+        use_mask = args.meter_mask == "on" or (args.meter_mask == "auto" and n_meters > 1)
         for pi_k, pid in enumerate(test_ids):
             p = by_id[pid]
             ref = p.bar_unit_labels()
             song = set(ref)
             bl = bars[pid]
             log_b = tr.scorer.score_bars(bl)
+            mask = None
+            if use_mask:  # the engine's rule (LiveModel.meter_penalty), the true meter
+                mk = np.array([p.meter in um.get(u, set()) for u in labels])
+                if mk.any():
+                    mask = mk
+                    log_b = log_b + np.where(mk, 0.0, -METER_PENALTY)[None, :]
             desc = [_descriptor(b) for b in bl]
             seed = int(np.random.default_rng([args.seed, f, pi_k]).integers(1 << 30))
             add(
@@ -220,7 +243,7 @@ def main() -> int:
             )
             add(
                 "live",
-                committed(OnlineDecoder(A, pi, groups=G), log_b, desc, 0),
+                committed(OnlineDecoder(A, pi, groups=G), log_b, desc, 0, mask),
                 labels,
                 ref,
                 gdict,
@@ -228,7 +251,7 @@ def main() -> int:
             )
             add(
                 "live_recover_history",
-                committed(OnlineDecoder(A, pi, groups=G, recover="history"), log_b, desc, 0),
+                committed(OnlineDecoder(A, pi, groups=G, recover="history"), log_b, desc, 0, mask),
                 labels,
                 ref,
                 gdict,
@@ -236,7 +259,7 @@ def main() -> int:
             )
             add(
                 "live_flat",
-                committed(OnlineDecoder(A, pi, groups=G, anticipate="flat"), log_b, desc, 0),
+                committed(OnlineDecoder(A, pi, groups=G, anticipate="flat"), log_b, desc, 0, mask),
                 labels,
                 ref,
                 gdict,
@@ -244,7 +267,7 @@ def main() -> int:
             )
             add(
                 "live_path",
-                committed(OnlineDecoder(A, pi, groups=G, commit_rule="path"), log_b, desc, 0),
+                committed(OnlineDecoder(A, pi, groups=G, commit_rule="path"), log_b, desc, 0, mask),
                 labels,
                 ref,
                 gdict,
@@ -254,7 +277,7 @@ def main() -> int:
             if keys is not None and len(keys) == len(bl):
                 add(
                     "live_oracle_structure",
-                    committed(StructureOracle(A, pi, groups=G, keys=keys), log_b, desc, 0),
+                    committed(StructureOracle(A, pi, groups=G, keys=keys), log_b, desc, 0, mask),
                     labels,
                     ref,
                     gdict,
@@ -262,7 +285,9 @@ def main() -> int:
                 )
             add(
                 "live_likely",
-                committed(OnlineDecoder(A, pi, mode="likely", seed=seed, groups=G), log_b, desc, 0),
+                committed(
+                    OnlineDecoder(A, pi, mode="likely", seed=seed, groups=G), log_b, desc, 0, mask
+                ),
                 labels,
                 ref,
                 gdict,
@@ -271,7 +296,11 @@ def main() -> int:
             add(
                 "live_exchangeable",
                 committed(
-                    OnlineDecoder(A, pi, mode="exchangeable", seed=seed, groups=G), log_b, desc, 0
+                    OnlineDecoder(A, pi, mode="exchangeable", seed=seed, groups=G),
+                    log_b,
+                    desc,
+                    0,
+                    mask,
                 ),
                 labels,
                 ref,
@@ -328,6 +357,7 @@ def main() -> int:
         "fold_seconds": timing,
         "seconds": round(time.perf_counter() - t_start, 1),
         "note": "bars = the corpus's labelled bars (decoders compared, tracker excluded)",
+        "meter_mask": args.meter_mask,
     }
     print(f"{'variant':24s} {'APS':>6s} {'gap':>7s}  L0    L1    L2    L3   gap 95% CI (pieces)")
     for name, r in res.items():
