@@ -736,8 +736,12 @@ class Engine:
                     **model.tracker_kwargs(self.cfg.model_tempo),
                 )
             else:
+                # a meter the tracker cannot follow (e.g. a 5/4 corpus) is estimated among
+                # 2, 3, 4, as l2d synth does
                 tracker = BeatTracker(
-                    self.sr, meter=model.meter, **model.tracker_kwargs(self.cfg.model_tempo)
+                    self.sr,
+                    meter=model.meter if model.meter in _METERS else None,
+                    **model.tracker_kwargs(self.cfg.model_tempo),
                 )
         self.tracker = tracker
         if generator is None:

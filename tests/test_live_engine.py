@@ -523,3 +523,13 @@ def test_multi_meter_model_dances_each_bar_with_its_meters_figures():
     eng2, _, gen2, _, src2 = make(seconds=6.0)
     eng2.run(src2)
     assert gen2.meters and all(m is None for m in gen2.meters)
+
+
+def test_model_meter_the_tracker_cannot_follow_is_estimated():
+    """A model trained in 5/4 (the corpus format allows 1-16 beats per bar) runs live: the
+    default tracker estimates the meter among 2, 3, 4 (as l2d synth does) instead of the
+    engine refusing to start."""
+    from learn2dance.realtime.beats import BeatTracker
+
+    eng = Engine(fake_model(meter=5), [], EngineConfig(), generator=FakeGenerator())
+    assert isinstance(eng.tracker, BeatTracker) and eng.tracker._bar.meters == (2, 3, 4)
