@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from learn2dance.realtime.cliargs import SEED_MAX, seed_type
+from learn2dance.realtime.cliargs import SEED_MAX, finite_float, int_range, seed_type
 
 HELP = """\
 Synthesize a dance for AUDIO with the model in MODEL_DIR (trained by `l2d train` on a
@@ -53,28 +53,33 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--seed", type=seed_type, default=0, help=f"random seed, 0..{SEED_MAX} (default 0)"
     )
-    p.add_argument("--fps", type=float, default=30.0, help="output frames per second (default 30)")
+    p.add_argument(
+        "--fps",
+        type=finite_float(0.0, min_open=True),
+        default=30.0,
+        help="output frames per second, > 0 (default 30)",
+    )
     p.add_argument(
         "-K",
         dest="K",
-        type=int,
+        type=int_range(min=1),
         default=4,
-        help="oversampling factor of the figure-model sampling (paper IV-B; default 4)",
+        help="oversampling factor of the figure-model sampling, >= 1 (paper IV-B; default 4)",
     )
     p.add_argument(
         "--variation",
-        type=float,
+        type=finite_float(min=0.0),
         default=1.0,
-        help="scale of the HMM-sampled variation around each figure's mean trajectory "
-        "(0 = mean trajectories only; default 1)",
+        help="scale of the HMM-sampled variation around each figure's mean trajectory, "
+        ">= 0 (0 = mean trajectories only; default 1)",
     )
     add_beat_accent_option(p)
     p.add_argument(
         "--delta",
-        type=int,
+        type=int_range(min=0),
         default=None,
-        help="half-width in model frames of the cubic smoothing at figure boundaries "
-        "(default: 0.2 s worth)",
+        help="half-width in model frames of the cubic smoothing at figure boundaries, >= 0 "
+        "(0 = none; default: 0.2 s worth)",
     )
     p.add_argument(
         "--no-model-tempo",

@@ -3,11 +3,26 @@ via soundfile when libsndfile supports it, else librosa/audioread)."""
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 
 import numpy as np
 
 from .errors import AudioError
+
+
+def _librosa_load(path: Path) -> tuple[np.ndarray, int]:
+    """``librosa.load`` (native rate, all channels) without its fallback chatter: the
+    "PySoundFile failed. Trying audioread instead." UserWarning and the audioread
+    deprecation FutureWarning. A file it cannot decode still raises."""
+    import librosa
+
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=r"PySoundFile failed", category=UserWarning)
+        warnings.filterwarnings(
+            "ignore", message=r"(?s).*__audioread_load.*Deprecated", category=FutureWarning
+        )
+        return librosa.load(str(path), sr=None, mono=False)
 
 
 def load_audio(
@@ -19,20 +34,22 @@ def load_audio(
     naming the file when it cannot be read.
     """
     p = Path(path)
+    if p.is_dir():
+        raise AudioError(f"{p}: is a directory, not an audio file")
     if not p.is_file():
         raise AudioError(f"{p}: audio file not found")
     try:
         import soundfile as sf
 
         y, file_sr = sf.read(str(p), dtype="float32", always_2d=True)
-    except Exception:
+    except Exception as e_sf:
         try:
-            import librosa
-
-            y, file_sr = librosa.load(str(p), sr=None, mono=False)
+            y, file_sr = _librosa_load(p)
             y = np.atleast_2d(y).T.astype(np.float32)
         except Exception as e:
-            raise AudioError(f"{p}: cannot decode audio ({type(e).__name__}: {e})") from e
+            why = f"{type(e).__name__}: {e}" if str(e) else type(e).__name__
+            sf_why = str(e_sf).splitlines()[0] if str(e_sf) else type(e_sf).__name__
+            raise AudioError(f"{p}: cannot decode audio ({why}; soundfile: {sf_why})") from e
     if mono:
         y = y.mean(axis=1)
     if sr is not None and sr != file_sr:

@@ -10,9 +10,13 @@ from pathlib import Path
 
 HELP = """\
 Track beats, downbeats, tempo and meter in an audio file and write them as JSON:
-{"tempo_bpm": float, "meter": int, "beats": [s...], "downbeats": [s...],
- "positions": [1..meter per beat], "latency_ms": {...}, "mode": "online"|"offline"}.
-Times are seconds of audio from the start of the file.
+{"tempo_bpm": float, "meter": int, "meter_changes": [[s, meter]...], "beats": [s...],
+ "downbeats": [s...], "positions": [1..meter per beat], "latency_ms": {...},
+ "mode": "online"|"offline"}.
+Times are seconds of audio from the start of the file. "tempo_bpm" is 60 / the median
+beat interval; "meter" is the meter most beats were reported in (online, the tracker
+revises it as it goes: "meter_changes" lists each change, the first at the first beat;
+"tempo_bpm_final" is the tracker's last tempo estimate).
 
 --online (default) feeds the causal tracker block by block exactly as the live engine
 does (latency_ms gives the declared analysis latency and the measured report latency
@@ -64,7 +68,29 @@ def _block(s: str) -> int:
     return n
 
 
-def register(sub) -> None:
+def reported_meter(meters: list[int], default: int) -> int:
+    """The meter most beats were reported in (ties: the later one to be reported);
+    ``default`` (the tracker's estimate) without beats."""
+    if not meters:
+        return int(default)
+    counts: dict[int, int] = {}
+    for m in meters:
+        counts[m] = counts.get(m, 0) + 1
+    last_seen = {m: i for i, m in enumerate(meters)}
+    return int(max(counts, key=lambda m: (counts[m], last_seen[m])))
+
+
+def meter_changes(times: list[float], meters: list[int]) -> list[list[float | int]]:
+    """``[[time_s, meter], ...]``: the first beat's meter, then each beat where the
+    reported meter changed."""
+    out: list[list[float | int]] = []
+    for t, m in zip(times, meters, strict=True):
+        if not out or out[-1][1] != m:
+            out.append([round(float(t), 4), int(m)])
+    return out
+
+
+def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "beats",
         help="track beats / bars / tempo of an audio file (online or offline), write JSON",
@@ -164,33 +190,37 @@ def run(args: argparse.Namespace) -> int:
             "beats": [round(float(t), 4) for t in res.beats],
             "downbeats": [round(float(t), 4) for t in res.downbeats],
             "positions": [int(p) for p in res.positions],
+            "meter_changes": meter_changes(
+                [float(t) for t in res.beats[:1]], [int(res.meter)] * min(1, len(res.beats))
+            ),
             "latency_ms": {"declared": None, "note": "offline: whole file, look-ahead"},
         }
         out["tempo_prior"] = kw or None
     else:
         bt = BeatTracker(sr, meter=meter, channels=1 if y.ndim == 1 else y.shape[1], **kw)
         ev = []
+        meters: list[int] = []  # the tracker's meter when each beat was reported
         step = args.block
         next_report = time.perf_counter() + 2.0
         for i in range(0, y.shape[0], step):
-            ev += bt.process(y[i : i + step])
+            new = bt.process(y[i : i + step])
+            ev += new
+            meters += [int(bt.meter)] * len(new)
             if time.perf_counter() > next_report:
                 print(f"l2d beats: {i / sr:6.1f} / {dur:.1f} s, {len(ev)} beats", file=sys.stderr)
                 next_report += 2.0
         lat = np.array([1e3 * (e.reported_s - e.time_s) for e in ev]) if ev else np.zeros(0)
         ibis = np.diff([e.time_s for e in ev])
-        # the second half's beat intervals; with fewer than two beats, the tracker's own
-        # current tempo estimate (the last beat's, else the filter's)
-        if ibis.size:
-            tempo = 60.0 / float(np.median(ibis[len(ibis) // 2 :]))
-        elif ev:
-            tempo = float(ev[-1].tempo_bpm)
-        else:
-            tempo = 0.0
+        # the median interval of the emitted beats (as offline); with fewer than two
+        # beats, the tracker's own tempo estimate (the last beat's)
+        final = float(ev[-1].tempo_bpm) if ev else (float(bt.tempo_bpm or 0.0))
+        tempo = 60.0 / float(np.median(ibis)) if ibis.size else final
         out = {
             "mode": "online",
             "tempo_bpm": float(tempo),
-            "meter": int(bt.meter),
+            "tempo_bpm_final": final,
+            "meter": reported_meter(meters, int(bt.meter)),
+            "meter_changes": meter_changes([e.time_s for e in ev], meters),
             "beats": [round(e.time_s, 4) for e in ev],
             "downbeats": [round(e.time_s, 4) for e in ev if e.position == 1],
             "positions": [int(e.position) for e in ev],

@@ -36,6 +36,7 @@ import argparse
 import hashlib
 import json
 import os
+import shlex
 import shutil
 import subprocess
 import sys
@@ -108,6 +109,47 @@ class DemoPlan:
     pose_fps: float = 60.0
     sample_rate: int = 22050
     block: int = 512
+
+
+#: ``--out`` default (also what :func:`demo_rerun_options` leaves out)
+DEFAULT_OUT = "l2d-demo"
+
+
+def demo_rerun_options(args: argparse.Namespace) -> list[str]:
+    """The options of this run that another ``l2d demo`` needs to reuse its corpus, model
+    and track (and write beside them): ``--out``, ``--fast``, ``--seed``, ``--pieces``,
+    ``--seconds``, ``--mode``, ``--no-osc``, each only when not the default."""
+    opts: list[str] = []
+    out = getattr(args, "out", DEFAULT_OUT)
+    if out is not None and str(out) != DEFAULT_OUT:
+        opts += ["--out", str(out)]
+    if getattr(args, "fast", False):
+        opts.append("--fast")
+    if getattr(args, "seed", 0):
+        opts += ["--seed", str(args.seed)]
+    if getattr(args, "pieces", None) is not None:
+        opts += ["--pieces", str(args.pieces)]
+    if getattr(args, "seconds", None) is not None:
+        opts += ["--seconds", f"{args.seconds:g}"]
+    if getattr(args, "mode", "best") != "best":
+        opts += ["--mode", str(args.mode)]
+    if getattr(args, "no_osc", False):
+        opts.append("--no-osc")
+    return opts
+
+
+def demo_compare_line(args: argparse.Namespace | None) -> str:
+    """The "Try next" line that reruns the demo with(out) look-ahead, with this run's
+    options (see :func:`demo_rerun_options`) so that it reuses its caches."""
+    opts = demo_rerun_options(args) if args is not None else []
+    if args is not None and getattr(args, "lookahead", 0):
+        cmd = opts + ["--headless"]
+        why = "live: each figure chosen before its bar is heard"
+    else:
+        cmd = opts + ["--lookahead", "4", "--headless"]
+        why = "replay: each figure chosen with its bar's music"
+    text = shlex.join(["l2d", "demo", *cmd])
+    return f"  {text:<37}  # {why} (compare timeline.txt)"
 
 
 def make_plan(args: argparse.Namespace) -> DemoPlan:
@@ -941,7 +983,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--out",
-        default="l2d-demo",
+        default=DEFAULT_OUT,
         metavar="DIR",
         help="where the corpus, model, track and outputs go (default: ./l2d-demo)",
     )
@@ -1108,7 +1150,9 @@ def run(args: argparse.Namespace) -> int:
     from .cmd_live import _json_default
 
     stats_p.write_text(json.dumps(st, indent=1, default=_json_default) + "\n")
-    print_summary(out, corpus, model, model_meta, track, res, quality, st, pt, pj, stats_p, show)
+    print_summary(
+        out, corpus, model, model_meta, track, res, quality, st, pt, pj, stats_p, show, args
+    )
     if show.startswith("headless") and "video" not in res.outputs:
         print(
             "l2d demo: no video was made (see the OpenGL hints above); the timeline, "
@@ -1132,6 +1176,7 @@ def print_summary(
     pj: Path,
     stats_p: Path,
     show: str,
+    args: argparse.Namespace | None = None,
 ) -> None:
     """Where everything went, how it went, and what to try next (stdout)."""
     d = st["demo"]
@@ -1190,8 +1235,7 @@ def print_summary(
         f"--vmc 127.0.0.1:{VMC_PORT}   # dance to your sound card",
         f"  l2d live {m} --input {tw} --speed 1 --play --window --control {CONTROL_PORT}"
         f"   # then: python demo/osc_control.py --port {CONTROL_PORT} figure F03",
-        "  l2d demo --lookahead 4 --headless      # replay: each figure chosen with its bar's "
-        "music (compare timeline.txt)",
+        demo_compare_line(args),
         f"  l2d synth {m} YOUR_SONG.wav -o out/song --video out/song.mp4   # choreograph your music",
         "  bash demo/train_your_corpus.sh YOUR_CORPUS_DIR                # train on your own corpus",
         "  bash demo/live_soundcard.sh --help   |   demo/vmc_vseeface_unity.md   |   docs/demo.md",

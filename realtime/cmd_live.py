@@ -9,8 +9,20 @@ import time
 from pathlib import Path
 from typing import Any
 
-from .cliargs import check_output_path, seed_type
+from .cliargs import check_output_path, finite_float, seed_type
 from .errors import L2DError, ParameterError
+
+
+def beat_accent_type(s: str) -> float:
+    """argparse ``type`` of ``--beat-accent``: a finite number with ``0 <= A < 1`` (the
+    range :func:`~.figure_models.check_beat_accent` accepts: the warp must stay monotone)."""
+    from .figure_models import check_beat_accent
+
+    v = finite_float(0.0, 1.0, max_open=True)(s)
+    try:
+        return check_beat_accent(v)
+    except ParameterError as e:  # pragma: no cover - same range as above
+        raise argparse.ArgumentTypeError(str(e)) from None
 
 
 def add_beat_accent_option(p: argparse.ArgumentParser) -> None:
@@ -19,7 +31,7 @@ def add_beat_accent_option(p: argparse.ArgumentParser) -> None:
 
     p.add_argument(
         "--beat-accent",
-        type=float,
+        type=beat_accent_type,
         default=DEFAULT_BEAT_ACCENT,
         metavar="A",
         help="time-warp the generated motion within each beat so that it slows to (1 - A)x its "
@@ -65,7 +77,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--speed",
-        type=float,
+        type=finite_float(min=0.0),
         default=1.0,
         help="file replay pace: 1 = real time, 0 = as fast as possible (file input only) "
         "(default: 1)",
@@ -289,11 +301,14 @@ def run(args: argparse.Namespace) -> int:
     from .control import ControlServer, parse_hostport
     from .engine import Engine, EngineConfig, LiveModel
 
-    if args.speed < 0:
-        raise ParameterError(f"--speed must be >= 0, got {args.speed}")
+    if not 0 <= args.speed < float("inf"):  # argparse refuses these too; nan fails here
+        raise ParameterError(f"--speed must be a finite number >= 0, got {args.speed}")
     if args.play and args.speed != 1:
         raise ParameterError(f"--play needs --speed 1 (real time), got --speed {args.speed:g}")
     check_outputs(args)
+    inp = str(args.input)
+    if inp != "default" and not inp.isdigit() and Path(inp).is_dir():  # before the model loads
+        raise ParameterError(f"--input {inp}: is a directory, not an audio file")
     model = LiveModel.from_dir(args.model)
     cfg = EngineConfig(
         mode=args.mode,
@@ -305,7 +320,6 @@ def run(args: argparse.Namespace) -> int:
         model_tempo=args.model_tempo,
         beat_accent=args.beat_accent,
     )
-    inp = str(args.input)
     p = Path(inp)
     is_file = p.is_file()
     if not is_file and p.suffix.lower() in (".wav", ".flac", ".ogg", ".mp3", ".aiff", ".opus"):

@@ -8,6 +8,8 @@ import sys
 import time
 from pathlib import Path
 
+from .cliargs import finite_float, int_range
+
 HELP = """\
 Render a dance headless (EGL; Mesa llvmpipe on a CPU-only machine) with the avatar
 renderer of the live show, and write an H.264 .mp4 (ffmpeg from imageio-ffmpeg) with the
@@ -52,10 +54,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--fps",
-        type=float,
+        type=finite_float(0.0, min_open=True),
         default=None,
         metavar="N",
-        help="video frames per second (default: the motion's frame rate); poses are "
+        help="video frames per second, > 0 (default: the motion's frame rate); poses are "
         "held / skipped to this rate",
     )
     p.add_argument(
@@ -63,13 +65,25 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--meter",
-        type=int,
+        type=int_range(min=1),
         default=None,
-        help="beats per bar for the HUD's beat dots and tempo with SYNTH.json (default: its "
+        help="beats per bar, >= 1, for the HUD's beat dots and tempo with SYNTH.json (default: its "
         "'meter' field, else the meter in its model's model.json, else 4)",
     )
-    p.add_argument("--start", type=float, default=0.0, help="first second to render (default 0)")
-    p.add_argument("--duration", type=float, default=None, help="seconds to render (default: all)")
+    p.add_argument(
+        "--start",
+        type=finite_float(min=0.0),
+        default=0.0,
+        metavar="S",
+        help="first second to render, >= 0 (default 0)",
+    )
+    p.add_argument(
+        "--duration",
+        type=finite_float(0.0, min_open=True),
+        default=None,
+        metavar="S",
+        help="seconds to render, > 0 (default: all)",
+    )
     p.add_argument("--no-hud", action="store_true", help="no HUD overlay")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     p.set_defaults(func=run)
@@ -228,6 +242,12 @@ def run(args: argparse.Namespace) -> int:
     else:
         check_video_path(args.output, option="-o")
     size = parse_size(args.size)
+    if args.fps is not None and not 0 < args.fps < float("inf"):
+        raise ParameterError(f"--fps must be a finite number > 0, got {args.fps}")
+    if not 0 <= args.start < float("inf"):  # argparse refuses these; a Namespace may not
+        raise ParameterError(f"--start must be a finite number >= 0, got {args.start}")
+    if args.duration is not None and not 0 < args.duration < float("inf"):
+        raise ParameterError(f"--duration must be a finite number > 0, got {args.duration}")
     data = load_input(args.input)
     audio = args.audio if args.audio not in (None, "none") else None
     if args.audio is None and data["audio"]:
@@ -239,14 +259,12 @@ def run(args: argparse.Namespace) -> int:
             "audio (give --audio FILE)",
             file=sys.stderr,
         )
-    if args.fps is not None and not args.fps > 0:
-        raise ParameterError(f"--fps must be > 0, got {args.fps}")
     meter = args.meter or data["meter"] or 4
     if not isinstance(meter, int) or isinstance(meter, bool) or meter < 1:
         raise ParameterError(f"--meter must be an integer >= 1, got {meter!r}")
     n = data["angles"].shape[0]
     total_s = n / data["fps"]
-    start = max(0.0, float(args.start))
+    start = float(args.start)
     end = total_s if args.duration is None else min(total_s, start + float(args.duration))
     if end <= start:
         raise ParameterError(

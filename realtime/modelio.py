@@ -73,6 +73,10 @@ def load_model_dir(
     array file is missing or corrupt, or when the schema or its version do not match.
     """
     d = Path(model_dir)
+    if d.exists() and not d.is_dir():
+        raise ModelError(
+            d, "is not a directory: give the model directory `l2d train` wrote (with model.json)"
+        )
     if not d.is_dir():
         raise ModelError(d, "model directory does not exist (train one with `l2d train`)")
     mj = d / "model.json"

@@ -66,3 +66,39 @@ def test_cli_tempo_prior(tmp_path, mode):
     assert d["tempo_prior"] == {"tempo_prior_bpm": 75.0, "tempo_prior_octaves": 0.3}
     with pytest.raises(SystemExit):
         main(["beats", str(p), "--tempo", "fast", "--json", str(out)])
+
+
+def test_online_meter_is_what_the_beats_were_reported_in(wav, tmp_path):
+    """--online: "meter" is the meter most beats were reported in, "meter_changes" when
+    it changed (first entry at the first beat), and every position fits the meter in
+    force; "tempo_bpm" is the median beat interval's, "tempo_bpm_final" the tracker's."""
+    p, _ = wav
+    out = tmp_path / "b.json"
+    assert main(["beats", str(p), "--online", "--block", "300", "--json", str(out)]) == 0
+    d = json.loads(out.read_text())
+    ch = d["meter_changes"]
+    assert ch and ch[0][0] == d["beats"][0]
+    assert all(a[1] != b[1] and a[0] < b[0] for a, b in zip(ch, ch[1:], strict=False))
+    per_beat = [[m for t0, m in ch if t0 <= t][-1] for t in d["beats"]]
+    assert all(pos <= m for pos, m in zip(d["positions"], per_beat, strict=True))
+    counts = {m: per_beat.count(m) for m in set(per_beat)}
+    assert d["meter"] == max(counts, key=counts.get) == 3
+    ibi = float(np.median(np.diff(d["beats"])))
+    assert d["tempo_bpm"] == pytest.approx(60.0 / ibi, rel=1e-3)
+    assert abs(d["tempo_bpm_final"] - 90) < 3
+    off = tmp_path / "off.json"
+    assert main(["beats", str(p), "--offline", "--json", str(off)]) == 0
+    d = json.loads(off.read_text())
+    assert d["meter_changes"] == [[d["beats"][0], d["meter"]]]
+
+
+def test_reported_meter_and_changes():
+    from learn2dance.realtime.cmd_beats import meter_changes, reported_meter
+
+    meters = [4, 4, 3, 3, 3, 3, 2]
+    assert reported_meter(meters, default=2) == 3  # not the final estimate
+    assert reported_meter([], default=4) == 4
+    assert reported_meter([4, 4, 3, 3], default=4) == 3  # a tie: the later one
+    times = [0.5 * i for i in range(len(meters))]
+    assert meter_changes(times, meters) == [[0.0, 4], [1.0, 3], [3.0, 2]]
+    assert meter_changes([], []) == []

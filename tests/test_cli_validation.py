@@ -336,3 +336,137 @@ def test_synth_stores_paths_relative_to_its_json(tiny, tmp_path, monkeypatch):
     monkeypatch.chdir(other)
     assert resolve_synth_path(js, d["audio"]).samefile(tmp_path / "clip.wav")
     assert (resolve_synth_path(js, d["model"]) / "model.json").is_file()
+
+
+# ------------------------------------------------------- 6. numeric option ranges
+
+BAD_NUMBERS = [
+    (["synth", "nomodel", "no.wav", "-o", "s", "--variation", "-1"], "--variation", ">= 0"),
+    (["synth", "nomodel", "no.wav", "-o", "s", "--variation", "nan"], "--variation", ">= 0"),
+    (["synth", "nomodel", "no.wav", "-o", "s", "--delta", "-1"], "--delta", ">= 0"),
+    (["synth", "nomodel", "no.wav", "-o", "s", "-K", "0"], "-K", ">= 1"),
+    (["synth", "nomodel", "no.wav", "-o", "s", "--beat-accent", "1"], "--beat-accent", "[0, 1)"),
+    (["synth", "nomodel", "no.wav", "-o", "s", "--fps", "inf"], "--fps", "> 0"),
+    (["live", "nomodel", "--input", "no.wav", "--speed", "nan"], "--speed", ">= 0"),
+    (["live", "nomodel", "--input", "no.wav", "--beat-accent", "-0.5"], "--beat-accent", "[0, 1)"),
+    (["render", "no.json", "-o", "o.mp4", "--start", "-5"], "--start", ">= 0"),
+    (["render", "no.json", "-o", "o.mp4", "--duration", "0"], "--duration", "> 0"),
+    (["render", "no.json", "-o", "o.mp4", "--duration", "-1"], "--duration", "> 0"),
+    (["render", "no.json", "-o", "o.mp4", "--meter", "0"], "--meter", ">= 1"),
+]
+
+
+@pytest.mark.parametrize(
+    "argv,opt,rng", BAD_NUMBERS, ids=[" ".join(c[0][-2:]) for c in BAD_NUMBERS]
+)
+def test_out_of_range_numbers_are_usage_errors(argv, opt, rng, tmp_path, monkeypatch, capsys):
+    """Refused while parsing (before any model, audio or tracking), naming the option
+    and the allowed range, in one line."""
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(SystemExit) as e:
+        main(argv)
+    assert e.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert f"argument {opt}:" in err and rng in err and "Traceback" not in err, err
+
+
+def test_finite_float_and_int_range():
+    from learn2dance.realtime.cliargs import finite_float, int_range
+    from learn2dance.realtime.cmd_live import beat_accent_type
+    from learn2dance.realtime.figure_models import check_beat_accent
+
+    pos = finite_float(0.0, min_open=True)
+    assert pos("0.5") == 0.5 and pos("1e3") == 1000.0
+    for bad in ("0", "-1", "nan", "inf", "-inf", "x", ""):
+        with pytest.raises(argparse.ArgumentTypeError, match="> 0"):
+            pos(bad)
+    unit = finite_float(0.0, 1.0, max_open=True)
+    assert unit("0") == 0.0 and unit("0.99") == 0.99
+    with pytest.raises(argparse.ArgumentTypeError, match=r"in \[0, 1\)"):
+        unit("1")
+    k = int_range(min=1)
+    assert k("1") == 1 and k("64") == 64
+    for bad in ("0", "-3", "1.5", "x"):
+        with pytest.raises(argparse.ArgumentTypeError, match=">= 1"):
+            k(bad)
+    assert int_range(0, 3)("3") == 3
+    # --beat-accent takes what the generator's own check takes
+    for a in ("0", "0.3", "0.999"):
+        assert beat_accent_type(a) == check_beat_accent(float(a))
+    for a in ("1", "-0.1", "nan"):
+        with pytest.raises(argparse.ArgumentTypeError):
+            beat_accent_type(a)
+        if a != "nan":
+            with pytest.raises(ParameterError):
+                check_beat_accent(float(a))
+
+
+# --------------------------------------------- 7. wrong kind of path, undecodable audio
+
+
+def test_wrong_kind_of_input_path_says_so(tmp_path, monkeypatch, capsys):
+    """A file as the model directory, a directory as the audio file or as --input: the
+    message says which it is (not "does not exist" / "not found" / "needs a file")."""
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "afile").write_text("x")
+    (tmp_path / "adir").mkdir()
+    cases = [
+        (["live", "afile", "--input", "no.wav", "--speed", "0"], "afile: is not a directory"),
+        (["synth", "afile", "no.wav", "-o", "s"], "afile: is not a directory"),
+        (["beats", "adir", "--json", "b.json"], "adir: is a directory, not an audio file"),
+        (["live", "afile", "--input", "adir", "--speed", "0"], "--input adir: is a directory"),
+    ]
+    for argv, msg in cases:
+        assert main(argv) == 1, argv
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and msg in err, (argv, err)
+        assert "does not exist" not in err and "not found" not in err and "needs a" not in err
+    from learn2dance.realtime.audio_io import load_audio
+    from learn2dance.realtime.errors import AudioError
+
+    with pytest.raises(AudioError, match="is a directory"):
+        load_audio(tmp_path / "adir")
+
+
+def test_synth_audio_directory_says_so(tiny, tmp_path, capsys):
+    model, _ = tiny
+    assert main(["synth", str(model), str(tmp_path), "-o", str(tmp_path / "s")]) == 1
+    err = capsys.readouterr().err
+    assert "is a directory, not an audio file" in err and "not found" not in err
+
+
+@pytest.mark.parametrize("content", [b"", b"hello, not audio\n"])
+def test_undecodable_audio_is_one_clean_error(content, tmp_path, capsys):
+    import warnings
+
+    bad = tmp_path / "bad.wav"
+    bad.write_bytes(content)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        assert main(["beats", str(bad), "--json", str(tmp_path / "b.json")]) == 1
+    texts = [str(w.message) for w in caught]
+    assert not [t for t in texts if "PySoundFile" in t or "audioread" in t], texts
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "bad.wav: cannot decode audio" in err, err
+    assert "Warning" not in err
+
+
+# ------------------------------------------------------------- 8. demo "Try next"
+
+
+def test_demo_try_next_keeps_the_run_options():
+    from learn2dance.realtime.cli import build_parser
+    from learn2dance.realtime.cmd_demo import demo_compare_line
+
+    parse = build_parser().parse_args
+    line = demo_compare_line(parse(["demo", "--out", "my demo", "--fast"]))
+    assert "l2d demo --out 'my demo' --fast --lookahead 4 --headless" in line
+    assert "# replay" in line
+    line = demo_compare_line(parse(["demo", "--fast", "--seed", "3", "--seconds", "20"]))
+    assert "l2d demo --fast --seed 3 --seconds 20 --lookahead 4 --headless" in line
+    assert demo_compare_line(parse(["demo"])).split("#")[0].strip() == (
+        "l2d demo --lookahead 4 --headless"
+    )
+    # a look-ahead run suggests the live one to compare with
+    line = demo_compare_line(parse(["demo", "--out", "d", "--lookahead", "4"]))
+    assert "l2d demo --out d --headless" in line and "--lookahead" not in line.split("#")[0]
