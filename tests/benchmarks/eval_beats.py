@@ -3,7 +3,8 @@
 Datasets
 --------
 - ``beats``: ../shared/data/beats (human beat annotations; downbeats where given;
-  jtd's bar positions are automatic, reported as such).
+  jtd's bar positions are automatic, reported as such), or any folder of annotated audio
+  with ``--beats-dir DIR`` (e.g. GTZAN / Ballroom-style pairs ``x.wav`` + ``x.beats``).
 - ``ballroom``: ../shared/data/ballroom; APPROXIMATE ground truth: a uniform beat grid
   of sum(durations) beats from start_pos to end_pos (25 fps frames), downbeats at figure
   starts and every meter (3 for W, 4 for C/R) beats inside a figure. The pieces flagged
@@ -205,29 +206,92 @@ def evaluate_file(
     return row
 
 
-def ds_beats() -> list:
-    out = []
-    d = DATA / "beats"
-    ms = d / "madmom_sample"
-    if (ms / "sample.wav").is_file():
-        a = np.loadtxt(ms / "sample.beats", comments="#")
-        y, sr = load_audio(ms / "sample.wav", mono=False)
-        out.append(("madmom_sample", y, sr, a[:, 0], a[a[:, 1] == 1, 0], None, {}))
-    g = d / "simac_greek_01_H_mikri_Rallou"
-    if g.is_dir():
-        a = np.loadtxt(g / "simac_greek_01_H_mikri_Rallou.beats")
-        y, sr = load_audio(g / "simac_01_H_mikri_Rallou.flac", mono=False)
-        out.append(("simac_greek_01", y, sr, np.atleast_1d(a), None, None, {}))
-    j = d / "jtd_excerpt"
-    if j.is_dir():
-        import csv
+AUDIO_EXT = (".wav", ".flac", ".ogg", ".mp3", ".aiff", ".aif")
+ANNOT_EXT = (".beats", ".txt", ".csv", ".tsv", ".lab")
+_POS_COLUMNS = ("metre_auto", "position", "beat_position", "pos", "bar_position", "beat")
 
-        rows = list(csv.DictReader(open(j / "beats.csv")))
-        b = np.array([float(r["beats"]) for r in rows])
-        pos = np.array([float(r["metre_auto"]) for r in rows])
-        wav = next(j.glob("*.wav"))
-        y, sr = load_audio(wav, mono=False)
-        out.append(("jtd_excerpt (auto downbeats)", y, sr, b, b[pos == 1], None, {}))
+
+def read_beat_annotation(path: Path) -> tuple[np.ndarray, np.ndarray | None]:
+    """Beats (s) and bar positions (1 = downbeat; None when not given) from an annotation
+    file: lines ``time [position]`` (whitespace, comma or tab separated; ``#`` comments),
+    or a CSV / TSV with a header naming a ``beats`` / ``time`` column (and a position
+    column such as ``metre_auto`` or ``position``)."""
+    import csv
+
+    text = path.read_text(encoding="utf-8", errors="replace")
+    lines = [ln for ln in text.splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
+    if not lines:
+        raise ValueError(f"{path}: no beats")
+    first = lines[0].replace(",", " ").replace("\t", " ").split()
+    try:
+        float(first[0])
+        header = False
+    except ValueError:
+        header = True
+    if header:
+        delim = "\t" if "\t" in lines[0] else ","
+        rows = list(csv.DictReader(lines, delimiter=delim))
+        keys = {k.strip().lower(): k for k in rows[0]} if rows else {}
+        tk = next((keys[k] for k in ("beats", "beat_time", "time", "times") if k in keys), None)
+        if tk is None:
+            raise ValueError(f"{path}: no beats/time column in {list(keys)}")
+        pk = next((keys[k] for k in _POS_COLUMNS if k in keys and keys[k] != tk), None)
+        t = np.array([float(r[tk]) for r in rows])
+        pos = np.array([float(r[pk]) for r in rows]) if pk else None
+    else:
+        vals = [ln.replace(",", " ").replace("\t", " ").split() for ln in lines]
+        t = np.array([float(v[0]) for v in vals])
+        pos = None
+        if all(len(v) >= 2 for v in vals):
+            try:
+                pos = np.array([float(v[1]) for v in vals])
+            except ValueError:
+                pos = None
+    order = np.argsort(t, kind="stable")
+    t = t[order]
+    return t, (None if pos is None else pos[order])
+
+
+def _annotation_for(audio: Path) -> Path | None:
+    """The annotation of an audio file: same stem with an annotation extension, else the
+    only ``.beats`` / beats CSV in a folder holding this one audio file."""
+    for ext in ANNOT_EXT:
+        cand = audio.with_suffix(ext)
+        if cand.is_file():
+            return cand
+    d = audio.parent
+    audios = [f for f in d.iterdir() if f.suffix.lower() in AUDIO_EXT]
+    if len(audios) != 1:
+        return None
+    ann = [f for f in d.iterdir() if f.suffix.lower() == ".beats" or f.name == "beats.csv"]
+    return ann[0] if len(ann) == 1 else None
+
+
+def ds_beats(root: Path | None = None) -> list:
+    """Every annotated audio file under ``root`` (default ../shared/data/beats): an audio
+    file (wav/flac/ogg/mp3/aiff) with its annotation (:func:`_annotation_for`,
+    :func:`read_beat_annotation`). Downbeats where the annotation gives positions."""
+    root = Path(root) if root is not None else DATA / "beats"
+    out = []
+    if not root.is_dir():
+        return out
+    for audio in sorted(f for f in root.rglob("*") if f.suffix.lower() in AUDIO_EXT):
+        ann = _annotation_for(audio)
+        if ann is None:
+            continue
+        try:
+            ref, pos = read_beat_annotation(ann)
+        except (OSError, ValueError) as e:
+            print(f"skipping {audio}: {e}", file=sys.stderr)
+            continue
+        if ref.size < 2:
+            continue
+        y, sr = load_audio(audio, mono=False)
+        name = audio.parent.name if audio.parent != root else audio.stem
+        if "metre_auto" in ann.read_text(errors="replace")[:200]:
+            name += " (auto downbeats)"
+        db = None if pos is None else ref[pos == 1]
+        out.append((name, y, sr, ref, db, None, {"annotation": str(ann.relative_to(root))}))
     return out
 
 
@@ -535,11 +599,23 @@ def main(argv: list[str] | None = None) -> int:
         help="which sets to run (default all)",
     )
     ap.add_argument("--limit", type=int, default=None, help="ballroom: first N pieces only")
+    ap.add_argument(
+        "--beats-dir",
+        type=Path,
+        default=None,
+        help="the 'beats' dataset: any folder of annotated audio (audio files with a "
+        "same-stem .beats/.txt/.csv/.tsv/.lab of 'time [position]' lines or a CSV with a "
+        "beats/time column; or one audio + one .beats per subfolder); default "
+        "../shared/data/beats",
+    )
     ap.add_argument("--json", default=None, help="write all per-file results here")
     args = ap.parse_args(argv)
     out: dict = {}
     if "beats" in args.datasets:
-        rows = [evaluate_file(n, y, sr, ref, db) for n, y, sr, ref, db, _, _ in ds_beats()]
+        rows = [
+            evaluate_file(n, y, sr, ref, db, extra=ex)
+            for n, y, sr, ref, db, _, ex in ds_beats(args.beats_dir)
+        ]
         out["beats"] = rows
         print_table("beats/ (human annotations)", rows)
     if "ballroom" in args.datasets:
