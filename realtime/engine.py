@@ -879,8 +879,9 @@ class Engine:
             self.tracker.set_meter(m)
             if hasattr(self.gen, "meter"):
                 self.gen.meter = m  # the beat accent's beats per bar, from the next bar on
-            if m != self.model.meter:
-                self._log(f"meter set to {m}; the model was trained in {self.model.meter}")
+            if m not in (self.model.tracked_meters or (self.model.meter,)):
+                trained = ", ".join(str(x) for x in (self.model.meters or (self.model.meter,)))
+                self._log(f"meter set to {m}; the model was trained in {trained}")
         elif cmd == "accent":
             a = check_beat_accent(args[0])
             if not hasattr(self.gen, "accent"):
@@ -1201,10 +1202,9 @@ class Engine:
             step = (ph_aim - self._phase) * min(1.0, dt / max(rem, dt))
             # never faster than max_phase_rate (1.5) x the rate of a bar at the current
             # tempo (or of the bar's planned length, if shorter: replay bars are exact): a
-            # bar cut short
-            # (beats return during a hold bar, a downbeat far earlier than predicted)
-            # ends where its phase is and the next bar continues from that pose, instead
-            # of rushing the rest of the figure (a whole bar of travel) into a frame
+            # bar cut short (beats return during a hold bar, a downbeat far earlier than
+            # predicted) ends where its phase is and the next bar continues from that
+            # pose, instead of rushing the rest of the figure (a whole bar of travel)
             nominal = min(self._bar_dur, bar.planned) if self._bar_dur > 0 else bar.planned
             self._phase += min(step, self.cfg.max_phase_rate * dt / nominal)
         self._phase = min(self._phase, 1.0 - 1e-9)
