@@ -321,6 +321,8 @@ class BeatTracker:
         metrical levels; at 1e-9 (-29 nats) it holds its level unless the evidence persists
     comb_strength, comb_window_s : weight (nats per second per unit of comb score) and
         length (s) of the autocorrelation tempo evidence (default 2.0, 6.0 s; 0 disables)
+    meters : with ``meter=None``, the meters estimated among (default 2, 3, 4; the live
+        engine passes a multi-meter model's meters); also after ``set_meter(None)``
     switch_ratio : > 1 follows the current beat hypothesis until the global best one
         holds this many times more posterior mass; 1.0 (default) follows the global best
         state (the hysteresis did not change results on synthetic tracks and costs ~60 us
