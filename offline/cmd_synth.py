@@ -14,7 +14,7 @@ features per bar, decode a figure per bar with the chosen decoder, generate the 
 angles with the dance figure models H^d, and write
 
   OUT.json  per bar: index, start_s, duration_s (seconds), label, first_frame; plus mode,
-            seed, fps, model, bars_source, duration_s
+            seed, fps, model, audio, meter, bars_source, duration_s
   OUT.bvh   standard BVH (Blender imports it), OUT fps, as long as the music; before the
             first bar and after the last the first / last pose is held
 
@@ -25,6 +25,10 @@ of boundaries. Same --seed -> identical OUT.json and OUT.bvh.
 The motion is beat-accented by default (--beat-accent): within each beat it slows on
 the beat and speeds up mid-beat, so its kinematic beats (speed minima) fall on the
 music beats; --beat-accent 0 gives the paper's generation unchanged.
+
+The bars are tracked in the model's meter; a model trained in several meters (e.g. 3/4
+and 4/4) estimates the music's meter among them and dances each bar with the figures
+learned in that meter.
 """
 
 

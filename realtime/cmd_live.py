@@ -49,7 +49,9 @@ or as fast as possible) go to the causal beat/bar tracker; at each bar end the b
 CSCC features are scored by the musical measure models, the online decoder commits the
 next bar's figure (never a forbidden transition), and the figure models stream poses at
 --fps, phase-locked to the tracked bars, to the sinks (avatar window, OSC, VMC, BVH/video
-recorder). Control it over OSC with --control (namespace: docs/live.md).
+recorder). Control it over OSC with --control (namespace: docs/live.md). The tracker
+follows the model's meter; a model trained in several meters estimates the music's meter
+among them and dances each bar with that meter's figures (/l2d/meter N fixes it).
 
 Examples:
   l2d live model --input default --window                 # sound card, avatar window
