@@ -21,7 +21,9 @@ revises it as it goes: "meter_changes" lists each change, the first at the first
 --online (default) feeds the causal tracker block by block exactly as the live engine
 does (latency_ms gives the declared analysis latency and the measured report latency
 reported_s - time_s per beat: median, p95, max). --offline decodes the whole file with
-look-ahead (Viterbi), for corpus import and comparison.
+look-ahead (Viterbi), for corpus import and comparison; for the beats of a recording
+(not a live stream) it is the more accurate mode (ballroom local F 0.905 vs 0.870 online
+and 0.853 librosa; 30 s excerpts 0.884 vs 0.776 / 0.818; docs/beats.md).
 
 The tempo prior is generic (110 BPM, 0.8 octave) unless --tempo BPM[:OCTAVES] centres
 it elsewhere, or --model MODEL_DIR takes the meter and the training tempo of a dance
