@@ -101,7 +101,7 @@ def track_bars(
     ``with_meter=True`` also the tracked meter: ``(bars, beats, meter)``. ``tempo_prior``
     (BPM, octaves): the model's training tempo as the tracker's prior (see
     ``DanceModel.tempo_prior``); None = the tracker's default. ``meters``: estimate the
-    meter among these (a multi-meter model's, :func:`tracked_meters`) instead of ``meter``."""
+    meter among these (a multi-meter model's ``tracked_meters``) instead of ``meter``."""
     duration = y.shape[0] / sr
     kw = tempo_prior_kwargs(tempo_prior)
     if meters is not None and len(meters) > 1:
@@ -115,28 +115,6 @@ def track_bars(
     if with_meter:
         return bars, beats, int(r.meter)
     return (bars, beats) if with_beats else bars
-
-
-def tracked_meters(model: Any) -> tuple[int, ...]:
-    """A model trained in several meters the tracker follows (2, 3, 4; e.g. the demo
-    corpus's 3/4 and 4/4): those meters, which the music's meter is estimated among (as
-    the live engine does); () for a single-meter model."""
-    ms = tuple(sorted({int(m) for m in getattr(model, "meters", [model.meter]) if m in (2, 3, 4)}))
-    return ms if len(ms) > 1 else ()
-
-
-def meter_penalty(model: Any, meter: int | None) -> np.ndarray | None:
-    """(N,) log-emission offsets of a multi-meter model for bars in ``meter``: 0 for the
-    units danced in that meter, ``-METER_PENALTY`` for the others (the live engine's rule,
-    ``LiveModel.meter_penalty``); None for single-meter models."""
-    from learn2dance.realtime.online_decoder import METER_PENALTY
-
-    if meter is None or not tracked_meters(model):
-        return None
-    mask = np.asarray(model.meter_mask(int(meter)), bool)
-    if not mask.any():
-        return None
-    return np.where(mask, 0.0, -METER_PENALTY)
 
 
 def bar_frame_starts(bar_times: np.ndarray, fps: float) -> np.ndarray:
@@ -204,7 +182,7 @@ def decode_units(
 ) -> list[str]:
     """Decode a bar-unit label per bar from the audio with the model's decoder ``mode``.
     ``meter``: the bars' tracked meter; a multi-meter model then dances them with the
-    units of that meter (:func:`meter_penalty`)."""
+    units of that meter (``DanceModel.meter_penalty``)."""
     from learn2dance.realtime.features import bar_features, cscc, frame_times
 
     if mode not in MODES:
@@ -213,7 +191,7 @@ def decode_units(
     times = frame_times(feats.shape[0], model.features)
     bars = bar_features(feats, times, bar_times)
     log_b = model.score_bars(bars)
-    pen = meter_penalty(model, meter)
+    pen = model.meter_penalty(meter)
     if pen is not None:
         log_b = np.asarray(log_b) + pen[None, :]
     return model.decode(log_b, mode=MODES[mode], seed=seed)
@@ -305,7 +283,7 @@ def synth(
                 f"note: the model's meter ({model.meter} beats per bar) is not one the beat "
                 "tracker follows (2, 3, 4): it estimates the meter of the music"
             )
-        multi = tracked_meters(model)
+        multi = model.tracked_meters if len(model.tracked_meters) > 1 else ()
         say(
             "tracking beats and bars"
             + (f" (meter estimated among the model's {multi})" if multi else "")

@@ -40,9 +40,9 @@ from learn2dance.offline.exchangeable import (
 )
 from learn2dance.offline.measure_models import MeasureModelSettings, train_measure_models
 from learn2dance.offline.transitions import NGramModel
-from learn2dance.realtime.errors import CorpusError, ModelError, ParameterError
+from learn2dance.realtime.errors import CorpusError, ParameterError
 from learn2dance.realtime.features import FeatureSettings, bar_features, cscc, frame_times
-from learn2dance.realtime.modelio import save_model_dir
+from learn2dance.realtime.modelio import check_finite, save_model_dir
 from learn2dance.realtime.scoring import MeasureScorer
 
 KIND = "learn2dance.choreography"
@@ -363,23 +363,13 @@ def train(
 
 def check_model_arrays(arrays: dict[str, dict[str, np.ndarray]], out_dir: str | Path) -> None:
     """Refuse a model with NaN or infinite numbers (the last line of defence against a
-    corpus that slipped through validation): raises :class:`ModelError` naming the array
-    file, the array and the first bad index. ``-inf`` is allowed only in log-probability
-    arrays (a ``log`` word in the name: ``log_A``, ``state_log_A``), where it means
-    "impossible"."""
+    corpus that slipped through validation): :func:`~learn2dance.realtime.modelio.check_finite`
+    on every array, the rule the loader applies (``-inf`` only in log-probability arrays)."""
     for group, arrs in arrays.items():
         for name, v in arrs.items():
-            a = np.asarray(v)
-            if a.dtype.kind not in "fc":
-                continue
-            bad = np.isnan(a) | np.isposinf(a)
-            if "log" not in name.split("_"):
-                bad |= np.isneginf(a)
-            if bad.any():
-                idx = tuple(int(i) for i in np.argwhere(bad)[0])
-                raise ModelError(
-                    Path(out_dir) / f"{group}.npz",
-                    f"array {name!r} contains {a[idx]} at index {idx} "
-                    f"({int(bad.sum())} non-finite values): refusing to write the model; "
-                    "check the corpus with `l2d corpus check`",
-                )
+            check_finite(
+                Path(out_dir) / f"{group}.npz",
+                name,
+                v,
+                advice="refusing to write the model; check the corpus with `l2d corpus check`",
+            )

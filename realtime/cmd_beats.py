@@ -193,7 +193,7 @@ def run(args: argparse.Namespace) -> int:
             "downbeats": [round(float(t), 4) for t in res.downbeats],
             "positions": [int(p) for p in res.positions],
             "meter_changes": meter_changes(
-                [float(t) for t in res.beats[:1]], [int(res.meter)] * min(1, len(res.beats))
+                list(res.beats[:1]), [int(res.meter)] * len(res.beats[:1])
             ),
             "latency_ms": {"declared": None, "note": "offline: whole file, look-ahead"},
         }

@@ -69,11 +69,9 @@ from .audio_sources import AudioSource
 from .beats import downbeats_to_bars, tempo_prior_kwargs
 from .errors import L2DError, ModelError, ParameterError
 from .figure_models import DEFAULT_BEAT_ACCENT, check_beat_accent
-from .online_decoder import METER_PENALTY, OnlineDecoder, normalise_mode
+from .model import TRACKED_METERS, penalty_of_mask, trackable_meters
+from .online_decoder import OnlineDecoder, normalise_mode
 from .sinks import BarInfo, BeatInfo, PoseFrame, ShowInfo, Sink
-
-#: meters the beat tracker follows
-_METERS = (2, 3, 4)
 
 # ============================================================================ protocols
 
@@ -136,7 +134,7 @@ class LiveModel:
     @property
     def tracked_meters(self) -> tuple[int, ...]:
         """The model's meters that the beat tracker can follow (2, 3, 4)."""
-        return tuple(sorted({int(m) for m in (self.meters or (self.meter,)) if int(m) in _METERS}))
+        return trackable_meters(self.meters or (self.meter,))
 
     @property
     def multi_meter(self) -> bool:
@@ -145,17 +143,19 @@ class LiveModel:
         figures of its meter (:meth:`meter_penalty`)."""
         return len(self.tracked_meters) > 1 and bool(self.meter_masks)
 
-    def meter_penalty(self, meter: int | None) -> np.ndarray | None:
-        """(N,) offsets added to a bar's log-emissions: 0 for the units danced in
-        ``meter``, ``-METER_PENALTY`` for the others (so they are chosen only where the
-        transition model allows nothing else). None for single-meter models, or a meter
-        with no units."""
+    def meter_mask(self, meter: int | None) -> np.ndarray | None:
+        """(N,) bool over the decoding states: the units danced in ``meter``. None for
+        single-meter models, or a meter with no units."""
         if not self.multi_meter or meter is None:
             return None
-        mask = self.meter_masks.get(int(meter)) if self.meter_masks else None
-        if mask is None or not mask.any():
-            return None
-        return np.where(mask, 0.0, -METER_PENALTY)
+        mask = self.meter_masks.get(int(meter))
+        return mask if mask is not None and mask.any() else None
+
+    def meter_penalty(self, meter: int | None) -> np.ndarray | None:
+        """(N,) offsets added to a bar's log-emissions (:func:`~.model.penalty_of_mask`
+        of :meth:`meter_mask`; the rule ``l2d synth`` applies too). None for single-meter
+        models, or a meter with no units."""
+        return penalty_of_mask(self.meter_mask(meter))
 
     def tracker_kwargs(self, use_prior: bool = True) -> dict[str, float]:
         """Tempo-prior arguments for ``BeatTracker`` / ``track_offline`` (empty when the
@@ -353,7 +353,7 @@ def analyse_file(
             y, sr, meter=None, meters=model.tracked_meters, **model.tracker_kwargs(model_tempo)
         )
     else:
-        meter = model.meter if model.meter in _METERS else None
+        meter = model.meter if model.meter in TRACKED_METERS else None
         ob = track_offline(y, sr, meter=meter, **model.tracker_kwargs(model_tempo))
     bars = downbeats_to_bars(np.asarray(ob.downbeats, float), duration)
     bars = bars[bars <= duration + 0.05]
@@ -740,7 +740,7 @@ class Engine:
                 # 2, 3, 4, as l2d synth does
                 tracker = BeatTracker(
                     self.sr,
-                    meter=model.meter if model.meter in _METERS else None,
+                    meter=model.meter if model.meter in TRACKED_METERS else None,
                     **model.tracker_kwargs(self.cfg.model_tempo),
                 )
         self.tracker = tracker
@@ -1325,11 +1325,9 @@ class Engine:
         if force is not None:
             force = self._resolve_force(force)
         meter = self._current_meter()
-        mask = None
-        # (a heard bar's emissions carry its meter already: replay with look-ahead)
+        # a heard bar's emissions carry its meter already (replay with look-ahead)
         heard = self._analysis is not None and self.cfg.lookahead > 0
-        if meter is not None and not heard and self.model.meter_penalty(meter) is not None:
-            mask = self.model.meter_masks[meter]
+        mask = None if heard else self.model.meter_mask(meter)
         self._commit_meter = meter
         c = self.decoder.commit(self._dec_next, force=force, meter_mask=mask)
         if force is not None and self.decoder.last_refusal:

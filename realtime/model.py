@@ -32,10 +32,32 @@ from .decoding import decode, restrict
 from .errors import ModelError, ParameterError
 from .features import FeatureSettings, bar_cscc
 from .modelio import load_model_dir
+from .online_decoder import METER_PENALTY
 from .scoring import ARRAY_NAMES, MeasureScorer
 
 KIND = "learn2dance.choreography"
 CHOREO_VERSION = 1
+
+
+#: meters the beat tracker follows (``realtime.beats``)
+TRACKED_METERS = (2, 3, 4)
+
+
+def trackable_meters(meters: Any) -> tuple[int, ...]:
+    """The meters among ``meters`` that the beat tracker can follow, sorted."""
+    return tuple(sorted({int(m) for m in meters if int(m) in TRACKED_METERS}))
+
+
+def penalty_of_mask(mask: np.ndarray | None) -> np.ndarray | None:
+    """(N,) log-emission offsets of a meter's unit mask: 0 for the units danced in the
+    bar's meter, ``-METER_PENALTY`` for the others (they are then chosen only where the
+    transition model allows nothing else). None when there is no mask or it is empty."""
+    if mask is None:
+        return None
+    mask = np.asarray(mask, bool)
+    if not mask.any():
+        return None
+    return np.where(mask, 0.0, -METER_PENALTY)
 
 
 @dataclass
@@ -104,6 +126,19 @@ class DanceModel:
         if not um:
             return np.ones(self.n_labels, bool)
         return np.array([int(meter) in um.get(u, []) for u in self.labels])
+
+    @property
+    def tracked_meters(self) -> tuple[int, ...]:
+        """The model's meters the beat tracker follows (:func:`trackable_meters`)."""
+        return trackable_meters(self.meters)
+
+    def meter_penalty(self, meter: int | None) -> np.ndarray | None:
+        """(N,) offsets to add to the log-emissions of a bar in ``meter``
+        (:func:`penalty_of_mask` of :meth:`meter_mask`) for a model trained in several
+        trackable meters (``l2d synth``, as the live engine); None otherwise."""
+        if meter is None or len(self.tracked_meters) < 2:
+            return None
+        return penalty_of_mask(self.meter_mask(int(meter)))
 
     def allowed(self, prev: str | int, nxt: str | int) -> bool:
         """Whether the transition model allows ``prev -> nxt`` (labels or indices)."""

@@ -133,11 +133,17 @@ def _array_file(d: Path, mj: Path, group: str, fname: Any) -> Path:
     return f
 
 
-def check_finite(f: str | Path, name: str, a: np.ndarray) -> None:
+def check_finite(
+    f: str | Path,
+    name: str,
+    a: np.ndarray,
+    advice: str = "the model is corrupt (retrain it with `l2d train`)",
+) -> None:
     """Reject NaN / infinite numbers in array ``name`` of file ``f`` (:class:`ModelError`
-    naming both and the first bad index). ``-inf`` is allowed only in log-probability
-    arrays (a ``log`` word in the name: ``log_A``, ``state_log_A``), where it means
-    "impossible" (the rule ``l2d train`` writes models by)."""
+    naming both, the first bad index and ``advice``). ``-inf`` is allowed only in
+    log-probability arrays (a ``log`` word in the name: ``log_A``, ``state_log_A``), where
+    it means "impossible". The rule of both loading and writing a model (``l2d train``)."""
+    a = np.asarray(a)
     if a.dtype.kind not in "fc" or a.size == 0:
         return
     bad = np.isnan(a) | np.isposinf(a) if a.dtype.kind == "f" else ~np.isfinite(a)
@@ -148,5 +154,5 @@ def check_finite(f: str | Path, name: str, a: np.ndarray) -> None:
         raise ModelError(
             f,
             f"array {name!r} contains {a[idx]} at index {idx} ({int(bad.sum())} non-finite "
-            "values): the model is corrupt (retrain it with `l2d train`)",
+            f"values): {advice}",
         )

@@ -54,7 +54,8 @@ from learn2dance.offline.train import (
 )
 from learn2dance.realtime import decoding
 from learn2dance.realtime.engine import _descriptor
-from learn2dance.realtime.online_decoder import METER_PENALTY, OnlineDecoder
+from learn2dance.realtime.model import penalty_of_mask
+from learn2dance.realtime.online_decoder import OnlineDecoder
 
 LAGS = (0, 1, 2, 4)
 LOOKAHEADS = (1, 2, 4)
@@ -209,12 +210,13 @@ def main() -> int:
             song = set(ref)
             bl = bars[pid]
             log_b = tr.scorer.score_bars(bl)
-            mask = None
+            mask = pen = None
             if use_mask:  # the engine's rule (LiveModel.meter_penalty), the true meter
                 mk = np.array([p.meter in um.get(u, set()) for u in labels])
-                if mk.any():
-                    mask = mk
-                    log_b = log_b + np.where(mk, 0.0, -METER_PENALTY)[None, :]
+                pen = penalty_of_mask(mk)
+            if pen is not None:
+                mask = mk
+                log_b = log_b + pen[None, :]
             desc = [_descriptor(b) for b in bl]
             seed = int(np.random.default_rng([args.seed, f, pi_k]).integers(1 << 30))
             add(
