@@ -14,9 +14,10 @@ Method (live, :class:`BeatTracker`)
    only* (a normalised forward filter). Two tempo terms, as log-densities per second of
    audio: a log-normal prior around 110 BPM and an autocorrelation comb over the last
    6 s of activation (:func:`comb_loglik`, refreshed every 25 frames). A beat is
-   emitted when the most probable state has just passed phase 0; its time is the frame
-   of phase 0. A tiny uniform mixing (1e-9 per frame) lets the filter re-lock after
-   tempo jumps; it is kept tiny because the floor it leaves under every dead hypothesis
+   emitted when the most probable state has just passed phase 0, or has hopped across
+   it to another phase hypothesis (then the beat is reported up to half a period late);
+   its time is the frame of phase 0. A tiny uniform mixing (1e-9 per frame) lets the
+   filter re-lock after tempo jumps; it is kept tiny because the floor it leaves under every dead hypothesis
    (``mix / n_states``, -29 nats) is the log-odds a competing tempo or metrical level must
    make up before the tracker switches to it.
 4. **Bar filter**: a forward filter over (meter, position) states, one step per beat.
@@ -37,8 +38,10 @@ Method (live, :class:`BeatTracker`)
 
 Latency: a beat is emitted on the analysis frame that completes at the beat's audio time
 plus :attr:`BeatTracker.latency_s` (the front end's analysis delay), plus the wait until
-the end of the block in which that frame completes. ``reported_s`` is the audio time at
-the end of that block (when :meth:`BeatTracker.process` returns it).
+the end of the block in which that frame completes; a phase correction can date a beat
+back by up to 0.2 of a period (0.5 for a beat emitted after a hop across phase 0).
+``reported_s`` is the audio time at the end of that block (when
+:meth:`BeatTracker.process` returns it).
 Predictions (``next_beat_s``, ``next_downbeat_s``, :meth:`BeatTracker.predict`) look
 one beat and up to one bar ahead.
 
@@ -598,13 +601,19 @@ class BeatTracker:
         if self._pending is not None and t >= self._pending[0]:
             self._bar_update(t)
         # --- beat emission
-        # emit when the best state has just passed phase 0 and no beat came in the last
-        # 0.6 periods (a phase correction may date the beat a few frames back)
+        # emit when the best state has just passed phase 0 (or wrapped past it) and no
+        # beat came in the last 0.6 periods (a phase correction may date the beat a few
+        # frames back)
+        # the followed state can hop across phase 0 to a neighbouring phase hypothesis
+        # past 0.2 (re-alignment): the beat it crossed is still emitted, dated to its
+        # phase-0 frame, instead of being skipped (2.4 % of beat intervals on the
+        # ballroom corpus were such skips; session 7)
+        wrapped = self._last_frac > 0.6 and frac < 0.5
         self._last_frac = frac
         tau = ss.tau_of[best]
         beat_frame = t - int(ss.phase_of[best])
         if (
-            frac < 0.2
+            (frac < 0.2 or wrapped)
             and self._quiet_frames == 0  # never a beat in a quiet frame
             and self._sound_frames >= self.fps  # 1 s of sound before the first beat
             and beat_frame - self._last_beat_frame >= 0.6 * tau

@@ -368,3 +368,32 @@ def test_bar_position_hysteresis_no_flip_flop_and_still_realigns():
     p = _bar_positions(ev)
     wrong = [i for i in range(150, 300) if (p[i] == 1) != (i % 3 == 1)]
     assert wrong and max(wrong) < 150 + 12, wrong
+
+
+def test_beat_not_skipped_when_the_followed_state_hops_past_phase_zero():
+    """The forward filter's best state can jump across phase 0 to another phase hypothesis
+    (phase 0.3): that crossing is still a beat (0.64 periods after the last one), emitted
+    at once and dated back to its phase-0 frame, not skipped until the next crossing."""
+    sr = 44100
+    tr = synth_track(sr, meter=4, bpm=120, bars=6, seed=3)
+    bt = BeatTracker(sr, meter=4)
+    ss, hop = bt._ss, bt._fe.hop
+    events, injected_at = [], None
+    for i in range(0, tr.y.shape[0], hop):
+        events += bt.process(tr.y[i : i + hop])
+        if injected_at is None and i > 4 * sr and bt._last_frac >= 0.94:
+            b = int(np.argmax(bt._fwd))
+            k = int(ss.tempo_of[b])
+            tau = int(ss.intervals[k])
+            bt._fwd[:] = 0.0
+            bt._fwd[int(ss.first[k]) + int(round(0.3 * tau))] = 1.0
+            injected_at = (i + hop) / sr
+            n_before = len(events)
+    assert injected_at is not None
+    # the crossing gives a beat within 3 frames of the hop, dated before it
+    new = [e for e in events[n_before:] if e.reported_s <= injected_at + 3 * hop / sr + 512 / sr]
+    assert new, "the beat crossed by the hop was skipped"
+    assert new[0].time_s < injected_at
+    # and the stream has no gap longer than 1.6 beat periods after the lock
+    t = np.array([e.time_s for e in events if e.time_s > 2.0])
+    assert np.diff(t).max() < 1.6 * 0.5
