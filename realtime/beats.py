@@ -17,9 +17,9 @@ Method (live, :class:`BeatTracker`)
    emitted when the most probable state has just passed phase 0, or has hopped across
    it to another phase hypothesis (then the beat is reported up to half a period late);
    its time is the frame of phase 0. A tiny uniform mixing (1e-9 per frame) lets the
-   filter re-lock after tempo jumps; it is kept tiny because the floor it leaves under every dead hypothesis
-   (``mix / n_states``, -29 nats) is the log-odds a competing tempo or metrical level must
-   make up before the tracker switches to it.
+   filter re-lock after tempo jumps; it is kept tiny because the floor it leaves under
+   every dead hypothesis (``mix / n_states``, -29 nats) is the log-odds a competing tempo
+   or metrical level must make up before the tracker switches to it.
 4. **Bar filter**: a forward filter over (meter, position) states, one step per beat.
    Evidence per beat: bass-onset accent and overall onset accent at the beat (for "this
    beat is a downbeat"), harmonic change (chroma cosine distance between the beat segment
@@ -601,13 +601,10 @@ class BeatTracker:
         if self._pending is not None and t >= self._pending[0]:
             self._bar_update(t)
         # --- beat emission
-        # emit when the best state has just passed phase 0 (or wrapped past it) and no
-        # beat came in the last 0.6 periods (a phase correction may date the beat a few
-        # frames back)
-        # the followed state can hop across phase 0 to a neighbouring phase hypothesis
-        # past 0.2 (re-alignment): the beat it crossed is still emitted, dated to its
-        # phase-0 frame, instead of being skipped (2.4 % of beat intervals on the
-        # ballroom corpus were such skips; session 7)
+        # emit when the best state has just passed phase 0 and no beat came in the last
+        # 0.6 periods (a phase correction may date the beat a few frames back), or when
+        # it hopped across phase 0 to another phase hypothesis past 0.2: that beat is
+        # still emitted, dated to its phase-0 frame, not skipped
         wrapped = self._last_frac > 0.6 and frac < 0.5
         self._last_frac = frac
         tau = ss.tau_of[best]
@@ -901,11 +898,10 @@ def track_offline(
     loud = np.concatenate([[0], np.cumsum(~quiet)])  # loud frames before index
     hi = np.minimum(b0 + np.maximum(1, np.ceil(0.2 * tau0).astype(int)), T)
     bf = b0[loud[hi] - loud[b0] > 0]
-    if bf.size < 2:
-        times = np.maximum(np.array([fe.frame_time(f) for f in bf]), 0.0)
-        return OfflineBeats(times, np.ones(bf.size, int), times, 0.0, meter or 4)
     # a beat in the first frame can date a few ms before the file's start: clip to 0
     times = np.maximum(np.array([fe.frame_time(f) for f in bf]), 0.0)
+    if bf.size < 2:
+        return OfflineBeats(times, np.ones(bf.size, int), times, 0.0, meter or 4)
     tempo = 60.0 / float(np.median(np.diff(times)))
     # bar features per beat
     B = bf.size

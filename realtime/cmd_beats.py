@@ -6,6 +6,7 @@ import argparse
 import json
 import sys
 import time
+from collections import Counter
 from pathlib import Path
 
 HELP = """\
@@ -22,8 +23,8 @@ revises it as it goes: "meter_changes" lists each change, the first at the first
 does (latency_ms gives the declared analysis latency and the measured report latency
 reported_s - time_s per beat: median, p95, max). --offline decodes the whole file with
 look-ahead (Viterbi), for corpus import and comparison; for the beats of a recording
-(not a live stream) it is the more accurate mode (ballroom local F 0.905 vs 0.870 online
-and 0.853 librosa; 30 s excerpts 0.884 vs 0.776 / 0.818; docs/beats.md).
+(not a live stream) it is the more accurate mode (ballroom local F 0.905 vs 0.873 online
+and 0.853 librosa; 30 s excerpts 0.884 vs 0.783 / 0.818; docs/beats.md).
 
 The tempo prior is generic (110 BPM, 0.8 octave) unless --tempo BPM[:OCTAVES] centres
 it elsewhere, or --model MODEL_DIR takes the meter and the training tempo of a dance
@@ -75,9 +76,7 @@ def reported_meter(meters: list[int], default: int) -> int:
     ``default`` (the tracker's estimate) without beats."""
     if not meters:
         return int(default)
-    counts: dict[int, int] = {}
-    for m in meters:
-        counts[m] = counts.get(m, 0) + 1
+    counts = Counter(meters)
     last_seen = {m: i for i, m in enumerate(meters)}
     return int(max(counts, key=lambda m: (counts[m], last_seen[m])))
 
