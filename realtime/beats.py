@@ -53,11 +53,14 @@ Viterbi over bar positions per meter.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 import scipy.fft as _sfft
 
+from .beat_activation import DEFAULT_PATH as _ACT_DEFAULT
+from .beat_activation import LearnedActivation, features
 from .beats_dsp import ONSET_DELAY_FRAMES, BeatStateSpace, OnsetFrontend
 from .errors import ParameterError
 
@@ -121,6 +124,24 @@ class OfflineBeats:
     meter: int
 
 
+_ACT_CACHE: dict[str, dict] = {}
+
+
+def make_activation(activation: str | Path) -> LearnedActivation | None:
+    """``"learned"`` (the shipped weights), ``"flux"`` (the hand-made activation: None) or
+    the path of a weights ``.npz``; the file is read once per process."""
+    if activation == "flux":
+        return None
+    path = str(_ACT_DEFAULT if activation == "learned" else activation)
+    if path not in _ACT_CACHE:
+        if not Path(path).is_file():
+            raise ParameterError(
+                f"activation must be 'learned', 'flux' or a weights .npz; no file {path}"
+            )
+        _ACT_CACHE[path] = LearnedActivation.load(path).weights()
+    return LearnedActivation(_ACT_CACHE[path])
+
+
 def _activation(x: float) -> float:
     """Flux relative to the recent peak level -> beat activation in (0.01, 0.99).
 
@@ -161,8 +182,12 @@ class _PeakLevel:
             self.cur_n = 0
             k = min(self.count, self.ring.size)
             self.level = float(np.median(self.ring[:k]))
-        lev = self.level if self.count > 0 else self.cur_max
-        return x / max(lev, 1e-6)
+        return x / max(self.current, 1e-6)
+
+    @property
+    def current(self) -> float:
+        """The level ``update`` divides by."""
+        return self.level if self.count > 0 else self.cur_max
 
 
 class _RunningZ:
@@ -330,6 +355,10 @@ class BeatTracker:
         holds this many times more posterior mass; 1.0 (default) follows the global best
         state (the hysteresis did not change results on synthetic tracks and costs ~60 us
         per frame)
+    activation : ``"learned"`` (default: the shipped MLP on the band flux,
+        ``beat_activation.LearnedActivation``), ``"flux"`` (the hand-made activation of the
+        broadband flux) or the path of a weights ``.npz`` trained with
+        ``python -m learn2dance.offline.beat_activation``
 
     Attributes: ``latency_s`` (declared analysis latency, s), ``tempo_bpm`` (None until
     the first beat), ``meter``, ``locked`` (True while beats are confident), ``fps``.
@@ -353,6 +382,7 @@ class BeatTracker:
         comb_strength: float = 2.0,
         comb_window_s: float = 6.0,
         meters: tuple[int, ...] | None = None,
+        activation: str | Path = "learned",
     ) -> None:
         self._meters = _candidate_meters(meters, "BeatTracker")
         if not (8000 <= int(sample_rate) <= 192000):
@@ -418,6 +448,8 @@ class BeatTracker:
         self._chroma_acc = np.zeros(12)
         self._meter_arg = meter
         self._level = _PeakLevel(self.fps)
+        self.activation = activation
+        self._act = make_activation(activation)
         self.reset()
 
     # ------------------------------------------------------------------ state
@@ -426,6 +458,8 @@ class BeatTracker:
         self._fe.reset()
         self._fwd[:] = self._init_fwd
         self._level.reset()
+        if self._act is not None:
+            self._act.reset()
         self._silent_frames = 0  # consecutive frames of (bridged) silence
         self._quiet_frames = 0  # consecutive frames below the silence level
         self._sound_frames = 0
@@ -560,7 +594,11 @@ class BeatTracker:
         if self._quiet_frames <= self._bridge_frames and (self._sound_frames or not fe.silent):
             self._silent_frames = 0
             self._sound_frames += 1
-            act = _activation(self._level.update(fe.odf))
+            xr = self._level.update(fe.odf)
+            if self._act is not None:
+                act = self._act(fe.bands, self._level.current)
+            else:
+                act = _activation(xr)
             if self.comb_strength > 0:
                 self._acf_ring[self._acf_n % self._acf_ring.size] = act
                 self._acf_n += 1
@@ -824,6 +862,7 @@ def track_offline(
     tempo_prior_octaves: float = 0.8,
     gap_bridge_s: float = 1.2,
     meters: tuple[int, ...] | None = None,
+    activation: str | Path = "flux",
 ) -> OfflineBeats:
     """Beats and bars of a whole file, with look-ahead (Viterbi decoding).
 
@@ -839,15 +878,21 @@ def track_offline(
     gap_bridge_s : quiet stretches up to this long count as sound (as live)
     meters : with ``meter=None``, the meters to choose among (default 2, 3, 4; e.g. the
         meters a dance model was trained in)
+    activation : the beat activation, as for :class:`BeatTracker`; default ``"flux"``
+        (the hand-made one: the offline mode, the corpus importer and ``l2d synth`` were
+        measured with it; the learned activation was evaluated for the online tracker)
     """
     if meter is not None and meter not in _METERS:
         raise ParameterError(f"track_offline: meter must be None, 2, 3 or 4, got {meter}")
     cand_meters = _candidate_meters(meters, "track_offline")
     x = _sanitize(y)
+    la = make_activation(activation)
     fe = OnsetFrontend(int(sr))
-    odf, bass, silent, chroma = [], [], [], []
+    odf, bass, silent, chroma, diffs = [], [], [], [], []
 
     def grab(_t: int) -> None:
+        if la is not None:
+            diffs.append(fe.bands.copy())
         odf.append(fe.odf)
         bass.append(fe.bass)
         silent.append(fe.silent)
@@ -870,9 +915,14 @@ def track_offline(
     )
     act = np.full(T, 0.5)
     level = _PeakLevel(fe.fps)
+    lev = np.zeros(T)
     for t in range(T):
         if inf[t]:
             act[t] = _activation(level.update(float(odf_a[t])))
+            lev[t] = level.current
+    if la is not None and inf.any():
+        # as live: the model's context holds the frames with sound only
+        act[inf] = la.batch(features(np.asarray(diffs)[inf], lev[inf], la.ctx))
     if T == 0 or not inf.any():
         return OfflineBeats(np.zeros(0), np.zeros(0, int), np.zeros(0), 0.0, meter or 4)
     tll = None

@@ -86,7 +86,8 @@ class OnsetFrontend:
     """Streaming spectral-flux front end at a fixed hop (re-blocks any input size).
 
     Per frame (complete window of ``frame_size`` samples ending at the sample counter) it
-    produces: ``odf`` (mean half-wave-rectified log-mel flux), ``bass`` (log-energy flux
+    produces: ``odf`` (mean half-wave-rectified log-mel flux), ``bands`` (that flux per
+    mel band, (48,)), ``bass`` (log-energy flux
     30-180 Hz, half-wave rectified), ``chroma`` (12,) magnitude per pitch class and
     ``silent`` (window RMS below ``silence_db`` dBFS).
 
@@ -116,6 +117,8 @@ class OnsetFrontend:
         self._logm = np.zeros(self.fb.shape[0], np.float32)
         self._logm_prev = np.zeros(self.fb.shape[0], np.float32)
         self._diff = np.zeros(self.fb.shape[0], np.float32)
+        #: this frame's half-wave-rectified log-mel flux per band (48,), updated in place
+        self.bands = self._diff
         self._pmax = np.zeros(self.fb.shape[0], np.float32)
         self.chroma = np.zeros(12, np.float32)
         self.reset()

@@ -143,6 +143,14 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="track as `l2d live` does with this model: its meter (unless --meter is "
         "given) and the tempo it was trained at",
     )
+    p.add_argument(
+        "--activation",
+        default=None,
+        metavar="learned|flux|NPZ",
+        help="beat activation: learned (the shipped MLP on the band flux; online default), "
+        "flux (the hand-made broadband flux; offline default) or a weights .npz trained with "
+        "python -m learn2dance.offline.beat_activation",
+    )
     p.add_argument("--json", required=True, metavar="OUT", help="output JSON file")
     p.set_defaults(func=run)
 
@@ -156,7 +164,7 @@ def run(args: argparse.Namespace) -> int:
     from .errors import L2DError
 
     check_output_path(args.json, kind="file", option="--json")
-    kw: dict[str, float] = {}
+    kw: dict = {}
     meter = args.meter
     if args.tempo is not None:
         kw = tempo_prior_kwargs(args.tempo)
@@ -179,11 +187,12 @@ def run(args: argparse.Namespace) -> int:
                 "stored): generic tempo prior",
                 file=sys.stderr,
             )
+    act = {} if args.activation is None else {"activation": args.activation}
     y, sr = load_audio(args.audio, mono=False)
     dur = y.shape[0] / sr
     t0 = time.perf_counter()
     if args.mode == "offline":
-        res = track_offline(y, sr, meter=meter, **kw)
+        res = track_offline(y, sr, meter=meter, **kw, **act)
         out = {
             "mode": "offline",
             "tempo_bpm": float(res.tempo_bpm),
@@ -198,7 +207,7 @@ def run(args: argparse.Namespace) -> int:
         }
         out["tempo_prior"] = kw or None
     else:
-        bt = BeatTracker(sr, meter=meter, channels=1 if y.ndim == 1 else y.shape[1], **kw)
+        bt = BeatTracker(sr, meter=meter, channels=1 if y.ndim == 1 else y.shape[1], **kw, **act)
         ev = []
         meters: list[int] = []  # the tracker's meter when each beat was reported
         step = args.block

@@ -57,8 +57,19 @@ DATA = Path(os.environ.get("L2D_SHARED_DATA", REPO.parent / "shared" / "data"))
 MISALIGNED = {"C_1", "C_3", "C_4", "C_8", "R_1", "R_7", "W_14", "W_16", "W_18"}
 
 
+#: the online tracker's activation ("learned", "flux" or a weights .npz), and per ballroom
+#: piece the cross-validated weights (``--activation-folds``); set by ``main``
+ACTIVATION = {"default": "learned", "piece": {}}
+_PIECE = {"name": None}
+
+
+def _activation_now():
+    return ACTIVATION["piece"].get(_PIECE["name"], ACTIVATION["default"])
+
+
 def run_online(y: np.ndarray, sr: int, block: int = 512, meter: int | None = None, **kw):
     ch = 1 if y.ndim == 1 else y.shape[1]
+    kw.setdefault("activation", _activation_now())
     bt = BeatTracker(sr, meter=meter, channels=ch, **kw)
     ev = []
     for i in range(0, y.shape[0], block):
@@ -363,6 +374,7 @@ def eval_excerpts(limit: int | None) -> list:
             continue
         ref, _, _ = ballroom_truth(entry)
         prior = loo_model_prior(items, name)
+        _PIECE["name"] = name
         y_all, sr = load_audio(mp3, mono=True)
         for off in EXCERPT_OFFSETS_S:
             t0 = float(ref[0]) + off
@@ -608,8 +620,37 @@ def main(argv: list[str] | None = None) -> int:
         "beats/time column; or one audio + one .beats per subfolder); default "
         "../shared/data/beats",
     )
+    ap.add_argument(
+        "--activation",
+        default="learned",
+        help="online tracker's beat activation: learned (shipped weights, default), flux "
+        "(hand-made) or a weights .npz",
+    )
+    ap.add_argument(
+        "--activation-folds",
+        type=Path,
+        default=None,
+        help="folder with fold0.npz / fold1.npz (python -m learn2dance.offline.beat_activation "
+        "--hold-out-fold K): every ballroom piece and excerpt is tracked with the weights "
+        "that did not see it. Without it the shipped weights, trained on these pieces, are "
+        "used on them (a warning says so)",
+    )
     ap.add_argument("--json", default=None, help="write all per-file results here")
     args = ap.parse_args(argv)
+    ACTIVATION["default"] = args.activation
+    if args.activation_folds is not None:
+        from learn2dance.offline.beat_activation import fold_of
+
+        folds = fold_of([n for n, _, _ in ds_ballroom(None)])
+        ACTIVATION["piece"] = {
+            n: str(args.activation_folds / f"fold{k}.npz") for n, k in folds.items()
+        }
+    elif args.activation == "learned" and {"ballroom", "excerpts"} & set(args.datasets):
+        print(
+            "warning: the shipped learned activation was trained on the ballroom pieces; "
+            "give --activation-folds DIR for held-out scores",
+            file=sys.stderr,
+        )
     out: dict = {}
     if "beats" in args.datasets:
         rows = [
@@ -624,6 +665,7 @@ def main(argv: list[str] | None = None) -> int:
         for i, (name, mp3, entry) in enumerate(items):
             ref, ref_db, m = ballroom_truth(entry)
             prior = loo_model_prior(items, name)
+            _PIECE["name"] = name
             y, sr = load_audio(mp3, mono=False)
             y = y[: int((ref[-1] + 3.0) * sr)]  # audio up to the end of the labelled span
             r = evaluate_file(
@@ -665,6 +707,7 @@ def main(argv: list[str] | None = None) -> int:
         rows = eval_excerpts(args.limit)
         out["excerpts"] = rows
         print_excerpts(rows)
+    _PIECE["name"] = None
     if "synth" in args.datasets:
         rows = eval_synth()
         out["synth"] = rows
