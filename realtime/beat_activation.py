@@ -22,6 +22,7 @@ learn2dance.offline.beat_activation --help``); the shipped file is
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -78,9 +79,14 @@ class LearnedActivation:
                 f"LearnedActivation: W1 {self.W1.shape}, b1 {self.b1.shape}, W2 "
                 f"{self.W2.shape} do not fit ctx={self.ctx} x {N_BANDS} bands"
             )
-        self._x = np.zeros(N_BANDS * self.ctx)
+        # context ring, stored twice so the newest-first window is one contiguous view:
+        # frame t is written at slot p and p + ctx, the window is slots p .. p + ctx - 1
+        self._ring = np.zeros(2 * self.ctx * N_BANDS)
+        self._pos = 0
         self._h = np.zeros(self.b1.size)
         self._b = np.zeros(N_BANDS)
+        # band averaging as one product: (48,) flux @ (48, 16)
+        self._avg = np.kron(np.eye(N_BANDS), np.full((GROUP, 1), 1.0 / GROUP))
 
     @classmethod
     def load(cls, path: str | Path = DEFAULT_PATH) -> LearnedActivation:
@@ -106,25 +112,27 @@ class LearnedActivation:
         }
 
     def reset(self) -> None:
-        self._x[:] = 0.0
-
-    def _calibrate(self, z: float) -> float:
-        z = self.calib_k * z + self.calib_b
-        a = 1.0 / (1.0 + np.exp(-z)) if z > -50.0 else 0.0
-        return min(0.99, max(0.01, a))
+        self._ring[:] = 0.0
+        self._pos = 0
 
     def __call__(self, diff48: np.ndarray, level: float) -> float:
         """Feed one frame's rectified 48-band flux and the peak level; return the activation."""
-        x, b = self._x, self._b
-        for k in range(self.ctx - 1, 0, -1):  # shift the context by one frame
-            x[k * N_BANDS : (k + 1) * N_BANDS] = x[(k - 1) * N_BANDS : k * N_BANDS]
-        np.mean(diff48.reshape(N_BANDS, GROUP), axis=1, out=b)
-        b /= max(level, 1e-6)
-        np.log1p(b, out=x[:N_BANDS])
-        np.dot(x, self.W1, out=self._h)
-        self._h += self.b1
-        np.tanh(self._h, out=self._h)
-        return self._calibrate(float(np.dot(self._h, self.W2)) + self.b2)
+        b, n, c = self._b, N_BANDS, self.ctx
+        p = self._pos - 1 if self._pos > 0 else c - 1  # the window moves back one slot
+        self._pos = p
+        np.dot(diff48, self._avg, out=b)
+        b *= 1.0 / max(level, 1e-6)
+        np.log1p(b, out=b)
+        ring = self._ring
+        ring[p * n : (p + 1) * n] = b
+        ring[(p + c) * n : (p + c + 1) * n] = b
+        h = self._h
+        np.dot(ring[p * n : (p + c) * n], self.W1, out=h)
+        h += self.b1
+        np.tanh(h, out=h)
+        z = self.calib_k * (float(np.dot(h, self.W2)) + self.b2) + self.calib_b
+        a = 1.0 / (1.0 + math.exp(-z)) if z > -50.0 else 0.0
+        return 0.01 if a < 0.01 else (0.99 if a > 0.99 else a)
 
     def logits(self, X: np.ndarray) -> np.ndarray:
         """Uncalibrated output logits for a (T, 16 ctx) feature matrix."""

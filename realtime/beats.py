@@ -95,6 +95,7 @@ def _candidate_meters(meters: Any, where: str) -> tuple[int, ...]:
 
 
 _W_BASS, _W_LOUD, _W_HARM = 1.0, 0.5, 1.0
+_FIRST_BEAT_S = 1.0  # seconds of sound before the first beat is emitted
 _ACT_C, _ACT_P = 0.86, 3.0  # activation half point (x peak level) and steepness
 
 
@@ -650,7 +651,7 @@ class BeatTracker:
         if (
             (frac < 0.2 or wrapped)
             and self._quiet_frames == 0  # never a beat in a quiet frame
-            and self._sound_frames >= self.fps  # 1 s of sound before the first beat
+            and self._sound_frames >= _FIRST_BEAT_S * self.fps  # sound before the first beat
             and beat_frame - self._last_beat_frame >= 0.6 * tau
         ):
             self._emit(beat_frame, best)

@@ -13,7 +13,7 @@ HELP = """\
 Track beats, downbeats, tempo and meter in an audio file and write them as JSON:
 {"tempo_bpm": float, "meter": int, "meter_changes": [[s, meter]...], "beats": [s...],
  "downbeats": [s...], "positions": [1..meter per beat], "latency_ms": {...},
- "mode": "online"|"offline"}.
+ "mode": "online"|"offline", "activation": "learned"|"flux"|NPZ}.
 Times are seconds of audio from the start of the file. "tempo_bpm" is 60 / the median
 beat interval; "meter" is the meter most beats were reported in (online, the tracker
 revises it as it goes: "meter_changes" lists each change, the first at the first beat;
@@ -23,8 +23,12 @@ revises it as it goes: "meter_changes" lists each change, the first at the first
 does (latency_ms gives the declared analysis latency and the measured report latency
 reported_s - time_s per beat: median, p95, max). --offline decodes the whole file with
 look-ahead (Viterbi), for corpus import and comparison; for the beats of a recording
-(not a live stream) it is the more accurate mode (ballroom local F 0.905 vs 0.873 online
-and 0.853 librosa; 30 s excerpts 0.884 vs 0.783 / 0.818; docs/beats.md).
+(not a live stream) it is the more accurate mode (ballroom local F 0.905 vs 0.888 online
+and 0.853 librosa; 30 s excerpts 0.884 vs 0.820 / 0.818; docs/beats.md).
+
+--activation: the online tracker's beat activation is learned by default (a small MLP on
+the band flux, realtime/data/beat_activation.npz); the offline mode uses the hand-made
+broadband-flux one by default. Either mode takes learned, flux or a weights .npz.
 
 The tempo prior is generic (110 BPM, 0.8 octave) unless --tempo BPM[:OCTAVES] centres
 it elsewhere, or --model MODEL_DIR takes the meter and the training tempo of a dance
@@ -245,6 +249,7 @@ def run(args: argparse.Namespace) -> int:
             "tempo_prior": kw or None,
         }
     el = time.perf_counter() - t0
+    out["activation"] = args.activation or ("flux" if args.mode == "offline" else "learned")
     try:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(out, indent=1))

@@ -102,3 +102,19 @@ def test_reported_meter_and_changes():
     times = [0.5 * i for i in range(len(meters))]
     assert meter_changes(times, meters) == [[0.0, 4], [1.0, 3], [3.0, 2]]
     assert meter_changes([], []) == []
+
+
+@pytest.mark.parametrize("mode", ["--online", "--offline"])
+def test_cli_activation_option(wav, tmp_path, capsys, mode):
+    p, tr = wav
+    out = tmp_path / "a.json"
+    assert main(["beats", str(p), mode, "--activation", "flux", "--json", str(out)]) == 0
+    d = json.loads(out.read_text())
+    assert d["activation"] == "flux" and abs(d["tempo_bpm"] - 90) < 2
+    assert main(["beats", str(p), mode, "--json", str(out)]) == 0
+    assert json.loads(out.read_text())["activation"] == (
+        "learned" if mode == "--online" else "flux"
+    )
+    bad = tmp_path / "none.npz"
+    assert main(["beats", str(p), mode, "--activation", str(bad), "--json", str(out)]) == 1
+    assert "none.npz" in capsys.readouterr().err

@@ -30,8 +30,10 @@ from learn2dance.realtime.beats import BeatTracker  # noqa: E402
 from learn2dance.realtime.beats_synth import synth_track  # noqa: E402
 
 
-def bench(y: np.ndarray, sr: int, block: int, repeats: int = 1) -> dict:
-    bt = BeatTracker(sr)
+def bench(
+    y: np.ndarray, sr: int, block: int, repeats: int = 1, activation: str = "learned"
+) -> dict:
+    bt = BeatTracker(sr, activation=activation)
     costs = []
     cpu_costs = []
     total = 0.0
@@ -81,18 +83,21 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--sr", type=int, default=44100, help="sample rate, Hz (default 44100)")
     ap.add_argument("--block", type=int, default=512, help="block size, samples (default 512)")
     ap.add_argument("--seconds", type=float, default=60.0, help="audio length, s (default 60)")
+    ap.add_argument(
+        "--activation", default="learned", help="learned (default), flux or a weights .npz"
+    )
     ap.add_argument("--json", default=None, help="write results here")
     args = ap.parse_args(argv)
     bars = int(args.seconds * 120 / 60 / 4) + 1
     tr = synth_track(args.sr, meter=4, bpm=120, bars=bars, seed=1)
     y = tr.y[: int(args.seconds * args.sr)]
-    rows = [bench(y, args.sr, args.block)]
+    rows = [bench(y, args.sr, args.block, activation=args.activation)]
     for blk in (64, 4096):
         if blk != args.block:
-            rows.append(bench(y, args.sr, blk))
+            rows.append(bench(y, args.sr, blk, activation=args.activation))
     print(
         f"# bench_beats: {platform.processor() or platform.machine()}, python {platform.python_version()}, "
-        f"{os.cpu_count()} cpus, load avg {os.getloadavg()[0]:.2f}"
+        f"{os.cpu_count()} cpus, load avg {os.getloadavg()[0]:.2f}, activation {args.activation}"
     )
     print(
         "| sr | block | audio s | RTF wall | RTF thread CPU | median us/block | p99 us/block "
