@@ -199,6 +199,7 @@ def collect(
     ctx: int = 9,
     synth: int = 24,
     hold_out_fold: int | None = None,
+    hold_out_dance: str | None = None,
     ballroom: bool = True,
     music_cc: bool = True,
     progress: bool = True,
@@ -211,7 +212,11 @@ def collect(
     if data is not None and ballroom:
         items = ballroom_items(data)
         folds = fold_of([n for n, _, _ in items])
-        jobs += [("ballroom", it) for it in items if folds[it[0]] != hold_out_fold]
+        jobs += [
+            ("ballroom", it)
+            for it in items
+            if folds[it[0]] != hold_out_fold and it[0].split("_")[0] != hold_out_dance
+        ]
     if data is not None and music_cc:
         jobs += [("cc", p) for p in sorted((data / "music_cc").glob("*.ogg"))]
     jobs += [("synth", it) for it in synth_items(synth)]
@@ -304,6 +309,13 @@ def main(argv: list[str] | None = None) -> int:
         default=None,
         help="leave out this ballroom fold (for cross-validated evaluation)",
     )
+    ap.add_argument(
+        "--hold-out-dance",
+        choices=DANCES,
+        default=None,
+        help="leave out every ballroom piece of this dance (W, C or R): a test of "
+        "how the activation carries over to a rhythm it has not seen",
+    )
     ap.add_argument("--synth", type=int, default=24, help="synthetic tracks (default 24)")
     ap.add_argument("--no-ballroom", action="store_true", help="do not use the ballroom corpus")
     ap.add_argument("--no-music-cc", action="store_true", help="do not use music_cc")
@@ -324,6 +336,7 @@ def main(argv: list[str] | None = None) -> int:
         ctx=a.ctx,
         synth=a.synth,
         hold_out_fold=a.hold_out_fold,
+        hold_out_dance=a.hold_out_dance,
         ballroom=not a.no_ballroom,
         music_cc=not a.no_music_cc,
     )
