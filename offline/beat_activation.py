@@ -293,7 +293,7 @@ def main(argv: list[str] | None = None) -> int:
         + " Reads the corpora from DATA, writes the weights .npz (about 40 KB).",
         epilog="Example (the shipped file, about 4 min on 2 cores): python -m "
         "learn2dance.offline.beat_activation --data ../shared/data --out "
-        "realtime/data/beat_activation.npz. CV models: add --hold-out-fold 0 / 1.",
+        "realtime/beat_activation.npz. CV models: add --hold-out-fold 0 / 1.",
     )
     ap.add_argument(
         "--data",

@@ -17,7 +17,7 @@ The weights are data, never pickled: an ``.npz`` with ``schema_version``, ``W1``
 (16 ctx, H), ``b1`` (H,), ``W2`` (H,), ``b2``, ``ctx``, ``calib_k``, ``calib_b``.
 ``learn2dance.offline.beat_activation`` trains them (``python -m
 learn2dance.offline.beat_activation --help``); the shipped file is
-``realtime/data/beat_activation.npz``.
+``realtime/beat_activation.npz``.
 """
 
 from __future__ import annotations
@@ -33,7 +33,7 @@ SCHEMA_VERSION = 1
 N_BANDS = 16
 #: the front end's mel bands averaged into one model band
 GROUP = 3
-DEFAULT_PATH = Path(__file__).with_name("data") / "beat_activation.npz"
+DEFAULT_PATH = Path(__file__).with_name("beat_activation.npz")
 
 
 def features(diff48: np.ndarray, level: np.ndarray, ctx: int) -> np.ndarray:

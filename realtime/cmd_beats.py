@@ -27,7 +27,7 @@ look-ahead (Viterbi), for corpus import and comparison; for the beats of a recor
 and 0.853 librosa; 30 s excerpts 0.884 vs 0.820 / 0.818; docs/beats.md).
 
 --activation: the online tracker's beat activation is learned by default (a small MLP on
-the band flux, realtime/data/beat_activation.npz); the offline mode uses the hand-made
+the band flux, realtime/beat_activation.npz); the offline mode uses the hand-made
 broadband-flux one by default. Either mode takes learned, flux or a weights .npz.
 
 The tempo prior is generic (110 BPM, 0.8 octave) unless --tempo BPM[:OCTAVES] centres

@@ -65,7 +65,7 @@ def test_bad_weights_are_refused_with_the_reason(tmp_path):
 
 
 def test_shipped_weights_load_and_drive_the_tracker():
-    assert DEFAULT_PATH.is_file(), "realtime/data/beat_activation.npz is part of the package"
+    assert DEFAULT_PATH.is_file(), "realtime/beat_activation.npz is part of the package"
     act = LearnedActivation.load()
     assert act.ctx >= 1 and act.W1.shape[0] == N_BANDS * act.ctx
     assert make_activation("flux") is None

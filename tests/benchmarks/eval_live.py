@@ -360,6 +360,12 @@ def main() -> int:
         "seconds": round(time.perf_counter() - t_start, 1),
         "note": "bars = the corpus's labelled bars (decoders compared, tracker excluded)",
         "meter_mask": args.meter_mask,
+        # per variant, per held-out piece (same order in every variant): [sum of the
+        # assessment penalties over its bars, number of bars]; pool_live_gaps.py pools them
+        "per_piece": {
+            name: [[int(np.sum(np.asarray(x, int))), len(x)] for x in v]
+            for name, v in levels.items()
+        },
     }
     print(f"{'variant':24s} {'APS':>6s} {'gap':>7s}  L0    L1    L2    L3   gap 95% CI (pieces)")
     for name, r in res.items():
