@@ -349,7 +349,10 @@ class BeatTracker:
         and a few off-beat onsets made it up within 1-2 s and the tracker flipped between
         metrical levels; at 1e-9 (-29 nats) it holds its level unless the evidence persists
     comb_strength, comb_window_s : weight (nats per second per unit of comb score) and
-        length (s) of the autocorrelation tempo evidence (default 2.0, 6.0 s; 0 disables)
+        length (s) of the autocorrelation tempo evidence (default 6.0 s; 0 disables). The
+        default strength depends on the activation: 1.0 with the learned one (it re-locks
+        faster on the synthetic tracks than 2.0), 2.0 with the hand-made one (where 1.0 put
+        the syncopated synthetic track off-beat)
     meters : with ``meter=None``, the meters estimated among (default 2, 3, 4; the live
         engine passes a multi-meter model's meters); also after ``set_meter(None)``
     switch_ratio : > 1 follows the current beat hypothesis until the global best one
@@ -380,7 +383,7 @@ class BeatTracker:
         gap_bridge_s: float = 1.2,
         mix: float = 1e-9,
         switch_ratio: float = 1.0,
-        comb_strength: float = 2.0,
+        comb_strength: float | None = None,
         comb_window_s: float = 6.0,
         meters: tuple[int, ...] | None = None,
         activation: str | Path = "learned",
@@ -432,6 +435,8 @@ class BeatTracker:
         self._tt = np.empty((ss.n_tempi, ss.n_tempi))
         self.max_product = False
         self.switch_ratio = float(switch_ratio)
+        if comb_strength is None:
+            comb_strength = 2.0 if activation == "flux" else 1.0
         self.comb_strength = float(comb_strength)
         self._acf_ring = np.zeros(int(round(comb_window_s * self.fps)))
         self._acf_nfft = 1 << int(np.ceil(np.log2(2 * self._acf_ring.size)))

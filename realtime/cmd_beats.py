@@ -23,8 +23,8 @@ revises it as it goes: "meter_changes" lists each change, the first at the first
 does (latency_ms gives the declared analysis latency and the measured report latency
 reported_s - time_s per beat: median, p95, max). --offline decodes the whole file with
 look-ahead (Viterbi), for corpus import and comparison; for the beats of a recording
-(not a live stream) it is the more accurate mode (ballroom local F 0.905 vs 0.888 online
-and 0.853 librosa; 30 s excerpts 0.884 vs 0.820 / 0.818; docs/beats.md).
+(not a live stream) it is the more accurate mode (ballroom local F 0.905 vs 0.881 online
+and 0.853 librosa; 30 s excerpts 0.884 vs 0.828 / 0.818; docs/beats.md).
 
 --activation: the online tracker's beat activation is learned by default (a small MLP on
 the band flux, realtime/beat_activation.npz); the offline mode uses the hand-made
