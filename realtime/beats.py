@@ -7,8 +7,13 @@ Method (live, :class:`BeatTracker`)
    Hann window of 2048 samples (1024 below 32 kHz) gives a 48-band log-mel spectrum, its
    half-wave-rectified flux (onset strength), a bass (30-180 Hz) energy flux, a 12-bin
    chroma vector and a silence flag (window RMS below -60 dBFS).
-2. **Beat activation**: the flux divided by the typical peak level (median of the
-   per-second maxima of the last 6 s) is squashed to ``a = x^3 / (x^3 + 0.86^3)``.
+2. **Beat activation**, from the flux divided by the typical peak level (median of the
+   per-second maxima of the last 6 s). Default (``activation="learned"``): a small MLP on
+   the last 9 frames of 16-band flux (:mod:`~learn2dance.realtime.beat_activation`,
+   trained by ``learn2dance.offline.beat_activation``) gives how likely the frame is a
+   beat, so a kick or snare on the beat counts for more than an off-beat hi-hat. The
+   hand-made one (``activation="flux"``) squashes the broadband flux to
+   ``a = x^3 / (x^3 + 0.86^3)``.
 3. **Beat filter**: a madmom-style bar-pointer state space over (beat period, phase)
    (Krebs, Böck, Widmer 2015), tempo change allowed at beat boundaries, run *forward
    only* (a normalised forward filter). Two tempo terms, as log-densities per second of
@@ -47,7 +52,9 @@ one beat and up to one bar ahead.
 
 Offline (:func:`track_offline`) runs the same front end, then Viterbi decoding of the
 same beat state space (same prior, comb on a centred window) over the whole file, and
-Viterbi over bar positions per meter.
+Viterbi over bar positions per meter. Its default activation is the hand-made one (the
+corpus importer and ``l2d synth`` were measured with it); ``activation="learned"`` is
+available.
 """
 
 from __future__ import annotations
@@ -69,6 +76,7 @@ __all__ = [
     "BeatTracker",
     "OfflineBeats",
     "downbeats_to_bars",
+    "make_activation",
     "tempo_prior_from_bars",
     "tempo_prior_kwargs",
     "track_offline",
