@@ -203,8 +203,14 @@ def collect(
     ballroom: bool = True,
     music_cc: bool = True,
     progress: bool = True,
+    sample_rate: int | None = None,
 ) -> tuple[np.ndarray, np.ndarray, list[str]]:
-    """Training matrix X (N, 16 ctx), labels y (N,) and the names of the files used."""
+    """Training matrix X (N, 16 ctx), labels y (N,) and the names of the files used.
+
+    ``sample_rate``: the features are computed at this rate (the files are resampled; the
+    labels come from the file at its own rate). The front end's mel bands and window
+    depend on the rate (fmax = min(16 kHz, sr / 2); 1024-sample window below 32 kHz), so
+    a model is trained for the rates it will run at (see ``realtime.beat_activation``)."""
     from learn2dance.realtime.audio_io import load_audio
     from learn2dance.realtime.beats import track_offline
 
@@ -236,6 +242,11 @@ def collect(
             name = job[0] if kind == "ballroom" else Path(path).stem
             y_, sr = load_audio(path, mono=True)
             beats = track_offline(y_, sr).beats
+        if sample_rate is not None and sr != sample_rate:
+            import librosa
+
+            y_ = librosa.resample(np.asarray(y_, np.float32), orig_sr=sr, target_sr=sample_rate)
+            sr = sample_rate
         d, lev, sound, fps = frame_stream(y_, sr)
         if kind == "ballroom":
             lab = grid_labels(ballroom_grid(job[2]), beats, fps, lev.size)
@@ -316,6 +327,13 @@ def main(argv: list[str] | None = None) -> int:
         help="leave out every ballroom piece of this dance (W, C or R): a test of "
         "how the activation carries over to a rhythm it has not seen",
     )
+    ap.add_argument(
+        "--sample-rate",
+        type=int,
+        default=44100,
+        help="compute the features at this rate (default 44100: the weights "
+        "for 32 kHz and up; 22050 for the weights used below 32 kHz)",
+    )
     ap.add_argument("--synth", type=int, default=24, help="synthetic tracks (default 24)")
     ap.add_argument("--no-ballroom", action="store_true", help="do not use the ballroom corpus")
     ap.add_argument("--no-music-cc", action="store_true", help="do not use music_cc")
@@ -337,6 +355,7 @@ def main(argv: list[str] | None = None) -> int:
         synth=a.synth,
         hold_out_fold=a.hold_out_fold,
         hold_out_dance=a.hold_out_dance,
+        sample_rate=a.sample_rate,
         ballroom=not a.no_ballroom,
         music_cc=not a.no_music_cc,
     )

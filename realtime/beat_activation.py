@@ -34,6 +34,15 @@ N_BANDS = 16
 #: the front end's mel bands averaged into one model band
 GROUP = 3
 DEFAULT_PATH = Path(__file__).with_name("beat_activation.npz")
+#: the weights for sample rates below 32 kHz (the live engine's usual 22.05 kHz), where
+#: the front end's mel bands end at sr / 2 and its window is 1024 samples, so the same
+#: band index is another frequency than at 44.1 / 48 kHz
+DEFAULT_PATH_LOW_SR = Path(__file__).with_name("beat_activation_22k.npz")
+
+
+def default_path(sample_rate: int) -> Path:
+    """The shipped weights trained for ``sample_rate``'s front-end layout."""
+    return DEFAULT_PATH_LOW_SR if int(sample_rate) < 32000 else DEFAULT_PATH
 
 
 def features(diff48: np.ndarray, level: np.ndarray, ctx: int) -> np.ndarray:

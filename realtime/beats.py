@@ -66,8 +66,7 @@ from typing import Any
 import numpy as np
 import scipy.fft as _sfft
 
-from .beat_activation import DEFAULT_PATH as _ACT_DEFAULT
-from .beat_activation import LearnedActivation, features
+from .beat_activation import LearnedActivation, default_path, features
 from .beats_dsp import ONSET_DELAY_FRAMES, BeatStateSpace, OnsetFrontend
 from .errors import ParameterError
 
@@ -85,6 +84,8 @@ __all__ = [
 _METERS = (2, 3, 4)
 #: per-beat log bias per meter in auto mode (see module docstring)
 _METER_BIAS = {2: -0.15, 3: 0.0, 4: 0.0}
+#: the reported meter changes when another holds this many times its posterior mass
+_METER_SWITCH = 2.0
 
 
 def _candidate_meters(meters: Any, where: str) -> tuple[int, ...]:
@@ -136,12 +137,13 @@ class OfflineBeats:
 _ACT_CACHE: dict[str, dict] = {}
 
 
-def make_activation(activation: str | Path) -> LearnedActivation | None:
-    """``"learned"`` (the shipped weights), ``"flux"`` (the hand-made activation: None) or
-    the path of a weights ``.npz``; the file is read once per process."""
+def make_activation(activation: str | Path, sample_rate: int = 44100) -> LearnedActivation | None:
+    """``"learned"`` (the shipped weights for ``sample_rate``), ``"flux"`` (the hand-made
+    activation: None) or the path of a weights ``.npz``; each file is read once per
+    process."""
     if activation == "flux":
         return None
-    path = str(_ACT_DEFAULT if activation == "learned" else activation)
+    path = str(default_path(sample_rate) if activation == "learned" else activation)
     if path not in _ACT_CACHE:
         if not Path(path).is_file():
             raise ParameterError(
@@ -277,7 +279,7 @@ class _BarFilter:
         (``same_beat``: again for the beat last asked about, after its evidence)."""
         mm = self.marg(self.post)
         best = max(mm, key=mm.get)
-        if best != self.meter and mm[best] > 2.0 * mm.get(self.meter, 0.0):
+        if best != self.meter and mm[best] > _METER_SWITCH * mm.get(self.meter, 0.0):
             self.meter = best
         sel = np.flatnonzero(self.m_of == self.meter)
         ps = self.post[sel]
@@ -463,7 +465,7 @@ class BeatTracker:
         self._meter_arg = meter
         self._level = _PeakLevel(self.fps)
         self.activation = activation
-        self._act = make_activation(activation)
+        self._act = make_activation(activation, self.sample_rate)
         self.reset()
 
     # ------------------------------------------------------------------ state
@@ -900,7 +902,7 @@ def track_offline(
         raise ParameterError(f"track_offline: meter must be None, 2, 3 or 4, got {meter}")
     cand_meters = _candidate_meters(meters, "track_offline")
     x = _sanitize(y)
-    la = make_activation(activation)
+    la = make_activation(activation, int(sr))
     fe = OnsetFrontend(int(sr))
     odf, bass, silent, chroma, diffs = [], [], [], [], []
 

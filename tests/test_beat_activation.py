@@ -7,9 +7,11 @@ import pytest
 
 from learn2dance.realtime.beat_activation import (
     DEFAULT_PATH,
+    DEFAULT_PATH_LOW_SR,
     N_BANDS,
     SCHEMA_VERSION,
     LearnedActivation,
+    default_path,
     features,
 )
 from learn2dance.realtime.beats import BeatTracker, make_activation
@@ -66,11 +68,16 @@ def test_bad_weights_are_refused_with_the_reason(tmp_path):
 
 def test_shipped_weights_load_and_drive_the_tracker():
     assert DEFAULT_PATH.is_file(), "realtime/beat_activation.npz is part of the package"
+    assert DEFAULT_PATH_LOW_SR.is_file(), "realtime/beat_activation_22k.npz too"
+    assert default_path(22050) == DEFAULT_PATH_LOW_SR and default_path(48000) == DEFAULT_PATH
     act = LearnedActivation.load()
     assert act.ctx >= 1 and act.W1.shape[0] == N_BANDS * act.ctx
     assert make_activation("flux") is None
     bt = BeatTracker(44100)
     assert bt.activation == "learned" and bt._act is not None
+    np.testing.assert_array_equal(bt._act.W1, act.W1)
+    low = LearnedActivation.load(DEFAULT_PATH_LOW_SR)
+    np.testing.assert_array_equal(BeatTracker(22050)._act.W1, low.W1)
 
 
 def test_training_end_to_end_is_seeded(tmp_path):
