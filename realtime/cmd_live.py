@@ -137,6 +137,14 @@ def register(sub: argparse._SubParsersAction) -> None:
         "tracker's generic prior (110 BPM, 0.8 octave)",
     )
     p.add_argument(
+        "--beat-activation",
+        default="learned",
+        metavar="learned|flux|NPZ",
+        help="the live beat tracker's activation: learned (default: a small MLP on the band "
+        "flux, weights shipped for 44.1/48 kHz and for 22.05 kHz), flux (the hand-made "
+        "broadband flux) or a weights .npz from python -m learn2dance.offline.beat_activation",
+    )
+    p.add_argument(
         "--lookahead",
         type=int,
         default=0,
@@ -321,6 +329,7 @@ def run(args: argparse.Namespace) -> int:
         pose_thread=args.pose_thread,
         model_tempo=args.model_tempo,
         beat_accent=args.beat_accent,
+        beat_activation=args.beat_activation,
     )
     p = Path(inp)
     is_file = p.is_file()

@@ -263,6 +263,9 @@ class EngineConfig:
     #: centre the beat tracker's tempo prior on the tempo the model was trained at
     #: (``--no-model-tempo`` turns it off: the tracker's default 110 BPM / 0.8 octave)
     model_tempo: bool = True
+    #: the live beat tracker's activation: "learned" (default), "flux" (hand-made) or a
+    #: weights .npz (``--beat-activation``)
+    beat_activation: str = "learned"
     #: after ``/l2d/resume`` the avatar blends from the held pose into the dance over this
     #: long (s of audio; 0 = snap back at once)
     resume_blend_s: float = 0.3
@@ -733,6 +736,7 @@ class Engine:
                     self.sr,
                     meter=None,
                     meters=model.tracked_meters,
+                    activation=self.cfg.beat_activation,
                     **model.tracker_kwargs(self.cfg.model_tempo),
                 )
             else:
@@ -741,6 +745,7 @@ class Engine:
                 tracker = BeatTracker(
                     self.sr,
                     meter=model.meter if model.meter in TRACKED_METERS else None,
+                    activation=self.cfg.beat_activation,
                     **model.tracker_kwargs(self.cfg.model_tempo),
                 )
         self.tracker = tracker

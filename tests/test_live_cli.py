@@ -152,6 +152,19 @@ def test_bad_input_is_a_clear_error(tiny, capsys):
     assert main(["live", str(d / "nomodel"), "--input", "default"]) == 1
 
 
+def test_beat_activation_option(tiny, capsys):
+    model, audio, d = tiny
+    base = ["live", str(model), "--input", str(audio), "--speed", "0", "--headless"]
+    bad = d / "no_weights.npz"
+    assert main(base + ["--beat-activation", str(bad)]) == 1
+    assert "no_weights.npz" in capsys.readouterr().err
+    for act in ("flux", "learned"):
+        out = d / f"stats_{act}.json"
+        assert main(base + ["--beat-activation", act, "--stats", str(out)]) == 0
+        st = json.loads(out.read_text())
+        assert st["bars"] > 0 and st["pose_frames"] > 0
+
+
 @pytest.mark.gl
 def test_headless_record_muxes_the_input_audio(tiny):
     import numpy as np
