@@ -33,8 +33,6 @@ from pathlib import Path
 import numpy as np
 
 from learn2dance.realtime.beat_activation import (
-    GROUP,
-    N_BANDS,
     SCHEMA_VERSION,
     LearnedActivation,
     features,
@@ -49,30 +47,10 @@ REPO = Path(__file__).resolve().parents[1]
 def frame_stream(y: np.ndarray, sr: int):
     """Per-frame (48-band flux, peak level, frame has sound) of a file, as the live
     tracker computes them; returns (diff (T, 48), level (T,), sound (T,) bool, fps)."""
-    from learn2dance.realtime.beats import _PeakLevel, _sanitize, bridged_silence
-    from learn2dance.realtime.beats_dsp import OnsetFrontend
+    from learn2dance.realtime.beats import file_frames
 
-    x = _sanitize(y)
-    fe = OnsetFrontend(int(sr))
-    diff, odf, quiet = [], [], []
-
-    def grab(_t: int) -> None:
-        diff.append(fe.bands.copy())
-        odf.append(fe.odf)
-        quiet.append(fe.silent)
-
-    for i in range(0, x.shape[0], 65536):
-        fe.push(x[i : i + 65536], grab)
-    q = np.asarray(quiet, bool)
-    sound = ~bridged_silence(q, int(round(1.2 * fe.fps)))
-    lev = np.zeros(q.size)
-    pl = _PeakLevel(fe.fps)
-    for t in range(q.size):
-        if sound[t]:
-            pl.update(float(odf[t]))
-            lev[t] = pl.current
-    d = np.asarray(diff, np.float32).reshape(-1, N_BANDS * GROUP)
-    return d, lev, sound, fe.fps
+    ff = file_frames(y, sr, bands=True)
+    return ff.bands, ff.level, ff.sound, ff.frontend.fps
 
 
 def beat_frames(times: np.ndarray, fps: float) -> np.ndarray:

@@ -866,6 +866,62 @@ def bridged_silence(quiet: np.ndarray, bridge_frames: int) -> np.ndarray:
     return out
 
 
+@dataclass
+class FileFrames:
+    """Per-frame front-end output of a whole file, as the live tracker sees it:
+    ``odf``, ``bass`` (T,), ``quiet`` (T,) bool (window below the silence level),
+    ``sound`` (T,) bool (not silence once short quiet stretches are bridged), ``chroma``
+    (T, 12), ``level`` (T,) the peak level each sound frame is divided by (0 elsewhere),
+    ``bands`` (T, 48) flux per mel band (None unless asked for), ``frontend``."""
+
+    odf: np.ndarray
+    bass: np.ndarray
+    quiet: np.ndarray
+    sound: np.ndarray
+    chroma: np.ndarray
+    level: np.ndarray
+    bands: np.ndarray | None
+    frontend: OnsetFrontend
+
+
+def file_frames(
+    y: np.ndarray, sr: int, *, gap_bridge_s: float = 1.2, bands: bool = False
+) -> FileFrames:
+    """Run the live front end over a whole file (non-finite samples become 0)."""
+    x = _sanitize(y)
+    fe = OnsetFrontend(int(sr))
+    odf, bass, silent, chroma, diffs = [], [], [], [], []
+
+    def grab(_t: int) -> None:
+        if bands:
+            diffs.append(fe.bands.copy())
+        odf.append(fe.odf)
+        bass.append(fe.bass)
+        silent.append(fe.silent)
+        chroma.append(fe.chroma.copy())
+
+    for i in range(0, x.shape[0], 65536):
+        fe.push(x[i : i + 65536], grab)
+    odf_a = np.asarray(odf, dtype=float)
+    quiet = np.asarray(silent, dtype=bool)
+    sound = ~bridged_silence(quiet, int(round(gap_bridge_s * fe.fps)))
+    level = np.zeros(odf_a.size)
+    pl = _PeakLevel(fe.fps)
+    for t in np.flatnonzero(sound):
+        pl.update(float(odf_a[t]))
+        level[t] = pl.current
+    return FileFrames(
+        odf=odf_a,
+        bass=np.asarray(bass, dtype=float),
+        quiet=quiet,
+        sound=sound,
+        chroma=np.asarray(chroma).reshape(-1, 12),
+        level=level,
+        bands=np.asarray(diffs, np.float32).reshape(-1, fe.fb.shape[0]) if bands else None,
+        frontend=fe,
+    )
+
+
 def track_offline(
     y: np.ndarray,
     sr: int,
@@ -901,27 +957,10 @@ def track_offline(
     if meter is not None and meter not in _METERS:
         raise ParameterError(f"track_offline: meter must be None, 2, 3 or 4, got {meter}")
     cand_meters = _candidate_meters(meters, "track_offline")
-    x = _sanitize(y)
     la = make_activation(activation, int(sr))
-    fe = OnsetFrontend(int(sr))
-    odf, bass, silent, chroma, diffs = [], [], [], [], []
-
-    def grab(_t: int) -> None:
-        if la is not None:
-            diffs.append(fe.bands.copy())
-        odf.append(fe.odf)
-        bass.append(fe.bass)
-        silent.append(fe.silent)
-        chroma.append(fe.chroma.copy())
-
-    for i in range(0, x.shape[0], 65536):
-        fe.push(x[i : i + 65536], grab)
-    odf_a = np.asarray(odf)
-    bass_a = np.asarray(bass)
-    quiet = np.asarray(silent, dtype=bool)
-    inf = ~bridged_silence(quiet, int(round(gap_bridge_s * fe.fps)))
-    ch = np.asarray(chroma).reshape(-1, 12)
-    T = odf_a.size
+    ff = file_frames(y, sr, gap_bridge_s=gap_bridge_s, bands=la is not None)
+    odf_a, bass_a, quiet, inf, ch, T = ff.odf, ff.bass, ff.quiet, ff.sound, ff.chroma, ff.odf.size
+    fe = ff.frontend
     ss = BeatStateSpace(
         fe.fps,
         min_bpm=min_bpm,
@@ -930,15 +969,11 @@ def track_offline(
         tempo_prior_octaves=tempo_prior_octaves,
     )
     act = np.full(T, 0.5)
-    level = _PeakLevel(fe.fps)
-    lev = np.zeros(T)
-    for t in range(T):
-        if inf[t]:
-            act[t] = _activation(level.update(float(odf_a[t])))
-            lev[t] = level.current
-    if la is not None and inf.any():
+    if la is None:
+        act[inf] = [_activation(r) for r in ff.odf[inf] / np.maximum(ff.level[inf], 1e-6)]
+    elif inf.any():
         # as live: the model's context holds the frames with sound only
-        act[inf] = la.batch(features(np.asarray(diffs)[inf], lev[inf], la.ctx))
+        act[inf] = la.batch(features(ff.bands[inf], ff.level[inf], la.ctx))
     if T == 0 or not inf.any():
         return OfflineBeats(np.zeros(0), np.zeros(0, int), np.zeros(0), 0.0, meter or 4)
     tll = None

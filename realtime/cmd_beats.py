@@ -191,12 +191,12 @@ def run(args: argparse.Namespace) -> int:
                 "stored): generic tempo prior",
                 file=sys.stderr,
             )
-    act = {} if args.activation is None else {"activation": args.activation}
+    activation = args.activation or ("flux" if args.mode == "offline" else "learned")
     y, sr = load_audio(args.audio, mono=False)
     dur = y.shape[0] / sr
     t0 = time.perf_counter()
     if args.mode == "offline":
-        res = track_offline(y, sr, meter=meter, **kw, **act)
+        res = track_offline(y, sr, meter=meter, activation=activation, **kw)
         out = {
             "mode": "offline",
             "tempo_bpm": float(res.tempo_bpm),
@@ -211,7 +211,13 @@ def run(args: argparse.Namespace) -> int:
         }
         out["tempo_prior"] = kw or None
     else:
-        bt = BeatTracker(sr, meter=meter, channels=1 if y.ndim == 1 else y.shape[1], **kw, **act)
+        bt = BeatTracker(
+            sr,
+            meter=meter,
+            channels=1 if y.ndim == 1 else y.shape[1],
+            activation=activation,
+            **kw,
+        )
         ev = []
         meters: list[int] = []  # the tracker's meter when each beat was reported
         step = args.block
@@ -249,7 +255,7 @@ def run(args: argparse.Namespace) -> int:
             "tempo_prior": kw or None,
         }
     el = time.perf_counter() - t0
-    out["activation"] = args.activation or ("flux" if args.mode == "offline" else "learned")
+    out["activation"] = activation
     try:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(out, indent=1))

@@ -60,16 +60,16 @@ MISALIGNED = {"C_1", "C_3", "C_4", "C_8", "R_1", "R_7", "W_14", "W_16", "W_18"}
 #: the online tracker's activation ("learned", "flux" or a weights .npz), and per ballroom
 #: piece the cross-validated weights (``--activation-folds``); set by ``main``
 ACTIVATION = {"default": "learned", "piece": {}}
-_PIECE = {"name": None}
 
 
-def _activation_now():
-    return ACTIVATION["piece"].get(_PIECE["name"], ACTIVATION["default"])
+def activation_for(name: str | None):
+    """The activation a file is tracked with (its held-out fold's weights, if given)."""
+    return ACTIVATION["piece"].get(name, ACTIVATION["default"])
 
 
 def run_online(y: np.ndarray, sr: int, block: int = 512, meter: int | None = None, **kw):
     ch = 1 if y.ndim == 1 else y.shape[1]
-    kw.setdefault("activation", _activation_now())
+    kw.setdefault("activation", ACTIVATION["default"])
     bt = BeatTracker(sr, meter=meter, channels=ch, **kw)
     ev = []
     for i in range(0, y.shape[0], block):
@@ -177,7 +177,8 @@ def evaluate_file(
 ) -> dict:
     mono = y if y.ndim == 1 else y.mean(axis=1)
     t0 = time.perf_counter()
-    ev = run_online(y, sr, meter=meter)
+    act = activation_for(name)
+    ev = run_online(y, sr, meter=meter, activation=act)
     t_on = time.perf_counter() - t0
     on_b = np.array([e.time_s for e in ev])
     on_db = np.array([e.time_s for e in ev if e.position == 1])
@@ -202,7 +203,7 @@ def evaluate_file(
     evaluate_file.last_events = ev
     if model_prior is not None:
         # the live engine's configuration: the model's meter and training-tempo prior
-        ev_m = run_online(y, sr, meter=model_prior["meter"], **model_prior["kw"])
+        ev_m = run_online(y, sr, meter=model_prior["meter"], activation=act, **model_prior["kw"])
         row["online_model"] = scores(
             ref,
             np.array([e.time_s for e in ev_m]),
@@ -374,7 +375,7 @@ def eval_excerpts(limit: int | None) -> list:
             continue
         ref, _, _ = ballroom_truth(entry)
         prior = loo_model_prior(items, name)
-        _PIECE["name"] = name
+        act = activation_for(name)
         y_all, sr = load_audio(mp3, mono=True)
         for off in EXCERPT_OFFSETS_S:
             t0 = float(ref[0]) + off
@@ -383,9 +384,14 @@ def eval_excerpts(limit: int | None) -> list:
             y = y_all[int(t0 * sr) : int((t0 + EXCERPT_S) * sr)]
             r = ref[(ref >= t0) & (ref < t0 + EXCERPT_S)] - t0
             est = {
-                "online": np.array([e.time_s for e in run_online(y, sr)]),
+                "online": np.array([e.time_s for e in run_online(y, sr, activation=act)]),
                 "online_model": np.array(
-                    [e.time_s for e in run_online(y, sr, meter=prior["meter"], **prior["kw"])]
+                    [
+                        e.time_s
+                        for e in run_online(
+                            y, sr, meter=prior["meter"], activation=act, **prior["kw"]
+                        )
+                    ]
                 ),
                 "offline": np.asarray(track_offline(y, sr).beats, float),
                 "librosa": run_librosa(y, sr),
@@ -665,7 +671,6 @@ def main(argv: list[str] | None = None) -> int:
         for i, (name, mp3, entry) in enumerate(items):
             ref, ref_db, m = ballroom_truth(entry)
             prior = loo_model_prior(items, name)
-            _PIECE["name"] = name
             y, sr = load_audio(mp3, mono=False)
             y = y[: int((ref[-1] + 3.0) * sr)]  # audio up to the end of the labelled span
             r = evaluate_file(
@@ -707,7 +712,6 @@ def main(argv: list[str] | None = None) -> int:
         rows = eval_excerpts(args.limit)
         out["excerpts"] = rows
         print_excerpts(rows)
-    _PIECE["name"] = None
     if "synth" in args.datasets:
         rows = eval_synth()
         out["synth"] = rows
