@@ -12,7 +12,7 @@
 #      l2d live MODEL_DIR --input SONG --speed 0 --headless --record OUT_DIR/live.mp4 \
 #         --stats OUT_DIR/live.json
 #    `l2d live --record` writes the picture only; the song is muxed in afterwards with
-#    learn2dance.realtime.video.mux_audio (the same ffmpeg, from imageio-ffmpeg).
+#    learn2dance.realtime.outputs.video.mux_audio (the same ffmpeg, from imageio-ffmpeg).
 # Compare the two figure sequences: synth.json "bars" vs live.json "figures".
 set -euo pipefail
 if [ $# -lt 2 ] || [ "$1" = "-h" ] || [ "$1" = "--help" ]; then
@@ -33,7 +33,7 @@ echo "== 2/2 live path: l2d live --record"
   --stats "$OUT/live.json"
 "$PY" - "$OUT/live-picture.mp4" "$SONG" "$OUT/live.mp4" <<'PYEOF'
 import sys
-from learn2dance.realtime.video import mux_audio
+from learn2dance.realtime.outputs.video import mux_audio
 mux_audio(sys.argv[1], sys.argv[2], sys.argv[3])
 PYEOF
 rm -f "$OUT/live-picture.mp4"

@@ -40,7 +40,7 @@ DEMO_CORPUS_SEED = 0
 def demo_corpus_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A small procedural demo corpus (8 pieces, seed 0, 22050 Hz: about 13 min of audio
     and motion), generated once per test session (~4 s). Treat it as read-only."""
-    from learn2dance.offline.democorpus import generate_demo_corpus
+    from learn2dance.offline.corpus.demo import generate_demo_corpus
 
     out = tmp_path_factory.mktemp("demo_corpus") / "corpus"
     return generate_demo_corpus(out, seed=DEMO_CORPUS_SEED, n_pieces=DEMO_CORPUS_PIECES)

@@ -26,8 +26,8 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
-from learn2dance.realtime.beats import BeatTracker  # noqa: E402
-from learn2dance.realtime.beats_synth import synth_track  # noqa: E402
+from learn2dance.realtime.beats.synthetic import synth_track  # noqa: E402
+from learn2dance.realtime.beats.tracker import BeatTracker  # noqa: E402
 
 
 def bench(

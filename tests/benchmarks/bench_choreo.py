@@ -46,22 +46,22 @@ def main() -> int:
     ap.add_argument("--folds", type=int, default=5)
     args = ap.parse_args()
 
-    from learn2dance.offline.corpus import load_corpus
-    from learn2dance.offline.evaluate import cross_validate, format_table
-    from learn2dance.offline.train import (
+    from learn2dance.offline.corpus.format import load_corpus
+    from learn2dance.offline.evaluation.choreography import cross_validate, format_table
+    from learn2dance.offline.training.train import (
         FeatureCache,
         TrainSettings,
         model_files,
         train_choreography,
         train_figure_section,
     )
-    from learn2dance.realtime.decoding import viterbi_step
-    from learn2dance.realtime.scoring import MeasureScorer
+    from learn2dance.realtime.choreography.decoding import viterbi_step
+    from learn2dance.realtime.choreography.scoring import MeasureScorer
 
     res: dict = {"cpu_count": os.cpu_count()}
     tmp = None
     if args.corpus is None:
-        from learn2dance.offline.democorpus import generate_demo_corpus
+        from learn2dance.offline.corpus.demo import generate_demo_corpus
 
         tmp = tempfile.TemporaryDirectory()
         t0 = time.perf_counter()

@@ -9,18 +9,15 @@ Prints one line per measurement; numbers go to docs/corpus-format.md.
 from __future__ import annotations
 
 import argparse
-import sys
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from test_democorpus import bar_chroma  # noqa: E402
-
-from learn2dance.offline.corpus import load_corpus, summarize  # noqa: E402
-from learn2dance.offline.democorpus import generate_demo_corpus  # noqa: E402
+from learn2dance.offline.corpus.demo import generate_demo_corpus  # noqa: E402
+from learn2dance.offline.corpus.format import load_corpus, summarize  # noqa: E402
+from tests.offline.corpus.test_demo import bar_chroma  # noqa: E402
 
 
 def margin(x: np.ndarray, pats: np.ndarray) -> tuple[float, float]:
@@ -57,7 +54,7 @@ def main() -> None:
         print(f"deep check: {t_chk:.2f} s")
         xs, cs, pats = [], [], []
         try:
-            from learn2dance.realtime.features import (
+            from learn2dance.realtime.choreography.cscc import (
                 FeatureSettings,
                 bar_features,
                 cscc,

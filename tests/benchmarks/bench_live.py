@@ -47,7 +47,7 @@ def main() -> int:
     if not DATA.is_dir():
         print(f"shared data not found at {DATA}; skipping", file=sys.stderr)
         return 0
-    l2d = [sys.executable, "-m", "learn2dance.realtime.cli"]
+    l2d = [sys.executable, "-m", "learn2dance.realtime.cli.main"]
     rows = []
     import json as _j
 

@@ -23,8 +23,6 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # tests/ (render_helpers)
-
 
 def _cpu() -> float:
     u = resource.getrusage(resource.RUSAGE_SELF)
@@ -50,12 +48,12 @@ def main() -> int:
     ap.add_argument("--json", metavar="FILE", help="write the result as JSON here too")
     args = ap.parse_args()
 
-    from learn2dance.realtime.render import HeadlessBackend
-    from learn2dance.realtime.sinks import BarInfo, BeatInfo
+    from learn2dance.realtime.engine.sinks import BarInfo, BeatInfo
+    from learn2dance.realtime.outputs.render import HeadlessBackend
 
     w, h = (int(v) for v in args.size.split("x"))
     if args.skeleton == "cmu":
-        from learn2dance.realtime.bvh import read_bvh
+        from learn2dance.realtime.motion.bvh import read_bvh
 
         data = Path(
             os.environ.get(
@@ -65,7 +63,7 @@ def main() -> int:
         mot = read_bvh(data / "cmu_salsa" / "60_01_scaled.bvh.gz")
         skel, roots, angs = mot.skeleton, mot.root_pos[::2], mot.angles[::2]
     else:
-        from render_helpers import dance_pose, humanoid_skeleton
+        from tests.support.render import dance_pose, humanoid_skeleton
 
         skel = humanoid_skeleton()
         poses = [dance_pose(skel, i / 60) for i in range(240)]
@@ -89,7 +87,7 @@ def main() -> int:
     )
     writer = None
     if args.encode:
-        from learn2dance.realtime.video import VideoWriter
+        from learn2dance.realtime.outputs.video import VideoWriter
 
         writer = VideoWriter(args.encode, (w, h), 60.0)
 

@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 REPO = Path(__file__).resolve().parents[2]
-L2D = [sys.executable, "-m", "learn2dance.realtime.cli"]
+L2D = [sys.executable, "-m", "learn2dance.realtime.cli.main"]
 
 #: Table I of the paper (Kasik corpus): APS per scenario, recognition rate
 PAPER = {
@@ -106,7 +106,7 @@ def position_prior(cdir: Path, ev: dict) -> dict:
     ``l2d eval``. Returns exact-match (L0) rates overall and on the first / last 4 bars."""
     from collections import Counter
 
-    from learn2dance.offline.corpus import load_corpus
+    from learn2dance.offline.corpus.format import load_corpus
 
     corpus = load_corpus(cdir)
     units = {p.id: p.bar_unit_labels() for p in corpus.pieces if p.has_audio}
@@ -144,7 +144,7 @@ def downbeat_salience(cdir: Path) -> dict:
     the control (a grid off by one beat)."""
     import librosa
 
-    from learn2dance.offline.corpus import load_corpus
+    from learn2dance.offline.corpus.format import load_corpus
 
     out = {"full": [], "bass": [], "full_pos2": [], "bass_pos2": []}
     for p in load_corpus(cdir).pieces:

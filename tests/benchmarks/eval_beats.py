@@ -43,14 +43,14 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import mir_eval  # noqa: E402
 import numpy as np  # noqa: E402
 
-from learn2dance.realtime.audio_io import load_audio  # noqa: E402
-from learn2dance.realtime.beats import (  # noqa: E402
+from learn2dance.realtime.audio.files import load_audio  # noqa: E402
+from learn2dance.realtime.beats.synthetic import synth_track  # noqa: E402
+from learn2dance.realtime.beats.tracker import (
     BeatTracker,
     tempo_prior_from_bars,
     tempo_prior_kwargs,
     track_offline,
 )
-from learn2dance.realtime.beats_synth import synth_track  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[2]
 DATA = Path(os.environ.get("L2D_SHARED_DATA", REPO.parent / "shared" / "data"))
@@ -636,7 +636,7 @@ def main(argv: list[str] | None = None) -> int:
         "--activation-folds",
         type=Path,
         default=None,
-        help="folder with fold0.npz / fold1.npz (python -m learn2dance.offline.beat_activation "
+        help="folder with fold0.npz / fold1.npz (python -m learn2dance.offline.training.beat_activation "
         "--hold-out-fold K): every ballroom piece and excerpt is tracked with the weights "
         "that did not see it. Without it the shipped weights, trained on these pieces, are "
         "used on them (a warning says so)",
@@ -645,7 +645,7 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     ACTIVATION["default"] = args.activation
     if args.activation_folds is not None:
-        from learn2dance.offline.beat_activation import fold_of
+        from learn2dance.offline.training.beat_activation import fold_of
 
         folds = fold_of([n for n, _, _ in ds_ballroom(None)])
         ACTIVATION["piece"] = {

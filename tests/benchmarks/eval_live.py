@@ -43,19 +43,19 @@ import time
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from learn2dance.offline.corpus import load_corpus
-from learn2dance.offline.evaluate import assessment_levels, level_summary
-from learn2dance.offline.exchangeable import group_lists
-from learn2dance.offline.train import (
+from learn2dance.offline.corpus.format import load_corpus
+from learn2dance.offline.evaluation.choreography import assessment_levels, level_summary
+from learn2dance.offline.training.exchangeable import group_lists
+from learn2dance.offline.training.train import (
     ClusterCache,
     FeatureCache,
     TrainSettings,
     train_choreography,
 )
-from learn2dance.realtime import decoding
-from learn2dance.realtime.engine import _descriptor
-from learn2dance.realtime.model import penalty_of_mask
-from learn2dance.realtime.online_decoder import OnlineDecoder
+from learn2dance.realtime.choreography import decoding
+from learn2dance.realtime.choreography.model import penalty_of_mask
+from learn2dance.realtime.choreography.online_decoder import OnlineDecoder
+from learn2dance.realtime.engine.engine import _descriptor
 
 LAGS = (0, 1, 2, 4)
 LOOKAHEADS = (1, 2, 4)

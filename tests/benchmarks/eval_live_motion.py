@@ -43,13 +43,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json")
     a = ap.parse_args(argv)
 
-    from learn2dance.offline.motion_metrics import beat_alignment_score, kinematic_beats
-    from learn2dance.realtime.audio_io import load_audio
-    from learn2dance.realtime.audio_sources import ArraySource
-    from learn2dance.realtime.beats import track_offline
-    from learn2dance.realtime.engine import Engine, EngineConfig, LiveModel
-    from learn2dance.realtime.kinematics import forward_kinematics
-    from learn2dance.realtime.sinks import Sink
+    from learn2dance.offline.evaluation.motion_metrics import beat_alignment_score, kinematic_beats
+    from learn2dance.realtime.audio.files import load_audio
+    from learn2dance.realtime.audio.sources import ArraySource
+    from learn2dance.realtime.beats.tracker import track_offline
+    from learn2dance.realtime.engine.engine import Engine, EngineConfig, LiveModel
+    from learn2dance.realtime.engine.sinks import Sink
+    from learn2dance.realtime.motion.kinematics import forward_kinematics
 
     class Capture(Sink):
         def __init__(self) -> None:

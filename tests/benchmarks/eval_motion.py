@@ -6,7 +6,7 @@
 For each fold, the figure models H^d are trained on the other pieces; every held-out piece
 with motion is then generated with its *true* bar units and bar times (so the comparison
 isolates motion quality from figure choice) at ``--fps``, and both the real and the
-generated motion are scored with :mod:`learn2dance.offline.motion_metrics` against the
+generated motion are scored with :mod:`learn2dance.offline.evaluation.motion_metrics` against the
 piece's music beats (``piece.json["beats"]`` when present, else tracked in its audio).
 
 The report also gives the per-frame log-likelihood under H^d of the real and of the
@@ -31,7 +31,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 
 def main(argv: list[str] | None = None) -> int:
-    from learn2dance.realtime.figure_models import DEFAULT_BEAT_ACCENT
+    from learn2dance.realtime.motion.figure_models import DEFAULT_BEAT_ACCENT
 
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -75,11 +75,11 @@ def main(argv: list[str] | None = None) -> int:
     )
     a = ap.parse_args(argv)
 
-    from learn2dance.offline.corpus import load_corpus
-    from learn2dance.offline.figure_training import train_figure_models
-    from learn2dance.offline.motion_metrics import MotionClip, evaluate_clip
-    from learn2dance.offline.synth import synthesize_motion
-    from learn2dance.realtime.figure_models import FigureModels
+    from learn2dance.offline.corpus.format import load_corpus
+    from learn2dance.offline.evaluation.motion_metrics import MotionClip, evaluate_clip
+    from learn2dance.offline.synthesis.synth import synthesize_motion
+    from learn2dance.offline.training.figure_models import train_figure_models
+    from learn2dance.realtime.motion.figure_models import FigureModels
 
     corpus = load_corpus(a.corpus)
     pieces = [p for p in corpus.pieces if p.has_motion]
@@ -116,7 +116,7 @@ def main(argv: list[str] | None = None) -> int:
             if p.beats is not None and len(p.beats):
                 beats = p.beats[:, 0]
             else:
-                from learn2dance.realtime.beats import track_offline
+                from learn2dance.realtime.beats.tracker import track_offline
 
                 y, sr = p.load_audio()
                 beats = track_offline(y, sr, meter=p.meter).beats

@@ -23,10 +23,10 @@ from pathlib import Path
 
 import numpy as np
 
-from learn2dance.realtime.audio_io import load_audio
-from learn2dance.realtime.audio_sources import ArraySource
-from learn2dance.realtime.engine import Engine, EngineConfig, LiveModel
-from learn2dance.realtime.sinks import Sink
+from learn2dance.realtime.audio.files import load_audio
+from learn2dance.realtime.audio.sources import ArraySource
+from learn2dance.realtime.engine.engine import Engine, EngineConfig, LiveModel
+from learn2dance.realtime.engine.sinks import Sink
 
 REPO = Path(__file__).resolve().parents[2]
 DATA = Path(os.environ.get("L2D_SHARED_DATA", REPO.parent / "shared" / "data"))

@@ -1,0 +1,1 @@
+"""Corpora: the on-disk format and its validator (`format`), the procedural demo corpus (`demo`), and importers (`ballroom`, `ballroom_skeleton`; BVH import in `learn2dance.offline.cli.corpus_bvh`)."""

@@ -1,0 +1,704 @@
+"""Audio sources for the live engine: one interface, two implementations.
+
+Every source delivers mono float32 blocks stamped with the **audio sample counter**
+(the index of the block's first sample since the source started), never with the wall
+clock. The engine does not know which source it drives::
+
+    src = FileSource("song.ogg", block_size=512, speed=0)     # or SoundcardSource(...)
+    src.start()
+    while (blk := src.read(timeout_s=1.0)) is not None:
+        start_sample, samples = blk            # samples: (block_size,) float32
+        ...
+    src.stop()
+
+- :class:`SoundcardSource` (sounddevice/PortAudio): the PortAudio callback only mixes the
+  channels to mono into a preallocated scratch row and copies it into a preallocated
+  :class:`RingBuffer`; no allocation, no logging, no lock. Overflows (the ring is full
+  because the engine fell behind) and PortAudio status flags are counted; an exception in
+  the callback is caught and flagged, and :meth:`SoundcardSource.read` re-raises it as
+  :class:`AudioError` on the engine thread. A device that delivers nothing for
+  ``stall_timeout_s`` is reported (``AudioError``) or, with ``reconnect=True``, reopened
+  (the sample counter keeps running across the gap, so time stays monotonic).
+- :class:`FileSource`: wav/flac/ogg/mp3 (anything :func:`load_audio` reads), replayed
+  block by block. ``speed=1`` paces blocks in real time; ``play=True`` also plays the
+  file to the output device through a callback-driven stream and paces the replay by the
+  device's clock (so the audience hears the music and the dancer follows what is
+  played); ``speed=0`` delivers them as fast as the engine takes them (tests, batch runs,
+  benchmarks). An :class:`ArraySource` replays an in-memory array the same way.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+
+from learn2dance.realtime.errors import AudioError, ParameterError
+
+Block = tuple[int, np.ndarray]
+
+
+class RingBuffer:
+    """Single-producer single-consumer float32 ring of ``capacity`` samples.
+
+    The producer (audio callback) calls :meth:`write`; the consumer (engine thread) calls
+    :meth:`read_into`. Indices are plain Python ints updated after the data copy, so under
+    the GIL the consumer never sees a half-written region; there is no lock. When the ring
+    is full the incoming samples are dropped and counted in :attr:`overflow_samples`.
+    """
+
+    def __init__(self, capacity: int) -> None:
+        if capacity < 2:
+            raise ParameterError(f"RingBuffer capacity must be >= 2 samples, got {capacity}")
+        self.capacity = int(capacity)
+        self._buf = np.zeros(self.capacity, dtype=np.float32)
+        self._w = 0  # total samples written (monotonic)
+        self._r = 0  # total samples read (monotonic)
+        self.overflow_samples = 0
+        self.overflow_events = 0
+
+    @property
+    def available(self) -> int:
+        """Samples written and not yet read."""
+        return self._w - self._r
+
+    @property
+    def total_written(self) -> int:
+        return self._w
+
+    def write(self, x: np.ndarray) -> int:
+        """Copy ``x`` (1-D float32) in; returns the number of samples kept. Allocation-free."""
+        n = x.shape[0]
+        free = self.capacity - (self._w - self._r)
+        if n > free:
+            self.overflow_samples += n - free
+            self.overflow_events += 1
+            n = free
+            if n <= 0:
+                return 0
+        pos = self._w % self.capacity
+        first = min(n, self.capacity - pos)
+        self._buf[pos : pos + first] = x[:first]
+        if first < n:
+            self._buf[: n - first] = x[first:n]
+        self._w += n
+        return n
+
+    def read_into(self, out: np.ndarray) -> bool:
+        """Fill ``out`` (1-D float32) if enough samples are available; returns success."""
+        n = out.shape[0]
+        if self._w - self._r < n:
+            return False
+        pos = self._r % self.capacity
+        first = min(n, self.capacity - pos)
+        out[:first] = self._buf[pos : pos + first]
+        if first < n:
+            out[first:] = self._buf[: n - first]
+        self._r += n
+        return True
+
+    def clear(self) -> None:
+        self._r = self._w
+
+
+class AudioSource:
+    """The interface the engine drives. Subclasses set ``sample_rate`` and ``block_size``."""
+
+    sample_rate: int
+    block_size: int
+    #: True for sources whose samples arrive in real time and cannot be re-read (devices)
+    is_live: bool = False
+    #: a short human-readable name (device name or file path)
+    name: str = "source"
+
+    def start(self) -> None:
+        """Open the device / file. Blocks are available from :meth:`read` afterwards."""
+
+    def read(self, timeout_s: float = 1.0) -> Block | None:
+        """Next ``(start_sample, samples)`` block, or ``None`` at the end of the stream.
+
+        ``samples`` is a (block_size,) float32 array owned by the caller (a fresh copy; the
+        engine may keep it). Raises :class:`AudioError` for a device that failed or stalled.
+        """
+        raise NotImplementedError
+
+    def stop(self) -> None:
+        """Close the device / file; safe to call twice."""
+
+    def stats(self) -> dict:
+        """Counters for ``--stats``: ``dropped_blocks``, ``overflows``, ``reconnects``..."""
+        return {}
+
+    def __enter__(self) -> AudioSource:
+        self.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+
+# --------------------------------------------------------------------------- devices
+
+
+def resolve_device(device: str | int | None, kind: str = "input") -> int | None:
+    """Turn ``"default"`` / ``None`` / an index / a (sub)string of a device name into a
+    PortAudio device index (``None`` = the default device). Raises :class:`AudioError`
+    listing the devices when nothing matches."""
+    import sounddevice as sd
+
+    if device is None or device == "default" or device == "":
+        return None
+    if isinstance(device, int) or (isinstance(device, str) and device.isdigit()):
+        idx = int(device)
+        try:
+            info = sd.query_devices(idx)
+        except Exception as e:  # sounddevice raises ValueError / PortAudioError
+            raise AudioError(f"audio device {idx}: {e}") from e
+        if info[f"max_{kind}_channels"] < 1:
+            raise AudioError(f"audio device {idx} ({info['name']}) has no {kind} channels")
+        return idx
+    devs = sd.query_devices()
+    matches = [
+        i
+        for i, d in enumerate(devs)
+        if device.lower() in d["name"].lower() and d[f"max_{kind}_channels"] > 0
+    ]
+    if not matches:
+        names = "; ".join(f"{i}: {d['name']}" for i, d in enumerate(devs))
+        raise AudioError(f"no {kind} audio device matches {device!r} (devices: {names})")
+    exact = [i for i in matches if devs[i]["name"].lower() == device.lower()]
+    return (exact or matches)[0]
+
+
+class SoundcardSource(AudioSource):
+    """Live input from a sound card through sounddevice (PortAudio).
+
+    Parameters
+    ----------
+    device : "default", a device index, or a substring of its name (see ``l2d live --help``)
+    sample_rate : Hz (22050, 44100, 48000 ...)
+    block_size : samples per delivered block (also the PortAudio block size)
+    channels : input channels opened; they are averaged to mono in the callback
+    ring_seconds : ring-buffer capacity in seconds of audio
+    stall_timeout_s : no samples for this long while running = a stalled / vanished device
+    reconnect : reopen a stalled device (up to ``max_reconnects`` times) instead of raising
+    """
+
+    is_live = True
+
+    def __init__(
+        self,
+        device: str | int | None = "default",
+        *,
+        sample_rate: int = 44100,
+        block_size: int = 512,
+        channels: int = 1,
+        ring_seconds: float = 4.0,
+        stall_timeout_s: float = 2.0,
+        reconnect: bool = True,
+        max_reconnects: int = 5,
+    ) -> None:
+        if block_size < 16 or block_size > 16384:
+            raise ParameterError(f"block_size must be in 16..16384 samples, got {block_size}")
+        if channels < 1:
+            raise ParameterError(f"channels must be >= 1, got {channels}")
+        self.device = device
+        self.sample_rate = int(sample_rate)
+        self.block_size = int(block_size)
+        self.channels = int(channels)
+        self.stall_timeout_s = float(stall_timeout_s)
+        self.reconnect = bool(reconnect)
+        self.max_reconnects = int(max_reconnects)
+        cap = max(int(ring_seconds * sample_rate), 4 * self.block_size)
+        self._ring = RingBuffer(cap)
+        # callback scratch: preallocated for the largest block PortAudio may hand us
+        self._mono = np.zeros(16384, dtype=np.float32)
+        self._stream = None
+        self._next_sample = 0
+        self._error: BaseException | None = None
+        self.status_flags = 0  # PortAudio input overflow / underflow flags seen
+        self.callback_errors = 0
+        self.reconnects = 0
+        self.blocks_read = 0
+        self._last_data_wall = 0.0
+        self.name = str(device)
+
+    # the real-time callback: copy, count, never raise
+    def _callback(self, indata, frames, time_info, status) -> None:  # noqa: ANN001
+        try:
+            if status:
+                self.status_flags += 1
+            m = self._mono[:frames]
+            if indata.shape[1] == 1:
+                m[:] = indata[:, 0]
+            else:
+                np.mean(indata, axis=1, out=m)
+            self._ring.write(m)
+        except BaseException as e:  # noqa: BLE001 - must never propagate into PortAudio
+            self.callback_errors += 1
+            self._error = e
+
+    def _open(self) -> None:
+        import sounddevice as sd
+
+        idx = resolve_device(self.device, "input")
+        try:
+            info = (
+                sd.query_devices(idx, "input")
+                if idx is not None
+                else sd.query_devices(kind="input")
+            )
+            self.name = f"{info['name']}"
+            ch = min(self.channels, int(info["max_input_channels"])) or 1
+            self._stream = sd.InputStream(
+                device=idx,
+                samplerate=self.sample_rate,
+                blocksize=self.block_size,
+                channels=ch,
+                dtype="float32",
+                callback=self._callback,
+            )
+            self._stream.start()
+        except AudioError:
+            raise
+        except Exception as e:
+            raise AudioError(
+                f"audio input {self.device!r}: cannot open at {self.sample_rate} Hz, "
+                f"{self.channels} ch ({type(e).__name__}: {e})"
+            ) from e
+        self._last_data_wall = time.monotonic()
+
+    def start(self) -> None:
+        self._open()
+
+    def _close_stream(self) -> None:
+        s, self._stream = self._stream, None
+        if s is not None:
+            try:
+                s.stop()
+                s.close()
+            except Exception:  # noqa: BLE001 - closing a dead device must not fail
+                pass
+
+    def stop(self) -> None:
+        self._close_stream()
+
+    def read(self, timeout_s: float = 1.0) -> Block | None:
+        if self._error is not None:
+            e, self._error = self._error, None
+            raise AudioError(f"audio input {self.name!r}: callback failed ({e!r})")
+        out = np.empty(self.block_size, dtype=np.float32)
+        while True:
+            if self._ring.read_into(out):
+                start = self._next_sample
+                self._next_sample += self.block_size
+                self.blocks_read += 1
+                self._last_data_wall = time.monotonic()
+                return start, out
+            now = time.monotonic()
+            stream = self._stream
+            dead = stream is None or not stream.active
+            if dead or now - self._last_data_wall > self.stall_timeout_s:
+                self._handle_stall(dead)
+                continue
+            time.sleep(min(0.002, self.block_size / self.sample_rate / 4))
+
+    def _handle_stall(self, dead: bool) -> None:
+        what = "stopped" if dead else f"delivered no audio for {self.stall_timeout_s:.1f} s"
+        if not self.reconnect or self.reconnects >= self.max_reconnects:
+            raise AudioError(
+                f"audio input {self.name!r} {what} (device unplugged or stalled); "
+                f"{self.reconnects} reconnect(s) tried"
+            )
+        self._close_stream()
+        self.reconnects += 1
+        gap = int(self.stall_timeout_s * self.sample_rate)
+        # keep the clock monotonic across the gap: the missing audio counts as time passed
+        self._next_sample += gap - gap % self.block_size
+        time.sleep(0.2)
+        try:
+            self._open()
+        except AudioError:
+            if self.reconnects >= self.max_reconnects:
+                raise
+            self._last_data_wall = time.monotonic()
+
+    def stats(self) -> dict:
+        return {
+            "overflows": self._ring.overflow_events,
+            "overflow_samples": self._ring.overflow_samples,
+            "dropped_blocks": int(np.ceil(self._ring.overflow_samples / self.block_size)),
+            "status_flags": self.status_flags,
+            "callback_errors": self.callback_errors,
+            "reconnects": self.reconnects,
+        }
+
+
+class StreamResampler:
+    """Block-wise rational resampling (``up / down``) equal to a whole-signal
+    :func:`scipy.signal.resample_poly` away from the signal's start.
+
+    Input is processed in chunks whose start is a multiple of ``down`` input samples (so
+    the output grid lines up) with ``ctx`` input samples of context on each side (longer
+    than the polyphase filter's half length), so the result does not depend on how the
+    input was cut into blocks. Latency: up to one chunk plus ``ctx`` input samples.
+    """
+
+    def __init__(self, rate_in: int, rate_out: int, chunk_s: float = 0.01) -> None:
+        from math import gcd
+
+        if rate_in < 1000 or rate_out < 1000:
+            raise ParameterError(f"sample rates must be >= 1000 Hz, got {rate_in} -> {rate_out}")
+        g = gcd(int(rate_in), int(rate_out))
+        self.up, self.down = int(rate_out) // g, int(rate_in) // g
+        half = 10 * max(self.up, self.down) // self.up + 2  # filter half length (input)
+        self.ctx = self.down * int(np.ceil(half / self.down))
+        self.chunk = self.down * max(1, int(round(chunk_s * rate_in / self.down)))
+        self._buf = np.zeros(self.ctx, np.float32)  # [ctx of past, pending input ...]
+
+    def process(self, x: np.ndarray) -> np.ndarray:
+        """Feed input samples; returns the output samples now final (float32)."""
+        from scipy.signal import resample_poly
+
+        self._buf = np.concatenate([self._buf, np.asarray(x, np.float32)])
+        n = (self._buf.size - 2 * self.ctx) // self.chunk * self.chunk
+        if n <= 0:
+            return np.zeros(0, np.float32)
+        seg = self._buf[: n + 2 * self.ctx]
+        y = resample_poly(seg.astype(np.float64), self.up, self.down)
+        a = self.ctx * self.up // self.down
+        out = y[a : a + n * self.up // self.down].astype(np.float32)
+        self._buf = self._buf[n:]
+        return out
+
+
+class ResampledSource(AudioSource):
+    """Wraps a source (a sound card opened at its own rate) and delivers blocks of
+    ``block_size`` samples at ``sample_rate`` (the model's rate), stamped with the
+    resampled sample counter. A gap in the inner counter (a reconnect) is carried over."""
+
+    def __init__(self, inner: AudioSource, sample_rate: int, block_size: int) -> None:
+        self.inner = inner
+        self.sample_rate = int(sample_rate)
+        self.block_size = int(block_size)
+        self.is_live = inner.is_live
+        self.name = f"{inner.name} ({inner.sample_rate} Hz -> {self.sample_rate} Hz)"
+        self._rs = StreamResampler(inner.sample_rate, self.sample_rate)
+        self._pending = np.zeros(0, np.float32)
+        self._next = 0  # output sample counter of the next block
+        self._inner_next = 0
+
+    def start(self) -> None:
+        self.inner.start()
+        self.name = f"{self.inner.name} ({self.inner.sample_rate} Hz -> {self.sample_rate} Hz)"
+
+    def read(self, timeout_s: float = 1.0) -> Block | None:
+        while self._pending.size < self.block_size:
+            b = self.inner.read(timeout_s)
+            if b is None:
+                return None
+            s0, x = b
+            if s0 > self._inner_next:  # the inner clock jumped (reconnect): keep the gap
+                gap = (s0 - self._inner_next) * self.sample_rate // self.inner.sample_rate
+                self._next += gap - gap % self.block_size
+            self._inner_next = s0 + x.shape[0]
+            self._pending = np.concatenate([self._pending, self._rs.process(x)])
+        blk = self._pending[: self.block_size].copy()
+        self._pending = self._pending[self.block_size :]
+        start = self._next
+        self._next += self.block_size
+        return start, blk
+
+    def stop(self) -> None:
+        self.inner.stop()
+
+    def stats(self) -> dict:
+        st = dict(self.inner.stats())
+        st["device_rate"] = self.inner.sample_rate
+        return st
+
+
+# --------------------------------------------------------------------------- files
+
+
+class ArraySource(AudioSource):
+    """Replay an in-memory mono (or (n, ch)) array block by block.
+
+    ``speed=0``: as fast as the consumer reads; ``speed>0``: paced so block k is delivered
+    no earlier than ``k * block_size / sample_rate / speed`` wall seconds after start.
+    The last partial block is zero-padded to ``block_size``.
+
+    ``play=True`` (needs ``speed=1``) plays the audio to ``output_device`` through a
+    **callback-driven** PortAudio output stream, and the replay is then **paced by the
+    device's clock**: the callback only copies the next samples of a buffer prepared at
+    :meth:`start` (the whole track, resampled once if the device does not take the
+    model's rate) and counts what it handed over; :meth:`read` releases block k once the
+    device has taken its samples (the count is interpolated with the wall clock between
+    callbacks so blocks flow evenly). The engine's audio clock thus follows what is
+    played, an engine hiccup never starves the device, and the device never runs dry
+    because of the engine. The track is preceded by ``preroll_s`` of silence and
+    :meth:`start` returns once the device has taken it: an output that is slow to start
+    (PulseAudio's ALSA plugin here takes ~70 ms, then nothing for ~2 s, then runs at
+    1.000x) delays the show instead of stalling it in its first bars. Stats:
+    ``output_underflows``, ``output_latency_ms``, ``output_rate``, ``output_start_s``
+    (the start-up wait), ``device_clock_rate`` (audio seconds per wall second, ~1.0).
+    """
+
+    def __init__(
+        self,
+        samples: np.ndarray,
+        sample_rate: int,
+        *,
+        block_size: int = 512,
+        speed: float = 0.0,
+        play: bool = False,
+        output_device: str | int | None = None,
+        name: str = "array",
+        stall_timeout_s: float = 2.0,
+        preroll_s: float = 0.3,
+    ) -> None:
+        if block_size < 16 or block_size > 16384:
+            raise ParameterError(f"block_size must be in 16..16384 samples, got {block_size}")
+        if speed < 0:
+            raise ParameterError(f"speed must be >= 0 (0 = as fast as possible), got {speed}")
+        if play and speed != 1.0:
+            raise ParameterError(f"play=True (--play) needs speed 1 (real time), got {speed}")
+        y = np.asarray(samples, dtype=np.float32)
+        if y.ndim == 2:
+            y = y.mean(axis=1)
+        if y.ndim != 1:
+            raise ParameterError(f"samples must be (n,) or (n, channels), got shape {y.shape}")
+        self.samples = np.ascontiguousarray(y)
+        self.sample_rate = int(sample_rate)
+        self.block_size = int(block_size)
+        self.speed = float(speed)
+        self.play = bool(play)
+        self.output_device = output_device
+        self.name = name
+        self.stall_timeout_s = float(stall_timeout_s)
+        self.preroll_s = max(0.0, float(preroll_s))
+        self._pre = 0  # silence samples (at out_rate) before the track in the play buffer
+        self.output_start_s = 0.0
+        self._pos = 0
+        self._t0 = 0.0
+        self.blocks_read = 0
+        self.late_blocks = 0
+        # playback (callback) state
+        self._stream = None
+        self._play_buf = self.samples
+        self.out_rate = self.sample_rate
+        self.latency_s = 0.0
+        self.underflows = 0
+        self._played = 0  # samples (at out_rate) handed to the device, written by callback
+        self._cb_t = 0.0
+        self._cb_n = 0
+        self._t_end = 0.0
+
+    @property
+    def duration_s(self) -> float:
+        return len(self.samples) / self.sample_rate
+
+    # ---------------------------------------------------------------- playback
+    def _callback(self, outdata, frames, time_info, status) -> None:  # noqa: ANN001
+        # real-time thread: copy and count only (no allocation, no lock, never raise)
+        try:
+            if status.output_underflow:
+                self.underflows += 1
+            buf = self._play_buf
+            p, n = self._played, buf.shape[0]
+            k = max(0, min(frames, n - p))
+            outdata[:k, 0] = buf[p : p + k]
+            outdata[k:, 0] = 0.0
+            self._cb_t = time.monotonic()
+            self._cb_n = frames
+            self._played = p + frames
+        except BaseException:  # noqa: BLE001 - must never propagate into PortAudio
+            outdata.fill(0)
+
+    def _open_output(self) -> None:
+        import sounddevice as sd
+
+        dev = resolve_device(self.output_device, "output")
+        try:
+            try:  # the model's rate if the device takes it, else the device's own rate
+                sd.check_output_settings(dev, 1, "float32", None, self.sample_rate)
+                self.out_rate = self.sample_rate
+            except Exception:  # noqa: BLE001 - PortAudio says no: use the device rate
+                info = sd.query_devices(dev, "output")
+                self.out_rate = int(info["default_samplerate"]) or self.sample_rate
+            y = self.samples
+            if self.out_rate != self.sample_rate:
+                from math import gcd
+
+                from scipy.signal import resample_poly
+
+                g = gcd(self.out_rate, self.sample_rate)
+                y = resample_poly(y, self.out_rate // g, self.sample_rate // g)
+            self._pre = int(round(self.preroll_s * self.out_rate))
+            buf = np.zeros(self._pre + y.shape[0], np.float32)  # silence, then the track
+            buf[self._pre :] = y
+            self._play_buf = buf
+            self._played = 0
+            self._stream = sd.OutputStream(
+                device=dev,
+                samplerate=self.out_rate,
+                channels=1,
+                dtype="float32",
+                blocksize=int(round(self.block_size * self.out_rate / self.sample_rate)),
+                latency="high",
+                callback=self._callback,
+            )
+            self._stream.start()
+        except Exception as e:  # noqa: BLE001
+            self._stream = None
+            raise AudioError(
+                f"audio output {self.output_device or 'default'}: cannot play at "
+                f"{self.out_rate} Hz ({type(e).__name__}: {e})"
+            ) from e
+        self.latency_s = float(self._stream.latency)
+        t_open = self._cb_t = time.monotonic()
+        # wait for the device to take the pre-roll (its clock is running steadily then)
+        while self._played < self._pre:
+            if time.monotonic() - self._cb_t > self.stall_timeout_s + 3.0:
+                self.stop()
+                raise AudioError(
+                    f"audio output {self.output_device or 'default'}: the device did not "
+                    f"start (no callback for {self.stall_timeout_s + 3.0:g} s)"
+                )
+            time.sleep(0.002)
+        self._t0 = time.monotonic()
+        self.output_start_s = self._t0 - t_open
+
+    def _device_position(self) -> float:
+        """Track samples (at ``sample_rate``) the device has taken, interpolated since
+        the last callback (the pre-roll excluded)."""
+        dt = time.monotonic() - self._cb_t
+        pos = self._played - self._cb_n + min(self._cb_n, dt * self.out_rate) - self._pre
+        return pos * self.sample_rate / self.out_rate
+
+    def clock_rate(self) -> float | None:
+        """Audio seconds the device took per wall second so far (None before 1 s)."""
+        if not self.play or not self._t0:
+            return None
+        wall = (self._t_end or time.monotonic()) - self._t0
+        if wall < 1.0:
+            return None
+        pos = min(self._device_position(), self.samples.shape[0])
+        return round(pos / self.sample_rate / wall, 4)
+
+    # ---------------------------------------------------------------- interface
+    def start(self) -> None:
+        self._pos = 0
+        self.blocks_read = 0
+        self._t_end = 0.0
+        self._t0 = time.monotonic()
+        if self.play:
+            self._open_output()
+
+    def read(self, timeout_s: float = 1.0) -> Block | None:
+        n = len(self.samples)
+        if self._pos >= n:
+            self._t_end = self._t_end or time.monotonic()
+            return None
+        start = self._pos
+        e = min(start + self.block_size, n)
+        if self._stream is not None:  # paced by the device clock
+            while self._device_position() < e:
+                if time.monotonic() - self._cb_t > self.stall_timeout_s:
+                    raise AudioError(
+                        f"audio output {self.output_device or 'default'} stalled: no "
+                        f"callback for {self.stall_timeout_s:g} s"
+                    )
+                time.sleep(0.002)
+        elif self.speed > 0:
+            due = self._t0 + start / self.sample_rate / self.speed
+            wait = due - time.monotonic()
+            if wait > 0:
+                time.sleep(wait)
+            elif wait < -0.1:
+                self.late_blocks += 1
+        blk = np.zeros(self.block_size, np.float32)
+        blk[: e - start] = self.samples[start:e]
+        self._pos = start + self.block_size
+        self.blocks_read += 1
+        return start, blk
+
+    def stop(self) -> None:
+        o, self._stream = self._stream, None
+        if o is not None:
+            self._t_end = self._t_end or time.monotonic()
+            try:
+                o.stop()
+                o.close()
+            except Exception:  # noqa: BLE001
+                pass
+
+    def stats(self) -> dict:
+        st = {"dropped_blocks": 0, "late_blocks": self.late_blocks, "overflows": 0}
+        if self.play:
+            st.update(
+                output_underflows=self.underflows,
+                output_latency_ms=round(self.latency_s * 1e3, 1),
+                output_rate=self.out_rate,
+                output_start_s=round(self.output_start_s, 3),
+                device_clock_rate=self.clock_rate(),
+            )
+        return st
+
+
+class FileSource(ArraySource):
+    """Replay an audio file (wav, flac, ogg, mp3), resampled to ``sample_rate`` if given.
+
+    See :class:`ArraySource` for ``speed`` and ``play``.
+    """
+
+    def __init__(
+        self,
+        path: str | Path,
+        *,
+        sample_rate: int | None = None,
+        block_size: int = 512,
+        speed: float = 0.0,
+        play: bool = False,
+        output_device: str | int | None = None,
+    ) -> None:
+        from learn2dance.realtime.audio.files import load_audio
+
+        y, sr = load_audio(path, sr=sample_rate, mono=True)
+        super().__init__(
+            y,
+            sr,
+            block_size=block_size,
+            speed=speed,
+            play=play,
+            output_device=output_device,
+            name=str(path),
+        )
+        self.path = Path(path)
+
+
+def open_source(
+    spec: str,
+    *,
+    sample_rate: int = 44100,
+    block_size: int = 512,
+    speed: float = 1.0,
+    play: bool = False,
+    channels: int = 1,
+    output_device: str | int | None = None,
+) -> AudioSource:
+    """``spec`` is ``"default"``, a device index or name, or an existing audio file path."""
+    p = Path(spec)
+    if spec not in ("", "default") and p.suffix and (p.is_file() or "/" in spec):
+        return FileSource(
+            p,
+            sample_rate=sample_rate,
+            block_size=block_size,
+            speed=speed,
+            play=play,
+            output_device=output_device,
+        )
+    if speed == 0:
+        raise ParameterError("--speed 0 (as fast as possible) needs a file --input, not a device")
+    return SoundcardSource(spec, sample_rate=sample_rate, block_size=block_size, channels=channels)

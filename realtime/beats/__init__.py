@@ -1,0 +1,1 @@
+"""Beats and bars: the onset front end (`frontend`), the learned beat activation (`activation`, weights in `*.npz`), the causal tracker and its offline mode (`tracker`), and synthetic test tracks (`synthetic`)."""

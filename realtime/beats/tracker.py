@@ -1,0 +1,1046 @@
+"""Causal beat and bar tracking for live audio, and an offline (look-ahead) mode.
+
+Method (live, :class:`BeatTracker`)
+-----------------------------------
+1. **Front end** (:class:`~learn2dance.realtime.beats.frontend.OnsetFrontend`): any block size
+   is re-blocked to a fixed hop of ``round(sr / 100)`` samples (about 10 ms); per hop a
+   Hann window of 2048 samples (1024 below 32 kHz) gives a 48-band log-mel spectrum, its
+   half-wave-rectified flux (onset strength), a bass (30-180 Hz) energy flux, a 12-bin
+   chroma vector and a silence flag (window RMS below -60 dBFS).
+2. **Beat activation**, from the flux divided by the typical peak level (median of the
+   per-second maxima of the last 6 s). Default (``activation="learned"``): a small MLP on
+   the last 9 frames of 16-band flux (:mod:`~learn2dance.realtime.beats.activation`,
+   trained by ``learn2dance.offline.training.beat_activation``) gives how likely the frame is a
+   beat, so a kick or snare on the beat counts for more than an off-beat hi-hat. The
+   hand-made one (``activation="flux"``) squashes the broadband flux to
+   ``a = x^3 / (x^3 + 0.86^3)``.
+3. **Beat filter**: a madmom-style bar-pointer state space over (beat period, phase)
+   (Krebs, Böck, Widmer 2015), tempo change allowed at beat boundaries, run *forward
+   only* (a normalised forward filter). Two tempo terms, as log-densities per second of
+   audio: a log-normal prior around 110 BPM and an autocorrelation comb over the last
+   6 s of activation (:func:`comb_loglik`, refreshed every 25 frames). A beat is
+   emitted when the most probable state has just passed phase 0, or has hopped across
+   it to another phase hypothesis (then the beat is reported up to half a period late);
+   its time is the frame of phase 0. A tiny uniform mixing (1e-9 per frame) lets the
+   filter re-lock after tempo jumps; it is kept tiny because the floor it leaves under
+   every dead hypothesis (``mix / n_states``, -29 nats) is the log-odds a competing tempo
+   or metrical level must make up before the tracker switches to it.
+4. **Bar filter**: a forward filter over (meter, position) states, one step per beat.
+   Evidence per beat: bass-onset accent and overall onset accent at the beat (for "this
+   beat is a downbeat"), harmonic change (chroma cosine distance between the beat segment
+   that ends and the previous one, for "the previous beat was a downbeat"); features are
+   z-scored over recent beats. **Meter estimation** (``meter=None``): the filter runs
+   the meters 2, 3 and 4 side by side and reports the one with the largest posterior
+   mass (switching only when another meter holds twice the mass); meter 2 carries a small
+   per-beat penalty because 4/4 music with accents on beats 1 and 3 looks like 2/4.
+5. **Silence** (window RMS below -60 dBFS before the first sound, or for longer than
+   ``gap_bridge_s`` = 1.2 s; a shorter quiet stretch after sound, such as the digital
+   silence between the clicks of a click track or a pause, counts as sound but carries
+   no beat evidence: the filter predicts through it): no observation update
+   (the filter only predicts, tempo is held); after ``hold_s`` of quiet the phase is
+   progressively forgotten (tempo kept), no beat is emitted in a quiet frame and tracking
+   resumes when sound returns.
+
+Latency: a beat is emitted on the analysis frame that completes at the beat's audio time
+plus :attr:`BeatTracker.latency_s` (the front end's analysis delay), plus the wait until
+the end of the block in which that frame completes; a phase correction can date a beat
+back by up to 0.2 of a period (0.5 for a beat emitted after a hop across phase 0).
+``reported_s`` is the audio time at the end of that block (when
+:meth:`BeatTracker.process` returns it).
+Predictions (``next_beat_s``, ``next_downbeat_s``, :meth:`BeatTracker.predict`) look
+one beat and up to one bar ahead.
+
+Offline (:func:`track_offline`) runs the same front end, then Viterbi decoding of the
+same beat state space (same prior, comb on a centred window) over the whole file, and
+Viterbi over bar positions per meter. Its default activation is the hand-made one (the
+corpus importer and ``l2d synth`` were measured with it); ``activation="learned"`` is
+available.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import scipy.fft as _sfft
+
+from learn2dance.realtime.beats.activation import LearnedActivation, default_path, features
+from learn2dance.realtime.beats.frontend import ONSET_DELAY_FRAMES, BeatStateSpace, OnsetFrontend
+from learn2dance.realtime.errors import ParameterError
+
+__all__ = [
+    "BeatEvent",
+    "BeatTracker",
+    "OfflineBeats",
+    "downbeats_to_bars",
+    "make_activation",
+    "tempo_prior_from_bars",
+    "tempo_prior_kwargs",
+    "track_offline",
+]
+
+_METERS = (2, 3, 4)
+#: per-beat log bias per meter in auto mode (see module docstring)
+_METER_BIAS = {2: -0.15, 3: 0.0, 4: 0.0}
+#: the reported meter changes when another holds this many times its posterior mass
+_METER_SWITCH = 2.0
+
+
+def _candidate_meters(meters: Any, where: str) -> tuple[int, ...]:
+    """The meters estimated among when the meter is not given (default 2, 3, 4)."""
+    if meters is None:
+        return _METERS
+    try:
+        ms = tuple(sorted({int(m) for m in meters}))
+    except (TypeError, ValueError):
+        ms = ()
+    if not ms or any(m not in _METERS for m in ms):
+        raise ParameterError(
+            f"{where}: meters must be a non-empty subset of 2, 3, 4, got {meters!r}"
+        )
+    return ms
+
+
+_W_BASS, _W_LOUD, _W_HARM = 1.0, 0.5, 1.0
+_FIRST_BEAT_S = 1.0  # seconds of sound before the first beat is emitted
+_ACT_C, _ACT_P = 0.86, 3.0  # activation half point (x peak level) and steepness
+
+
+@dataclass
+class BeatEvent:
+    """One tracked beat. Times in seconds of audio (from the sample counter)."""
+
+    index: int  #: running beat count since start / reset
+    time_s: float  #: audio time of the beat
+    position: int  #: position in the bar, 1 = downbeat
+    confidence: float  #: 0..1, posterior mass near the chosen phase and tempo
+    tempo_bpm: float
+    reported_s: float  #: audio time when the tracker emitted it (end of that block)
+    next_beat_s: float  #: predicted time of the next beat
+    next_downbeat_s: float  #: predicted time of the next downbeat (after this beat)
+
+
+@dataclass
+class OfflineBeats:
+    """Offline result: ``beats`` (B,) s, ``positions`` (B,) int (1 = downbeat),
+    ``downbeats`` (D,) s, ``tempo_bpm`` (median inter-beat interval), ``meter``."""
+
+    beats: np.ndarray
+    positions: np.ndarray
+    downbeats: np.ndarray
+    tempo_bpm: float
+    meter: int
+
+
+_ACT_CACHE: dict[str, dict] = {}
+
+
+def make_activation(activation: str | Path, sample_rate: int = 44100) -> LearnedActivation | None:
+    """``"learned"`` (the shipped weights for ``sample_rate``), ``"flux"`` (the hand-made
+    activation: None) or the path of a weights ``.npz``; each file is read once per
+    process."""
+    if activation == "flux":
+        return None
+    path = str(default_path(sample_rate) if activation == "learned" else activation)
+    if path not in _ACT_CACHE:
+        if not Path(path).is_file():
+            raise ParameterError(
+                f"activation must be 'learned', 'flux' or a weights .npz; no file {path}"
+            )
+        _ACT_CACHE[path] = LearnedActivation.load(path).weights()
+    return LearnedActivation(_ACT_CACHE[path])
+
+
+def _activation(x: float) -> float:
+    """Flux relative to the recent peak level -> beat activation in (0.01, 0.99).
+
+    ``a = x^p / (x^p + c^p)``; with the beat filter's ``obs_lambda`` = 16 a frame favours
+    "beat" over "no beat" when ``x > c * 15^(-1/p)`` = 0.35 of the typical beat peak, so
+    off-beat onsets at half the peak level argue against doubling the tempo.
+    """
+    xp = x**_ACT_P
+    a = xp / (xp + _ACT_C**_ACT_P)
+    return min(0.99, max(0.01, a))
+
+
+class _PeakLevel:
+    """Typical onset-strength peak: median of the per-second maxima of the last 6 s
+    (non-silent frames only); the running maximum until the first second is complete."""
+
+    def __init__(self, fps: float, n_seg: int = 6) -> None:
+        self.seg_len = int(round(fps))
+        self.ring = np.zeros(n_seg)
+        self.reset()
+
+    def reset(self) -> None:
+        self.ring[:] = 0.0
+        self.count = 0  # completed segments
+        self.cur_max = 0.0
+        self.cur_n = 0
+        self.level = 0.0
+
+    def update(self, x: float) -> float:
+        """Feed one (non-silent) frame's flux; returns x / level."""
+        if x > self.cur_max:
+            self.cur_max = x
+        self.cur_n += 1
+        if self.cur_n >= self.seg_len:
+            self.ring[self.count % self.ring.size] = self.cur_max
+            self.count += 1
+            self.cur_max = 0.0
+            self.cur_n = 0
+            k = min(self.count, self.ring.size)
+            self.level = float(np.median(self.ring[:k]))
+        return x / max(self.current, 1e-6)
+
+    @property
+    def current(self) -> float:
+        """The level ``update`` divides by."""
+        return self.level if self.count > 0 else self.cur_max
+
+
+class _RunningZ:
+    """Exponential running mean / variance with bias correction (alpha per update)."""
+
+    def __init__(self, alpha: float = 0.08) -> None:
+        self.alpha = alpha
+        self.reset()
+
+    def reset(self) -> None:
+        self.n = 0
+        self.m = 0.0
+        self.v = 0.0
+        self.w = 0.0
+
+    def z(self, x: float) -> float:
+        """z-score of x against the stats so far, then update with x. 0 for the first 2."""
+        out = 0.0
+        if self.n >= 2 and self.w > 0:
+            mean = self.m / self.w
+            var = max(self.v / self.w - mean * mean, 1e-12)
+            out = (x - mean) / np.sqrt(var + 1e-6 * (mean * mean + 1e-12))
+        a = self.alpha
+        self.m = (1 - a) * self.m + a * x
+        self.v = (1 - a) * self.v + a * x * x
+        self.w = (1 - a) * self.w + a
+        self.n += 1
+        return float(min(3.0, max(-3.0, out)))
+
+
+class _BarFilter:
+    """Forward filter over (meter, position) states, one step per beat."""
+
+    def __init__(
+        self,
+        meters: tuple[int, ...],
+        *,
+        eps: float = 0.02,
+        switch: float = 0.002,
+        hold_ratio: float = 3.0,
+    ) -> None:
+        self.meters = tuple(meters)
+        self.m_of = np.concatenate([[m] * m for m in self.meters])
+        self.p_of = np.concatenate([np.arange(m) for m in self.meters])
+        self.n = self.m_of.size
+        # deterministic successor (position + 1 within the same meter)
+        starts = np.concatenate([[0], np.cumsum(self.meters)[:-1]])
+        self.start_of = np.repeat(starts, self.meters)
+        self.succ = self.start_of + (self.p_of + 1) % self.m_of
+        self.eps, self.switch = eps, switch
+        #: the reported bar position counts on (1, 2, 3, 1, ...) until another
+        #: alignment holds this many times its belief (hysteresis: two near-equal
+        #: alignments otherwise alternate beat by beat, each swap an irregular bar)
+        self.hold_ratio = float(hold_ratio)
+        self.auto = len(self.meters) > 1
+        self.bias = np.array([_METER_BIAS[m] if self.auto else 0.0 for m in self.m_of])
+        self.post = np.full(self.n, 1.0 / self.n)
+        self.prior = self.post.copy()
+        self.meter = 4 if 4 in self.meters else self.meters[0]
+        self._last: tuple[int, int] | None = None  # (meter, 0-based position) last reported
+
+    def marg(self, p: np.ndarray) -> dict[int, float]:
+        return {m: float(p[self.m_of == m].sum()) for m in self.meters}
+
+    def advance(self) -> None:
+        """Predict the next beat's state (call when a beat is emitted)."""
+        pr = np.zeros(self.n)
+        np.add.at(pr, self.succ, self.post)
+        mm = self.marg(pr)
+        within = np.array([mm[m] / m for m in self.m_of])
+        pr = (1 - self.eps) * pr + self.eps * within
+        pr = (1 - self.switch) * pr + self.switch / self.n
+        self.prior = pr / pr.sum()
+        self.post = self.prior.copy()
+
+    def position(self, same_beat: bool = False) -> tuple[int, int]:
+        """(meter, 1-based position) of the current beat from the current belief
+        (``same_beat``: again for the beat last asked about, after its evidence)."""
+        mm = self.marg(self.post)
+        best = max(mm, key=mm.get)
+        if best != self.meter and mm[best] > _METER_SWITCH * mm.get(self.meter, 0.0):
+            self.meter = best
+        sel = np.flatnonzero(self.m_of == self.meter)
+        ps = self.post[sel]
+        p = int(np.argmax(ps))
+        # counting on from the last position wins unless another alignment holds
+        # hold_ratio times its belief: a tie (no evidence yet, e.g. the first beats, or
+        # identical clicks) keeps counting instead of reporting position 1 at every beat,
+        # and two near-equal alignments do not alternate beat by beat
+        if self._last is not None and self._last[0] == self.meter:
+            c = (self._last[1] + (0 if same_beat else 1)) % self.meter
+            if ps[p] <= self.hold_ratio * ps[c] * (1.0 + 1e-6):
+                p = c
+        self._last = (self.meter, p)
+        return self.meter, p + 1
+
+    def update(self, down_now: float, down_prev: float) -> None:
+        """Evidence: log-LR that the current beat / the previous beat is a downbeat."""
+        ll = self.bias.copy()
+        ll[self.p_of == 0] += down_now
+        ll[(self.p_of - 1) % self.m_of == 0] += down_prev
+        p = self.post * np.exp(ll - ll.max())
+        self.post = p / p.sum()
+
+
+def comb_loglik(x: np.ndarray, ss: BeatStateSpace, strength: float) -> np.ndarray:
+    """Tempo evidence from a stretch of beat activation, shape (n_tempi,), in nats per
+    frame (0 for the best tempo, negative elsewhere).
+
+    The autocorrelation of ``x`` (unbiased, normalised) is scored with a comb over 4
+    multiples of each beat period (weights 1/k, the maximum within +-1 lag), BTrack-style
+    (Davies & Plumbley 2007); the score difference is weighted by ``8 * strength`` nats
+    per second.
+    """
+    n = x.shape[0]
+    if n < 8:
+        return np.zeros(ss.n_tempi)
+    x = x - x.mean()
+    nfft = 1 << int(np.ceil(np.log2(2 * n)))
+    spec = _sfft.rfft(x, nfft)
+    r = _sfft.irfft(spec * np.conj(spec), nfft)[:n]
+    if r[0] <= 1e-12:
+        return np.zeros(ss.n_tempi)
+    r = r / r[0]
+    r = r / np.maximum(1.0 - np.arange(n) / n, 0.25)  # unbiased
+    rm = np.maximum(np.maximum(r[:-2], r[1:-1]), r[2:])  # rm[l-1] = max r[l-1..l+1]
+    lag = np.arange(1, 5)[:, None] * ss.intervals[None, :]  # (4, n_tempi)
+    wm = 1.0 / np.arange(1, 5)[:, None]
+    w = wm * (lag < n - 2)
+    vals = rm[np.minimum(lag, rm.size) - 1] * w
+    wsum = w.sum(axis=0)
+    score = np.where(wsum > 0, vals.sum(axis=0) / np.maximum(wsum, 1e-9), 0.0)
+    return strength / ss.fps * 8.0 * (score - score.max())
+
+
+class BeatTracker:
+    """Causal beat, bar and tempo tracker (one stage of the live engine).
+
+    Parameters
+    ----------
+    sample_rate : Hz (tested at 22050, 44100, 48000; 8000..192000 accepted)
+    meter : beats per bar if known (e.g. 3 for waltz), None = estimate among 2, 3, 4
+    channels : 1 (blocks (n,) or (n, 1)) or more (blocks (n, channels), averaged)
+    min_bpm, max_bpm : tempo range of the search (beats per minute, default 55..215)
+    transition_lambda : tempo-change stiffness per beat (higher = steadier, default 60)
+    tempo_prior_bpm : centre of the log-normal tempo prior (default 110 BPM)
+    tempo_prior_octaves : its standard deviation in octaves (default 0.8; the live engine
+        narrows it around the tempo a dance model was trained on, see ``tempo_prior_for``)
+    hold_s : seconds of silence during which the beat phase is held before it is
+        progressively forgotten (tempo is always held), default 2.0
+    gap_bridge_s : a quiet stretch (window below -60 dBFS) shorter than this counts as
+        sound (warm-up, activation level, comb) with no beat evidence, not as silence
+        (default 1.2 s, longer than the beat period at 55 BPM), so music with digital
+        silence between its beats is tracked
+    mix : uniform mixing per frame that lets the filter re-lock on a new tempo or metrical
+        level (default 1e-9). ``log(mix / n_states)`` is the log-odds a competing
+        hypothesis must gain before the tracker follows it: at 1e-5 (-20 nats) the comb term
+        and a few off-beat onsets made it up within 1-2 s and the tracker flipped between
+        metrical levels; at 1e-9 (-29 nats) it holds its level unless the evidence persists
+    comb_strength, comb_window_s : weight (nats per second per unit of comb score) and
+        length (s) of the autocorrelation tempo evidence (default 6.0 s; 0 disables). The
+        default strength depends on the activation: 1.0 with the learned one (it re-locks
+        faster on the synthetic tracks than 2.0), 2.0 with the hand-made one (where 1.0 put
+        the syncopated synthetic track off-beat)
+    meters : with ``meter=None``, the meters estimated among (default 2, 3, 4; the live
+        engine passes a multi-meter model's meters); also after ``set_meter(None)``
+    switch_ratio : > 1 follows the current beat hypothesis until the global best one
+        holds this many times more posterior mass; 1.0 (default) follows the global best
+        state (the hysteresis did not change results on synthetic tracks and costs ~60 us
+        per frame)
+    activation : ``"learned"`` (default: the shipped MLP on the band flux,
+        ``beat_activation.LearnedActivation``), ``"flux"`` (the hand-made activation of the
+        broadband flux) or the path of a weights ``.npz`` trained with
+        ``python -m learn2dance.offline.training.beat_activation``
+
+    Attributes: ``latency_s`` (declared analysis latency, s), ``tempo_bpm`` (None until
+    the first beat), ``meter``, ``locked`` (True while beats are confident), ``fps``.
+    """
+
+    def __init__(
+        self,
+        sample_rate: int,
+        *,
+        meter: int | None = None,
+        channels: int = 1,
+        min_bpm: float = 55.0,
+        max_bpm: float = 215.0,
+        transition_lambda: float = 60.0,
+        tempo_prior_bpm: float = 110.0,
+        tempo_prior_octaves: float = 0.8,
+        hold_s: float = 2.0,
+        gap_bridge_s: float = 1.2,
+        mix: float = 1e-9,
+        switch_ratio: float = 1.0,
+        comb_strength: float | None = None,
+        comb_window_s: float = 6.0,
+        meters: tuple[int, ...] | None = None,
+        activation: str | Path = "learned",
+    ) -> None:
+        self._meters = _candidate_meters(meters, "BeatTracker")
+        if not (8000 <= int(sample_rate) <= 192000):
+            raise ParameterError(
+                f"BeatTracker: sample_rate must be 8000..192000 Hz, got {sample_rate}"
+            )
+        if channels < 1:
+            raise ParameterError(f"BeatTracker: channels must be >= 1, got {channels}")
+        if not (20.0 <= min_bpm < max_bpm <= 400.0):
+            raise ParameterError(
+                f"BeatTracker: need 20 <= min_bpm < max_bpm <= 400, got {min_bpm}, {max_bpm}"
+            )
+        if meter is not None and meter not in _METERS:
+            raise ParameterError(f"BeatTracker: meter must be None, 2, 3 or 4, got {meter}")
+        if not (tempo_prior_octaves > 0 and min_bpm <= tempo_prior_bpm <= max_bpm):
+            raise ParameterError(
+                "BeatTracker: need tempo_prior_octaves > 0 and min_bpm <= tempo_prior_bpm <= "
+                f"max_bpm, got {tempo_prior_octaves}, {tempo_prior_bpm}"
+            )
+        self.sample_rate = int(sample_rate)
+        self.channels = int(channels)
+        self.hold_s = float(hold_s)
+        if not gap_bridge_s >= 0:
+            raise ParameterError(f"BeatTracker: gap_bridge_s must be >= 0, got {gap_bridge_s}")
+        self.gap_bridge_s = float(gap_bridge_s)
+        self.mix = float(mix)
+        self._fe = OnsetFrontend(self.sample_rate)
+        self.fps = self._fe.fps
+        self._bridge_frames = int(round(self.gap_bridge_s * self.fps))
+        self._ss = BeatStateSpace(
+            self.fps,
+            min_bpm=min_bpm,
+            max_bpm=max_bpm,
+            transition_lambda=transition_lambda,
+            tempo_prior_bpm=tempo_prior_bpm,
+            tempo_prior_octaves=tempo_prior_octaves,
+        )
+        ss = self._ss
+        # a beat is emitted on the frame that completes ONSET_DELAY_FRAMES after it
+        self.latency_s = ONSET_DELAY_FRAMES / self.fps
+        self._init_fwd = ss.initial()
+        self._fwd = self._init_fwd.copy()
+        self._new = np.empty_like(self._fwd)
+        self._tl = np.empty(ss.n_tempi)
+        self._tn = np.empty(ss.n_tempi)
+        self._tt = np.empty((ss.n_tempi, ss.n_tempi))
+        self.max_product = False
+        self.switch_ratio = float(switch_ratio)
+        if comb_strength is None:
+            comb_strength = 2.0 if activation == "flux" else 1.0
+        self.comb_strength = float(comb_strength)
+        self._acf_ring = np.zeros(int(round(comb_window_s * self.fps)))
+        self._acf_nfft = 1 << int(np.ceil(np.log2(2 * self._acf_ring.size)))
+        self._comb_every = 25
+        self._comb_w = np.ones(ss.n_states)
+        self._koff = np.arange(-2, 3)
+        self._poff = np.arange(-2, 3)
+        self._tb = np.empty(ss.beat_idx.size)
+        self._tm = np.empty(ss.n_tempi)
+        self._sw = np.empty_like(self._fwd)
+        self._buf = np.zeros(4096, np.float32)
+        self._hist = 64  # ring of per-frame features for the bar accents
+        self._odf_ring = np.zeros(self._hist)
+        self._bass_ring = np.zeros(self._hist)
+        self._chroma_acc = np.zeros(12)
+        self._meter_arg = meter
+        self._level = _PeakLevel(self.fps)
+        self.activation = activation
+        self._act = make_activation(activation, self.sample_rate)
+        self.reset()
+
+    # ------------------------------------------------------------------ state
+    def reset(self) -> None:
+        """Restore the state right after construction (keeps the meter setting)."""
+        self._fe.reset()
+        self._fwd[:] = self._init_fwd
+        self._level.reset()
+        if self._act is not None:
+            self._act.reset()
+        self._silent_frames = 0  # consecutive frames of (bridged) silence
+        self._quiet_frames = 0  # consecutive frames below the silence level
+        self._sound_frames = 0
+        self._last_frac = 0.0
+        self._last_beat_frame = -(10**9)
+        self._beat_count = 0
+        self._best = int(np.argmax(self._fwd))
+        self._track = -1
+        self._acf_ring[:] = 0.0
+        self._acf_n = 0
+        self._comb_w[:] = 1.0
+        self._events: list[BeatEvent] = []
+        self._block_end_s = 0.0
+        self._odf_ring[:] = 0.0
+        self._bass_ring[:] = 0.0
+        self._chroma_acc[:] = 0.0
+        self._seg_prev: np.ndarray | None = None
+        self._pending: tuple[int, float] | None = None  # (frame to update at, beat frame)
+        self._z_bass, self._z_loud, self._z_harm = _RunningZ(), _RunningZ(), _RunningZ()
+        self._h_prev = 0.0
+        meters = self._meters if self._meter_arg is None else (self._meter_arg,)
+        self._bar = _BarFilter(meters)
+        self._position = 0  # position (1-based) of the last emitted beat, 0 = none yet
+        self._conf = 0.0
+        self.tempo_bpm: float | None = None
+        self.locked = False
+
+    @property
+    def meter(self) -> int:
+        return int(self._bar.meter)
+
+    def set_meter(self, meter: int | None) -> None:
+        """Fix the meter (2, 3, 4) or return to estimation (None); keeps beat tracking."""
+        if meter is not None and meter not in _METERS:
+            raise ParameterError(f"set_meter: meter must be None, 2, 3 or 4, got {meter}")
+        self._meter_arg = meter
+        old_pos = self._position
+        self._bar = _BarFilter(self._meters if meter is None else (meter,))
+        if old_pos > 0 and meter is not None:
+            post = np.full(self._bar.n, 0.3 / self._bar.n)
+            post[(old_pos - 1) % meter] += 0.7
+            self._bar.post = post / post.sum()
+
+    def tempo_hint(self, bpm: float) -> None:
+        """Bias the beat filter towards ``bpm`` (e.g. the tempo a model was trained on)."""
+        if not (np.isfinite(bpm) and bpm > 0):
+            raise ParameterError(f"tempo_hint: bpm must be a positive number, got {bpm}")
+        lp = np.log2(self._ss.bpm_of_tempo / float(bpm)) / 0.08
+        w = np.exp(-0.5 * lp**2)[self._ss.tempo_of]
+        f = self._fwd * (0.05 + w)
+        self._fwd[:] = f / f.sum()
+
+    def predict(self) -> tuple[float, float]:
+        """(next beat, next downbeat) audio times (s) predicted from the current state."""
+        ss, fe = self._ss, self._fe
+        b = self._best
+        tau = int(ss.tau_of[b])
+        ph = int(ss.phase_of[b])
+        t_now = fe.frames - 1
+        ahead = tau - ph if ph > 0 else tau
+        nb = fe.frame_time(t_now + ahead)
+        m = self.meter
+        up = (self._position % m) + 1 if self._position > 0 else 1
+        k = (m - up + 1) % m
+        return float(nb), float(nb + k * tau / self.fps)
+
+    # ---------------------------------------------------------------- process
+    def process(self, block: np.ndarray) -> list[BeatEvent]:
+        """Feed one block, shape (n,) or (n, channels), float (int16/int32 are scaled).
+
+        Non-finite samples become 0, samples are clipped to [-1, 1]. Returns the beats
+        whose analysis frame completed inside this block (possibly empty).
+        """
+        x = np.asarray(block)
+        if x.ndim == 2:
+            if x.shape[1] != self.channels and not (self.channels == 1 and x.shape[1] == 1):
+                raise ParameterError(
+                    f"BeatTracker.process: block has {x.shape[1]} channels, expected {self.channels}"
+                )
+        elif x.ndim != 1:
+            raise ParameterError(
+                f"BeatTracker.process: block must be (n,) or (n, channels), got {x.shape}"
+            )
+        scale = 1.0
+        if x.dtype.kind in "iu":
+            scale = 1.0 / float(np.iinfo(x.dtype).max)
+        self._events = []
+        n = x.shape[0]
+        step = self._buf.shape[0]
+        for i in range(0, n, step):
+            seg = x[i : i + step]
+            k = seg.shape[0]
+            buf = self._buf[:k]
+            if seg.ndim == 2:
+                np.sum(seg, axis=1, out=buf, dtype=np.float32)
+                buf *= 1.0 / seg.shape[1]
+            else:
+                buf[:] = seg
+            if scale != 1.0:
+                buf *= scale
+            if not np.isfinite(np.dot(buf, buf)):  # rare path: NaN / inf somewhere
+                buf[~np.isfinite(buf)] = 0.0
+            np.minimum(buf, 1.0, out=buf)
+            np.maximum(buf, -1.0, out=buf)
+            self._fe.push(buf, self._on_frame)
+        self._block_end_s = (self._fe.frames * self._fe.hop + self._fe._fill) / self.sample_rate
+        for e in self._events:
+            e.reported_s = self._block_end_s
+        return self._events
+
+    def _on_frame(self, t: int) -> None:
+        fe, ss = self._fe, self._ss
+        fwd, new = self._fwd, self._new
+        h = t % self._hist
+        self._odf_ring[h] = fe.odf
+        self._bass_ring[h] = fe.bass
+        # --- predict: phase advance, tempo change at beat boundaries
+        new[1:] = fwd[:-1]
+        np.take(fwd, ss.last, out=self._tl)
+        if self.max_product:
+            np.multiply(self._tl[:, None], ss.trans, out=self._tt)
+            np.max(self._tt, axis=0, out=self._tn)
+        else:
+            np.dot(self._tl, ss.trans, out=self._tn)
+        new[ss.first] = self._tn
+        new *= ss.frame_prior
+        if self.comb_strength > 0:
+            new *= self._comb_w
+        # --- observe
+        # quiet before the first sound, or longer than the bridge, is silence
+        self._quiet_frames = self._quiet_frames + 1 if fe.silent else 0
+        if self._quiet_frames <= self._bridge_frames and (self._sound_frames or not fe.silent):
+            self._silent_frames = 0
+            self._sound_frames += 1
+            xr = self._level.update(fe.odf)
+            if self._act is not None:
+                act = self._act(fe.bands, self._level.current)
+            else:
+                act = _activation(xr)
+            if self.comb_strength > 0:
+                self._acf_ring[self._acf_n % self._acf_ring.size] = act
+                self._acf_n += 1
+                if self._acf_n % self._comb_every == 0 and self._acf_n >= self._acf_ring.size // 3:
+                    self._update_comb()
+            if not fe.silent:
+                # a bridged quiet frame carries no beat evidence either way: the filter
+                # predicts through it (a pause in the music must not argue against the
+                # beats that continue through it), but it counts as sound
+                nb = (1.0 - act) / (ss.obs_lambda - 1.0)
+                new *= nb
+                np.take(new, ss.beat_idx, out=self._tb)
+                self._tb *= act / nb
+                new[ss.beat_idx] = self._tb
+            self._chroma_acc += fe.chroma
+        else:
+            self._silent_frames += 1
+            if self._quiet_frames > self.hold_s * self.fps:
+                # forget the phase progressively (time constant 1 s), keep the tempo
+                np.add.reduceat(new, ss.first, out=self._tm)
+                self._tm /= ss.intervals
+                np.take(self._tm, ss.tempo_of, out=self._sw)
+                r = 1.0 / self.fps
+                new *= 1.0 - r
+                self._sw *= r
+                new += self._sw
+        s = new.sum()
+        if not (s > 0 and np.isfinite(s)):
+            new[:] = self._init_fwd
+            s = 1.0
+        new *= (1.0 - self.mix) / s
+        new += self.mix / ss.n_states
+        self._fwd, self._new = new, fwd
+        best = self._follow(new) if self.switch_ratio > 1.0 else int(np.argmax(new))
+        self._best = best
+        frac = ss.frac_of[best]
+        # --- pending bar update (accents of a beat, a few frames after it)
+        if self._pending is not None and t >= self._pending[0]:
+            self._bar_update(t)
+        # --- beat emission
+        # emit when the best state has just passed phase 0 and no beat came in the last
+        # 0.6 periods (a phase correction may date the beat a few frames back), or when
+        # it hopped across phase 0 to another phase hypothesis past 0.2: that beat is
+        # still emitted, dated to its phase-0 frame, not skipped
+        wrapped = self._last_frac > 0.6 and frac < 0.5
+        self._last_frac = frac
+        tau = ss.tau_of[best]
+        beat_frame = t - int(ss.phase_of[best])
+        if (
+            (frac < 0.2 or wrapped)
+            and self._quiet_frames == 0  # never a beat in a quiet frame
+            and self._sound_frames >= _FIRST_BEAT_S * self.fps  # sound before the first beat
+            and beat_frame - self._last_beat_frame >= 0.6 * tau
+        ):
+            self._emit(beat_frame, best)
+
+    def _update_comb(self) -> None:
+        """Refresh the comb tempo weights from the activation ring (oldest first)."""
+        L = self._acf_ring.size
+        k = self._acf_n % L
+        x = np.concatenate([self._acf_ring[k:], self._acf_ring[:k]])
+        n = min(self._acf_n, L)
+        ll = comb_loglik(x[L - n :], self._ss, self.comb_strength)
+        np.take(np.exp(ll), self._ss.tempo_of, out=self._comb_w)
+
+    def _region(self, p: np.ndarray, s: int, advance: bool) -> tuple[int, float]:
+        """Best state and probability mass in the neighbourhood of state ``s`` (tempo
+        +-2 intervals, phase +-2 frames at the same phase fraction), one frame ahead if
+        ``advance``."""
+        ss = self._ss
+        k = int(ss.tempo_of[s])
+        ph = int(ss.phase_of[s]) + (1 if advance else 0)
+        frac = ph / ss.tau_of[s]
+        ks = np.clip(k + self._koff, 0, ss.n_tempi - 1)
+        taus = ss.intervals[ks]
+        phs = np.rint(frac * taus).astype(np.intp)
+        idx = ss.first[ks][:, None] + (phs[:, None] + self._poff[None, :]) % taus[:, None]
+        v = p[idx]
+        j = int(np.argmax(v))
+        return int(idx.flat[j]), float(v.sum())
+
+    def _follow(self, p: np.ndarray) -> int:
+        """The state the tracker follows: the best state near the previous one, unless the
+        global best region holds ``switch_ratio`` times more mass (hysteresis against
+        flipping between competing tempo / phase hypotheses)."""
+        g = int(np.argmax(p))
+        if self._track < 0:
+            self._track = g
+            return g
+        loc, m_loc = self._region(p, self._track, True)
+        g2, m_g = self._region(p, g, False)
+        self._track = g if m_g > self.switch_ratio * m_loc else loc
+        return self._track
+
+    def _emit(self, beat_frame: int, best: int) -> None:
+        ss, fe = self._ss, self._fe
+        if self._pending is not None:
+            self._bar_update(beat_frame)
+        fwd = self._fwd
+        # confidence: mass within 8% of the phase and tempo of the best state
+        d = np.abs(ss.frac_of - ss.frac_of[best])
+        d = np.minimum(d, 1.0 - d)
+        near = (d < 0.08) & (np.abs(ss.tau_of / ss.tau_of[best] - 1.0) < 0.08)
+        mass = fwd[near]
+        conf = float(mass.sum())
+        bpm = float((mass * (60.0 * self.fps / ss.tau_of[near])).sum() / max(conf, 1e-12))
+        self._conf = conf
+        self.tempo_bpm = bpm
+        self.locked = conf > 0.3
+        # bar position: harmonic change at the previous beat boundary, then predict
+        seg = self._chroma_acc / max(float(np.linalg.norm(self._chroma_acc)), 1e-9)
+        hchange = 0.0
+        if self._seg_prev is not None:
+            hchange = 1.0 - float(np.dot(seg, self._seg_prev))
+        self._seg_prev = seg
+        self._chroma_acc[:] = 0.0
+        self._h_prev = self._z_harm.z(hchange) if self._beat_count >= 1 else 0.0
+        if self._beat_count > 0:
+            self._bar.advance()
+        m, pos = self._bar.position()
+        self._position = pos
+        self._pending = (beat_frame + 3, float(beat_frame))
+        ibi = 60.0 / bpm
+        t_s = fe.frame_time(beat_frame)
+        k = m - pos + 1
+        self._events.append(
+            BeatEvent(
+                index=self._beat_count,
+                time_s=float(t_s),
+                position=int(pos),
+                confidence=min(1.0, conf),
+                tempo_bpm=bpm,
+                reported_s=0.0,
+                next_beat_s=float(t_s + ibi),
+                next_downbeat_s=float(t_s + k * ibi),
+            )
+        )
+        self._beat_count += 1
+        self._last_beat_frame = beat_frame
+
+    def _bar_update(self, t: int) -> None:
+        bf = int(self._pending[1])
+        self._pending = None
+        idx = [(bf + j) % self._hist for j in range(-2, 3) if t - self._hist < bf + j <= t]
+        if not idx:
+            return
+        zb = self._z_bass.z(float(self._bass_ring[idx].max()))
+        zl = self._z_loud.z(float(self._odf_ring[idx].max()))
+        self._bar.update(_W_BASS * zb + _W_LOUD * zl, _W_HARM * self._h_prev)
+        self._bar.position(same_beat=True)
+
+
+# ---------------------------------------------------------------------- offline
+def tempo_prior_from_bars(
+    bar_durations_s: np.ndarray,
+    meters: np.ndarray | int,
+    *,
+    min_octaves: float = 0.3,
+    beat_intervals_s: np.ndarray | None = None,
+) -> dict[str, float] | None:
+    """The tempo a dance model was trained at, as a tracker prior.
+
+    The beat tempi are ``60 / interval`` of ``beat_intervals_s`` when given (a corpus's
+    labelled beats: exact even where a figure splits a bar), else ``60 * meter /
+    duration`` of the bars. Returns ``{"median", "p10", "p90", "prior_bpm",
+    "prior_octaves", "n"}`` (BPM; ``prior_octaves`` = 1.5 x a robust standard deviation
+    of log2 tempo, the interquartile range / 1.349, at least ``min_octaves``, at most 0.8 =
+    the default prior; ``n`` = how many bars or beat intervals were used), or None without a
+    usable value. A waltz model trained at ~87 BPM then makes the tracker prefer waltz
+    tempo over the double tempo the default prior (110 BPM, 0.8 octave) often picks.
+    """
+    if beat_intervals_s is not None and np.size(beat_intervals_s):
+        iv = np.asarray(beat_intervals_s, float).ravel()
+        ok = np.isfinite(iv) & (iv > 0.1) & (iv < 4.0)
+        bpm = 60.0 / iv[ok]
+    else:
+        d = np.asarray(bar_durations_s, float).ravel()
+        m = np.broadcast_to(np.asarray(meters, float), d.shape)
+        ok = np.isfinite(d) & (d > 0.2) & (d < 20.0) & np.isfinite(m) & (m > 0)
+        bpm = 60.0 * m[ok] / d[ok]
+    bpm = bpm[(bpm >= 20.0) & (bpm <= 400.0)]
+    if bpm.size == 0:
+        return None
+    q25, q75 = np.percentile(np.log2(bpm), [25, 75])
+    sd = float(q75 - q25) / 1.349
+    return {
+        "median": round(float(np.median(bpm)), 3),
+        "p10": round(float(np.percentile(bpm, 10)), 3),
+        "p90": round(float(np.percentile(bpm, 90)), 3),
+        "prior_bpm": round(float(np.median(bpm)), 3),
+        "prior_octaves": round(float(np.clip(1.5 * sd, min_octaves, 0.8)), 3),
+        "n": int(bpm.size),
+    }
+
+
+def tempo_prior_kwargs(prior: tuple[float, float] | None) -> dict[str, float]:
+    """``(BPM, octaves)`` (e.g. ``DanceModel.tempo_prior``) -> the ``tempo_prior_bpm`` /
+    ``tempo_prior_octaves`` arguments of :class:`BeatTracker` and :func:`track_offline`,
+    the centre kept inside the default tempo range; ``{}`` (the generic prior) for None."""
+    if prior is None:
+        return {}
+    return {
+        "tempo_prior_bpm": float(np.clip(prior[0], 56.0, 214.0)),
+        "tempo_prior_octaves": float(prior[1]),
+    }
+
+
+def downbeats_to_bars(downbeats: np.ndarray, duration_s: float | None = None) -> np.ndarray:
+    """Bar start times -> boundaries (T+1,): one median bar length is appended, capped at
+    the audio end (the rule of both ``l2d synth`` and the live engine's look-ahead)."""
+    d = np.asarray(downbeats, float)
+    if d.size < 2:
+        return d
+    end = d[-1] + float(np.median(np.diff(d)))
+    if duration_s is not None:
+        end = min(end, float(duration_s))
+    return np.append(d, end) if end > d[-1] + 1e-3 else d
+
+
+def _sanitize(y: np.ndarray) -> np.ndarray:
+    x = np.asarray(y, dtype=np.float64)
+    if x.ndim == 2:
+        x = x.mean(axis=1)
+    elif x.ndim != 1:
+        raise ParameterError(f"track_offline: y must be (n,) or (n, channels), got {x.shape}")
+    x = np.nan_to_num(x, nan=0.0, posinf=0.0, neginf=0.0)
+    return np.clip(x, -1.0, 1.0).astype(np.float32)
+
+
+def _zs(x: np.ndarray) -> np.ndarray:
+    if x.size < 2:
+        return np.zeros_like(x)
+    return np.clip((x - x.mean()) / (x.std() + 1e-9), -3.0, 3.0)
+
+
+def bridged_silence(quiet: np.ndarray, bridge_frames: int) -> np.ndarray:
+    """Per frame: silent for the tracker, i.e. before the first sound, or below the
+    silence level for more than ``bridge_frames`` consecutive frames up to and including
+    this one (causal, as live)."""
+    q = np.asarray(quiet, dtype=bool)
+    run = np.zeros(q.size, dtype=np.int64)
+    n = 0
+    for t, v in enumerate(q):
+        n = n + 1 if v else 0
+        run[t] = n
+    out = run > bridge_frames
+    heard = np.flatnonzero(~q)
+    out[: heard[0] if heard.size else q.size] = True
+    return out
+
+
+@dataclass
+class FileFrames:
+    """Per-frame front-end output of a whole file, as the live tracker sees it:
+    ``odf``, ``bass`` (T,), ``quiet`` (T,) bool (window below the silence level),
+    ``sound`` (T,) bool (not silence once short quiet stretches are bridged), ``chroma``
+    (T, 12), ``level`` (T,) the peak level each sound frame is divided by (0 elsewhere),
+    ``bands`` (T, 48) flux per mel band (None unless asked for), ``frontend``."""
+
+    odf: np.ndarray
+    bass: np.ndarray
+    quiet: np.ndarray
+    sound: np.ndarray
+    chroma: np.ndarray
+    level: np.ndarray
+    bands: np.ndarray | None
+    frontend: OnsetFrontend
+
+
+def file_frames(
+    y: np.ndarray, sr: int, *, gap_bridge_s: float = 1.2, bands: bool = False
+) -> FileFrames:
+    """Run the live front end over a whole file (non-finite samples become 0)."""
+    x = _sanitize(y)
+    fe = OnsetFrontend(int(sr))
+    odf, bass, silent, chroma, diffs = [], [], [], [], []
+
+    def grab(_t: int) -> None:
+        if bands:
+            diffs.append(fe.bands.copy())
+        odf.append(fe.odf)
+        bass.append(fe.bass)
+        silent.append(fe.silent)
+        chroma.append(fe.chroma.copy())
+
+    for i in range(0, x.shape[0], 65536):
+        fe.push(x[i : i + 65536], grab)
+    odf_a = np.asarray(odf, dtype=float)
+    quiet = np.asarray(silent, dtype=bool)
+    sound = ~bridged_silence(quiet, int(round(gap_bridge_s * fe.fps)))
+    level = np.zeros(odf_a.size)
+    pl = _PeakLevel(fe.fps)
+    for t in np.flatnonzero(sound):
+        pl.update(float(odf_a[t]))
+        level[t] = pl.current
+    return FileFrames(
+        odf=odf_a,
+        bass=np.asarray(bass, dtype=float),
+        quiet=quiet,
+        sound=sound,
+        chroma=np.asarray(chroma).reshape(-1, 12),
+        level=level,
+        bands=np.asarray(diffs, np.float32).reshape(-1, fe.fb.shape[0]) if bands else None,
+        frontend=fe,
+    )
+
+
+def track_offline(
+    y: np.ndarray,
+    sr: int,
+    *,
+    meter: int | None = None,
+    min_bpm: float = 55.0,
+    max_bpm: float = 215.0,
+    comb_strength: float = 2.0,
+    tempo_prior_bpm: float = 110.0,
+    tempo_prior_octaves: float = 0.8,
+    gap_bridge_s: float = 1.2,
+    meters: tuple[int, ...] | None = None,
+    activation: str | Path = "flux",
+) -> OfflineBeats:
+    """Beats and bars of a whole file, with look-ahead (Viterbi decoding).
+
+    Parameters
+    ----------
+    y : (n,) or (n, channels) float samples; non-finite values become 0
+    sr : sample rate (Hz)
+    meter : 2, 3, 4, or None to choose among them by the best Viterbi score
+    min_bpm, max_bpm : tempo range (BPM)
+    comb_strength : weight of the autocorrelation comb tempo evidence (as live, but on a
+        6 s window centred on each frame); 0 disables it
+    tempo_prior_bpm, tempo_prior_octaves : the log-normal tempo prior (as live)
+    gap_bridge_s : quiet stretches up to this long count as sound (as live)
+    meters : with ``meter=None``, the meters to choose among (default 2, 3, 4; e.g. the
+        meters a dance model was trained in)
+    activation : the beat activation, as for :class:`BeatTracker`; default ``"flux"``
+        (the hand-made one: the offline mode, the corpus importer and ``l2d synth`` were
+        measured with it; the learned activation was evaluated for the online tracker)
+    """
+    if meter is not None and meter not in _METERS:
+        raise ParameterError(f"track_offline: meter must be None, 2, 3 or 4, got {meter}")
+    cand_meters = _candidate_meters(meters, "track_offline")
+    la = make_activation(activation, int(sr))
+    ff = file_frames(y, sr, gap_bridge_s=gap_bridge_s, bands=la is not None)
+    odf_a, bass_a, quiet, inf, ch, T = ff.odf, ff.bass, ff.quiet, ff.sound, ff.chroma, ff.odf.size
+    fe = ff.frontend
+    ss = BeatStateSpace(
+        fe.fps,
+        min_bpm=min_bpm,
+        max_bpm=max_bpm,
+        tempo_prior_bpm=tempo_prior_bpm,
+        tempo_prior_octaves=tempo_prior_octaves,
+    )
+    act = np.full(T, 0.5)
+    if la is None:
+        act[inf] = [_activation(r) for r in ff.odf[inf] / np.maximum(ff.level[inf], 1e-6)]
+    elif inf.any():
+        # as live: the model's context holds the frames with sound only
+        act[inf] = la.batch(features(ff.bands[inf], ff.level[inf], la.ctx))
+    if T == 0 or not inf.any():
+        return OfflineBeats(np.zeros(0), np.zeros(0, int), np.zeros(0), 0.0, meter or 4)
+    tll = None
+    if comb_strength > 0:
+        # same comb evidence as live, on a centred window (offline may look ahead);
+        # silent frames carry no activation
+        every, half = 25, int(round(3.0 * fe.fps))
+        xa = np.where(inf, act, 0.0)
+        tll = np.stack(
+            [
+                comb_loglik(xa[max(0, c - half) : c + half], ss, comb_strength)
+                for c in range(every // 2, T + every, every)
+            ]
+        )
+    # quiet frames carry no beat evidence (as live: bridged ones count as sound for the
+    # activation level and the comb, but argue neither for nor against a beat)
+    path = ss.viterbi(act, inf & ~quiet, tempo_loglik=tll, every=25)
+    # as live: a beat is kept when a frame with sound comes within 0.2 of its period
+    # (live emits it there, dated back to its phase-0 frame); so a beat dated one frame
+    # before a click is kept, and none falls in a quiet stretch longer than that
+    b0 = np.flatnonzero(ss.phase_of[path] == 0)
+    tau0 = ss.tau_of[path[b0]]
+    loud = np.concatenate([[0], np.cumsum(~quiet)])  # loud frames before index
+    hi = np.minimum(b0 + np.maximum(1, np.ceil(0.2 * tau0).astype(int)), T)
+    bf = b0[loud[hi] - loud[b0] > 0]
+    # a beat in the first frame can date a few ms before the file's start: clip to 0
+    times = np.maximum(np.array([fe.frame_time(f) for f in bf]), 0.0)
+    if bf.size < 2:
+        return OfflineBeats(times, np.ones(bf.size, int), times, 0.0, meter or 4)
+    tempo = 60.0 / float(np.median(np.diff(times)))
+    # bar features per beat
+    B = bf.size
+    fb = np.clip(bf[:, None] + np.arange(-2, 3)[None, :], 0, T - 1)
+    zb = _zs(bass_a[fb].max(axis=1))
+    zl = _zs(odf_a[fb].max(axis=1))
+    edges = np.concatenate([bf, [T]])
+    segs = np.stack([ch[edges[b] : max(edges[b + 1], edges[b] + 1)].sum(axis=0) for b in range(B)])
+    segs /= np.maximum(np.linalg.norm(segs, axis=1, keepdims=True), 1e-9)
+    hc = np.zeros(B)
+    hc[1:] = 1.0 - np.sum(segs[1:] * segs[:-1], axis=1)
+    zh = _zs(hc)
+    down = _W_BASS * zb + _W_LOUD * zl + _W_HARM * zh
+    best = None
+    for m in cand_meters if meter is None else (meter,):
+        eps = 0.02
+        ltr = np.full((m, m), np.log(eps / max(m - 1, 1)))
+        for p in range(m):
+            ltr[p, (p + 1) % m] = np.log(1 - eps)
+        delta = np.zeros(m)
+        bp = np.zeros((B, m), dtype=np.intp)
+        for b in range(B):
+            if b > 0:
+                cand = delta[:, None] + ltr
+                bp[b] = np.argmax(cand, axis=0)
+                delta = cand[bp[b], np.arange(m)]
+            delta = delta.copy()
+            delta[0] += down[b]
+            if meter is None:
+                delta += _METER_BIAS[m]
+        score = float(delta.max())
+        if best is None or score > best[0]:
+            st = np.empty(B, dtype=np.intp)
+            s = int(np.argmax(delta))
+            for b in range(B - 1, -1, -1):
+                st[b] = s
+                s = int(bp[b, s])
+            best = (score, m, st)
+    _, m_best, st = best
+    pos = st + 1
+    return OfflineBeats(times, pos.astype(int), times[pos == 1], tempo, int(m_best))

@@ -1,0 +1,471 @@
+"""``l2d live``: run the live engine on a sound card or a file (see ``docs/live.md``)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from learn2dance.realtime.cli.args import finite_float, seed_type
+from learn2dance.realtime.errors import L2DError, ParameterError
+from learn2dance.realtime.paths import check_output_path
+
+
+def beat_accent_type(s: str) -> float:
+    """argparse ``type`` of ``--beat-accent``: a finite number with ``0 <= A < 1`` (the
+    range :func:`~.figure_models.check_beat_accent` accepts: the warp must stay monotone)."""
+    from learn2dance.realtime.motion.figure_models import check_beat_accent
+
+    v = finite_float(0.0, 1.0, max_open=True)(s)
+    try:
+        return check_beat_accent(v)
+    except ParameterError as e:  # pragma: no cover - same range as above
+        raise argparse.ArgumentTypeError(str(e)) from None
+
+
+def add_beat_accent_option(p: argparse.ArgumentParser) -> None:
+    """``--beat-accent A`` (shared by ``l2d live`` and ``l2d synth``)."""
+    from learn2dance.realtime.motion.figure_models import DEFAULT_BEAT_ACCENT
+
+    p.add_argument(
+        "--beat-accent",
+        type=beat_accent_type,
+        default=DEFAULT_BEAT_ACCENT,
+        metavar="A",
+        help="time-warp the generated motion within each beat so that it slows to (1 - A)x its "
+        "speed on the beat and runs (1 + A)x mid-beat: its speed minima (kinematic beats) "
+        "land on the music beats. 0 = the paper's plain generation; 0 <= A < 1 "
+        f"(default: {DEFAULT_BEAT_ACCENT:g})",
+    )
+
+
+HELP = "dance live to a sound card or a file: beats -> figures -> poses -> avatar / OSC / VMC"
+
+DESCRIPTION = """\
+Run the live engine: audio blocks from a sound card (or a file replayed in real time
+or as fast as possible) go to the causal beat/bar tracker; at each bar end the bar's
+CSCC features are scored by the musical measure models, the online decoder commits the
+next bar's figure (never a forbidden transition), and the figure models stream poses at
+--fps, phase-locked to the tracked bars, to the sinks (avatar window, OSC, VMC, BVH/video
+recorder). Control it over OSC with --control (namespace: docs/live.md). The tracker
+follows the model's meter; a model trained in several meters estimates the music's meter
+among them and dances each bar with that meter's figures (/l2d/meter N fixes it).
+
+Examples:
+  l2d live model --input default --window                 # sound card, avatar window
+  l2d live model --input song.ogg --speed 1 --play --osc 127.0.0.1:9000
+  l2d live model --input song.ogg --speed 0 --headless --stats run.json
+  l2d live model --input song.ogg --speed 0 --lookahead 10000 --stats s.json  # = l2d synth
+"""
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "live",
+        help=HELP,
+        description=DESCRIPTION,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("model", metavar="MODEL_DIR", help="a model directory from `l2d train`")
+    p.add_argument(
+        "--input",
+        default="default",
+        metavar="default|DEVICE|FILE",
+        help="'default' sound card, a device index or (part of) its name (see "
+        "`python -m sounddevice`), or an audio file (wav/flac/ogg/mp3) to replay "
+        "(default: default)",
+    )
+    p.add_argument(
+        "--speed",
+        type=finite_float(min=0.0),
+        default=1.0,
+        help="file replay pace: 1 = real time, 0 = as fast as possible (file input only) "
+        "(default: 1)",
+    )
+    p.add_argument(
+        "--play",
+        action="store_true",
+        help="with a file at --speed 1, also play it to the output device (--device-out); "
+        "the replay is then paced by that device's clock",
+    )
+    p.add_argument(
+        "--device-out",
+        default=None,
+        metavar="DEVICE",
+        help="output device for --play: an index or (part of) its name (default: the "
+        "system default output)",
+    )
+    p.add_argument(
+        "--samplerate",
+        type=int,
+        default=None,
+        metavar="HZ",
+        help="sound-card input: the rate to open the device at, in Hz (e.g. 48000); the "
+        "audio is resampled to the model's rate (default: the model's rate, usually 22050)",
+    )
+    p.add_argument(
+        "--channels",
+        type=int,
+        default=1,
+        metavar="N",
+        help="sound-card input: channels to open (mixed to mono) (default: 1)",
+    )
+    p.add_argument(
+        "--mode",
+        default="best",
+        choices=["best", "likely", "exchangeable"],
+        help="decoder: single best path, likely path (top-2 random predecessor) or "
+        "exchangeable path (paper Sec. III-B) (default: best)",
+    )
+    p.add_argument(
+        "--lag",
+        type=int,
+        default=0,
+        metavar="L",
+        help="bars of delay of the smoothed label stream (logged in --stats 'smoothed'; "
+        "the avatar always dances the committed figures) (default: 0)",
+    )
+    p.add_argument(
+        "--no-model-tempo",
+        dest="model_tempo",
+        action="store_false",
+        help="do not centre the beat tracker's tempo prior on the tempo the model was "
+        "trained at (default: on when the model records it, `l2d train` does; e.g. a waltz "
+        "model makes the tracker prefer ~87 BPM over the double tempo); off = the "
+        "tracker's generic prior (110 BPM, 0.8 octave)",
+    )
+    p.add_argument(
+        "--beat-activation",
+        default="learned",
+        metavar="learned|flux|NPZ",
+        help="the live beat tracker's activation: learned (default: a small MLP on the band "
+        "flux, weights shipped for 44.1/48 kHz and for 22.05 kHz), flux (the hand-made "
+        "broadband flux) or a weights .npz from python -m learn2dance.offline.training.beat_activation",
+    )
+    p.add_argument(
+        "--lookahead",
+        type=int,
+        default=0,
+        metavar="N",
+        help="file replay only: analyse the file ahead (as `l2d synth` does) and commit "
+        "bar t with the evidence of bars < t+N; N >= number of bars reproduces `l2d synth` "
+        "(default: 0 = live behaviour)",
+    )
+    p.add_argument(
+        "--seed",
+        type=seed_type,
+        default=0,
+        help="seed of the decoder randomisation and the pose generator (default: 0)",
+    )
+    p.add_argument(
+        "--control",
+        metavar="HOST:PORT",
+        help="listen for OSC control (/l2d/mode, /l2d/figure ...) on this UDP address; "
+        "HOST defaults to 127.0.0.1 (e.g. --control 9010)",
+    )
+    p.add_argument(
+        "--osc",
+        metavar="HOST:PORT",
+        action="append",
+        default=[],
+        help="stream poses in the /l2d/* OSC namespace to this receiver (repeatable)",
+    )
+    p.add_argument(
+        "--vmc",
+        metavar="HOST:PORT",
+        action="append",
+        default=[],
+        help="stream poses as VMC (VSeeFace, Warudo, EVMC4U ...; VMC port is "
+        "usually 39539) (repeatable)",
+    )
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--window", action="store_true", help="show the avatar in a window")
+    g.add_argument(
+        "--headless", action="store_true", help="no window (default when --window is not given)"
+    )
+    p.add_argument(
+        "--record",
+        metavar="OUT",
+        help="record the show: OUT.bvh / OUT.bvh.gz (motion) or OUT.mp4 / .m4v / .mov / "
+        ".mkv (what the window shows; headless rendering without --window); checked before "
+        "the show, and a recording that cannot be written makes the command exit 1",
+    )
+    p.add_argument("--stats", metavar="OUT.json", help="write run statistics as JSON")
+    p.add_argument(
+        "--fps", type=float, default=60.0, help="pose frames per second of audio (default: 60)"
+    )
+    add_beat_accent_option(p)
+    p.add_argument(
+        "--block",
+        type=int,
+        default=512,
+        help="audio block size in samples at the model's rate (engine step; also the "
+        "sound card's block at --samplerate) (default: 512 = 23 ms at 22050 Hz)",
+    )
+    p.add_argument(
+        "--pose-thread",
+        action="store_true",
+        help="run the pose generator and the outputs in their own thread (frames are "
+        "identical; helps when a bar's pose generation is slow, costs ~50%% more CPU "
+        "in thread hand-offs). Default: inline, with a new bar's pose generation run in "
+        "the block after its bar decision",
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+    p.set_defaults(func=run)
+
+
+def _sinks(args: argparse.Namespace, audio_file: str | None) -> list[Any]:
+    """The sinks named on the command line (each module is imported only when used)."""
+    from learn2dance.realtime.control.server import parse_hostport
+
+    sinks: list[Any] = []
+    if args.osc:
+        from learn2dance.realtime.outputs.osc import OscSink
+
+        sinks.append(OscSink([parse_hostport(s) for s in args.osc]))
+    if args.vmc:
+        from learn2dance.realtime.outputs.vmc import VmcSink
+
+        sinks.append(VmcSink([parse_hostport(s) for s in args.vmc]))
+    rec = args.record
+    if args.window:
+        from learn2dance.realtime.outputs.render import AvatarSink
+
+        mp4 = rec if rec and not rec.lower().endswith((".bvh", ".bvh.gz")) else None
+        sinks.append(AvatarSink(record=mp4, record_audio=audio_file if mp4 else None))
+        if mp4:
+            rec = None
+    if rec:
+        if rec.lower().endswith((".bvh", ".bvh.gz")):
+            from learn2dance.realtime.outputs.bvh_recorder import BvhRecorderSink
+
+            sinks.append(BvhRecorderSink(rec))
+        else:
+            from learn2dance.realtime.outputs.video import VideoSink
+
+            # paced (live) runs render in a worker thread and drop frames when behind;
+            # --speed 0 renders every frame
+            sinks.append(VideoSink(rec, audio=audio_file, threaded=args.speed > 0))
+    return sinks
+
+
+#: the motion recording's file endings (the video ones are ``video.VIDEO_SUFFIXES``)
+BVH_SUFFIXES = (".bvh", ".bvh.gz")
+
+
+def check_outputs(args: argparse.Namespace) -> None:
+    """``--stats`` and ``--record`` can be written (and --record has a known type): checked
+    before the model is loaded, not found out at the end of the show."""
+    from learn2dance.realtime.outputs.video import VIDEO_SUFFIXES
+
+    if args.stats:
+        check_output_path(args.stats, kind="file", option="--stats")
+    if args.record:
+        check_output_path(
+            args.record, kind="file", option="--record", suffixes=BVH_SUFFIXES + VIDEO_SUFFIXES
+        )
+
+
+def watch_close(sink: Any, failures: list[tuple[Any, BaseException]]) -> None:
+    """Make ``sink.close`` record its exception in ``failures`` (the engine logs and
+    swallows a failing close so that the other sinks still close; a lost recording must
+    still fail the command)."""
+    close = sink.close
+
+    def watched() -> None:
+        try:
+            close()
+        except Exception as e:
+            failures.append((sink, e))
+            raise
+
+    sink.close = watched
+
+
+def _progress(every_s: float = 5.0):
+    state = {"next": every_s}
+
+    def cb(eng: Any) -> None:
+        for s in eng.sinks:
+            if getattr(s, "quit_requested", False):
+                eng.submit("stop")
+        t = eng.st.audio_samples / eng.sr
+        if t >= state["next"]:
+            state["next"] = t + every_s
+            lab = eng._bar.label if eng._bar else "-"
+            print(
+                f"[live] t={t:7.1f} s  beats={eng.st.beats:5d}  bars={eng.st.bars:4d}  "
+                f"tempo={eng._tempo:5.1f}  figure={lab}",
+                file=sys.stderr,
+                flush=True,
+            )
+        return None
+
+    return cb
+
+
+def run(args: argparse.Namespace) -> int:
+    from learn2dance.realtime.audio.sources import FileSource, ResampledSource, SoundcardSource
+    from learn2dance.realtime.control.server import ControlServer, parse_hostport
+    from learn2dance.realtime.engine.engine import Engine, EngineConfig, LiveModel
+
+    if not 0 <= args.speed < float("inf"):  # argparse refuses these too; nan fails here
+        raise ParameterError(f"--speed must be a finite number >= 0, got {args.speed}")
+    if args.play and args.speed != 1:
+        raise ParameterError(f"--play needs --speed 1 (real time), got --speed {args.speed:g}")
+    check_outputs(args)
+    inp = str(args.input)
+    if inp != "default" and not inp.isdigit() and Path(inp).is_dir():  # before the model loads
+        raise ParameterError(f"--input {inp}: is a directory, not an audio file")
+    model = LiveModel.from_dir(args.model)
+    cfg = EngineConfig(
+        mode=args.mode,
+        lag=args.lag,
+        lookahead=args.lookahead,
+        seed=args.seed,
+        fps=args.fps,
+        pose_thread=args.pose_thread,
+        model_tempo=args.model_tempo,
+        beat_accent=args.beat_accent,
+        beat_activation=args.beat_activation,
+    )
+    p = Path(inp)
+    is_file = p.is_file()
+    if not is_file and p.suffix.lower() in (".wav", ".flac", ".ogg", ".mp3", ".aiff", ".opus"):
+        raise ParameterError(f"--input {inp}: audio file not found")
+    if is_file:
+        src = FileSource(
+            p,
+            sample_rate=model.sample_rate,
+            block_size=args.block,
+            speed=args.speed,
+            play=args.play,
+            output_device=_device(args.device_out),
+        )
+    else:
+        if args.speed == 0:
+            raise ParameterError("--speed 0 (as fast as possible) needs a file --input")
+        if args.lookahead:
+            raise ParameterError("--lookahead needs a file --input (a device cannot look ahead)")
+        if args.play:
+            raise ParameterError("--play needs a file --input (a sound card is not replayed)")
+        rate = int(args.samplerate or model.sample_rate)
+        if not 8000 <= rate <= 384000:
+            raise ParameterError(f"--samplerate must be 8000..384000 Hz, got {rate}")
+        if args.channels < 1:
+            raise ParameterError(f"--channels must be >= 1, got {args.channels}")
+        dev_block = max(16, round(args.block * rate / model.sample_rate))
+        src = SoundcardSource(inp, sample_rate=rate, block_size=dev_block, channels=args.channels)
+        if rate != model.sample_rate:
+            src = ResampledSource(src, model.sample_rate, args.block)
+    sinks = _sinks(args, str(p) if is_file else None)
+    close_failures: list[tuple[Any, BaseException]] = []
+    for s in sinks:
+        if getattr(s, "name", "") in ("bvh", "video") or getattr(s, "record", None):
+            watch_close(s, close_failures)  # the sinks that write --record
+    eng = Engine(model, sinks, cfg, block_size=args.block)
+    ctl = None
+    if args.control:
+        host, port = parse_hostport(args.control)
+        ctl = ControlServer(eng.submit, host, port)
+        h, pt = ctl.start()
+        if not args.quiet:
+            print(f"[live] OSC control on {h}:{pt}", file=sys.stderr)
+    if not args.quiet:
+        print(
+            f"[live] model {args.model}: {len(model.labels)} figures, meter {model.meter}, "
+            f"{model.sample_rate} Hz; input {src.name}; mode {cfg.mode}, lag {cfg.lag}, "
+            f"lookahead {cfg.lookahead}",
+            file=sys.stderr,
+        )
+        tk = model.tracker_kwargs(cfg.model_tempo)
+        if tk:
+            prior = (
+                f"{tk['tempo_prior_bpm']:.1f} BPM +- {tk['tempo_prior_octaves']:.2f} octave "
+                "(the model's training tempo)"
+            )
+        elif not cfg.model_tempo:
+            prior = "generic 110 BPM +- 0.8 octave (--no-model-tempo)"
+        else:
+            prior = (
+                "generic 110 BPM +- 0.8 octave (the model records no training tempo: "
+                "retrain it to use one)"
+            )
+        print(f"[live] beat tracker tempo prior: {prior}", file=sys.stderr)
+        if model.meter not in (2, 3, 4):
+            print(
+                f"[live] note: the model's meter ({model.meter} beats per bar) is not one the "
+                "beat tracker follows (2, 3, 4): it estimates the meter of the music",
+                file=sys.stderr,
+            )
+    t0 = time.perf_counter()
+    # --pose-thread: the pose thread runs Python code beside the engine thread; a 1 ms
+    # GIL switch interval (CPython's default is 5 ms) bounds how long a block waits for it
+    si = sys.getswitchinterval()
+    if args.pose_thread:
+        sys.setswitchinterval(min(si, 0.001))
+    try:
+        st = eng.run(src, progress=None if args.quiet else _progress())
+    except KeyboardInterrupt:
+        eng.finish()
+        st = eng.stats()
+        st["source"] = src.stats()
+        st["interrupted"] = True
+    finally:
+        sys.setswitchinterval(si)
+        if ctl is not None:
+            ctl.stop()
+    st["wall_seconds_total"] = time.perf_counter() - t0
+    if ctl is not None:
+        cs = ctl.stats()
+        st["control_messages"]["rejected"] += cs["rejected"]
+        st["control_server"] = cs
+    st["input"] = src.name
+    st["model"] = str(args.model)
+    if args.stats:
+        out = Path(args.stats)
+        try:
+            out.parent.mkdir(parents=True, exist_ok=True)
+            out.write_text(json.dumps(st, indent=1, default=_json_default) + "\n")
+        except OSError as e:
+            raise L2DError(f"{out}: cannot write stats ({e})") from e
+    if not args.quiet:
+        bm = st["block_ms"]
+        print(
+            f"[live] {st['audio_seconds']:.1f} s audio in {st['wall_seconds']:.2f} s "
+            f"(rtf {st['realtime_factor'] or 0:.4f}); blocks {st['blocks']} "
+            f"(p50 {bm['p50']:.3f} / p99 {bm['p99']:.3f} / max {bm['max']:.2f} ms); "
+            f"beats {st['beats']}, bars {st['bars']} (+{st['hold_bars']} hold), "
+            f"frames {st['pose_frames']}, dropped blocks {st['dropped_blocks']}",
+            file=sys.stderr,
+        )
+        for m in st["messages"][-5:]:
+            print(f"[live] {m}", file=sys.stderr)
+    if close_failures:
+        s, e = close_failures[0]
+        msg = (str(e).splitlines() or [type(e).__name__])[0]
+        raise L2DError(
+            f"--record {args.record}: the recording was lost "
+            f"(sink {getattr(s, 'name', type(s).__name__)!r} failed to close: {msg})"
+        )
+    return 0
+
+
+def _device(spec: str | None) -> str | int | None:
+    """``--device-out`` value: None (default device), an index, or a name substring."""
+    if spec is None or spec in ("", "default"):
+        return None
+    return int(spec) if spec.isdigit() else spec
+
+
+def _json_default(o: Any) -> Any:
+    import numpy as np
+
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    return str(o)

@@ -1,0 +1,960 @@
+"""Dance figure models H^d and motion generation (paper Section IV), numpy only.
+
+The models are trained offline by :mod:`learn2dance.offline.training.figure_models` and stored in
+a model directory (section ``model.json["figure_models"]`` + npz group ``figure_models``);
+this module loads them without hmmlearn, so the live engine can use it.
+
+One model per **bar unit** (``corpus.unit_label``: a bar of a multi-bar figure is its own
+unit), each with
+
+- a left-to-right HMM over the motion features of :mod:`~learn2dance.realtime.motion.features`
+  (``[Δf, Δ²f]`` of the joint angles, degrees/frame at the model ``fps``): ``a_ik != 0`` only
+  for ``k = i, i + 1``, one full-covariance Gaussian per state;
+- the unit's **mean trajectory** μ: the joint angles (degrees, unwrapped) averaged over the
+  unit's bars after resampling each bar to a common phase grid of ``n_mean`` points from
+  phase 0 (bar start) to phase 1 (next bar start);
+- the mean root trajectory: x and z relative to the bar's start position, y absolute.
+
+Generation of one bar of L frames (paper IV-B)
+----------------------------------------------
+1. The ``K L`` oversampled frames are distributed over the P states in proportion to the
+   expected state durations ``o_i = 1 / (1 - a_ii)`` (for the last state, whose
+   ``a_PP = 1`` in a left-to-right model, the mean occupancy measured in training).
+2. Each oversampled frame draws a feature vector from its state's Gaussian; the ``K``
+   draws of each output frame are averaged (downsampling by K), which smooths the
+   state transitions and divides the per-frame noise by ``sqrt(K)``.
+3. The generated first differences Δf (rescaled from model frames to output frames by
+   ``n_train / L``, where ``n_train`` is the unit's median bar length in training frames)
+   are integrated *onto the mean trajectory*: ``angles = μ_L + bridge(cumsum(Δf_gen - Δμ_L))``
+   where ``μ_L`` is μ resampled to the L output frames, ``Δμ_L`` its own differences, and
+   the bridge subtracts the linear trend so the deviation is zero at the bar's start and
+   end. So the HMM supplies the timing and the bar-to-bar variation, the mean trajectory
+   the shape, and every bar starts and ends at its unit's mean pose: no drift.
+   ``variation`` scales the deviation (1 = as sampled).
+   Option ``envelope=True`` (off by default): before integration the sampled deviation
+   of each angle is weighted by that angle's mean speed ``|Δμ_L|`` (relative to its RMS,
+   capped at 2). Real repetitions of a figure differ mostly where it moves (timing and
+   amplitude variation scale with velocity), and a dancer is still on the beats; white
+   deviation added at still moments can move the speed minima off the beats. The
+   default is the paper's additive rule as is. ``smooth`` (samples,
+   default 0) optionally low-passes the deviation.
+   A unit trained in several meters (a figure danced in 3/4 and in 4/4) has one model
+   per meter, ``"LABEL@3"``/``"LABEL@4"``; pass ``meter`` to pick it.
+4. Figure-to-figure boundaries: :meth:`FigureModels.generate_sequence` replaces the frames
+   within ``delta`` frames of each boundary by a cubic Hermite curve that matches position
+   and velocity at both ends of the window (the paper's cubic interpolation in a
+   Δ-neighbourhood). With ``adaptive=True`` (default) the window of a boundary is widened
+   (up to half of the shorter bar) until the curve moves no joint (FK) faster than the
+   motion just outside the window: a large gap between two units' mean poses is spread
+   over more frames instead of being crossed in 2Δ frames. The streaming
+   :class:`FigureStream` does the causal equivalent (fixed window).
+5. Joint angles are clipped to the per-joint range seen in training (``clip=True``).
+6. Optional *beat accent* (not in the paper; :func:`beat_accent`, ``accent`` of
+   :class:`FigureStream` and ``offline.synth.synthesize_motion``; the product commands
+   use :data:`DEFAULT_BEAT_ACCENT`): a time warp within each beat that slows the motion
+   on the beat and speeds it up mid-beat, so its speed minima fall on the music beats.
+
+Root translation: the root's height follows the unit's mean (absolute); its x/z motion is
+the unit's mean displacement relative to the bar start, and each bar also removes a
+fraction ``recentre`` (default 0.25) of the current offset from the training mean
+position, so travel figures move the dancer but the avatar never drifts away (the offset
+is bounded by ``max bar displacement / recentre``). Root rotation is the root joint's
+angles, modelled like every joint.
+
+Angles are degrees in each joint's BVH Euler order (kinematics glossary). Output angles
+of a dimension are kept within ±180° of the training mean of that dimension.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from learn2dance.realtime.errors import ModelError, ParameterError
+from learn2dance.realtime.motion.features import motion_features
+from learn2dance.realtime.motion.kinematics import Skeleton, euler_to_matrix, matrix_to_euler
+
+SECTION_VERSION = 1
+
+
+@dataclass
+class FigureHMM:
+    """One unit's model (arrays in feature space restricted to the active dimensions)."""
+
+    label: str
+    transmat: np.ndarray  # (P, P)
+    startprob: np.ndarray  # (P,)
+    means: np.ndarray  # (P, Da)
+    covars: np.ndarray  # (P, Da, Da)
+    chol: np.ndarray  # (P, Da, Da) lower Cholesky factors of covars
+    resid_chol: np.ndarray  # (P, Da, Da) Cholesky factors of the instance-variation covariances
+    occupancy: np.ndarray  # (P,) mean frames per state per bar in training
+    mean_angles: np.ndarray  # (M, D) degrees, phase grid 0..1
+    mean_root: np.ndarray  # (M, 3) x,z relative to bar start, y absolute
+    n_train: float  # median bar length in model frames
+    n_bars: int
+
+    @property
+    def n_states(self) -> int:
+        return int(self.transmat.shape[0])
+
+    def expected_durations(self) -> np.ndarray:
+        """o_i = 1 / (1 - a_ii) (eq. 21); the absorbing last state uses its training occupancy."""
+        a = np.clip(np.diag(self.transmat), 0.0, 1.0)
+        o = np.empty_like(a)
+        fin = a < 1.0 - 1e-9
+        o[fin] = 1.0 / (1.0 - a[fin])
+        o[~fin] = np.maximum(self.occupancy[~fin], 1.0)
+        return o
+
+
+def bar_phase_knots(
+    t0: float, t1: float, beats: np.ndarray | None, meter: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Knots ``(times, phases)`` of the piecewise-linear map from time to bar phase.
+
+    With ``beats`` (s) and exactly ``meter - 1`` of them strictly inside the bar
+    ``(t0, t1)`` (beyond 1 % of the bar from its ends), beat k of the bar is phase
+    ``k / meter`` (*beat-warped phase*: a bar whose beats are unevenly spaced, as in a
+    Viennese waltz or an expressive performance, keeps each beat's motion on its beat);
+    otherwise phase is linear in time."""
+    if beats is not None and meter > 1:
+        b = np.asarray(beats, float)
+        eps = 0.01 * (t1 - t0)
+        inner = b[(b > t0 + eps) & (b < t1 - eps)]
+        if inner.size == meter - 1:
+            return np.concatenate([[t0], inner, [t1]]), np.arange(meter + 1) / meter
+    return np.array([t0, t1]), np.array([0.0, 1.0])
+
+
+_ACCENT_GRID = np.linspace(0.0, 1.0, 2049)
+
+#: beat-accent strength of the product commands (``l2d synth``, ``l2d live``): the motion
+#: runs at 0.8x its speed on each beat and 1.2x mid-beat (see :func:`beat_accent`)
+DEFAULT_BEAT_ACCENT = 0.2
+
+
+def check_beat_accent(accent: float) -> float:
+    """``accent`` as a float, or a :class:`ParameterError` unless ``0 <= accent < 1`` (the
+    warp must stay monotone)."""
+    a = float(accent)
+    if not 0.0 <= a < 1.0:
+        raise ParameterError(f"beat accent must be in [0, 1), got {accent}")
+    return a
+
+
+def beat_accent(phase: np.ndarray | float, meter: int, accent: float) -> np.ndarray:
+    """Motion phase for bar phase ``phase`` with a *beat accent* time warp.
+
+    Within each of the bar's ``meter`` beats (beat phase ψ in [0, 1)) the motion phase is
+    ``w(ψ) = ψ - accent / (2π) · sin(2πψ)``: the motion slows to ``1 - accent`` of its speed
+    on the beat and speeds up to ``1 + accent`` mid-beat, so the speed minima of the
+    generated motion (its kinematic beats) fall on the music beats, as the motion beats
+    of Kim et al. (SIGGRAPH 2003) and Shiratori et al. (2006) are aligned to the music by
+    time warping. ``w(0) = 0`` and ``w(1) = 1``: every beat and bar boundary keeps its
+    time, and the warp's slope is the same at both ends of a beat, so the motion's
+    velocity stays continuous. ``accent = 0`` is the identity; ``0 <= accent < 1``.
+    """
+    ph = np.asarray(phase, float)
+    if accent <= 0.0 or meter < 1:
+        return ph
+    x = np.clip(ph, 0.0, 1.0) * meter
+    k = np.minimum(np.floor(x), meter - 1)
+    psi = x - k
+    return (k + psi - accent / (2.0 * np.pi) * np.sin(2.0 * np.pi * psi)) / meter
+
+
+def beat_accent_inverse(phase: np.ndarray | float, meter: int, accent: float) -> np.ndarray:
+    """The bar phase whose :func:`beat_accent` motion phase is ``phase`` (its inverse)."""
+    ph = np.asarray(phase, float)
+    if accent <= 0.0 or meter < 1:
+        return ph
+    x = np.clip(ph, 0.0, 1.0) * meter
+    k = np.minimum(np.floor(x), meter - 1)
+    wg = _ACCENT_GRID - accent / (2.0 * np.pi) * np.sin(2.0 * np.pi * _ACCENT_GRID)
+    return (k + np.interp(x - k, wg, _ACCENT_GRID)) / meter
+
+
+def _ry(h: np.ndarray | float) -> np.ndarray:
+    """Rotation matrices about the vertical (y) axis by ``h`` radians."""
+    h = np.asarray(h, float)
+    c, s = np.cos(h), np.sin(h)
+    o, z = np.ones_like(h), np.zeros_like(h)
+    return np.moveaxis(np.array([[c, z, s], [z, o, z], [-s, z, c]]), (0, 1), (-2, -1))
+
+
+def root_heading(skel: Skeleton, root_angles: np.ndarray) -> np.ndarray:
+    """Heading (radians, unwrapped over time) of root rotations (F, 3) in the root's order:
+    the direction of the root's +z axis projected on the floor, ``atan2(x, z)``."""
+    r = euler_to_matrix(np.asarray(root_angles, float), skel.orders[0])
+    fwd = r[..., :, 2]
+    return np.unwrap(np.arctan2(fwd[..., 0], fwd[..., 2]))
+
+
+def heading_relative(
+    skel: Skeleton, angles: np.ndarray, root: np.ndarray, h0: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """A bar in the frame of its start heading ``h0``: the root rotation (first 3 angles)
+    pre-rotated by ``Ry(-h0)`` and the root x/z displacement from the bar start rotated the
+    same way (y stays absolute). ``angles`` (n, D) flat degrees, ``root`` (n, 3)."""
+    a = np.array(angles, float)
+    r = np.array(root, float)
+    order = skel.orders[0]
+    rel = _ry(-h0) @ euler_to_matrix(a[:, :3], order)
+    e = np.unwrap(matrix_to_euler(rel, order), period=360.0, axis=0)
+    a[:, :3] = e
+    d = r - r[0]
+    rot = _ry(-h0)
+    r[:, [0, 2]] = (d @ rot.T)[:, [0, 2]]
+    return a, r
+
+
+def _hermite(p0: np.ndarray, v0: np.ndarray, p1: np.ndarray, v1: np.ndarray, n: int) -> np.ndarray:
+    """n + 1 points of the cubic Hermite from p0 (s=0) to p1 (s=1); v in units per unit s."""
+    s = np.linspace(0.0, 1.0, n + 1)[:, None]
+    h00 = 2 * s**3 - 3 * s**2 + 1
+    h10 = s**3 - 2 * s**2 + s
+    h01 = -2 * s**3 + 3 * s**2
+    h11 = s**3 - s**2
+    return h00 * p0 + h10 * v0 + h01 * p1 + h11 * v1
+
+
+def _alloc(weights: np.ndarray, total: int) -> np.ndarray:
+    """Integer counts summing to ``total`` in proportion to ``weights`` (largest remainder)."""
+    w = np.maximum(np.asarray(weights, float), 1e-12)
+    q = w / w.sum() * total
+    n = np.floor(q).astype(int)
+    rest = total - int(n.sum())
+    if rest > 0:
+        n[np.argsort(-(q - n), kind="stable")[:rest]] += 1
+    return n
+
+
+class FigureModels:
+    """The set H^d of dance figure models, loaded from a model directory section.
+
+    Attributes
+    ----------
+    skeleton : the training skeleton
+    fps : model frame rate (frames/s) of the training motion features
+    labels : the bar-unit labels that have a model
+    angle_min, angle_max : (J, 3) degrees, per-joint range seen in training
+    centre : (J, 3) degrees, circular mean of each angle in training
+    """
+
+    def __init__(
+        self,
+        skeleton: Skeleton,
+        fps: float,
+        units: dict[str, FigureHMM],
+        active: np.ndarray,
+        angle_min: np.ndarray,
+        angle_max: np.ndarray,
+        centre: np.ndarray,
+        home_root: np.ndarray,
+        *,
+        fallback: dict[str, str] | None = None,
+        rule: str = "wrap",
+        heading: bool = False,
+    ) -> None:
+        self.skeleton = skeleton
+        self.fps = float(fps)
+        self.units = units
+        self.labels = list(units)
+        self.active = np.asarray(active, bool)
+        self.angle_min = np.asarray(angle_min, float)
+        self.angle_max = np.asarray(angle_max, float)
+        self.centre = np.asarray(centre, float)
+        self.home_root = np.asarray(home_root, float)
+        self.fallback = dict(fallback or {})
+        self.rule = rule
+        self.heading = bool(heading)
+        self._d = skeleton.n_joints * 3
+        self.home_heading = float(root_heading(skeleton, self.centre.reshape(-1, 3)[:1])[0])
+
+    # ------------------------------------------------------------------ loading
+    @classmethod
+    def from_model(
+        cls, meta: dict, arrays: dict[str, np.ndarray], source: str = "model.json"
+    ) -> FigureModels:
+        """Build from ``model.json["figure_models"]`` and the npz group ``figure_models``."""
+        if not isinstance(meta, dict) or meta.get("version") != SECTION_VERSION:
+            raise ModelError(source, f"figure_models.version must be {SECTION_VERSION}")
+        try:
+            skel = Skeleton.from_dict(meta["skeleton"], source)
+            fps = float(meta["fps"])
+            labels = list(meta["labels"])
+            units = {}
+            for i, lab in enumerate(labels):
+                info = meta["units"][lab]
+                g = f"u{i}_"
+                cov = np.asarray(arrays[g + "covars"], float)
+                try:
+                    chol = np.linalg.cholesky(cov)
+                except np.linalg.LinAlgError:
+                    raise ModelError(
+                        source, f"figure_models unit {lab!r}: covariance not positive definite"
+                    ) from None
+                rc = np.asarray(arrays.get(g + "resid_covars", cov), float)
+                try:
+                    rchol = np.linalg.cholesky(rc)
+                except np.linalg.LinAlgError:
+                    raise ModelError(
+                        source, f"figure_models unit {lab!r}: resid_covars not positive definite"
+                    ) from None
+                units[lab] = FigureHMM(
+                    label=lab,
+                    transmat=np.asarray(arrays[g + "transmat"], float),
+                    startprob=np.asarray(arrays[g + "startprob"], float),
+                    means=np.asarray(arrays[g + "means"], float),
+                    covars=cov,
+                    chol=chol,
+                    resid_chol=rchol,
+                    occupancy=np.asarray(arrays[g + "occupancy"], float),
+                    mean_angles=np.asarray(arrays[g + "mean_angles"], float),
+                    mean_root=np.asarray(arrays[g + "mean_root"], float),
+                    n_train=float(info["n_frames_median"]),
+                    n_bars=int(info["n_bars"]),
+                )
+            return cls(
+                skel,
+                fps,
+                units,
+                arrays["active"],
+                arrays["angle_min"],
+                arrays["angle_max"],
+                arrays["centre"],
+                arrays["home_root"],
+                fallback=meta.get("fallback", {}),
+                rule=str(meta.get("rule", "wrap")),
+                heading=bool(meta.get("root_heading", False)),
+            )
+        except KeyError as e:
+            raise ModelError(source, f"figure_models: missing field or array {e}") from None
+
+    @classmethod
+    def load(cls, model_dir: str) -> FigureModels:
+        """Load from a model directory written by ``l2d train``."""
+        from learn2dance.realtime.modeldir import load_model_dir
+
+        meta, arrays = load_model_dir(model_dir)
+        if "figure_models" not in meta or "figure_models" not in arrays:
+            raise ModelError(
+                f"{model_dir}/model.json", "no figure_models section (train with motion)"
+            )
+        return cls.from_model(
+            meta["figure_models"], arrays["figure_models"], f"{model_dir}/model.json"
+        )
+
+    # ------------------------------------------------------------------ helpers
+    def resolve(self, label: str, meter: int | None = None) -> FigureHMM:
+        """The model of a bar unit (``"LABEL@METER"`` first when the unit was trained in
+        several meters); units without one use the fallback chosen in training."""
+        if meter is not None and f"{label}@{meter}" in self.units:
+            return self.units[f"{label}@{meter}"]
+        if label in self.units:
+            return self.units[label]
+        fb = self.fallback.get(label)
+        if fb in self.units:
+            return self.units[fb]
+        base = label.split("#", 1)[0].split("@", 1)[0]
+        for lab in self.labels:  # another bar of the same figure
+            if lab.split("#", 1)[0].split("@", 1)[0] == base:
+                return self.units[lab]
+        if not self.labels:
+            raise ModelError("figure_models", "no figure models")
+        return self.units[self.labels[0]]
+
+    def _expand(self, x: np.ndarray) -> np.ndarray:
+        out = np.zeros(x.shape[:-1] + (self.active.size,))
+        out[..., self.active] = x
+        return out
+
+    def wrap_to_range(self, angles: np.ndarray) -> np.ndarray:
+        """Shift angles (..., J, 3) by multiples of 360° to within ±180° of ``centre``."""
+        c = self.centre
+        return c + (np.asarray(angles, float) - c + 180.0) % 360.0 - 180.0
+
+    def clip(self, angles: np.ndarray) -> np.ndarray:
+        """Wrap (:meth:`wrap_to_range`) then clip to the training range per joint angle."""
+        return np.clip(self.wrap_to_range(angles), self.angle_min, self.angle_max)
+
+    # ------------------------------------------------------------------ generation
+    def place_bar(
+        self, a: np.ndarray, r: np.ndarray, heading: float, pos: np.ndarray, recentre: float
+    ) -> tuple[np.ndarray, np.ndarray, float]:
+        """Put a generated bar (``a`` (n, D) flat degrees, ``r`` (n, 3) from
+        :meth:`generate_bar`) into the world: root rotation turned to ``heading`` (radians)
+        when the model is heading-relative, root x/z displacement rotated likewise and
+        added to ``pos`` minus the recentring pull. Returns ``(a, root, end heading)``."""
+        a = np.array(a, float)
+        n = a.shape[0]
+        ph = np.arange(n) / max(n - 1, 1)
+        d = np.zeros((n, 3))
+        d[:, [0, 2]] = r[:, [0, 2]] - r[0, [0, 2]]
+        end_h = heading
+        if self.heading:
+            order = self.skeleton.orders[0]
+            rel_h = root_heading(self.skeleton, a[:, :3])
+            end_h = heading + float(rel_h[-1] - rel_h[0])
+            rot = _ry(heading)
+            a[:, :3] = np.unwrap(
+                matrix_to_euler(rot @ euler_to_matrix(a[:, :3], order), order),
+                period=360.0,
+                axis=0,
+            )
+            d = d @ rot.T
+        pull = recentre * (pos[[0, 2]] - self.home_root[[0, 2]])
+        root = r.copy()
+        root[:, [0, 2]] = pos[[0, 2]] + d[:, [0, 2]] - ph[:, None] * pull
+        return a, root, end_h
+
+    def generate_bar(
+        self,
+        label: str,
+        n_frames: int,
+        rng: np.random.Generator,
+        *,
+        K: int = 4,
+        variation: float = 1.0,
+        smooth: float = 0.0,
+        envelope: bool = False,
+        meter: int | None = None,
+        z: np.ndarray | None = None,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """One bar as L + 1 samples at phases k / L, k = 0..L (the last one is the pose
+        at the next bar's start), unwrapped, unclipped.
+
+        ``z``: standard normal draws to use, at least (K L, D) (the first K L rows are
+        used); default: drawn from ``rng`` here. (The live stream draws them ahead, in a
+        quiet audio block, see :meth:`FigureStream.prepare`.)
+
+        Returns ``(angles (L+1, J, 3) degrees, root (L+1, 3))`` with root x/z relative to
+        the bar start and y absolute.
+        """
+        L = int(n_frames)
+        if L < 1:
+            raise ParameterError(f"generate: n_frames must be >= 1, got {n_frames}")
+        if K < 1:
+            raise ParameterError(f"generate: K must be >= 1, got {K}")
+        u = self.resolve(label, meter)
+        m = u.mean_angles.shape[0]
+        grid = np.linspace(0.0, 1.0, m)
+        ph = np.arange(L + 1) / L
+        mu = _interp_rows(ph, grid, u.mean_angles)  # (L+1, D)
+        root = _interp_rows(ph, grid, u.mean_root)
+        # state sequence for K L oversampled frames
+        counts = _alloc(u.expected_durations(), K * L)
+        d = u.means.shape[1]
+        if z is not None and z.ndim == 2 and z.shape[0] >= K * L and z.shape[1] == d:
+            z = z[: K * L]
+        else:
+            z = rng.standard_normal((K * L, d))
+        # each oversampled frame draws its state's Gaussian (instance-variation covariance,
+        # see offline.figure_training); only the deviation from the state mean is used:
+        # the mean motion itself comes from the mean trajectory
+        # states are sorted (np.repeat of arange): one matrix product per state segment,
+        # not one gathered (D, D) factor per frame (which copied ~60 MB per bar)
+        x = np.empty_like(z)
+        ends = np.cumsum(counts)
+        for s_idx, (a, b) in enumerate(zip(ends - counts, ends, strict=True)):
+            if b > a:
+                x[a:b] = z[a:b] @ u.resid_chol[s_idx].T
+        x = x.reshape(L, K, -1).mean(axis=1)  # downsample by K
+        e = self._expand(x)[:, : self._d] * (u.n_train / L)  # degrees per output frame
+        dmu = np.diff(mu, axis=0)  # (L, D): forward differences of the mean, per output frame
+        if smooth > 0:
+            e = _gauss_smooth(e, smooth)
+        if envelope:
+            sp = np.abs(dmu)
+            e = e * np.minimum(sp / (np.sqrt(np.mean(sp**2, axis=0)) + 1e-6), 2.0)
+        r = np.concatenate([np.zeros((1, self._d)), np.cumsum(e, axis=0)])
+        r -= ph[:, None] * r[-1]
+        ang = mu + float(variation) * r
+        return ang.reshape(L + 1, -1, 3), root
+
+    def generate(
+        self,
+        label: str,
+        n_frames: int,
+        rng: np.random.Generator,
+        *,
+        K: int = 4,
+        variation: float = 1.0,
+        smooth: float = 0.0,
+        envelope: bool = False,
+        meter: int | None = None,
+        clip: bool = True,
+    ) -> np.ndarray:
+        """Joint angles (n_frames, J, 3), degrees, of one bar of unit ``label`` (IV-B)."""
+        ang, _ = self.generate_bar(
+            label,
+            n_frames,
+            rng,
+            K=K,
+            variation=variation,
+            smooth=smooth,
+            envelope=envelope,
+            meter=meter,
+        )
+        ang = ang[:-1]
+        return self.clip(ang) if clip else ang
+
+    def generate_sequence(
+        self,
+        labels: Sequence[str],
+        bar_frames: Sequence[int],
+        rng: np.random.Generator,
+        *,
+        delta: int | None = None,
+        K: int = 4,
+        variation: float = 1.0,
+        smooth: float = 0.0,
+        envelope: bool = False,
+        meter: int | None = None,
+        recentre: float = 0.25,
+        clip: bool = True,
+        adaptive: bool = True,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Consecutive bars, smoothed at the boundaries.
+
+        Parameters
+        ----------
+        labels : bar-unit label per bar
+        bar_frames : frames per bar at the output rate (each >= 1)
+        rng : random generator (same seed -> same frames)
+        delta : half-width (frames) of the cubic smoothing window at each boundary;
+            default ``round(0.2 * fps)`` of the model; at most a third of the shorter of
+            the two bars; 0 disables smoothing
+        K : oversampling factor
+        variation : scale of the HMM-sampled deviation from the mean trajectory
+        smooth, envelope : see the module docstring
+        meter : beats per bar, to pick per-meter models of a unit (None: the default one)
+        recentre : fraction of the root's offset from home removed per bar (0 = free travel)
+        clip : clip angles to the training range
+        adaptive : widen a boundary's window (up to half of the shorter bar) until the
+            smoothing curve moves no joint faster than the motion around it
+            (:meth:`_boundary_window`); False: the fixed ``delta``
+
+        Returns
+        -------
+        ``(root_pos (F, 3), angles (F, J, 3))`` with F = sum(bar_frames), degrees.
+        """
+        if len(labels) != len(bar_frames):
+            raise ParameterError(
+                "generate_sequence: labels and bar_frames must have the same length"
+            )
+        if not labels:
+            return np.zeros((0, 3)), np.zeros((0, self.skeleton.n_joints, 3))
+        delta = max(1, round(0.2 * self.fps)) if delta is None else int(delta)
+        angs, roots = [], []
+        pos = self.home_root.copy()
+        heading = self.home_heading
+        prev_end = None
+        for lab, n in zip(labels, bar_frames, strict=True):
+            a, r = self.generate_bar(
+                lab,
+                int(n),
+                rng,
+                K=K,
+                variation=variation,
+                smooth=smooth,
+                envelope=envelope,
+                meter=meter,
+            )
+            a, rr, heading = self.place_bar(a.reshape(a.shape[0], -1), r, heading, pos, recentre)
+            if prev_end is not None:  # align the 360° branch to the previous bar's end
+                a += 360.0 * np.round((prev_end - a[0]) / 360.0)
+            pos = rr[-1].copy()
+            prev_end = a[-1]
+            angs.append(a)
+            roots.append(rr)
+        # concatenate (drop each bar's end sample), keep the end samples for velocities
+        flat = np.concatenate([a[:-1] for a in angs])
+        rflat = np.concatenate([r[:-1] for r in roots])
+        both = np.concatenate([flat, rflat], axis=1)
+        b = 0
+        for i in range(len(angs) - 1):
+            n_a, n_b = angs[i].shape[0] - 1, angs[i + 1].shape[0] - 1
+            b += n_a
+            d = min(delta, n_a // 3, n_b // 3) if min(n_a, n_b) >= 3 else 0
+            if d < 1:
+                continue
+            if adaptive:
+                d = self._boundary_window(both, b, d, min(n_a, n_b) // 2 - 1)
+            both[b - d : b + d + 1] = self._boundary_curve(both, b, d)
+        ang = both[:, : self._d].reshape(-1, self.skeleton.n_joints, 3)
+        ang = self.clip(ang) if clip else self.wrap_to_range(ang)
+        return both[:, self._d :], ang
+
+    @staticmethod
+    def _boundary_curve(both: np.ndarray, b: int, d: int) -> np.ndarray:
+        """Cubic Hermite replacing frames ``b - d .. b + d`` of ``both`` (F, D + 3): it
+        matches position and velocity at both window ends."""
+        lo, hi = b - d, b + d
+        p0, p1 = both[lo], both[hi]
+        v0 = both[lo] - both[lo - 1] if lo >= 1 else both[lo + 1] - both[lo]
+        v1 = both[hi + 1] - both[hi] if hi + 1 < both.shape[0] else both[hi] - both[hi - 1]
+        return _hermite(p0, v0 * 2 * d, p1, v1 * 2 * d, 2 * d)
+
+    def _boundary_window(self, both: np.ndarray, b: int, d0: int, d_max: int) -> int:
+        """Half-width of the smoothing window at boundary frame ``b``: the smallest
+        ``d >= d0`` (at most ``d_max``, the bars' half lengths) whose Hermite moves no
+        joint faster (largest FK joint step per frame) than the motion just outside the
+        window does; if none does, the ``d`` with the slowest window.
+
+        A fixed window must cover in 2 d frames both the figures' own motion and the gap
+        between the two units' mean poses at the boundary; where that gap is large the
+        curve would move faster than the dancer ever does. Widening the window spreads
+        the gap over more frames instead (no per-piece tuning)."""
+        from learn2dance.realtime.motion.kinematics import forward_kinematics
+
+        n_j = self.skeleton.n_joints
+        best, best_m = d0, math.inf
+        for d in range(d0, max(d0, d_max) + 1):
+            lo, hi = b - d, b + d
+            a0, a1 = max(lo - d, 0), min(hi + d, both.shape[0] - 1)
+            seg = both[a0 : a1 + 1].copy()
+            pos0, _ = forward_kinematics(
+                self.skeleton, seg[:, self._d :], seg[:, : self._d].reshape(-1, n_j, 3)
+            )
+            step0 = np.linalg.norm(np.diff(pos0, axis=0), axis=2).max(axis=1)
+            seg[lo - a0 : hi - a0 + 1] = self._boundary_curve(both, b, d)
+            pos, _ = forward_kinematics(
+                self.skeleton, seg[:, self._d :], seg[:, : self._d].reshape(-1, n_j, 3)
+            )
+            step = np.linalg.norm(np.diff(pos, axis=0), axis=2).max(axis=1)
+            inner = float(step[lo - a0 : hi - a0].max())
+            outer = np.concatenate([step0[: lo - a0], step0[hi - a0 :]])
+            ref = float(outer.max()) if outer.size else math.inf
+            if inner <= ref:
+                return d
+            if inner < best_m:
+                best, best_m = d, inner
+        return best
+
+    # ------------------------------------------------------------------ scoring
+    def log_likelihood(self, label: str, features: np.ndarray, meter: int | None = None) -> float:
+        """Mean per-frame log-likelihood of motion features (F, 2 D) under unit ``label``'s
+        HMM (forward algorithm, natural log). Features at the model fps."""
+        u = self.resolve(label, meter)
+        x = np.asarray(features, float)[:, self.active]
+        if x.shape[0] < 1:
+            raise ParameterError("log_likelihood: no frames")
+        p, da = u.means.shape
+        logb = np.empty((x.shape[0], p))
+        for i in range(p):
+            diff = x - u.means[i]
+            sol = np.linalg.solve(u.chol[i], diff.T)  # (Da, F)
+            logdet = 2.0 * np.sum(np.log(np.diag(u.chol[i])))
+            logb[:, i] = -0.5 * (np.sum(sol**2, axis=0) + logdet + da * math.log(2 * math.pi))
+        with np.errstate(divide="ignore"):
+            logA = np.log(u.transmat)
+            alpha = np.log(u.startprob) + logb[0]
+        for t in range(1, x.shape[0]):
+            alpha = _logsumexp(alpha[:, None] + logA, axis=0) + logb[t]
+        return float(_logsumexp(alpha, axis=0) / x.shape[0])
+
+    def features(self, angles: np.ndarray) -> np.ndarray:
+        """Motion features (F, 2 D) of angles (F, J, 3) with this model's rule."""
+        return motion_features(angles, rule=self.rule)
+
+
+def _gauss_smooth(x: np.ndarray, sigma: float) -> np.ndarray:
+    """Gaussian low-pass along axis 0 (sigma in samples), edges reflected."""
+    r = max(1, int(np.ceil(3 * sigma)))
+    k = np.exp(-0.5 * (np.arange(-r, r + 1) / sigma) ** 2)
+    k /= k.sum()
+    pad = np.pad(x, ((r, r), (0, 0)), mode="reflect" if x.shape[0] > r else "edge")
+    out = np.empty_like(x)
+    for d in range(x.shape[1]):
+        out[:, d] = np.convolve(pad[:, d], k, mode="valid")
+    return out
+
+
+def _logsumexp(a: np.ndarray, axis: int) -> np.ndarray:
+    m = np.max(a, axis=axis, keepdims=True)
+    m = np.where(np.isfinite(m), m, 0.0)
+    with np.errstate(divide="ignore"):  # all -inf (unreachable state) -> -inf
+        return np.squeeze(m, axis=axis) + np.log(np.sum(np.exp(a - m), axis=axis))
+
+
+def _interp_rows(x: np.ndarray, xp: np.ndarray, fp: np.ndarray) -> np.ndarray:
+    """np.interp applied to every column of fp (N, D) at points x."""
+    fp = np.asarray(fp, float)
+    idx = np.clip(np.searchsorted(xp, x, side="right") - 1, 0, len(xp) - 2)
+    w = ((x - xp[idx]) / (xp[idx + 1] - xp[idx]))[:, None]
+    return fp[idx] * (1 - w) + fp[idx + 1] * w
+
+
+# ============================================================================ streaming
+
+
+@dataclass
+class StreamPose:
+    """One pose from :class:`FigureStream`: root (3,), angles (J, 3) degrees."""
+
+    root_pos: np.ndarray
+    angles: np.ndarray
+    phase: float
+    label: str
+
+
+class FigureStream:
+    """Streaming bar-by-bar generator for the live engine.
+
+    Usage::
+
+        s = FigureStream(models, seed=0)
+        s.begin_bar("F03", duration_s=2.1)      # when a bar's figure is committed
+        pose = s.pose(phase)                    # each render frame, phase in [0, 1]
+        s.set_duration(2.2)                     # tempo drift: re-time, no jump
+        s.begin_bar("F07#1/2", duration_s=2.2)  # the next bar continues from the last pose
+
+    Each bar's trajectory is generated (with :meth:`FigureModels.generate_bar`) on a
+    normalised phase grid, so the pose is a function of the bar *phase*: a duration change
+    while the bar plays only changes how fast the phase advances, never the pose at a
+    given phase, so there is no jump. At ``begin_bar`` the new trajectory is corrected by
+    a cubic Hermite term over the first ``delta_s`` seconds of the bar that matches the
+    position and velocity of the last pose returned (which may be before phase 1 if the
+    previous bar was cut short): the stream is C1-continuous across bars.
+
+    ``next_bar(label, n_frames=...)`` is a convenience for frame-based use: it begins a bar
+    and returns its ``n_frames`` poses at phases ``k / n_frames``.
+
+    Parameters
+    ----------
+    models : the figure models
+    seed : seed of the stream's generator (same seed and same calls -> identical frames)
+    K, variation, recentre, clip : as in :meth:`FigureModels.generate_sequence`
+    delta_s : smoothing time at each bar start (s); at most half of the bar
+    fps : output frame rate for frame-based calls (default: the model fps)
+    accent : beat-accent strength (:func:`beat_accent`; 0 = none, the paper's generation)
+    meter : beats per bar for the accent (the live engine passes the model's meter)
+    """
+
+    def __init__(
+        self,
+        models: FigureModels,
+        *,
+        seed: int = 0,
+        K: int = 4,
+        variation: float = 1.0,
+        smooth: float = 0.0,
+        envelope: bool = False,
+        recentre: float = 0.25,
+        delta_s: float = 0.2,
+        clip: bool = True,
+        fps: float | None = None,
+        accent: float = 0.0,
+        meter: int | None = None,
+    ) -> None:
+        self.models = models
+        self.accent = accent  # validated by the property
+        #: beats per bar for the beat accent (None or 0: no accent); ``begin_bar(meter=)``
+        #: overrides it for one bar
+        self.meter = int(meter) if meter else 0
+        self.seed = int(seed)
+        self.K = int(K)
+        self.variation = float(variation)
+        self.smooth = float(smooth)
+        self.envelope = bool(envelope)
+        self.recentre = float(recentre)
+        self.delta_s = float(delta_s)
+        self.clip_angles = bool(clip)
+        self.fps = float(fps) if fps else models.fps
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget all bars and restart the random generator from ``seed``."""
+        self._rng = np.random.default_rng(self.seed)
+        self._traj: np.ndarray | None = None  # (G+1, D+3) angles + root on phase grid
+        self._corr: tuple[np.ndarray, np.ndarray, float] | None = None
+        self._dur = 1.0
+        self._label = ""
+        self._last: np.ndarray | None = None  # last output (D + 3,)
+        self._last_vel = np.zeros(0)  # per second
+        self._pos = self.models.home_root.copy()
+        self._phase = 0.0
+        self._z: np.ndarray | None = None  # normals drawn ahead for the next bar
+        self._bar_beats = self.meter
+        self._bar_accent = self.accent
+
+    @property
+    def accent(self) -> float:
+        """Beat-accent strength; a change (e.g. ``/l2d/accent``) applies from the next bar."""
+        return self._accent
+
+    @accent.setter
+    def accent(self, value: float) -> None:
+        self._accent = check_beat_accent(value)
+
+    def prepare(self, duration_s: float) -> None:
+        """Draw the next bar's random numbers now (the live engine calls it mid-bar, in a
+        block without a bar decision, so that the bar-start block only does arithmetic).
+        Sized for a bar of up to 1.5 x ``duration_s``; a longer next bar draws afresh.
+        Deterministic: the same calls in the same order give the same frames."""
+        if self._z is not None or not duration_s > 0:
+            return
+        d = int(self.models.active.sum())  # the units' feature dimension
+        g = max(8, round(1.5 * duration_s * self.models.fps))
+        self._z = self._rng.standard_normal((self.K * g, d))
+
+    @property
+    def duration_s(self) -> float:
+        return self._dur
+
+    def begin_bar(
+        self,
+        label: str,
+        *,
+        duration_s: float | None = None,
+        n_frames: int | None = None,
+        start: tuple[np.ndarray, np.ndarray] | None = None,
+        meter: int | None = None,
+    ) -> None:
+        """Start the next bar of unit ``label`` lasting ``duration_s`` seconds (or
+        ``n_frames`` output frames). ``start = (root_pos (3,), angles (J, 3))`` overrides
+        the pose to continue from (default: the last pose returned)."""
+        if duration_s is None:
+            if n_frames is None:
+                raise ParameterError("begin_bar: give duration_s or n_frames")
+            duration_s = n_frames / self.fps
+        if not duration_s > 0:
+            raise ParameterError(f"begin_bar: duration must be > 0 s, got {duration_s}")
+        # the end state of the previous bar: the last pose returned, else its phase-1 pose
+        if start is not None:
+            last = np.concatenate(
+                [np.asarray(start[1], float).ravel(), np.asarray(start[0], float)]
+            )
+            vel = np.zeros_like(last)
+        elif self._last is not None:
+            last, vel = self._last, self._last_vel
+        else:
+            last, vel = None, None
+        g = max(8, round(duration_s * self.models.fps))
+        z, self._z = self._z, None
+        a, r = self.models.generate_bar(
+            label,
+            g,
+            self._rng,
+            K=self.K,
+            variation=self.variation,
+            smooth=self.smooth,
+            envelope=self.envelope,
+            meter=meter,
+            z=z,
+        )
+        a = a.reshape(g + 1, -1)
+        base = last[-3:] if last is not None else self._pos
+        if last is not None:
+            heading = float(root_heading(self.models.skeleton, last[None, :3])[0])
+        else:
+            heading = self.models.home_heading
+        a, rr, _ = self.models.place_bar(a, r, heading, base, self.recentre)
+        if last is not None:
+            a += 360.0 * np.round((last[:-3] - a[0]) / 360.0)
+        traj = np.concatenate([a, rr], axis=1)
+        self._traj = traj
+        self._dur = float(duration_s)
+        self._label = label
+        self._corr = None
+        self._bar_beats = int(meter) if meter else self.meter
+        self._bar_accent = self.accent  # a change applies from the next bar
+        if last is not None:
+            d_phase = min(0.5, self.delta_s / self._dur)
+            v_new = (traj[1] - traj[0]) * g  # per motion phase
+            dp = last - traj[0]
+            # the previous bar's velocity, per motion phase of this bar (the accent warp
+            # runs the motion phase at 1 - accent of the bar phase rate at a bar start)
+            dv = vel * self._dur / self._slope(0.0) - v_new
+            self._corr = (dp, dv, d_phase)
+        self._last = None
+
+    def set_duration(self, duration_s: float) -> None:
+        """Re-time the current bar (tempo drift): the pose stays a function of phase."""
+        if not duration_s > 0:
+            raise ParameterError(f"set_duration: duration must be > 0 s, got {duration_s}")
+        self._dur = float(duration_s)
+
+    def _eval(self, phase: float) -> tuple[np.ndarray, np.ndarray]:
+        traj = self._traj
+        g = traj.shape[0] - 1
+        x = min(max(phase, 0.0), 1.0) * g
+        i = min(int(x), g - 1)
+        w = x - i
+        val = traj[i] * (1 - w) + traj[i + 1] * w
+        vel = (traj[i + 1] - traj[i]) * g  # per phase
+        if self._corr is not None:
+            dp, dv, dph = self._corr
+            if phase < dph:
+                s = max(phase, 0.0) / dph
+                h00 = 2 * s**3 - 3 * s**2 + 1
+                h10 = s**3 - 2 * s**2 + s
+                val = val + h00 * dp + h10 * dph * dv
+                dh00 = (6 * s**2 - 6 * s) / dph
+                dh10 = (3 * s**2 - 4 * s + 1) / dph
+                vel = vel + dh00 * dp + dh10 * dph * dv
+        return val, vel
+
+    def _motion_phase(self, phase: float) -> float:
+        """Scalar :func:`beat_accent` of the current bar (no array allocation)."""
+        n, a = self._bar_beats, self._bar_accent
+        if a <= 0.0 or n < 1:
+            return phase
+        x = min(max(phase, 0.0), 1.0) * n
+        k = min(math.floor(x), n - 1)
+        psi = x - k
+        return (k + psi - a / (2.0 * math.pi) * math.sin(2.0 * math.pi * psi)) / n
+
+    def _slope(self, phase: float) -> float:
+        """d(motion phase) / d(bar phase) of the beat accent at ``phase``."""
+        n, a = self._bar_beats, self._bar_accent
+        if a <= 0.0 or n < 1:
+            return 1.0
+        return 1.0 - a * math.cos(2.0 * math.pi * min(max(phase, 0.0), 1.0) * n)
+
+    def pose(self, phase: float) -> StreamPose:
+        """The pose at bar phase ``phase`` (0 = bar start, 1 = next bar start); with a
+        beat accent the motion is evaluated at :func:`beat_accent` of it."""
+        if self._traj is None:
+            raise ParameterError("pose: call begin_bar first")
+        val, vel = self._eval(self._motion_phase(float(phase)))
+        self._last = val
+        self._last_vel = vel * self._slope(float(phase)) / self._dur  # per second
+        self._phase = float(phase)
+        d = self.models.skeleton.n_joints
+        ang = val[:-3].reshape(d, 3)
+        ang = self.models.clip(ang) if self.clip_angles else self.models.wrap_to_range(ang)
+        return StreamPose(val[-3:].copy(), ang, float(phase), self._label)
+
+    def next_bar(
+        self,
+        label: str,
+        *,
+        n_frames: int | None = None,
+        duration_s: float | None = None,
+        start: tuple[np.ndarray, np.ndarray] | None = None,
+        meter: int | None = None,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Begin a bar and return all its frames: ``(root_pos (n, 3), angles (n, J, 3))``
+        at phases ``k / n``, k = 0..n-1 (n = ``n_frames`` or ``round(duration_s * fps)``)."""
+        if n_frames is None:
+            if duration_s is None:
+                raise ParameterError("next_bar: give n_frames or duration_s")
+            n_frames = max(1, round(duration_s * self.fps))
+        if duration_s is None:
+            duration_s = n_frames / self.fps
+        self.begin_bar(label, duration_s=duration_s, start=start, meter=meter)
+        poses = [self.pose(k / n_frames) for k in range(n_frames)]
+        # the bar's end state (phase 1) is where the next bar continues from
+        self._eval_end()
+        return np.stack([p.root_pos for p in poses]), np.stack([p.angles for p in poses])
+
+    def _eval_end(self) -> None:
+        val, vel = self._eval(1.0)
+        self._last = val
+        self._last_vel = vel * self._slope(1.0) / self._dur
