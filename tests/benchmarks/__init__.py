@@ -1,1 +1,3 @@
-"""Benchmark and evaluation scripts: run each as `python -m tests.benchmarks.NAME --help` from the repository root."""
+"""Benchmark and evaluation scripts: run each as `python -m tests.benchmarks.NAME --help`
+from the repository root.
+"""

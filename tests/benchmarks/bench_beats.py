@@ -9,13 +9,12 @@ CPU time is the tracker's own cost. Single thread (OMP/BLAS set to 1 thread).
 
 Usage::
 
-    python tests/benchmarks/bench_beats.py [--sr 44100] [--block 512] [--seconds 60] [--json OUT]
+    python -m tests.benchmarks.bench_beats [--sr 44100] [--block 512] [--seconds 60] [--json OUT]
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import sys
@@ -114,8 +113,23 @@ def main(argv: list[str] | None = None) -> int:
         )
     print(f"declared latency {1e3 * rows[0]['latency_s_declared']:.1f} ms (+ up to one block)")
     if args.json:
-        with open(args.json, "w") as f:
-            json.dump(rows, f, indent=1)
+        from tests.benchmarks.record import figure, write
+
+        r = rows[0]
+        tag = f"{r['sr']} Hz, {r['block']}-sample blocks, activation {args.activation}"
+        figs = [
+            figure(
+                f"real-time factor, wall clock ({tag})",
+                r["rtf"],
+                readme=args.activation == "learned",
+            ),
+            figure(f"real-time factor, thread CPU ({tag})", r["rtf_cpu"]),
+            figure("median cost per block", r["block_cost_us"]["median"] / 1e3, "ms", digits=3),
+            figure("p99 cost per block", r["block_cost_us"]["p99"] / 1e3, "ms", digits=3),
+            figure("block duration", r["block_duration_us"] / 1e3, "ms", digits=3),
+            figure("declared latency (+ up to one block)", 1e3 * r["latency_s_declared"], "ms"),
+        ]
+        write(args.json, "tests.benchmarks.bench_beats", "Beat tracker cost", figs, rows, argv)
     return 0
 
 

@@ -11,7 +11,7 @@ Times (wall clock, this machine):
 
 Usage::
 
-    OMP_NUM_THREADS=1 python tests/benchmarks/bench_choreo.py [--corpus DIR] [--json OUT]
+    OMP_NUM_THREADS=1 python -m tests.benchmarks.bench_choreo [--corpus DIR] [--json OUT]
         [--with-figure-models]
 
 Without ``--corpus`` the demo corpus (16 pieces, seed 0, ~26 min) is generated in a
@@ -21,7 +21,6 @@ temporary directory first.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import tempfile
@@ -115,6 +114,8 @@ def main() -> int:
     res["cv_s"] = round(t_cv, 2)
     res["cv_s_per_audio_min"] = round(t_cv / minutes, 3)
     res["cv_table"] = {k: v["aps"] for k, v in {**ev["scenarios"], **ev["controls"]}.items()}
+    res["recognition_rate"] = ev["recognition_rate"]
+    res["majority_rate"] = ev["majority_rate"]
     print(f"{args.folds}-fold CV: {t_cv:.2f} s ({t_cv / minutes:.3f} s per min of audio)")
     print(format_table(ev))
 
@@ -148,7 +149,35 @@ def main() -> int:
         f"bar decision, 32 figures, {bar.shape[0]} frames: p50 {np.median(ms):.2f} ms, p99 {np.percentile(ms, 99):.2f} ms"
     )
     if args.json:
-        Path(args.json).write_text(json.dumps(res, indent=1) + "\n")
+        from learn2dance.offline.evaluation.choreography import SCENARIO_TITLES
+        from tests.benchmarks.record import figure, write
+
+        figs = [
+            figure(
+                f"APS, {SCENARIO_TITLES.get(k, k)} ({args.folds}-fold CV by piece)",
+                v,
+                digits=3,
+                readme=k == "single_best",
+            )
+            for k, v in res["cv_table"].items()
+        ]
+        figs += [
+            figure("recognition rate of H^m", res["recognition_rate"], digits=3),
+            figure("majority-figure rate", res["majority_rate"], digits=3),
+        ]
+        figs += [
+            figure("CSCC features, per minute of audio", res["features_s_per_audio_min"], "s"),
+            figure(
+                f"training H^m + X + F on {res['train_audio_minutes']} min", res["train_s"], "s"
+            ),
+            figure(f"{args.folds}-fold cross-validation", res["cv_s"], "s"),
+            figure("bar decision, 32 figures, p50", res["bar_decision_32_figures_ms"]["p50"], "ms"),
+            figure("bar decision, 32 figures, p99", res["bar_decision_32_figures_ms"]["p99"], "ms"),
+        ]
+        if "train_figure_models_s" in res:
+            figs.append(figure("training H^d", res["train_figure_models_s"], "s"))
+        title = "Choreography stack (demo corpus unless --corpus)"
+        write(args.json, "tests.benchmarks.bench_choreo", title, figs, res)
     if tmp is not None:
         tmp.cleanup()
     return 0

@@ -1,9 +1,10 @@
 """Benchmark the procedural demo corpus: generation and validation time, and how well the
 music carries its bar patterns (chroma margin; also with the team's CSCC features).
 
-    OMP_NUM_THREADS=1 python tests/benchmarks/bench_democorpus.py [--pieces 16] [--seed 0]
+    OMP_NUM_THREADS=1 python -m tests.benchmarks.bench_democorpus [--pieces 16] [--seed 0]
+        [--json OUT]
 
-Prints one line per measurement; numbers go to docs/corpus-format.md.
+Prints one line per measurement; ``--json`` writes them for docs/results.md.
 """
 
 from __future__ import annotations
@@ -17,7 +18,8 @@ import numpy as np
 
 from learn2dance.offline.corpus.demo import generate_demo_corpus  # noqa: E402
 from learn2dance.offline.corpus.format import load_corpus, summarize  # noqa: E402
-from tests.offline.corpus.test_demo import bar_chroma  # noqa: E402
+from tests.benchmarks.record import figure, write  # noqa: E402
+from tests.support.chroma import bar_chroma  # noqa: E402
 
 
 def margin(x: np.ndarray, pats: np.ndarray) -> tuple[float, float]:
@@ -38,7 +40,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--pieces", type=int, default=16, help="pieces (default 16)")
     ap.add_argument("--seed", type=int, default=0, help="seed (default 0)")
+    ap.add_argument("--json", help="write the numbers here (docs/results.md)")
     a = ap.parse_args()
+    figs = []
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
         out = generate_demo_corpus(Path(tmp) / "c", seed=a.seed, n_pieces=a.pieces)
@@ -52,6 +56,12 @@ def main() -> None:
             f"audio): {t_gen:.2f} s"
         )
         print(f"deep check: {t_chk:.2f} s")
+        figs += [
+            figure("bars", s["bars"]),
+            figure("audio", s["audio_seconds"] / 60, "min", digits=3),
+            figure(f"generation of {a.pieces} pieces", t_gen, "s", digits=3),
+            figure("deep validation", t_chk, "s", digits=3),
+        ]
         xs, cs, pats = [], [], []
         try:
             from learn2dance.realtime.choreography.cscc import (
@@ -74,9 +84,16 @@ def main() -> None:
         pats = np.array(pats)
         o, w = margin(np.concatenate(xs), pats)
         print(f"chroma C4-B8 bar means: within/between = {o:.3f} (worst pattern {w:.3f})")
+        figs.append(figure("chroma bar means: within / between distance", o, digits=3))
+        figs.append(figure("chroma bar means: worst pattern", w, digits=3))
         if cs:
             o, w = margin(np.concatenate(cs), pats)
             print(f"CSCC (12 static, bar means): within/between = {o:.3f} (worst pattern {w:.3f})")
+            figs.append(figure("CSCC bar means: within / between distance", o, digits=3))
+            figs.append(figure("CSCC bar means: worst pattern", w, digits=3))
+    if a.json:
+        title = f"Demo corpus ({a.pieces} pieces, seed {a.seed})"
+        write(a.json, "tests.benchmarks.bench_democorpus", title, figs)
 
 
 if __name__ == "__main__":

@@ -6,7 +6,7 @@ stream (figure HMMs at 60 Hz) runs. Targets (issue 7): realtime_factor <= 0.02, 
 p99 <= 2 ms, a bar decision <= 5 ms for 32 figures (``bar_decision_ms``: the bar's last
 CSCC frames + emission scores of all figures + online decoding + commit).
 
-    python tests/benchmarks/bench_live.py MODEL_DIR [--per-dance N] [--json OUT.json]
+    python -m tests.benchmarks.bench_live MODEL_DIR [--per-dance N] [--json OUT.json]
 """
 
 from __future__ import annotations
@@ -131,7 +131,23 @@ def main() -> int:
     }
     print(json.dumps(summ, indent=1))
     if args.json:
-        Path(args.json).write_text(json.dumps({"summary": summ, "files": rows}, indent=1))
+        from tests.benchmarks.record import figure, write
+
+        s = summ
+        figs = [
+            figure(f"files ({s['audio_s']} s of audio), failed", f"{s['files']}, {s['failed']}"),
+            figure("model bar units", s["model_figures"]),
+            figure("real-time factor (wall / audio), overall", s["rtf_overall"], readme=True),
+            figure("real-time factor, worst file", s["rtf_max"]),
+            figure("block p99, median over files", s["block_p99_ms_median"], "ms"),
+            figure("block p99, worst file", s["block_p99_ms_max"], "ms"),
+            figure("bar decision p50, median over files", s["bar_decision_p50_ms_median"], "ms"),
+            figure("bar decision p99, worst file", s["bar_decision_p99_ms_max"], "ms"),
+            figure("pose generation of a bar p50", s["pose_generation_p50_ms_median"], "ms"),
+            figure("block thread-CPU p99, worst file", s["block_cpu_p99_ms_max"], "ms"),
+        ]
+        details = {"summary": summ, "files": rows}
+        write(args.json, "tests.benchmarks.bench_live", "Live engine speed", figs, details)
     return 0
 
 

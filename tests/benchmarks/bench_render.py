@@ -7,8 +7,8 @@ CPU milliseconds per frame (all threads of this process, llvmpipe's included: a
 load-independent measure of the work), the load average (other processes share the
 CPU), and the GL renderer. With --encode it also writes an .mp4 and reports that rate.
 
-    /work/venv/bin/python tests/benchmarks/bench_render.py --size 1280x720 --frames 600
-    /work/venv/bin/python tests/benchmarks/bench_render.py --skeleton cmu   # real CMU BVH
+    python -m tests.benchmarks.bench_render --size 1280x720 --frames 600
+    python -m tests.benchmarks.bench_render --skeleton cmu   # real CMU BVH
 """
 
 from __future__ import annotations
@@ -49,7 +49,7 @@ def main() -> int:
     args = ap.parse_args()
 
     from learn2dance.realtime.engine.sinks import BarInfo, BeatInfo
-    from learn2dance.realtime.outputs.render import HeadlessBackend
+    from learn2dance.realtime.outputs.gl_backends import HeadlessBackend
 
     w, h = (int(v) for v in args.size.split("x"))
     if args.skeleton == "cmu":
@@ -139,7 +139,19 @@ def main() -> int:
     be.close()
     print(json.dumps(res))
     if args.json:
-        Path(args.json).write_text(json.dumps(res, indent=1) + "\n")
+        from tests.benchmarks.record import figure, write
+
+        tag = f"{res['size']}, {res['skeleton']} skeleton ({res['joints']} joints)"
+        tag += ", HUD" if res["hud"] else ", no HUD"
+        tag += ", H.264 encoding" if res["encode"] else ""
+        main_case = res["skeleton"] == "procedural" and not res["encode"]
+        figs = [
+            figure(f"frames per second ({tag}, {res['renderer']})", res["fps"], readme=main_case),
+            figure("frames per second, fastest 100 frames", res["fps_best_100"]),
+            figure("wall time per frame", res["ms_per_frame"], "ms"),
+            figure("CPU time per frame", res["cpu_ms_per_frame"], "ms"),
+        ]
+        write(args.json, "tests.benchmarks.bench_render", "Avatar rendering", figs, res)
     return 0
 
 

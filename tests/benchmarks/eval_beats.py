@@ -25,7 +25,7 @@ inside the annotated span (first beat - half a beat .. last beat + half a beat).
 
 Usage::
 
-    python tests/benchmarks/eval_beats.py --datasets beats ballroom excerpts synth --json out.json
+    python -m tests.benchmarks.eval_beats --datasets beats ballroom excerpts synth --json out.json
 """
 
 from __future__ import annotations
@@ -44,12 +44,12 @@ import mir_eval  # noqa: E402
 import numpy as np  # noqa: E402
 
 from learn2dance.realtime.audio.files import load_audio  # noqa: E402
+from learn2dance.realtime.beats.offline import track_offline
 from learn2dance.realtime.beats.synthetic import synth_track  # noqa: E402
 from learn2dance.realtime.beats.tracker import (
     BeatTracker,
     tempo_prior_from_bars,
     tempo_prior_kwargs,
-    track_offline,
 )
 
 REPO = Path(__file__).resolve().parents[2]
@@ -731,8 +731,59 @@ def main(argv: list[str] | None = None) -> int:
                 f"{fmt(s['first_lock_bars_meter_given'])} | {rl_s} |"
             )
     if args.json:
-        Path(args.json).write_text(json.dumps(out, indent=1, default=float))
+        from tests.benchmarks import record
+
+        record.write(
+            args.json,
+            "tests.benchmarks.eval_beats",
+            "Beat and bar tracking (mir_eval beat F-measure; librosa side by side)",
+            headline(out),
+            out,
+            argv,
+        )
     return 0
+
+
+def _mean(rows: list, method: str, key: str) -> float:
+    v = [r[method][key] for r in rows if r.get(method, {}).get(key) is not None]
+    return float(np.nanmean(v)) if v else float("nan")
+
+
+def headline(out: dict) -> list[dict]:
+    """The headline numbers of a run, for docs/results.md."""
+    from tests.benchmarks.record import figure
+
+    methods = (("online", "ours online"), ("offline", "ours offline"), ("librosa", "librosa"))
+    figs = []
+    for ds, label in (("beats", "beats/ clips"), ("synth", "synthetic tracks")):
+        rows = out.get(ds) or []
+        for k, name in methods:
+            if rows:
+                figs.append(
+                    figure(f"{label} ({len(rows)}): beat F, {name}", _mean(rows, k, "F"), digits=3)
+                )
+    rows = [r for r in out.get("ballroom") or [] if not r["misaligned_flag"]]
+    for k, name in (("online_model", "ours online, live-engine configuration"), *methods):
+        if rows:
+            figs.append(
+                figure(
+                    f"ballroom, {len(rows)} pieces not flagged: local beat F, {name}",
+                    _mean(rows, k, "localF"),
+                    digits=3,
+                    readme=k == "online_model",
+                )
+            )
+    rows = out.get("excerpts") or []
+    for k, name in (("online_model", "ours online, live-engine configuration"), *methods):
+        if rows:
+            figs.append(
+                figure(
+                    f"ballroom, {len(rows)} excerpts of 30 s from mid-song: local beat F, {name}",
+                    _mean(rows, k, "localF"),
+                    digits=3,
+                )
+            )
+    return figs
 
 
 if __name__ == "__main__":

@@ -1,6 +1,6 @@
 """Is the demo video in time with its music? Measured from the .mp4 alone.
 
-    python tests/benchmarks/eval_demo_sync.py [OUT_DIR]     (default: l2d-demo)
+    python -m tests.benchmarks.eval_demo_sync [OUT_DIR] [--json OUT]   (default: l2d-demo)
 
 Reads ``OUT_DIR/demo.mp4`` (picture and its muxed audio) and the track's true beat grid
 (``OUT_DIR/demo_track.json``: bar times and meter; beats = bars split evenly). Folds on
@@ -18,6 +18,7 @@ beats stretched by 7 %) as the no-lock control. Prints one JSON line.
 
 from __future__ import annotations
 
+import argparse
 import json
 import subprocess
 import sys
@@ -112,5 +113,27 @@ def main(out: str = "l2d-demo") -> dict:
     return res
 
 
+def cli(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    ap.add_argument("out_dir", nargs="?", default="l2d-demo", help="l2d demo's output folder")
+    ap.add_argument("--json", help="write the result here (docs/results.md)")
+    a = ap.parse_args(argv)
+    res = main(a.out_dir)
+    if a.json:
+        from tests.benchmarks.record import figure, write
+
+        figs = [
+            figure(
+                "audio onsets: mean offset from the beat", res["audio_onsets_mean_offset_ms"], "ms"
+            ),
+            figure("motion: beat-phase concentration R", res["motion_R"]),
+            figure("motion: R on a 7 % detuned grid (control)", res["motion_R_detuned_grid"]),
+        ]
+        write(a.json, "tests.benchmarks.eval_demo_sync", "Demo video in sync", figs, res, argv)
+    return 0
+
+
 if __name__ == "__main__":
-    main(*sys.argv[1:2])
+    sys.exit(cli())

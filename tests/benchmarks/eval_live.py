@@ -30,13 +30,12 @@ piece's true labels, and the gap ``APS(variant) - APS(offline_single_best)`` is 
 The gap's 95 % interval is a paired bootstrap over the held-out pieces (``--bootstrap``):
 with a handful of pieces the gaps of the real corpora are within it of 0.
 
-    python tests/benchmarks/eval_live.py CORPUS_DIR [--folds 5] [--json OUT.json]
+    python -m tests.benchmarks.eval_live CORPUS_DIR [--folds 5] [--json OUT.json]
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 
@@ -55,7 +54,7 @@ from learn2dance.offline.training.train import (
 from learn2dance.realtime.choreography import decoding
 from learn2dance.realtime.choreography.model import penalty_of_mask
 from learn2dance.realtime.choreography.online_decoder import OnlineDecoder
-from learn2dance.realtime.engine.engine import _descriptor
+from learn2dance.realtime.engine.streaming_features import bar_descriptor
 
 LAGS = (0, 1, 2, 4)
 LOOKAHEADS = (1, 2, 4)
@@ -211,13 +210,13 @@ def main() -> int:
             bl = bars[pid]
             log_b = tr.scorer.score_bars(bl)
             mask = pen = None
-            if use_mask:  # the engine's rule (LiveModel.meter_penalty), the true meter
+            if use_mask:  # the engine's rule (DecodingStates.meter_penalty), the true meter
                 mk = np.array([p.meter in um.get(u, set()) for u in labels])
                 pen = penalty_of_mask(mk)
             if pen is not None:
                 mask = mk
                 log_b = log_b + pen[None, :]
-            desc = [_descriptor(b) for b in bl]
+            desc = [bar_descriptor(b) for b in bl]
             seed = int(np.random.default_rng([args.seed, f, pi_k]).integers(1 << 30))
             add(
                 "offline_single_best",
@@ -374,9 +373,36 @@ def main() -> int:
         cs = f"  [{c[0]:+.3f}, {c[1]:+.3f}]" if c else ""
         print(f"{name:24s} {r['aps']:6.3f} {r['gap_vs_offline_single_best']:+7.3f}  {lv}{cs}")
     if args.json:
-        with open(args.json, "w") as fh:
-            json.dump(out, fh, indent=1)
+        from tests.benchmarks.record import write
+
+        write(
+            args.json,
+            "tests.benchmarks.eval_live",
+            f"Online decoding quality ({out['n_pieces']} pieces, {out['n_bars']} bars)",
+            headline(res),
+            out,
+        )
     return 0
+
+
+def headline(res: dict) -> list[dict]:
+    """APS gap of each online variant against offline single best (docs/results.md)."""
+    from tests.benchmarks.record import figure
+
+    figs = [figure("APS, offline single best", res["offline_single_best"]["aps"], digits=3)]
+    for name, r in res.items():
+        if name == "offline_single_best":
+            continue
+        c = r.get("gap_ci95")
+        ci = f" (95 % interval {c[0]:+.3f}, {c[1]:+.3f})" if c else ""
+        figs.append(
+            figure(
+                f"APS gap, {name}{ci}",
+                r["gap_vs_offline_single_best"],
+                digits=3,
+            )
+        )
+    return figs
 
 
 if __name__ == "__main__":

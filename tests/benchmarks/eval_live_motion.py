@@ -14,14 +14,13 @@ frames above 6 m/s, i.e. 10 cm per frame at 60 fps), after ``--skip``.
 
 Kinematic beats before ``--skip`` seconds (the hold bar before beat lock) are ignored.
 
-    python tests/benchmarks/eval_live_motion.py MODEL_DIR SONG [SONG ...] [--seconds 60]
+    python -m tests.benchmarks.eval_live_motion MODEL_DIR SONG [SONG ...] [--seconds 60]
         [--accents 0 0.2] [--json OUT.json]
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 
@@ -46,8 +45,9 @@ def main(argv: list[str] | None = None) -> int:
     from learn2dance.offline.evaluation.motion_metrics import beat_alignment_score, kinematic_beats
     from learn2dance.realtime.audio.files import load_audio
     from learn2dance.realtime.audio.sources import ArraySource
-    from learn2dance.realtime.beats.tracker import track_offline
-    from learn2dance.realtime.engine.engine import Engine, EngineConfig, LiveModel
+    from learn2dance.realtime.beats.offline import track_offline
+    from learn2dance.realtime.choreography.model import DanceModel
+    from learn2dance.realtime.engine.engine import Engine, EngineConfig
     from learn2dance.realtime.engine.sinks import Sink
     from learn2dance.realtime.motion.kinematics import forward_kinematics
 
@@ -64,7 +64,7 @@ def main(argv: list[str] | None = None) -> int:
         def on_beat(self, b) -> None:  # noqa: ANN001
             self.beats.append(float(b.t))
 
-    model = LiveModel.from_dir(a.model)
+    model = DanceModel.load(a.model)
     sk = model.figure_models.skeleton
     rows = []
     for song in a.songs:
@@ -113,8 +113,17 @@ def main(argv: list[str] | None = None) -> int:
             f"frames > 6 m/s {np.mean([r[k]['frames_over_6ms'] for r in rows]):.1f} per song"
         )
     if a.json:
-        with open(a.json, "w") as fh:
-            json.dump({"model": a.model, "args": vars(a), "songs": rows}, fh, indent=1)
+        from tests.benchmarks.record import figure, write
+
+        figs = []
+        for acc in a.accents:
+            k = f"accent_{acc:g}"
+            for b in ("own", "offline"):
+                v = float(np.nanmean([r[k][f"bas_{b}"] for r in rows]))
+                figs.append(figure(f"BAS vs {b} beats, beat accent {acc:g}", v, digits=3))
+        details = {"model": a.model, "args": vars(a), "songs": rows}
+        title = f"Live motion on the beat ({len(rows)} songs)"
+        write(a.json, "tests.benchmarks.eval_live_motion", title, figs, details)
     return 0
 
 

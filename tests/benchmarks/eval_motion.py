@@ -1,6 +1,6 @@
 """Motion-quality report: generated vs real held-out motion on the same music.
 
-    python tests/benchmarks/eval_motion.py CORPUS_DIR [--folds 4] [--fps 30] [--seed 0]
+    python -m tests.benchmarks.eval_motion CORPUS_DIR [--folds 4] [--fps 30] [--seed 0]
         [--n-states 5] [--json OUT.json]
 
 For each fold, the figure models H^d are trained on the other pieces; every held-out piece
@@ -20,7 +20,6 @@ pose change; generated angles within the training range.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import time
@@ -116,7 +115,7 @@ def main(argv: list[str] | None = None) -> int:
             if p.beats is not None and len(p.beats):
                 beats = p.beats[:, 0]
             else:
-                from learn2dance.realtime.beats.tracker import track_offline
+                from learn2dance.realtime.beats.offline import track_offline
 
                 y, sr = p.load_audio()
                 beats = track_offline(y, sr, meter=p.meter).beats
@@ -217,10 +216,23 @@ def main(argv: list[str] | None = None) -> int:
         print(f"check {k2}: {v}")
     print(f"total {time.time() - t0:.0f} s", file=sys.stderr)
     if a.json:
-        with open(a.json, "w", encoding="utf-8") as f:
-            json.dump(
-                {"args": vars(a), "summary": summary, "checks": checks, "pieces": rows}, f, indent=1
-            )
+        from tests.benchmarks.record import figure, write
+
+        g, r = summary["generated"], summary["real"]
+        figs = [
+            figure("Beat Alignment Score, real", r["bas"], digits=3),
+            figure("Beat Alignment Score, generated", g["bas"], digits=3, readme=True),
+            figure(
+                "pieces with generated BAS >= real",
+                f"{checks['bas_pieces_generated_ge_real']} / {checks['n_pieces']}",
+            ),
+            figure("worst bar-boundary pose change, generated", g["boundary_change_max"]),
+            figure("99th-percentile frame change, real", r["change_p99"]),
+            figure("generated angles outside the training range", g["angle_outside_fraction"]),
+        ]
+        details = {"args": vars(a), "summary": summary, "checks": checks, "pieces": rows}
+        title = f"Motion quality of the figure models H^d ({a.folds}-fold, held-out pieces)"
+        write(a.json, "tests.benchmarks.eval_motion", title, figs, details)
     return 0
 
 

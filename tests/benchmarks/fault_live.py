@@ -12,7 +12,7 @@ Checks: pose frames keep flowing at the set rate (audio-time stamps exactly 1/fp
 none missing; with ``--speed 1`` also the wall-clock rate), and the figure stream resumes
 after each fault (time from the fault's end to the next decoded figure). Writes a JSON.
 
-    python tests/benchmarks/fault_live.py MODEL_DIR [--audio FILE] [--speed 0] [--json OUT]
+    python -m tests.benchmarks.fault_live MODEL_DIR [--audio FILE] [--speed 0] [--json OUT]
 """
 
 from __future__ import annotations
@@ -28,7 +28,8 @@ import numpy as np
 
 from learn2dance.realtime.audio.files import load_audio
 from learn2dance.realtime.audio.sources import ArraySource
-from learn2dance.realtime.engine.engine import Engine, EngineConfig, LiveModel
+from learn2dance.realtime.choreography.model import DanceModel
+from learn2dance.realtime.engine.engine import Engine, EngineConfig
 from learn2dance.realtime.engine.sinks import Sink
 
 REPO = Path(__file__).resolve().parents[2]
@@ -87,7 +88,7 @@ def main() -> int:
     ap.add_argument("--fps", type=float, default=60.0)
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
-    model = LiveModel.from_dir(args.model)
+    model = DanceModel.load(args.model)
     audio = args.audio or next(iter(sorted((DATA / "music_cc").glob("*waltz*.ogg"))), None)
     if audio is None:
         print("no audio (give --audio)", file=sys.stderr)
@@ -137,7 +138,21 @@ def main() -> int:
     }
     print(json.dumps(out, indent=1))
     if args.json:
-        Path(args.json).write_text(json.dumps(out, indent=1))
+        from tests.benchmarks.record import figure, write
+
+        res = [v for v in out["resume_after_fault_s"].values() if v is not None]
+        figs = [
+            figure("pose frames (expected)", f"{out['pose_frames']} ({out['expected_frames']})"),
+            figure("frames contiguous", out["frames_contiguous"]),
+            figure("largest gap between pose frames", out["frame_dt_max_s"], "s"),
+            figure("figures resume after a fault, earliest", min(res, default=None), "s"),
+            figure("figures resume after a fault, latest", max(res, default=None), "s"),
+            figure(
+                "bar period ratio across the +15 % jump", out["bar_period_ratio_before_after_jump"]
+            ),
+            figure("hold bars", out["hold_bars"]),
+        ]
+        write(args.json, "tests.benchmarks.fault_live", "Fault injection", figs, out)
     return 0
 
 

@@ -7,7 +7,7 @@ as it has), so the pooled set keeps the corpora's sizes.
 
 Usage::
 
-    python tests/benchmarks/pool_live_gaps.py waltz.json chacha.json rumba.json [--json OUT]
+    python -m tests.benchmarks.pool_live_gaps waltz.json chacha.json rumba.json [--json OUT]
 """
 
 from __future__ import annotations
@@ -66,14 +66,26 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", default=None)
     a = ap.parse_args(argv)
     runs = [json.load(open(p)) for p in a.runs]
+    runs = [r["details"] if "benchmark" in r else r for r in runs]  # record.py files
     out = pool(runs, a.bootstrap)
     print(f"{out['pieces']} held-out pieces, {out['bars']} bars: {', '.join(out['corpora'])}")
     print(f"{'variant':24s} {'gap':>7s}  95% CI (pieces, stratified by corpus)")
     for name, r in out["results"].items():
         print(f"{name:24s} {r['gap']:+7.3f}  [{r['ci95'][0]:+.3f}, {r['ci95'][1]:+.3f}]")
     if a.json:
-        with open(a.json, "w") as fh:
-            json.dump(out, fh, indent=1)
+        from tests.benchmarks.record import figure, write
+
+        figs = [
+            figure(
+                f"APS gap, {name} (95 % interval {r['ci95'][0]:+.3f}, {r['ci95'][1]:+.3f})",
+                r["gap"],
+                digits=3,
+                readme=name == "live",
+            )
+            for name, r in out["results"].items()
+        ]
+        title = f"Online decoding, pooled: {out['pieces']} pieces, {out['bars']} bars"
+        write(a.json, "tests.benchmarks.pool_live_gaps", title, figs, out, argv)
     return 0
 
 

@@ -7,7 +7,7 @@ with ``--tracemalloc``, the traced Python heap are sampled. Reported: the sample
 growth between the first sample after warm-up (60 s) and the last, and the slope of a
 line fitted to them (MB per minute of audio).
 
-    python tests/benchmarks/soak_live.py MODEL_DIR [--minutes 10] [--tracemalloc] [--json OUT]
+    python -m tests.benchmarks.soak_live MODEL_DIR [--minutes 10] [--tracemalloc] [--json OUT]
 """
 
 from __future__ import annotations
@@ -25,7 +25,8 @@ import numpy as np
 
 from learn2dance.realtime.audio.files import load_audio
 from learn2dance.realtime.audio.sources import ArraySource
-from learn2dance.realtime.engine.engine import Engine, EngineConfig, LiveModel
+from learn2dance.realtime.choreography.model import DanceModel
+from learn2dance.realtime.engine.engine import Engine, EngineConfig
 from learn2dance.realtime.engine.sinks import Sink
 
 REPO = Path(__file__).resolve().parents[2]
@@ -54,7 +55,7 @@ def main() -> int:
     ap.add_argument("--tracemalloc", action="store_true")
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
-    model = LiveModel.from_dir(args.model)
+    model = DanceModel.load(args.model)
     parts = [
         load_audio(f, sr=model.sample_rate)[0] for f in sorted((DATA / "music_cc").glob("*.ogg"))
     ]
@@ -114,7 +115,20 @@ def main() -> int:
     out["figures_logged"] = len(st["figures"])
     print(json.dumps({k: v for k, v in out.items() if k != "samples"}, indent=1))
     if args.json:
-        Path(args.json).write_text(json.dumps(out, indent=1))
+        from tests.benchmarks.record import figure, write
+
+        figs = [
+            figure(f"{k} after the first minute", out[k], "MB")
+            for k in ("rss_mb_growth_after_warmup", "traced_mb_growth_after_warmup")
+            if k in out
+        ]
+        figs += [
+            figure("RSS at the end", samples[-1]["rss_mb"], "MB") if samples else None,
+            figure("real-time factor", out["realtime_factor"]),
+            figure("hold bars", out["hold_bars"]),
+        ]
+        title = f"Soak: {args.minutes:g} minutes of live engine"
+        write(args.json, "tests.benchmarks.soak_live", title, [f for f in figs if f], out)
     return 0
 
 
