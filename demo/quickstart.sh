@@ -5,5 +5,7 @@
 # Extra arguments are passed to `l2d demo` (try: bash demo/quickstart.sh --help).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-bash .ci/setup-venv.sh test
+# "all": every command, the tests and linters (the demo trains its model; a show machine
+# needs only `pip install .`)
+bash .ci/setup-venv.sh all
 exec .venv/bin/l2d demo "$@"

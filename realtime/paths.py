@@ -59,7 +59,13 @@ def check_output_path(
             return p
     else:
         raise ParameterError(f"check_output_path: kind must be 'file' or 'dir', got {kind!r}")
-    # the nearest existing ancestor must be a writable directory (the rest is created)
+    _check_creatable(p, what)
+    return p
+
+
+def _check_creatable(p: Path, what: str) -> None:
+    """The nearest existing ancestor of ``p`` must be a writable directory (the rest is
+    created); ``what`` names the path in the message."""
     for a in p.absolute().parents:
         if not a.exists():
             if a.is_symlink():
@@ -70,7 +76,6 @@ def check_output_path(
         if not os.access(a, os.W_OK | os.X_OK):
             raise ParameterError(f"{what}: directory {a} is not writable")
         break
-    return p
 
 
 def resolve_synth_path(json_path: str | Path, value: str) -> Path | None:

@@ -13,6 +13,24 @@ from learn2dance.realtime.errors import CorpusError, ParameterError
 _LEFT_OUT = re.compile(r"^\[\d+/\d+\] (\S+): left out: (.*)$")
 
 
+#: ``l2d corpus ballroom --help`` description
+DESCRIPTION = (
+    "Import one dance type of the ballroom data set (choreography/*.json figure "
+    "labels, music/<D>/<id>.mp3, skeletons/*.skeletons.json.gz) into a corpus. Beats "
+    "are tracked in the music (tempo searched within 0.75-1.33 x the label-implied "
+    "tempo); the first figure is anchored at start_pos and the labelled figure "
+    "durations (beats) are laid on the tracked beats; a bar is 3 beats (W) or 4 "
+    "(C, R, T). Pieces whose label tempo differs from the tracked tempo by more than "
+    "--tempo-tol are reported as misaligned and left out. The beat-normalised "
+    "skeletons are time-warped onto the tracked beats at --fps and given joint "
+    "angles (28-joint hierarchy, see docs/ballroom.md). Pieces with music but no "
+    "skeleton, or a skeleton but no music, are imported and flagged. Writes "
+    "OUT_DIR/import_report.json (per piece: imported or why not, tempos, bar-to-onset "
+    "distance, FK error). If no piece can be imported nothing is written; the error "
+    "sums up why the pieces were left out (one line per piece above it)."
+)
+
+
 def _ids(s: str) -> list[int]:
     try:
         return [int(x) for x in s.split(",") if x.strip()]
@@ -26,21 +44,7 @@ def register(csub: argparse._SubParsersAction) -> None:
     p = csub.add_parser(
         "ballroom",
         help="import the ballroom data set (ChoreoNet labels + music + skeletons)",
-        description=(
-            "Import one dance type of the ballroom data set (choreography/*.json figure "
-            "labels, music/<D>/<id>.mp3, skeletons/*.skeletons.json.gz) into a corpus. Beats "
-            "are tracked in the music (tempo searched within 0.75-1.33 x the label-implied "
-            "tempo); the first figure is anchored at start_pos and the labelled figure "
-            "durations (beats) are laid on the tracked beats; a bar is 3 beats (W) or 4 "
-            "(C, R, T). Pieces whose label tempo differs from the tracked tempo by more than "
-            "--tempo-tol are reported as misaligned and left out. The beat-normalised "
-            "skeletons are time-warped onto the tracked beats at --fps and given joint "
-            "angles (28-joint hierarchy, see docs/ballroom.md). Pieces with music but no "
-            "skeleton, or a skeleton but no music, are imported and flagged. Writes "
-            "OUT_DIR/import_report.json (per piece: imported or why not, tempos, bar-to-onset "
-            "distance, FK error). If no piece can be imported nothing is written; the error "
-            "sums up why the pieces were left out (one line per piece above it)."
-        ),
+        description=DESCRIPTION,
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     p.add_argument(
@@ -106,6 +110,9 @@ def register(csub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from learn2dance.realtime.extras import require_extra
+
+    require_extra("train", "librosa")
     from learn2dance.offline.corpus.ballroom import import_ballroom
 
     if args.fps <= 0:

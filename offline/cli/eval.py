@@ -82,6 +82,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from learn2dance.realtime.extras import TRAINING_MODULES, require_extra
+
+    require_extra("eval", *TRAINING_MODULES, *(("matplotlib",) if args.plots else ()))
     from learn2dance.offline.cli.train import settings_from_args, stderr_progress
     from learn2dance.offline.corpus.format import load_corpus
     from learn2dance.offline.evaluation.choreography import (

@@ -54,6 +54,14 @@ def add_model_options(p: argparse.ArgumentParser) -> None:
     g.add_argument(
         "--seed", type=seed_type, default=0, help="random seed of every training step (default 0)"
     )
+    _add_measure_model_options(g)
+    _add_transition_options(g)
+    _add_exchangeable_options(g)
+    _add_feature_options(g)
+
+
+def _add_measure_model_options(g: argparse._ArgumentGroup) -> None:
+    """H^m: the measure models' HMM size and training."""
     g.add_argument(
         "--states",
         type=_pos_int,
@@ -75,6 +83,10 @@ def add_model_options(p: argparse.ArgumentParser) -> None:
         metavar="N",
         help="max Baum-Welch iterations (default 8)",
     )
+
+
+def _add_transition_options(g: argparse._ArgumentGroup) -> None:
+    """F: the figure n-gram and its pseudo-counts."""
     g.add_argument(
         "--ngram",
         type=int,
@@ -97,6 +109,10 @@ def add_model_options(p: argparse.ArgumentParser) -> None:
         metavar="ALPHA",
         help="pseudo-counts for every figure start in the start distribution (default 1)",
     )
+
+
+def _add_exchangeable_options(g: argparse._ArgumentGroup) -> None:
+    """X: the exchangeable model's affinity and clustering."""
     g.add_argument(
         "--affinity-scale",
         type=float,
@@ -111,6 +127,10 @@ def add_model_options(p: argparse.ArgumentParser) -> None:
         metavar="K",
         help="largest number of clusters tried per piece (default 12; chosen by silhouette)",
     )
+
+
+def _add_feature_options(g: argparse._ArgumentGroup) -> None:
+    """The CSCC features' sample rate, hop and window."""
     g.add_argument(
         "--sample-rate",
         type=int,
@@ -183,6 +203,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from learn2dance.realtime.extras import TRAINING_MODULES, require_extra
+
+    require_extra("train", *TRAINING_MODULES)
     from learn2dance.offline.corpus.format import load_corpus
     from learn2dance.offline.training.train import train
     from learn2dance.realtime.cli.args import check_output_args

@@ -176,7 +176,7 @@ def fit_beat_line(times: np.ndarray) -> tuple[float, float, float]:
 
 def _track_l2d(y: np.ndarray, sr: int, meter: int, lo: float, hi: float) -> np.ndarray | None:
     try:
-        from learn2dance.realtime.beats.tracker import track_offline
+        from learn2dance.realtime.beats.offline import track_offline
     except ImportError:
         return None
     try:
@@ -579,6 +579,51 @@ def _music_path(src: Path, d: Dance) -> Path:
     return src / "music" / d.dance_type / f"{d.dance_id}.mp3"
 
 
+@dataclass
+class _ImportSettings:
+    """The options of :func:`import_ballroom` that act on every piece."""
+
+    keep_misaligned: bool
+    require_audio: bool
+    fps: float
+    tol: float
+    tracker: str
+    skeleton: str
+    downbeat: str
+
+
+@dataclass
+class _StagedPiece:
+    """A piece that pass 1 of :func:`import_ballroom` accepted: its music (None without),
+    duration and native sample rate, tracked (or label) beat grid, bar layout, the
+    figures and bars kept, flags, and the skeleton points (None without motion)."""
+
+    dance: Dance
+    rep: PieceReport
+    mp: Path | None
+    duration: float | None
+    sr: int | None
+    grid: np.ndarray
+    lay: BarLayout
+    figures: list[tuple[str, int]]
+    n_bars: int
+    flags: list[str]
+    pts: np.ndarray | None
+    ctr: np.ndarray | None
+    skel_name: str | None = None
+
+
+@dataclass
+class _MusicBeats:
+    """What pass 1 takes from a piece's music: its duration (s) and native sample rate,
+    the beat grid of the labelled beats and the onset peaks (s)."""
+
+    duration: float
+    sr_native: int
+    grid: np.ndarray
+    peaks: np.ndarray
+
+
 def import_ballroom(
     src: str | Path,
     out: str | Path,
@@ -623,9 +668,7 @@ def import_ballroom(
     whether it was imported, why not, its flags, tempos, bar-to-onset distances and FK
     error. Raises :class:`CorpusError` if nothing could be imported.
     """
-    from learn2dance.offline.corpus import ballroom_skeleton as bsk
-    from learn2dance.offline.corpus.format import Motion, write_corpus_json, write_piece
-    from learn2dance.realtime.audio.files import load_audio
+    from learn2dance.offline.corpus.format import write_corpus_json
 
     say = progress or (lambda _s: None)
     if fps <= 0:
@@ -635,175 +678,22 @@ def import_ballroom(
     if skeleton not in ("piece", "shared"):
         raise ParameterError(f"skeleton must be 'piece' or 'shared', got {skeleton!r}")
     src, out = Path(src), Path(out)
+    opts = _ImportSettings(keep_misaligned, require_audio, fps, tol, tracker, skeleton, downbeat)
     meter = METERS[dance]
-    dances = read_choreography(src, dance)
-    if ids is not None:
-        known = {d.dance_id for d in dances}
-        missing = sorted(set(ids) - known)
-        if missing:
-            raise CorpusError(
-                src / "choreography" / f"{dance}.json",
-                "dance_id",
-                f"ids {missing} not found; known: {sorted(known)}",
-            )
-        dances = [d for d in dances if d.dance_id in set(ids)]
-    dances.sort(key=lambda d: d.dance_id)
+    dances = _select_dances(src, dance, ids)
     reports: list[PieceReport] = []
-    staged: list[dict[str, Any]] = []
-    n = len(dances)
+    staged: list[_StagedPiece] = []
     # pass 1: audio, beats, alignment, bars; read skeletons
     for k, d in enumerate(dances):
         rep = PieceReport(d.piece_id, False)
         reports.append(rep)
-        mp, sp = _music_path(src, d), _skeleton_path(src, d)
-        has_a, has_m = mp.is_file(), sp.is_file()
-        info: dict[str, Any] = {
-            "label_bpm": round(d.label_bpm, 3),
-            "labelled_beats": d.n_beats,
-            "figures": len(d.movements),
-            "has_music": has_a,
-            "has_skeleton": has_m,
-        }
-        rep.info = info
-        head = f"[{k + 1}/{n}] {d.piece_id}:"
-        if not has_a and not has_m:
-            rep.reason = "no music and no skeleton (labels only)"
+        head = f"[{k + 1}/{len(dances)}] {d.piece_id}:"
+        s = _stage_piece(src, d, rep, meter, opts)
+        if s is None:
             say(f"{head} left out: {rep.reason}")
             continue
-        if not has_a and require_audio:
-            rep.reason = "no music (--require-audio)"
-            say(f"{head} left out: {rep.reason}")
-            continue
-        flags: list[str] = []
-        duration = sr_native = None
-        if has_a:
-            y, sr = load_audio(mp, sr=ANALYSIS_SR)
-            duration = y.size / sr
-            try:
-                import soundfile as sf
-
-                hdr = sf.info(str(mp))
-                sr_native = int(hdr.samplerate)
-                header_s = hdr.frames / hdr.samplerate
-            except Exception:
-                sr_native, header_s = sr, duration
-            if abs(header_s - duration) > 0.25:
-                # VBR mp3 whose header length is not the decoded length: the corpus
-                # gets a FLAC of the decoded audio so that every reader agrees
-                flags.append("audio_transcoded_flac")
-                info["mp3_header_s"] = round(header_s, 3)
-            info["audio_decoded_s"] = round(duration, 3)
-            bt = track_beats(
-                y,
-                sr,
-                meter=meter,
-                prior_bpm=d.label_bpm,
-                span_s=(d.start_s, d.end_s),
-                tracker=tracker,
-            )
-            chk = check_alignment(d.label_bpm, bt.tempo_bpm, d.n_beats, tol=tol)
-            info.update(
-                tracker=bt.method,
-                tracker_residual_ms=round(1000 * bt.residual_s, 1),
-                tempo_by_tracker=bt.tempo_by_tracker,
-                tracked_bpm=round(bt.tempo_bpm, 3),
-                tempo_ratio=round(chk.ratio, 4),
-                drift_beats=round(chk.drift_beats, 2),
-            )
-            tempos = list(bt.tempo_by_tracker.values())
-            if bt.residual_s > 0.1 * bt.period_s or max(tempos) > 1.03 * min(tempos):
-                # the beats do not fit one steady tempo, or the trackers disagree
-                flags.append("beat_tracking_uncertain")
-            if chk.misaligned:
-                if not keep_misaligned:
-                    rep.reason = f"misaligned: {chk.reason}"
-                    say(f"{head} left out: {rep.reason}")
-                    continue
-                flags.append("misaligned")
-            grid, shift = beat_grid(bt.times, bt.period_s, d.start_s, d.n_beats)
-            if downbeat == "bass":
-                lay0 = layout_bars(grid, d.movements, d.durations, meter)
-                ph = downbeat_phase(lay0.beats, bass_envelope(y, sr), bt.onset_fps, meter)
-                if ph and d.start_s + ph * bt.period_s < 0:
-                    ph += meter
-                if ph:
-                    start = d.start_s + ph * bt.period_s
-                    grid, shift = beat_grid(bt.times, bt.period_s, start, d.n_beats)
-                    shift += ph * bt.period_s
-                    flags.append("downbeat_shifted")
-                info["downbeat_shift_beats"] = int(ph)
-            info["anchor_shift_s"] = round(shift, 4)
-            info["end_error_s"] = round(float(grid[-1] - d.end_s), 4)
-            # how far the tracked beats are from evenly spaced labelled beats (start..end)
-            dev = grid - uniform_grid(d.start_s, d.end_s, d.n_beats)
-            info["label_grid_median_dev_ms"] = round(1000 * float(np.median(np.abs(dev))), 1)
-            peaks = onset_peaks(bt.onset_env, bt.onset_fps)
-        else:
-            flags += ["no_audio", "bars_from_labels"]
-            grid = uniform_grid(d.start_s, d.end_s, d.n_beats)
-            peaks = None
-        lay = layout_bars(grid, d.movements, d.durations, meter)
-        figures = lay.figures
-        if duration is not None and lay.bar_times[-1] > duration + 0.05:
-            # drop the figures that end after the audio
-            keep_bars = int(np.searchsorted(lay.bar_times, duration + 0.05, side="right")) - 1
-            cum, figs = 0, []
-            for lab, nb in figures:
-                if cum + nb > keep_bars:
-                    break
-                figs.append((lab, nb))
-                cum += nb
-            figures = figs
-            flags.append("truncated_at_audio_end")
-        n_bars = sum(nb for _, nb in figures)
-        if lay.irregular:
-            flags.append("irregular_bars")
-        if peaks is not None:
-            info["bar_onset_median_ms"] = round(
-                1000 * median_distance(lay.bar_times[: n_bars + 1], peaks), 2
-            )
-            info["bar_onset_median_ms_halfbeat_control"] = round(
-                1000
-                * median_distance(
-                    lay.bar_times[:n_bars] + 0.5 * float(np.median(np.diff(grid))), peaks
-                ),
-                2,
-            )
-        pts = ctr = None
-        if has_m:
-            pts, ctr = read_skeleton_file(sp)
-            info["source_frames"] = int(pts.shape[0])
-            info["frames_per_beat"] = round(pts.shape[0] / d.n_beats, 4)
-        else:
-            flags.append("no_motion")
-        staged.append(
-            dict(
-                dance=d,
-                rep=rep,
-                mp=mp if has_a else None,
-                duration=duration,
-                sr=sr_native,
-                grid=grid,
-                lay=lay,
-                figures=figures,
-                n_bars=n_bars,
-                flags=flags,
-                pts=pts,
-                ctr=ctr,
-            )
-        )
-        say(
-            f"{head} "
-            + (
-                f"labels {d.label_bpm:.1f} BPM, audio {info['tracked_bpm']:.1f} BPM "
-                f"(x{info['tempo_ratio']:.3f}), "
-                if has_a
-                else "no music, bars from the labels, "
-            )
-            + f"{n_bars} bars, {len(figures)} figures"
-            + (f", bar-onset median {info['bar_onset_median_ms']:.0f} ms" if has_a else "")
-            + (f" [{', '.join(flags)}]" if flags else "")
-        )
+        staged.append(s)
+        say(_staged_line(head, s))
     if not staged:
         raise CorpusError(
             src,
@@ -811,89 +701,15 @@ def import_ballroom(
             f"no {dance} piece could be imported (nothing was written; each piece's reason "
             "is in the progress lines)",
         )
-    # skeletons: one per piece, or one shared by all imported motion
-    with_motion = [s for s in staged if s["pts"] is not None]
-    skeletons: dict[str, Any] = {}
-    if with_motion and skeleton == "shared":
-        skeletons[f"ballroom_{dance}"] = bsk.build_skeleton(
-            [bsk.expand_points(s["pts"] + s["ctr"][:, None]) for s in with_motion]
-        )
-    for s in with_motion:
-        if skeleton == "shared":
-            s["skel_name"] = f"ballroom_{dance}"
-        else:
-            s["skel_name"] = f"ballroom_{s['dance'].piece_id}"
-            skeletons[s["skel_name"]] = bsk.build_skeleton(
-                [bsk.expand_points(s["pts"] + s["ctr"][:, None])]
-            )
+    skeletons = _build_skeletons(staged, dance, skeleton)
     # pass 2: motion + write
     out.mkdir(parents=True, exist_ok=True)
     ids_out = []
     for s in staged:
-        d, rep, lay = s["dance"], s["rep"], s["lay"]
-        motion = None
-        if s["pts"] is not None:
-            sk = skeletons[s["skel_name"]]
-            w = warp_motion(s["pts"], s["ctr"], s["grid"], fps, sk)
-            err_src = bsk.fk_error(sk, w["source_root"], w["source_angles"], w["source_positions"])
-            err_out = bsk.fk_error(sk, w["root_pos"], w["angles"], w["positions"])
-            rep.info["fk_error_cm_source"] = {k: round(v, 3) for k, v in err_src.items()}
-            rep.info["fk_error_cm_output"] = {k: round(v, 3) for k, v in err_out.items()}
-            t_end = lay.bar_times[s["n_bars"]]
-            keep = w["times"] < t_end
-            motion = Motion(
-                skeleton=sk,
-                fps=float(fps),
-                start_s=float(w["times"][0]),
-                root_pos=w["root_pos"][keep],
-                angles=w["angles"][keep],
-                positions=w["positions"][keep],
-            )
-        pdir = out / "pieces" / d.piece_id
-        pdir.mkdir(parents=True, exist_ok=True)
-        audio_name = None
-        if s["mp"] is not None:
-            import shutil
-
-            if "audio_transcoded_flac" in s["flags"]:
-                import soundfile as sf
-
-                y_full, sr_full = load_audio(s["mp"], sr=None, mono=False)
-                audio_name = "audio.flac"
-                sf.write(str(pdir / audio_name), y_full, sr_full, format="FLAC")
-            else:
-                audio_name = "audio.mp3"
-                shutil.copyfile(s["mp"], pdir / audio_name)
-        nb = s["n_bars"]
-        beats = lay.beats[lay.beats[:, 0] < lay.bar_times[nb] - 1e-9]
-        write_piece(
-            out,
-            d.piece_id,
-            meter=meter,
-            bar_times=lay.bar_times[: nb + 1],
-            figures=s["figures"],
-            audio_file=audio_name,
-            sample_rate=s["sr"],
-            duration_s=s["duration"],
-            beats=beats,
-            motion=motion,
-            skeleton_name=s.get("skel_name") if motion is not None else None,
-            flags=s["flags"],
-            source={
-                "dataset": "ballroom (ChoreoNet labels, Tang et al. 2018 skeletons)",
-                "name": d.name,
-                "dance_type": d.dance_type,
-                "dance_id": d.dance_id,
-                "start_s": d.start_s,
-                "end_s": d.end_s,
-                "durations_beats": d.durations,
-                "figure_start_beats": lay.figure_beats,
-                **rep.info,
-            },
-        )
-        rep.imported = True
-        rep.flags = s["flags"]
-        ids_out.append(d.piece_id)
+        _write_staged_piece(out, s, skeletons, fps, meter)
+        s.rep.imported = True
+        s.rep.flags = s.flags
+        ids_out.append(s.dance.piece_id)
     write_corpus_json(
         out,
         f"ballroom-{DANCE_NAMES[dance]}",
@@ -916,3 +732,332 @@ def import_ballroom(
     }
     (out / "import_report.json").write_text(json.dumps(report, indent=1) + "\n", encoding="utf-8")
     return report
+
+
+def _select_dances(src: Path, dance: str, ids: list[int] | None) -> list[Dance]:
+    """The dances of type ``dance`` (only ``ids`` if given; unknown ids raise), by id."""
+    dances = read_choreography(src, dance)
+    if ids is not None:
+        known = {d.dance_id for d in dances}
+        missing = sorted(set(ids) - known)
+        if missing:
+            raise CorpusError(
+                src / "choreography" / f"{dance}.json",
+                "dance_id",
+                f"ids {missing} not found; known: {sorted(known)}",
+            )
+        dances = [d for d in dances if d.dance_id in set(ids)]
+    dances.sort(key=lambda d: d.dance_id)
+    return dances
+
+
+def _stage_piece(
+    src: Path, d: Dance, rep: PieceReport, meter: int, opts: _ImportSettings
+) -> _StagedPiece | None:
+    """Pass 1 for one dance: lay its labelled figures on the beats tracked in its music
+    (or, without music, on its labels' start..end) and read its skeleton; None (with
+    ``rep.reason``) if it is left out. Fills ``rep.info``."""
+    from learn2dance.realtime.audio.files import load_audio
+
+    mp, sp = _music_path(src, d), _skeleton_path(src, d)
+    has_a, has_m = mp.is_file(), sp.is_file()
+    info: dict[str, Any] = {
+        "label_bpm": round(d.label_bpm, 3),
+        "labelled_beats": d.n_beats,
+        "figures": len(d.movements),
+        "has_music": has_a,
+        "has_skeleton": has_m,
+    }
+    rep.info = info
+    if not has_a and not has_m:
+        rep.reason = "no music and no skeleton (labels only)"
+        return None
+    if not has_a and opts.require_audio:
+        rep.reason = "no music (--require-audio)"
+        return None
+    flags: list[str] = []
+    duration = sr_native = None
+    if has_a:
+        y, sr = load_audio(mp, sr=ANALYSIS_SR)
+        music = _music_beats(d, y, sr, mp, meter, opts, rep, flags)
+        if music is None:
+            return None
+        duration, sr_native, grid, peaks = music.duration, music.sr_native, music.grid, music.peaks
+    else:
+        flags += ["no_audio", "bars_from_labels"]
+        grid = uniform_grid(d.start_s, d.end_s, d.n_beats)
+        peaks = None
+    lay = layout_bars(grid, d.movements, d.durations, meter)
+    figures = lay.figures
+    if duration is not None and lay.bar_times[-1] > duration + 0.05:
+        figures = _figures_within(figures, lay.bar_times, duration)
+        flags.append("truncated_at_audio_end")
+    n_bars = sum(nb for _, nb in figures)
+    if lay.irregular:
+        flags.append("irregular_bars")
+    if peaks is not None:
+        info.update(_bar_onset_distances(lay.bar_times, n_bars, grid, peaks))
+    pts = ctr = None
+    if has_m:
+        pts, ctr = read_skeleton_file(sp)
+        info["source_frames"] = int(pts.shape[0])
+        info["frames_per_beat"] = round(pts.shape[0] / d.n_beats, 4)
+    else:
+        flags.append("no_motion")
+    mp_kept = mp if has_a else None
+    return _StagedPiece(
+        d, rep, mp_kept, duration, sr_native, grid, lay, figures, n_bars, flags, pts, ctr
+    )
+
+
+def _music_beats(
+    d: Dance,
+    y: np.ndarray,
+    sr: int,
+    mp: Path,
+    meter: int,
+    opts: _ImportSettings,
+    rep: PieceReport,
+    flags: list[str],
+) -> _MusicBeats | None:
+    """Track the beats in a dance's music ``y`` (decoded from ``mp`` at ``sr``), check
+    them against the labels' tempo and anchor the labelled beats on them (shifted to the
+    bass downbeat with ``opts.downbeat == "bass"``); None (with ``rep.reason``) if the
+    piece is misaligned and misaligned pieces are left out. Adds to ``rep.info`` and
+    ``flags``."""
+    info = rep.info
+    duration = y.size / sr
+    sr_native = _probe_music(mp, sr, duration, flags, info)
+    info["audio_decoded_s"] = round(duration, 3)
+    bt = track_beats(
+        y,
+        sr,
+        meter=meter,
+        prior_bpm=d.label_bpm,
+        span_s=(d.start_s, d.end_s),
+        tracker=opts.tracker,
+    )
+    chk = check_alignment(d.label_bpm, bt.tempo_bpm, d.n_beats, tol=opts.tol)
+    info.update(
+        tracker=bt.method,
+        tracker_residual_ms=round(1000 * bt.residual_s, 1),
+        tempo_by_tracker=bt.tempo_by_tracker,
+        tracked_bpm=round(bt.tempo_bpm, 3),
+        tempo_ratio=round(chk.ratio, 4),
+        drift_beats=round(chk.drift_beats, 2),
+    )
+    tempos = list(bt.tempo_by_tracker.values())
+    if bt.residual_s > 0.1 * bt.period_s or max(tempos) > 1.03 * min(tempos):
+        # the beats do not fit one steady tempo, or the trackers disagree
+        flags.append("beat_tracking_uncertain")
+    if chk.misaligned:
+        if not opts.keep_misaligned:
+            rep.reason = f"misaligned: {chk.reason}"
+            return None
+        flags.append("misaligned")
+    grid, shift = beat_grid(bt.times, bt.period_s, d.start_s, d.n_beats)
+    if opts.downbeat == "bass":
+        grid, shift = _bass_downbeat_grid(d, y, sr, bt, grid, shift, meter, flags, info)
+    info["anchor_shift_s"] = round(shift, 4)
+    info["end_error_s"] = round(float(grid[-1] - d.end_s), 4)
+    # how far the tracked beats are from evenly spaced labelled beats (start..end)
+    dev = grid - uniform_grid(d.start_s, d.end_s, d.n_beats)
+    info["label_grid_median_dev_ms"] = round(1000 * float(np.median(np.abs(dev))), 1)
+    peaks = onset_peaks(bt.onset_env, bt.onset_fps)
+    return _MusicBeats(duration, sr_native, grid, peaks)
+
+
+def _probe_music(mp: Path, sr: int, duration: float, flags: list[str], info: dict[str, Any]) -> int:
+    """The music file's native sample rate (``sr`` if its header cannot be read); flags
+    ``audio_transcoded_flac`` when the header's length is not the decoded ``duration``."""
+    try:
+        import soundfile as sf
+
+        hdr = sf.info(str(mp))
+        sr_native = int(hdr.samplerate)
+        header_s = hdr.frames / hdr.samplerate
+    except Exception:
+        sr_native, header_s = sr, duration
+    if abs(header_s - duration) > 0.25:
+        # VBR mp3 whose header length is not the decoded length: the corpus
+        # gets a FLAC of the decoded audio so that every reader agrees
+        flags.append("audio_transcoded_flac")
+        info["mp3_header_s"] = round(header_s, 3)
+    return sr_native
+
+
+def _bass_downbeat_grid(
+    d: Dance,
+    y: np.ndarray,
+    sr: int,
+    bt: BeatTrack,
+    grid: np.ndarray,
+    shift: float,
+    meter: int,
+    flags: list[str],
+    info: dict[str, Any],
+) -> tuple[np.ndarray, float]:
+    """The beat grid (and anchor shift, s) with the labelled sequence shifted by whole
+    beats so that bar starts fall on the strongest bass onsets (:func:`downbeat_phase`)."""
+    lay0 = layout_bars(grid, d.movements, d.durations, meter)
+    ph = downbeat_phase(lay0.beats, bass_envelope(y, sr), bt.onset_fps, meter)
+    if ph and d.start_s + ph * bt.period_s < 0:
+        ph += meter
+    if ph:
+        start = d.start_s + ph * bt.period_s
+        grid, shift = beat_grid(bt.times, bt.period_s, start, d.n_beats)
+        shift += ph * bt.period_s
+        flags.append("downbeat_shifted")
+    info["downbeat_shift_beats"] = int(ph)
+    return grid, shift
+
+
+def _figures_within(
+    figures: list[tuple[str, int]], bar_times: np.ndarray, duration: float
+) -> list[tuple[str, int]]:
+    """The leading figures that end within the audio (``duration`` s, 0.05 s slack)."""
+    keep_bars = int(np.searchsorted(bar_times, duration + 0.05, side="right")) - 1
+    cum, figs = 0, []
+    for lab, nb in figures:
+        if cum + nb > keep_bars:
+            break
+        figs.append((lab, nb))
+        cum += nb
+    return figs
+
+
+def _bar_onset_distances(
+    bar_times: np.ndarray, n_bars: int, grid: np.ndarray, peaks: np.ndarray
+) -> dict[str, float]:
+    """Median distance (ms) from the bar starts to the onset peaks, and the same for
+    points half a beat after them (the control)."""
+    half_beat = 0.5 * float(np.median(np.diff(grid)))
+    return {
+        "bar_onset_median_ms": round(1000 * median_distance(bar_times[: n_bars + 1], peaks), 2),
+        "bar_onset_median_ms_halfbeat_control": round(
+            1000 * median_distance(bar_times[:n_bars] + half_beat, peaks), 2
+        ),
+    }
+
+
+def _staged_line(head: str, s: _StagedPiece) -> str:
+    """The progress line of a piece pass 1 accepted."""
+    d, info, has_a = s.dance, s.rep.info, s.mp is not None
+    return (
+        f"{head} "
+        + (
+            f"labels {d.label_bpm:.1f} BPM, audio {info['tracked_bpm']:.1f} BPM "
+            f"(x{info['tempo_ratio']:.3f}), "
+            if has_a
+            else "no music, bars from the labels, "
+        )
+        + f"{s.n_bars} bars, {len(s.figures)} figures"
+        + (f", bar-onset median {info['bar_onset_median_ms']:.0f} ms" if has_a else "")
+        + (f" [{', '.join(s.flags)}]" if s.flags else "")
+    )
+
+
+def _build_skeletons(staged: list[_StagedPiece], dance: str, skeleton: str) -> dict[str, Any]:
+    """The corpus skeletons: one per piece with motion, or one shared by all imported
+    motion (``skeleton == "shared"``); sets each staged piece's ``skel_name``."""
+    from learn2dance.offline.corpus import ballroom_skeleton as bsk
+
+    with_motion = [s for s in staged if s.pts is not None]
+    skeletons: dict[str, Any] = {}
+    if with_motion and skeleton == "shared":
+        skeletons[f"ballroom_{dance}"] = bsk.build_skeleton(
+            [bsk.expand_points(s.pts + s.ctr[:, None]) for s in with_motion]
+        )
+    for s in with_motion:
+        if skeleton == "shared":
+            s.skel_name = f"ballroom_{dance}"
+        else:
+            s.skel_name = f"ballroom_{s.dance.piece_id}"
+            skeletons[s.skel_name] = bsk.build_skeleton([bsk.expand_points(s.pts + s.ctr[:, None])])
+    return skeletons
+
+
+def _staged_motion(s: _StagedPiece, sk: Any, fps: float) -> Any:
+    """The piece's skeleton points time-warped onto its beat grid at ``fps`` (frames up
+    to its last kept bar), as corpus motion; adds the FK errors to ``s.rep.info``."""
+    from learn2dance.offline.corpus import ballroom_skeleton as bsk
+    from learn2dance.offline.corpus.format import Motion
+
+    w = warp_motion(s.pts, s.ctr, s.grid, fps, sk)
+    err_src = bsk.fk_error(sk, w["source_root"], w["source_angles"], w["source_positions"])
+    err_out = bsk.fk_error(sk, w["root_pos"], w["angles"], w["positions"])
+    s.rep.info["fk_error_cm_source"] = {k: round(v, 3) for k, v in err_src.items()}
+    s.rep.info["fk_error_cm_output"] = {k: round(v, 3) for k, v in err_out.items()}
+    t_end = s.lay.bar_times[s.n_bars]
+    keep = w["times"] < t_end
+    return Motion(
+        skeleton=sk,
+        fps=float(fps),
+        start_s=float(w["times"][0]),
+        root_pos=w["root_pos"][keep],
+        angles=w["angles"][keep],
+        positions=w["positions"][keep],
+    )
+
+
+def _copy_music(s: _StagedPiece, pdir: Path) -> str | None:
+    """Copy the piece's music into ``pdir`` (as FLAC of the decoded audio when flagged
+    ``audio_transcoded_flac``); returns its file name (None without music)."""
+    if s.mp is None:
+        return None
+    import shutil
+
+    if "audio_transcoded_flac" in s.flags:
+        import soundfile as sf
+
+        from learn2dance.realtime.audio.files import load_audio
+
+        y_full, sr_full = load_audio(s.mp, sr=None, mono=False)
+        audio_name = "audio.flac"
+        sf.write(str(pdir / audio_name), y_full, sr_full, format="FLAC")
+    else:
+        audio_name = "audio.mp3"
+        shutil.copyfile(s.mp, pdir / audio_name)
+    return audio_name
+
+
+def _write_staged_piece(
+    out: Path, s: _StagedPiece, skeletons: dict[str, Any], fps: float, meter: int
+) -> None:
+    """Pass 2 for one piece: its motion, music and ``piece.json`` under ``out``."""
+    from learn2dance.offline.corpus.format import write_piece
+
+    d, rep, lay = s.dance, s.rep, s.lay
+    motion = None
+    if s.pts is not None:
+        motion = _staged_motion(s, skeletons[s.skel_name], fps)
+    pdir = out / "pieces" / d.piece_id
+    pdir.mkdir(parents=True, exist_ok=True)
+    audio_name = _copy_music(s, pdir)
+    nb = s.n_bars
+    beats = lay.beats[lay.beats[:, 0] < lay.bar_times[nb] - 1e-9]
+    write_piece(
+        out,
+        d.piece_id,
+        meter=meter,
+        bar_times=lay.bar_times[: nb + 1],
+        figures=s.figures,
+        audio_file=audio_name,
+        sample_rate=s.sr,
+        duration_s=s.duration,
+        beats=beats,
+        motion=motion,
+        skeleton_name=s.skel_name if motion is not None else None,
+        flags=s.flags,
+        source={
+            "dataset": "ballroom (ChoreoNet labels, Tang et al. 2018 skeletons)",
+            "name": d.name,
+            "dance_type": d.dance_type,
+            "dance_id": d.dance_id,
+            "start_s": d.start_s,
+            "end_s": d.end_s,
+            "durations_beats": d.durations,
+            "figure_start_beats": lay.figure_beats,
+            **rep.info,
+        },
+    )

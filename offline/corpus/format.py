@@ -347,63 +347,9 @@ def _load_piece(root: Path, pid: str, skels: dict[str, Skeleton], *, deep: bool)
     if not isinstance(d, dict):
         raise CorpusError(pj, None, "must be a JSON object")
     meter, bt, figures, beats = check_piece_fields(d, pj)
-    # audio
-    audio_file = sr = dur = None
-    a = d.get("audio")
-    if a is not None:
-        if not isinstance(a, dict) or not isinstance(a.get("file"), str):
-            raise CorpusError(pj, "audio.file", "must name the audio file (or set 'audio': null)")
-        audio_file = pdir / a["file"]
-        if not audio_file.is_file():
-            raise CorpusError(audio_file, None, f"audio file named in {pj} (audio.file) not found")
-        if "sample_rate" not in a:
-            raise CorpusError(pj, "audio.sample_rate", "missing sample rate (Hz)")
-        sr = int(_num(a["sample_rate"], pj, "audio.sample_rate", positive=True))
-        if "duration_s" not in a:
-            raise CorpusError(pj, "audio.duration_s", "missing audio duration (s)")
-        dur = _num(a["duration_s"], pj, "audio.duration_s", positive=True)
-        check_bars_in_audio(bt, dur, pj)
-        if deep:
-            import soundfile as sf
-
-            try:
-                info = sf.info(str(audio_file))
-                real = info.frames / info.samplerate
-                if abs(real - dur) > 0.5:
-                    raise CorpusError(
-                        pj, "audio.duration_s", f"says {dur:.2f} s but the file lasts {real:.2f} s"
-                    )
-            except CorpusError:
-                raise
-            except Exception:  # mp3 on old libsndfile etc.: header check is best-effort
-                pass
-    # motion
+    audio_file, sr, dur = _piece_audio(d.get("audio"), pj, pdir, bt, deep=deep)
     minfo = d.get("motion")
-    skel = None
-    if minfo is not None:
-        if not isinstance(minfo, dict) or not isinstance(minfo.get("file"), str):
-            raise CorpusError(
-                pj, "motion.file", "must name the motion .npz (or set 'motion': null)"
-            )
-        if "fps" not in minfo:
-            raise CorpusError(pj, "motion.fps", "missing motion frame rate (frames per second)")
-        fps = _num(minfo["fps"], pj, "motion.fps", positive=True)
-        start_s = _num(minfo.get("start_s", 0.0), pj, "motion.start_s")
-        sk = minfo.get("skeleton")
-        if sk not in skels:
-            raise CorpusError(
-                pj,
-                "motion.skeleton",
-                f"unknown skeleton {sk!r}; corpus.json defines {sorted(skels)}",
-            )
-        skel = skels[sk]
-        mf = pdir / minfo["file"]
-        if not mf.is_file():
-            raise CorpusError(mf, None, f"motion file named in {pj} (motion.file) not found")
-        if deep:
-            problem = motion_overlap_problem(bt, start_s, fps, _check_motion(mf, skel))
-            if problem:
-                raise CorpusError(pj, "motion.start_s", f"piece {pid!r}: {problem}")
+    skel = _piece_motion_skeleton(minfo, pj, pdir, pid, bt, skels, deep=deep)
     flags = d.get("flags", []) or []
     return Piece(
         id=str(d.get("id", pid)),
@@ -420,6 +366,86 @@ def _load_piece(root: Path, pid: str, skels: dict[str, Skeleton], *, deep: bool)
         flags=[str(f) for f in flags],
         source=d.get("source", {}) or {},
     )
+
+
+def _piece_audio(
+    a: Any, pj: Path, pdir: Path, bt: np.ndarray, *, deep: bool
+) -> tuple[Path | None, int | None, float | None]:
+    """``(audio file, sample rate, duration_s)`` of a piece.json ``audio`` entry (all None
+    for ``"audio": null``), checked against the bars (and, if ``deep``, the file header)."""
+    if a is None:
+        return None, None, None
+    if not isinstance(a, dict) or not isinstance(a.get("file"), str):
+        raise CorpusError(pj, "audio.file", "must name the audio file (or set 'audio': null)")
+    audio_file = pdir / a["file"]
+    if not audio_file.is_file():
+        raise CorpusError(audio_file, None, f"audio file named in {pj} (audio.file) not found")
+    if "sample_rate" not in a:
+        raise CorpusError(pj, "audio.sample_rate", "missing sample rate (Hz)")
+    sr = int(_num(a["sample_rate"], pj, "audio.sample_rate", positive=True))
+    if "duration_s" not in a:
+        raise CorpusError(pj, "audio.duration_s", "missing audio duration (s)")
+    dur = _num(a["duration_s"], pj, "audio.duration_s", positive=True)
+    check_bars_in_audio(bt, dur, pj)
+    if deep:
+        _check_audio_duration(audio_file, dur, pj)
+    return audio_file, sr, dur
+
+
+def _check_audio_duration(audio_file: Path, dur: float, pj: Path) -> None:
+    """Raise if the audio file's header says it lasts more than 0.5 s more or less than
+    ``dur``; best-effort (a format libsndfile cannot probe passes)."""
+    import soundfile as sf
+
+    try:
+        info = sf.info(str(audio_file))
+        real = info.frames / info.samplerate
+        if abs(real - dur) > 0.5:
+            raise CorpusError(
+                pj, "audio.duration_s", f"says {dur:.2f} s but the file lasts {real:.2f} s"
+            )
+    except CorpusError:
+        raise
+    except Exception:  # mp3 on old libsndfile etc.: header check is best-effort
+        pass
+
+
+def _piece_motion_skeleton(
+    minfo: Any,
+    pj: Path,
+    pdir: Path,
+    pid: str,
+    bt: np.ndarray,
+    skels: dict[str, Skeleton],
+    *,
+    deep: bool,
+) -> Skeleton | None:
+    """The skeleton of a piece.json ``motion`` entry (None for ``"motion": null``), after
+    checking the entry (and, if ``deep``, the motion file and its overlap with the bars)."""
+    if minfo is None:
+        return None
+    if not isinstance(minfo, dict) or not isinstance(minfo.get("file"), str):
+        raise CorpusError(pj, "motion.file", "must name the motion .npz (or set 'motion': null)")
+    if "fps" not in minfo:
+        raise CorpusError(pj, "motion.fps", "missing motion frame rate (frames per second)")
+    fps = _num(minfo["fps"], pj, "motion.fps", positive=True)
+    start_s = _num(minfo.get("start_s", 0.0), pj, "motion.start_s")
+    sk = minfo.get("skeleton")
+    if sk not in skels:
+        raise CorpusError(
+            pj,
+            "motion.skeleton",
+            f"unknown skeleton {sk!r}; corpus.json defines {sorted(skels)}",
+        )
+    skel = skels[sk]
+    mf = pdir / minfo["file"]
+    if not mf.is_file():
+        raise CorpusError(mf, None, f"motion file named in {pj} (motion.file) not found")
+    if deep:
+        problem = motion_overlap_problem(bt, start_s, fps, _check_motion(mf, skel))
+        if problem:
+            raise CorpusError(pj, "motion.start_s", f"piece {pid!r}: {problem}")
+    return skel
 
 
 def _check_motion(mf: Path, skel: Skeleton) -> int:

@@ -41,6 +41,7 @@ from __future__ import annotations
 import time
 from collections import Counter
 from collections.abc import Callable
+from dataclasses import dataclass, field
 from fractions import Fraction
 from typing import Any
 
@@ -351,6 +352,27 @@ def _audio_pieces(corpus: Corpus, progress: Progress | None) -> tuple[list[Piece
     return keep, skipped
 
 
+@dataclass
+class _Folds:
+    """What the folds of :func:`cross_validate` share (inputs, caches) and accumulate
+    (levels, per-piece rows, notes, warnings, unseen units)."""
+
+    corpus: Corpus
+    settings: TrainSettings
+    feats: FeatureCache
+    clusters: ClusterCache
+    order: list[str]  # ids of the pieces with audio, in corpus order
+    by_id: dict[str, Piece]
+    bars: dict[str, list[np.ndarray]]
+    seed: int
+    meter_mask: bool
+    notes: list[str]
+    acc: _Acc = field(default_factory=_Acc)
+    rows: list[dict[str, Any]] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
+    unseen_folds: list[dict[str, Any]] = field(default_factory=list)
+
+
 def cross_validate(
     corpus: Corpus,
     settings: TrainSettings | None = None,
@@ -382,81 +404,22 @@ def cross_validate(
             "folds stratified by meter: the shuffled split put every piece of a meter in "
             "one test fold"
         )
-    acc = _Acc()
-    rows: list[dict[str, Any]] = []
-    fold_info = []
-    warnings: list[str] = []
-    unseen_folds: list[dict[str, Any]] = []
     order = [p.id for p in pieces]
+    run = _Folds(corpus, settings, feats, clusters, order, by_id, bars, seed, meter_mask, notes)
+    fold_info = []
     for f, test_ids in enumerate(split):
         t0 = time.perf_counter()
-        train_c = corpus.subset([i for i in order if i not in set(test_ids)])
-        train_c.pieces = [p for p in train_c.pieces if p.has_audio]
-        tr = train_choreography(train_c, settings, features=feats, clusters=clusters)
-        un = _unseen(
-            [by_id[i] for i in test_ids], set(tr.labels), {q.meter for q in train_c.pieces}
-        )
-        if un["bars"]:
-            unseen_folds.append({"fold": f, "test_pieces": list(test_ids), **un})
-            warnings.append(
-                _unseen_message(
-                    f"fold {f} (test pieces {', '.join(test_ids)})", un, "its training folds"
-                )
-            )
-        majority = tr.summary["majority_unit"]
-        tests = [(by_id[i], bars[i]) for i in test_ids]
-        if len(test_ids) > 1:
-            src = [bars[test_ids[(k + 1) % len(test_ids)]] for k in range(len(test_ids))]
-        else:
-            other = order[(order.index(test_ids[0]) + 1) % len(order)]
-            src = [bars[other]]
-            notes.append(f"fold {f}: one test piece; shuffled_music uses piece {other}")
-        um = None
-        if meter_mask:
-            um = {u: [] for u in tr.labels}
-            for q in train_c.pieces:
-                for u in q.bar_unit_labels():
-                    um[u].append(q.meter)
-        if tr.ngram.n > 2:
-            ex = tr.ngram.expanded()
-            la, ls, sl = ex["log_A"], ex["log_start"], ex["state_label"]
-        else:
-            la, ls, sl = tr.ngram.log_A_, tr.ngram.log_start_, None
-        _evaluate_pieces(
-            tests,
-            src,
-            tr.labels,
-            tr.scorer.score_bars,
-            la,
-            ls,
-            tr.groups,
-            majority,
-            acc,
-            seed,
-            f,
-            rows,
-            um,
-            sl,
-        )
-        fold_info.append(
-            {
-                "fold": f,
-                "test_pieces": list(test_ids),
-                "n_labels": len(tr.labels),
-                "majority_unit": majority,
-                "unseen_in_training": un,
-                "seconds": round(time.perf_counter() - t0, 3),
-            }
-        )
+        info, n_train = _run_fold(run, f, test_ids)
+        fold_info.append(info)
         if progress:
             progress(
-                f"fold {f + 1}/{folds}: trained on {len(train_c.pieces)} pieces, tested {len(test_ids)} ({time.perf_counter() - t0:.1f} s)"
+                f"fold {f + 1}/{folds}: trained on {n_train} pieces, tested {len(test_ids)} ({time.perf_counter() - t0:.1f} s)"
             )
     # whole-corpus exchangeable groups for Fig. 6 and the ground-truth comparison
     full = train_choreography(corpus.subset(order), settings, features=feats, clusters=clusters)
     gdict = {u: set(v) for u, v in group_lists(full.groups, full.labels).items()}
     out = _result_header(corpus, pieces, skipped)
-    out.update(acc.summary())
+    out.update(run.acc.summary())
     out.update(
         {
             "mode": "cross_validation",
@@ -465,7 +428,7 @@ def cross_validate(
             "fold_split": split_how,
             "seed": seed,
             "fold_details": fold_info,
-            "per_piece": rows,
+            "per_piece": run.rows,
             "exchangeable_groups": {u: sorted(v) for u, v in gdict.items()},
             "exchangeable_ground_truth": _ground_truth_pr(corpus, full.groups, full.labels),
             "labels": full.labels,
@@ -475,14 +438,8 @@ def cross_validate(
             "figure_piece_counts": _figure_piece_counts(pieces),
             "settings": settings.to_dict(),
             "notes": notes,
-            "unseen_in_training": {
-                "bars": int(sum(u["bars"] for u in unseen_folds)),
-                "of_bars": int(sum(p.n_bars for p in pieces)),
-                "units": sorted({x for u in unseen_folds for x in u["units"]}),
-                "meters": sorted({x for u in unseen_folds for x in u["meters"]}),
-                "folds": unseen_folds,
-            },
-            "warnings": warnings,
+            "unseen_in_training": _unseen_summary(run.unseen_folds, pieces),
+            "warnings": run.warnings,
             "seconds": {
                 "total": round(time.perf_counter() - t_start, 3),
                 "features": round(feats.elapsed, 3),
@@ -492,6 +449,94 @@ def cross_validate(
         }
     )
     return out
+
+
+def _run_fold(run: _Folds, f: int, test_ids: list[str]) -> tuple[dict[str, Any], int]:
+    """Train on every piece but ``test_ids``, evaluate on those (fold ``f``); returns the
+    fold's ``fold_details`` entry and the number of training pieces."""
+    t0 = time.perf_counter()
+    train_c = run.corpus.subset([i for i in run.order if i not in set(test_ids)])
+    train_c.pieces = [p for p in train_c.pieces if p.has_audio]
+    tr = train_choreography(train_c, run.settings, features=run.feats, clusters=run.clusters)
+    un = _unseen(
+        [run.by_id[i] for i in test_ids], set(tr.labels), {q.meter for q in train_c.pieces}
+    )
+    if un["bars"]:
+        run.unseen_folds.append({"fold": f, "test_pieces": list(test_ids), **un})
+        run.warnings.append(
+            _unseen_message(
+                f"fold {f} (test pieces {', '.join(test_ids)})", un, "its training folds"
+            )
+        )
+    majority = tr.summary["majority_unit"]
+    tests = [(run.by_id[i], run.bars[i]) for i in test_ids]
+    um = _unit_meters(tr.labels, train_c) if run.meter_mask else None
+    la, ls, sl = _decoding_states(tr.ngram)
+    _evaluate_pieces(
+        tests,
+        _shuffled_music_sources(run, f, test_ids),
+        tr.labels,
+        tr.scorer.score_bars,
+        la,
+        ls,
+        tr.groups,
+        majority,
+        run.acc,
+        run.seed,
+        f,
+        run.rows,
+        um,
+        sl,
+    )
+    info = {
+        "fold": f,
+        "test_pieces": list(test_ids),
+        "n_labels": len(tr.labels),
+        "majority_unit": majority,
+        "unseen_in_training": un,
+        "seconds": round(time.perf_counter() - t0, 3),
+    }
+    return info, len(train_c.pieces)
+
+
+def _shuffled_music_sources(run: _Folds, f: int, test_ids: list[str]) -> list[list[np.ndarray]]:
+    """The bars whose music each test piece gets in the shuffled-music control: the next
+    test piece's, or with one test piece the next piece of the corpus (noted)."""
+    if len(test_ids) > 1:
+        return [run.bars[test_ids[(k + 1) % len(test_ids)]] for k in range(len(test_ids))]
+    other = run.order[(run.order.index(test_ids[0]) + 1) % len(run.order)]
+    run.notes.append(f"fold {f}: one test piece; shuffled_music uses piece {other}")
+    return [run.bars[other]]
+
+
+def _unit_meters(labels: list[str], train_c: Corpus) -> dict[str, list[int]]:
+    """{unit: the meter of every training bar of it} (the ``meter_mask`` restriction)."""
+    um: dict[str, list[int]] = {u: [] for u in labels}
+    for q in train_c.pieces:
+        for u in q.bar_unit_labels():
+            um[u].append(q.meter)
+    return um
+
+
+def _decoding_states(ngram: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """``(log_A, log_start, state_label)`` over an n-gram's decoding states: the labels
+    for a bigram (``state_label`` None), else its expanded histories."""
+    if ngram.n > 2:
+        ex = ngram.expanded()
+        return ex["log_A"], ex["log_start"], ex["state_label"]
+    return ngram.log_A_, ngram.log_start_, None
+
+
+def _unseen_summary(unseen_folds: list[dict[str, Any]], pieces: list[Piece]) -> dict[str, Any]:
+    """The ``unseen_in_training`` section: test bars whose unit or meter no training fold
+    had, over all folds."""
+    return {
+        "bars": int(sum(u["bars"] for u in unseen_folds)),
+        "of_bars": int(sum(p.n_bars for p in pieces)),
+        "units": sorted({x for u in unseen_folds for x in u["units"]}),
+        "meters": sorted({x for u in unseen_folds for x in u["meters"]}),
+        "folds": unseen_folds,
+    }
 
 
 def _figure_piece_counts(pieces: list[Piece]) -> dict[str, Any]:

@@ -22,12 +22,14 @@ from __future__ import annotations
 import json
 import os
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from learn2dance.realtime.beats.tracker import downbeats_to_bars, tempo_prior_kwargs, track_offline
+from learn2dance.realtime.beats.offline import track_offline
+from learn2dance.realtime.beats.tracker import downbeats_to_bars, tempo_prior_kwargs
 from learn2dance.realtime.errors import CorpusError, ModelError, ParameterError
 from learn2dance.realtime.motion.figure_models import (
     DEFAULT_BEAT_ACCENT,
@@ -235,57 +237,18 @@ def synth(
     from learn2dance.realtime.audio.files import load_audio
     from learn2dance.realtime.choreography.model import DanceModel
     from learn2dance.realtime.motion.bvh import write_bvh
-    from learn2dance.realtime.outputs.video import check_video_path
 
-    if not fps > 0:
-        raise ParameterError(f"--fps must be > 0, got {fps}")
-    if mode not in MODES:
-        raise ParameterError(f"--mode must be one of {'|'.join(MODES)}, got {mode!r}")
-    stem = output_stem(out)
-    for suffix in (".json", ".bvh"):  # before the slow steps, not when writing them
-        check_output_path(stem.with_suffix(suffix), kind="file", option="-o")
-    if video is not None:
-        check_video_path(video, option="--video")
+    stem = _check_synth_options(out, mode, fps, video)
     say = progress or (lambda s: None)
     model = DanceModel.load(model_dir)
-    if model.figure_models_meta is None or model.figure_models_arrays is None:
-        raise ModelError(
-            Path(model_dir) / "model.json",
-            "no figure_models section: train on a corpus with motion to synthesize motion",
-        )
-    fm = FigureModels.from_model(
-        model.figure_models_meta, model.figure_models_arrays, str(Path(model_dir) / "model.json")
-    )
+    fm = _figure_models_of(model, model_dir)
     y, sr = load_audio(audio, sr=model.sample_rate)
     duration = y.shape[0] / sr
-    beat_times = None
-    meter: int | None = None  # the music's meter, when estimated (multi-meter models)
     if bars_file is not None:
-        bar_times = read_bars_file(bars_file, duration)
-        bar_src = f"file {bars_file}"
+        mb = MusicBars(read_bars_file(bars_file, duration), None, None, f"file {bars_file}")
     else:
-        if int(model.meter) not in (2, 3, 4):
-            say(
-                f"note: the model's meter ({model.meter} beats per bar) is not one the beat "
-                "tracker follows (2, 3, 4): it estimates the meter of the music"
-            )
-        multi = model.tracked_meters if len(model.tracked_meters) > 1 else ()
-        say(
-            "tracking beats and bars"
-            + (f" (meter estimated among the model's {multi})" if multi else "")
-            + " ..."
-        )
-        bar_times, beat_times, bar_meter = track_bars(
-            y,
-            sr,
-            int(model.meter),
-            with_meter=True,
-            tempo_prior=model.tempo_prior if model_tempo else None,
-            meters=multi or None,
-        )
-        if multi:
-            meter = bar_meter
-        bar_src = "tracked"
+        mb = _track_music_bars(model, y, sr, model_tempo, say)
+    bar_times, beat_times, meter, bar_src = mb.bar_times, mb.beat_times, mb.meter, mb.source
     bar_times = bar_times[bar_times <= duration + 0.05]
     if bar_times.size < 2:
         raise ParameterError("no complete bar inside the audio")
@@ -317,16 +280,7 @@ def synth(
         "meter": int(meter or model.meter),
         "n_frames": int(n_out),
         "bvh": bvh_path.name,
-        "bars": [
-            {
-                "index": i,
-                "start_s": round(float(bar_times[i]), 6),
-                "duration_s": round(float(bar_times[i + 1] - bar_times[i]), 6),
-                "label": u,
-                "first_frame": int(np.ceil(bar_times[i] * fps - 1e-9)),
-            }
-            for i, u in enumerate(units)
-        ],
+        "bars": _bar_summaries(bar_times, units, fps),
     }
     stem.with_suffix(".json").write_text(json.dumps(summary, indent=1) + "\n", encoding="utf-8")
     if video is not None:
@@ -343,6 +297,87 @@ def synth(
         )
         summary["video"] = str(video)
     return summary
+
+
+def _check_synth_options(out: str | Path, mode: str, fps: float, video: str | Path | None) -> Path:
+    """Check :func:`synth`'s options and output paths before the slow steps (not when
+    writing them); returns the output path stem."""
+    from learn2dance.realtime.outputs.video import check_video_path
+
+    if not fps > 0:
+        raise ParameterError(f"--fps must be > 0, got {fps}")
+    if mode not in MODES:
+        raise ParameterError(f"--mode must be one of {'|'.join(MODES)}, got {mode!r}")
+    stem = output_stem(out)
+    for suffix in (".json", ".bvh"):
+        check_output_path(stem.with_suffix(suffix), kind="file", option="-o")
+    if video is not None:
+        check_video_path(video, option="--video")
+    return stem
+
+
+@dataclass
+class MusicBars:
+    """The bars :func:`synth` dances to: boundaries (T + 1,) s, the tracked beats (s; None
+    for a bars file), the music's meter when estimated (multi-meter models; else None)
+    and where the bars came from (``bars_source`` of OUT.json)."""
+
+    bar_times: np.ndarray
+    beat_times: np.ndarray | None
+    meter: int | None
+    source: str
+
+
+def _figure_models_of(model: Any, model_dir: str | Path) -> FigureModels:
+    """The dance figure models H^d of a loaded ``DanceModel`` (from ``model_dir``)."""
+    if model.figure_models_meta is None or model.figure_models_arrays is None:
+        raise ModelError(
+            Path(model_dir) / "model.json",
+            "no figure_models section: train on a corpus with motion to synthesize motion",
+        )
+    return model.figure_models  # built from that section by DanceModel
+
+
+def _track_music_bars(
+    model: Any, y: np.ndarray, sr: int, model_tempo: bool, say: Callable[[str], None]
+) -> MusicBars:
+    """Bars and beats tracked in the audio ``y`` for ``model`` (the meter estimated among
+    the model's tracked meters when it has several)."""
+    if int(model.meter) not in (2, 3, 4):
+        say(
+            f"note: the model's meter ({model.meter} beats per bar) is not one the beat "
+            "tracker follows (2, 3, 4): it estimates the meter of the music"
+        )
+    multi = model.tracked_meters if len(model.tracked_meters) > 1 else ()
+    say(
+        "tracking beats and bars"
+        + (f" (meter estimated among the model's {multi})" if multi else "")
+        + " ..."
+    )
+    bar_times, beat_times, bar_meter = track_bars(
+        y,
+        sr,
+        int(model.meter),
+        with_meter=True,
+        tempo_prior=model.tempo_prior if model_tempo else None,
+        meters=multi or None,
+    )
+    return MusicBars(bar_times, beat_times, bar_meter if multi else None, "tracked")
+
+
+def _bar_summaries(bar_times: np.ndarray, units: list[str], fps: float) -> list[dict[str, Any]]:
+    """The ``bars`` list of OUT.json: per bar its index, start, duration, unit label and
+    first output frame."""
+    return [
+        {
+            "index": i,
+            "start_s": round(float(bar_times[i]), 6),
+            "duration_s": round(float(bar_times[i + 1] - bar_times[i]), 6),
+            "label": u,
+            "first_frame": int(np.ceil(bar_times[i] * fps - 1e-9)),
+        }
+        for i, u in enumerate(units)
+    ]
 
 
 def render_video(
@@ -363,7 +398,7 @@ def render_video(
     import imageio_ffmpeg
 
     from learn2dance.realtime.engine.sinks import BarInfo, PoseFrame
-    from learn2dance.realtime.outputs.render import HeadlessBackend
+    from learn2dance.realtime.outputs.gl_backends import HeadlessBackend
     from learn2dance.realtime.outputs.video import check_video_path
 
     p = check_video_path(path, option="--video")

@@ -43,7 +43,7 @@ REPO = Path(__file__).resolve().parents[2]
 def frame_stream(y: np.ndarray, sr: int):
     """Per-frame (48-band flux, peak level, frame has sound) of a file, as the live
     tracker computes them; returns (diff (T, 48), level (T,), sound (T,) bool, fps)."""
-    from learn2dance.realtime.beats.tracker import file_frames
+    from learn2dance.realtime.beats.offline import file_frames
 
     ff = file_frames(y, sr, bands=True)
     return ff.bands, ff.level, ff.sound, ff.frontend.fps
@@ -186,7 +186,7 @@ def collect(
     depend on the rate (fmax = min(16 kHz, sr / 2); 1024-sample window below 32 kHz), so
     a model is trained for the rates it will run at (see ``realtime.beat_activation``)."""
     from learn2dance.realtime.audio.files import load_audio
-    from learn2dance.realtime.beats.tracker import track_offline
+    from learn2dance.realtime.beats.offline import track_offline
 
     jobs: list[tuple[str, object]] = []
     if data is not None and ballroom:

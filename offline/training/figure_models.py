@@ -36,6 +36,7 @@ and Cholesky factorisation never fail. Feature dimensions that never vary in tra
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -308,6 +309,33 @@ def _fit_left_to_right(
     return _LtrFit(a, mu, cv, gamma, ll, it, hist)
 
 
+@dataclass
+class _TrainingMotion:
+    """The corpus motion the figure models learn from: the first moving piece's skeleton
+    and frame rate, and per piece ``(piece, angles (F, D) unwrapped, root (F, 3), start_s)``
+    resampled to that rate."""
+
+    skel: Skeleton
+    fps: float
+    pieces: list[tuple[Piece, np.ndarray, np.ndarray, float]]
+
+
+@dataclass
+class _UnitFit:
+    """Settings of one unit's HMM fit (see :func:`train_figure_models`)."""
+
+    n_states: int
+    n_iter: int
+    tol: float
+    reg: float
+    retime: str
+
+
+#: one training bar of a unit: (features (n, 2D), heading-relative angles (n + 1, D),
+#: root (n + 1, 3), n frames, meter, phases (n + 1,))
+_Bar = tuple[np.ndarray, np.ndarray, np.ndarray, int, int, np.ndarray]
+
+
 def train_figure_models(
     corpus: Corpus,
     labels: list[str],
@@ -364,9 +392,70 @@ def train_figure_models(
     if retime not in ("none", "root", "pose"):
         raise ParameterError(f"retime must be 'none', 'root' or 'pose', got {retime!r}")
     notes: list[str] = []
+    motion = _training_motion(corpus, notes)
+    skel, fps = motion.skel, motion.fps
+    allang = np.concatenate([a for _, a, _, _ in motion.pieces])
+    centre = _circ_mean_deg(allang, axis=0)
+    feats_all, bars = _unit_bars(motion, centre, labels, beat_phase, notes)
+    fa = np.concatenate(feats_all)
+    active = fa.std(axis=0) > 1e-6
+    if not active.any():
+        raise ModelError(corpus.dir, "figure models: the motion never moves")
+    angle_min, angle_max = _angle_ranges(allang, centre)
+    home_root = np.concatenate([r for _, _, r, _ in motion.pieces]).mean(axis=0)
+
+    fit = _UnitFit(n_states, n_iter, tol, reg, retime)
+    meta_units: dict[str, Any] = {}
+    arrays: dict[str, np.ndarray] = {}
+    trained: list[str] = []
+    keys, meter_fallback = _model_keys(labels, bars)
+    total = len(keys)
+    with threadpool_limits(1):
+        for done, (key, lab, inst) in enumerate(keys, start=1):
+            if not inst:
+                notes.append(f"unit {lab}: no training bars with motion")
+            else:
+                unit_arrays, info = _train_unit(corpus, key, inst, skel, active, fit, notes)
+                i = len(trained)
+                arrays.update({f"u{i}_{k}": v for k, v in unit_arrays.items()})
+                meta_units[key] = {"index": i, "unit": lab, **info}
+                trained.append(key)
+            if progress is not None:
+                progress(done, total, lab)
+    if not trained:
+        raise ModelError(corpus.dir, "figure models: no bar of any label has motion")
+    arrays["active"] = active
+    arrays["angle_min"] = angle_min
+    arrays["angle_max"] = angle_max
+    arrays["centre"] = centre.reshape(-1, 3)
+    arrays["home_root"] = home_root
+    meta = {
+        "version": SECTION_VERSION,
+        "kind": "left-to-right GaussianHMM per bar unit, full covariances",
+        "features": "[d1, d2] of joint angles (eq. 4-6), degrees/frame at fps; wrap rule",
+        "rule": "wrap",
+        "root_heading": True,
+        "beat_phase": bool(beat_phase),
+        "retime": retime,
+        "skeleton": skel.to_dict(),
+        "fps": float(fps),
+        "n_states": int(n_states),
+        "n_mean": N_MEAN,
+        "labels": trained,
+        "units": meta_units,
+        "fallback": _label_fallbacks(labels, trained, meta_units, meter_fallback),
+        "n_active_dims": int(active.sum()),
+        "notes": notes,
+    }
+    return meta, arrays
+
+
+def _training_motion(corpus: Corpus, notes: list[str]) -> _TrainingMotion:
+    """The motion of the corpus pieces that have it and share the first one's skeleton
+    (the others get a note); raises :class:`ModelError` if no piece has motion."""
     skel: Skeleton | None = None
     fps = None
-    pieces = []  # (piece, angles (F, D) unwrapped, root (F, 3))
+    pieces = []
     for p in corpus.pieces:
         if not p.has_motion:
             notes.append(f"piece {p.id}: no motion, skipped")
@@ -383,13 +472,24 @@ def train_figure_models(
         pieces.append((p, ang, root, m.start_s))
     if skel is None or fps is None:
         raise ModelError(corpus.dir, "figure models: no piece of the corpus has motion")
-    d = skel.n_joints * 3
-    allang = np.concatenate([a for _, a, _, _ in pieces])
-    centre = _circ_mean_deg(allang, axis=0)
+    return _TrainingMotion(skel, fps, pieces)
 
-    feats_all, bars = [], {lab: [] for lab in labels}
+
+def _unit_bars(
+    motion: _TrainingMotion,
+    centre: np.ndarray,
+    labels: list[str],
+    beat_phase: bool,
+    notes: list[str],
+) -> tuple[list[np.ndarray], dict[str, list[_Bar]]]:
+    """Every piece's motion features, and the training bars of each label (each on the
+    360° branch nearest ``centre``, heading-relative, with its bar phases); bars of units
+    not in ``labels`` are counted in a note."""
+    skel, fps = motion.skel, motion.fps
+    feats_all: list[np.ndarray] = []
+    bars: dict[str, list[_Bar]] = {lab: [] for lab in labels}
     unknown: dict[str, int] = {}
-    for p, ang, root, start_s in pieces:
+    for p, ang, root, start_s in motion.pieces:
         # put every piece on the branch nearest the global circular mean
         ang = ang - 360.0 * np.round((ang.mean(axis=0) - centre) / 360.0)
         f = motion_features(ang)
@@ -415,10 +515,11 @@ def train_figure_models(
             bars[lab].append((f[k0:k1], a_rel, r_rel, k1 - k0, p.meter, phases))
     if unknown:
         notes.append(f"bar units not in labels, ignored: {sorted(unknown)}")
-    fa = np.concatenate(feats_all)
-    active = fa.std(axis=0) > 1e-6
-    if not active.any():
-        raise ModelError(corpus.dir, "figure models: the motion never moves")
+    return feats_all, bars
+
+
+def _angle_ranges(allang: np.ndarray, centre: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(angle_min, angle_max) (J, 3) degrees of the training angles around ``centre``."""
     wrapped = centre + (allang - centre + 180.0) % 360.0 - 180.0
     angle_min = wrapped.min(axis=0).reshape(-1, 3)
     angle_max = wrapped.max(axis=0).reshape(-1, 3)
@@ -426,15 +527,18 @@ def train_figure_models(
     # (a waltz turns): no range for it
     angle_min[0] = centre[:3] - 180.0
     angle_max[0] = centre[:3] + 180.0
-    home_root = np.concatenate([r for _, _, r, _ in pieces]).mean(axis=0)
+    return angle_min, angle_max
 
-    grid = np.linspace(0.0, 1.0, N_MEAN)
-    meta_units: dict[str, Any] = {}
-    arrays: dict[str, np.ndarray] = {}
-    trained: list[str] = []
-    # a unit danced in several meters (a figure used in 3/4 and 4/4) gets one model per
-    # meter, keyed "LABEL@METER"; the plain label falls back to its most frequent meter
-    keys: list[tuple[str, str, list]] = []  # (model key, unit label, bars)
+
+def _model_keys(
+    labels: list[str], bars: dict[str, list[_Bar]]
+) -> tuple[list[tuple[str, str, list[_Bar]]], dict[str, str]]:
+    """The models to train, ``(model key, unit label, bars)``, and the meter fallbacks.
+
+    A unit danced in several meters (a figure used in 3/4 and 4/4) gets one model per
+    meter, keyed ``"LABEL@METER"``; the plain label falls back to its most frequent meter.
+    """
+    keys: list[tuple[str, str, list[_Bar]]] = []
     meter_fallback: dict[str, str] = {}
     for lab in labels:
         inst = bars[lab]
@@ -446,121 +550,178 @@ def train_figure_models(
         for m in meters:
             keys.append((f"{lab}@{m}", lab, [b for b in inst if b[4] == m]))
         meter_fallback[lab] = f"{lab}@{max(meters, key=lambda m: counts[m])}"
-    total = len(keys)
-    with threadpool_limits(1):
-        for done, (key, lab, inst) in enumerate(keys, start=1):
-            if not inst:
-                notes.append(f"unit {lab}: no training bars with motion")
-                if progress is not None:
-                    progress(done, total, lab)
-                continue
-            lens = np.array([b[3] for b in inst])
-            med = float(np.median(lens))
-            p_u = int(max(1, min(n_states, med // 4)))
-            x = np.concatenate([f[:, active] for f, *_ in inst])
-            # mean trajectories on the phase grid
-            ma, mr = [], []
-            for _, a, r, _n, _m, ph in inst:
-                ma.append(np.stack([np.interp(grid, ph, a[:, j]) for j in range(d)], axis=1))
-                rr = r  # already x/z relative to the bar start, in its heading frame
-                mr.append(np.stack([np.interp(grid, ph, rr[:, j]) for j in range(3)], axis=1))
-            mean_angles = np.mean(ma, axis=0)
-            mean_root = np.mean(mr, axis=0)
-            if retime == "root":
-                mean_root = _retime_root_path(mean_root, mr)
-            elif retime == "pose":
-                mean_angles, mean_root = _retime_pose_path(skel, mean_angles, mean_root, ma, mr)
-            # left-to-right HMM, uniform-segmentation initialisation (a near-converged
-            # start: EM then needs a few iterations)
-            seg = [np.minimum((np.arange(n) * p_u) // n, p_u - 1) for n in lens]
-            s = np.concatenate(seg)
-            means = np.stack([x[s == i].mean(axis=0) for i in range(p_u)])
-            var = x.var(axis=0).mean()
-            covs = []
-            for i in range(p_u):
-                xi = x[s == i]
-                c = np.cov(xi, rowvar=False) if xi.shape[0] > 1 else np.eye(x.shape[1]) * var
-                covs.append(_floor_cov(np.atleast_2d(c), max(reg, 1e-2)))
-            a0 = _init_transmat(p_u, med)
-            try:
-                fit = _fit_left_to_right(
-                    x,
-                    lens,
-                    means,
-                    np.array(covs),
-                    a0,
-                    n_iter=n_iter,
-                    tol=tol * float(lens.sum()),
-                    reg=reg,
-                )
-                a, fmeans, fcovs = fit.transmat, fit.means, fit.covars
-                post, ll = fit.post, fit.loglik / x.shape[0]
-                occ = post.sum(axis=0) / len(inst)
-                if not np.isfinite(ll):
-                    raise ValueError("non-finite log-likelihood")
-            except (ValueError, np.linalg.LinAlgError) as e:
-                notes.append(f"unit {key}: EM failed ({e}); kept the initial segmentation model")
-                a, fmeans, fcovs = a0, means, np.array(covs)
-                post = np.eye(p_u)[s]
-                occ = np.full(p_u, med / p_u)
-                ll = float("nan")
-            mask = np.eye(p_u, dtype=bool) | np.eye(p_u, k=1, dtype=bool)
-            if np.any(a[~mask] != 0.0):
-                raise ModelError(corpus.dir, f"figure model {key}: left-to-right structure lost")
-            covs = np.array([_floor_cov(c, reg) for c in fcovs])
-            # instance variation per state: residuals of the features from the unit's mean
-            # feature trajectory at the same phase, weighted by the state posteriors
-            fbar = np.mean(
-                [
-                    np.stack(
-                        [np.interp(grid, np.arange(n) / n, f[:, k]) for k in range(x.shape[1])], 1
-                    )
-                    for f, n in ((b[0][:, active], b[3]) for b in inst)
-                ],
-                axis=0,
+    return keys, meter_fallback
+
+
+def _train_unit(
+    corpus: Corpus,
+    key: str,
+    inst: list[_Bar],
+    skel: Skeleton,
+    active: np.ndarray,
+    fit: _UnitFit,
+    notes: list[str],
+) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    """Train the model ``key`` on its bars ``inst``: the unit's arrays (without the
+    ``u{i}_`` prefix) and its ``meta["units"]`` entry (without index and unit)."""
+    lens = np.array([b[3] for b in inst])
+    med = float(np.median(lens))
+    p_u = int(max(1, min(fit.n_states, med // 4)))
+    x = np.concatenate([f[:, active] for f, *_ in inst])
+    mean_angles, mean_root = _mean_trajectories(inst, skel, fit.retime)
+    hmm = _fit_unit_hmm(x, lens, p_u, med, fit, key, notes)
+    a = hmm.transmat
+    mask = np.eye(p_u, dtype=bool) | np.eye(p_u, k=1, dtype=bool)
+    if np.any(a[~mask] != 0.0):
+        raise ModelError(corpus.dir, f"figure model {key}: left-to-right structure lost")
+    covs = np.array([_floor_cov(c, fit.reg) for c in hmm.covars])
+    rcov = _residual_covars(inst, active, hmm.post, covs, fit.reg)
+    unit_arrays = {
+        "transmat": a,
+        "startprob": np.eye(p_u)[0],
+        "means": np.asarray(hmm.means, float),
+        "covars": covs,
+        "resid_covars": np.array(rcov),
+        "occupancy": hmm.occupancy,
+        "mean_angles": mean_angles,
+        "mean_root": mean_root,
+    }
+    ll = hmm.loglik
+    info = {
+        "n_bars": len(inst),
+        "n_frames_median": med,
+        "n_states": p_u,
+        "train_loglik_per_frame": round(ll, 4) if np.isfinite(ll) else None,
+        "em_iterations": int(hmm.n_iter) if np.isfinite(ll) else 0,
+    }
+    return unit_arrays, info
+
+
+def _mean_trajectories(
+    inst: list[_Bar], skel: Skeleton, retime: str
+) -> tuple[np.ndarray, np.ndarray]:
+    """The unit's mean joint-angle (N_MEAN, D) and root (N_MEAN, 3) trajectories on the
+    phase grid, re-timed as ``retime`` says."""
+    grid = np.linspace(0.0, 1.0, N_MEAN)
+    d = skel.n_joints * 3
+    ma, mr = [], []
+    for _, a, r, _n, _m, ph in inst:
+        ma.append(np.stack([np.interp(grid, ph, a[:, j]) for j in range(d)], axis=1))
+        rr = r  # already x/z relative to the bar start, in its heading frame
+        mr.append(np.stack([np.interp(grid, ph, rr[:, j]) for j in range(3)], axis=1))
+    mean_angles = np.mean(ma, axis=0)
+    mean_root = np.mean(mr, axis=0)
+    if retime == "root":
+        mean_root = _retime_root_path(mean_root, mr)
+    elif retime == "pose":
+        mean_angles, mean_root = _retime_pose_path(skel, mean_angles, mean_root, ma, mr)
+    return mean_angles, mean_root
+
+
+@dataclass
+class _UnitHmm:
+    """A unit's fitted (or, if EM failed, initial) HMM: transitions (P, P), means (P, D),
+    covariances (P, D, D), state posteriors (T, P), occupancy (P,) frames per bar,
+    log-likelihood per frame (nan if EM failed) and EM iterations."""
+
+    transmat: np.ndarray
+    means: np.ndarray
+    covars: np.ndarray
+    post: np.ndarray
+    occupancy: np.ndarray
+    loglik: float
+    n_iter: int
+
+
+def _fit_unit_hmm(
+    x: np.ndarray,
+    lens: np.ndarray,
+    p_u: int,
+    med: float,
+    fit: _UnitFit,
+    key: str,
+    notes: list[str],
+) -> _UnitHmm:
+    """Left-to-right HMM of ``p_u`` states on the unit's features ``x`` (bars of
+    ``lens`` frames), initialised by uniform segmentation (a near-converged start: EM
+    then needs a few iterations); if EM fails the initial model is kept (noted)."""
+    seg = [np.minimum((np.arange(n) * p_u) // n, p_u - 1) for n in lens]
+    s = np.concatenate(seg)
+    means = np.stack([x[s == i].mean(axis=0) for i in range(p_u)])
+    var = x.var(axis=0).mean()
+    covs = []
+    for i in range(p_u):
+        xi = x[s == i]
+        c = np.cov(xi, rowvar=False) if xi.shape[0] > 1 else np.eye(x.shape[1]) * var
+        covs.append(_floor_cov(np.atleast_2d(c), max(fit.reg, 1e-2)))
+    a0 = _init_transmat(p_u, med)
+    try:
+        res = _fit_left_to_right(
+            x,
+            lens,
+            means,
+            np.array(covs),
+            a0,
+            n_iter=fit.n_iter,
+            tol=fit.tol * float(lens.sum()),
+            reg=fit.reg,
+        )
+        ll = res.loglik / x.shape[0]
+        occ = res.post.sum(axis=0) / len(lens)
+        if not np.isfinite(ll):
+            raise ValueError("non-finite log-likelihood")
+    except (ValueError, np.linalg.LinAlgError) as e:
+        notes.append(f"unit {key}: EM failed ({e}); kept the initial segmentation model")
+        post = np.eye(p_u)[s]
+        return _UnitHmm(a0, means, np.array(covs), post, np.full(p_u, med / p_u), np.nan, 0)
+    return _UnitHmm(res.transmat, res.means, res.covars, res.post, occ, ll, res.n_iter)
+
+
+def _residual_covars(
+    inst: list[_Bar], active: np.ndarray, post: np.ndarray, covs: np.ndarray, reg: float
+) -> list[np.ndarray]:
+    """Instance variation per state: the covariance of the features' residuals from the
+    unit's mean feature trajectory at the same phase, weighted by the state posteriors
+    (a state with under 2 frames of weight keeps its emission covariance)."""
+    grid = np.linspace(0.0, 1.0, N_MEAN)
+    n_dims = int(active.sum())
+    fbar = np.mean(
+        [
+            np.stack([np.interp(grid, np.arange(n) / n, f[:, k]) for k in range(n_dims)], 1)
+            for f, n in ((b[0][:, active], b[3]) for b in inst)
+        ],
+        axis=0,
+    )
+    res = np.concatenate(
+        [
+            f[:, active]
+            - np.stack(
+                [np.interp(np.arange(n) / n, grid, fbar[:, k]) for k in range(n_dims)],
+                1,
             )
-            res = np.concatenate(
-                [
-                    f[:, active]
-                    - np.stack(
-                        [np.interp(np.arange(n) / n, grid, fbar[:, k]) for k in range(x.shape[1])],
-                        1,
-                    )
-                    for f, n in ((b[0], b[3]) for b in inst)
-                ]
-            )
-            rcov = []
-            for st in range(p_u):
-                w = post[:, st]
-                if w.sum() < 2:
-                    rcov.append(covs[st])
-                    continue
-                c = (res * w[:, None]).T @ res / w.sum()
-                rcov.append(_floor_cov(c, reg))
-            i = len(trained)
-            g = f"u{i}_"
-            arrays[g + "transmat"] = a
-            arrays[g + "startprob"] = np.eye(p_u)[0]
-            arrays[g + "means"] = np.asarray(fmeans, float)
-            arrays[g + "covars"] = covs
-            arrays[g + "resid_covars"] = np.array(rcov)
-            arrays[g + "occupancy"] = occ
-            arrays[g + "mean_angles"] = mean_angles
-            arrays[g + "mean_root"] = mean_root
-            meta_units[key] = {
-                "index": i,
-                "unit": lab,
-                "n_bars": len(inst),
-                "n_frames_median": med,
-                "n_states": p_u,
-                "train_loglik_per_frame": round(ll, 4) if np.isfinite(ll) else None,
-                "em_iterations": int(fit.n_iter) if np.isfinite(ll) else 0,
-            }
-            trained.append(key)
-            if progress is not None:
-                progress(done, total, lab)
-    if not trained:
-        raise ModelError(corpus.dir, "figure models: no bar of any label has motion")
+            for f, n in ((b[0], b[3]) for b in inst)
+        ]
+    )
+    rcov = []
+    for st in range(post.shape[1]):
+        w = post[:, st]
+        if w.sum() < 2:
+            rcov.append(covs[st])
+            continue
+        c = (res * w[:, None]).T @ res / w.sum()
+        rcov.append(_floor_cov(c, reg))
+    return rcov
+
+
+def _label_fallbacks(
+    labels: list[str],
+    trained: list[str],
+    meta_units: dict[str, Any],
+    meter_fallback: dict[str, str],
+) -> dict[str, str]:
+    """``meta["fallback"]``: the model of a label without its own (its most frequent
+    meter's for a multi-meter unit, else another bar of the same figure, else the most
+    frequent unit)."""
     counts = {lab: meta_units[lab]["n_bars"] for lab in trained}
     most = max(trained, key=lambda k: counts[k])
     fallback = dict(meter_fallback)
@@ -570,27 +731,4 @@ def train_figure_models(
         base = lab.split("#", 1)[0]
         same = [t for t in trained if t.split("#", 1)[0] == base]
         fallback[lab] = same[0] if same else most
-    arrays["active"] = active
-    arrays["angle_min"] = angle_min
-    arrays["angle_max"] = angle_max
-    arrays["centre"] = centre.reshape(-1, 3)
-    arrays["home_root"] = home_root
-    meta = {
-        "version": SECTION_VERSION,
-        "kind": "left-to-right GaussianHMM per bar unit, full covariances",
-        "features": "[d1, d2] of joint angles (eq. 4-6), degrees/frame at fps; wrap rule",
-        "rule": "wrap",
-        "root_heading": True,
-        "beat_phase": bool(beat_phase),
-        "retime": retime,
-        "skeleton": skel.to_dict(),
-        "fps": float(fps),
-        "n_states": int(n_states),
-        "n_mean": N_MEAN,
-        "labels": trained,
-        "units": meta_units,
-        "fallback": fallback,
-        "n_active_dims": int(active.sum()),
-        "notes": notes,
-    }
-    return meta, arrays
+    return fallback

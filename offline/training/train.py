@@ -186,39 +186,17 @@ def train_choreography(
     if not corpus.pieces:
         raise CorpusError(corpus.dir, "pieces", "no pieces to train on")
     labels = unit_order({u for p in corpus.pieces for u in p.bar_unit_labels()})
-    bars_by_unit: dict[str, list[np.ndarray]] = {u: [] for u in labels}
     notes: list[str] = []
-    clist: list[tuple[list[str], np.ndarray]] = []
-    cinfo: dict[str, dict[str, Any]] = {}
-    n_audio_bars = 0
     t0 = time.perf_counter()
-    for p in corpus.pieces:
-        bars = features.get(p)
-        if bars is None:
-            notes.append(f"piece {p.id}: no audio; used for transitions only")
-            continue
-        units = p.bar_unit_labels()
-        for u, b in zip(units, bars, strict=False):
-            bars_by_unit[u].append(b)
-        n_audio_bars += len(bars)
+    bars_by_unit, n_audio_bars = _bars_by_unit(corpus, labels, features, notes)
     t_feat = time.perf_counter() - t0
     if n_audio_bars == 0:
         raise CorpusError(corpus.dir, "pieces", "no piece has audio: cannot train the music models")
     t0 = time.perf_counter()
-    for p in corpus.pieces:
-        bars = features.get(p)
-        if bars is None:
-            continue
-        c = clusters.get(p, bars)
-        clist.append((p.bar_unit_labels(), c.labels))
-        cinfo[p.id] = {
-            "k": c.k,
-            "silhouette": None if not np.isfinite(c.silhouette) else round(c.silhouette, 4),
-        }
-    groups = groups_from_clusterings(clist, labels)
+    groups, cinfo, n_clustered = _exchangeable_groups(corpus, labels, features, clusters)
     t_x = time.perf_counter() - t0
     if progress:
-        progress(f"exchangeable groups from {len(clist)} pieces ({t_x:.1f} s)")
+        progress(f"exchangeable groups from {n_clustered} pieces ({t_x:.1f} s)")
     t0 = time.perf_counter()
 
     def _mm_progress(done: int, total: int, unit: str) -> None:
@@ -257,6 +235,45 @@ def train_choreography(
         "notes": notes,
     }
     return TrainedChoreography(labels, tm.scorer, ng, groups, tm.info, cinfo, summary)
+
+
+def _bars_by_unit(
+    corpus: Corpus, labels: list[str], features: FeatureCache, notes: list[str]
+) -> tuple[dict[str, list[np.ndarray]], int]:
+    """The CSCC bar features of every piece with audio, grouped by bar unit, and their
+    number; a piece without audio gets a note."""
+    bars_by_unit: dict[str, list[np.ndarray]] = {u: [] for u in labels}
+    n_audio_bars = 0
+    for p in corpus.pieces:
+        bars = features.get(p)
+        if bars is None:
+            notes.append(f"piece {p.id}: no audio; used for transitions only")
+            continue
+        units = p.bar_unit_labels()
+        for u, b in zip(units, bars, strict=False):
+            bars_by_unit[u].append(b)
+        n_audio_bars += len(bars)
+    return bars_by_unit, n_audio_bars
+
+
+def _exchangeable_groups(
+    corpus: Corpus, labels: list[str], features: FeatureCache, clusters: ClusterCache
+) -> tuple[np.ndarray, dict[str, dict[str, Any]], int]:
+    """X: the exchangeable groups (N, N) from the per-piece clusterings of the pieces with
+    audio, each clustered piece's ``{k, silhouette}`` (by piece id) and their number."""
+    clist: list[tuple[list[str], np.ndarray]] = []
+    cinfo: dict[str, dict[str, Any]] = {}
+    for p in corpus.pieces:
+        bars = features.get(p)
+        if bars is None:
+            continue
+        c = clusters.get(p, bars)
+        clist.append((p.bar_unit_labels(), c.labels))
+        cinfo[p.id] = {
+            "k": c.k,
+            "silhouette": None if not np.isfinite(c.silhouette) else round(c.silhouette, 4),
+        }
+    return groups_from_clusterings(clist, labels), cinfo, len(clist)
 
 
 def model_files(

@@ -1,5 +1,7 @@
-"""Reading audio files into float32 arrays (wav, flac, ogg via soundfile; mp3 and others
-via soundfile when libsndfile supports it, else librosa/audioread)."""
+"""Reading audio files into float32 arrays: soundfile (libsndfile: wav, flac, ogg, mp3 and
+more) and, when the sample rate differs, :func:`learn2dance.realtime.audio.resample.resample`
+(soxr). Formats libsndfile cannot decode (m4a/aac, ...) fall back to librosa/audioread when
+librosa is installed (the "train" extra); the show install does not need it."""
 
 from __future__ import annotations
 
@@ -8,13 +10,15 @@ from pathlib import Path
 
 import numpy as np
 
-from learn2dance.realtime.errors import AudioError
+from learn2dance.realtime.audio.resample import resample
+from learn2dance.realtime.errors import AudioError, ParameterError
 
 
 def _librosa_load(path: Path) -> tuple[np.ndarray, int]:
     """``librosa.load`` (native rate, all channels) without its fallback chatter: the
     "PySoundFile failed. Trying audioread instead." UserWarning and the audioread
-    deprecation FutureWarning. A file it cannot decode still raises."""
+    deprecation FutureWarning. A file it cannot decode still raises; without librosa (the
+    show install) this raises ImportError."""
     import librosa
 
     with warnings.catch_warnings():
@@ -30,8 +34,8 @@ def load_audio(
 ) -> tuple[np.ndarray, int]:
     """Return ``(samples, sample_rate)``: float32, shape (n,) if mono else (n, channels).
 
-    Resampled to ``sr`` (Hz) if given (soxr via librosa). Raises :class:`AudioError`
-    naming the file when it cannot be read.
+    Resampled to ``sr`` (Hz) if given (soxr, the same numbers as librosa's default
+    ``soxr_hq``). Raises :class:`AudioError` naming the file when it cannot be read.
     """
     p = Path(path)
     if p.is_dir():
@@ -46,6 +50,12 @@ def load_audio(
         try:
             y, file_sr = _librosa_load(p)
             y = np.atleast_2d(y).T.astype(np.float32)
+        except ImportError:
+            sf_why = str(e_sf).splitlines()[0] if str(e_sf) else type(e_sf).__name__
+            raise AudioError(
+                f"{p}: cannot decode audio (soundfile: {sf_why}); convert it to wav, flac or "
+                'ogg, or add the librosa/audioread decoders: pip install "learn2dance[train]"'
+            ) from e_sf
         except Exception as e:
             why = f"{type(e).__name__}: {e}" if str(e) else type(e).__name__
             sf_why = str(e_sf).splitlines()[0] if str(e_sf) else type(e_sf).__name__
@@ -53,11 +63,10 @@ def load_audio(
     if mono:
         y = y.mean(axis=1)
     if sr is not None and sr != file_sr:
-        import librosa
-
-        y = librosa.resample(
-            y.T if not mono else y, orig_sr=file_sr, target_sr=sr, res_type="soxr_hq"
-        )
+        try:
+            y = resample(y if mono else y.T, int(file_sr), int(sr))
+        except ParameterError as e:
+            raise AudioError(f"{p}: cannot resample {file_sr} -> {sr} Hz ({e})") from e
         if not mono:
             y = y.T
         file_sr = sr

@@ -101,18 +101,7 @@ def synth_track(
         bpms = np.linspace(bpm, bpm_end, n_beats)
     if jump_bar is not None:
         bpms[jump_bar * meter :] *= jump_factor
-    t = lead_in_s + 0.1
-    beats = np.empty(n_beats)
-    events: dict = {}
-    for k in range(n_beats):
-        if silence_bar is not None and k == silence_bar * meter:
-            events["silence"] = (t, t + silence_s)
-            t += silence_s
-        if jump_bar is not None and k == jump_bar * meter:
-            events["jump_s"] = t
-        beats[k] = t
-        t += 60.0 / bpms[k]
-    end = t + 0.5
+    beats, events, end = _beat_times(bpms, meter, lead_in_s, silence_bar, silence_s, jump_bar)
     y = np.zeros(int(end * sr) + 1)
     # chords: triads from a random progression, one per bar
     roots = rng.choice([0, 2, 4, 5, 7, 9], size=bars)
@@ -123,19 +112,7 @@ def synth_track(
         p = positions[k]
         if p == 1:
             _add(y, inst["kick"], bt, sr, 1.0)
-            bar = k // meter
-            dur = meter * ibi
-            nb = int(dur * sr)
-            tt = np.arange(nb) / sr
-            env = np.minimum(1.0, tt / 0.01) * np.exp(-tt / (dur * 0.8))
-            r = int(roots[bar])
-            chord = np.zeros(nb)
-            for semi in (0, 4 if r in (0, 5, 7) else 3, 7):
-                f0 = 261.63 * 2 ** ((r + semi) / 12.0)
-                chord += np.sin(2 * np.pi * f0 * tt) + 0.3 * np.sin(4 * np.pi * f0 * tt)
-            _add(y, 0.06 * chord * env, bt, sr)
-            fb = 65.41 * 2 ** (r / 12.0)
-            _add(y, 0.35 * np.sin(2 * np.pi * fb * tt) * np.exp(-tt / 0.4), bt, sr)
+            _add_bar_chord(y, int(roots[k // meter]), bt, meter * ibi, sr)
         elif meter % 2 == 0 and p == meter // 2 + 1:
             _add(y, inst["kick"], bt, sr, 0.6)
             _add(y, inst["snare"], bt, sr, 0.7)
@@ -150,14 +127,61 @@ def synth_track(
         y[int(a * sr) : int(b * sr)] = 0.0
     y = np.clip(y / max(1.0, np.max(np.abs(y)) / 0.9), -1.0, 1.0)
     if start_s > 0:
-        y = y[int(round(start_s * sr)) :]
-        keep = beats >= start_s
-        beats, positions = beats[keep] - start_s, positions[keep]
-        events = {
-            k: (tuple(x - start_s for x in v) if isinstance(v, tuple) else v - start_s)
-            for k, v in events.items()
-        }
+        y, beats, positions, events = _cut_start(y, sr, beats, positions, events, start_s)
     y = y.astype(np.float32)
     if stereo:
         y = np.stack([y, 0.8 * y], axis=1)
     return SynthTrack(y=y, sr=sr, beats=beats, positions=positions, meter=meter, events=events)
+
+
+def _beat_times(
+    bpms: np.ndarray,
+    meter: int,
+    lead_in_s: float,
+    silence_bar: int | None,
+    silence_s: float,
+    jump_bar: int | None,
+) -> tuple[np.ndarray, dict, float]:
+    """(beat times (s), events: ``silence`` (start, end) and ``jump_s``, end of the track
+    (s)) for per-beat tempi ``bpms``."""
+    t = lead_in_s + 0.1
+    beats = np.empty(bpms.size)
+    events: dict = {}
+    for k in range(bpms.size):
+        if silence_bar is not None and k == silence_bar * meter:
+            events["silence"] = (t, t + silence_s)
+            t += silence_s
+        if jump_bar is not None and k == jump_bar * meter:
+            events["jump_s"] = t
+        beats[k] = t
+        t += 60.0 / bpms[k]
+    return beats, events, t + 0.5
+
+
+def _add_bar_chord(y: np.ndarray, r: int, bt: float, dur: float, sr: int) -> None:
+    """A triad on root ``r`` (semitones above C4) and its bass note, for one bar of
+    ``dur`` s from ``bt`` s."""
+    nb = int(dur * sr)
+    tt = np.arange(nb) / sr
+    env = np.minimum(1.0, tt / 0.01) * np.exp(-tt / (dur * 0.8))
+    chord = np.zeros(nb)
+    for semi in (0, 4 if r in (0, 5, 7) else 3, 7):
+        f0 = 261.63 * 2 ** ((r + semi) / 12.0)
+        chord += np.sin(2 * np.pi * f0 * tt) + 0.3 * np.sin(4 * np.pi * f0 * tt)
+    _add(y, 0.06 * chord * env, bt, sr)
+    fb = 65.41 * 2 ** (r / 12.0)
+    _add(y, 0.35 * np.sin(2 * np.pi * fb * tt) * np.exp(-tt / 0.4), bt, sr)
+
+
+def _cut_start(
+    y: np.ndarray, sr: int, beats: np.ndarray, positions: np.ndarray, events: dict, start_s: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict]:
+    """Cut the first ``start_s`` seconds; the ground truth shifted with them."""
+    y = y[int(round(start_s * sr)) :]
+    keep = beats >= start_s
+    beats, positions = beats[keep] - start_s, positions[keep]
+    events = {
+        k: (tuple(x - start_s for x in v) if isinstance(v, tuple) else v - start_s)
+        for k, v in events.items()
+    }
+    return y, beats, positions, events

@@ -1,4 +1,4 @@
-"""Causal beat and bar tracking for live audio, and an offline (look-ahead) mode.
+"""Causal beat and bar tracking for live audio.
 
 Method (live, :class:`BeatTracker`)
 -----------------------------------
@@ -50,11 +50,7 @@ back by up to 0.2 of a period (0.5 for a beat emitted after a hop across phase 0
 Predictions (``next_beat_s``, ``next_downbeat_s``, :meth:`BeatTracker.predict`) look
 one beat and up to one bar ahead.
 
-Offline (:func:`track_offline`) runs the same front end, then Viterbi decoding of the
-same beat state space (same prior, comb on a centred window) over the whole file, and
-Viterbi over bar positions per meter. Its default activation is the hand-made one (the
-corpus importer and ``l2d synth`` were measured with it); ``activation="learned"`` is
-available.
+The offline (look-ahead) mode over a whole file is :mod:`~learn2dance.realtime.beats.offline`.
 """
 
 from __future__ import annotations
@@ -66,19 +62,17 @@ from typing import Any
 import numpy as np
 import scipy.fft as _sfft
 
-from learn2dance.realtime.beats.activation import LearnedActivation, default_path, features
+from learn2dance.realtime.beats.activation import LearnedActivation, default_path
 from learn2dance.realtime.beats.frontend import ONSET_DELAY_FRAMES, BeatStateSpace, OnsetFrontend
 from learn2dance.realtime.errors import ParameterError
 
 __all__ = [
     "BeatEvent",
     "BeatTracker",
-    "OfflineBeats",
     "downbeats_to_bars",
     "make_activation",
     "tempo_prior_from_bars",
     "tempo_prior_kwargs",
-    "track_offline",
 ]
 
 _METERS = (2, 3, 4)
@@ -120,18 +114,6 @@ class BeatEvent:
     reported_s: float  #: audio time when the tracker emitted it (end of that block)
     next_beat_s: float  #: predicted time of the next beat
     next_downbeat_s: float  #: predicted time of the next downbeat (after this beat)
-
-
-@dataclass
-class OfflineBeats:
-    """Offline result: ``beats`` (B,) s, ``positions`` (B,) int (1 = downbeat),
-    ``downbeats`` (D,) s, ``tempo_bpm`` (median inter-beat interval), ``meter``."""
-
-    beats: np.ndarray
-    positions: np.ndarray
-    downbeats: np.ndarray
-    tempo_bpm: float
-    meter: int
 
 
 _ACT_CACHE: dict[str, dict] = {}
@@ -334,6 +316,33 @@ def comb_loglik(x: np.ndarray, ss: BeatStateSpace, strength: float) -> np.ndarra
     return strength / ss.fps * 8.0 * (score - score.max())
 
 
+def _check_settings(
+    sample_rate: int,
+    meter: int | None,
+    channels: int,
+    bpm_range: tuple[float, float],
+    tempo_prior_bpm: float,
+    tempo_prior_octaves: float,
+) -> None:
+    """Raise :class:`ParameterError` for settings :class:`BeatTracker` cannot run with."""
+    min_bpm, max_bpm = bpm_range
+    if not (8000 <= int(sample_rate) <= 192000):
+        raise ParameterError(f"BeatTracker: sample_rate must be 8000..192000 Hz, got {sample_rate}")
+    if channels < 1:
+        raise ParameterError(f"BeatTracker: channels must be >= 1, got {channels}")
+    if not (20.0 <= min_bpm < max_bpm <= 400.0):
+        raise ParameterError(
+            f"BeatTracker: need 20 <= min_bpm < max_bpm <= 400, got {min_bpm}, {max_bpm}"
+        )
+    if meter is not None and meter not in _METERS:
+        raise ParameterError(f"BeatTracker: meter must be None, 2, 3 or 4, got {meter}")
+    if not (tempo_prior_octaves > 0 and min_bpm <= tempo_prior_bpm <= max_bpm):
+        raise ParameterError(
+            "BeatTracker: need tempo_prior_octaves > 0 and min_bpm <= tempo_prior_bpm <= "
+            f"max_bpm, got {tempo_prior_octaves}, {tempo_prior_bpm}"
+        )
+
+
 class BeatTracker:
     """Causal beat, bar and tempo tracker (one stage of the live engine).
 
@@ -399,23 +408,9 @@ class BeatTracker:
         activation: str | Path = "learned",
     ) -> None:
         self._meters = _candidate_meters(meters, "BeatTracker")
-        if not (8000 <= int(sample_rate) <= 192000):
-            raise ParameterError(
-                f"BeatTracker: sample_rate must be 8000..192000 Hz, got {sample_rate}"
-            )
-        if channels < 1:
-            raise ParameterError(f"BeatTracker: channels must be >= 1, got {channels}")
-        if not (20.0 <= min_bpm < max_bpm <= 400.0):
-            raise ParameterError(
-                f"BeatTracker: need 20 <= min_bpm < max_bpm <= 400, got {min_bpm}, {max_bpm}"
-            )
-        if meter is not None and meter not in _METERS:
-            raise ParameterError(f"BeatTracker: meter must be None, 2, 3 or 4, got {meter}")
-        if not (tempo_prior_octaves > 0 and min_bpm <= tempo_prior_bpm <= max_bpm):
-            raise ParameterError(
-                "BeatTracker: need tempo_prior_octaves > 0 and min_bpm <= tempo_prior_bpm <= "
-                f"max_bpm, got {tempo_prior_octaves}, {tempo_prior_bpm}"
-            )
+        _check_settings(
+            sample_rate, meter, channels, (min_bpm, max_bpm), tempo_prior_bpm, tempo_prior_octaves
+        )
         self.sample_rate = int(sample_rate)
         self.channels = int(channels)
         self.hold_s = float(hold_s)
@@ -434,20 +429,29 @@ class BeatTracker:
             tempo_prior_bpm=tempo_prior_bpm,
             tempo_prior_octaves=tempo_prior_octaves,
         )
-        ss = self._ss
         # a beat is emitted on the frame that completes ONSET_DELAY_FRAMES after it
         self.latency_s = ONSET_DELAY_FRAMES / self.fps
+        self._allocate(comb_window_s)
+        self.max_product = False
+        self.switch_ratio = float(switch_ratio)
+        if comb_strength is None:
+            comb_strength = 2.0 if activation == "flux" else 1.0
+        self.comb_strength = float(comb_strength)
+        self._meter_arg = meter
+        self._level = _PeakLevel(self.fps)
+        self.activation = activation
+        self._act = make_activation(activation, self.sample_rate)
+        self.reset()
+
+    def _allocate(self, comb_window_s: float) -> None:
+        """The filter's and the feature rings' buffers (no allocation per frame)."""
+        ss = self._ss
         self._init_fwd = ss.initial()
         self._fwd = self._init_fwd.copy()
         self._new = np.empty_like(self._fwd)
         self._tl = np.empty(ss.n_tempi)
         self._tn = np.empty(ss.n_tempi)
         self._tt = np.empty((ss.n_tempi, ss.n_tempi))
-        self.max_product = False
-        self.switch_ratio = float(switch_ratio)
-        if comb_strength is None:
-            comb_strength = 2.0 if activation == "flux" else 1.0
-        self.comb_strength = float(comb_strength)
         self._acf_ring = np.zeros(int(round(comb_window_s * self.fps)))
         self._acf_nfft = 1 << int(np.ceil(np.log2(2 * self._acf_ring.size)))
         self._comb_every = 25
@@ -462,11 +466,6 @@ class BeatTracker:
         self._odf_ring = np.zeros(self._hist)
         self._bass_ring = np.zeros(self._hist)
         self._chroma_acc = np.zeros(12)
-        self._meter_arg = meter
-        self._level = _PeakLevel(self.fps)
-        self.activation = activation
-        self._act = make_activation(activation, self.sample_rate)
-        self.reset()
 
     # ------------------------------------------------------------------ state
     def reset(self) -> None:
@@ -592,7 +591,32 @@ class BeatTracker:
         h = t % self._hist
         self._odf_ring[h] = fe.odf
         self._bass_ring[h] = fe.bass
-        # --- predict: phase advance, tempo change at beat boundaries
+        self._predict(fwd, new)
+        # --- observe
+        # quiet before the first sound, or longer than the bridge, is silence
+        self._quiet_frames = self._quiet_frames + 1 if fe.silent else 0
+        if self._quiet_frames <= self._bridge_frames and (self._sound_frames or not fe.silent):
+            self._observe(new)
+        else:
+            self._silence(new)
+        s = new.sum()
+        if not (s > 0 and np.isfinite(s)):
+            new[:] = self._init_fwd
+            s = 1.0
+        new *= (1.0 - self.mix) / s
+        new += self.mix / ss.n_states
+        self._fwd, self._new = new, fwd
+        best = self._follow(new) if self.switch_ratio > 1.0 else int(np.argmax(new))
+        self._best = best
+        # --- pending bar update (accents of a beat, a few frames after it)
+        if self._pending is not None and t >= self._pending[0]:
+            self._bar_update(t)
+        self._maybe_emit(t, best)
+
+    def _predict(self, fwd: np.ndarray, new: np.ndarray) -> None:
+        """Filter prediction into ``new``: phase advance, tempo change at beat boundaries,
+        the frame prior and the comb tempo weights."""
+        ss = self._ss
         new[1:] = fwd[:-1]
         np.take(fwd, ss.last, out=self._tl)
         if self.max_product:
@@ -604,61 +628,55 @@ class BeatTracker:
         new *= ss.frame_prior
         if self.comb_strength > 0:
             new *= self._comb_w
-        # --- observe
-        # quiet before the first sound, or longer than the bridge, is silence
-        self._quiet_frames = self._quiet_frames + 1 if fe.silent else 0
-        if self._quiet_frames <= self._bridge_frames and (self._sound_frames or not fe.silent):
-            self._silent_frames = 0
-            self._sound_frames += 1
-            xr = self._level.update(fe.odf)
-            if self._act is not None:
-                act = self._act(fe.bands, self._level.current)
-            else:
-                act = _activation(xr)
-            if self.comb_strength > 0:
-                self._acf_ring[self._acf_n % self._acf_ring.size] = act
-                self._acf_n += 1
-                if self._acf_n % self._comb_every == 0 and self._acf_n >= self._acf_ring.size // 3:
-                    self._update_comb()
-            if not fe.silent:
-                # a bridged quiet frame carries no beat evidence either way: the filter
-                # predicts through it (a pause in the music must not argue against the
-                # beats that continue through it), but it counts as sound
-                nb = (1.0 - act) / (ss.obs_lambda - 1.0)
-                new *= nb
-                np.take(new, ss.beat_idx, out=self._tb)
-                self._tb *= act / nb
-                new[ss.beat_idx] = self._tb
-            self._chroma_acc += fe.chroma
+
+    def _observe(self, new: np.ndarray) -> None:
+        """A frame with sound (or a bridged quiet one): activation level, comb ring, beat
+        evidence (not in a quiet frame) and the chroma of the beat segment."""
+        fe, ss = self._fe, self._ss
+        self._silent_frames = 0
+        self._sound_frames += 1
+        xr = self._level.update(fe.odf)
+        if self._act is not None:
+            act = self._act(fe.bands, self._level.current)
         else:
-            self._silent_frames += 1
-            if self._quiet_frames > self.hold_s * self.fps:
-                # forget the phase progressively (time constant 1 s), keep the tempo
-                np.add.reduceat(new, ss.first, out=self._tm)
-                self._tm /= ss.intervals
-                np.take(self._tm, ss.tempo_of, out=self._sw)
-                r = 1.0 / self.fps
-                new *= 1.0 - r
-                self._sw *= r
-                new += self._sw
-        s = new.sum()
-        if not (s > 0 and np.isfinite(s)):
-            new[:] = self._init_fwd
-            s = 1.0
-        new *= (1.0 - self.mix) / s
-        new += self.mix / ss.n_states
-        self._fwd, self._new = new, fwd
-        best = self._follow(new) if self.switch_ratio > 1.0 else int(np.argmax(new))
-        self._best = best
+            act = _activation(xr)
+        if self.comb_strength > 0:
+            self._acf_ring[self._acf_n % self._acf_ring.size] = act
+            self._acf_n += 1
+            if self._acf_n % self._comb_every == 0 and self._acf_n >= self._acf_ring.size // 3:
+                self._update_comb()
+        if not fe.silent:
+            # a bridged quiet frame carries no beat evidence either way: the filter
+            # predicts through it (a pause in the music must not argue against the
+            # beats that continue through it), but it counts as sound
+            nb = (1.0 - act) / (ss.obs_lambda - 1.0)
+            new *= nb
+            np.take(new, ss.beat_idx, out=self._tb)
+            self._tb *= act / nb
+            new[ss.beat_idx] = self._tb
+        self._chroma_acc += fe.chroma
+
+    def _silence(self, new: np.ndarray) -> None:
+        """A silent frame: no observation; after ``hold_s`` the phase is forgotten
+        progressively (time constant 1 s), the tempo kept."""
+        ss = self._ss
+        self._silent_frames += 1
+        if self._quiet_frames > self.hold_s * self.fps:
+            np.add.reduceat(new, ss.first, out=self._tm)
+            self._tm /= ss.intervals
+            np.take(self._tm, ss.tempo_of, out=self._sw)
+            r = 1.0 / self.fps
+            new *= 1.0 - r
+            self._sw *= r
+            new += self._sw
+
+    def _maybe_emit(self, t: int, best: int) -> None:
+        """Beat emission: when the best state has just passed phase 0 and no beat came in
+        the last 0.6 periods (a phase correction may date the beat a few frames back), or
+        when it hopped across phase 0 to another phase hypothesis past 0.2: that beat is
+        still emitted, dated to its phase-0 frame, not skipped."""
+        ss = self._ss
         frac = ss.frac_of[best]
-        # --- pending bar update (accents of a beat, a few frames after it)
-        if self._pending is not None and t >= self._pending[0]:
-            self._bar_update(t)
-        # --- beat emission
-        # emit when the best state has just passed phase 0 and no beat came in the last
-        # 0.6 periods (a phase correction may date the beat a few frames back), or when
-        # it hopped across phase 0 to another phase hypothesis past 0.2: that beat is
-        # still emitted, dated to its phase-0 frame, not skipped
         wrapped = self._last_frac > 0.6 and frac < 0.5
         self._last_frac = frac
         tau = ss.tau_of[best]
@@ -767,7 +785,7 @@ class BeatTracker:
         self._bar.position(same_beat=True)
 
 
-# ---------------------------------------------------------------------- offline
+# ---------------------------------------------------------------------- tempo priors and bars
 def tempo_prior_from_bars(
     bar_durations_s: np.ndarray,
     meters: np.ndarray | int,
@@ -832,215 +850,3 @@ def downbeats_to_bars(downbeats: np.ndarray, duration_s: float | None = None) ->
     if duration_s is not None:
         end = min(end, float(duration_s))
     return np.append(d, end) if end > d[-1] + 1e-3 else d
-
-
-def _sanitize(y: np.ndarray) -> np.ndarray:
-    x = np.asarray(y, dtype=np.float64)
-    if x.ndim == 2:
-        x = x.mean(axis=1)
-    elif x.ndim != 1:
-        raise ParameterError(f"track_offline: y must be (n,) or (n, channels), got {x.shape}")
-    x = np.nan_to_num(x, nan=0.0, posinf=0.0, neginf=0.0)
-    return np.clip(x, -1.0, 1.0).astype(np.float32)
-
-
-def _zs(x: np.ndarray) -> np.ndarray:
-    if x.size < 2:
-        return np.zeros_like(x)
-    return np.clip((x - x.mean()) / (x.std() + 1e-9), -3.0, 3.0)
-
-
-def bridged_silence(quiet: np.ndarray, bridge_frames: int) -> np.ndarray:
-    """Per frame: silent for the tracker, i.e. before the first sound, or below the
-    silence level for more than ``bridge_frames`` consecutive frames up to and including
-    this one (causal, as live)."""
-    q = np.asarray(quiet, dtype=bool)
-    run = np.zeros(q.size, dtype=np.int64)
-    n = 0
-    for t, v in enumerate(q):
-        n = n + 1 if v else 0
-        run[t] = n
-    out = run > bridge_frames
-    heard = np.flatnonzero(~q)
-    out[: heard[0] if heard.size else q.size] = True
-    return out
-
-
-@dataclass
-class FileFrames:
-    """Per-frame front-end output of a whole file, as the live tracker sees it:
-    ``odf``, ``bass`` (T,), ``quiet`` (T,) bool (window below the silence level),
-    ``sound`` (T,) bool (not silence once short quiet stretches are bridged), ``chroma``
-    (T, 12), ``level`` (T,) the peak level each sound frame is divided by (0 elsewhere),
-    ``bands`` (T, 48) flux per mel band (None unless asked for), ``frontend``."""
-
-    odf: np.ndarray
-    bass: np.ndarray
-    quiet: np.ndarray
-    sound: np.ndarray
-    chroma: np.ndarray
-    level: np.ndarray
-    bands: np.ndarray | None
-    frontend: OnsetFrontend
-
-
-def file_frames(
-    y: np.ndarray, sr: int, *, gap_bridge_s: float = 1.2, bands: bool = False
-) -> FileFrames:
-    """Run the live front end over a whole file (non-finite samples become 0)."""
-    x = _sanitize(y)
-    fe = OnsetFrontend(int(sr))
-    odf, bass, silent, chroma, diffs = [], [], [], [], []
-
-    def grab(_t: int) -> None:
-        if bands:
-            diffs.append(fe.bands.copy())
-        odf.append(fe.odf)
-        bass.append(fe.bass)
-        silent.append(fe.silent)
-        chroma.append(fe.chroma.copy())
-
-    for i in range(0, x.shape[0], 65536):
-        fe.push(x[i : i + 65536], grab)
-    odf_a = np.asarray(odf, dtype=float)
-    quiet = np.asarray(silent, dtype=bool)
-    sound = ~bridged_silence(quiet, int(round(gap_bridge_s * fe.fps)))
-    level = np.zeros(odf_a.size)
-    pl = _PeakLevel(fe.fps)
-    for t in np.flatnonzero(sound):
-        pl.update(float(odf_a[t]))
-        level[t] = pl.current
-    return FileFrames(
-        odf=odf_a,
-        bass=np.asarray(bass, dtype=float),
-        quiet=quiet,
-        sound=sound,
-        chroma=np.asarray(chroma).reshape(-1, 12),
-        level=level,
-        bands=np.asarray(diffs, np.float32).reshape(-1, fe.fb.shape[0]) if bands else None,
-        frontend=fe,
-    )
-
-
-def track_offline(
-    y: np.ndarray,
-    sr: int,
-    *,
-    meter: int | None = None,
-    min_bpm: float = 55.0,
-    max_bpm: float = 215.0,
-    comb_strength: float = 2.0,
-    tempo_prior_bpm: float = 110.0,
-    tempo_prior_octaves: float = 0.8,
-    gap_bridge_s: float = 1.2,
-    meters: tuple[int, ...] | None = None,
-    activation: str | Path = "flux",
-) -> OfflineBeats:
-    """Beats and bars of a whole file, with look-ahead (Viterbi decoding).
-
-    Parameters
-    ----------
-    y : (n,) or (n, channels) float samples; non-finite values become 0
-    sr : sample rate (Hz)
-    meter : 2, 3, 4, or None to choose among them by the best Viterbi score
-    min_bpm, max_bpm : tempo range (BPM)
-    comb_strength : weight of the autocorrelation comb tempo evidence (as live, but on a
-        6 s window centred on each frame); 0 disables it
-    tempo_prior_bpm, tempo_prior_octaves : the log-normal tempo prior (as live)
-    gap_bridge_s : quiet stretches up to this long count as sound (as live)
-    meters : with ``meter=None``, the meters to choose among (default 2, 3, 4; e.g. the
-        meters a dance model was trained in)
-    activation : the beat activation, as for :class:`BeatTracker`; default ``"flux"``
-        (the hand-made one: the offline mode, the corpus importer and ``l2d synth`` were
-        measured with it; the learned activation was evaluated for the online tracker)
-    """
-    if meter is not None and meter not in _METERS:
-        raise ParameterError(f"track_offline: meter must be None, 2, 3 or 4, got {meter}")
-    cand_meters = _candidate_meters(meters, "track_offline")
-    la = make_activation(activation, int(sr))
-    ff = file_frames(y, sr, gap_bridge_s=gap_bridge_s, bands=la is not None)
-    odf_a, bass_a, quiet, inf, ch, T = ff.odf, ff.bass, ff.quiet, ff.sound, ff.chroma, ff.odf.size
-    fe = ff.frontend
-    ss = BeatStateSpace(
-        fe.fps,
-        min_bpm=min_bpm,
-        max_bpm=max_bpm,
-        tempo_prior_bpm=tempo_prior_bpm,
-        tempo_prior_octaves=tempo_prior_octaves,
-    )
-    act = np.full(T, 0.5)
-    if la is None:
-        act[inf] = [_activation(r) for r in ff.odf[inf] / np.maximum(ff.level[inf], 1e-6)]
-    elif inf.any():
-        # as live: the model's context holds the frames with sound only
-        act[inf] = la.batch(features(ff.bands[inf], ff.level[inf], la.ctx))
-    if T == 0 or not inf.any():
-        return OfflineBeats(np.zeros(0), np.zeros(0, int), np.zeros(0), 0.0, meter or 4)
-    tll = None
-    if comb_strength > 0:
-        # same comb evidence as live, on a centred window (offline may look ahead);
-        # silent frames carry no activation
-        every, half = 25, int(round(3.0 * fe.fps))
-        xa = np.where(inf, act, 0.0)
-        tll = np.stack(
-            [
-                comb_loglik(xa[max(0, c - half) : c + half], ss, comb_strength)
-                for c in range(every // 2, T + every, every)
-            ]
-        )
-    # quiet frames carry no beat evidence (as live: bridged ones count as sound for the
-    # activation level and the comb, but argue neither for nor against a beat)
-    path = ss.viterbi(act, inf & ~quiet, tempo_loglik=tll, every=25)
-    # as live: a beat is kept when a frame with sound comes within 0.2 of its period
-    # (live emits it there, dated back to its phase-0 frame); so a beat dated one frame
-    # before a click is kept, and none falls in a quiet stretch longer than that
-    b0 = np.flatnonzero(ss.phase_of[path] == 0)
-    tau0 = ss.tau_of[path[b0]]
-    loud = np.concatenate([[0], np.cumsum(~quiet)])  # loud frames before index
-    hi = np.minimum(b0 + np.maximum(1, np.ceil(0.2 * tau0).astype(int)), T)
-    bf = b0[loud[hi] - loud[b0] > 0]
-    # a beat in the first frame can date a few ms before the file's start: clip to 0
-    times = np.maximum(np.array([fe.frame_time(f) for f in bf]), 0.0)
-    if bf.size < 2:
-        return OfflineBeats(times, np.ones(bf.size, int), times, 0.0, meter or 4)
-    tempo = 60.0 / float(np.median(np.diff(times)))
-    # bar features per beat
-    B = bf.size
-    fb = np.clip(bf[:, None] + np.arange(-2, 3)[None, :], 0, T - 1)
-    zb = _zs(bass_a[fb].max(axis=1))
-    zl = _zs(odf_a[fb].max(axis=1))
-    edges = np.concatenate([bf, [T]])
-    segs = np.stack([ch[edges[b] : max(edges[b + 1], edges[b] + 1)].sum(axis=0) for b in range(B)])
-    segs /= np.maximum(np.linalg.norm(segs, axis=1, keepdims=True), 1e-9)
-    hc = np.zeros(B)
-    hc[1:] = 1.0 - np.sum(segs[1:] * segs[:-1], axis=1)
-    zh = _zs(hc)
-    down = _W_BASS * zb + _W_LOUD * zl + _W_HARM * zh
-    best = None
-    for m in cand_meters if meter is None else (meter,):
-        eps = 0.02
-        ltr = np.full((m, m), np.log(eps / max(m - 1, 1)))
-        for p in range(m):
-            ltr[p, (p + 1) % m] = np.log(1 - eps)
-        delta = np.zeros(m)
-        bp = np.zeros((B, m), dtype=np.intp)
-        for b in range(B):
-            if b > 0:
-                cand = delta[:, None] + ltr
-                bp[b] = np.argmax(cand, axis=0)
-                delta = cand[bp[b], np.arange(m)]
-            delta = delta.copy()
-            delta[0] += down[b]
-            if meter is None:
-                delta += _METER_BIAS[m]
-        score = float(delta.max())
-        if best is None or score > best[0]:
-            st = np.empty(B, dtype=np.intp)
-            s = int(np.argmax(delta))
-            for b in range(B - 1, -1, -1):
-                st[b] = s
-                s = int(bp[b, s])
-            best = (score, m, st)
-    _, m_best, st = best
-    pos = st + 1
-    return OfflineBeats(times, pos.astype(int), times[pos == 1], tempo, int(m_best))

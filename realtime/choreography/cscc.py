@@ -39,7 +39,7 @@ window needs ``win_length // 2`` samples beyond a frame centre and the Δ² regr
 4 more frames on each side. With less context only the first / last few frames of the bar
 differ (edge frames), and the interior frames are identical.
 
-Pure numpy/scipy; resampling (when the input rate differs) uses librosa.
+Pure numpy/scipy; resampling (when the input rate differs) uses soxr (``audio.resample``).
 """
 
 from __future__ import annotations
@@ -209,9 +209,9 @@ def _resample(y: np.ndarray, sr: int, settings: FeatureSettings) -> np.ndarray:
         return y
     if sr <= 0:
         raise ParameterError(f"sample rate must be > 0 Hz, got {sr}")
-    import librosa
+    from learn2dance.realtime.audio.resample import resample  # soxr, as librosa's soxr_hq
 
-    return librosa.resample(y, orig_sr=int(sr), target_sr=settings.sample_rate, res_type="soxr_hq")
+    return resample(y, int(sr), settings.sample_rate)
 
 
 def _log_energies(y: np.ndarray, centres: np.ndarray, settings: FeatureSettings) -> np.ndarray:

@@ -14,8 +14,16 @@
   :meth:`DanceModel.decode` and the live engine decode with; None for a bigram;
 - ``groups`` (N, N) bool: ``groups[j, i]`` = l_i in G_j;
 - ``figure_models_meta`` / ``figure_models_arrays``: the motion models' section
-  (``meta["figure_models"]`` and the ``figure_models`` array group) passed through for
-  ``learn2dance.realtime.motion.figure_models``; None when the model has none.
+  (``meta["figure_models"]`` and the ``figure_models`` array group), and
+  ``figure_models``: the :class:`~learn2dance.realtime.motion.figure_models.FigureModels`
+  built from them (on first use); None when the model has none;
+- :meth:`DanceModel.decoding_states`: the :class:`DecodingStates` the live decoder runs
+  over (the labels of a bigram, the expanded histories of an n-gram, their meter masks,
+  their scores and the hold figure).
+
+The one model class of training (``l2d train`` writes the directory), synthesis
+(``l2d synth``) and the live engine (``l2d live``), all loading it with
+:meth:`DanceModel.load`.
 
 Every problem raises :class:`ModelError` naming the file and the field.
 """
@@ -23,17 +31,20 @@ Every problem raises :class:`ModelError` naming the file and the field.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from learn2dance.realtime.beats.tracker import tempo_prior_kwargs
 from learn2dance.realtime.choreography.cscc import FeatureSettings, bar_cscc
 from learn2dance.realtime.choreography.decoding import decode, restrict
 from learn2dance.realtime.choreography.online_decoder import METER_PENALTY
 from learn2dance.realtime.choreography.scoring import ARRAY_NAMES, MeasureScorer
 from learn2dance.realtime.errors import ModelError, ParameterError
 from learn2dance.realtime.modeldir import load_model_dir
+from learn2dance.realtime.motion.figure_models import FigureModels
 
 KIND = "learn2dance.choreography"
 CHOREO_VERSION = 1
@@ -58,6 +69,62 @@ def penalty_of_mask(mask: np.ndarray | None) -> np.ndarray | None:
     if not mask.any():
         return None
     return np.where(mask, 0.0, -METER_PENALTY)
+
+
+@dataclass(frozen=True)
+class DecodingStates:
+    """The state space the live decoder runs over (:meth:`DanceModel.decoding_states`).
+
+    A bigram's states are its N labels; an n-gram's (n > 2) are its S expanded
+    (n-1)-label histories, state ``s`` dancing ``labels[s]`` (the label
+    ``state_label[s]`` of the model).
+
+    labels : S labels, one per state; log_trans (S, S); log_start (S,); groups (S, S) bool
+    scorer : the model's measure models (scores the N labels; :meth:`score` maps to states)
+    state_label : (S,) label index of each state; None for a bigram (states = labels)
+    meter_masks : meter -> (S,) bool, the states danced in that meter, for a model trained
+        in several meters the tracker follows; None otherwise
+    """
+
+    labels: list[str]
+    log_trans: np.ndarray
+    log_start: np.ndarray
+    groups: np.ndarray
+    scorer: Any
+    state_label: np.ndarray | None = None
+    meter_masks: dict[int, np.ndarray] | None = None
+
+    def score(self, feats: np.ndarray) -> np.ndarray:
+        """One bar's CSCC frames (frames, 36) -> (S,) log-likelihoods of the states."""
+        b = self.scorer.score_bar(feats)
+        return b if self.state_label is None else b[self.state_label]
+
+    def score_bars(self, bars: list[np.ndarray]) -> np.ndarray:
+        """T bars (each (frames, 36)) -> (T, S) log-likelihoods of the states."""
+        b = self.scorer.score_bars(bars)
+        return b if self.state_label is None else b[:, self.state_label]
+
+    def meter_mask(self, meter: int | None) -> np.ndarray | None:
+        """(S,) bool: the states danced in ``meter``. None for single-meter models, or a
+        meter with no states."""
+        if self.meter_masks is None or meter is None:
+            return None
+        mask = self.meter_masks.get(int(meter))
+        return mask if mask is not None and mask.any() else None
+
+    def meter_penalty(self, meter: int | None) -> np.ndarray | None:
+        """(S,) offsets added to a bar's log-emissions (:func:`penalty_of_mask` of
+        :meth:`meter_mask`; the rule ``l2d synth`` applies too). None for single-meter
+        models, or a meter with no states."""
+        return penalty_of_mask(self.meter_mask(meter))
+
+    def hold_label(self) -> str:
+        """The figure danced while the beat lock is lost: a label containing ``HOLD`` if
+        the model has one, else the most likely start figure."""
+        for lab in self.labels:
+            if "HOLD" in lab.upper():
+                return lab
+        return self.labels[int(np.argmax(self.log_start))]
 
 
 @dataclass
@@ -160,6 +227,62 @@ class DanceModel:
             return None
         return bpm, octv
 
+    @property
+    def multi_meter(self) -> bool:
+        """Trained in several meters the tracker follows (e.g. the demo corpus: 3/4 and
+        4/4): the tracker then estimates the meter among them and each bar is danced with
+        the figures of its meter."""
+        return len(self.tracked_meters) > 1
+
+    @property
+    def source(self) -> str:
+        """The model directory, for messages."""
+        return str(self.path)
+
+    @cached_property
+    def figure_models(self) -> FigureModels | None:
+        """The dance figure models (built from ``figure_models_meta`` / ``_arrays`` on
+        first use); None when the model has none."""
+        if self.figure_models_meta is None or self.figure_models_arrays is None:
+            return None
+        return FigureModels.from_model(
+            self.figure_models_meta, self.figure_models_arrays, str(self.path / "model.json")
+        )
+
+    def tracker_kwargs(self, use_prior: bool = True) -> dict[str, float]:
+        """Tempo-prior arguments for ``BeatTracker`` / ``track_offline`` (empty when the
+        model has none, or ``use_prior`` is False: the tracker's default prior)."""
+        return tempo_prior_kwargs(self.tempo_prior if use_prior else None)
+
+    def decoding_states(self) -> DecodingStates:
+        """The state space the live decoder runs over (:class:`DecodingStates`)."""
+        sl = self.state_label
+        masks = None
+        if self.multi_meter:
+            masks = {}
+            for m in self.meters:
+                mask = np.asarray(self.meter_mask(m), bool)
+                masks[m] = mask if sl is None else mask[sl]
+        if sl is None:  # a bigram: the decoding states are the labels
+            return DecodingStates(
+                list(self.labels),
+                np.asarray(self.log_A, float),
+                np.asarray(self.log_start, float),
+                np.asarray(self.groups, dtype=bool),
+                self.scorer,
+                meter_masks=masks,
+            )
+        sl = np.asarray(sl, np.intp)
+        return DecodingStates(  # an n-gram (n > 2): its expanded histories
+            [self.labels[k] for k in sl],
+            np.asarray(self.state_log_A, float),
+            np.asarray(self.state_log_start, float),
+            np.asarray(self.groups, dtype=bool)[np.ix_(sl, sl)],
+            self.scorer,
+            state_label=sl,
+            meter_masks=masks,
+        )
+
     # ------------------------------------------------------------------ use
     def score_bars(self, bars: list[np.ndarray]) -> np.ndarray:
         """log b_t(j) of T bars (each (frames, 36) CSCC) -> (T, N)."""
@@ -187,79 +310,20 @@ class DanceModel:
     # ------------------------------------------------------------------ loading
     @classmethod
     def load(cls, model_dir: str | Path) -> DanceModel:
+        """Load and validate a model directory written by ``l2d train``: the one way
+        training, synthesis and the live engine load a model. Every problem raises
+        :class:`ModelError` naming the file and the field."""
         d = Path(model_dir)
         meta, arrays = load_model_dir(d)
         mj = d / "model.json"
-        if meta.get("kind") != KIND:
-            raise ModelError(mj, f"field 'kind' must be {KIND!r}, got {meta.get('kind')!r}")
-        if meta.get("choreo_version") != CHOREO_VERSION:
-            raise ModelError(
-                mj,
-                f"field 'choreo_version' {meta.get('choreo_version')!r} is not supported ({CHOREO_VERSION})",
-            )
-        for k in ("labels", "features", "meter", "figures"):
-            if k not in meta:
-                raise ModelError(mj, f"missing field {k!r}")
-        labels = meta["labels"]
-        if (
-            not isinstance(labels, list)
-            or not labels
-            or not all(isinstance(x, str) for x in labels)
-        ):
-            raise ModelError(mj, "field 'labels' must be a non-empty list of strings")
-        if len(set(labels)) != len(labels):
-            raise ModelError(mj, "field 'labels' has duplicates")
+        labels = _check_header(meta, mj)
         n = len(labels)
-        _check_meters(meta, mj, labels)
-        try:
-            feats = FeatureSettings.from_dict(meta["features"])
-        except ParameterError as e:
-            raise ModelError(mj, f"field 'features': {e}") from e
-        if meta.get("sample_rate", feats.sample_rate) != feats.sample_rate:
-            raise ModelError(mj, "field 'sample_rate' disagrees with features.sample_rate")
-        groups_needed = {
-            "measure_models": ARRAY_NAMES,
-            "transitions": ("log_A", "log_start"),
-            "exchangeable": ("groups",),
-        }
-        for g, names in groups_needed.items():
-            f = d / meta.get("arrays", {}).get(g, f"{g}.npz")
-            if g not in arrays:
-                raise ModelError(f, f"array group {g!r} missing from model.json 'arrays'")
-            for k in names:
-                if k not in arrays[g]:
-                    raise ModelError(f, f"missing array {k!r}")
+        feats = _load_features(meta, mj)
+        _check_array_groups(meta, arrays, d)
         mm_file = d / meta["arrays"]["measure_models"]
-        try:
-            scorer = MeasureScorer.from_arrays(arrays["measure_models"])
-        except ParameterError as e:
-            raise ModelError(mm_file, str(e)) from e
-        if scorer.n_models != n:
-            raise ModelError(
-                mm_file, f"has {scorer.n_models} models but model.json lists {n} labels"
-            )
-        if scorer.n_features != feats.n_features:
-            raise ModelError(
-                mm_file,
-                f"models use {scorer.n_features} features, settings give {feats.n_features}",
-            )
+        scorer = _load_scorer(arrays["measure_models"], mm_file, n, feats)
         tr_file = d / meta["arrays"]["transitions"]
-        log_A = np.asarray(arrays["transitions"]["log_A"], float)
-        log_start = np.asarray(arrays["transitions"]["log_start"], float)
-        if log_A.shape != (n, n) or log_start.shape != (n,):
-            raise ModelError(
-                tr_file,
-                f"log_A must be ({n}, {n}) and log_start ({n},), got {log_A.shape}, {log_start.shape}",
-            )
-        if np.any(np.isnan(log_A)) or np.any(np.isnan(log_start)) or np.any(log_A > 1e-9):
-            raise ModelError(tr_file, "log_A / log_start contain NaN or probabilities > 1")
-        if not np.all(np.isfinite(log_A).any(axis=1)):
-            bad = labels[int(np.nonzero(~np.isfinite(log_A).any(axis=1))[0][0])]
-            raise ModelError(tr_file, f"log_A: unit {bad!r} has no allowed successor (dead end)")
-        if not np.allclose(np.exp(log_A).sum(1), 1.0, atol=1e-6) or not np.isclose(
-            np.exp(log_start).sum(), 1.0, atol=1e-6
-        ):
-            raise ModelError(tr_file, "log_A rows and log_start must each sum to probability 1")
+        log_A, log_start = _load_transitions(arrays["transitions"], tr_file, labels)
         ex_file = d / meta["arrays"]["exchangeable"]
         groups = np.asarray(arrays["exchangeable"]["groups"]).astype(bool)
         if groups.shape != (n, n):
@@ -268,6 +332,94 @@ class DanceModel:
         fm_arr = arrays.get("figure_models")
         st = _load_states(arrays["transitions"], n, tr_file)
         return cls(d, meta, labels, feats, scorer, log_A, log_start, groups, fm_meta, fm_arr, *st)
+
+
+def _check_header(meta: dict[str, Any], mj: Path) -> list[str]:
+    """Validate model.json's kind, version, labels and meters; return the labels."""
+    if meta.get("kind") != KIND:
+        raise ModelError(mj, f"field 'kind' must be {KIND!r}, got {meta.get('kind')!r}")
+    if meta.get("choreo_version") != CHOREO_VERSION:
+        raise ModelError(
+            mj,
+            f"field 'choreo_version' {meta.get('choreo_version')!r} is not supported ({CHOREO_VERSION})",
+        )
+    for k in ("labels", "features", "meter", "figures"):
+        if k not in meta:
+            raise ModelError(mj, f"missing field {k!r}")
+    labels = meta["labels"]
+    if not isinstance(labels, list) or not labels or not all(isinstance(x, str) for x in labels):
+        raise ModelError(mj, "field 'labels' must be a non-empty list of strings")
+    if len(set(labels)) != len(labels):
+        raise ModelError(mj, "field 'labels' has duplicates")
+    _check_meters(meta, mj, labels)
+    return labels
+
+
+def _load_features(meta: dict[str, Any], mj: Path) -> FeatureSettings:
+    try:
+        feats = FeatureSettings.from_dict(meta["features"])
+    except ParameterError as e:
+        raise ModelError(mj, f"field 'features': {e}") from e
+    if meta.get("sample_rate", feats.sample_rate) != feats.sample_rate:
+        raise ModelError(mj, "field 'sample_rate' disagrees with features.sample_rate")
+    return feats
+
+
+def _check_array_groups(meta: dict[str, Any], arrays: dict[str, Any], d: Path) -> None:
+    """The array groups (and their arrays) a choreography model needs are all there."""
+    groups_needed = {
+        "measure_models": ARRAY_NAMES,
+        "transitions": ("log_A", "log_start"),
+        "exchangeable": ("groups",),
+    }
+    for g, names in groups_needed.items():
+        f = d / meta.get("arrays", {}).get(g, f"{g}.npz")
+        if g not in arrays:
+            raise ModelError(f, f"array group {g!r} missing from model.json 'arrays'")
+        for k in names:
+            if k not in arrays[g]:
+                raise ModelError(f, f"missing array {k!r}")
+
+
+def _load_scorer(
+    arrays: dict[str, np.ndarray], mm_file: Path, n: int, feats: FeatureSettings
+) -> MeasureScorer:
+    try:
+        scorer = MeasureScorer.from_arrays(arrays)
+    except ParameterError as e:
+        raise ModelError(mm_file, str(e)) from e
+    if scorer.n_models != n:
+        raise ModelError(mm_file, f"has {scorer.n_models} models but model.json lists {n} labels")
+    if scorer.n_features != feats.n_features:
+        raise ModelError(
+            mm_file,
+            f"models use {scorer.n_features} features, settings give {feats.n_features}",
+        )
+    return scorer
+
+
+def _load_transitions(
+    tr: dict[str, np.ndarray], tr_file: Path, labels: list[str]
+) -> tuple[np.ndarray, np.ndarray]:
+    """The bigram ``log_A`` (N, N) and ``log_start`` (N,), validated."""
+    n = len(labels)
+    log_A = np.asarray(tr["log_A"], float)
+    log_start = np.asarray(tr["log_start"], float)
+    if log_A.shape != (n, n) or log_start.shape != (n,):
+        raise ModelError(
+            tr_file,
+            f"log_A must be ({n}, {n}) and log_start ({n},), got {log_A.shape}, {log_start.shape}",
+        )
+    if np.any(np.isnan(log_A)) or np.any(np.isnan(log_start)) or np.any(log_A > 1e-9):
+        raise ModelError(tr_file, "log_A / log_start contain NaN or probabilities > 1")
+    if not np.all(np.isfinite(log_A).any(axis=1)):
+        bad = labels[int(np.nonzero(~np.isfinite(log_A).any(axis=1))[0][0])]
+        raise ModelError(tr_file, f"log_A: unit {bad!r} has no allowed successor (dead end)")
+    if not np.allclose(np.exp(log_A).sum(1), 1.0, atol=1e-6) or not np.isclose(
+        np.exp(log_start).sum(), 1.0, atol=1e-6
+    ):
+        raise ModelError(tr_file, "log_A rows and log_start must each sum to probability 1")
+    return log_A, log_start
 
 
 #: beats per bar a model may record: the corpus format's range (docs/corpus-format.md)

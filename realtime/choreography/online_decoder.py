@@ -570,12 +570,7 @@ class OnlineDecoder:
         if t in self.committed:
             raise ParameterError(f"bar {t} is already committed")
         self.last_refusal = None
-        prev = self.committed.get(t - 1)
-        fresh = t <= self._base or prev is None  # start of a lattice: no predecessor to follow
-        if not fresh and not self.allowed[prev].any():
-            self.counts["dead_end"] += 1  # no allowed successor: restart from pi
-            fresh = True
-        allowed = self.allowed[prev] if not fresh else np.isfinite(self.log_start)
+        prev, fresh, allowed = self._successors(t)
         pref = allowed
         if meter_mask is not None:
             meter_mask = np.asarray(meter_mask, bool)
@@ -610,60 +605,105 @@ class OnlineDecoder:
         logbs: dict[int, np.ndarray] = {}
         end = self.K
         if self.K < t:
-            # bars between K+1 and t (normally none: engines observe every bar) get flat
-            # evidence; bar t gets the anticipated emission
-            rng_state = self.rng.bit_generator.state
-            for b in range(max(self.K + 1, self._base), t + 1):
-                if b == t:
-                    lb, w = self.anticipated_emission(t)
-                    if meter_mask is not None:
-                        lb = np.where(meter_mask, lb, lb - METER_PENALTY)
-                else:
-                    lb = np.zeros(self.n)
-                logbs[b] = lb
-                if phi is None:
-                    phi = self.log_start + lb
-                    extra_psi[b] = np.zeros(self.n, dtype=int)
-                elif self.mode == "likely":
-                    phi, extra_psi[b] = likely_step(phi, self.log_trans, lb, self.rng)
-                else:
-                    phi, extra_psi[b] = viterbi_step(phi, self.log_trans, lb)
-                extra_phi[b] = phi
-            # provisional steps must not consume the randomness of the real lattice
-            self.rng.bit_generator.state = rng_state
+            phi, w = self._provisional_steps(t, meter_mask, logbs, extra_psi, extra_phi)
             end = t
             anticipated = True
             self.counts["anticipated"] += 1
+        state, how = self._lattice_choice(
+            t, end, (prev, fresh, allowed), phi, extra_psi, extra_phi, logbs
+        )
+        if self.mode == "exchangeable":
+            state = exchange_draw(state, self._lb_of(t, logbs), self.groups, pref, self.rng)
+        if fresh and t > 0 and prev is None and self.committed:
+            how = "restart"
+        return self._record(Commit(t, state, how, self.K, anticipated, w))
 
-        def lb_of(b: int) -> np.ndarray:
-            return logbs[b] if b in logbs else self._logb[b]
+    def _successors(self, t: int) -> tuple[int | None, bool, np.ndarray]:
+        """(the figure of bar t - 1 or None, whether bar ``t`` starts afresh (start of a
+        lattice, no predecessor, or a dead end: no allowed successor, restart from pi),
+        the figures allowed in bar ``t`` (N,) bool)."""
+        prev = self.committed.get(t - 1)
+        fresh = t <= self._base or prev is None  # start of a lattice: no predecessor to follow
+        if not fresh and not self.allowed[prev].any():
+            self.counts["dead_end"] += 1  # no allowed successor: restart from pi
+            fresh = True
+        allowed = self.allowed[prev] if not fresh else np.isfinite(self.log_start)
+        return prev, fresh, allowed
 
+    def _provisional_steps(
+        self,
+        t: int,
+        meter_mask: np.ndarray | None,
+        logbs: dict[int, np.ndarray],
+        extra_psi: dict[int, np.ndarray],
+        extra_phi: dict[int, np.ndarray],
+    ) -> tuple[np.ndarray | None, float]:
+        """Provisional lattice steps for the unobserved bars K+1 .. t (filling ``logbs``,
+        ``extra_psi``, ``extra_phi``): bars before t (normally none: engines observe every
+        bar) get flat evidence, bar t the anticipated emission. Returns (phi at bar t, the
+        anticipated emission's confidence weight). The random state is restored."""
+        w = 0.0
+        phi = self._phi
+        rng_state = self.rng.bit_generator.state
+        for b in range(max(self.K + 1, self._base), t + 1):
+            if b == t:
+                lb, w = self.anticipated_emission(t)
+                if meter_mask is not None:
+                    lb = np.where(meter_mask, lb, lb - METER_PENALTY)
+            else:
+                lb = np.zeros(self.n)
+            logbs[b] = lb
+            if phi is None:
+                phi = self.log_start + lb
+                extra_psi[b] = np.zeros(self.n, dtype=int)
+            elif self.mode == "likely":
+                phi, extra_psi[b] = likely_step(phi, self.log_trans, lb, self.rng)
+            else:
+                phi, extra_psi[b] = viterbi_step(phi, self.log_trans, lb)
+            extra_phi[b] = phi
+        # provisional steps must not consume the randomness of the real lattice
+        self.rng.bit_generator.state = rng_state
+        return phi, w
+
+    def _lb_of(self, b: int, logbs: dict[int, np.ndarray]) -> np.ndarray:
+        return logbs[b] if b in logbs else self._logb[b]
+
+    def _lattice_choice(
+        self,
+        t: int,
+        end: int,
+        successors: tuple[int | None, bool, np.ndarray],
+        phi: np.ndarray | None,
+        extra_psi: dict[int, np.ndarray],
+        extra_phi: dict[int, np.ndarray],
+        logbs: dict[int, np.ndarray],
+    ) -> tuple[int, str]:
+        """(figure, how) of bar ``t`` from the lattice through bar ``end``: the best path's,
+        or, when that path does not follow the committed figure of bar t - 1 (or is not
+        allowed), the best allowed one ("constrained")."""
+        prev, fresh, allowed = successors
         first = t if fresh else t - 1
         first = max(first, self._base)
         path = self._backtrack(end, first, phi=phi, extra_psi=extra_psi)
         state = int(path[t - first])
-        how = "path"
         if not fresh and (path[0] != prev or not self.allowed[prev, state]):
-            seq = [lb_of(b) for b in range(t, end + 1)]
+            seq = [self._lb_of(b, logbs) for b in range(t, end + 1)]
             if self.recover_rule == "filter":
                 phi_t = extra_phi[t] if t in extra_phi else self._phis[t]
                 beta = np.zeros(self.n)
                 for b in range(end, t, -1):
-                    beta = np.max(self.log_trans + (lb_of(b) + beta)[None, :], axis=1)
+                    beta = np.max(self.log_trans + (self._lb_of(b, logbs) + beta)[None, :], axis=1)
                 sc = np.where(self.allowed[prev], phi_t + beta, -np.inf)
-                state = int(np.argmax(sc))
-            else:
-                state = int(constrained_best(prev, self.log_start, self.log_trans, seq)[0])
-            how = "constrained"
-        elif fresh and not allowed[state]:
-            seq = [lb_of(b) for b in range(t, end + 1)]
-            state = int(constrained_best(None, self.log_start, self.log_trans, seq)[0])
-            how = "constrained"
-        if self.mode == "exchangeable":
-            state = exchange_draw(state, lb_of(t), self.groups, pref, self.rng)
-        if fresh and t > 0 and prev is None and self.committed:
-            how = "restart"
-        return self._record(Commit(t, state, how, self.K, anticipated, w))
+                return int(np.argmax(sc)), "constrained"
+            return int(
+                constrained_best(prev, self.log_start, self.log_trans, seq)[0]
+            ), "constrained"
+        if fresh and not allowed[state]:
+            seq = [self._lb_of(b, logbs) for b in range(t, end + 1)]
+            return int(
+                constrained_best(None, self.log_start, self.log_trans, seq)[0]
+            ), "constrained"
+        return state, "path"
 
     def _record(self, c: Commit) -> Commit:
         self.committed[c.bar] = c.state

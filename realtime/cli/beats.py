@@ -8,6 +8,10 @@ import sys
 import time
 from collections import Counter
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    import numpy as np
 
 HELP = """\
 Track beats, downbeats, tempo and meter in an audio file and write them as JSON:
@@ -160,22 +164,48 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import numpy as np
-
     from learn2dance.realtime.audio.files import load_audio
-    from learn2dance.realtime.beats.tracker import BeatTracker, tempo_prior_kwargs, track_offline
     from learn2dance.realtime.errors import L2DError
     from learn2dance.realtime.paths import check_output_path
 
     check_output_path(args.json, kind="file", option="--json")
+    kw, meter = tracker_settings(args)
+    activation = args.activation or ("flux" if args.mode == "offline" else "learned")
+    y, sr = load_audio(args.audio, mono=False)
+    dur = y.shape[0] / sr
+    t0 = time.perf_counter()
+    if args.mode == "offline":
+        out = beats_offline(y, sr, meter=meter, activation=activation, prior=kw)
+    else:
+        out = beats_online(y, sr, meter=meter, activation=activation, prior=kw, block=args.block)
+    el = time.perf_counter() - t0
+    out["activation"] = activation
+    try:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(out, indent=1))
+    except OSError as e:
+        raise L2DError(f"--json {args.json}: cannot write ({e})") from e
+    print(
+        f"l2d beats: {args.audio}: {len(out['beats'])} beats, {out['tempo_bpm']:.1f} BPM, "
+        f"meter {out['meter']} ({args.mode}, {el:.1f} s for {dur:.1f} s of audio) -> {args.json}",
+        file=sys.stderr,
+    )
+    return 0
+
+
+def tracker_settings(args: argparse.Namespace) -> tuple[dict, int | None]:
+    """(tempo prior keywords of the tracker, meter or None = estimate) from --tempo, or
+    --model (its training tempo and meter, as `l2d live` tracks), and --meter."""
+    from learn2dance.realtime.beats.tracker import tempo_prior_kwargs
+
     kw: dict = {}
     meter = args.meter
     if args.tempo is not None:
         kw = tempo_prior_kwargs(args.tempo)
     elif args.model:
-        from learn2dance.realtime.engine.engine import LiveModel
+        from learn2dance.realtime.choreography.model import DanceModel
 
-        lm = LiveModel.from_dir(args.model)
+        lm = DanceModel.load(args.model)
         kw = lm.tracker_kwargs()
         if meter is None and lm.meter in (2, 3, 4):
             meter = lm.meter
@@ -191,79 +221,79 @@ def run(args: argparse.Namespace) -> int:
                 "stored): generic tempo prior",
                 file=sys.stderr,
             )
-    activation = args.activation or ("flux" if args.mode == "offline" else "learned")
-    y, sr = load_audio(args.audio, mono=False)
-    dur = y.shape[0] / sr
-    t0 = time.perf_counter()
-    if args.mode == "offline":
-        res = track_offline(y, sr, meter=meter, activation=activation, **kw)
-        out = {
-            "mode": "offline",
-            "tempo_bpm": float(res.tempo_bpm),
-            "meter": int(res.meter),
-            "beats": [round(float(t), 4) for t in res.beats],
-            "downbeats": [round(float(t), 4) for t in res.downbeats],
-            "positions": [int(p) for p in res.positions],
-            "meter_changes": meter_changes(
-                list(res.beats[:1]), [int(res.meter)] * len(res.beats[:1])
-            ),
-            "latency_ms": {"declared": None, "note": "offline: whole file, look-ahead"},
-        }
-        out["tempo_prior"] = kw or None
-    else:
-        bt = BeatTracker(
-            sr,
-            meter=meter,
-            channels=1 if y.ndim == 1 else y.shape[1],
-            activation=activation,
-            **kw,
-        )
-        ev = []
-        meters: list[int] = []  # the tracker's meter when each beat was reported
-        step = args.block
-        next_report = time.perf_counter() + 2.0
-        for i in range(0, y.shape[0], step):
-            new = bt.process(y[i : i + step])
-            ev += new
-            meters += [int(bt.meter)] * len(new)
-            if time.perf_counter() > next_report:
-                print(f"l2d beats: {i / sr:6.1f} / {dur:.1f} s, {len(ev)} beats", file=sys.stderr)
-                next_report += 2.0
-        lat = np.array([1e3 * (e.reported_s - e.time_s) for e in ev]) if ev else np.zeros(0)
-        ibis = np.diff([e.time_s for e in ev])
-        # the median interval of the emitted beats (as offline); with fewer than two
-        # beats, the tracker's own tempo estimate (the last beat's)
-        final = float(ev[-1].tempo_bpm) if ev else (float(bt.tempo_bpm or 0.0))
-        tempo = 60.0 / float(np.median(ibis)) if ibis.size else final
-        out = {
-            "mode": "online",
-            "tempo_bpm": float(tempo),
-            "tempo_bpm_final": final,
-            "meter": reported_meter(meters, int(bt.meter)),
-            "meter_changes": meter_changes([e.time_s for e in ev], meters),
-            "beats": [round(e.time_s, 4) for e in ev],
-            "downbeats": [round(e.time_s, 4) for e in ev if e.position == 1],
-            "positions": [int(e.position) for e in ev],
-            "confidence": [round(e.confidence, 3) for e in ev],
-            "latency_ms": {
-                "declared": 1e3 * bt.latency_s,
-                "block_ms": 1e3 * step / sr,
-                "median": float(np.median(lat)) if lat.size else None,
-                "p95": float(np.percentile(lat, 95)) if lat.size else None,
-                "max": float(lat.max()) if lat.size else None,
-            },
-            "tempo_prior": kw or None,
-        }
-    el = time.perf_counter() - t0
-    out["activation"] = activation
-    try:
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps(out, indent=1))
-    except OSError as e:
-        raise L2DError(f"--json {args.json}: cannot write ({e})") from e
-    print(
-        f"l2d beats: {args.audio}: {len(out['beats'])} beats, {out['tempo_bpm']:.1f} BPM, "
-        f"meter {out['meter']} ({args.mode}, {el:.1f} s for {dur:.1f} s of audio) -> {args.json}",
-        file=sys.stderr,
+    return kw, meter
+
+
+def beats_offline(
+    y: np.ndarray, sr: int, *, meter: int | None, activation: str, prior: dict
+) -> dict:
+    """The JSON of --offline: whole-file decoding with look-ahead."""
+    from learn2dance.realtime.beats.offline import track_offline
+
+    res = track_offline(y, sr, meter=meter, activation=activation, **prior)
+    out = {
+        "mode": "offline",
+        "tempo_bpm": float(res.tempo_bpm),
+        "meter": int(res.meter),
+        "beats": [round(float(t), 4) for t in res.beats],
+        "downbeats": [round(float(t), 4) for t in res.downbeats],
+        "positions": [int(p) for p in res.positions],
+        "meter_changes": meter_changes(list(res.beats[:1]), [int(res.meter)] * len(res.beats[:1])),
+        "latency_ms": {"declared": None, "note": "offline: whole file, look-ahead"},
+    }
+    out["tempo_prior"] = prior or None
+    return out
+
+
+def beats_online(
+    y: np.ndarray, sr: int, *, meter: int | None, activation: str, prior: dict, block: int
+) -> dict:
+    """The JSON of --online: the causal tracker fed ``block`` samples at a time (a
+    progress line on stderr every 2 s)."""
+    import numpy as np
+
+    from learn2dance.realtime.beats.tracker import BeatTracker
+
+    bt = BeatTracker(
+        sr,
+        meter=meter,
+        channels=1 if y.ndim == 1 else y.shape[1],
+        activation=activation,
+        **prior,
     )
-    return 0
+    dur = y.shape[0] / sr
+    ev = []
+    meters: list[int] = []  # the tracker's meter when each beat was reported
+    next_report = time.perf_counter() + 2.0
+    for i in range(0, y.shape[0], block):
+        new = bt.process(y[i : i + block])
+        ev += new
+        meters += [int(bt.meter)] * len(new)
+        if time.perf_counter() > next_report:
+            print(f"l2d beats: {i / sr:6.1f} / {dur:.1f} s, {len(ev)} beats", file=sys.stderr)
+            next_report += 2.0
+    lat = np.array([1e3 * (e.reported_s - e.time_s) for e in ev]) if ev else np.zeros(0)
+    ibis = np.diff([e.time_s for e in ev])
+    # the median interval of the emitted beats (as offline); with fewer than two
+    # beats, the tracker's own tempo estimate (the last beat's)
+    final = float(ev[-1].tempo_bpm) if ev else (float(bt.tempo_bpm or 0.0))
+    tempo = 60.0 / float(np.median(ibis)) if ibis.size else final
+    return {
+        "mode": "online",
+        "tempo_bpm": float(tempo),
+        "tempo_bpm_final": final,
+        "meter": reported_meter(meters, int(bt.meter)),
+        "meter_changes": meter_changes([e.time_s for e in ev], meters),
+        "beats": [round(e.time_s, 4) for e in ev],
+        "downbeats": [round(e.time_s, 4) for e in ev if e.position == 1],
+        "positions": [int(e.position) for e in ev],
+        "confidence": [round(e.confidence, 3) for e in ev],
+        "latency_ms": {
+            "declared": 1e3 * bt.latency_s,
+            "block_ms": 1e3 * block / sr,
+            "median": float(np.median(lat)) if lat.size else None,
+            "p95": float(np.percentile(lat, 95)) if lat.size else None,
+            "max": float(lat.max()) if lat.size else None,
+        },
+        "tempo_prior": prior or None,
+    }

@@ -10,6 +10,13 @@ from pathlib import Path
 from typing import Any
 
 from learn2dance.realtime.cli.args import finite_float, seed_type
+from learn2dance.realtime.cli.show_setup import (
+    BVH_SUFFIXES,
+    build_sinks,
+    json_default,
+    recording_lost_message,
+    watch_recordings,
+)
 from learn2dance.realtime.errors import L2DError, ParameterError
 from learn2dance.realtime.paths import check_output_path
 
@@ -70,6 +77,16 @@ def register(sub: argparse._SubParsersAction) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("model", metavar="MODEL_DIR", help="a model directory from `l2d train`")
+    _add_input_options(p)
+    _add_decoder_options(p)
+    _add_output_options(p)
+    _add_engine_options(p)
+    p.set_defaults(func=run)
+
+
+def _add_input_options(p: argparse.ArgumentParser) -> None:
+    """``--input``, ``--speed``, ``--play``, ``--device-out``, ``--samplerate``,
+    ``--channels``."""
     p.add_argument(
         "--input",
         default="default",
@@ -113,6 +130,11 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="N",
         help="sound-card input: channels to open (mixed to mono) (default: 1)",
     )
+
+
+def _add_decoder_options(p: argparse.ArgumentParser) -> None:
+    """``--mode``, ``--lag``, ``--no-model-tempo``, ``--beat-activation``, ``--lookahead``,
+    ``--seed``: how beats are tracked and figures decided."""
     p.add_argument(
         "--mode",
         default="best",
@@ -160,6 +182,11 @@ def register(sub: argparse._SubParsersAction) -> None:
         default=0,
         help="seed of the decoder randomisation and the pose generator (default: 0)",
     )
+
+
+def _add_output_options(p: argparse.ArgumentParser) -> None:
+    """``--control`` (OSC in), ``--osc``, ``--vmc``, ``--window`` / ``--headless``,
+    ``--record``, ``--stats``."""
     p.add_argument(
         "--control",
         metavar="HOST:PORT",
@@ -194,6 +221,10 @@ def register(sub: argparse._SubParsersAction) -> None:
         "the show, and a recording that cannot be written makes the command exit 1",
     )
     p.add_argument("--stats", metavar="OUT.json", help="write run statistics as JSON")
+
+
+def _add_engine_options(p: argparse.ArgumentParser) -> None:
+    """``--fps``, ``--beat-accent``, ``--block``, ``--pose-thread``, ``--quiet``."""
     p.add_argument(
         "--fps", type=float, default=60.0, help="pose frames per second of audio (default: 60)"
     )
@@ -214,46 +245,6 @@ def register(sub: argparse._SubParsersAction) -> None:
         "the block after its bar decision",
     )
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
-    p.set_defaults(func=run)
-
-
-def _sinks(args: argparse.Namespace, audio_file: str | None) -> list[Any]:
-    """The sinks named on the command line (each module is imported only when used)."""
-    from learn2dance.realtime.control.server import parse_hostport
-
-    sinks: list[Any] = []
-    if args.osc:
-        from learn2dance.realtime.outputs.osc import OscSink
-
-        sinks.append(OscSink([parse_hostport(s) for s in args.osc]))
-    if args.vmc:
-        from learn2dance.realtime.outputs.vmc import VmcSink
-
-        sinks.append(VmcSink([parse_hostport(s) for s in args.vmc]))
-    rec = args.record
-    if args.window:
-        from learn2dance.realtime.outputs.render import AvatarSink
-
-        mp4 = rec if rec and not rec.lower().endswith((".bvh", ".bvh.gz")) else None
-        sinks.append(AvatarSink(record=mp4, record_audio=audio_file if mp4 else None))
-        if mp4:
-            rec = None
-    if rec:
-        if rec.lower().endswith((".bvh", ".bvh.gz")):
-            from learn2dance.realtime.outputs.bvh_recorder import BvhRecorderSink
-
-            sinks.append(BvhRecorderSink(rec))
-        else:
-            from learn2dance.realtime.outputs.video import VideoSink
-
-            # paced (live) runs render in a worker thread and drop frames when behind;
-            # --speed 0 renders every frame
-            sinks.append(VideoSink(rec, audio=audio_file, threaded=args.speed > 0))
-    return sinks
-
-
-#: the motion recording's file endings (the video ones are ``video.VIDEO_SUFFIXES``)
-BVH_SUFFIXES = (".bvh", ".bvh.gz")
 
 
 def check_outputs(args: argparse.Namespace) -> None:
@@ -269,22 +260,6 @@ def check_outputs(args: argparse.Namespace) -> None:
         )
 
 
-def watch_close(sink: Any, failures: list[tuple[Any, BaseException]]) -> None:
-    """Make ``sink.close`` record its exception in ``failures`` (the engine logs and
-    swallows a failing close so that the other sinks still close; a lost recording must
-    still fail the command)."""
-    close = sink.close
-
-    def watched() -> None:
-        try:
-            close()
-        except Exception as e:
-            failures.append((sink, e))
-            raise
-
-    sink.close = watched
-
-
 def _progress(every_s: float = 5.0):
     state = {"next": every_s}
 
@@ -292,13 +267,14 @@ def _progress(every_s: float = 5.0):
         for s in eng.sinks:
             if getattr(s, "quit_requested", False):
                 eng.submit("stop")
-        t = eng.st.audio_samples / eng.sr
+        now = eng.status()
+        t = now.time_s
         if t >= state["next"]:
             state["next"] = t + every_s
-            lab = eng._bar.label if eng._bar else "-"
+            lab = now.figure or "-"
             print(
-                f"[live] t={t:7.1f} s  beats={eng.st.beats:5d}  bars={eng.st.bars:4d}  "
-                f"tempo={eng._tempo:5.1f}  figure={lab}",
+                f"[live] t={t:7.1f} s  beats={now.beats:5d}  bars={now.bars:4d}  "
+                f"tempo={now.tempo_bpm:5.1f}  figure={lab}",
                 file=sys.stderr,
                 flush=True,
             )
@@ -308,10 +284,47 @@ def _progress(every_s: float = 5.0):
 
 
 def run(args: argparse.Namespace) -> int:
-    from learn2dance.realtime.audio.sources import FileSource, ResampledSource, SoundcardSource
-    from learn2dance.realtime.control.server import ControlServer, parse_hostport
-    from learn2dance.realtime.engine.engine import Engine, EngineConfig, LiveModel
+    from learn2dance.realtime.choreography.model import DanceModel
+    from learn2dance.realtime.engine.engine import Engine
 
+    check_args(args)
+    model = DanceModel.load(args.model)
+    cfg = engine_config(args)
+    src, audio_file = open_source(args, model)
+    sinks = build_sinks(
+        osc=args.osc,
+        vmc=args.vmc,
+        window=args.window,
+        record=args.record,
+        audio_file=audio_file,
+        paced=args.speed > 0,
+    )
+    close_failures = watch_recordings(sinks)  # the sinks that write --record
+    eng = Engine(model, sinks, cfg, block_size=args.block)
+    ctl = start_control(args, eng)
+    if not args.quiet:
+        print_start(args, model, cfg, src)
+    t0 = time.perf_counter()
+    st = run_engine(eng, src, args, ctl)
+    st["wall_seconds_total"] = time.perf_counter() - t0
+    if ctl is not None:
+        cs = ctl.stats()
+        st["control_messages"]["rejected"] += cs["rejected"]
+        st["control_server"] = cs
+    st["input"] = src.name
+    st["model"] = str(args.model)
+    if args.stats:
+        write_stats(Path(args.stats), st)
+    if not args.quiet:
+        print_summary(st)
+    if close_failures:
+        raise L2DError(recording_lost_message(args.record, close_failures))
+    return 0
+
+
+def check_args(args: argparse.Namespace) -> None:
+    """What can be checked before the model loads: --speed / --play, the outputs
+    (:func:`check_outputs`) and an --input that is a directory."""
     if not 0 <= args.speed < float("inf"):  # argparse refuses these too; nan fails here
         raise ParameterError(f"--speed must be a finite number >= 0, got {args.speed}")
     if args.play and args.speed != 1:
@@ -320,8 +333,13 @@ def run(args: argparse.Namespace) -> int:
     inp = str(args.input)
     if inp != "default" and not inp.isdigit() and Path(inp).is_dir():  # before the model loads
         raise ParameterError(f"--input {inp}: is a directory, not an audio file")
-    model = LiveModel.from_dir(args.model)
-    cfg = EngineConfig(
+
+
+def engine_config(args: argparse.Namespace) -> Any:
+    """The :class:`~.engine.EngineConfig` of the command line."""
+    from learn2dance.realtime.engine.engine import EngineConfig
+
+    return EngineConfig(
         mode=args.mode,
         lag=args.lag,
         lookahead=args.lookahead,
@@ -332,11 +350,20 @@ def run(args: argparse.Namespace) -> int:
         beat_accent=args.beat_accent,
         beat_activation=args.beat_activation,
     )
+
+
+#: file endings that make a missing --input "audio file not found" (not a device name)
+AUDIO_SUFFIXES = (".wav", ".flac", ".ogg", ".mp3", ".aiff", ".opus")
+
+
+def open_source(args: argparse.Namespace, model: Any) -> tuple[Any, str | None]:
+    """The audio source of --input: (source, the audio file's path or None for a sound
+    card)."""
+    from learn2dance.realtime.audio.sources import FileSource
+
+    inp = str(args.input)
     p = Path(inp)
-    is_file = p.is_file()
-    if not is_file and p.suffix.lower() in (".wav", ".flac", ".ogg", ".mp3", ".aiff", ".opus"):
-        raise ParameterError(f"--input {inp}: audio file not found")
-    if is_file:
+    if p.is_file():
         src = FileSource(
             p,
             sample_rate=model.sample_rate,
@@ -345,63 +372,87 @@ def run(args: argparse.Namespace) -> int:
             play=args.play,
             output_device=_device(args.device_out),
         )
-    else:
-        if args.speed == 0:
-            raise ParameterError("--speed 0 (as fast as possible) needs a file --input")
-        if args.lookahead:
-            raise ParameterError("--lookahead needs a file --input (a device cannot look ahead)")
-        if args.play:
-            raise ParameterError("--play needs a file --input (a sound card is not replayed)")
-        rate = int(args.samplerate or model.sample_rate)
-        if not 8000 <= rate <= 384000:
-            raise ParameterError(f"--samplerate must be 8000..384000 Hz, got {rate}")
-        if args.channels < 1:
-            raise ParameterError(f"--channels must be >= 1, got {args.channels}")
-        dev_block = max(16, round(args.block * rate / model.sample_rate))
-        src = SoundcardSource(inp, sample_rate=rate, block_size=dev_block, channels=args.channels)
-        if rate != model.sample_rate:
-            src = ResampledSource(src, model.sample_rate, args.block)
-    sinks = _sinks(args, str(p) if is_file else None)
-    close_failures: list[tuple[Any, BaseException]] = []
-    for s in sinks:
-        if getattr(s, "name", "") in ("bvh", "video") or getattr(s, "record", None):
-            watch_close(s, close_failures)  # the sinks that write --record
-    eng = Engine(model, sinks, cfg, block_size=args.block)
-    ctl = None
-    if args.control:
-        host, port = parse_hostport(args.control)
-        ctl = ControlServer(eng.submit, host, port)
-        h, pt = ctl.start()
-        if not args.quiet:
-            print(f"[live] OSC control on {h}:{pt}", file=sys.stderr)
+        return src, str(p)
+    if p.suffix.lower() in AUDIO_SUFFIXES:
+        raise ParameterError(f"--input {inp}: audio file not found")
+    return open_soundcard(args, model, inp), None
+
+
+def open_soundcard(args: argparse.Namespace, model: Any, device: str) -> Any:
+    """The sound-card source of --input DEVICE (resampled to the model's rate when
+    --samplerate differs); refuses the options only a file replay takes."""
+    from learn2dance.realtime.audio.sources import ResampledSource, SoundcardSource
+
+    if args.speed == 0:
+        raise ParameterError("--speed 0 (as fast as possible) needs a file --input")
+    if args.lookahead:
+        raise ParameterError("--lookahead needs a file --input (a device cannot look ahead)")
+    if args.play:
+        raise ParameterError("--play needs a file --input (a sound card is not replayed)")
+    rate = int(args.samplerate or model.sample_rate)
+    if not 8000 <= rate <= 384000:
+        raise ParameterError(f"--samplerate must be 8000..384000 Hz, got {rate}")
+    if args.channels < 1:
+        raise ParameterError(f"--channels must be >= 1, got {args.channels}")
+    dev_block = max(16, round(args.block * rate / model.sample_rate))
+    src = SoundcardSource(device, sample_rate=rate, block_size=dev_block, channels=args.channels)
+    if rate != model.sample_rate:
+        src = ResampledSource(src, model.sample_rate, args.block)
+    return src
+
+
+def start_control(args: argparse.Namespace, eng: Any) -> Any:
+    """The OSC control server of --control, started (None without --control)."""
+    if not args.control:
+        return None
+    from learn2dance.realtime.control.server import ControlServer, parse_hostport
+
+    host, port = parse_hostport(args.control)
+    ctl = ControlServer(eng.submit, host, port)
+    h, pt = ctl.start()
     if not args.quiet:
+        print(f"[live] OSC control on {h}:{pt}", file=sys.stderr)
+    return ctl
+
+
+def tempo_prior_text(model: Any, model_tempo: bool) -> str:
+    """What the beat tracker's tempo prior is, and why."""
+    tk = model.tracker_kwargs(model_tempo)
+    if tk:
+        return (
+            f"{tk['tempo_prior_bpm']:.1f} BPM +- {tk['tempo_prior_octaves']:.2f} octave "
+            "(the model's training tempo)"
+        )
+    if not model_tempo:
+        return "generic 110 BPM +- 0.8 octave (--no-model-tempo)"
+    return (
+        "generic 110 BPM +- 0.8 octave (the model records no training tempo: retrain it to use one)"
+    )
+
+
+def print_start(args: argparse.Namespace, model: Any, cfg: Any, src: Any) -> None:
+    """The lines on stderr before the show: model, input, decoder, tempo prior, meter."""
+    print(
+        f"[live] model {args.model}: {len(model.labels)} figures, meter {model.meter}, "
+        f"{model.sample_rate} Hz; input {src.name}; mode {cfg.mode}, lag {cfg.lag}, "
+        f"lookahead {cfg.lookahead}",
+        file=sys.stderr,
+    )
+    print(
+        f"[live] beat tracker tempo prior: {tempo_prior_text(model, cfg.model_tempo)}",
+        file=sys.stderr,
+    )
+    if model.meter not in (2, 3, 4):
         print(
-            f"[live] model {args.model}: {len(model.labels)} figures, meter {model.meter}, "
-            f"{model.sample_rate} Hz; input {src.name}; mode {cfg.mode}, lag {cfg.lag}, "
-            f"lookahead {cfg.lookahead}",
+            f"[live] note: the model's meter ({model.meter} beats per bar) is not one the "
+            "beat tracker follows (2, 3, 4): it estimates the meter of the music",
             file=sys.stderr,
         )
-        tk = model.tracker_kwargs(cfg.model_tempo)
-        if tk:
-            prior = (
-                f"{tk['tempo_prior_bpm']:.1f} BPM +- {tk['tempo_prior_octaves']:.2f} octave "
-                "(the model's training tempo)"
-            )
-        elif not cfg.model_tempo:
-            prior = "generic 110 BPM +- 0.8 octave (--no-model-tempo)"
-        else:
-            prior = (
-                "generic 110 BPM +- 0.8 octave (the model records no training tempo: "
-                "retrain it to use one)"
-            )
-        print(f"[live] beat tracker tempo prior: {prior}", file=sys.stderr)
-        if model.meter not in (2, 3, 4):
-            print(
-                f"[live] note: the model's meter ({model.meter} beats per bar) is not one the "
-                "beat tracker follows (2, 3, 4): it estimates the meter of the music",
-                file=sys.stderr,
-            )
-    t0 = time.perf_counter()
+
+
+def run_engine(eng: Any, src: Any, args: argparse.Namespace, ctl: Any) -> dict:
+    """``eng.run(src)`` with progress lines (unless --quiet); Ctrl-C ends the show with
+    the statistics so far (``interrupted``). Stops the control server ``ctl`` after."""
     # --pose-thread: the pose thread runs Python code beside the engine thread; a 1 ms
     # GIL switch interval (CPython's default is 5 ms) bounds how long a block waits for it
     si = sys.getswitchinterval()
@@ -418,40 +469,31 @@ def run(args: argparse.Namespace) -> int:
         sys.setswitchinterval(si)
         if ctl is not None:
             ctl.stop()
-    st["wall_seconds_total"] = time.perf_counter() - t0
-    if ctl is not None:
-        cs = ctl.stats()
-        st["control_messages"]["rejected"] += cs["rejected"]
-        st["control_server"] = cs
-    st["input"] = src.name
-    st["model"] = str(args.model)
-    if args.stats:
-        out = Path(args.stats)
-        try:
-            out.parent.mkdir(parents=True, exist_ok=True)
-            out.write_text(json.dumps(st, indent=1, default=_json_default) + "\n")
-        except OSError as e:
-            raise L2DError(f"{out}: cannot write stats ({e})") from e
-    if not args.quiet:
-        bm = st["block_ms"]
-        print(
-            f"[live] {st['audio_seconds']:.1f} s audio in {st['wall_seconds']:.2f} s "
-            f"(rtf {st['realtime_factor'] or 0:.4f}); blocks {st['blocks']} "
-            f"(p50 {bm['p50']:.3f} / p99 {bm['p99']:.3f} / max {bm['max']:.2f} ms); "
-            f"beats {st['beats']}, bars {st['bars']} (+{st['hold_bars']} hold), "
-            f"frames {st['pose_frames']}, dropped blocks {st['dropped_blocks']}",
-            file=sys.stderr,
-        )
-        for m in st["messages"][-5:]:
-            print(f"[live] {m}", file=sys.stderr)
-    if close_failures:
-        s, e = close_failures[0]
-        msg = (str(e).splitlines() or [type(e).__name__])[0]
-        raise L2DError(
-            f"--record {args.record}: the recording was lost "
-            f"(sink {getattr(s, 'name', type(s).__name__)!r} failed to close: {msg})"
-        )
-    return 0
+    return st
+
+
+def write_stats(out: Path, st: dict) -> None:
+    """--stats: the run statistics as JSON."""
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(json.dumps(st, indent=1, default=json_default) + "\n")
+    except OSError as e:
+        raise L2DError(f"{out}: cannot write stats ({e})") from e
+
+
+def print_summary(st: dict) -> None:
+    """The end-of-show lines on stderr: timing, counts, the last engine messages."""
+    bm = st["block_ms"]
+    print(
+        f"[live] {st['audio_seconds']:.1f} s audio in {st['wall_seconds']:.2f} s "
+        f"(rtf {st['realtime_factor'] or 0:.4f}); blocks {st['blocks']} "
+        f"(p50 {bm['p50']:.3f} / p99 {bm['p99']:.3f} / max {bm['max']:.2f} ms); "
+        f"beats {st['beats']}, bars {st['bars']} (+{st['hold_bars']} hold), "
+        f"frames {st['pose_frames']}, dropped blocks {st['dropped_blocks']}",
+        file=sys.stderr,
+    )
+    for m in st["messages"][-5:]:
+        print(f"[live] {m}", file=sys.stderr)
 
 
 def _device(spec: str | None) -> str | int | None:
@@ -459,13 +501,3 @@ def _device(spec: str | None) -> str | int | None:
     if spec is None or spec in ("", "default"):
         return None
     return int(spec) if spec.isdigit() else spec
-
-
-def _json_default(o: Any) -> Any:
-    import numpy as np
-
-    if isinstance(o, np.generic):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    return str(o)

@@ -85,6 +85,13 @@ def main(argv: list[str] | None = None) -> int:
     except L2DError as e:
         print(f"l2d {args.command}: error: {e}", file=sys.stderr)
         return 1
+    except ModuleNotFoundError as e:  # an optional extra's module that no command asked for
+        from learn2dance.realtime.extras import extra_for_missing
+
+        if (err := extra_for_missing(e)) is None:
+            raise
+        print(f"l2d {args.command}: error: {err}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130

@@ -1,1 +1,3 @@
-"""Control in: the OSC control server (`server`) that turns `/l2d/...` messages into engine commands."""
+"""Control in: the OSC control server (`server`) that turns `/l2d/...` messages into engine
+commands.
+"""

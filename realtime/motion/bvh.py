@@ -116,98 +116,148 @@ def read_bvh(path: str | Path, *, units: str = "bvh") -> BVHMotion:
     tok = head.split()
     if not tok or tok[0] != "HIERARCHY":
         raise CorpusError(p, "HIERARCHY", "file must start with HIERARCHY")
-    names: list[str] = []
-    parents: list[int] = []
-    offsets: list[list[float]] = []
-    chans: list[list[str]] = []
-    ends: dict[int, np.ndarray] = {}
-    stack: list[int] = []  # joint index per open brace; -2 marks an End Site block
-    i = 1
-    pending: tuple[str, int] | None = None  # ("joint", idx) or ("end", parent)
-    cur_end: list[float] | None = None
+    h = _HierarchyParser(p, tok)
+    h.parse()
+    chans = h.chans
+    frame_time, data = _read_motion(p, motion, sum(len(c) for c in chans))
+    orders = []
+    for cl in chans:
+        rot = [c[0] for c in cl if c in _ROT]
+        orders.append("".join(rot) if len(rot) == 3 and len(set(rot)) == 3 else "ZXY")
+    try:
+        skel = Skeleton(h.names, h.parents, np.array(h.offsets), orders, units, h.ends)
+    except ParameterError as e:
+        raise CorpusError(p, "HIERARCHY", str(e)) from e
+    root_pos, angles = _split_channels(skel, chans, data)
+    return BVHMotion(skel, frame_time, root_pos, angles, chans, data)
 
-    def num(k: int, what: str) -> float:
+
+class _HierarchyParser:
+    """The HIERARCHY section's tokens -> joint names, parents, offsets, channels and end
+    sites; each ``_on_*`` method reads one statement at token ``i`` and returns the index
+    after it."""
+
+    def __init__(self, p: Path, tok: list[str]) -> None:
+        self.p, self.tok = p, tok
+        self.names: list[str] = []
+        self.parents: list[int] = []
+        self.offsets: list[list[float]] = []
+        self.chans: list[list[str]] = []
+        self.ends: dict[int, np.ndarray] = {}
+        self.stack: list[int] = []  # joint index per open brace; -2 marks an End Site block
+        self.pending: tuple[str, int] | None = None  # ("joint", idx) or ("end", parent)
+        self.cur_end: list[float] | None = None
+
+    def parse(self) -> None:
+        p, tok = self.p, self.tok
+        on = {
+            "ROOT": self._on_joint,
+            "JOINT": self._on_joint,
+            "End": self._on_end_site,
+            "{": self._on_open,
+            "}": self._on_close,
+            "OFFSET": self._on_offset,
+            "CHANNELS": self._on_channels,
+        }
+        i = 1
+        while i < len(tok):
+            handler = on.get(tok[i])
+            if handler is None:
+                raise CorpusError(p, "HIERARCHY", f"unexpected token {tok[i]!r}")
+            i = handler(i)
+        if self.stack:
+            raise CorpusError(p, "HIERARCHY", "unbalanced braces (missing '}')")
+        if not self.names:
+            raise CorpusError(p, "HIERARCHY", "no joints")
+
+    def _num(self, k: int, what: str) -> float:
         try:
-            return float(tok[k])
+            return float(self.tok[k])
         except (IndexError, ValueError):
-            raise CorpusError(p, what, f"expected a number, got {tok[k : k + 1]}") from None
+            raise CorpusError(
+                self.p, what, f"expected a number, got {self.tok[k : k + 1]}"
+            ) from None
 
-    while i < len(tok):
-        t = tok[i]
-        if t in ("ROOT", "JOINT"):
-            if i + 1 >= len(tok):
-                raise CorpusError(p, "HIERARCHY", f"{t} without a name")
-            if t == "ROOT" and names:
-                raise CorpusError(p, "HIERARCHY", "only one ROOT is supported")
-            par = stack[-1] if stack else -1
-            if t == "JOINT" and (par < 0):
-                raise CorpusError(p, tok[i + 1], "JOINT outside a ROOT/JOINT block")
-            names.append(tok[i + 1])
-            parents.append(par)
-            offsets.append([0.0, 0.0, 0.0])
-            chans.append([])
-            pending = ("joint", len(names) - 1)
-            i += 2
-        elif t == "End":
-            if i + 1 >= len(tok) or tok[i + 1] != "Site":
-                raise CorpusError(p, "HIERARCHY", "expected 'End Site'")
-            if not stack or stack[-1] < 0:
-                raise CorpusError(p, "End Site", "End Site outside a joint")
-            pending = ("end", stack[-1])
-            cur_end = [0.0, 0.0, 0.0]
-            i += 2
-        elif t == "{":
-            if pending is None:
-                raise CorpusError(p, "HIERARCHY", "unexpected '{'")
-            stack.append(pending[1] if pending[0] == "joint" else -2)
-            pending = None
-            i += 1
-        elif t == "}":
-            if not stack:
-                raise CorpusError(p, "HIERARCHY", "unbalanced '}'")
-            top = stack.pop()
-            if top == -2 and cur_end is not None:
-                ends[stack[-1]] = np.array(cur_end)
-                cur_end = None
-            i += 1
-        elif t == "OFFSET":
-            if not stack:
-                raise CorpusError(p, "OFFSET", "OFFSET outside a block")
-            where = names[stack[-1]] if stack[-1] >= 0 else "End Site"
-            v = [
-                num(i + 1, f"{where}.OFFSET"),
-                num(i + 2, f"{where}.OFFSET"),
-                num(i + 3, f"{where}.OFFSET"),
-            ]
-            if stack[-1] == -2:
-                cur_end = v
-            else:
-                offsets[stack[-1]] = v
-            i += 4
-        elif t == "CHANNELS":
-            if not stack or stack[-1] < 0:
-                raise CorpusError(p, "CHANNELS", "CHANNELS outside a joint")
-            j = stack[-1]
-            try:
-                n = int(tok[i + 1])
-            except (IndexError, ValueError):
-                raise CorpusError(p, f"{names[j]}.CHANNELS", "expected a channel count") from None
-            cl = tok[i + 2 : i + 2 + n]
-            bad = [c for c in cl if c not in _VALID]
-            if len(cl) != n or bad:
-                raise CorpusError(
-                    p, f"{names[j]}.CHANNELS", f"expected {n} of {sorted(_VALID)}, got {cl}"
-                )
-            chans[j] = list(cl)
-            i += 2 + n
+    def _on_joint(self, i: int) -> int:
+        p, tok, t, stack = self.p, self.tok, self.tok[i], self.stack
+        if i + 1 >= len(tok):
+            raise CorpusError(p, "HIERARCHY", f"{t} without a name")
+        if t == "ROOT" and self.names:
+            raise CorpusError(p, "HIERARCHY", "only one ROOT is supported")
+        par = stack[-1] if stack else -1
+        if t == "JOINT" and (par < 0):
+            raise CorpusError(p, tok[i + 1], "JOINT outside a ROOT/JOINT block")
+        self.names.append(tok[i + 1])
+        self.parents.append(par)
+        self.offsets.append([0.0, 0.0, 0.0])
+        self.chans.append([])
+        self.pending = ("joint", len(self.names) - 1)
+        return i + 2
+
+    def _on_end_site(self, i: int) -> int:
+        p, tok, stack = self.p, self.tok, self.stack
+        if i + 1 >= len(tok) or tok[i + 1] != "Site":
+            raise CorpusError(p, "HIERARCHY", "expected 'End Site'")
+        if not stack or stack[-1] < 0:
+            raise CorpusError(p, "End Site", "End Site outside a joint")
+        self.pending = ("end", stack[-1])
+        self.cur_end = [0.0, 0.0, 0.0]
+        return i + 2
+
+    def _on_open(self, i: int) -> int:
+        if self.pending is None:
+            raise CorpusError(self.p, "HIERARCHY", "unexpected '{'")
+        self.stack.append(self.pending[1] if self.pending[0] == "joint" else -2)
+        self.pending = None
+        return i + 1
+
+    def _on_close(self, i: int) -> int:
+        stack = self.stack
+        if not stack:
+            raise CorpusError(self.p, "HIERARCHY", "unbalanced '}'")
+        top = stack.pop()
+        if top == -2 and self.cur_end is not None:
+            self.ends[stack[-1]] = np.array(self.cur_end)
+            self.cur_end = None
+        return i + 1
+
+    def _on_offset(self, i: int) -> int:
+        stack = self.stack
+        if not stack:
+            raise CorpusError(self.p, "OFFSET", "OFFSET outside a block")
+        where = self.names[stack[-1]] if stack[-1] >= 0 else "End Site"
+        v = [
+            self._num(i + 1, f"{where}.OFFSET"),
+            self._num(i + 2, f"{where}.OFFSET"),
+            self._num(i + 3, f"{where}.OFFSET"),
+        ]
+        if stack[-1] == -2:
+            self.cur_end = v
         else:
-            raise CorpusError(p, "HIERARCHY", f"unexpected token {t!r}")
-    if stack:
-        raise CorpusError(p, "HIERARCHY", "unbalanced braces (missing '}')")
-    if not names:
-        raise CorpusError(p, "HIERARCHY", "no joints")
+            self.offsets[stack[-1]] = v
+        return i + 4
 
-    # MOTION
+    def _on_channels(self, i: int) -> int:
+        p, tok, stack = self.p, self.tok, self.stack
+        if not stack or stack[-1] < 0:
+            raise CorpusError(p, "CHANNELS", "CHANNELS outside a joint")
+        j = stack[-1]
+        try:
+            n = int(tok[i + 1])
+        except (IndexError, ValueError):
+            raise CorpusError(p, f"{self.names[j]}.CHANNELS", "expected a channel count") from None
+        cl = tok[i + 2 : i + 2 + n]
+        bad = [c for c in cl if c not in _VALID]
+        if len(cl) != n or bad:
+            raise CorpusError(
+                p, f"{self.names[j]}.CHANNELS", f"expected {n} of {sorted(_VALID)}, got {cl}"
+            )
+        self.chans[j] = list(cl)
+        return i + 2 + n
+
+
+def _read_motion(p: Path, motion: str, n_ch: int) -> tuple[float, np.ndarray]:
+    """The MOTION section (after the keyword) -> (frame time s, data (F, n_ch))."""
     lines = motion.strip().splitlines()
     if len(lines) < 2:
         raise CorpusError(p, "MOTION", "missing Frames / Frame Time lines")
@@ -224,7 +274,6 @@ def read_bvh(path: str | Path, *, units: str = "bvh") -> BVHMotion:
         raise CorpusError(p, "MOTION", "expected 'Frames: N' and 'Frame Time: T' lines") from None
     if n_frames < 0 or not frame_time > 0:
         raise CorpusError(p, "Frame Time", f"must be > 0 s with Frames >= 0, got {frame_time}")
-    n_ch = sum(len(c) for c in chans)
     body = " ".join(lines[2:])
     try:
         vals = np.array(body.split(), dtype=float)
@@ -237,18 +286,7 @@ def read_bvh(path: str | Path, *, units: str = "bvh") -> BVHMotion:
             f"{n_frames} frames x {n_ch} channels = {n_frames * n_ch} values expected, "
             f"found {vals.size}",
         )
-    data = vals.reshape(n_frames, n_ch)
-
-    orders = []
-    for cl in chans:
-        rot = [c[0] for c in cl if c in _ROT]
-        orders.append("".join(rot) if len(rot) == 3 and len(set(rot)) == 3 else "ZXY")
-    try:
-        skel = Skeleton(names, parents, np.array(offsets), orders, units, ends)
-    except ParameterError as e:
-        raise CorpusError(p, "HIERARCHY", str(e)) from e
-    root_pos, angles = _split_channels(skel, chans, data)
-    return BVHMotion(skel, frame_time, root_pos, angles, chans, data)
+    return frame_time, vals.reshape(n_frames, n_ch)
 
 
 def _split_channels(

@@ -362,7 +362,6 @@ def humanoid_map(skel: Skeleton, table: dict[str, str | None] | None = None) -> 
     Each HumanBodyBones name is used at most once. The root always maps to ``Hips``.
     """
     tab = {_norm(k): v for k, v in table.items()} if table is not None else _table_for(skel)
-    rest = forward_kinematics(skel, np.zeros((1, 3)), np.zeros((1, skel.n_joints, 3)))[0][0]
     guesses: list[tuple[str | None, int]] = []
     for name in skel.names:
         key = _norm(name)
@@ -370,7 +369,23 @@ def humanoid_map(skel: Skeleton, table: dict[str, str | None] | None = None) -> 
             guesses.append((tab[key], 3))
         else:
             guesses.append(_guess(name))
-    # side from geometry when a limb-ish name had no side affix
+    _sides_from_geometry(skel, guesses, tab)
+    guesses[0] = ("Hips", 9)
+    _number_spine(skel, guesses)
+    _fix_shoulders_and_hips(skel, guesses)
+    _number_fingers(skel, guesses)
+    for j in range(len(guesses)):
+        g = guesses[j][0]
+        if g is not None and g not in HUMAN_BONE_PARENT:
+            guesses[j] = (None, 0)
+    return _claim_bones(guesses)
+
+
+def _sides_from_geometry(
+    skel: Skeleton, guesses: list[tuple[str | None, int]], tab: dict[str, str | None] | None
+) -> None:
+    """Side from the rest position's x when a limb-ish name had no side affix (in place)."""
+    rest = forward_kinematics(skel, np.zeros((1, 3)), np.zeros((1, skel.n_joints, 3)))[0][0]
     for j, (g, _prio) in enumerate(guesses):
         side, rest_name = _side_of(skel.names[j])
         if g is not None or side is not None or (tab is not None and _norm(skel.names[j]) in tab):
@@ -381,8 +396,10 @@ def humanoid_map(skel: Skeleton, table: dict[str, str | None] | None = None) -> 
                 if part and abs(x) > 1e-9:
                     guesses[j] = (("Left" if x > 0 else "Right") + part, p2 - 1)
                 break
-    guesses[0] = ("Hips", 9)
-    # spine chain numbering: SPINE placeholders from the hips upwards
+
+
+def _number_spine(skel: Skeleton, guesses: list[tuple[str | None, int]]) -> None:
+    """Spine chain numbering: SPINE placeholders from the hips upwards (in place)."""
     for j, (g, prio) in enumerate(guesses):
         if g == "SPINE":
             depth = 0
@@ -393,7 +410,11 @@ def humanoid_map(skel: Skeleton, table: dict[str, str | None] | None = None) -> 
                 p = skel.parents[p]
             names = ("Spine", "Chest", "UpperChest")
             guesses[j] = (names[depth] if depth < 3 else None, prio)
-    # a "shoulder" whose own (mapped) child is an elbow is really the upper arm
+
+
+def _fix_shoulders_and_hips(skel: Skeleton, guesses: list[tuple[str | None, int]]) -> None:
+    """A "shoulder" whose own (mapped) child is an elbow is really the upper arm; an upper
+    leg whose child is an upper leg is a LHipJoint-like link (in place)."""
     for j, (g, prio) in enumerate(guesses):
         if g and g.endswith("Shoulder") and prio < 3:
             kids = [guesses[c][0] or "" for c in skel.children(j)]
@@ -403,7 +424,10 @@ def humanoid_map(skel: Skeleton, table: dict[str, str | None] | None = None) -> 
             kids = [guesses[c][0] or "" for c in skel.children(j)]
             if any(k.endswith("UpperLeg") for k in kids):  # LHipJoint-like link
                 guesses[j] = (None, 0)
-    # finger segments numbered along their chain
+
+
+def _number_fingers(skel: Skeleton, guesses: list[tuple[str | None, int]]) -> None:
+    """Finger segments numbered along their chain (in place)."""
     for j, (g, prio) in enumerate(guesses):
         if g and any(g.endswith(f) for f in ("Thumb", "Index", "Middle", "Ring", "Little")):
             depth, p = 0, skel.parents[j]
@@ -412,10 +436,11 @@ def humanoid_map(skel: Skeleton, table: dict[str, str | None] | None = None) -> 
                 p = skel.parents[p]
             segs = ("Proximal", "Intermediate", "Distal")
             guesses[j] = (g + segs[depth] if depth < 3 else None, prio)
-    for j in range(len(guesses)):
-        g = guesses[j][0]
-        if g is not None and g not in HUMAN_BONE_PARENT:
-            guesses[j] = (None, 0)
+
+
+def _claim_bones(guesses: list[tuple[str | None, int]]) -> dict[int, str]:
+    """Each bone name to one joint: the highest priority, the first (nearest the root) on
+    a tie."""
     out: dict[int, str] = {}
     owner: dict[str, tuple[int, int]] = {}
     for j, (g, prio) in enumerate(guesses):

@@ -283,7 +283,7 @@ class VideoSink(Sink):
 
     # setup / teardown (run in the thread that owns the GL context) ---------------------
     def _open(self, info: ShowInfo) -> None:
-        from learn2dance.realtime.outputs.render import HeadlessBackend
+        from learn2dance.realtime.outputs.gl_backends import HeadlessBackend
 
         fps = float(self.fps or info.fps)
         self._fps = fps

@@ -7,11 +7,12 @@ from __future__ import annotations
 import threading
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
 from learn2dance.realtime.choreography.cscc import FeatureSettings
-from learn2dance.realtime.engine.engine import LiveModel
+from learn2dance.realtime.choreography.model import DanceModel
 from learn2dance.realtime.engine.sinks import Sink
 
 
@@ -102,7 +103,28 @@ class FakeGenerator:
         return p
 
 
-def fake_model(n=6, seed=0, p_forbid=0.4, meter=3) -> LiveModel:
+class FakeScorer:
+    """Measure models stand-in: a bar's score is a fixed linear map of its mean frame
+    (no ``normalise`` / ``frame_log_emissions``, so the engine scores at the bar end)."""
+
+    def __init__(self, W: np.ndarray) -> None:
+        self.W = W
+
+    def score_bar(self, F):
+        F = np.asarray(F)
+        return (F.mean(axis=0) @ self.W.T) * 0.1 * F.shape[0]
+
+    def score_bars(self, bars):
+        return np.stack([self.score_bar(b) for b in bars])
+
+
+def fake_model(
+    n=6, seed=0, p_forbid=0.4, meter=3, meters=None, unit_meters=None, tempo_prior=None
+) -> DanceModel:
+    """A :class:`DanceModel` of ``n`` figures ``F0..`` with a random bigram, random
+    exchangeable groups and :class:`FakeScorer` measure models. ``meters`` /
+    ``unit_meters`` (label -> meters) make it a multi-meter model; ``tempo_prior``
+    (BPM, octaves) records a training tempo."""
     rng = np.random.default_rng(seed)
     A = rng.random((n, n))
     A[rng.random((n, n)) < p_forbid] = 0
@@ -111,22 +133,24 @@ def fake_model(n=6, seed=0, p_forbid=0.4, meter=3) -> LiveModel:
     with np.errstate(divide="ignore"):
         logA = np.log(A)
     W = rng.normal(0, 1, (n, 36))
-
-    def score(F):
-        F = np.asarray(F)
-        return (F.mean(axis=0) @ W.T) * 0.1 * F.shape[0]
-
     labels = [f"F{i}" for i in range(n)]
-    return LiveModel(
+    meta = {"meter": meter, "labels": labels, "figures": {lab: [lab, 1, 1] for lab in labels}}
+    if meters is not None:
+        meta["meters"] = [int(m) for m in meters]
+    if unit_meters is not None:
+        meta["unit_meters"] = {u: [int(m) for m in v] for u, v in unit_meters.items()}
+    if tempo_prior is not None:
+        bpm, octaves = tempo_prior
+        meta["training"] = {"tempo_bpm": {"prior_bpm": bpm, "prior_octaves": octaves}}
+    return DanceModel(
+        path=Path("fake"),
+        meta=meta,
         labels=labels,
-        log_trans=logA,
+        features=FeatureSettings(),
+        scorer=FakeScorer(W),
+        log_A=logA,
         log_start=np.full(n, -np.log(n)),
         groups=rng.random((n, n)) < 0.3,
-        score=score,
-        features=FeatureSettings(),
-        meter=meter,
-        score_bars=lambda bars: np.stack([score(b) for b in bars]),
-        source="fake",
     )
 
 

@@ -151,7 +151,7 @@ def test_corpus_bvh_command_new_and_existing(tmp_path, rng, capsys):
 
 
 def test_reorder_joints_keeps_fk_and_leaves_gimbal(rng):
-    from learn2dance.offline.cli.corpus_bvh import reorder_joints
+    from learn2dance.offline.corpus.bvh_import import reorder_joints
     from learn2dance.realtime.motion.kinematics import forward_kinematics
 
     sk = tiny_skeleton()

@@ -7,8 +7,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from learn2dance.realtime.beats.offline import track_offline
 from learn2dance.realtime.beats.synthetic import synth_track
-from learn2dance.realtime.beats.tracker import BeatEvent, BeatTracker, track_offline
+from learn2dance.realtime.beats.tracker import BeatEvent, BeatTracker
 from learn2dance.realtime.errors import ParameterError
 
 

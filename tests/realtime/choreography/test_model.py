@@ -355,7 +355,6 @@ def test_ngram_order_3_is_decoded(tmp_path):
     where B and C sound the same, the trigram decoder alternates B / C after A as danced;
     the bigram cannot (A -> B and A -> C are equally likely)."""
     from learn2dance.realtime.choreography.cscc import bar_features, cscc, frame_times
-    from learn2dance.realtime.engine.engine import LiveModel
 
     corpus = _cycle_corpus(tmp_path / "corpus")
     paths = {}
@@ -390,6 +389,6 @@ def test_ngram_order_3_is_decoded(tmp_path):
     best2 = after_a(m2.decode(lb, "single_best"))
     assert len(set(best2)) == 1  # the bigram breaks the B / C tie the same way every time
     # the live engine's model decodes over the same states
-    lm = LiveModel.from_dir(paths[3])
+    lm = DanceModel.load(paths[3]).decoding_states()
     assert lm.state_label is not None and len(lm.labels) == sl.size
     assert lm.log_trans.shape == (sl.size, sl.size)

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from learn2dance.realtime.cli import demo as cmd_demo
+from learn2dance.realtime.cli import demo_assets, demo_progress, demo_show, demo_timeline
 from learn2dance.realtime.cli.main import main
 from learn2dance.realtime.engine.sinks import BarInfo, PoseFrame
 from tests.support.fakes import FakeOutputStream
@@ -42,19 +42,31 @@ def test_demo_help_teaches(capsys):
 
 def test_unit_labels_expand_multibar_figures():
     figs = [{"label": "F00", "bars": 1}, {"label": "F11", "bars": 2}, {"label": "F03", "bars": 1}]
-    assert cmd_demo.unit_labels(figs) == ["F00", "F11#1/2", "F11#2/2", "F03"]
-    assert cmd_demo.base_figure("F11#2/2") == "F11"
+    assert demo_assets.unit_labels(figs) == ["F00", "F11#1/2", "F11#2/2", "F03"]
+    assert demo_timeline.base_figure("F11#2/2") == "F11"
 
 
 def test_tree_digest_sees_content_changes(tmp_path):
     (tmp_path / "a").mkdir()
     (tmp_path / "a" / "x.bin").write_bytes(b"123")
-    d0 = cmd_demo.tree_digest(tmp_path)
-    cmd_demo.write_stamp(tmp_path, {"digest": d0})  # the stamp itself is excluded
-    assert cmd_demo.tree_digest(tmp_path) == d0
+    d0 = demo_assets.tree_digest(tmp_path)
+    demo_assets.write_stamp(tmp_path, {"digest": d0})  # the stamp itself is excluded
+    assert demo_assets.tree_digest(tmp_path) == d0
     (tmp_path / "a" / "x.bin").write_bytes(b"124")
-    assert cmd_demo.tree_digest(tmp_path) != d0
-    assert cmd_demo.tree_digest(tmp_path / "missing") == ""
+    assert demo_assets.tree_digest(tmp_path) != d0
+    assert demo_assets.tree_digest(tmp_path / "missing") == ""
+
+
+def test_cut_at_bar_keeps_whole_bars_and_fades_out():
+    sr = 100
+    y = np.ones(1200, dtype=np.float32)
+    bars = np.array([0.0, 2.0, 4.0, 6.0, 8.0, 10.0, 12.0])
+    cut, k = demo_assets.cut_at_bar(y, sr, bars, 9.0)
+    assert k == 5  # 5 whole bars (10 s) are the fewest reaching 9 s
+    assert cut.size == 1100 and y[-1] == 1.0  # 1 s tail; the input is not changed
+    assert cut[999] == 1.0 and cut[1000] == 1.0 and cut[1079] < 0.02
+    assert np.all(cut[1080:] == 0.0)
+    assert demo_assets.cut_at_bar(y, sr, bars, 1.0)[1] == 4  # at least 4 bars
 
 
 def _feed(sink, bars):
@@ -70,17 +82,17 @@ def test_timeline_rows_and_quality_against_truth():
         "bar_patterns": ["P0", "P0", "P2"],
         "pattern_figures": {"P0": ["F00", "F01"], "P2": ["F03", "F04"]},
     }
-    sink = cmd_demo.TimelineSink()
+    sink = demo_timeline.TimelineSink()
     # a hold bar, then three tracked bars (20 ms late, on time, 150 ms early), then a tail
     _feed(sink, [(0.0, "F00", True), (0.52, "F01", False), (2.5, "F01", False),
                  (4.35, "F05", False), (6.5, "F00", False)])  # fmt: skip
-    rows = cmd_demo.timeline_rows(sink, 7.5, track, 30.0)
+    rows = demo_timeline.timeline_rows(sink, 7.5, track, 30.0)
     assert [r["hud_bar"] for r in rows] == [1, 2, 3, 4, 5]
     assert rows[0]["end_s"] == 0.52 and rows[-1]["end_s"] == 7.5
     assert rows[1]["video_frames"] == [16, 75]
     assert rows[1]["true_bar"] == 0 and rows[1]["true_start_error_ms"] == pytest.approx(20.0)
     assert "true_bar" not in rows[4]  # the tail after the last true bar has no truth
-    q = cmd_demo.timeline_quality(rows, track)
+    q = demo_timeline.timeline_quality(rows, track)
     assert q["decoded_bars"] == 4 and q["hold_bars"] == 1 and q["true_bars"] == 3
     assert q["true_bars_matched_100ms"] == 2  # the 150 ms early bar does not count
     assert q["figure_fits_pattern"] == pytest.approx(
@@ -91,9 +103,9 @@ def test_timeline_rows_and_quality_against_truth():
 
 
 def test_fmt_helpers():
-    assert cmd_demo.fmt_s(4.21) == "4.2 s" and cmd_demo.fmt_s(83.2) == "1 min 23 s"
-    assert cmd_demo.fmt_bpm([120.2, 120.3]) == "120 BPM"
-    assert cmd_demo.fmt_bpm([124.0, 110.0]) == "124->110 BPM"
+    assert demo_progress.fmt_s(4.21) == "4.2 s" and demo_progress.fmt_s(83.2) == "1 min 23 s"
+    assert demo_progress.fmt_bpm([120.2, 120.3]) == "120 BPM"
+    assert demo_progress.fmt_bpm([124.0, 110.0]) == "124->110 BPM"
 
 
 def _fake_sd(monkeypatch, **stream_kw):
@@ -346,7 +358,7 @@ def _window_show(cmd: list, env: dict, out: Path):
 def test_demo_window_real_time(demo_run):
     """With a display (Xvfb in CI): the window show, paced in real time (played to the
     output device when there is one: the PulseAudio null sink in CI)."""
-    ok, why = cmd_demo.window_available()
+    ok, why = demo_show.window_available()
     if not ok:
         pytest.skip(f"no window: {why}")
     out, r0, cmd, env = demo_run
@@ -367,7 +379,7 @@ def test_demo_window_real_time(demo_run):
 def test_demo_window_without_audio_device_still_dances(demo_run, tmp_path):
     """No PortAudio at all (a stand-in `sounddevice` that fails to import): the window
     show replays paced in real time, silent, and says so."""
-    ok, why = cmd_demo.window_available()
+    ok, why = demo_show.window_available()
     if not ok:
         pytest.skip(f"no window: {why}")
     out, r0, cmd, env = demo_run

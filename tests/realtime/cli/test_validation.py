@@ -158,7 +158,7 @@ def test_render_size_is_capped_up_front(tmp_path, monkeypatch, capsys):
 @pytest.mark.gl
 def test_headless_backend_checks_the_gl_size_limit():
     pytest.importorskip("moderngl")
-    from learn2dance.realtime.outputs.render import HeadlessBackend
+    from learn2dance.realtime.outputs.gl_backends import HeadlessBackend
 
     be = HeadlessBackend((16, 16))
     limit = int(be.ctx.info["GL_MAX_RENDERBUFFER_SIZE"])

@@ -122,7 +122,7 @@ def test_committed_transitions_always_allowed():
     idx = [model.labels.index(x) for x in labs]
     assert len(idx) > 8
     for a, b in zip(idx[:-1], idx[1:], strict=True):
-        assert np.isfinite(model.log_trans[a, b])
+        assert np.isfinite(model.log_A[a, b])
     assert [b[0] for b in gen.bars[1:]] == [x.label for x in sink.bars[1:]]
 
 
@@ -172,11 +172,11 @@ def test_controls_mode_lag_figure_pause_stop():
     eng.start(src)
     while (blk := src.read()) is not None:
         eng.process_block(*blk)
-        if blk[0] > 8 * SR and not eng._paused:
+        if blk[0] > 8 * SR and not eng.status().paused:
             eng.submit("pause")
-        if blk[0] > 10 * SR and eng._paused:
+        if blk[0] > 10 * SR and eng.status().paused:
             eng.submit("stop")
-        if eng._stopped:
+        if eng.status().stopped:
             break
     eng.finish()
     st = eng.stats()
@@ -199,8 +199,8 @@ def test_forced_figure_refused_if_forbidden():
     while (blk := src.read()) is not None:
         eng.process_block(*blk)
         if eng.st.bars == 2 and not forced:
-            cur = model.labels.index(eng._bar.label)
-            bad = np.flatnonzero(~np.isfinite(model.log_trans[cur]))
+            cur = model.labels.index(eng.status().figure)
+            bad = np.flatnonzero(~np.isfinite(model.log_A[cur]))
             eng.submit("figure", model.labels[int(bad[0])])
             forced = True
     eng.finish()
@@ -309,20 +309,19 @@ def test_next_label_live_is_an_allowed_prediction():
     assert dec and all(b.extra["next_is_prediction"] for b in dec)
     for b in dec:
         i, j = model.labels.index(b.label), model.labels.index(b.next_label)
-        assert np.isfinite(model.log_trans[i, j])
+        assert np.isfinite(model.log_A[i, j])
 
 
 def test_engine_tracker_uses_the_model_tempo_prior():
     """The default tracker's tempo prior is centred on the model's training tempo (unless
     ``model_tempo=False``); a model without one gets the tracker's generic prior."""
-    import dataclasses
 
     def prior_peak(eng):
         ss = eng.tracker._ss
         return float(ss.bpm_of_tempo[int(np.argmax(ss.tempo_prior))])
 
     base = fake_model()
-    m = dataclasses.replace(base, tempo_prior=(87.0, 0.3))
+    m = fake_model(tempo_prior=(87.0, 0.3))
     eng = Engine(m, [RecordingSink()], EngineConfig(), generator=FakeGenerator())
     assert abs(prior_peak(eng) / 87.0 - 1) < 0.03
     eng = Engine(m, [RecordingSink()], EngineConfig(model_tempo=False), generator=FakeGenerator())
@@ -345,11 +344,10 @@ def test_forced_figure_with_ngram_states_picks_the_reachable_state():
         A = np.log(np.roll(np.eye(6), 1, axis=1))  # s -> s + 1 only
     model = dataclasses.replace(
         base,
-        labels=["F0", "F1", "F2"] * 2,
-        log_trans=A,
-        log_start=np.log(np.full(6, 1 / 6)),
         groups=np.zeros((6, 6), bool),
         state_label=np.array([0, 1, 2, 0, 1, 2]),
+        state_log_A=A,
+        state_log_start=np.log(np.full(6, 1 / 6)),
     )
     sink = RecordingSink()
     eng = Engine(
@@ -403,22 +401,21 @@ def test_max_phase_rate_bounds_a_shortened_bar():
     """A downbeat far earlier than predicted shortens the bar: the clock speeds up to at
     most max_phase_rate x the tempo's bar rate (a figure played at 2x made a heel move
     20+ cm in one frame on real songs), and the setting is validated."""
-    from learn2dance.realtime.engine.engine import _Bar
+    from learn2dance.realtime.engine.bar_clock import Bar
 
     for rate in (1.5, 1.2):
         eng, *_ = make(seconds=2.0, cfg=EngineConfig(max_phase_rate=rate))
-        eng._bar_dur = 2.0
-        eng._bar = _Bar(0, 0, 0.0, 2.0, "F0")
-        eng._phase, eng._t_prev = 0.0, 0.0
+        eng.clock.nominal_bar_s = 2.0
+        eng.clock.begin(Bar(0, 0, 0.0, 2.0, "F0"))
         for k in range(1, 31):
             eng._advance_to(k / 60)
-        eng._bar.end = 1.0  # the next downbeat comes at 1.0 s instead of 2.0 s
-        ph0 = eng._phase
+        eng.clock.bar.end = 1.0  # the next downbeat comes at 1.0 s instead of 2.0 s
+        ph0 = eng.clock.phase
         steps = []
         for k in range(31, 60):
             eng._advance_to(k / 60)
-            steps.append(eng._phase - ph0)
-            ph0 = eng._phase
+            steps.append(eng.clock.phase - ph0)
+            ph0 = eng.clock.phase
         assert max(steps) <= rate / 60 / 2.0 + 1e-9, (rate, max(steps))
         assert max(steps) >= 0.99 * rate / 60 / 2.0, (rate, max(steps))  # it does hurry
     with pytest.raises(ParameterError):
@@ -429,15 +426,14 @@ def test_rate_cap_lets_an_exact_short_bar_complete():
     """The rate cap uses the shorter of the tempo's bar and the bar's planned length, so a
     short bar planned exactly (look-ahead replay, where the tempo estimate is not updated
     per beat) still plays its whole figure."""
-    from learn2dance.realtime.engine.engine import _Bar
+    from learn2dance.realtime.engine.bar_clock import Bar
 
     eng, *_ = make(seconds=2.0)
-    eng._bar_dur = 2.0  # a stale tempo-based bar length
-    eng._bar = _Bar(0, 0, 0.0, 0.8, "F0")
-    eng._phase, eng._t_prev = 0.0, 0.0
+    eng.clock.nominal_bar_s = 2.0  # a stale tempo-based bar length
+    eng.clock.begin(Bar(0, 0, 0.0, 0.8, "F0"))
     for k in range(1, 48):  # up to 0.783 s, before the bar's end
         eng._advance_to(k / 60)
-    assert eng._phase > 0.95, eng._phase
+    assert eng.clock.phase > 0.95, eng.clock.phase
 
 
 def test_resume_blends_from_the_held_pose():
@@ -465,9 +461,9 @@ def test_resume_blends_from_the_held_pose():
         while (blk := src.read()) is not None:
             # bars of 1.5 s from 0.25 s: paused at phase ~0.7, resumed at phase ~0.2 of
             # the next bar, so the held and the live pose differ by half a bar
-            if 4.3 * SR < blk[0] < 4.5 * SR and not eng._paused:
+            if 4.3 * SR < blk[0] < 4.5 * SR and not eng.status().paused:
                 eng.submit("pause")
-            if blk[0] > 5.05 * SR and eng._paused:
+            if blk[0] > 5.05 * SR and eng.status().paused:
                 eng.submit("resume")
             eng.process_block(*blk)
         eng.finish()
@@ -491,13 +487,14 @@ def test_multi_meter_model_dances_each_bar_with_its_meters_figures():
     among the model's meters, and every bar is danced with figures of the tracked meter
     (and told the meter), also after the meter changes. Before, the tracker was fixed to
     the model's most common meter and any figure could land on any bar."""
-    from dataclasses import replace
-
     from learn2dance.realtime.beats.tracker import BeatTracker
 
-    base = fake_model(n=6, p_forbid=0.0, meter=4)
     masks = {3: np.array([1, 1, 1, 0, 0, 0], bool), 4: np.array([0, 0, 0, 1, 1, 1], bool)}
-    model = replace(base, meters=(3, 4), meter_masks=masks)
+    unit_meters = {f"F{i}": [3] if i < 3 else [4] for i in range(6)}
+    model = fake_model(n=6, p_forbid=0.0, meter=4, meters=(3, 4), unit_meters=unit_meters)
+    assert all(
+        np.array_equal(model.decoding_states().meter_masks[m], masks[m]) for m in (3, 4)
+    )
     assert model.multi_meter and model.tracked_meters == (3, 4)
     # the default tracker estimates the meter among the model's meters
     eng0 = Engine(model, [], EngineConfig(), generator=FakeGenerator(), block_size=512)

@@ -14,7 +14,7 @@ from learn2dance.realtime.beats.synthetic import synth_track
 from learn2dance.realtime.choreography.cscc import FeatureSettings
 from learn2dance.realtime.choreography.model import DanceModel
 from learn2dance.realtime.choreography.scoring import MeasureScorer
-from learn2dance.realtime.engine.engine import Engine, EngineConfig, LiveModel
+from learn2dance.realtime.engine.engine import Engine, EngineConfig
 from tests.support.fakes import FakeGenerator, RecordingSink
 
 SR = 22050
@@ -101,7 +101,7 @@ def test_full_lookahead_equals_synth(track, mode, seed, order):
     y = np.asarray(track.y, np.float32)
     bars = track_bars(y, SR, 3)
     ref = decode_units(dm, y, SR, bars, mode, seed)
-    model = LiveModel.from_dance_model(dm, "random")
+    model = dm
     sink = RecordingSink()
     eng = Engine(
         model,
@@ -132,7 +132,7 @@ def test_full_lookahead_equals_synth(track, mode, seed, order):
 def test_streaming_scores_equal_batch_scores(track):
     """The engine's per-block CSCC + forward scores equal bar_cscc + score_bar."""
     from learn2dance.realtime.choreography.cscc import bar_cscc, context_samples
-    from learn2dance.realtime.engine.engine import StreamingBarScorer
+    from learn2dance.realtime.engine.streaming_features import StreamingBarScorer
 
     dm = random_dance_model()
     y = np.asarray(track.y, np.float32)
@@ -168,7 +168,7 @@ def test_streaming_scores_with_unfinished_tail_then_next_bar(track):
     next bar's features and scores must be the final ones (bar_cscc + score_bar on the
     whole audio), i.e. the provisional frames of the first bar's tail never leak."""
     from learn2dance.realtime.choreography.cscc import bar_cscc, context_samples
-    from learn2dance.realtime.engine.engine import StreamingBarScorer
+    from learn2dance.realtime.engine.streaming_features import StreamingBarScorer
 
     dm = random_dance_model()
     y = np.asarray(track.y, np.float32)

@@ -11,8 +11,9 @@ from learn2dance.offline.training.figure_models import train_figure_models
 from learn2dance.realtime.errors import ParameterError
 from learn2dance.realtime.modeldir import load_model_dir, save_model_dir
 from learn2dance.realtime.motion.features import motion_features
-from learn2dance.realtime.motion.figure_models import FigureModels, FigureStream
+from learn2dance.realtime.motion.figure_models import FigureModels
 from learn2dance.realtime.motion.kinematics import forward_kinematics
+from learn2dance.realtime.motion.pose_stream import FigureStream
 from tests.support.motion import tiny_corpus
 
 UNITS = ["A", "B", "C#1/2", "C#2/2"]

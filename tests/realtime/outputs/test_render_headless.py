@@ -14,7 +14,7 @@ moderngl = pytest.importorskip("moderngl")
 
 @pytest.fixture(scope="module")
 def backend():
-    from learn2dance.realtime.outputs.render import HeadlessBackend, RenderError
+    from learn2dance.realtime.outputs.gl_backends import HeadlessBackend, RenderError
 
     try:
         be = HeadlessBackend((320, 240))
@@ -118,7 +118,7 @@ def test_hud_draws_tempo_beats_and_labels(backend):
 
 
 def test_body_model_is_humanlike():
-    from learn2dance.realtime.outputs.render import BodyModel
+    from learn2dance.realtime.outputs.avatar_body import BodyModel
 
     for make in (humanoid_skeleton, cgspeed_skeleton):
         body = BodyModel.build(make())

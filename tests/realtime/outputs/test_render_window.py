@@ -62,7 +62,7 @@ def display():
 
 
 def _window(size=(320, 240)):
-    from learn2dance.realtime.outputs.render import RenderError, WindowBackend
+    from learn2dance.realtime.outputs.gl_backends import RenderError, WindowBackend
 
     try:
         return WindowBackend(size, title="l2d test", vsync=False)
@@ -119,7 +119,7 @@ def test_window_draws_resizes_and_handles_keys(display):
 
 @pytest.mark.gl
 def test_avatar_sink_threaded_with_recording(display, tmp_path):
-    from learn2dance.realtime.outputs.render import AvatarSink
+    from learn2dance.realtime.outputs.avatar_sink import AvatarSink
     from learn2dance.realtime.outputs.video import probe
 
     skel = humanoid_skeleton()
@@ -152,7 +152,7 @@ def test_avatar_sink_threaded_with_recording(display, tmp_path):
 def test_avatar_sink_redraws_only_on_change_and_at_most_max_fps(display):
     """Without blocking vsync (Xvfb) the render thread must not spin: it draws when a pose
     arrives, at most max_fps a second, and (nearly) never while nothing changes."""
-    from learn2dance.realtime.outputs.render import AvatarSink
+    from learn2dance.realtime.outputs.avatar_sink import AvatarSink
 
     skel = humanoid_skeleton()
     sink = AvatarSink((160, 120), vsync=False, samples=0, max_fps=20.0, idle_redraw_s=10.0)

@@ -1,0 +1,224 @@
+"""Which figure each bar dances (:class:`FigureDecisions`): at each bar end the bar's
+CSCC is scored by the measure models and observed by the online decoder, and the next
+bar's figure is committed (live), or the analysed bars are observed up to the look-ahead
+(replay, :mod:`.lookahead`)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from learn2dance.realtime.choreography.cscc import bar_cscc, context_samples
+from learn2dance.realtime.choreography.model import DanceModel
+from learn2dance.realtime.choreography.online_decoder import OnlineDecoder
+from learn2dance.realtime.engine.audio_history import AudioHistory
+from learn2dance.realtime.engine.bar_clock import Bar
+from learn2dance.realtime.engine.config import EngineConfig
+from learn2dance.realtime.engine.lookahead import FileAnalysis
+from learn2dance.realtime.engine.stats import EngineStats
+from learn2dance.realtime.engine.streaming_features import (
+    StreamingBarScorer,
+    bar_descriptor,
+    streams,
+    warm_up,
+)
+
+
+class FigureDecisions:
+    """The decoding half of the engine: bar emissions in, a committed figure per bar out.
+
+    decoder : the :class:`OnlineDecoder` over the model's decoding states; streaming :
+    the per-block scorer (None when the model's scorer cannot stream: scored at the bar
+    end); analysis : the whole-file analysis in look-ahead replay (else None); forced :
+    the decoding state ``/l2d/figure`` asked for (next commit); next_bar : the next decoder
+    bar index; restart_pending : restart the decoder at the next decoded bar (beats came
+    back); commit_meter : the meter of the bar last committed; observed : look-ahead bars
+    observed; precommitted : look-ahead: the next bar, committed early."""
+
+    def __init__(
+        self,
+        model: DanceModel,
+        config: EngineConfig,
+        tracker: Any,
+        stats: EngineStats,
+        history: AudioHistory,
+    ) -> None:
+        self.model = model
+        self.states = model.decoding_states()
+        self.labels = list(self.states.labels)
+        #: label -> decoding state (an n-gram's label: its last state)
+        self.label_index = {lab: i for i, lab in enumerate(self.labels)}
+        self.cfg = config
+        self.tracker = tracker
+        self.st = stats
+        self.history = history
+        self.sr = model.sample_rate
+        self.decoder = OnlineDecoder(
+            self.states.log_trans,
+            self.states.log_start,
+            mode=config.mode,
+            lag=config.lag,
+            seed=config.seed,
+            groups=self.states.groups,
+            anticipate=config.anticipate,
+            state_label=self.states.state_label,
+        )
+        self.context = context_samples(model.features)
+        self.streaming: StreamingBarScorer | None = None
+        if streams(model.scorer):
+            self.streaming = StreamingBarScorer(model.scorer, model.features)
+        self.analysis: FileAnalysis | None = None
+        self.forced: int | None = None
+        self.next_bar = 0
+        self.restart_pending = False
+        self.commit_meter: int | None = None
+        self.observed = 0
+        self.precommitted: tuple[int, Any] | None = None
+
+    # ------------------------------------------------------------------ audio
+    def push_audio(self) -> None:
+        """Live: compute the bar features the audio written so far completes."""
+        if self.streaming is not None and self.analysis is None:
+            self.streaming.push(self.history.segment, self.history.written)
+
+    def begin_bar(self, start: float) -> None:
+        """Live: a bar starts (or its start was re-dated) at ``start`` s."""
+        if self.streaming is not None and self.analysis is None:
+            self.streaming.begin_bar(start)
+
+    def warm_up(self) -> None:
+        """Run the bar-end code once before the show (live, streaming scorer only)."""
+        if self.streaming is not None and self.analysis is None:
+            warm_up(self.model.scorer, self.model.features, self.sr)
+
+    # ------------------------------------------------------------------ observing
+    def observe_live(self, bar: Bar) -> None:
+        """Score the bar that just ended and let the decoder observe it."""
+        s = bar.confirmed_start if bar.confirmed_start is not None else bar.start
+        e = bar.end
+        if e - s < 0.25:
+            e = s + 0.25
+        if self.streaming is not None:
+            lb, desc = self._streamed_emissions(bar, e)
+        else:
+            lb, desc = self._bar_end_emissions(bar, s, e)
+        self.decoder.observe(bar.decoder_bar, lb, desc)
+        sm = self.decoder.smoothed[-1] if self.decoder.smoothed else None
+        if sm is not None and sm[0] == bar.decoder_bar - self.decoder.lag:
+            self.st.log_smoothed(sm, self.cfg.max_log)
+        self.st.log_bar(bar.index, s, e, bar.label, self.cfg.max_log)
+
+    def _streamed_emissions(self, bar: Bar, e: float) -> tuple[np.ndarray, Any]:
+        r = self.streaming.end_bar(e, self.history.segment, self.history.written)
+        if r is None:
+            return np.zeros(len(self.labels)), None
+        lb, desc = r[0], bar_descriptor(r[1])
+        if self.states.state_label is not None:
+            lb = lb[self.states.state_label]
+        return self._meter_penalised(lb, bar), desc
+
+    def _bar_end_emissions(self, bar: Bar, s: float, e: float) -> tuple[np.ndarray, Any]:
+        a = int(s * self.sr) - self.context
+        b = int(e * self.sr) + self.context
+        seg, a0 = self.history.segment(a, b)
+        if seg.size < int(0.2 * self.sr):
+            return np.zeros(len(self.labels)), None
+        F = bar_cscc(
+            seg,
+            self.sr,
+            self.model.features,
+            segment_start_s=a0 / self.sr,
+            bar_start_s=s,
+            bar_end_s=e,
+        )
+        lb = self._meter_penalised(np.asarray(self.states.score(F), float), bar)
+        return lb, bar_descriptor(F)
+
+    def _meter_penalised(self, lb: np.ndarray, bar: Bar) -> np.ndarray:
+        """Multi-meter models: a bar's emissions favour the units of the bar's meter."""
+        pen = self.states.meter_penalty(bar.meter)
+        return lb if pen is None else lb + pen
+
+    def observe_upto(self, limit: int) -> None:
+        """Look-ahead replay: observe the analysed bars ``< limit``."""
+        a = self.analysis
+        while self.observed < limit:
+            k = self.observed
+            sm = self.decoder.observe(k, a.log_b[k], a.descriptors[k])
+            if sm is not None:
+                self.st.log_smoothed(sm, self.cfg.max_log)
+            self.observed += 1
+
+    # ------------------------------------------------------------------ committing
+    def restart_if_pending(self) -> None:
+        """Beats are back: the decoder restarts from its start distribution."""
+        if self.restart_pending:
+            self.decoder.restart(self.next_bar)
+            self.restart_pending = False
+            if self.st.bars > 0:
+                self.st.relocks += 1
+
+    def commit(self) -> tuple[int, Any]:
+        """Commit the next decoder bar: ``(state, commit)``."""
+        force, self.forced = self.forced, None
+        if force is not None:
+            force = self._resolve_force(force)
+        meter = self.current_meter()
+        # a heard bar's emissions carry its meter already (replay with look-ahead)
+        heard = self.analysis is not None and self.cfg.lookahead > 0
+        mask = None if heard else self.states.meter_mask(meter)
+        self.commit_meter = meter
+        c = self.decoder.commit(self.next_bar, force=force, meter_mask=mask)
+        if force is not None and self.decoder.last_refusal:
+            self.st.control_refused += 1
+            self.st.log(
+                f"/l2d/figure {self.labels[force]} refused at bar {self.next_bar}: "
+                f"{self.decoder.last_refusal}"
+            )
+        self.next_bar += 1
+        return c.state, c
+
+    def precommit(self, t: int) -> str | None:
+        """Look-ahead replay: observe the bars bar ``t`` may see (``< t + lookahead``)
+        and commit it; kept in :attr:`precommitted` until bar ``t`` starts. None after
+        the last bar."""
+        T = self.analysis.log_b.shape[0]
+        if t >= T:
+            return None
+        self.observe_upto(min(T, t + self.cfg.lookahead))
+        self.precommitted = self.commit()
+        return self.labels[self.precommitted[0]]
+
+    def _resolve_force(self, force: int) -> int:
+        """n-gram models: ``/l2d/figure X`` names a label; several decoding states emit it
+        (one per history). Pick the one the committed history can reach (else the first:
+        the decoder then refuses it and says why)."""
+        if self.states.state_label is None:
+            return force
+        lab = self.labels[force]
+        cand = [i for i, x in enumerate(self.labels) if x == lab]
+        prev = self.decoder.committed.get(self.next_bar - 1)
+        ok = np.isfinite(self.states.log_start) if prev is None else self.decoder.allowed[prev]
+        return next((i for i in cand if ok[i]), cand[0])
+
+    def current_meter(self) -> int | None:
+        """Multi-meter models: the meter of the bar being committed (the offline analysis's
+        in replay, else the tracker's current estimate); None otherwise."""
+        if not self.model.multi_meter:
+            return None
+        if self.analysis is not None:
+            return int(self.analysis.meter)
+        return int(getattr(self.tracker, "meter", self.model.meter) or self.model.meter)
+
+    def predicted_next(self, bar: Bar) -> str:
+        """Live: the transition model's most likely allowed successor of ``bar``'s figure
+        ("" for a hold bar or when none)."""
+        if bar.hold or bar.label not in self.label_index:
+            return ""
+        # the decoding state committed for this bar (an n-gram history, or the label)
+        state = self.decoder.committed.get(bar.decoder_bar, self.label_index[bar.label])
+        row = self.states.log_trans[state]
+        if np.isfinite(row).any():
+            return self.labels[int(np.argmax(row))]
+        return ""

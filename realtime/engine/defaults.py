@@ -1,0 +1,48 @@
+"""The engine's default stages for a model: the live beat tracker
+(:func:`default_tracker`) and the pose generator of its figure models
+(:func:`default_generator`)."""
+
+from __future__ import annotations
+
+from learn2dance.realtime.choreography.model import TRACKED_METERS, DanceModel
+from learn2dance.realtime.engine.config import EngineConfig
+from learn2dance.realtime.engine.protocols import Generator, Tracker
+from learn2dance.realtime.errors import ModelError
+
+
+def default_tracker(model: DanceModel, cfg: EngineConfig) -> Tracker:
+    """The live ``BeatTracker`` for ``model``: the meter estimated among the model's meters
+    (multi-meter models, and a meter the tracker cannot follow, e.g. a 5/4 corpus, among
+    2, 3, 4 as ``l2d synth`` does), the tempo prior of the model's training tempo."""
+    from learn2dance.realtime.beats.tracker import BeatTracker
+
+    kwargs = model.tracker_kwargs(cfg.model_tempo)
+    if model.multi_meter:
+        return BeatTracker(
+            int(model.sample_rate),
+            meter=None,
+            meters=model.tracked_meters,
+            activation=cfg.beat_activation,
+            **kwargs,
+        )
+    return BeatTracker(
+        int(model.sample_rate),
+        meter=model.meter if model.meter in TRACKED_METERS else None,
+        activation=cfg.beat_activation,
+        **kwargs,
+    )
+
+
+def default_generator(model: DanceModel, cfg: EngineConfig) -> Generator:
+    """The pose generator of the model's figure models (:class:`FigureStream`)."""
+    if model.figure_models is None:
+        raise ModelError(model.source, "model has no figure models: cannot make poses")
+    from learn2dance.realtime.motion.pose_stream import FigureStream
+
+    return FigureStream(
+        model.figure_models,
+        seed=cfg.seed,
+        fps=cfg.fps,
+        accent=cfg.beat_accent,
+        meter=model.meter,
+    )

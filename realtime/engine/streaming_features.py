@@ -1,0 +1,233 @@
+"""Bar features and measure-model scores computed per block (:class:`StreamingBarScorer`),
+so a bar's emission scores cost only a few frames of work when the bar ends; and the bar
+descriptor the decoder's anticipation uses (:func:`bar_descriptor`)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+
+def bar_descriptor(F: np.ndarray) -> np.ndarray:
+    """Bar descriptor for anticipation: mean and std of the CSCC frames (2 D,)."""
+    if F.shape[0] == 0:
+        return np.zeros(2 * F.shape[1])
+    return np.concatenate([F.mean(axis=0), F.std(axis=0)])
+
+
+def streams(scorer: Any) -> bool:
+    """Whether ``scorer`` can be streamed: it has ``normalise``, ``frame_log_emissions``
+    and ``log_transmat`` (the model's :class:`MeasureScorer`); other scorers are scored
+    at the bar end."""
+    return scorer is not None and all(
+        hasattr(scorer, a) for a in ("normalise", "frame_log_emissions", "log_transmat")
+    )
+
+
+class StreamingBarScorer:
+    """CSCC frames and measure-model forward variables computed **per block**, so that a
+    bar's emission scores cost only a few frames of work when the bar ends.
+
+    Same maths as training: static CSCC frames come from ``features._static`` on the
+    absolute frame grid (frame n centred on sample ``n * hop``), Δ/Δ² from
+    ``features._with_deltas``, exactly as :func:`~learn2dance.realtime.choreography.cscc.bar_cscc`
+    does; the forward recursion is the rescaled one of
+    :meth:`~learn2dance.realtime.choreography.scoring.MeasureScorer.score_bars`. A frame's 36 features are
+    final once its window and the 2 x 2 regression frames after it have arrived; the
+    (at most ~6) frames at the end of a bar that are not final yet are computed from the
+    audio available, as ``bar_cscc`` does with a short segment.
+
+    Works with a scorer that has ``normalise``, ``frame_log_emissions``,
+    ``log_startprob`` and ``log_transmat`` (the model's :class:`MeasureScorer`); for any
+    other ``score`` callable the engine falls back to ``bar_cscc`` + ``score`` at bar end.
+    """
+
+    def __init__(self, scorer: Any, settings: Any, ring_frames: int = 4096, batch: int = 8) -> None:
+        from learn2dance.realtime.choreography import cscc as fx
+
+        self.batch = max(1, int(batch))
+        self.fx = fx
+        self.sc = scorer
+        self.st = settings
+        self.hop = settings.hop_length
+        self.half = settings.win_length // 2
+        self.k = 2 * fx.DELTA_WIDTH
+        self.cap = int(ring_frames)
+        nc = settings.n_ceps
+        self._static = np.zeros((self.cap, nc))
+        self._feat = np.zeros((self.cap, 3 * nc))
+        self._emis: np.ndarray | None = None
+        self._trans = np.exp(np.asarray(scorer.log_transmat, float))
+        self._log_start = np.asarray(scorer.log_startprob, float)
+        self.n_static = 0  # static frames computed: 0..n_static-1
+        self.n_final = 0  # frames whose full features (and emissions) are final
+        self._bar_lo: int | None = None
+        self._fw: tuple[np.ndarray, np.ndarray] | None = None  # (a (N,S), ll (N,))
+        self._fw_next = 0  # next frame to fold into the forward state
+
+    def frame_of(self, t_s: float) -> int:
+        """First frame whose centre is at or after time t_s."""
+        return int(np.ceil(t_s * self.st.sample_rate / self.hop - 1e-9))
+
+    def push(self, hist: Callable[[int, int], tuple[np.ndarray, int]], written: int) -> None:
+        """Compute the frames completed by the audio written so far (absolute samples)."""
+        last = (written - self.half) // self.hop  # newest frame whose window is complete
+        if last + 1 - self.n_static >= self.batch:  # batched: per-call overhead dominates
+            self._compute_static(hist, self.n_static, last + 1)
+            self.n_static = last + 1
+        fin = self.n_static - self.k  # frames < fin have all their regression context
+        if fin > self.n_final:
+            lo = self.n_final
+            self._finalise(lo, fin)
+            self.n_final = fin
+            self._advance_forward()
+
+    def _compute_static(self, hist: Any, a: int, b: int) -> None:
+        s0 = a * self.hop - self.half
+        seg, s_at = hist(s0, b * self.hop + self.half)
+        centres = np.arange(a, b) * self.hop - s_at
+        st = self.fx._static(seg.astype(np.float64), centres, self.st)
+        idx = np.arange(a, b) % self.cap
+        self._static[idx] = st
+
+    def _deltas(self, a: int, b: int, n_avail: int) -> np.ndarray:
+        """Full features of frames a..b-1 from statics [a-k, min(b+k, n_avail))."""
+        lo = max(0, a - self.k)
+        hi = min(b + self.k, n_avail)
+        ext = np.arange(lo, hi)
+        full = self.fx._with_deltas(self._static[ext % self.cap])
+        return full[a - lo : b - lo]
+
+    def _finalise(self, a: int, b: int) -> None:
+        feats = self._deltas(a, b, self.n_static)
+        idx = np.arange(a, b) % self.cap
+        self._feat[idx] = feats
+        e = self.sc.frame_log_emissions(self.sc.normalise(feats))  # (n, N, S)
+        if self._emis is None:
+            self._emis = np.zeros((self.cap,) + e.shape[1:])
+        self._emis[idx] = e
+
+    # forward recursion of the current bar (the rescaled forward of MeasureScorer)
+    def _fw_init(self, e: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            la = self._log_start + e
+            mx = la.max(axis=1)
+            return np.exp(la - mx[:, None]), mx
+
+    def _fw_step(self, fw: tuple[np.ndarray, np.ndarray], e: np.ndarray):
+        a, ll = fw
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            p = np.einsum("ns,nsk->nk", a, self._trans)
+            la = np.log(p) + e
+            mx = la.max(axis=1)
+            return np.exp(la - mx[:, None]), ll + mx
+
+    def begin_bar(self, t_s: float) -> None:
+        """A bar starts at time t_s: restart its forward state (replaying final frames)."""
+        lo = self.frame_of(t_s)
+        if lo == self._bar_lo:
+            return
+        self._bar_lo = lo
+        self._fw = None
+        self._fw_next = lo
+        self._advance_forward()
+
+    def _advance_forward(self) -> None:
+        if self._bar_lo is None or self._emis is None:
+            return
+        lo0 = max(self._fw_next, self.n_final - self.cap + 1)
+        for n in range(lo0, self.n_final):
+            e = self._emis[n % self.cap]
+            self._fw = self._fw_init(e) if self._fw is None else self._fw_step(self._fw, e)
+            self._fw_next = n + 1
+
+    def end_bar(
+        self, t_end: float, hist: Any, written: int
+    ) -> tuple[np.ndarray, np.ndarray] | None:
+        """Scores (N,) and the bar's features (frames, 36) for the bar [start, t_end).
+        None when the bar has no frame yet."""
+        lo = self._bar_lo
+        if lo is None:
+            return None
+        hi = max(self.frame_of(t_end), lo + 1)
+        if hi - lo > self.cap // 2:
+            return None
+        # one static pass over the frames completed since the last push *and* the bar's
+        # frames not final yet (statics from the audio there is, zero beyond); only the
+        # completed ones count as final (push recomputes the others later)
+        last = (written - self.half) // self.hop
+        need = hi + self.k
+        top = max(last + 1, need)
+        if top > self.n_static:
+            self._compute_static(hist, self.n_static, top)
+        self.n_static = max(self.n_static, last + 1)
+        fin = self.n_static - self.k
+        n_avail = max(top, self.n_static)
+        pre: tuple[int, np.ndarray, np.ndarray] | None = None  # (first frame, feats, emis)
+        if fin > self.n_final:
+            # the newly final frames and the bar's tail in one Δ/Δ² + emission pass: the
+            # final ones' regression context lies below n_static either way, so they are
+            # exactly what _finalise gives; rows from fin on are the provisional tail
+            f0 = self.n_final
+            b = max(fin, hi)
+            feats = self._deltas(f0, b, n_avail)
+            e_all = self.sc.frame_log_emissions(self.sc.normalise(feats))
+            nf = fin - f0
+            idx = np.arange(f0, fin) % self.cap
+            self._feat[idx] = feats[:nf]
+            if self._emis is None:
+                self._emis = np.zeros((self.cap,) + e_all.shape[1:])
+            self._emis[idx] = e_all[:nf]
+            pre = (fin, feats[nf:], e_all[nf:])
+            self.n_final = fin
+            self._advance_forward()
+        fw = self._fw
+        nxt = self._fw_next
+        if nxt > hi:  # the forward ran past the bar end (audio ahead of the clock): replay
+            fw = None
+            for n in range(lo, hi):
+                e = self._emis[n % self.cap]
+                fw = self._fw_init(e) if fw is None else self._fw_step(fw, e)
+            nxt = hi
+        tail0 = max(nxt, lo)
+        tail_f = None
+        if tail0 < hi:
+            if pre is not None and pre[0] <= tail0 and hi <= pre[0] + pre[1].shape[0]:
+                tail_f = pre[1][tail0 - pre[0] : hi - pre[0]]
+                e_tail = pre[2][tail0 - pre[0] : hi - pre[0]]
+            else:
+                tail_f = self._deltas(tail0, hi, n_avail)
+                e_tail = self.sc.frame_log_emissions(self.sc.normalise(tail_f))
+            for e in e_tail:
+                fw = self._fw_init(e) if fw is None else self._fw_step(fw, e)
+        if fw is None:
+            return None
+        a, ll = fw
+        with np.errstate(divide="ignore"):
+            score = ll + np.log(a.sum(axis=1))
+        score[~np.isfinite(score)] = -np.inf
+        n_fin = max(0, min(hi, nxt) - lo)
+        feats = self._feat[np.arange(lo, lo + n_fin) % self.cap]
+        if tail_f is not None:
+            feats = np.vstack([feats, tail_f])
+        return score, feats
+
+
+def warm_up(scorer: Any, settings: Any, sample_rate: int) -> None:
+    """Run the bar-end code once on a throwaway scorer (first-call costs: FFT plans,
+    lazy imports) so the first real bar is not the slowest block of the show."""
+    try:
+        z = np.zeros(int(1.5 * sample_rate), np.float32)
+        tmp = StreamingBarScorer(scorer, settings, ring_frames=256)
+
+        def seg(a: int, b: int) -> tuple[np.ndarray, int]:
+            a = max(a, 0)
+            return z[a : max(a, min(b, z.size))], a
+
+        tmp.push(seg, z.size)
+        tmp.begin_bar(0.1)
+        tmp.end_bar(1.2, seg, z.size)
+    except Exception:  # noqa: BLE001 - a warm-up must never stop the show
+        pass
