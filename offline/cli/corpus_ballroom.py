@@ -87,7 +87,7 @@ def register(csub: argparse._SubParsersAction) -> None:
         "--tracker",
         choices=["auto", "l2d", "librosa"],
         default="auto",
-        help="beat tracker: l2d = learn2dance.realtime.beats.tracker.track_offline, librosa = "
+        help="beat tracker: l2d = learn2dance.realtime.beats.offline.track_offline, librosa = "
         "librosa.beat.beat_track; auto = both, keep the one whose beats fit a steady tempo best",
     )
     p.add_argument(

@@ -13,7 +13,7 @@ What the importer does per dance (``l2d corpus ballroom``):
 1. **Beats from the audio.** Beats are tracked offline in the music with the tempo
    search limited to [0.75, 1.33] x the label-implied tempo (so the tracker cannot
    jump an octave; DATA.md warns librosa's unconstrained tempo doubles on waltzes), by
-   :func:`learn2dance.realtime.beats.tracker.track_offline` and by librosa's DP; the track that
+   :func:`learn2dance.realtime.beats.offline.track_offline` and by librosa's DP; the track that
    fits a steady tempo best is kept (:func:`track_beats`). The tracked tempo is the
    slope of a robust line fitted to the tracked beats inside the labelled span
    (:func:`fit_beat_line`), not a histogram peak.
@@ -210,7 +210,7 @@ def track_beats(
     """Track beats in mono audio ``y`` (n,) at ``sr`` Hz, tempo near ``prior_bpm``.
 
     The tempo search is limited to ``TEMPO_SEARCH x prior_bpm``. ``tracker`` is
-    ``"l2d"`` (:func:`learn2dance.realtime.beats.tracker.track_offline`), ``"librosa"``
+    ``"l2d"`` (:func:`learn2dance.realtime.beats.offline.track_offline`), ``"librosa"``
     (``librosa.beat.beat_track``, dynamic programming, tempo prior ``prior_bpm``) or
     ``"auto"`` (both; the one whose beats fit a steady tempo best, i.e. the smallest rms
     residual / period around :func:`fit_beat_line`, wins: the online-style l2d tracker

@@ -1,12 +1,23 @@
-"""The bar clock: the current bar, its phase, and how the beats move it (phase lock and
-beat aiming; see the :mod:`.engine` docstring).
+"""The bar clock: the current bar, its phase, and how the beats move it.
 
-The current bar has a start ``S`` and an expected end ``E`` (the tracker's prediction of
-the next downbeat, refreshed at every beat). The phase advances each frame by
-``(1 - phase) * dt / (E - t)`` (it reaches 1 exactly at ``E``, never jumps, never runs
-backwards), capped at ``max_phase_rate`` times the rate of a bar at the current tempo. A
-reported beat that is beat k of the bar makes the clock aim at phase ``k / meter`` at its
-time and ``(k + 1) / meter`` at the predicted next beat.
+**Bar clock (phase lock).** The current bar has a start ``S`` and an expected end ``E``
+(the tracker's prediction of the next downbeat, refreshed at every beat). The bar phase
+advances each frame by ``(1 - phase) * dt / (E - t)``: it reaches 1 exactly at ``E``, never
+jumps and never runs backwards, so a figure's motion spans exactly its bar even when the
+tempo drifts (a drift only changes how fast the remaining phase is covered). The rate is
+capped at ``max_phase_rate`` (1.5) times the rate of a bar at the current tempo (or of its planned length, if
+shorter): a bar cut far short (the hold bar when beats return, a downbeat much earlier
+than predicted) ends at the phase it reached and the next bar continues from that pose,
+instead of playing the rest of the figure in a frame. Within the bar the clock is also
+*beat-locked*: a reported beat at ``t`` that is beat k of the bar (by its time in the bar)
+makes the clock aim at phase ``k / meter`` at ``t`` and ``(k + 1) / meter`` at the
+tracker's predicted next beat, the same rule, with the beat points as targets before the
+bar end. So the figure's beats (and the beat accent of the generated motion,
+``--beat-accent``) fall on the music beats, as the offline synthesis warps the bar phase
+onto the beats. A downbeat that arrives early ends the bar at the next frame; one within half a beat of ``S`` re-dates ``S`` (used for
+the bar's features). At the bar end the bar's CSCC is computed over ``[S, E)`` with
+:func:`~learn2dance.realtime.choreography.cscc.bar_cscc` (context samples on both sides, as in
+training), scored, observed by the decoder, and the next bar's figure is committed.
 """
 
 from __future__ import annotations

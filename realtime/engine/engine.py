@@ -16,24 +16,12 @@ the audio clock has passed ``k / fps + pose_delay_s``; the delay (default: the t
 declared latency plus one block) lets the beat that starts a bar be reported before the
 frame that needs it. It is stated in the stats (``pose_delay_ms``).
 
-**Bar clock (phase lock).** The current bar has a start ``S`` and an expected end ``E``
-(the tracker's prediction of the next downbeat, refreshed at every beat). The bar phase
-advances each frame by ``(1 - phase) * dt / (E - t)``: it reaches 1 exactly at ``E``, never
-jumps and never runs backwards, so a figure's motion spans exactly its bar even when the
-tempo drifts (a drift only changes how fast the remaining phase is covered). The rate is
-capped at twice the rate of a bar at the current tempo (or of its planned length, if
-shorter): a bar cut far short (the hold bar when beats return, a downbeat much earlier
-than predicted) ends at the phase it reached and the next bar continues from that pose,
-instead of playing the rest of the figure in a frame. Within the bar the clock is also
-*beat-locked*: a reported beat at ``t`` that is beat k of the bar (by its time in the bar)
-makes the clock aim at phase ``k / meter`` at ``t`` and ``(k + 1) / meter`` at the
-tracker's predicted next beat, the same rule, with the beat points as targets before the
-bar end. So the figure's beats (and the beat accent of the generated motion,
-``--beat-accent``) fall on the music beats, as the offline synthesis warps the bar phase
-onto the beats. A downbeat that arrives early ends the bar at the next frame; one within half a beat of ``S`` re-dates ``S`` (used for
-the bar's features). At the bar end the bar's CSCC is computed over ``[S, E)`` with
+**Bar clock (phase lock)**: the bar phase reaches 1 exactly at the bar's expected end,
+never jumps, never runs backwards, and is beat-locked within the bar (see
+:mod:`.bar_clock`). At the bar end the bar's CSCC is computed over ``[S, E)`` with
 :func:`~learn2dance.realtime.choreography.cscc.bar_cscc` (context samples on both sides, as in
-training), scored, observed by the decoder, and the next bar's figure is committed.
+training), scored, observed by the decoder, and the next bar's figure is committed
+(:mod:`.decisions`, :mod:`.bars`).
 
 **Lost beat lock.** When no beat has been reported for ``max(lost_lock_s, 1.25 bars)`` of audio
 (silence, dropout, chaos), the next bars are *hold bars*: the avatar dances the model's
@@ -65,24 +53,24 @@ from typing import Any
 import numpy as np
 
 from learn2dance.realtime.audio.sources import AudioSource
-from learn2dance.realtime.choreography.model import TRACKED_METERS, DanceModel
+from learn2dance.realtime.choreography.model import DanceModel
 from learn2dance.realtime.engine.audio_history import AudioHistory
-from learn2dance.realtime.engine.bar_clock import Bar, BarClock
+from learn2dance.realtime.engine.bar_clock import BarClock
+from learn2dance.realtime.engine.bars import BarSequence
 from learn2dance.realtime.engine.config import EngineConfig
 from learn2dance.realtime.engine.controls import apply_control
 from learn2dance.realtime.engine.decisions import FigureDecisions
+from learn2dance.realtime.engine.defaults import default_generator, default_tracker
 from learn2dance.realtime.engine.lookahead import analyse_file
 from learn2dance.realtime.engine.ops import (
-    BarOp,
     BeatOp,
-    BeginBarOp,
     FrameOp,
     PrepareOp,
     SetDurationOp,
 )
 from learn2dance.realtime.engine.pose_path import PosePath
 from learn2dance.realtime.engine.protocols import Generator, Tracker
-from learn2dance.realtime.engine.sinks import BarInfo, BeatInfo, ShowInfo, Sink
+from learn2dance.realtime.engine.sinks import BeatInfo, ShowInfo, Sink
 from learn2dance.realtime.engine.stats import (
     EngineStats,
     EngineTimings,
@@ -90,7 +78,7 @@ from learn2dance.realtime.engine.stats import (
     osc_datagrams,
 )
 from learn2dance.realtime.engine.status import EngineStatus
-from learn2dance.realtime.errors import L2DError, ModelError, ParameterError
+from learn2dance.realtime.errors import L2DError, ParameterError
 
 __all__ = ["Engine", "EngineConfig", "EngineStatus", "default_generator", "default_tracker"]
 
@@ -131,9 +119,12 @@ class Engine:
         self.decisions = FigureDecisions(model, cfg, self.tracker, self.st, self.history)
         self.decoder = self.decisions.decoder
         self.labels = self.decisions.labels  #: the decoding states' labels
-        self.hold_label = self.decisions.states.hold_label()
         self.poses = PosePath(self.gen, list(sinks or []), cfg, self.st, self.timings.gen_ms)
         self.clock = BarClock(cfg.default_bar_s, cfg.max_phase_rate)
+        self.bars = BarSequence(
+            model, cfg, self.clock, self.decisions, self.poses, self.st, self.timings
+        )
+        self.hold_label = self.bars.hold_label
         self.control: queue.Queue = queue.Queue(maxsize=cfg.control_queue)
         if cfg.pose_delay_s is None:
             lat = float(getattr(self.tracker, "latency_s", 0.0))
@@ -145,12 +136,9 @@ class Engine:
         self.extra_stats: dict[str, Any] = {}
         self._gen_prepares = hasattr(self.gen, "prepare")  # optional Generator method
         self._next_frame = 0  # index of the next pose frame
-        self._show_bar = -1  # index of the current show bar
         self._prepared_bar = -2  # show bar whose successor's random draws are done
         self._next_replay_beat = 0  # next analysed beat to report (look-ahead replay)
-        self._next_label = ""  # the figure announced for the next bar
         self._bars_at_block = 0  # bars begun before this block (bar-boundary blocks)
-        self._bar_cpu0 = 0.0  # CPU clock at the start of the current bar decision
         self._started = False
         self._finished = False
         self._wall0 = self._wall_s = self._cpu0 = self._cpu_s = 0.0
@@ -178,7 +166,7 @@ class Engine:
             tempo_bpm=tempo,
             bar=bar.index if bar is not None else -1,
             figure=bar.label if bar is not None else "",
-            next_figure=self._next_label,
+            next_figure=self.bars.next_label,
             meter=int((bar.meter if bar is not None else None) or self.model.meter),
             locked=self.clock.locked_at(t, self.cfg.lost_lock_s),
             hold=bar is None or bar.hold,
@@ -234,7 +222,7 @@ class Engine:
         skel = fm.skeleton if fm is not None else None
         info = ShowInfo(skeleton=skel, fps=self.cfg.fps, labels=self.labels, meter=self.model.meter)
         self.poses.start(info)
-        self._begin_hold(0.0)
+        self.bars.begin_hold(0.0)
         self.poses.flush()
         self.decisions.warm_up()
         self._wall0 = time.perf_counter()
@@ -377,7 +365,7 @@ class Engine:
         bar = self.clock.bar
         guard = 0
         while bar is not None and t >= bar.end - 1e-9 and guard < 64:
-            self._end_bar(bar)
+            self.bars.end_bar(bar)
             bar = self.clock.bar
             guard += 1
         self.clock.advance(t)

@@ -392,3 +392,22 @@ def test_ngram_order_3_is_decoded(tmp_path):
     lm = DanceModel.load(paths[3]).decoding_states()
     assert lm.state_label is not None and len(lm.labels) == sl.size
     assert lm.log_trans.shape == (sl.size, sl.size)
+
+
+def test_decoding_states_of_a_bigram_are_its_labels(toy_model):
+    """The live engine's view of the one model class: a bigram decodes over its labels,
+    with the model's own scores, and the hold figure is the likeliest start."""
+    m = DanceModel.load(toy_model)
+    ds = m.decoding_states()
+    assert ds.labels == m.labels and ds.state_label is None and ds.meter_masks is None
+    np.testing.assert_array_equal(ds.log_trans, m.log_A)
+    np.testing.assert_array_equal(ds.log_start, m.log_start)
+    np.testing.assert_array_equal(ds.groups, m.groups)
+    rng = np.random.default_rng(0)
+    bars = [rng.normal(size=(40, m.features.n_features)) for _ in range(3)]
+    np.testing.assert_array_equal(ds.score_bars(bars), m.score_bars(bars))
+    np.testing.assert_array_equal(ds.score(bars[0]), m.scorer.score_bar(bars[0]))
+    assert ds.meter_penalty(3) is None and not m.multi_meter
+    assert ds.hold_label() == m.labels[int(np.argmax(m.log_start))]
+    assert m.figure_models is None  # toy corpus has no motion
+    assert m.tracker_kwargs(False) == {} and m.source == str(toy_model)

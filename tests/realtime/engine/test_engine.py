@@ -492,9 +492,7 @@ def test_multi_meter_model_dances_each_bar_with_its_meters_figures():
     masks = {3: np.array([1, 1, 1, 0, 0, 0], bool), 4: np.array([0, 0, 0, 1, 1, 1], bool)}
     unit_meters = {f"F{i}": [3] if i < 3 else [4] for i in range(6)}
     model = fake_model(n=6, p_forbid=0.0, meter=4, meters=(3, 4), unit_meters=unit_meters)
-    assert all(
-        np.array_equal(model.decoding_states().meter_masks[m], masks[m]) for m in (3, 4)
-    )
+    assert all(np.array_equal(model.decoding_states().meter_masks[m], masks[m]) for m in (3, 4))
     assert model.multi_meter and model.tracked_meters == (3, 4)
     # the default tracker estimates the meter among the model's meters
     eng0 = Engine(model, [], EngineConfig(), generator=FakeGenerator(), block_size=512)
@@ -537,3 +535,64 @@ def test_model_meter_the_tracker_cannot_follow_is_estimated():
 
     eng = Engine(fake_model(meter=5), [], EngineConfig(), generator=FakeGenerator())
     assert isinstance(eng.tracker, BeatTracker) and eng.tracker._bar.meters == (2, 3, 4)
+
+
+def test_status_is_a_read_only_view_of_the_show():
+    """``Engine.status()``: audio time, tempo, bar, figure, next figure, meter, beat lock,
+    taken between blocks, agree with what the sinks were told and with the stats."""
+    import dataclasses
+
+    from learn2dance.realtime.engine.status import EngineStatus
+
+    y = music(SR, 12.0, 120.0)
+    y[int(7.0 * SR) :] = 0.0  # silence from 7 s: the fake tracker stops reporting beats
+    # inline, not deferred: the sinks hear of a bar in the block that begins it
+    eng, sink, gen, model, src = make(y=y, cfg=EngineConfig(defer_bar_poses=False))
+    s0 = eng.status()
+    assert isinstance(s0, EngineStatus) and s0.bar == -1 and s0.figure == ""
+    assert s0.time_s == 0.0 and not s0.locked and s0.hold
+    src.start()
+    eng.start(src)
+    seen = []
+    while (blk := src.read()) is not None:
+        eng.process_block(*blk)
+        now = eng.status()
+        assert now.time_s == pytest.approx((blk[0] + len(blk[1])) / SR)
+        assert now.bar == sink.bars[-1].index and now.figure == sink.bars[-1].label
+        assert now.next_figure == sink.bars[-1].next_label
+        assert now.beats == eng.st.beats and now.bars == eng.st.bars
+        seen.append(now)
+    eng.finish()
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        seen[-1].bar = 0
+    mid = [s for s in seen if 3.0 < s.time_s < 6.5]
+    assert mid and all(s.locked and not s.hold for s in mid)
+    assert all(s.tempo_bpm == pytest.approx(120.0) and s.meter == 3 for s in mid)
+    assert all(0.0 <= s.bar_phase < 1.0 for s in seen)
+    assert [s.bar for s in seen] == sorted(s.bar for s in seen)
+    assert all(s.mode == "best" and not s.paused and not s.stopped for s in seen)
+    late = [s for s in seen if s.time_s > 10.0]
+    assert late and all(not s.locked and s.hold for s in late)  # lock lost: hold bars
+    assert late[-1].figure == eng.hold_label
+
+
+def test_pose_path_takes_typed_operations_only():
+    """The pose path's operations are frozen dataclasses; the old string-dispatched tuples
+    are refused instead of being silently ignored."""
+    import dataclasses
+
+    from learn2dance.realtime.engine.ops import BeginBarOp, FrameOp, SetDurationOp
+
+    eng, sink, gen, model, src = make(seconds=1.0)
+    eng.start(src)
+    eng.poses.execute(BeginBarOp("F1", 1.5))
+    eng.poses.execute(SetDurationOp(1.25))
+    eng.poses.execute(FrameOp(7, 0.5, 3, 0.25, "F1", False))
+    assert gen.bars[-1] == ("F1", 1.5) and gen.meters[-1] is None
+    assert gen.durations[-1] == 1.25
+    assert sink.frames[-1] == (7, 0.5, 3, 0.25, "F1")
+    with pytest.raises(TypeError):
+        eng.poses.execute(("begin", "F1", 1.5))
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        BeginBarOp("F1", 1.5).label = "F2"
+    eng.finish()
