@@ -19,7 +19,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.offline.training.test_validation import FAST, chord_corpus
+from tests.support.corpora import FAST, chord_corpus
 
 #: the training / evaluation stack (import names) a show machine does not install
 BLOCKED = ("hmmlearn", "sklearn", "numba", "matplotlib", "mir_eval", "librosa", "tqdm")

@@ -12,7 +12,7 @@ import soundfile as sf
 
 from learn2dance.realtime.cli.main import main
 from learn2dance.realtime.motion.bvh import write_bvh
-from tests.offline.training.test_validation import chord_corpus
+from tests.support.corpora import chord_corpus
 from tests.support.motion import tiny_skeleton
 
 

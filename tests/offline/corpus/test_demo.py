@@ -20,6 +20,7 @@ from learn2dance.offline.corpus.format import load_corpus
 from learn2dance.realtime.cli.main import main as l2d_main
 from learn2dance.realtime.errors import ParameterError
 from learn2dance.realtime.motion.kinematics import forward_kinematics
+from tests.support.chroma import bar_chroma
 
 #: the music-carries-patterns margin: mean within-pattern chroma distance must be below
 #: this fraction of the mean between-pattern distance (overall, and for each pattern).
@@ -32,29 +33,6 @@ def _files(root: Path) -> dict[str, bytes]:
     return {
         str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()
     }
-
-
-def bar_chroma(y: np.ndarray, sr: int, bar_times: np.ndarray) -> np.ndarray:
-    """Mean chroma (T, 12) of each bar, unit norm, from STFT energy in C4..B8 only
-    (the range of the paper's CSCC features): each bin's energy goes to its pitch class."""
-    import librosa
-
-    n_fft, hop = 4096, 1024
-    s = np.abs(librosa.stft(y, n_fft=n_fft, hop_length=hop, center=True)) ** 2
-    freqs = np.fft.rfftfreq(n_fft, 1 / sr)
-    lo, hi = librosa.midi_to_hz(60 - 0.5), librosa.midi_to_hz(119 + 0.5)
-    sel = (freqs >= lo) & (freqs <= hi)
-    pc = np.round(librosa.hz_to_midi(freqs[sel])).astype(int) % 12
-    proj = np.zeros((12, sel.sum()))
-    proj[pc, np.arange(sel.sum())] = 1.0
-    chroma = proj @ s[sel]  # (12, frames)
-    t = librosa.frames_to_time(np.arange(chroma.shape[1]), sr=sr, hop_length=hop)
-    out = np.empty((len(bar_times) - 1, 12))
-    for i in range(len(bar_times) - 1):
-        m = (t >= bar_times[i]) & (t < bar_times[i + 1])
-        v = np.log1p(chroma[:, m].mean(1) / (chroma[:, m].mean() + 1e-12))
-        out[i] = v / (np.linalg.norm(v) + 1e-12)
-    return out
 
 
 @pytest.fixture(scope="module")

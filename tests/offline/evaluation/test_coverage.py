@@ -10,7 +10,7 @@ import numpy as np
 
 from learn2dance.offline.evaluation.choreography import fold_split
 from learn2dance.realtime.cli.main import main
-from tests.offline.training.test_validation import FAST, chord_corpus
+from tests.support.corpora import FAST, chord_corpus
 
 
 def _old_split(ids: list[str], folds: int, seed: int) -> list[list[str]]:
