@@ -44,7 +44,14 @@ import numpy as np
 from learn2dance.realtime.engine.sinks import BarInfo, BeatInfo, PoseFrame, ShowInfo, Sink
 from learn2dance.realtime.errors import ParameterError
 from learn2dance.realtime.motion.kinematics import Skeleton, local_matrices, matrix_to_quat
+from learn2dance.realtime.outputs.datagrams import (
+    BUNDLE_HEAD_BYTES,
+    MAX_DATAGRAM_BYTES,
+    PackedBundles,
+    SlottedMessage,
+)
 from learn2dance.realtime.outputs.humanoid import metres_per_unit
+from learn2dance.realtime.outputs.local_quats import shared_local_quaternions
 
 #: time tag meaning "immediately" (OSC 1.0)
 IMMEDIATE = 1
@@ -152,24 +159,123 @@ def frame_bundle(skel: Skeleton, frame: PoseFrame, metres_per_unit: float) -> by
     return osc_bundle([pose_message(frame.index, frame.t, q), root_message(root)])
 
 
+# ----------------------------------------------------------------------------- network size
+
+
+def skeleton_datagrams(
+    skel: Skeleton, metres_per_unit: float, limit: int = MAX_DATAGRAM_BYTES
+) -> list[bytes]:
+    """``/l2d/skeleton`` as bundles of at most ``limit`` bytes: one message when it fits,
+    else ``/l2d/skeleton/part`` messages ``i i i`` + k x ``s i f f f`` (joint count, first
+    joint, joints in this part, then the joints as in ``/l2d/skeleton``)."""
+    whole = osc_bundle([skeleton_message(skel, metres_per_unit)])
+    if len(whole) <= limit:
+        return [whole]
+    out, first = [], 0
+    rows = [
+        [n, int(p), *(np.asarray(o, float) * metres_per_unit)]
+        for n, p, o in zip(skel.names, skel.parents, skel.offsets, strict=True)
+    ]
+    while first < skel.n_joints:
+        k = 1
+        while first + k < skel.n_joints and len(_skeleton_part(skel, rows, first, k + 1)) <= limit:
+            k += 1
+        part = _skeleton_part(skel, rows, first, k)
+        if len(part) > limit:
+            raise ParameterError(
+                f"/l2d/skeleton: joint {skel.names[first]!r} alone exceeds {limit} bytes"
+            )
+        out.append(part)
+        first += k
+    return out
+
+
+def _skeleton_part(skel: Skeleton, rows: list[list], first: int, k: int) -> bytes:
+    args = [skel.n_joints, first, k] + [a for r in rows[first : first + k] for a in r]
+    return osc_bundle([osc_message("/l2d/skeleton/part", "iii" + "sifff" * k, args)])
+
+
+class OscPoseEncoder:
+    """The ``/l2d/pose`` + ``/l2d/root`` datagrams of a frame at network size
+    (:mod:`.datagrams`): one bundle as :func:`frame_bundle` makes (tested) when it fits
+    ``limit`` bytes (skeletons up to ~65 joints), else the rotations go as
+    ``/l2d/pose/part`` messages ``i i i f`` + 4k x ``f`` (first joint, joints in this
+    part, frame index, audio time, then their quaternions), packed with ``/l2d/root``
+    into as few bundles as fit. The quaternions come from
+    :class:`~.local_quats.LocalQuaternions` (shared with the VMC sink)."""
+
+    def __init__(self, skel: Skeleton, metres_per_unit: float, limit: int = MAX_DATAGRAM_BYTES):
+        self.skeleton = skel
+        self.scale = float(metres_per_unit)
+        self.local = shared_local_quaternions(skel)
+        n = skel.n_joints
+        pose = SlottedMessage(_POSE_ADDR + osc_string(",if" + "f" * 4 * n), "if" + "f" * 4 * n)
+        root = SlottedMessage(_ROOT_HEAD, "fff")
+        self.split = BUNDLE_HEAD_BYTES + 8 + pose.size + root.size > limit
+        if not self.split:
+            msgs, self._parts = [pose, root], [(0, n)]
+        else:
+            self._parts = self._part_ranges(n, limit)
+            msgs = [self._part_message(a, k) for a, k in self._parts] + [root]
+        self.packed = PackedBundles(msgs, limit=limit)
+        self._values = np.zeros(self.packed.n_values)
+
+    @staticmethod
+    def _part_message(first: int, k: int) -> SlottedMessage:
+        head = osc_string("/l2d/pose/part") + osc_string(",iiif" + "f" * 4 * k)
+        return SlottedMessage(head + struct.pack(">ii", first, k), "if" + "f" * 4 * k)
+
+    def _part_ranges(self, n: int, limit: int) -> list[tuple[int, int]]:
+        out, first = [], 0
+        room = limit - BUNDLE_HEAD_BYTES - 4
+        while first < n:
+            k = n - first
+            while k > 1 and self._part_message(first, k).size > room:
+                k -= 1
+            out.append((first, k))
+            first += k
+        return out
+
+    def datagrams(
+        self, index: int, t: float, root_pos: np.ndarray, angles: np.ndarray, *, shared=False
+    ) -> list[bytes]:
+        """The datagrams of pose frame ``index`` at audio time ``t`` (root_pos (3,) skeleton
+        units, angles (J, 3) degrees); ``shared``: the quaternions may be those another
+        sink computed for the same frame (index, t, angles array)."""
+        q = self.local(angles, (index, t) if shared else None).reshape(-1)
+        v, pos = self._values, 0
+        for first, k in self._parts:
+            v[pos], v[pos + 1] = index, t
+            v[pos + 2 : pos + 2 + 4 * k] = q[4 * first : 4 * (first + k)]
+            pos += 2 + 4 * k
+        off = self.skeleton.offsets[0]
+        v[pos : pos + 3] = (np.asarray(root_pos, float).reshape(3) + off) * self.scale
+        return self.packed.fill(v)
+
+
 # ----------------------------------------------------------------------------- transport
 
 
-def parse_destination(spec: str | tuple[str, int], default_port: int) -> tuple[str, int]:
-    """``"host:port"``, ``"host"``, ``":port"`` or a (host, port) tuple -> (host, port)."""
+def parse_destination(
+    spec: str | tuple[str, int], default_port: int, what: str = "OSC destination"
+) -> tuple[str, int]:
+    """``"host:port"``, ``"host"`` (the default port), ``":port"`` or ``"port"`` (on
+    127.0.0.1), or a (host, port) tuple -> (host, port). ``what`` names the option in
+    the error."""
     if isinstance(spec, tuple):
         host, port = spec
     else:
-        host, _, port_s = spec.strip().rpartition(":")
-        if not _:
-            host, port_s = spec.strip(), ""
+        text = spec.strip()
+        host, sep, port_s = text.rpartition(":")
+        if not sep:
+            host, port_s = (text, "") if not text.isdigit() else ("", text)
         host = host or "127.0.0.1"
         try:
             port = int(port_s) if port_s else default_port
         except ValueError:
-            raise ParameterError(f"OSC destination {spec!r}: port must be an integer") from None
+            raise ParameterError(f"{what} {spec!r}: port must be an integer") from None
     if not 0 < int(port) < 65536:
-        raise ParameterError(f"OSC destination {spec!r}: port must be 1-65535")
+        raise ParameterError(f"{what} {spec!r}: port must be 1-65535")
     return str(host), int(port)
 
 
@@ -214,20 +320,29 @@ class UdpSender:
         self.sock = sock
         self.packets = 0
         self.bytes = 0
+        self.max_bytes = 0
         self.dropped = 0
         self.errors = 0
 
     def send(self, data: bytes, extra: Sequence[tuple[str, int]] = ()) -> None:
         """Send ``data`` to every destination (and ``extra`` addresses), never blocking."""
-        for dest in (*self.destinations, *extra):
-            try:
-                self.sock.sendto(data, dest)
-                self.packets += 1
-                self.bytes += len(data)
-            except BlockingIOError:
-                self.dropped += 1
-            except OSError:
-                self.errors += 1
+        self.send_many((data,), extra)
+
+    def send_many(self, datagrams: Sequence[bytes], extra: Sequence[tuple[str, int]] = ()) -> None:
+        """Send each of ``datagrams``, in order, to every destination (and ``extra``)."""
+        sendto = self.sock.sendto
+        for dest in (*self.destinations, *extra) if extra else self.destinations:
+            for data in datagrams:
+                try:
+                    sendto(data, dest)
+                    self.packets += 1
+                    self.bytes += len(data)
+                    if len(data) > self.max_bytes:
+                        self.max_bytes = len(data)
+                except BlockingIOError:
+                    self.dropped += 1
+                except OSError:
+                    self.errors += 1
 
     def poll(self, max_packets: int = 16) -> list[tuple[bytes, tuple[str, int]]]:
         """Datagrams that arrived on the sender's socket (requests), without waiting."""
@@ -304,14 +419,18 @@ class OscSink(Sink):
         rate_hz: float | None = None,
         skeleton_every_s: float = 5.0,
         bind: tuple[str, int] | None = None,
+        max_datagram: int = MAX_DATAGRAM_BYTES,
         sock=None,
     ) -> None:
         self.sender = UdpSender(destinations, default_port=self.default_port, bind=bind, sock=sock)
         self.rate = FrameRate(rate_hz)
         self.skeleton_every_s = float(skeleton_every_s)
+        self.max_datagram = int(max_datagram)
         self.skeleton: Skeleton | None = None
         self.scale = 1.0
-        self._skel_msg = b""
+        self.encoder: OscPoseEncoder | None = None
+        self._skel_msgs: list[bytes] = []
+        self._next_poll_t = 0.0
         self._last_skel_t = 0.0
         self.frames_sent = 0
         self.frames_skipped = 0
@@ -321,14 +440,15 @@ class OscSink(Sink):
     def start(self, info: ShowInfo) -> None:
         self.skeleton = info.skeleton
         self.scale = metres_per_unit(info.skeleton)
-        self._skel_msg = osc_bundle([skeleton_message(info.skeleton, self.scale)])
-        self.sender.send(self._skel_msg)
+        self.encoder = OscPoseEncoder(info.skeleton, self.scale, self.max_datagram)
+        self._skel_msgs = skeleton_datagrams(info.skeleton, self.scale, self.max_datagram)
+        self.send_skeleton()
         self._last_skel_t = 0.0
 
     def send_skeleton(self, extra: Sequence[tuple[str, int]] = ()) -> None:
         """Send ``/l2d/skeleton`` now (to every destination and ``extra``)."""
-        if self._skel_msg:
-            self.sender.send(self._skel_msg, extra)
+        if self._skel_msgs:
+            self.sender.send_many(self._skel_msgs, extra)
 
     def _serve_requests(self) -> None:
         for data, addr in self.sender.poll():
@@ -348,16 +468,20 @@ class OscSink(Sink):
         self.events_sent += 1
 
     def on_frame(self, frame: PoseFrame) -> None:
-        if self.skeleton is None:
+        if self.encoder is None:
             raise ParameterError("OscSink.on_frame before start()")
-        self._serve_requests()
+        if frame.t >= self._next_poll_t:  # requests: looked for every 0.1 s of audio
+            self._next_poll_t = frame.t + 0.1
+            self._serve_requests()
         if self.skeleton_every_s > 0 and frame.t - self._last_skel_t >= self.skeleton_every_s:
             self.send_skeleton()
             self._last_skel_t = frame.t
         if not self.rate.due(frame.t):
             self.frames_skipped += 1
             return
-        self.sender.send(frame_bundle(self.skeleton, frame, self.scale))
+        self.sender.send_many(
+            self.encoder.datagrams(frame.index, frame.t, frame.root_pos, frame.angles, shared=True)
+        )
         self.frames_sent += 1
 
     def close(self) -> None:
@@ -371,6 +495,8 @@ class OscSink(Sink):
             f"{self.name}_events_sent": self.events_sent,
             f"{self.name}_packets": s.packets,
             f"{self.name}_bytes": s.bytes,
+            f"{self.name}_max_datagram_bytes": s.max_bytes,
+            f"{self.name}_rate_hz": None if self.rate.period == 0 else 1.0 / self.rate.period,
             f"{self.name}_dropped": s.dropped,
             f"{self.name}_errors": s.errors,
             f"{self.name}_skeleton_requests": self.requests,

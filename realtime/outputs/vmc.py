@@ -46,13 +46,18 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from learn2dance.realtime.engine.sinks import PoseFrame, ShowInfo, Sink
+from learn2dance.realtime.engine.sinks import BeatInfo, PoseFrame, ShowInfo, Sink
 from learn2dance.realtime.errors import ParameterError
 from learn2dance.realtime.motion.kinematics import (
     Skeleton,
     forward_kinematics,
     matrix_to_quat,
     rotation_between,
+)
+from learn2dance.realtime.outputs.datagrams import (
+    MAX_DATAGRAM_BYTES,
+    PackedBundles,
+    SlottedMessage,
 )
 from learn2dance.realtime.outputs.humanoid import (
     HUMAN_BONE_PARENT,
@@ -71,6 +76,7 @@ from learn2dance.realtime.outputs.osc import (
     osc_message,
     osc_string,
 )
+from learn2dance.realtime.outputs.vmc_solve import VmcSolver
 
 #: the port VMC marionettes listen on by default
 VMC_PORT = 39539
@@ -179,6 +185,7 @@ class VmcRetarget:
                 continue
             corr[k] = rotation_between(np.asarray(tdir, float), d)
         self.correction = corr
+        self.solver = VmcSolver(skel, self.joints, self.parent, corr, self.scale)
 
     def _main_child(self, j: int) -> np.ndarray | None:
         """Rest position of the point the bone at ``j`` points to: the next bone of its
@@ -207,7 +214,16 @@ class VmcRetarget:
         """One pose -> (root p (3,), root q xyzw (4,), names, local p (B, 3), local q (B, 4)).
 
         All in Unity's frame and metres. ``root_pos`` (3,) skeleton units, ``angles`` (J, 3).
+        The vectorised :class:`~.vmc_solve.VmcSolver` where the mapping allows it (every
+        mapping :func:`~.humanoid.humanoid_map` makes), else :meth:`solve_reference`.
         """
+        if not self.solver.ok:
+            return self.solve_reference(root_pos, angles)
+        rp, rq, lp, lq = self.solver.solve(root_pos, angles)
+        return rp, rq, self.names, lp, lq
+
+    def solve_reference(self, root_pos: np.ndarray, angles: np.ndarray):
+        """:meth:`solve` by forward kinematics and rotation matrices (the definition)."""
         skel = self.skeleton
         gpos, grot = forward_kinematics(
             skel,
@@ -241,24 +257,98 @@ class VmcRetarget:
         )
 
     def bundle(self, frame: PoseFrame) -> bytes:
-        """The VMC bundle of one pose frame: OK, T, Root/Pos, then one Bone/Pos per bone."""
+        """The VMC messages of one pose frame as one bundle of any size (OK, T, Root/Pos,
+        then one Bone/Pos per bone), built message by message: the reference of
+        :class:`VmcEncoder`."""
         rp, rq, names, lp, lq = self.solve(frame.root_pos, frame.angles)
         msgs = [ok_message(1), time_message(frame.t), root_message(rp, rq)]
         msgs += [bone_message(n, p, q) for n, p, q in zip(names, lp, lq, strict=True)]
         return osc_bundle(msgs)
 
 
+# ----------------------------------------------------------------------------- encoder
+
+
+def blend_messages(name: str) -> tuple[SlottedMessage, SlottedMessage]:
+    """``/VMC/Ext/Blend/Val s f`` (blend shape ``name``, value filled per frame) and
+    ``/VMC/Ext/Blend/Apply`` (the receiver applies the values it got)."""
+    val = osc_string("/VMC/Ext/Blend/Val") + osc_string(",sf") + osc_string(name)
+    return SlottedMessage(val, "f"), SlottedMessage(
+        osc_string("/VMC/Ext/Blend/Apply") + osc_string(",")
+    )
+
+
+class VmcEncoder:
+    """The VMC datagrams of a pose frame at network size (:mod:`.datagrams`): OK, T,
+    Root/Pos, the optional blend shape value, then the bones, in as many bundles of at
+    most ``limit`` bytes as it takes; every bundle after the first starts with the
+    frame's ``/VMC/Ext/T``. The messages are those of :meth:`VmcRetarget.bundle`
+    (tested), encoded by filling the numbers into a fixed layout.
+
+    retarget : the solve; blend : a blend shape name to send (``blend_value`` per frame)
+    or None; limit : the largest datagram (bytes)."""
+
+    def __init__(
+        self, retarget: VmcRetarget, *, blend: str | None = None, limit: int = MAX_DATAGRAM_BYTES
+    ) -> None:
+        self.retarget = retarget
+        self.blend = blend
+        msgs = [
+            SlottedMessage(ok_message(1)),
+            SlottedMessage(osc_string("/VMC/Ext/T") + osc_string(",f"), "f"),
+            SlottedMessage(_ROOT_HEAD, "f" * 7),
+        ]
+        if blend is not None:
+            msgs += blend_messages(blend)
+        for n in retarget.names:
+            msgs.append(SlottedMessage(_BONE_HEAD + osc_string(n), "f" * 7))
+        self.packed = PackedBundles(msgs, repeat=[1], limit=limit)
+        self._head = 8 + (blend is not None)  # values before the bones
+        self._values = v = np.zeros(self.packed.n_values)
+        v[7] = 1.0  # the root's rotation: identity (x, y, z, w)
+        self._root = v[1:4]
+        self._bones = v[self._head :].reshape(-1, 7)
+        if retarget.solver.ok:
+            self._bones[:, :3] = retarget.solver.pos
+
+    def datagrams(
+        self,
+        t: float,
+        root_pos: np.ndarray,
+        angles: np.ndarray,
+        blend_value: float = 0.0,
+        key: tuple | None = None,
+    ) -> list[bytes]:
+        """The datagrams of the pose (root_pos (3,) units, angles (J, 3)) at audio time t;
+        ``key`` identifies the frame (:class:`~.local_quats.LocalQuaternions`)."""
+        v = self._values
+        v[0] = t
+        if self.blend is not None:
+            v[8] = blend_value
+        if self.retarget.solver.ok:
+            self.retarget.solver.write(root_pos, angles, self._root, self._bones, key)
+        else:
+            rp, rq, _, lp, lq = self.retarget.solve_reference(root_pos, angles)
+            v[1:4], v[4:8] = rp, rq
+            self._bones[:, :3], self._bones[:, 3:] = lp, lq
+        return self.packed.fill(v)
+
+
 # ----------------------------------------------------------------------------- sink
 
 
 class VmcSink(Sink):
-    """Streams poses as VMC (module docstring) over UDP, never blocking.
+    """Streams poses as VMC (module docstring) over UDP, never blocking; every datagram
+    at most ``max_datagram`` bytes (:class:`VmcEncoder`).
 
     Parameters
     ----------
-    destinations : "host:port" strings (default port 39539); several marionettes at once
+    destinations : "host", "host:port" strings or (host, port) (default port 39539);
+        several marionettes at once
     rate_hz : bundles per second of audio time (None: every pose frame)
     mapping : optional explicit {joint index: HumanBodyBones name}
+    beat_blend : a blend shape name (e.g. ``"Beat"``, or a VRM expression such as ``"A"``)
+        pulsed to 1 on every beat, falling linearly to 0 over ``beat_blend_s``; None: off
     sock : injected socket (tests)
     """
 
@@ -270,25 +360,47 @@ class VmcSink(Sink):
         *,
         rate_hz: float | None = None,
         mapping: dict[int, str] | None = None,
+        beat_blend: str | None = None,
+        beat_blend_s: float = 0.2,
+        max_datagram: int = MAX_DATAGRAM_BYTES,
         sock=None,
     ) -> None:
+        if not beat_blend_s > 0:
+            raise ParameterError(f"VMC beat blend: the pulse must last > 0 s, got {beat_blend_s}")
         self.sender = UdpSender(destinations, default_port=VMC_PORT, sock=sock)
         self.rate = FrameRate(rate_hz)
         self._mapping = mapping
+        self.beat_blend = beat_blend
+        self.beat_blend_s = float(beat_blend_s)
+        self.max_datagram = int(max_datagram)
         self.retarget: VmcRetarget | None = None
+        self.encoder: VmcEncoder | None = None
+        self._beat_t = -1e9
         self.frames_sent = 0
         self.frames_skipped = 0
 
     def start(self, info: ShowInfo) -> None:
         self.retarget = VmcRetarget(info.skeleton, self._mapping)
+        self.encoder = VmcEncoder(self.retarget, blend=self.beat_blend, limit=self.max_datagram)
+
+    def on_beat(self, beat: BeatInfo) -> None:
+        self._beat_t = beat.t
+
+    def blend_value(self, t: float) -> float:
+        """The beat pulse at audio time t: 1 on the beat, 0 after ``beat_blend_s``."""
+        return min(1.0, max(0.0, 1.0 - (t - self._beat_t) / self.beat_blend_s))
 
     def on_frame(self, frame: PoseFrame) -> None:
-        if self.retarget is None:
+        if self.encoder is None:
             raise ParameterError("VmcSink.on_frame before start()")
         if not self.rate.due(frame.t):
             self.frames_skipped += 1
             return
-        self.sender.send(self.retarget.bundle(frame))
+        blend = self.blend_value(frame.t) if self.beat_blend is not None else 0.0
+        key = (frame.index, frame.t)
+        self.sender.send_many(
+            self.encoder.datagrams(frame.t, frame.root_pos, frame.angles, blend, key)
+        )
         self.frames_sent += 1
 
     def close(self) -> None:
@@ -301,8 +413,10 @@ class VmcSink(Sink):
             "vmc_frames_skipped": self.frames_skipped,
             "vmc_packets": s.packets,
             "vmc_bytes": s.bytes,
+            "vmc_max_datagram_bytes": s.max_bytes,
             "vmc_dropped": s.dropped,
             "vmc_errors": s.errors,
             "vmc_bones": 0 if self.retarget is None else len(self.retarget.names),
+            "vmc_rate_hz": None if self.rate.period == 0 else 1.0 / self.rate.period,
             "messages": s.packets,  # datagrams sent (bundles), summed by the engine
         }

@@ -85,13 +85,32 @@ def _typetags(dgram: bytes) -> str:
     return dgram[start : dgram.index(b"\x00", start)].decode()
 
 
-def _check_vmc_bundle(data: bytes, n_bones: int) -> dict[str, tuple]:
-    b = OscBundle(data)
-    msgs = list(b)
+def _frame_messages(datagrams: list[bytes]) -> tuple[list, list[bytes]]:
+    """The messages of one frame sent as several bundles (each at most 1,400 bytes; the
+    ``/VMC/Ext/T`` that starts every bundle after the first dropped), and their bytes."""
+    msgs, raw = [], []
+    for n, d in enumerate(datagrams):
+        assert len(d) <= 1400
+        b = OscBundle(d)
+        for i in range(b.num_contents):
+            m = b.content(i)
+            if n > 0 and i == 0:
+                assert m.address == "/VMC/Ext/T"
+                continue
+            msgs.append(m)
+            raw.append(m.dgram)
+    return msgs, raw
+
+
+def _check_vmc_bundle(data: bytes | list[bytes], n_bones: int) -> dict[str, tuple]:
+    if isinstance(data, bytes):
+        b = OscBundle(data)
+        msgs, raw = list(b), [b.content(i).dgram for i in range(b.num_contents)]
+    else:
+        msgs, raw = _frame_messages(data)
     addrs = [m.address for m in msgs]
     assert addrs[:3] == ["/VMC/Ext/OK", "/VMC/Ext/T", "/VMC/Ext/Root/Pos"]
     assert addrs[3:] == ["/VMC/Ext/Bone/Pos"] * n_bones
-    raw = [b.content(i).dgram for i in range(b.num_contents)]
     assert _typetags(raw[0]) == ",i" and msgs[0].params == [1]
     assert _typetags(raw[1]) == ",f"
     assert _typetags(raw[2]) == ",sfffffff" and msgs[2].params[0] == "root"
@@ -270,8 +289,11 @@ def test_vmc_sink_bundle_with_fake_socket():
     for i in range(6):
         root, ang = dance_pose(skel, i / 60)
         sink.on_frame(PoseFrame(index=i, t=i / 60, root_pos=root, angles=ang))
-    assert len(sock.sent) == 3
-    bones = _check_vmc_bundle(sock.sent[0][0], len(sink.retarget.names))
+    per_frame = sink.encoder.packed.n_datagrams
+    assert per_frame == 2  # 22 bones: 1,744 bytes in one bundle, too big for a datagram
+    assert len(sock.sent) == 3 * per_frame
+    frame0 = [d for d, _ in sock.sent[:per_frame]]
+    bones = _check_vmc_bundle(frame0, len(sink.retarget.names))
     assert {"Hips", "Spine", "Chest", "UpperChest", "Neck", "Head", "LeftToes"} <= set(bones)
 
 
@@ -293,13 +315,14 @@ def test_vmc_loopback_python_osc_receiver():
         import time
 
         deadline = time.time() + 3.0
-        while len(got) < 5 and time.time() < deadline:
+        while len(set(got)) < 5 and time.time() < deadline:
             time.sleep(0.01)
         sink.close()
     finally:
         server.shutdown()
         server.server_close()
-    assert sorted(got) == pytest.approx([i / 60 for i in range(5)], abs=1e-6)
+    # every bundle of a frame carries its /VMC/Ext/T
+    assert sorted(set(got)) == pytest.approx([i / 60 for i in range(5)], abs=1e-6)
     assert socket is not None
 
 
