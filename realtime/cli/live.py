@@ -4,12 +4,15 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import sys
 import time
 from pathlib import Path
 from typing import Any
 
 from learn2dance.realtime.cli.args import finite_float, seed_type
+from learn2dance.realtime.cli.show_file import defer_defaults, resolve, show_text
+from learn2dance.realtime.cli.show_log import add_log_options, start_logging
 from learn2dance.realtime.cli.show_setup import (
     BVH_SUFFIXES,
     build_sinks,
@@ -19,6 +22,8 @@ from learn2dance.realtime.cli.show_setup import (
 )
 from learn2dance.realtime.errors import L2DError, ParameterError
 from learn2dance.realtime.paths import check_output_path
+
+log = logging.getLogger("learn2dance.live")
 
 
 def beat_accent_type(s: str) -> float:
@@ -49,6 +54,9 @@ def add_beat_accent_option(p: argparse.ArgumentParser) -> None:
     )
 
 
+#: the VMC protocol's default port (``outputs.vmc.VMC_PORT``; not imported at registration)
+VMC_DEFAULT_PORT = 39539
+
 HELP = "dance live to a sound card or a file: beats -> figures -> poses -> avatar / OSC / VMC"
 
 DESCRIPTION = """\
@@ -76,12 +84,36 @@ def register(sub: argparse._SubParsersAction) -> None:
         description=DESCRIPTION,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("model", metavar="MODEL_DIR", help="a model directory from `l2d train`")
+    p.add_argument(
+        "model",
+        metavar="MODEL_DIR",
+        nargs="?",
+        help="a model directory from `l2d train` (or `model` in the --show file)",
+    )
     _add_input_options(p)
     _add_decoder_options(p)
     _add_output_options(p)
     _add_engine_options(p)
-    p.set_defaults(func=run)
+    add_log_options(p)
+    add_show_options(p)
+    p.set_defaults(func=run, show_spec=defer_defaults(p))
+
+
+def add_show_options(p: argparse.ArgumentParser) -> None:
+    """``--show FILE`` and ``--print-show`` (:mod:`.show_file`)."""
+    p.add_argument(
+        "--show",
+        metavar="SHOW.toml",
+        default=None,
+        help="read the show's settings from this TOML file (every option of this command, "
+        "the model and the input included; see docs/show-files.md); options given here "
+        "override the file's",
+    )
+    p.add_argument(
+        "--print-show",
+        action="store_true",
+        help="print the effective show file of this command line (and --show) and exit",
+    )
 
 
 def _add_input_options(p: argparse.ArgumentParser) -> None:
@@ -195,18 +227,50 @@ def _add_output_options(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--osc",
-        metavar="HOST:PORT",
+        metavar="HOST[:PORT]",
         action="append",
         default=[],
-        help="stream poses in the /l2d/* OSC namespace to this receiver (repeatable)",
+        help="stream poses in the /l2d/* OSC namespace to this receiver (default port 9000; "
+        "a bare number is a port on 127.0.0.1) (repeatable)",
+    )
+    p.add_argument(
+        "--osc-rate",
+        type=finite_float(0.0, min_open=True),
+        default=None,
+        metavar="HZ",
+        help="OSC pose bundles per second of audio, independent of --fps (at most --fps: "
+        "every pose frame) (default: every pose frame)",
     )
     p.add_argument(
         "--vmc",
-        metavar="HOST:PORT",
+        metavar="HOST[:PORT]",
         action="append",
         default=[],
-        help="stream poses as VMC (VSeeFace, Warudo, EVMC4U ...; VMC port is "
-        "usually 39539) (repeatable)",
+        help="stream poses as VMC to a marionette (VSeeFace, Warudo, EVMC4U ...; default "
+        f"port {VMC_DEFAULT_PORT}) (repeatable)",
+    )
+    p.add_argument(
+        "--vmc-rate",
+        type=finite_float(0.0, min_open=True),
+        default=None,
+        metavar="HZ",
+        help="VMC frames per second of audio, independent of --fps (at most --fps: every "
+        "pose frame) (default: every pose frame)",
+    )
+    p.add_argument(
+        "--vmc-beat-blend",
+        default=None,
+        metavar="NAME",
+        help="also send /VMC/Ext/Blend/Val NAME: 1 on every beat, falling to 0 in 0.2 s "
+        "(a blend shape or VRM expression of the avatar, e.g. 'A' or a custom 'Beat') "
+        "(default: off)",
+    )
+    p.add_argument(
+        "--outputs-inline",
+        action="store_true",
+        help="run the OSC, VMC and BVH outputs in the engine's thread instead of their own "
+        "process (default: a child process, so their encoding and sends stay off the audio "
+        "block path)",
     )
     g = p.add_mutually_exclusive_group()
     g.add_argument("--window", action="store_true", help="show the avatar in a window")
@@ -244,7 +308,13 @@ def _add_engine_options(p: argparse.ArgumentParser) -> None:
         "in thread hand-offs). Default: inline, with a new bar's pose generation run in "
         "the block after its bar decision",
     )
-    p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+    p.add_argument(
+        "-q",
+        "--quiet",
+        action="store_true",
+        help="only errors on stderr: no start-up, progress, warning or summary lines (the "
+        "--log file still gets them)",
+    )
 
 
 def check_outputs(args: argparse.Namespace) -> None:
@@ -261,33 +331,51 @@ def check_outputs(args: argparse.Namespace) -> None:
 
 
 def _progress(every_s: float = 5.0):
+    """The engine's per-block callback: a window's quit key stops the show; a progress
+    line every ``every_s`` seconds of audio (INFO)."""
     state = {"next": every_s}
 
     def cb(eng: Any) -> None:
         for s in eng.sinks:
             if getattr(s, "quit_requested", False):
                 eng.submit("stop")
+        if eng.st.audio_samples < state["next"] * eng.sr:
+            return None
         now = eng.status()
-        t = now.time_s
-        if t >= state["next"]:
-            state["next"] = t + every_s
-            lab = now.figure or "-"
-            print(
-                f"[live] t={t:7.1f} s  beats={now.beats:5d}  bars={now.bars:4d}  "
-                f"tempo={now.tempo_bpm:5.1f}  figure={lab}",
-                file=sys.stderr,
-                flush=True,
-            )
+        state["next"] = now.time_s + every_s
+        log.info(
+            "t=%7.1f s  beats=%5d  bars=%4d  tempo=%5.1f  figure=%s",
+            now.time_s,
+            now.beats,
+            now.bars,
+            now.tempo_bpm,
+            now.figure or "-",
+        )
         return None
 
     return cb
 
 
 def run(args: argparse.Namespace) -> int:
+    args = resolve(args, args.show_spec)
+    if args.print_show:
+        sys.stdout.write(show_text(args, args.show_spec))
+        return 0
+    if not args.model:
+        raise ParameterError("give MODEL_DIR (or `model = ...` in a --show file)")
+    check_args(args)
+    show_log = start_logging(args)
+    try:
+        return _run_show(args)
+    finally:
+        show_log.close()
+
+
+def _run_show(args: argparse.Namespace) -> int:
+    """The show of the resolved settings ``args`` (with its log started)."""
     from learn2dance.realtime.choreography.model import DanceModel
     from learn2dance.realtime.engine.engine import Engine
 
-    check_args(args)
     model = DanceModel.load(args.model)
     cfg = engine_config(args)
     src, audio_file = open_source(args, model)
@@ -298,12 +386,15 @@ def run(args: argparse.Namespace) -> int:
         record=args.record,
         audio_file=audio_file,
         paced=args.speed > 0,
+        osc_rate=args.osc_rate,
+        vmc_rate=args.vmc_rate,
+        vmc_beat_blend=args.vmc_beat_blend,
+        output_process=not args.outputs_inline,
     )
     close_failures = watch_recordings(sinks)  # the sinks that write --record
     eng = Engine(model, sinks, cfg, block_size=args.block)
     ctl = start_control(args, eng)
-    if not args.quiet:
-        print_start(args, model, cfg, src)
+    log_start(args, model, cfg, src, sinks)
     t0 = time.perf_counter()
     st = run_engine(eng, src, args, ctl)
     st["wall_seconds_total"] = time.perf_counter() - t0
@@ -315,8 +406,7 @@ def run(args: argparse.Namespace) -> int:
     st["model"] = str(args.model)
     if args.stats:
         write_stats(Path(args.stats), st)
-    if not args.quiet:
-        print_summary(st)
+    log_summary(st)
     if close_failures:
         raise L2DError(recording_lost_message(args.record, close_failures))
     return 0
@@ -410,8 +500,7 @@ def start_control(args: argparse.Namespace, eng: Any) -> Any:
     host, port = parse_hostport(args.control)
     ctl = ControlServer(eng.submit, host, port)
     h, pt = ctl.start()
-    if not args.quiet:
-        print(f"[live] OSC control on {h}:{pt}", file=sys.stderr)
+    log.info("OSC control on %s:%s", h, pt)
     return ctl
 
 
@@ -430,24 +519,54 @@ def tempo_prior_text(model: Any, model_tempo: bool) -> str:
     )
 
 
-def print_start(args: argparse.Namespace, model: Any, cfg: Any, src: Any) -> None:
-    """The lines on stderr before the show: model, input, decoder, tempo prior, meter."""
-    print(
-        f"[live] model {args.model}: {len(model.labels)} figures, meter {model.meter}, "
-        f"{model.sample_rate} Hz; input {src.name}; mode {cfg.mode}, lag {cfg.lag}, "
-        f"lookahead {cfg.lookahead}",
-        file=sys.stderr,
+def log_start(args: argparse.Namespace, model: Any, cfg: Any, src: Any, sinks: list) -> None:
+    """The start-up lines of the show log: model, input and rates, decoder, tempo prior,
+    meter, outputs."""
+    log.info(
+        "model %s: %d figures, meter %s, %d Hz; input %s; mode %s, lag %d, lookahead %d",
+        args.model,
+        len(model.labels),
+        model.meter,
+        model.sample_rate,
+        src.name,
+        cfg.mode,
+        cfg.lag,
+        cfg.lookahead,
     )
-    print(
-        f"[live] beat tracker tempo prior: {tempo_prior_text(model, cfg.model_tempo)}",
-        file=sys.stderr,
+    log.info(
+        "audio: block %d samples (%.1f ms) at %d Hz; poses %.4g per s; pose delay from the "
+        "tracker latency + one block",
+        args.block,
+        1e3 * args.block / model.sample_rate,
+        model.sample_rate,
+        cfg.fps,
     )
+    log.info("clock: audio (the beat tracker; bars from the tracked downbeats)")
+    log.info("beat tracker tempo prior: %s", tempo_prior_text(model, cfg.model_tempo))
     if model.meter not in (2, 3, 4):
-        print(
-            f"[live] note: the model's meter ({model.meter} beats per bar) is not one the "
-            "beat tracker follows (2, 3, 4): it estimates the meter of the music",
-            file=sys.stderr,
+        log.info(
+            "note: the model's meter (%s beats per bar) is not one the beat tracker follows "
+            "(2, 3, 4): it estimates the meter of the music",
+            model.meter,
         )
+    for s in sinks:
+        log.info("output %s", sink_text(s))
+
+
+def sink_text(s: Any) -> str:
+    """One sink for the start-up log: its kind, destinations and rate."""
+    name = getattr(s, "name", type(s).__name__)
+    sender = getattr(s, "sender", None)
+    rate = getattr(getattr(s, "rate", None), "period", 0.0)
+    parts = [name]
+    if sender is not None:
+        parts.append("to " + ", ".join(f"{h}:{p}" for h, p in sender.destinations))
+    if rate:
+        parts.append(f"at {1.0 / rate:.4g} frames per s")
+    path = getattr(s, "path", None)
+    if path is not None:
+        parts.append(f"to {path}")
+    return " ".join(parts)
 
 
 def run_engine(eng: Any, src: Any, args: argparse.Namespace, ctl: Any) -> dict:
@@ -459,7 +578,7 @@ def run_engine(eng: Any, src: Any, args: argparse.Namespace, ctl: Any) -> dict:
     if args.pose_thread:
         sys.setswitchinterval(min(si, 0.001))
     try:
-        st = eng.run(src, progress=None if args.quiet else _progress())
+        st = eng.run(src, progress=_progress())
     except KeyboardInterrupt:
         eng.finish()
         st = eng.stats()
@@ -481,19 +600,46 @@ def write_stats(out: Path, st: dict) -> None:
         raise L2DError(f"{out}: cannot write stats ({e})") from e
 
 
-def print_summary(st: dict) -> None:
-    """The end-of-show lines on stderr: timing, counts, the last engine messages."""
+def log_summary(st: dict) -> None:
+    """The end-of-show summary of the show log: timing, counts, outputs, the last engine
+    messages."""
     bm = st["block_ms"]
-    print(
-        f"[live] {st['audio_seconds']:.1f} s audio in {st['wall_seconds']:.2f} s "
-        f"(rtf {st['realtime_factor'] or 0:.4f}); blocks {st['blocks']} "
-        f"(p50 {bm['p50']:.3f} / p99 {bm['p99']:.3f} / max {bm['max']:.2f} ms); "
-        f"beats {st['beats']}, bars {st['bars']} (+{st['hold_bars']} hold), "
-        f"frames {st['pose_frames']}, dropped blocks {st['dropped_blocks']}",
-        file=sys.stderr,
+    cm = st["control_messages"]
+    log.info(
+        "end of show: %.1f s audio in %.2f s (rtf %.4f); blocks %d (p50 %.3f / p99 %.3f / "
+        "max %.2f ms); beats %d, bars %d (+%d hold), frames %d, dropped blocks %d; beat lock "
+        "lost %d, regained %d; control accepted %d, rejected %d; sink errors %d",
+        st["audio_seconds"],
+        st["wall_seconds"],
+        st["realtime_factor"] or 0.0,
+        st["blocks"],
+        bm["p50"],
+        bm["p99"],
+        bm["max"],
+        st["beats"],
+        st["bars"],
+        st["hold_bars"],
+        st["pose_frames"],
+        st["dropped_blocks"],
+        st["lost_lock_events"],
+        st["relocks"],
+        cm["accepted"],
+        cm["rejected"],
+        st["sink_errors"],
     )
+    for name, s in st.get("sinks", {}).items():
+        if isinstance(s, dict) and f"{name}_packets" in s:
+            log.info(
+                "output %s: %d datagrams, %d bytes, largest %s, dropped %d, errors %d",
+                name,
+                s[f"{name}_packets"],
+                s[f"{name}_bytes"],
+                s.get(f"{name}_max_datagram_bytes", "-"),
+                s.get(f"{name}_dropped", 0),
+                s.get(f"{name}_errors", 0),
+            )
     for m in st["messages"][-5:]:
-        print(f"[live] {m}", file=sys.stderr)
+        log.debug("engine: %s", m)
 
 
 def _device(spec: str | None) -> str | int | None:

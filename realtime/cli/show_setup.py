@@ -26,26 +26,40 @@ def build_sinks(
     record: str | None,
     audio_file: str | None,
     paced: bool,
+    osc_rate: float | None = None,
+    vmc_rate: float | None = None,
+    vmc_beat_blend: str | None = None,
+    output_process: bool = True,
 ) -> list[Any]:
     """The sinks of a show.
 
-    ``osc`` / ``vmc``: ``HOST:PORT`` receivers; ``window``: the avatar window (which
-    records ``record`` when it is a video); ``record``: ``OUT.bvh`` / ``OUT.bvh.gz``
-    (motion) or a video file (rendered headless when there is no window); ``audio_file``:
-    the music muxed into a video recording; ``paced``: a real-time replay, whose video
-    renders in a worker thread and drops frames when behind (otherwise every frame)."""
-    from learn2dance.realtime.control.server import parse_hostport
+    ``osc`` / ``vmc``: ``HOST[:PORT]`` receivers (default ports 9000 and 39539; a bare
+    number is a port on 127.0.0.1); ``osc_rate`` / ``vmc_rate``: their pose frames per
+    second of audio (None: every pose frame); ``vmc_beat_blend``: a blend shape pulsed
+    on every beat; ``window``: the avatar window (which records ``record`` when it is a
+    video); ``record``: ``OUT.bvh`` / ``OUT.bvh.gz`` (motion) or a video file (rendered
+    headless when there is no window); ``audio_file``: the music muxed into a video
+    recording; ``paced``: a real-time replay, whose video renders in a worker thread and
+    drops frames when behind (otherwise every frame); ``output_process``: run the OSC, VMC
+    and BVH sinks in a child process (:mod:`~.outputs.output_process`), off the engine's
+    path (False: in the engine's thread)."""
+    from learn2dance.realtime.outputs.osc import OscSink, parse_destination
 
-    sinks: list[Any] = []
+    specs: list[tuple[str, dict]] = []
     if osc:
-        from learn2dance.realtime.outputs.osc import OscSink
-
-        sinks.append(OscSink([parse_hostport(s) for s in osc]))
+        dests = [parse_destination(s, OscSink.default_port, "--osc") for s in osc]
+        specs.append(("osc", {"destinations": dests, "rate_hz": osc_rate}))
     if vmc:
-        from learn2dance.realtime.outputs.vmc import VmcSink
+        from learn2dance.realtime.outputs.vmc import VMC_PORT
 
-        sinks.append(VmcSink([parse_hostport(s) for s in vmc]))
+        dests = [parse_destination(s, VMC_PORT, "--vmc") for s in vmc]
+        kw = {"destinations": dests, "rate_hz": vmc_rate, "beat_blend": vmc_beat_blend}
+        specs.append(("vmc", kw))
     rec = record
+    if rec and rec.lower().endswith(BVH_SUFFIXES):
+        specs.append(("bvh", {"path": rec}))
+        rec = None
+    sinks = _network_sinks(specs, process=output_process)
     if window:
         from learn2dance.realtime.outputs.avatar_sink import AvatarSink
 
@@ -54,15 +68,24 @@ def build_sinks(
         if mp4:
             rec = None
     if rec:
-        if rec.lower().endswith(BVH_SUFFIXES):
-            from learn2dance.realtime.outputs.bvh_recorder import BvhRecorderSink
+        from learn2dance.realtime.outputs.video import VideoSink
 
-            sinks.append(BvhRecorderSink(rec))
-        else:
-            from learn2dance.realtime.outputs.video import VideoSink
-
-            sinks.append(VideoSink(rec, audio=audio_file, threaded=paced))
+        sinks.append(VideoSink(rec, audio=audio_file, threaded=paced))
     return sinks
+
+
+def _network_sinks(specs: list[tuple[str, dict]], *, process: bool) -> list[Any]:
+    """The OSC / VMC / BVH sinks of ``specs``: one :class:`~.output_process.OutputProcess`
+    running them all in a child process, or (``process=False``) the sinks themselves."""
+    if not specs:
+        return []
+    if process:
+        from learn2dance.realtime.outputs.output_process import OutputProcess
+
+        return [OutputProcess(specs)]
+    from learn2dance.realtime.outputs.output_process import build_sink
+
+    return [build_sink(kind, kw) for kind, kw in specs]
 
 
 def watch_close(sink: Any, failures: list[tuple[Any, BaseException]]) -> None:

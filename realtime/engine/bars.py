@@ -7,6 +7,7 @@ announced to the sinks (``on_bar``) with the next figure."""
 
 from __future__ import annotations
 
+import logging
 import time
 from typing import Any
 
@@ -62,7 +63,7 @@ class BarSequence:
         if not self.clock.locked_at(end, self.cfg.lost_lock_s):
             if not bar.hold:
                 self.st.lost_lock_events += 1
-                self.st.log(f"beat lock lost at {end:.2f} s: holding")
+                self.st.log(f"beat lock lost at {end:.2f} s: holding", logging.WARNING)
             self.dec.restart_pending = True
             self.begin_hold(end)
             return

@@ -158,6 +158,7 @@ class FigureDecisions:
             self.restart_pending = False
             if self.st.bars > 0:
                 self.st.relocks += 1
+                self.st.log(f"beat lock regained: decoding again from bar {self.next_bar}")
 
     def commit(self) -> tuple[int, Any]:
         """Commit the next decoder bar: ``(state, commit)``."""

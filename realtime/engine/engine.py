@@ -46,6 +46,7 @@ calls as typed operations), :mod:`.controls` (OSC control commands), :mod:`.stat
 
 from __future__ import annotations
 
+import logging
 import queue
 import time
 from typing import Any
@@ -74,9 +75,11 @@ from learn2dance.realtime.engine.sinks import BeatInfo, ShowInfo, Sink
 from learn2dance.realtime.engine.stats import (
     EngineStats,
     EngineTimings,
+    LogLimiter,
     load_average,
     osc_datagrams,
 )
+from learn2dance.realtime.engine.stats import log as stats_log
 from learn2dance.realtime.engine.status import EngineStatus
 from learn2dance.realtime.errors import L2DError, ParameterError
 
@@ -126,6 +129,7 @@ class Engine:
         )
         self.hold_label = self.bars.hold_label
         self.control: queue.Queue = queue.Queue(maxsize=cfg.control_queue)
+        self._control_log = LogLimiter(per_s=5)
         if cfg.pose_delay_s is None:
             lat = float(getattr(self.tracker, "latency_s", 0.0))
             self.pose_delay_s = lat + self.block_size / self.sr
@@ -197,9 +201,18 @@ class Engine:
             try:
                 apply_control(self, cmd, args)
                 self.st.control_accepted += 1
+                self._log_control(f"control {cmd} {args}: accepted", logging.INFO)
             except (L2DError, ValueError, TypeError, IndexError) as e:
                 self.st.control_rejected += 1
-                self.st.log(f"control {cmd} {args}: rejected ({e})")
+                self.st.keep(f"control {cmd} {args}: rejected ({e})")
+                self._log_control(f"control {cmd} {args}: rejected ({e})", logging.WARNING)
+
+    def _log_control(self, msg: str, level: int) -> None:
+        """A control command to the show log, at most a few a second (the rest counted)."""
+        ok, held = self._control_log.allow()
+        if ok:
+            more = f" (+{held} control messages not logged)" if held else ""
+            stats_log.log(level, msg + more)
 
     # ------------------------------------------------------------------ lifecycle
     def start(self, source: AudioSource | None = None) -> None:
@@ -392,6 +405,9 @@ class Engine:
         if self._finished:
             return
         self._finished = True
+        if self._control_log.suppressed:
+            n, self._control_log.suppressed = self._control_log.suppressed, 0
+            stats_log.info("%d more control messages not logged (at most 5 a second)", n)
         pose_cpu = self.poses.drain()
         self._wall_s = time.perf_counter() - self._wall0
         self._cpu_s = time.thread_time() - self._cpu0 + pose_cpu

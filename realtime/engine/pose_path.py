@@ -8,6 +8,7 @@ bar: the same calls in the same order either way, so the frames are identical.
 
 from __future__ import annotations
 
+import logging
 import time
 from typing import Any
 
@@ -187,7 +188,9 @@ class PosePath:
                 name = getattr(s, "name", type(s).__name__)
                 if getattr(s, "optional", False):
                     self.st.sink_errors += 1
-                    self.st.log(f"optional sink {name} failed to start, dropped: {e!r}")
+                    self.st.log(
+                        f"optional sink {name} failed to start, dropped: {e!r}", logging.WARNING
+                    )
                     self.sinks.remove(s)
                     continue
                 for o in started:
@@ -201,7 +204,9 @@ class PosePath:
             except Exception as e:  # noqa: BLE001 - a broken sink must not stop the show
                 self.st.sink_errors += 1
                 if self.st.sink_errors <= 5:
-                    self.st.log(f"sink {getattr(sink, 'name', sink)}.{hook} failed: {e!r}")
+                    self.st.log(
+                        f"sink {getattr(sink, 'name', sink)}.{hook} failed: {e!r}", logging.WARNING
+                    )
 
     def _close_sinks(self) -> None:
         for s in self.sinks:
@@ -212,7 +217,7 @@ class PosePath:
             s.close()
         except Exception as e:  # noqa: BLE001
             self.st.sink_errors += 1
-            self.st.log(f"sink {getattr(s, 'name', s)}.close failed: {e!r}")
+            self.st.log(f"sink {getattr(s, 'name', s)}.close failed: {e!r}", logging.WARNING)
 
     # ------------------------------------------------------------------ end
     def drain(self) -> float:

@@ -5,7 +5,9 @@ capped figure / bar / message logs)."""
 
 from __future__ import annotations
 
+import logging
 import os
+import time
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -13,6 +15,33 @@ import numpy as np
 
 #: messages kept: past this many, the oldest half is dropped
 MAX_MESSAGES = 200
+
+#: the engine's show log (``l2d live`` sends it through a queue to a writer thread)
+log = logging.getLogger("learn2dance.engine")
+
+
+class LogLimiter:
+    """At most ``per_s`` records a second of one kind (e.g. control messages); the
+    number not logged is said with the next record that is."""
+
+    def __init__(self, per_s: int = 5, clock=time.monotonic) -> None:
+        self.per_s = int(per_s)
+        self.clock = clock
+        self._window = -1.0
+        self._n = 0
+        self.suppressed = 0
+
+    def allow(self) -> tuple[bool, int]:
+        """(log this one?, records not logged since the last one that was)."""
+        now = self.clock()
+        if now - self._window >= 1.0:
+            self._window, self._n = now, 0
+        if self._n < self.per_s:
+            self._n += 1
+            held, self.suppressed = self.suppressed, 0
+            return True, held
+        self.suppressed += 1
+        return False, 0
 
 
 class Timings:
@@ -92,7 +121,13 @@ class EngineStats:
     bar_log: list = field(default_factory=list)  #: (show bar, start s, end s, label)
     messages: list = field(default_factory=list)
 
-    def log(self, msg: str) -> None:
+    def log(self, msg: str, level: int = logging.INFO) -> None:
+        """Keep ``msg`` for the ``--stats`` messages and send it to the show log."""
+        log.log(level, msg)
+        self.keep(msg)
+
+    def keep(self, msg: str) -> None:
+        """Keep ``msg`` for the ``--stats`` messages only (bounded)."""
         self.messages.append(msg)
         if len(self.messages) > MAX_MESSAGES:
             del self.messages[: MAX_MESSAGES // 2]
@@ -143,14 +178,18 @@ class EngineStats:
 
 
 def osc_datagrams(sink_stats: dict[str, Any]) -> int:
-    """OSC + VMC datagrams sent: the sum of the sinks' ``<name>_packets`` counters."""
-    return sum(
-        int(n or 0)
-        for v in sink_stats.values()
-        if isinstance(v, dict)
-        for k, n in v.items()
-        if k.endswith("_packets") and isinstance(n, (int, float))
-    )
+    """OSC + VMC datagrams sent: the sum of the sinks' ``<name>_packets`` counters (also
+    of the sinks a sink runs for the engine, whose statistics are nested one level)."""
+    total = 0
+    for v in sink_stats.values():
+        if not isinstance(v, dict):
+            continue
+        for k, n in v.items():
+            if isinstance(n, dict):
+                total += osc_datagrams({k: n})
+            elif k.endswith("_packets") and isinstance(n, (int, float)):
+                total += int(n or 0)
+    return total
 
 
 def load_average() -> float | None:

@@ -32,6 +32,7 @@ ORDER = (
     "eval_beats",
     "bench_beats",
     "bench_live",
+    "bench_outputs",
     "eval_live",
     "pool_live_gaps",
     "fault_live",

@@ -28,6 +28,9 @@ for d in W C R; do
     [ -d "$W/ballroom/$d" ] || l2d corpus ballroom "$DATA/ballroom" "$W/ballroom/$d" --dance "$d"
 done
 [ -f "$W/waltz_model/model.json" ] || l2d train "$W/ballroom/W" -o "$W/waltz_model"
+# the demo model of `l2d demo` (8 pieces, seed 0): the live benchmark with the show's outputs
+[ -d "$W/demo8" ] || l2d corpus demo "$W/demo8" --pieces 8
+[ -f "$W/demo8_model/model.json" ] || l2d train "$W/demo8" -o "$W/demo8_model"
 
 if [ "$WHAT" = all ] || [ "$WHAT" = quality ]; then
     bench bench_democorpus --json "$R/bench_democorpus.json"
@@ -56,6 +59,8 @@ if [ "$WHAT" = all ] || [ "$WHAT" = timing ]; then
     bench bench_beats --json "$R/bench_beats.json"
     bench bench_beats --activation flux --json "$R/bench_beats_flux.json"
     bench bench_live "$W/waltz_model" --json "$R/bench_live.json"
+    bench bench_live "$W/demo8_model" --per-dance 1 --json "$R/bench_live_demo.json"
+    bench bench_outputs --json "$R/bench_outputs.json"
     bench fault_live "$W/waltz_model" --json "$R/fault_live.json"
     bench soak_live "$W/waltz_model" --minutes 10 --tracemalloc --json "$R/soak_live.json"
     bench bench_render --size 1280x720 --frames 600 --json "$R/bench_render.json"

@@ -179,6 +179,9 @@ def test_live_fails_when_the_recording_is_lost(tiny, tmp_path, monkeypatch, caps
     out = tmp_path / "show.bvh"
     stats = tmp_path / "stats.json"
     argv = ["live", str(model), "--input", str(clip), "--speed", "0", "--quiet"]
+    # in the engine's process, where the patch applies (the output process's own close
+    # failure: tests/realtime/outputs/test_output_process.py)
+    argv += ["--outputs-inline"]
     assert main(argv + ["--fps", "15", "--record", str(out), "--stats", str(stats)]) == 1
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and str(out) in err[0] and "lost" in err[0]
