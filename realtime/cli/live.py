@@ -11,6 +11,12 @@ from pathlib import Path
 from typing import Any
 
 from learn2dance.realtime.cli.args import finite_float, seed_type
+from learn2dance.realtime.cli.clock_setup import (
+    add_clock_options,
+    check_clock_args,
+    clock_text,
+    open_clock,
+)
 from learn2dance.realtime.cli.show_file import defer_defaults, resolve, show_text
 from learn2dance.realtime.cli.show_log import add_log_options, start_logging
 from learn2dance.realtime.cli.show_setup import (
@@ -92,6 +98,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     _add_input_options(p)
     _add_decoder_options(p)
+    add_clock_options(p)
     _add_output_options(p)
     _add_engine_options(p)
     add_log_options(p)
@@ -344,11 +351,12 @@ def _progress(every_s: float = 5.0):
         now = eng.status()
         state["next"] = now.time_s + every_s
         log.info(
-            "t=%7.1f s  beats=%5d  bars=%4d  tempo=%5.1f  figure=%s",
+            "t=%7.1f s  beats=%5d  bars=%4d  tempo=%5.1f (%s)  figure=%s",
             now.time_s,
             now.beats,
             now.bars,
             now.tempo_bpm,
+            now.clock,
             now.figure or "-",
         )
         return None
@@ -392,9 +400,11 @@ def _run_show(args: argparse.Namespace) -> int:
         output_process=not args.outputs_inline,
     )
     close_failures = watch_recordings(sinks)  # the sinks that write --record
-    eng = Engine(model, sinks, cfg, block_size=args.block)
+    clock = open_clock(args, model)
+    eng = Engine(model, sinks, cfg, block_size=args.block, clock=clock)
     ctl = start_control(args, eng)
     log_start(args, model, cfg, src, sinks)
+    log.info("clock: %s", clock_text(args, clock, model))
     t0 = time.perf_counter()
     st = run_engine(eng, src, args, ctl)
     st["wall_seconds_total"] = time.perf_counter() - t0
@@ -420,6 +430,7 @@ def check_args(args: argparse.Namespace) -> None:
     if args.play and args.speed != 1:
         raise ParameterError(f"--play needs --speed 1 (real time), got --speed {args.speed:g}")
     check_outputs(args)
+    check_clock_args(args)
     inp = str(args.input)
     if inp != "default" and not inp.isdigit() and Path(inp).is_dir():  # before the model loads
         raise ParameterError(f"--input {inp}: is a directory, not an audio file")
@@ -541,7 +552,6 @@ def log_start(args: argparse.Namespace, model: Any, cfg: Any, src: Any, sinks: l
         model.sample_rate,
         cfg.fps,
     )
-    log.info("clock: audio (the beat tracker; bars from the tracked downbeats)")
     log.info("beat tracker tempo prior: %s", tempo_prior_text(model, cfg.model_tempo))
     if model.meter not in (2, 3, 4):
         log.info(
@@ -554,7 +564,11 @@ def log_start(args: argparse.Namespace, model: Any, cfg: Any, src: Any, sinks: l
 
 
 def sink_text(s: Any) -> str:
-    """One sink for the start-up log: its kind, destinations and rate."""
+    """One sink for the start-up log: its kind, destinations and rate (the sinks of an
+    output process, each)."""
+    specs = getattr(s, "specs", None)
+    if specs is not None:  # OutputProcess: (kind, keyword arguments) per sink
+        return "process: " + "; ".join(_spec_text(k, kw) for k, kw in specs)
     name = getattr(s, "name", type(s).__name__)
     sender = getattr(s, "sender", None)
     rate = getattr(getattr(s, "rate", None), "period", 0.0)
@@ -566,6 +580,19 @@ def sink_text(s: Any) -> str:
     path = getattr(s, "path", None)
     if path is not None:
         parts.append(f"to {path}")
+    return " ".join(parts)
+
+
+def _spec_text(kind: str, kw: dict) -> str:
+    parts = [kind]
+    if "destinations" in kw:
+        parts.append("to " + ", ".join(f"{h}:{p}" for h, p in kw["destinations"]))
+    if kw.get("rate_hz"):
+        parts.append(f"at {kw['rate_hz']:.4g} frames per s")
+    if kw.get("beat_blend"):
+        parts.append(f"beat blend {kw['beat_blend']!r}")
+    if "path" in kw:
+        parts.append(f"to {kw['path']}")
     return " ".join(parts)
 
 
@@ -627,7 +654,16 @@ def log_summary(st: dict) -> None:
         cm["rejected"],
         st["sink_errors"],
     )
-    for name, s in st.get("sinks", {}).items():
+    sinks = dict(st.get("sinks", {}))
+    out = sinks.pop("outputs", None)
+    if isinstance(out, dict):  # the sinks of the output process
+        log.info(
+            "output process: %d messages, %d dropped",
+            out["outputs_messages"],
+            out["outputs_dropped"],
+        )
+        sinks.update({k: v for k, v in out.items() if isinstance(v, dict)})
+    for name, s in sinks.items():
         if isinstance(s, dict) and f"{name}_packets" in s:
             log.info(
                 "output %s: %d datagrams, %d bytes, largest %s, dropped %d, errors %d",

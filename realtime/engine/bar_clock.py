@@ -38,6 +38,8 @@ class Bar:
     confirmed_start: float | None = None  #: a downbeat within half a beat of ``start``
     hold: bool = False
     meter: int | None = None  #: the bar's meter when committed (multi-meter models)
+    clock: str = "audio"  #: the clock of the bar's last beat: audio (tracker), link, midi
+    clock_tempo_bpm: float = 0.0  #: that beat's tempo
     planned: float = field(init=False)  #: duration planned at the bar's start (s)
 
     def __post_init__(self) -> None:

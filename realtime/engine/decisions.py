@@ -107,7 +107,9 @@ class FigureDecisions:
         sm = self.decoder.smoothed[-1] if self.decoder.smoothed else None
         if sm is not None and sm[0] == bar.decoder_bar - self.decoder.lag:
             self.st.log_smoothed(sm, self.cfg.max_log)
-        self.st.log_bar(bar.index, s, e, bar.label, self.cfg.max_log)
+        self.st.log_bar(
+            bar.index, s, e, bar.label, self.cfg.max_log, bar.clock, bar.clock_tempo_bpm
+        )
 
     def _streamed_emissions(self, bar: Bar, e: float) -> tuple[np.ndarray, Any]:
         r = self.streaming.end_bar(e, self.history.segment, self.history.written)

@@ -55,6 +55,7 @@ import numpy as np
 
 from learn2dance.realtime.audio.sources import AudioSource
 from learn2dance.realtime.choreography.model import DanceModel
+from learn2dance.realtime.clock.base import BarClockSource
 from learn2dance.realtime.engine.audio_history import AudioHistory
 from learn2dance.realtime.engine.bar_clock import BarClock
 from learn2dance.realtime.engine.bars import BarSequence
@@ -98,6 +99,8 @@ class Engine:
     config : EngineConfig
     tracker : a BeatTracker-like stage (default: :func:`default_tracker`)
     generator : a FigureStream-like pose generator (default: :func:`default_generator`)
+    clock : an external bar clock (Ableton Link, MIDI clock: :mod:`learn2dance.realtime.clock`)
+        that leads while it has beats; the audio tracker leads otherwise (default: none)
     """
 
     def __init__(
@@ -109,6 +112,7 @@ class Engine:
         tracker: Tracker | None = None,
         generator: Generator | None = None,
         block_size: int = 512,
+        clock: BarClockSource | None = None,
     ) -> None:
         self.model = model
         self.cfg = cfg = config or EngineConfig()
@@ -138,6 +142,9 @@ class Engine:
         self.paused = False  #: ``/l2d/pause``: the avatar holds its pose
         self.stopped = False  #: ``/l2d/stop``: the run ends after this block
         self.extra_stats: dict[str, Any] = {}
+        self.ext_clock = clock
+        self.clock_source = "audio"  #: the clock the beats come from now
+        self.clock_switches: list[tuple[float, str]] = []  #: (audio time, clock)
         self._gen_prepares = hasattr(self.gen, "prepare")  # optional Generator method
         self._next_frame = 0  # index of the next pose frame
         self._prepared_bar = -2  # show bar whose successor's random draws are done
@@ -180,6 +187,7 @@ class Engine:
             paused=self.paused,
             stopped=self.stopped,
             mode=str(self.decoder.mode),
+            clock=self.clock_source,
         )
 
     # ------------------------------------------------------------------ control
@@ -279,7 +287,9 @@ class Engine:
         self._apply_controls()
         now = end_sample / self.sr
         if self.decisions.analysis is None:
-            for ev in self.tracker.process(x):
+            tracked = self.tracker.process(x)  # runs always: the fallback of a clock
+            external = self._external_beats(now)
+            for ev in tracked if external is None else external:
                 self._on_beat(ev)
         else:
             self._replay_beats(now)
@@ -352,6 +362,7 @@ class Engine:
         bar = self.clock.bar
         if bar is None:
             return
+        bar.clock, bar.clock_tempo_bpm = self.clock_source, tempo
         if self.clock.on_beat(t, pos, getattr(ev, "next_downbeat_s", None), meter):
             self.decisions.begin_bar(t)  # the bar's start re-dated: its features too
         if bar.hold:
@@ -359,6 +370,28 @@ class Engine:
         self.clock.aim_beats(t, getattr(ev, "next_beat_s", None), meter)
         if hasattr(self.gen, "set_duration"):
             self.poses.emit(SetDurationOp(max(bar.end - bar.start, 1e-3)))
+
+    def _external_beats(self, now: float) -> list | None:
+        """The external clock's beats of this block, or None when it does not lead (then
+        the tracker's beats are used: no gap in the bars or the pose stream)."""
+        if self.ext_clock is None:
+            return None
+        meter = max(1, int(getattr(self.tracker, "meter", self.model.meter) or self.model.meter))
+        beats = self.ext_clock.poll(now, meter)
+        src = "audio" if beats is None else self.ext_clock.name
+        if src != self.clock_source:
+            self.clock_source = src
+            self.clock_switches.append((round(now, 4), src))
+            how = "the audio beat tracker" if beats is None else f"{src} ({self._clock_text()})"
+            self.st.log(f"clock source at {now:.2f} s: {how}")
+        if beats is None and self.clock.tempo_bpm > 0:
+            self.ext_clock.tempo_hint(self.clock.tempo_bpm)
+        return beats
+
+    def _clock_text(self) -> str:
+        st = self.ext_clock.stats()
+        tempo = next((v for k, v in st.items() if k.endswith("tempo_bpm")), 0.0) or 0.0
+        return f"{tempo:.2f} BPM"
 
     def _replay_beats(self, now: float) -> None:
         a = self.decisions.analysis
@@ -413,7 +446,21 @@ class Engine:
         self._cpu_s = time.thread_time() - self._cpu0 + pose_cpu
         for sm in self.decoder.flush():
             self.st.log_smoothed(sm, self.cfg.max_log)
-        self.poses.close()
+        try:
+            self.poses.close()
+        finally:
+            if self.ext_clock is not None:
+                self.ext_clock.close()
+
+    def _clock_stats(self) -> dict:
+        """Which clock led, when it changed, and the external clock's counters."""
+        ext = {} if self.ext_clock is None else self.ext_clock.stats()
+        return {
+            "source": self.clock_source,
+            "external": None if self.ext_clock is None else self.ext_clock.name,
+            "switches": [{"t": t, "clock": c} for t, c in self.clock_switches],
+            **ext,
+        }
 
     def stats(self) -> dict:
         """The ``--stats`` dictionary (see ``docs/live.md``)."""
@@ -446,5 +493,6 @@ class Engine:
             },
             "sinks": sink_stats,
             "messages": self.st.messages[-50:],
+            "clock": self._clock_stats(),
             **self.extra_stats,
         }

@@ -140,9 +140,19 @@ class EngineStats:
         if len(self.smoothed) < max_log:
             self.smoothed.append((int(sm[0]), int(sm[1])))
 
-    def log_bar(self, index: int, start: float, end: float, label: str, max_log: int) -> None:
+    def log_bar(
+        self,
+        index: int,
+        start: float,
+        end: float,
+        label: str,
+        max_log: int,
+        clock: str = "audio",
+        tempo_bpm: float = 0.0,
+    ) -> None:
         if len(self.bar_log) < max_log:
-            self.bar_log.append((index, round(start, 4), round(end, 4), label))
+            row = (index, round(start, 4), round(end, 4), label, clock, round(tempo_bpm, 3))
+            self.bar_log.append(row)
 
     def logs(self, labels: list[str]) -> dict[str, list[dict[str, Any]]]:
         """The ``--stats`` figure, smoothed-label and bar logs (state -> label)."""
@@ -152,7 +162,8 @@ class EngineStats:
             ],
             "smoothed": [{"bar": b, "label": labels[i]} for b, i in self.smoothed],
             "bar_log": [
-                {"bar": b, "start": a, "end": e, "label": lab} for b, a, e, lab in self.bar_log
+                {"bar": b, "start": a, "end": e, "label": lab, "clock": c, "clock_tempo_bpm": bpm}
+                for b, a, e, lab, c, bpm in self.bar_log
             ],
         }
 

@@ -23,6 +23,7 @@ class EngineStatus:
     beats, bars : beats reported and figures committed so far
     paused, stopped : ``/l2d/pause`` and ``/l2d/stop`` state
     mode : the decoder mode (best | likely | exchangeable)
+    clock : the clock the beats come from now: audio (the beat tracker), link or midi
     """
 
     time_s: float
@@ -39,3 +40,4 @@ class EngineStatus:
     paused: bool
     stopped: bool
     mode: str
+    clock: str = "audio"

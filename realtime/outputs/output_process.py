@@ -286,6 +286,13 @@ class OutputProcess(Sink):
         try:
             os.write(self._fd, _LEN.pack(1) + b"C")
             self.result = self._reply(120.0)
+        except (OSError, L2DError) as e:
+            self.result = {}
+            self._proc.join(5.0)
+            raise L2DError(
+                f"output process ended before closing its sinks (exit code "
+                f"{self._proc.exitcode}; {e})"
+            ) from e
         finally:
             self._send.close()
             self._proc.join(10.0)

@@ -235,7 +235,7 @@ def test_show_log_of_a_run(tiny, tmp_path, capsys):
         "INFO    learn2dance.live: model ",
         "audio: block 512 samples",
         "clock: audio",
-        "output outputs",
+        "output process: osc to 127.0.0.1:9",
         "OSC control on 127.0.0.1:39873",
         "control mode ('likely',): accepted",
         "control figure ('NO_SUCH_FIGURE',): rejected",
@@ -275,3 +275,21 @@ def test_nothing_is_logged_from_the_audio_callback(caplog):
         src._callback(np.ones((20000, 1), np.float32), 20000, None, 0)  # too big: fails
     assert src.status_flags == 1 and src.callback_errors == 1
     assert caplog.records == []
+
+
+# ----------------------------------------------------------------------------- clocks
+
+
+def test_clock_options_are_checked(tiny, capsys):
+    model, audio, _ = tiny
+    assert main(_live(model, audio, "--clock", "link")) == 1  # --speed 0: not real time
+    assert "needs real-time input" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(_live(model, audio, "--clock", "link:5"))
+    assert "midi:PORT" in capsys.readouterr().err
+    argv = ["live", str(model), "--input", str(audio), "--speed", "1", "--clock", "midi"]
+    from learn2dance.realtime.clock.midi import alsa_sequencer_present
+
+    if not alsa_sequencer_present():
+        assert main(argv) == 1
+        assert "no ALSA sequencer" in capsys.readouterr().err

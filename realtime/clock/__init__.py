@@ -1,0 +1,1 @@
+"""External bar clocks: Ableton Link and MIDI clock (``l2d live --clock``)."""
