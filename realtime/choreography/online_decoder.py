@@ -116,6 +116,17 @@ _MODE_ALIASES = {"single_best": "best", "single": "best", "exch": "exchangeable"
 NEG_INF = -np.inf
 #: log-emission offset (nats) of a figure not danced in the bar's meter (multi-meter models)
 METER_PENALTY = 1e6
+#: the largest fixed lag of the smoothed stream (bars; ``--lag``, ``/l2d/lag``)
+MAX_LAG_BARS = 64
+
+
+def check_lag(lag: object) -> int:
+    """``lag`` as an int in 0..MAX_LAG_BARS, else ParameterError."""
+    if isinstance(lag, bool) or not isinstance(lag, int | np.integer):
+        raise ParameterError(f"lag must be a whole number of bars, got {lag!r}")
+    if not 0 <= int(lag) <= MAX_LAG_BARS:
+        raise ParameterError(f"lag must be 0..{MAX_LAG_BARS} bars, got {lag}")
+    return int(lag)
 
 
 def normalise_mode(mode: str) -> str:
@@ -234,8 +245,7 @@ class OnlineDecoder:
             raise ParameterError(f"log_trans must be (N, N), got {A.shape}")
         if pi.shape != (A.shape[0],):
             raise ParameterError(f"log_start must be ({A.shape[0]},), got {pi.shape}")
-        if lag < 0:
-            raise ParameterError(f"lag must be >= 0 bars, got {lag}")
+        lag = check_lag(lag)
         if anticipate not in ("structure", "flat"):
             raise ParameterError(f"anticipate must be 'structure' or 'flat', got {anticipate!r}")
         self.log_trans = A
@@ -247,7 +257,8 @@ class OnlineDecoder:
         self.groups = g | np.eye(self.n, dtype=bool)
         self.allowed = np.isfinite(A)
         self.mode = normalise_mode(mode)
-        self.lag = int(lag)
+        self.lag = lag  #: the smoothed stream's lag now (moves towards ``lag_target``)
+        self.lag_target = lag  #: the lag asked for (``set_lag``)
         self.anticipate = anticipate
         if recover not in ("auto", "history", "filter"):
             raise ParameterError(f"recover must be 'auto', 'history' or 'filter', got {recover!r}")
@@ -298,6 +309,8 @@ class OnlineDecoder:
         self.committed: dict[int, int] = {}
         self.last_commit: Commit | None = None
         self.smoothed: list[tuple[int, int]] = []
+        self.published: list[tuple[int, int]] = []  #: what the last observe published
+        self._published_to = -1  # last bar of the smoothed stream published
         self.last_refusal: str | None = None
         self.counts = {
             "path": 0,
@@ -338,9 +351,11 @@ class OnlineDecoder:
         return "history" if self.mode == "exchangeable" else "filter"
 
     def set_lag(self, lag: int) -> None:
-        if lag < 0:
-            raise ParameterError(f"lag must be >= 0 bars, got {lag}")
-        self.lag = int(lag)
+        """Ask for another lag of the smoothed stream (0..MAX_LAG_BARS). It is taken at
+        the next bar boundary the lattice allows: a smaller lag at once (the bars it
+        skips are published together), a larger one one bar at a time (the stream
+        waits a bar per extra bar of lag, so the lattice columns it needs are kept)."""
+        self.lag_target = check_lag(lag)
 
     def set_seed(self, seed: int) -> None:
         self.seed = int(seed)
@@ -420,28 +435,35 @@ class OnlineDecoder:
             d = np.asarray(descriptor, dtype=float).ravel()
             if np.all(np.isfinite(d)):
                 self._desc.append((t, d, lb))
+        if self.lag_target < self.lag:
+            self.lag = self.lag_target
+        elif self.lag_target > self.lag:
+            self.lag += 1
         self._prune()
-        s = t - self.lag
-        if s >= self._base:
-            out = (s, int(self._backtrack(self.K, s)[0]))
-            self.smoothed.append(out)
-            if len(self.smoothed) > 4 * self.history_bars:
-                del self.smoothed[: len(self.smoothed) - 2 * self.history_bars]
-            return out
-        return None
+        return self._publish(t - self.lag)
+
+    def _publish(self, last: int) -> tuple[int, int] | None:
+        """Publish the smoothed figures of the bars not yet published up to ``last``
+        (from one backtrack at K); the last one published, or None."""
+        first = max(self._published_to + 1, self._base)
+        self.published = []
+        if last < first:
+            return None
+        path = self._backtrack(self.K, first)
+        self.published = [(first + i, int(path[i])) for i in range(last - first + 1)]
+        self._published_to = last
+        self.smoothed.extend(self.published)
+        if len(self.smoothed) > 4 * self.history_bars:
+            del self.smoothed[: len(self.smoothed) - 2 * self.history_bars]
+        return self.published[-1]
 
     def flush(self) -> list[tuple[int, int]]:
         """At the end of the stream: publish the smoothed figures of the last ``lag`` bars
         (from the final backtrack)."""
         if self.K < self._base:
             return []
-        first = max(self._base, self.K - self.lag + 1)
-        if first > self.K:
-            return []
-        path = self._backtrack(self.K, first)
-        out = [(first + i, int(s)) for i, s in enumerate(path)]
-        self.smoothed.extend(out)
-        return out
+        self._publish(self.K)
+        return list(self.published)
 
     def _backtrack(
         self,
@@ -463,7 +485,7 @@ class OnlineDecoder:
         # keep lattice columns from the oldest bar still needed: the next bar to commit - 1,
         # and the bar K - lag of the smoothed stream
         nxt = max(self.committed) + 1 if self.committed else self._base
-        keep_from = min(nxt - 1, self.K - self.lag, self.K - 1)
+        keep_from = min(nxt - 1, self._published_to, self.K - self.lag, self.K - 1)
         keep_from = max(keep_from, self._base)
         for d in (self._psi, self._logb, self._phis):
             for b in [b for b in d if b < keep_from]:

@@ -9,7 +9,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from learn2dance.realtime.cli.args import finite_float, seed_type
+from learn2dance.realtime.cli.args import finite_float, int_range, seed_type
 from learn2dance.realtime.cli.show_setup import (
     BVH_SUFFIXES,
     build_sinks,
@@ -144,11 +144,11 @@ def _add_decoder_options(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--lag",
-        type=int,
+        type=int_range(0, 64),
         default=0,
         metavar="L",
-        help="bars of delay of the smoothed label stream (logged in --stats 'smoothed'; "
-        "the avatar always dances the committed figures) (default: 0)",
+        help="bars of delay of the smoothed label stream, 0..64 (logged in --stats "
+        "'smoothed'; the avatar always dances the committed figures) (default: 0)",
     )
     p.add_argument(
         "--no-model-tempo",
@@ -184,6 +184,16 @@ def _add_decoder_options(p: argparse.ArgumentParser) -> None:
     )
 
 
+#: the control values' ranges (checked: learn2dance.realtime.control.namespace.LIMITS)
+CONTROL_RANGES = (
+    "Ranges: /l2d/mode best, likely or exchangeable, /l2d/lag 0..64 bars, /l2d/seed "
+    "0..4294967295, /l2d/meter 2, 3 or 4, "
+    "/l2d/tempo 20..400 BPM, /l2d/accent 0 <= A < 1, /l2d/figure a model label (<= 64 "
+    "chars); triggers (/l2d/pause, /l2d/resume, /l2d/stop, /l2d/skeleton/get, /l2d/status) "
+    "act on no argument or a number >= 0.5 (docs/control.md)"
+)
+
+
 def _add_output_options(p: argparse.ArgumentParser) -> None:
     """``--control`` (OSC in), ``--osc``, ``--vmc``, ``--window`` / ``--headless``,
     ``--record``, ``--stats``."""
@@ -191,7 +201,14 @@ def _add_output_options(p: argparse.ArgumentParser) -> None:
         "--control",
         metavar="HOST:PORT",
         help="listen for OSC control (/l2d/mode, /l2d/figure ...) on this UDP address; "
-        "HOST defaults to 127.0.0.1 (e.g. --control 9010)",
+        "HOST defaults to 127.0.0.1 (e.g. --control 9010; --control 0.0.0.0:9010 listens on "
+        "every interface). " + CONTROL_RANGES,
+    )
+    p.add_argument(
+        "--control-allow",
+        metavar="IP[,IP...]",
+        help="accept OSC control only from these sender addresses (default: any sender "
+        "that can reach the --control address)",
     )
     p.add_argument(
         "--osc",
@@ -405,10 +422,11 @@ def start_control(args: argparse.Namespace, eng: Any) -> Any:
     """The OSC control server of --control, started (None without --control)."""
     if not args.control:
         return None
-    from learn2dance.realtime.control.server import ControlServer, parse_hostport
+    from learn2dance.realtime.control.server import ControlServer, parse_allow, parse_hostport
 
     host, port = parse_hostport(args.control)
-    ctl = ControlServer(eng.submit, host, port)
+    allow = parse_allow(getattr(args, "control_allow", None))
+    ctl = ControlServer(eng.submit, host, port, status=eng.status, allow=allow)
     h, pt = ctl.start()
     if not args.quiet:
         print(f"[live] OSC control on {h}:{pt}", file=sys.stderr)

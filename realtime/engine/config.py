@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from learn2dance.realtime.choreography.online_decoder import normalise_mode
+from learn2dance.realtime.choreography.online_decoder import MAX_LAG_BARS, normalise_mode
 from learn2dance.realtime.errors import ParameterError
 from learn2dance.realtime.motion.figure_models import DEFAULT_BEAT_ACCENT, check_beat_accent
 
@@ -59,8 +59,8 @@ class EngineConfig:
             raise ParameterError(f"max_phase_rate must be >= 1, got {self.max_phase_rate}")
         if not self.resume_blend_s >= 0:
             raise ParameterError(f"resume_blend_s must be >= 0 s, got {self.resume_blend_s}")
-        if self.lag < 0:
-            raise ParameterError(f"--lag must be >= 0 bars, got {self.lag}")
+        if not 0 <= self.lag <= MAX_LAG_BARS:
+            raise ParameterError(f"--lag must be 0..{MAX_LAG_BARS} bars, got {self.lag}")
         if self.lookahead < 0:
             raise ParameterError(f"--lookahead must be >= 0 bars, got {self.lookahead}")
         if not (1.0 <= self.fps <= 480.0):

@@ -3,7 +3,8 @@ applied on the engine thread at the start of a block (:func:`apply_control`).
 
 Commands: ``mode`` (best | likely | exchangeable), ``lag`` (bars), ``seed``, ``figure``
 (force the next bar's figure), ``meter`` (beats per bar), ``accent`` (beat accent of the
-motion), ``tempo`` (a BPM hint for the tracker), ``pause``, ``resume``, ``stop``. A bad
+motion), ``tempo`` (a BPM hint for the tracker), ``pause``, ``resume``, ``stop``,
+``skeleton`` (OSC outputs resend ``/l2d/skeleton``). A bad
 argument raises :class:`ParameterError` (or ValueError / TypeError / IndexError from
 the conversions); the engine counts it as rejected.
 """
@@ -16,6 +17,8 @@ from typing import Any
 
 from learn2dance.realtime.errors import ParameterError
 from learn2dance.realtime.motion.figure_models import check_beat_accent
+
+SEED_MAX = 2**32 - 1  #: the largest seed (numpy's SeedSequence takes 32-bit seeds)
 
 
 def apply_control(engine: Any, cmd: str, args: tuple) -> None:
@@ -31,11 +34,14 @@ def _mode(engine: Any, args: tuple) -> None:
 
 
 def _lag(engine: Any, args: tuple) -> None:
-    engine.decoder.set_lag(int(args[0]))
+    engine.decoder.set_lag(args[0])  # 0..MAX_LAG_BARS, taken at a bar the lattice allows
 
 
 def _seed(engine: Any, args: tuple) -> None:
-    engine.decoder.set_seed(int(args[0]))
+    seed = int(args[0])
+    if not 0 <= seed <= SEED_MAX:
+        raise ParameterError(f"seed must be 0..{SEED_MAX}, got {seed}")
+    engine.decoder.set_seed(seed)
 
 
 def _figure(engine: Any, args: tuple) -> None:
@@ -83,6 +89,16 @@ def _stop(engine: Any, args: tuple) -> None:
     engine.stopped = True
 
 
+def _skeleton(engine: Any, args: tuple) -> None:
+    """``/l2d/skeleton/get``: every OSC output sends ``/l2d/skeleton`` now (and to the
+    asker, ``args[0]`` = its (host, port), when given)."""
+    extra = [tuple(args[0])] if args and args[0] else []
+    for s in engine.sinks:
+        send = getattr(s, "send_skeleton", None)
+        if send is not None:
+            send(extra=extra)
+
+
 _HANDLERS: dict[str, Callable[[Any, tuple], None]] = {
     "mode": _mode,
     "lag": _lag,
@@ -94,4 +110,5 @@ _HANDLERS: dict[str, Callable[[Any, tuple], None]] = {
     "pause": _pause,
     "resume": _resume,
     "stop": _stop,
+    "skeleton": _skeleton,
 }

@@ -104,8 +104,7 @@ class FigureDecisions:
         else:
             lb, desc = self._bar_end_emissions(bar, s, e)
         self.decoder.observe(bar.decoder_bar, lb, desc)
-        sm = self.decoder.smoothed[-1] if self.decoder.smoothed else None
-        if sm is not None and sm[0] == bar.decoder_bar - self.decoder.lag:
+        for sm in self.decoder.published:
             self.st.log_smoothed(sm, self.cfg.max_log)
         self.st.log_bar(bar.index, s, e, bar.label, self.cfg.max_log)
 
@@ -145,8 +144,8 @@ class FigureDecisions:
         a = self.analysis
         while self.observed < limit:
             k = self.observed
-            sm = self.decoder.observe(k, a.log_b[k], a.descriptors[k])
-            if sm is not None:
+            self.decoder.observe(k, a.log_b[k], a.descriptors[k])
+            for sm in self.decoder.published:
                 self.st.log_smoothed(sm, self.cfg.max_log)
             self.observed += 1
 

@@ -80,6 +80,9 @@ from learn2dance.realtime.engine.stats import (
 from learn2dance.realtime.engine.status import EngineStatus
 from learn2dance.realtime.errors import L2DError, ParameterError
 
+#: control commands applied per audio block at most (a flood waits in the bounded queue)
+CONTROL_PER_BLOCK = 8
+
 __all__ = ["Engine", "EngineConfig", "EngineStatus", "default_generator", "default_tracker"]
 
 
@@ -180,16 +183,18 @@ class Engine:
 
     # ------------------------------------------------------------------ control
     def submit(self, cmd: str, *args: Any) -> bool:
-        """Queue a control command (any thread). False (and counted rejected) if full."""
+        """Queue a control command (any thread). False if full (counted in
+        ``control_messages.queue_full``; the OSC server counts it as its rejection)."""
         try:
             self.control.put_nowait((cmd, args))
             return True
         except queue.Full:
-            self.st.control_rejected += 1
+            self.st.control_queue_full += 1
             return False
 
     def _apply_controls(self) -> None:
-        while True:
+        """Apply at most CONTROL_PER_BLOCK queued commands (the rest wait a block)."""
+        for _ in range(CONTROL_PER_BLOCK):
             try:
                 cmd, args = self.control.get_nowait()
             except queue.Empty:
@@ -199,7 +204,7 @@ class Engine:
                 self.st.control_accepted += 1
             except (L2DError, ValueError, TypeError, IndexError) as e:
                 self.st.control_rejected += 1
-                self.st.log(f"control {cmd} {args}: rejected ({e})")
+                self.st.log(f"control {cmd} {str(args)[:80]}: rejected ({str(e)[:120]})")
 
     # ------------------------------------------------------------------ lifecycle
     def start(self, source: AudioSource | None = None) -> None:

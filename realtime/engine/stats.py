@@ -86,6 +86,7 @@ class EngineStats:
     control_accepted: int = 0
     control_rejected: int = 0
     control_refused: int = 0
+    control_queue_full: int = 0
     sink_errors: int = 0
     figures: list = field(default_factory=list)  #: (show bar, start s, state, how)
     smoothed: list = field(default_factory=list)  #: (decoder bar, state)
@@ -137,6 +138,7 @@ class EngineStats:
                 "accepted": self.control_accepted,
                 "rejected": self.control_rejected,
                 "refused_figures": self.control_refused,
+                "queue_full": self.control_queue_full,
             },
             "sink_errors": self.sink_errors,
         }

@@ -233,3 +233,69 @@ def test_step_functions_shapes(rng):
     assert phi.shape == (5,) and psi.shape == (5,)
     phi2, psi2 = likely_step(pi, logA, np.zeros(5), np.random.default_rng(0))
     assert np.all(phi2 <= phi + 1e-12)
+
+
+def _drive_with_lag_changes(dec, E, changes):
+    """Observe + commit bar by bar as the engine does; ``changes`` {bar: lag} are set
+    before that bar is observed. Returns the published smoothed bars, in order."""
+    pub = []
+    for t, lb in enumerate(E):
+        if t in changes:
+            dec.set_lag(changes[t])
+        dec.commit(t)
+        dec.observe(t, lb, descriptor=lb[:3])
+        pub += dec.published
+    pub += dec.flush()
+    return pub
+
+
+@pytest.mark.parametrize(
+    "changes",
+    [
+        {15: 5},  # issue 23: /l2d/lag 5 mid-show ended the show (KeyError in _backtrack)
+        {2: 2, 5: 4, 9: 8, 30: 64},  # raised several times, up to the largest lag
+        {0: 8, 20: 0, 25: 3, 26: 64, 40: 1},  # lowered at once, raised again
+    ],
+)
+def test_lag_changes_mid_show_never_crash_and_publish_each_bar_once(rng, changes):
+    logA, pi = toy_model(rng, n=6)
+    E = [rng.normal(0, 4, 6) for _ in range(60)]
+    dec = OnlineDecoder(logA, pi, mode="best", lag=0)
+    pub = _drive_with_lag_changes(dec, E, changes)
+    assert [b for b, _ in pub] == list(range(60))  # every bar once, in order
+    assert 0 <= dec.lag <= dec.lag_target
+    # the bars published at the end come from the backtrack over all 60 bars: the
+    # offline best path's
+    tail = dec.lag
+    assert [s for _, s in pub[60 - tail :]] == list(
+        constrained_best(None, pi, logA, E)[60 - tail :]
+    )
+
+
+def test_lag_grows_one_bar_at_a_time_and_memory_stays_bounded(rng):
+    logA, pi = toy_model(rng, n=5)
+    dec = OnlineDecoder(logA, pi, mode="best", lag=0)
+    for t in range(10):
+        dec.commit(t)
+        dec.observe(t, rng.normal(0, 3, 5))
+    dec.set_lag(5)
+    lags = []
+    for t in range(10, 20):
+        dec.commit(t)
+        dec.observe(t, rng.normal(0, 3, 5))
+        lags.append(dec.lag)
+    assert lags == [1, 2, 3, 4, 5, 5, 5, 5, 5, 5]
+    for t in range(20, 400):
+        dec.commit(t)
+        dec.observe(t, rng.normal(0, 3, 5))
+    assert len(dec._psi) <= dec.lag + 3  # lattice columns bounded by the lag
+
+
+@pytest.mark.parametrize("bad", [-1, 65, 10**9, 2**63 - 1, 2.5, "3", True])
+def test_lag_out_of_range_refused(rng, bad):
+    logA, pi = toy_model(rng, n=4)
+    dec = OnlineDecoder(logA, pi)
+    with pytest.raises(ParameterError):
+        dec.set_lag(bad)
+    with pytest.raises(ParameterError):
+        OnlineDecoder(logA, pi, lag=bad)

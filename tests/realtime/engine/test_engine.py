@@ -213,7 +213,51 @@ def test_control_queue_bounded():
     eng, *_ = make(seconds=1.0)
     ok = [eng.submit("lag", 1) for _ in range(200)]
     assert sum(ok) == eng.cfg.control_queue
-    assert eng.st.control_rejected == 200 - eng.cfg.control_queue
+    # counted once, as queue_full (the OSC server counts it as its rejection)
+    assert eng.st.control_queue_full == 200 - eng.cfg.control_queue
+    assert eng.st.control_rejected == 0
+
+
+def test_control_work_per_block_bounded():
+    from learn2dance.realtime.engine.engine import CONTROL_PER_BLOCK
+
+    eng, sink, gen, model, src = make(seconds=2.0)
+    for i in range(40):
+        eng.submit("seed", i)
+    src.start()
+    eng.start(src)
+    eng.process_block(*src.read())
+    assert eng.st.control_accepted == CONTROL_PER_BLOCK
+    assert eng.control.qsize() == 40 - CONTROL_PER_BLOCK  # the rest wait
+    eng.process_block(*src.read())
+    assert eng.st.control_accepted == 2 * CONTROL_PER_BLOCK
+
+
+def test_lag_changes_mid_show_keep_the_show_running():
+    """Issue 23: /l2d/lag 5 at t = 15 s ended the show at the next bar (KeyError in the
+    decoder's backtrack); a huge lag then /l2d/stop crashed in flush."""
+    eng, sink, gen, model, src = make(seconds=30.0, p_forbid=0.0)
+    src.start()
+    eng.start(src)
+    sent = set()
+    while (blk := src.read()) is not None:
+        t = blk[0] / SR
+        for at, lag in ((5.0, 2), (15.0, 5), (20.0, 64), (25.0, 0)):
+            if t > at and at not in sent:
+                eng.submit("lag", lag)
+                sent.add(at)
+        if t > 29.0:
+            eng.submit("lag", 10**9)  # refused, counted
+            eng.submit("stop")
+        eng.process_block(*blk)
+        if eng.status().stopped:
+            break
+    eng.finish()
+    st = eng.stats()
+    assert st["decoder"]["lag"] == 0
+    assert st["control_messages"]["rejected"] >= 1
+    bars = [s["bar"] for s in st["smoothed"]]
+    assert bars == sorted(set(bars)) and len(bars) >= st["bars"] - 2
 
 
 def test_config_validation():
