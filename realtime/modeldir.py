@@ -15,6 +15,7 @@ without the training stack.
 
 from __future__ import annotations
 
+import errno
 import json
 import os
 from pathlib import Path
@@ -73,6 +74,8 @@ def load_model_dir(
     array file is missing or corrupt, or when the schema or its version do not match.
     """
     d = Path(model_dir)
+    if _is_loop(d):
+        raise ModelError(d, "is a symbolic link loop, not a model directory")
     if d.exists() and not d.is_dir():
         raise ModelError(
             d, "is not a directory: give the model directory `l2d train` wrote (with model.json)"
@@ -80,12 +83,11 @@ def load_model_dir(
     if not d.is_dir():
         raise ModelError(d, "model directory does not exist (train one with `l2d train`)")
     mj = d / "model.json"
+    if _is_loop(mj):
+        raise ModelError(mj, "is a symbolic link loop")
     if not mj.is_file():
         raise ModelError(mj, "missing model.json: not a learn2dance model directory")
-    try:
-        meta = json.loads(mj.read_text(encoding="utf-8"))
-    except (json.JSONDecodeError, UnicodeDecodeError) as e:
-        raise ModelError(mj, f"corrupt JSON ({e})") from e
+    meta = read_json_bounded(mj, MAX_JSON_BYTES, MAX_JSON_DEPTH)
     if not isinstance(meta, dict):
         raise ModelError(mj, f"must hold a JSON object, got a JSON {type(meta).__name__}")
     if meta.get("schema") != SCHEMA:
@@ -110,8 +112,51 @@ def load_model_dir(
         except Exception as e:  # zipfile.BadZipFile, ValueError, OSError ...
             raise ModelError(f, f"corrupt array file ({type(e).__name__}: {e})") from e
         for k, a in arrays[group].items():
+            if a.dtype.kind not in "biuf":
+                raise ModelError(
+                    f, f"array {k!r} has dtype {a.dtype}: model arrays are numbers or bools"
+                )
             check_finite(f, k, a)
     return meta, arrays
+
+
+#: model.json: at most this many bytes and this deep (objects / lists inside each other)
+MAX_JSON_BYTES = 64 * 2**20
+MAX_JSON_DEPTH = 32
+
+
+def _is_loop(p: Path) -> bool:
+    try:
+        p.stat()
+    except OSError as e:
+        return e.errno == errno.ELOOP
+    return False
+
+
+def _depth(text: str) -> int:
+    """The deepest nesting of ``[`` / ``{`` in JSON text (brackets inside strings count
+    too: an upper bound), without recursion."""
+    b = np.frombuffer(text.encode("utf-8"), dtype=np.uint8)
+    step = np.isin(b, (91, 123)).astype(np.int64) - np.isin(b, (93, 125))
+    return int(np.cumsum(step).max()) if b.size else 0
+
+
+def read_json_bounded(path: Path, max_bytes: int, max_depth: int) -> Any:
+    """``json.loads`` of ``path`` with its size and nesting bounded (ModelError naming the
+    file otherwise): a hostile file can neither exhaust memory nor the recursion limit."""
+    try:
+        size = path.stat().st_size
+        if size > max_bytes:
+            raise ModelError(path, f"is {size} bytes; at most {max_bytes} are read")
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as e:
+        raise ModelError(path, f"cannot read ({type(e).__name__}: {e})") from e
+    if _depth(text) > max_depth:
+        raise ModelError(path, f"nested deeper than {max_depth} levels")
+    try:
+        return json.loads(text)
+    except (json.JSONDecodeError, RecursionError) as e:
+        raise ModelError(path, f"corrupt JSON ({e})") from e
 
 
 def _array_file(d: Path, mj: Path, group: str, fname: Any) -> Path:
@@ -126,7 +171,7 @@ def _array_file(d: Path, mj: Path, group: str, fname: Any) -> Path:
     f = d / rel
     try:
         inside = f.resolve().is_relative_to(d.resolve())
-    except OSError:
+    except (OSError, RuntimeError):  # RuntimeError: a symbolic link loop (Python < 3.13)
         inside = False
     if not inside:  # e.g. a symbolic link out of the directory
         raise ModelError(mj, f"{where}: {fname!r} must be a file inside the model directory")

@@ -324,14 +324,27 @@ class DanceModel:
         scorer = _load_scorer(arrays["measure_models"], mm_file, n, feats)
         tr_file = d / meta["arrays"]["transitions"]
         log_A, log_start = _load_transitions(arrays["transitions"], tr_file, labels)
-        ex_file = d / meta["arrays"]["exchangeable"]
-        groups = np.asarray(arrays["exchangeable"]["groups"]).astype(bool)
-        if groups.shape != (n, n):
-            raise ModelError(ex_file, f"groups must be ({n}, {n}), got {groups.shape}")
+        groups = _load_groups(arrays["exchangeable"], d / meta["arrays"]["exchangeable"], n)
         fm_meta = meta.get("figure_models")
         fm_arr = arrays.get("figure_models")
+        if (fm_meta is None) != (fm_arr is None):
+            raise ModelError(
+                mj, "field 'figure_models' and array group 'figure_models' go together"
+            )
         st = _load_states(arrays["transitions"], n, tr_file)
-        return cls(d, meta, labels, feats, scorer, log_A, log_start, groups, fm_meta, fm_arr, *st)
+        model = cls(d, meta, labels, feats, scorer, log_A, log_start, groups, fm_meta, fm_arr, *st)
+        _ = model.figure_models  # built (and checked) now, not seconds into the show
+        return model
+
+
+def _load_groups(ex: dict[str, np.ndarray], ex_file: Path, n: int) -> np.ndarray:
+    """The exchangeable groups (N, N): bool, or integers 0 / 1."""
+    g = np.asarray(ex["groups"])
+    if g.shape != (n, n):
+        raise ModelError(ex_file, f"groups must be ({n}, {n}), got {g.shape}")
+    if g.dtype != bool and not (g.dtype.kind in "iu" and np.isin(g, (0, 1)).all()):
+        raise ModelError(ex_file, f"groups must be a bool (N, N) array, got dtype {g.dtype}")
+    return g.astype(bool)
 
 
 def _check_header(meta: dict[str, Any], mj: Path) -> list[str]:
@@ -343,7 +356,7 @@ def _check_header(meta: dict[str, Any], mj: Path) -> list[str]:
             mj,
             f"field 'choreo_version' {meta.get('choreo_version')!r} is not supported ({CHOREO_VERSION})",
         )
-    for k in ("labels", "features", "meter", "figures"):
+    for k in ("labels", "features", "meter", "meters", "unit_meters", "figures"):
         if k not in meta:
             raise ModelError(mj, f"missing field {k!r}")
     labels = meta["labels"]
@@ -444,11 +457,15 @@ def _check_meters(meta: dict[str, Any], mj: Path, labels: list[str]) -> None:
         raise ModelError(
             mj, f"field 'meter' ({meta['meter']}) is not one of field 'meters' {meters}"
         )
-    um = meta.get("unit_meters", {})
-    if not isinstance(um, dict) or not all(
-        isinstance(v, list) and all(_is_meter(m) for m in v) for v in um.values()
+    um = meta["unit_meters"]
+    if (
+        not isinstance(um, dict)
+        or not set(labels) <= set(um)
+        or not all(isinstance(v, list) and all(_is_meter(m) for m in v) for v in um.values())
     ):
-        raise ModelError(mj, f"field 'unit_meters' must map each unit to a list of {want}")
+        raise ModelError(
+            mj, f"field 'unit_meters' must map each unit of 'labels' to a list of {want}"
+        )
     figs = meta["figures"]
     if not isinstance(figs, dict):
         raise ModelError(mj, "field 'figures' must map each unit to [figure, part, n_bars]")

@@ -62,6 +62,11 @@ class MeasureScorer:
     feat_std: np.ndarray
 
     def __post_init__(self) -> None:
+        if self.means.ndim != 4:
+            raise ParameterError(
+                f"measure model array 'means' must have 4 dimensions (N, S, M, D), got shape "
+                f"{self.means.shape}"
+            )
         n, s, m, d = self.means.shape
         shapes = {
             "covars": (n, s, m, d),

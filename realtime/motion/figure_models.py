@@ -233,6 +233,53 @@ def _alloc(weights: np.ndarray, total: int) -> np.ndarray:
     return n
 
 
+def _want(source: str, name: str, a: np.ndarray, shape: tuple[int, ...]) -> None:
+    if a.shape != shape:
+        raise ModelError(
+            source, f"figure_models array {name!r} must have shape {shape}, got {a.shape}"
+        )
+
+
+def check_figure_arrays(
+    arrays: dict[str, np.ndarray], labels: list[str], n_joints: int, source: str
+) -> None:
+    """Shapes and dtypes of the ``figure_models`` arrays against ``model.json`` (the
+    skeleton's J joints, the units' labels): ``active`` (2*3J,) bool, ``angle_min`` /
+    ``angle_max`` / ``centre`` (J, 3), ``home_root`` (3,); per unit ``uI_``: ``transmat``
+    (P, P), ``startprob`` / ``occupancy`` (P,), ``means`` (P, Da), ``covars`` /
+    ``resid_covars`` (P, Da, Da) with Da active dimensions, ``mean_angles`` (M, 3J),
+    ``mean_root`` (M, 3). A missing array raises KeyError (the caller names it)."""
+    d = 3 * n_joints
+    active = np.asarray(arrays["active"])
+    _want(source, "active", active, (2 * d,))
+    if active.dtype != bool:
+        raise ModelError(source, f"figure_models array 'active' must be bool, got {active.dtype}")
+    da = int(active.sum())
+    for k in ("angle_min", "angle_max", "centre"):
+        _want(source, k, np.asarray(arrays[k]), (n_joints, 3))
+    _want(source, "home_root", np.asarray(arrays["home_root"]), (3,))
+    for i, _ in enumerate(labels):
+        g = f"u{i}_"
+        tm, ma = np.asarray(arrays[g + "transmat"]), np.asarray(arrays[g + "mean_angles"])
+        p = tm.shape[0] if tm.ndim else 0
+        m = ma.shape[0] if ma.ndim else 0
+        if p < 1 or m < 1:
+            raise ModelError(source, f"figure_models unit {i}: no states or no mean trajectory")
+        want = {
+            "transmat": (p, p),
+            "startprob": (p,),
+            "occupancy": (p,),
+            "means": (p, da),
+            "covars": (p, da, da),
+            "mean_angles": (m, d),
+            "mean_root": (m, 3),
+        }
+        if g + "resid_covars" in arrays:
+            want["resid_covars"] = (p, da, da)
+        for k, shape in want.items():
+            _want(source, g + k, np.asarray(arrays[g + k]), shape)
+
+
 class FigureModels:
     """The set H^d of dance figure models, loaded from a model directory section.
 
@@ -287,6 +334,9 @@ class FigureModels:
             skel = Skeleton.from_dict(meta["skeleton"], source)
             fps = float(meta["fps"])
             labels = list(meta["labels"])
+            check_figure_arrays(arrays, labels, skel.n_joints, source)
+            if not (np.isfinite(fps) and fps > 0):
+                raise ModelError(source, f"figure_models.fps must be > 0, got {fps}")
             units = {}
             for i, lab in enumerate(labels):
                 info = meta["units"][lab]
@@ -334,6 +384,8 @@ class FigureModels:
             )
         except KeyError as e:
             raise ModelError(source, f"figure_models: missing field or array {e}") from None
+        except (TypeError, ValueError) as e:
+            raise ModelError(source, f"figure_models: bad field ({e})") from None
 
     @classmethod
     def load(cls, model_dir: str) -> FigureModels:

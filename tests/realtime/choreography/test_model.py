@@ -237,14 +237,102 @@ def test_mismatched_contents(toy_model, tmp_path):
         DanceModel.load(tmp_path / "e")
 
 
-def test_figure_models_section_passes_through(toy_model, tmp_path):
+def test_bogus_figure_models_section_refused_at_load(toy_model, tmp_path):
+    """A figure-model section is checked when the model loads, not seconds into the show."""
     meta, arrays = load_model_dir(toy_model)
     meta["figure_models"] = {"version": 1, "labels": meta["labels"]}
     arrays["figure_models"] = {"u0_means": np.zeros((2, 3))}
     save_model_dir(tmp_path / "fm", meta, arrays)
-    m = DanceModel.load(tmp_path / "fm")
-    assert m.figure_models_meta == {"version": 1, "labels": meta["labels"]}
-    np.testing.assert_array_equal(m.figure_models_arrays["u0_means"], np.zeros((2, 3)))
+    with pytest.raises(ModelError, match="figure_models"):
+        DanceModel.load(tmp_path / "fm")
+
+
+def _saved(toy_model, tmp_path, name, edit_meta=None, edit_arrays=None) -> Path:
+    meta, arrays = load_model_dir(toy_model)
+    arrays = {k: dict(v) for k, v in arrays.items()}
+    if edit_meta:
+        edit_meta(meta)
+    if edit_arrays:
+        edit_arrays(arrays)
+    return save_model_dir(tmp_path / name, meta, arrays)
+
+
+@pytest.mark.parametrize(
+    "name,edit_meta,edit_arrays,match",
+    [
+        # issue 23: each of these gave a traceback or loaded silently and changed the dance
+        (
+            "flat_means",
+            None,
+            lambda a: a["measure_models"].update(means=a["measure_models"]["means"].ravel()),
+            "means.*4 dimensions|shape",
+        ),
+        (
+            "groups_as_strings",
+            None,
+            lambda a: a["exchangeable"].update(
+                groups=np.where(a["exchangeable"]["groups"], "yes", "")
+            ),
+            "dtype",
+        ),
+        (
+            "groups_as_floats",
+            None,
+            lambda a: a["exchangeable"].update(groups=a["exchangeable"]["groups"] * 0.5),
+            "groups must be a bool",
+        ),
+        ("no_meters", lambda m: m.pop("meters"), None, "missing field 'meters'"),
+        ("no_unit_meters", lambda m: m.pop("unit_meters"), None, "missing field 'unit_meters'"),
+        (
+            "unit_meters_short",
+            lambda m: m["unit_meters"].pop(m["labels"][0]),
+            None,
+            "unit_meters",
+        ),
+        (
+            "log_A_as_strings",
+            None,
+            lambda a: a["transitions"].update(log_A=a["transitions"]["log_A"].astype(str)),
+            "dtype",
+        ),
+    ],
+)
+def test_model_arrays_checked_against_model_json(
+    toy_model, tmp_path, name, edit_meta, edit_arrays, match
+):
+    d = _saved(toy_model, tmp_path, name, edit_meta, edit_arrays)
+    with pytest.raises(ModelError, match=match):
+        DanceModel.load(d)
+
+
+def test_deeply_nested_model_json_refused(toy_model, tmp_path):
+    d = _copy(toy_model, tmp_path / "deep")
+    meta = json.loads((d / "model.json").read_text())
+    (d / "model.json").write_text(_deep_json(meta))
+    with pytest.raises(ModelError, match="nested deeper"):
+        DanceModel.load(d)
+
+
+def _deep_json(meta: dict) -> str:
+    text = json.dumps(dict(meta, training=None))
+    return text.replace('"training": null', '"training": ' + "[" * 100_000 + "]" * 100_000)
+
+
+def test_symlink_loops_refused(toy_model, tmp_path):
+    loop = tmp_path / "loop"
+    loop.symlink_to(tmp_path / "loop")
+    with pytest.raises(ModelError, match="loop"):
+        DanceModel.load(loop)
+    d = _copy(toy_model, tmp_path / "arrloop")
+    (d / "transitions.npz").unlink()
+    (d / "transitions.npz").symlink_to(d / "transitions.npz")
+    with pytest.raises(ModelError, match="transitions"):
+        DanceModel.load(d)
+    d = _copy(toy_model, tmp_path / "jsonloop")
+    (d / "model.json").unlink()
+    (d / "model.json").symlink_to(d / "model.json")
+    with pytest.raises(ModelError, match="loop"):
+        DanceModel.load(d)
 
 
 def test_train_calls_figure_training_when_present(monkeypatch):

@@ -435,3 +435,24 @@ def test_stream_beat_accent_slows_on_the_beats_and_stays_continuous(fm):
     assert s._bar_accent == 0.6
     with pytest.raises(ParameterError):
         FigureStream(fm, accent=1.0)
+
+
+@pytest.mark.parametrize(
+    "key", ["u0_means", "u1_startprob", "u2_covars", "u0_mean_root", "angle_min", "centre"]
+)
+def test_figure_model_array_one_row_short_refused_at_load(trained, key):
+    """Issue 23: an array one row short gave a traceback seconds into the show."""
+    from learn2dance.realtime.errors import ModelError
+
+    _, meta, arrays = trained
+    bad = dict(arrays, **{key: arrays[key][:-1]})
+    with pytest.raises(ModelError, match=key):
+        FigureModels.from_model(meta, bad)
+
+
+def test_figure_model_active_mask_must_be_bool(trained):
+    from learn2dance.realtime.errors import ModelError
+
+    _, meta, arrays = trained
+    with pytest.raises(ModelError, match="active"):
+        FigureModels.from_model(meta, dict(arrays, active=arrays["active"].astype(float)))
