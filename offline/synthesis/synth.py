@@ -234,6 +234,7 @@ def synth(
     ``out`` is the output path stem (``.json`` / ``.bvh`` suffixes are replaced).
     ``model_tempo``: centre the beat tracker's tempo prior on the model's training tempo.
     """
+    from learn2dance.realtime.audio.content import check_music
     from learn2dance.realtime.audio.files import load_audio
     from learn2dance.realtime.choreography.model import DanceModel
     from learn2dance.realtime.motion.bvh import write_bvh
@@ -243,6 +244,7 @@ def synth(
     model = DanceModel.load(model_dir)
     fm = _figure_models_of(model, model_dir)
     y, sr = load_audio(audio, sr=model.sample_rate)
+    check_music(y, sr, audio)  # silence, DC or noise: a clear error, not a dance
     duration = y.shape[0] / sr
     if bars_file is not None:
         mb = MusicBars(read_bars_file(bars_file, duration), None, None, f"file {bars_file}")

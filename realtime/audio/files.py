@@ -5,6 +5,7 @@ librosa is installed (the "train" extra); the show install does not need it."""
 
 from __future__ import annotations
 
+import logging
 import warnings
 from pathlib import Path
 
@@ -12,6 +13,11 @@ import numpy as np
 
 from learn2dance.realtime.audio.resample import resample
 from learn2dance.realtime.errors import AudioError, ParameterError
+
+log = logging.getLogger("learn2dance.audio")
+
+#: sample rates (Hz) of the audio files the tools read
+SAMPLE_RATE_RANGE = (8000, 192000)
 
 
 def _librosa_load(path: Path) -> tuple[np.ndarray, int]:
@@ -29,13 +35,30 @@ def _librosa_load(path: Path) -> tuple[np.ndarray, int]:
         return librosa.load(str(path), sr=None, mono=False)
 
 
+def sanitise_audio(y: np.ndarray, source: str | Path = "audio") -> np.ndarray:
+    """NaN / inf samples -> 0 and samples clipped to [-1, 1] (a float WAV may hold
+    anything), each fault logged once with its count; ``y`` itself when clean."""
+    bad = ~np.isfinite(y)
+    n_bad = int(bad.sum())
+    if n_bad:
+        y = np.where(bad, np.float32(0.0), y)
+        log.warning("%s: %d non-finite samples (NaN / inf) set to 0", source, n_bad)
+    over = np.abs(y) > 1.0
+    if over.any():
+        log.warning("%s: %d samples beyond [-1, 1] clipped", source, int(over.sum()))
+        y = np.clip(y, -1.0, 1.0)
+    return y
+
+
 def load_audio(
     path: str | Path, sr: int | None = None, mono: bool = True
 ) -> tuple[np.ndarray, int]:
     """Return ``(samples, sample_rate)``: float32, shape (n,) if mono else (n, channels).
 
-    Resampled to ``sr`` (Hz) if given (soxr, the same numbers as librosa's default
-    ``soxr_hq``). Raises :class:`AudioError` naming the file when it cannot be read.
+    Sanitised first (:func:`sanitise_audio`: NaN / inf -> 0, clipped to [-1, 1]), then
+    resampled to ``sr`` (Hz) if given (soxr, the same numbers as librosa's default
+    ``soxr_hq``). Raises :class:`AudioError` naming the file when it cannot be read or
+    its rate is outside :data:`SAMPLE_RATE_RANGE`.
     """
     p = Path(path)
     if p.is_dir():
@@ -60,6 +83,12 @@ def load_audio(
             why = f"{type(e).__name__}: {e}" if str(e) else type(e).__name__
             sf_why = str(e_sf).splitlines()[0] if str(e_sf) else type(e_sf).__name__
             raise AudioError(f"{p}: cannot decode audio ({why}; soundfile: {sf_why})") from e
+    lo, hi = SAMPLE_RATE_RANGE
+    if not lo <= int(file_sr) <= hi:
+        raise AudioError(f"{p}: sample rate {file_sr} Hz is outside {lo}..{hi} Hz")
+    if y.shape[0] == 0:
+        raise AudioError(f"{p}: holds no audio samples")
+    y = sanitise_audio(y, p)  # before any resampling: soxr refuses NaN / inf
     if mono:
         y = y.mean(axis=1)
     if sr is not None and sr != file_sr:

@@ -60,3 +60,18 @@ def resample(y: np.ndarray, orig_sr: int, target_sr: int) -> np.ndarray:
         k = min(n_out, r.shape[-1])
         out[i, :k] = r[:k]
     return out.reshape(y.shape[:-1] + (n_out,))
+
+
+#: the sample rates the beat tracker is made for (its front end's window and the two
+#: activation weight files, realtime/beats): audio outside is resampled into it
+TRACKER_RATE_RANGE = (22050, 48000)
+
+
+def tracker_rate(sr: int) -> int:
+    """The rate to track beats of ``sr`` Hz audio at: ``sr`` itself inside
+    :data:`TRACKER_RATE_RANGE`, 44.1 kHz above it (88.2, 96, 176.4, 192 kHz), 22.05 kHz
+    below it (8, 11.025, 16 kHz)."""
+    lo, hi = TRACKER_RATE_RANGE
+    if sr > hi:
+        return 44100
+    return max(int(sr), lo)

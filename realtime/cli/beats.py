@@ -172,6 +172,7 @@ def run(args: argparse.Namespace) -> int:
     kw, meter = tracker_settings(args)
     activation = args.activation or ("flux" if args.mode == "offline" else "learned")
     y, sr = load_audio(args.audio, mono=False)
+    y, sr = tracker_input(y, sr, args.audio)
     dur = y.shape[0] / sr
     t0 = time.perf_counter()
     if args.mode == "offline":
@@ -191,6 +192,23 @@ def run(args: argparse.Namespace) -> int:
         file=sys.stderr,
     )
     return 0
+
+
+def tracker_input(y: np.ndarray, sr: int, name: str) -> tuple[np.ndarray, int]:
+    """(audio, rate) for the tracker: resampled to :func:`tracker_rate` when the file's
+    rate is outside the tracker's range (e.g. 96 kHz -> 44.1 kHz); refused (AudioError)
+    when it holds no music (silence, DC, noise)."""
+    import numpy as np
+
+    from learn2dance.realtime.audio.content import check_music
+    from learn2dance.realtime.audio.resample import resample, tracker_rate
+
+    rate = tracker_rate(sr)
+    if rate != sr:
+        print(f"l2d beats: {name}: {sr} Hz resampled to {rate} Hz for the tracker", file=sys.stderr)
+        y = resample(y.T, sr, rate).T
+    check_music(y, rate, name)
+    return np.ascontiguousarray(y, dtype=np.float32), rate
 
 
 def tracker_settings(args: argparse.Namespace) -> tuple[dict, int | None]:

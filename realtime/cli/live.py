@@ -308,6 +308,7 @@ def run(args: argparse.Namespace) -> int:
     model = DanceModel.load(args.model)
     cfg = engine_config(args)
     src, audio_file = open_source(args, model)
+    warn_no_music(src)
     sinks = build_sinks(
         osc=args.osc,
         vmc=args.vmc,
@@ -337,6 +338,22 @@ def run(args: argparse.Namespace) -> int:
     if close_failures:
         raise L2DError(recording_lost_message(args.record, close_failures))
     return 0
+
+
+def warn_no_music(src: Any) -> None:
+    """A file input that holds silence, DC or noise: say so (the avatar will dance its
+    hold figure: no beats to follow)."""
+    if getattr(src, "samples", None) is None:
+        return
+    from learn2dance.realtime.audio.content import describe_content
+
+    what = describe_content(src.samples, src.sample_rate)
+    if what is not None:
+        print(
+            f"[live] warning: input {src.name} holds {what}: no music to dance to; the "
+            "avatar holds its hold figure until beats are heard",
+            file=sys.stderr,
+        )
 
 
 def check_args(args: argparse.Namespace) -> None:

@@ -429,6 +429,7 @@ class Engine:
             "decoder": {
                 "mode": self.decoder.mode,
                 "lag": self.decoder.lag,
+                "lag_target": self.decoder.lag_target,  # a larger lag grows a bar at a time
                 "lookahead": self.cfg.lookahead,
                 "seed": self.decoder.seed,
                 **self.decoder.counts,

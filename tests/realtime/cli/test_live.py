@@ -227,3 +227,82 @@ def test_multi_meter_model_tracks_the_music_meter(tiny):
         live = [f["label"] for f in json.loads(st_path.read_text())["figures"]]
         right = [meter in um[lab] for lab in live[2:]]  # after the meter is settled
         assert len(right) >= 6 and all(right), live
+
+
+def test_live_controlled_as_touchosc_and_touchdesigner_send(tiny):
+    """`l2d live` steered over real UDP with messages shaped as TouchOSC (fader floats,
+    buttons 1.0 / 0.0) and TouchDesigner (a bundle per cook) send them, /l2d/lag 5 mid-show
+    (issue 23: it ended the show), /l2d/status answered, `/l2d/stop 1.0` ends the show;
+    every datagram counted once (accepted + rejected = datagrams)."""
+    import socket
+    import struct
+
+    from pythonosc.osc_message import OscMessage
+    from pythonosc.osc_message_builder import OscMessageBuilder
+    from pythonosc.udp_client import SimpleUDPClient
+
+    model, audio, d = tiny
+    st_path = d / "live_touch.json"
+    port = 39873
+    replies: list = []
+
+    def m(addr, *args):
+        b = OscMessageBuilder(address=addr)
+        for a in args:
+            b.add_arg(a)
+        return b.build().dgram
+
+    def sender():
+        time.sleep(2.5)
+        ask = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        ask.bind(("127.0.0.1", 0))
+        ask.settimeout(2.0)
+        c = SimpleUDPClient("127.0.0.1", port)
+        c.send_message("/l2d/lag", 5.0)  # a TouchOSC fader
+        c.send_message("/l2d/pause", 1.0)  # a button: press ...
+        c.send_message("/l2d/pause", 0.0)  # ... release (ignored)
+        c.send_message("/l2d/resume", 1.0)
+        c.send_message("/l2d/{mode,figure}", "x")  # a pattern: rejected whole
+        el = [m("/l2d/tempo", 120.0), m("/l2d/accent", 0.3)]  # TouchDesigner bundle
+        head = b"#bundle\x00" + b"\x00" * 7 + b"\x01"
+        ask.sendto(head + b"".join(struct.pack(">i", len(e)) + e for e in el), ("127.0.0.1", port))
+        ask.sendto(head + struct.pack(">i", -4) + m("/l2d/stop"), ("127.0.0.1", port))  # bomb
+        ask.sendto(m("/l2d/status", 1.0), ("127.0.0.1", port))
+        try:
+            replies.append(OscMessage(ask.recvfrom(4096)[0]))
+        except OSError:
+            pass
+        time.sleep(1.5)
+        c.send_message("/l2d/stop", 1.0)
+        ask.close()
+
+    th = threading.Thread(target=sender, daemon=True)
+    th.start()
+    args = ["live", str(model), "--input", str(audio), "--speed", "1", "--headless", "--quiet"]
+    rc = main(args + ["--control", f"127.0.0.1:{port}", "--stats", str(st_path)])
+    th.join(5)
+    assert rc == 0
+    st = json.loads(st_path.read_text())
+    cs = st["control_server"]
+    assert cs["datagrams"] == 9 and cs["accepted"] + cs["rejected"] == cs["datagrams"]
+    assert cs["rejected"] == 2 and cs["malformed"] == 1 and cs["messages"]["ignored"] == 1
+    assert st["audio_seconds"] < 12.0  # /l2d/stop 1.0 ended it
+    assert replies and replies[0].address == "/l2d/status"
+    mode, clock, tempo, bar, figure, nxt = replies[0].params
+    assert mode == "best" and isinstance(tempo, float) and isinstance(bar, int)
+    # the lag grows one decoded bar at a time; the show went on
+    assert st["decoder"]["lag_target"] == 5 and 0 <= st["decoder"]["lag"] <= 5
+
+
+def test_synth_refuses_input_without_music(tiny, tmp_path, capsys):
+    """Issue 23: `l2d synth` on 10 s of DC wrote five bars of dance."""
+    import numpy as np
+    import soundfile as sf
+
+    model, _, _ = tiny
+    dc = tmp_path / "dc.wav"
+    sf.write(dc, np.full(220500, 0.25, np.float32), 22050)
+    assert main(["synth", str(model), str(dc), "-o", str(tmp_path / "s")]) == 1
+    err = capsys.readouterr().err
+    assert "dc.wav" in err and "no music" in err and "Traceback" not in err
+    assert not (tmp_path / "s.bvh").exists()
