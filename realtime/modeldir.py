@@ -133,7 +133,7 @@ def _is_loop(p: Path) -> bool:
     return False
 
 
-def _depth(text: str) -> int:
+def json_depth(text: str) -> int:
     """The deepest nesting of ``[`` / ``{`` in JSON text (brackets inside strings count
     too: an upper bound), without recursion."""
     b = np.frombuffer(text.encode("utf-8"), dtype=np.uint8)
@@ -151,7 +151,7 @@ def read_json_bounded(path: Path, max_bytes: int, max_depth: int) -> Any:
         text = path.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as e:
         raise ModelError(path, f"cannot read ({type(e).__name__}: {e})") from e
-    if _depth(text) > max_depth:
+    if json_depth(text) > max_depth:
         raise ModelError(path, f"nested deeper than {max_depth} levels")
     try:
         return json.loads(text)

@@ -212,9 +212,9 @@ def check_take_options(take: BvhTake) -> None:
     """Raise :class:`ParameterError` for a ``--meter`` outside 1-16, a ``--fps`` that is
     not a frame rate > 0, or a non-finite ``--offset-s``."""
     check_meter_option(take.meter)
-    if take.fps is not None and not (np.isfinite(take.fps) and take.fps > 0):
+    if take.fps is not None and not (np.isfinite(take.fps) and 0 < take.fps <= 1000):
         raise ParameterError(
-            f"--fps must be a frame rate > 0, got {take.fps:g} (leave --fps out to keep the "
+            f"--fps must be a frame rate in (0, 1000], got {take.fps:g} (leave --fps out to keep the "
             "BVH's frame rate)"
         )
     if not np.isfinite(take.offset_s):
@@ -234,7 +234,11 @@ def import_bvh(
     names a new corpus (default: ``out``'s name). Nothing is listed in ``corpus.json``
     unless the piece validates; a problem raises :class:`CorpusError` (naming the input it
     came from) or :class:`ParameterError`."""
-    from learn2dance.offline.corpus.format import check_bars_in_audio, write_corpus_json
+    from learn2dance.offline.corpus.format import (
+        check_bars_in_audio,
+        piece_id_ok,
+        write_corpus_json,
+    )
 
     out = Path(out)
     check_take_options(take)
@@ -249,6 +253,8 @@ def import_bvh(
     listing.skeletons.setdefault(skeleton, motion.skeleton)
     ids = listing.ids
     pid = piece_id or next(f"b{i:03d}" for i in range(10000) if f"b{i:03d}" not in ids)
+    if not piece_id_ok(pid):
+        raise ParameterError(f"--id {pid!r} must be one folder name (no '/', '\\', '..')")
     if pid in ids:
         raise ParameterError(f"piece id {pid!r} already in {out / 'corpus.json'}")
     _write_take_piece(out, pid, take, (meter, bars, figs, beats), sr, dur, motion, skeleton)
@@ -285,6 +291,8 @@ def read_take_motion(take: BvhTake, bars: np.ndarray) -> Motion:
     from learn2dance.realtime.motion.kinematics import Skeleton, forward_kinematics
 
     m = read_bvh(take.bvh)
+    if m.n_frames == 0:
+        raise CorpusError(take.bvh, "Frames", "the BVH has no frames: a take needs motion")
     sk = m.skeleton
     rest, _ = forward_kinematics(sk, np.zeros((1, 3)), np.zeros((1, sk.n_joints, 3)))
     tall = float(np.ptp(rest[0, :, 1]))

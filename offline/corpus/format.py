@@ -38,6 +38,7 @@ from typing import Any
 import numpy as np
 
 from learn2dance.realtime.errors import CorpusError
+from learn2dance.realtime.modeldir import MAX_JSON_DEPTH, json_depth
 from learn2dance.realtime.motion.kinematics import Skeleton
 
 FORMAT = "learn2dance.corpus"
@@ -147,7 +148,7 @@ class Piece:
     def load_motion(self) -> Motion:
         if self.motion_info is None or self.skeleton is None:
             raise CorpusError(self.dir / "piece.json", "motion", "this piece has no motion")
-        f = self.dir / self.motion_info["file"]
+        f = confined(self.dir, self.motion_info["file"], self.dir / "piece.json", "motion.file")
         arr = _load_npz(f)
         return Motion(
             skeleton=self.skeleton,
@@ -189,8 +190,14 @@ def _read_json(path: Path) -> Any:
     if not path.is_file():
         raise CorpusError(path, None, "file not found")
     try:
-        return json.loads(path.read_text(encoding="utf-8"))
-    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as e:
+        raise CorpusError(path, None, f"cannot read ({type(e).__name__}: {e})") from e
+    if json_depth(text) > MAX_JSON_DEPTH:
+        raise CorpusError(path, None, f"nested deeper than {MAX_JSON_DEPTH} levels")
+    try:
+        return json.loads(text)
+    except (json.JSONDecodeError, RecursionError) as e:
         raise CorpusError(path, None, f"not valid JSON ({e})") from e
 
 
@@ -202,6 +209,30 @@ def _load_npz(path: Path) -> dict[str, np.ndarray]:
             return {k: z[k] for k in z.files}
     except Exception as e:
         raise CorpusError(path, None, f"unreadable .npz ({type(e).__name__}: {e})") from e
+
+
+def confined(base: Path, rel: Any, where: Path, fld: str) -> Path:
+    """``base / rel`` for a path field of a corpus file: a relative path that stays inside
+    ``base`` (no absolute path, no ``..``, no symbolic link out of it), so a corpus is
+    portable and a downloaded one cannot make the tools read files elsewhere."""
+    if not isinstance(rel, str) or not rel or "\x00" in rel:
+        raise CorpusError(where, fld, f"must be a relative file name, got {rel!r}")
+    r = Path(rel)
+    if r.is_absolute() or r.drive or ".." in r.parts or "\\" in rel:
+        raise CorpusError(where, fld, f"{rel!r} must be a path inside {base}")
+    f = base / r
+    try:
+        inside = f.resolve().is_relative_to(base.resolve())
+    except (OSError, RuntimeError):  # RuntimeError: a symbolic link loop
+        inside = False
+    if not inside:
+        raise CorpusError(where, fld, f"{rel!r} leads outside {base} (a symbolic link?)")
+    return f
+
+
+def piece_id_ok(pid: str) -> bool:
+    """A piece id is one folder name under ``pieces/`` (no separators, not . or ..)."""
+    return bool(pid) and pid not in (".", "..") and not any(c in pid for c in "/\\\x00:")
 
 
 def _num(v: Any, path: Path, fld: str, *, positive: bool = False) -> float:
@@ -234,6 +265,9 @@ def load_corpus(corpus_dir: str | Path, *, deep: bool = False) -> Corpus:
         raise CorpusError(cj, "pieces", "must be a non-empty list of piece directory names")
     if len(set(ids)) != len(ids):
         raise CorpusError(cj, "pieces", "piece ids must be unique")
+    bad = [i for i in ids if not piece_id_ok(i)]
+    if bad:
+        raise CorpusError(cj, "pieces", f"{bad[0]!r} is not a folder name under pieces/")
     skels: dict[str, Skeleton] = {}
     sk_meta = meta.get("skeletons", {}) or {}
     if not isinstance(sk_meta, dict):
@@ -241,7 +275,7 @@ def load_corpus(corpus_dir: str | Path, *, deep: bool = False) -> Corpus:
     for name, rel in sk_meta.items():
         if not isinstance(rel, str) or not rel:
             raise CorpusError(cj, f"skeletons.{name}", "must be a skeleton JSON path (relative)")
-        skels[name] = Skeleton.load(root / rel)
+        skels[name] = Skeleton.load(confined(root, rel, cj, f"skeletons.{name}"))
     pieces = [_load_piece(root, pid, skels, deep=deep) for pid in ids]
     return Corpus(
         root, str(meta.get("name", root.name)), pieces, skels, meta.get("ground_truth", {}) or {}
@@ -377,7 +411,7 @@ def _piece_audio(
         return None, None, None
     if not isinstance(a, dict) or not isinstance(a.get("file"), str):
         raise CorpusError(pj, "audio.file", "must name the audio file (or set 'audio': null)")
-    audio_file = pdir / a["file"]
+    audio_file = confined(pdir, a["file"], pj, "audio.file")
     if not audio_file.is_file():
         raise CorpusError(audio_file, None, f"audio file named in {pj} (audio.file) not found")
     if "sample_rate" not in a:
@@ -388,26 +422,36 @@ def _piece_audio(
     dur = _num(a["duration_s"], pj, "audio.duration_s", positive=True)
     check_bars_in_audio(bt, dur, pj)
     if deep:
-        _check_audio_duration(audio_file, dur, pj)
+        _check_audio_header(audio_file, sr, dur, pj)
     return audio_file, sr, dur
 
 
-def _check_audio_duration(audio_file: Path, dur: float, pj: Path) -> None:
-    """Raise if the audio file's header says it lasts more than 0.5 s more or less than
-    ``dur``; best-effort (a format libsndfile cannot probe passes)."""
+#: audio formats whose header libsndfile always reads: one it cannot read is corrupt
+SNDFILE_SUFFIXES = (".wav", ".flac", ".ogg", ".aiff", ".aif")
+
+
+def _check_audio_header(audio_file: Path, sr: int, dur: float, pj: Path) -> None:
+    """Raise if the audio file's header disagrees with ``audio.sample_rate`` or says it
+    lasts more than 0.5 s more or less than ``audio.duration_s``, or if a wav / flac /
+    ogg / aiff file has no readable header (other formats: best-effort)."""
     import soundfile as sf
 
     try:
         info = sf.info(str(audio_file))
-        real = info.frames / info.samplerate
-        if abs(real - dur) > 0.5:
-            raise CorpusError(
-                pj, "audio.duration_s", f"says {dur:.2f} s but the file lasts {real:.2f} s"
-            )
-    except CorpusError:
-        raise
-    except Exception:  # mp3 on old libsndfile etc.: header check is best-effort
-        pass
+    except Exception as e:  # noqa: BLE001 - libsndfile's errors vary by format
+        if audio_file.suffix.lower() in SNDFILE_SUFFIXES:
+            why = str(e).splitlines()[0] if str(e) else type(e).__name__
+            raise CorpusError(audio_file, None, f"not a readable audio file ({why})") from None
+        return  # mp3 / m4a on an old libsndfile: header check is best-effort
+    if int(info.samplerate) != sr:
+        raise CorpusError(
+            pj, "audio.sample_rate", f"says {sr} Hz but {audio_file.name} is {info.samplerate} Hz"
+        )
+    real = info.frames / info.samplerate
+    if abs(real - dur) > 0.5:
+        raise CorpusError(
+            pj, "audio.duration_s", f"says {dur:.2f} s but the file lasts {real:.2f} s"
+        )
 
 
 def _piece_motion_skeleton(
@@ -438,7 +482,7 @@ def _piece_motion_skeleton(
             f"unknown skeleton {sk!r}; corpus.json defines {sorted(skels)}",
         )
     skel = skels[sk]
-    mf = pdir / minfo["file"]
+    mf = confined(pdir, minfo["file"], pj, "motion.file")
     if not mf.is_file():
         raise CorpusError(mf, None, f"motion file named in {pj} (motion.file) not found")
     if deep:

@@ -26,6 +26,8 @@ Video time 0 is motion frame 0 (= audio time 0 for `l2d synth` output).
 """
 
 
+#: largest video frame rate (--fps, or the motion's own rate when --fps is not given)
+MAX_VIDEO_FPS = 240.0
 #: largest --size side in pixels (also capped by the GL driver's GL_MAX_RENDERBUFFER_SIZE)
 MAX_SIDE = 8192
 
@@ -54,11 +56,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--fps",
-        type=finite_float(0.0, min_open=True),
+        type=finite_float(0.0, MAX_VIDEO_FPS, min_open=True),
         default=None,
         metavar="N",
-        help="video frames per second, > 0 (default: the motion's frame rate); poses are "
-        "held / skipped to this rate",
+        help=f"video frames per second, 0 < N <= {MAX_VIDEO_FPS:g} (default: the motion's "
+        "frame rate); poses are held / skipped to this rate",
     )
     p.add_argument(
         "--frames", metavar="DIR", help="write DIR/frame_000000.png ... instead of a video"
@@ -103,6 +105,21 @@ def parse_size(s: str) -> tuple[int, int]:
     return w, h
 
 
+def video_fps(option: float | None, motion_fps: float, name: str) -> float:
+    """The video's frame rate: ``--fps``, else the motion's own rate when it is at most
+    MAX_VIDEO_FPS (a ParameterError asks for --fps otherwise)."""
+    from learn2dance.realtime.errors import ParameterError
+
+    if option is not None:
+        return float(option)
+    if motion_fps > MAX_VIDEO_FPS:
+        raise ParameterError(
+            f"{name}: the motion has {motion_fps:g} frames per second; give --fps (at most "
+            f"{MAX_VIDEO_FPS:g}) for the video"
+        )
+    return float(motion_fps)
+
+
 def load_input(path: str | Path) -> dict:
     """Read MOTION.bvh or SYNTH.json -> {skeleton, root_pos, angles, fps, bars, audio,
     audio_missing, meter}.
@@ -123,8 +140,8 @@ def load_input(path: str | Path) -> dict:
     if p.suffix.lower() == ".json":
         try:
             d = json.loads(p.read_text(encoding="utf-8"))
-        except (json.JSONDecodeError, UnicodeDecodeError) as e:
-            raise CorpusError(p, None, f"corrupt JSON ({e})") from e
+        except (json.JSONDecodeError, UnicodeDecodeError, RecursionError) as e:
+            raise CorpusError(p, None, f"corrupt JSON ({str(e)[:200]})") from e
         if not isinstance(d, dict) or not isinstance(d.get("bars"), list):
             raise CorpusError(p, "bars", "expected the `l2d synth` OUT.json (a 'bars' list)")
         for i, b in enumerate(d["bars"]):
@@ -242,8 +259,8 @@ def run(args: argparse.Namespace) -> int:
     else:
         check_video_path(args.output, option="-o")
     size = parse_size(args.size)
-    if args.fps is not None and not 0 < args.fps < float("inf"):
-        raise ParameterError(f"--fps must be a finite number > 0, got {args.fps}")
+    if args.fps is not None and not 0 < args.fps <= MAX_VIDEO_FPS:
+        raise ParameterError(f"--fps must be a number in (0, {MAX_VIDEO_FPS:g}], got {args.fps}")
     if not 0 <= args.start < float("inf"):  # argparse refuses these; a Namespace may not
         raise ParameterError(f"--start must be a finite number >= 0, got {args.start}")
     if args.duration is not None and not 0 < args.duration < float("inf"):
@@ -263,6 +280,7 @@ def run(args: argparse.Namespace) -> int:
     if not isinstance(meter, int) or isinstance(meter, bool) or meter < 1:
         raise ParameterError(f"--meter must be an integer >= 1, got {meter!r}")
     n = data["angles"].shape[0]
+    fps = video_fps(args.fps, data["fps"], args.input)
     total_s = n / data["fps"]
     start = float(args.start)
     end = total_s if args.duration is None else min(total_s, start + float(args.duration))
@@ -274,7 +292,7 @@ def run(args: argparse.Namespace) -> int:
         None if args.frames else args.output,
         frames_dir=args.frames,
         size=size,
-        fps=args.fps or data["fps"],
+        fps=fps,
         audio=audio if (audio and not args.frames) else None,
         hud=not args.no_hud,
         threaded=False,  # offline: render every frame, drop nothing

@@ -29,6 +29,7 @@ only its rest offset.
 from __future__ import annotations
 
 import gzip
+import zlib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -85,16 +86,32 @@ class BVHMotion:
 # ----------------------------------------------------------------------------- reading
 
 
+#: the most text read from one BVH file (after gunzip): a CMU take is a few MB, so this
+#: stops a gzip bomb long before it fills the memory
+MAX_BVH_BYTES = 256 * 2**20
+#: joints nested inside each other, and joints in all (a human skeleton has ~10 and ~60)
+MAX_DEPTH = 64
+MAX_JOINTS = 1024
+#: frame time range (s): 1000 down to 1 frames per second
+FRAME_TIME_RANGE = (1e-3, 1.0)
+
+
 def _read_text(path: Path) -> str:
     if not path.is_file():
         raise CorpusError(path, None, "BVH file not found")
     try:
         if path.suffix == ".gz":
-            with gzip.open(path, "rt", encoding="utf-8", errors="replace") as f:
-                return f.read()
-        return path.read_text(encoding="utf-8", errors="replace")
-    except OSError as e:
-        raise CorpusError(path, None, f"cannot read BVH ({e})") from e
+            with gzip.open(path, "rb") as f:
+                raw = f.read(MAX_BVH_BYTES + 1)
+        else:
+            if path.stat().st_size > MAX_BVH_BYTES:
+                raise CorpusError(path, None, f"BVH larger than {MAX_BVH_BYTES >> 20} MB")
+            raw = path.read_bytes()
+    except (OSError, EOFError, gzip.BadGzipFile, zlib.error) as e:
+        raise CorpusError(path, None, f"cannot read BVH ({type(e).__name__}: {e})") from e
+    if len(raw) > MAX_BVH_BYTES:
+        raise CorpusError(path, None, f"decompresses to more than {MAX_BVH_BYTES >> 20} MB")
+    return raw.decode("utf-8", errors="replace")
 
 
 def read_bvh(path: str | Path, *, units: str = "bvh") -> BVHMotion:
@@ -187,6 +204,8 @@ class _HierarchyParser:
         par = stack[-1] if stack else -1
         if t == "JOINT" and (par < 0):
             raise CorpusError(p, tok[i + 1], "JOINT outside a ROOT/JOINT block")
+        if len(self.names) >= MAX_JOINTS:
+            raise CorpusError(p, "HIERARCHY", f"more than {MAX_JOINTS} joints")
         self.names.append(tok[i + 1])
         self.parents.append(par)
         self.offsets.append([0.0, 0.0, 0.0])
@@ -207,6 +226,8 @@ class _HierarchyParser:
     def _on_open(self, i: int) -> int:
         if self.pending is None:
             raise CorpusError(self.p, "HIERARCHY", "unexpected '{'")
+        if len(self.stack) >= MAX_DEPTH:
+            raise CorpusError(self.p, "HIERARCHY", f"joints nested deeper than {MAX_DEPTH}")
         self.stack.append(self.pending[1] if self.pending[0] == "joint" else -2)
         self.pending = None
         return i + 1
@@ -272,13 +293,24 @@ def _read_motion(p: Path, motion: str, n_ch: int) -> tuple[float, np.ndarray]:
         frame_time = float(v)
     except ValueError:
         raise CorpusError(p, "MOTION", "expected 'Frames: N' and 'Frame Time: T' lines") from None
-    if n_frames < 0 or not frame_time > 0:
-        raise CorpusError(p, "Frame Time", f"must be > 0 s with Frames >= 0, got {frame_time}")
+    lo, hi = FRAME_TIME_RANGE
+    if n_frames < 0 or not lo <= frame_time <= hi:
+        raise CorpusError(
+            p,
+            "Frame Time",
+            f"must be {lo:g}..{hi:g} s (1000 to 1 frames per second) with Frames >= 0, got "
+            f"{frame_time:g} s",
+        )
     body = " ".join(lines[2:])
     try:
         vals = np.array(body.split(), dtype=float)
     except ValueError as e:
         raise CorpusError(p, "MOTION", f"non-numeric frame data ({e})") from None
+    if not np.all(np.isfinite(vals)):
+        k = int(np.flatnonzero(~np.isfinite(vals))[0])
+        raise CorpusError(
+            p, "MOTION", f"frame {k // max(n_ch, 1)}, channel {k % max(n_ch, 1)}: {vals[k]}"
+        )
     if vals.size != n_frames * n_ch:
         raise CorpusError(
             p,

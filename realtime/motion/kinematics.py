@@ -190,6 +190,15 @@ class Skeleton:
             )
         if len(set(self.names)) != j:
             raise ParameterError("skeleton: joint names must be unique")
+        bad = np.flatnonzero(~np.isfinite(self.offsets).all(axis=1))
+        if bad.size:
+            raise ParameterError(
+                f"skeleton: joint {self.names[int(bad[0])]!r} has a non-finite offset "
+                f"{self.offsets[int(bad[0])].tolist()}"
+            )
+        for k, e in self.end_sites.items():
+            if np.asarray(e).shape != (3,) or not np.isfinite(e).all():
+                raise ParameterError(f"skeleton: end site of joint {k} must be 3 finite numbers")
         for i, p in enumerate(self.parents):
             if (i == 0 and p != -1) or (i > 0 and not (0 <= p < i)):
                 raise ParameterError(
@@ -240,18 +249,25 @@ class Skeleton:
             raise CorpusError(source, "joints", "must be a non-empty list of joints")
         names, parents, offsets, orders, ends = [], [], [], [], {}
         for i, jd in enumerate(d["joints"]):
+            if not isinstance(jd, dict):
+                raise CorpusError(source, f"joints[{i}]", "must be an object")
             for key in ("name", "parent", "offset", "order"):
                 if key not in jd:
                     raise CorpusError(source, f"joints[{i}].{key}", "missing")
             off = jd["offset"]
-            if not (isinstance(off, list) and len(off) == 3):
+            if not (isinstance(off, list) and len(off) == 3 and all(_is_num(x) for x in off)):
                 raise CorpusError(source, f"joints[{i}].offset", "must be a list of 3 numbers")
+            if not _is_num(jd["parent"]) or int(jd["parent"]) != jd["parent"]:
+                raise CorpusError(source, f"joints[{i}].parent", "must be a joint index")
             names.append(str(jd["name"]))
             parents.append(int(jd["parent"]))
             offsets.append([float(x) for x in off])
             orders.append(str(jd["order"]))
             if "end_site" in jd:
-                ends[i] = np.asarray(jd["end_site"], float)
+                es = jd["end_site"]
+                if not (isinstance(es, list) and len(es) == 3 and all(_is_num(x) for x in es)):
+                    raise CorpusError(source, f"joints[{i}].end_site", "must be 3 numbers")
+                ends[i] = np.asarray(es, float)
         try:
             return cls(names, parents, np.array(offsets), orders, str(d.get("units", "cm")), ends)
         except ParameterError as e:
@@ -267,9 +283,13 @@ class Skeleton:
             raise CorpusError(p, None, "skeleton file not found")
         try:
             d = json.loads(p.read_text(encoding="utf-8"))
-        except json.JSONDecodeError as e:
+        except (json.JSONDecodeError, UnicodeDecodeError, RecursionError) as e:
             raise CorpusError(p, None, f"corrupt JSON ({e})") from e
         return cls.from_dict(d, p)
+
+
+def _is_num(x: object) -> bool:
+    return isinstance(x, int | float) and not isinstance(x, bool)
 
 
 def local_matrices(skel: Skeleton, angles_deg: np.ndarray) -> np.ndarray:

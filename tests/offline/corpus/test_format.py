@@ -349,3 +349,78 @@ def test_save_npz_is_byte_deterministic_and_loadable(tmp_path):
     with np.load(tmp_path / "1.npz", allow_pickle=False) as z:
         np.testing.assert_array_equal(z["a"], arrs["a"])
         assert list(z["names"]) == ["x", "yy"]
+
+
+# ---------------------------------------------------------------- issue 23: hostile corpora
+@pytest.mark.parametrize(
+    "fld,value,words",
+    [
+        ("motion.file", "../p1/motion.npz", "must be a path inside"),
+        ("motion.file", "/etc/passwd", "must be a path inside"),
+        ("audio.file", "../../../outside.wav", "must be a path inside"),
+        ("audio.file", "sub\\..\\..\\x.wav", "must be a path inside"),
+        ("audio.file", 7, "must name the audio file"),
+    ],
+)
+def test_piece_paths_confined_to_the_piece_folder(tmp_path, capsys, fld, value, words):
+    root = make_corpus(tmp_path / "c")
+    sect, key = fld.split(".")
+    _edit_json(root / "pieces/p0/piece.json", lambda d: d[sect].__setitem__(key, value))
+    _expect(root, capsys, "p0/piece.json", fld, words)
+
+
+def test_symlink_out_of_the_corpus_refused(tmp_path, capsys):
+    root = make_corpus(tmp_path / "c")
+    outside = tmp_path / "secret.wav"
+    (root / "pieces/p0/audio.wav").rename(outside)
+    (root / "pieces/p0/audio.wav").symlink_to(outside)
+    _expect(root, capsys, "p0/piece.json", "audio.file", "leads outside")
+
+
+@pytest.mark.parametrize("pid", ["../../other/pieces/p000", "..", "a/b", "/abs"])
+def test_piece_id_is_one_folder_name(tmp_path, capsys, pid):
+    root = make_corpus(tmp_path / "c")
+    _edit_json(root / "corpus.json", lambda d: d["pieces"].__setitem__(0, pid))
+    _expect(root, capsys, "corpus.json", "pieces", "not a folder name")
+
+
+def test_skeleton_path_confined_to_the_corpus(tmp_path, capsys):
+    root = make_corpus(tmp_path / "c")
+    _edit_json(root / "corpus.json", lambda d: d["skeletons"].__setitem__("sk", "../sk.json"))
+    _expect(root, capsys, "corpus.json", "skeletons.sk", "must be a path inside")
+
+
+def test_sample_rate_disagreeing_with_the_file(tmp_path, capsys):
+    root = make_corpus(tmp_path / "c")
+    _edit_json(
+        root / "pieces/p1/piece.json", lambda d: d["audio"].__setitem__("sample_rate", 44100)
+    )
+    _expect(root, capsys, "p1/piece.json", "audio.sample_rate", f"but audio.wav is {SR} Hz")
+
+
+def test_garbage_audio_file(tmp_path, capsys):
+    root = make_corpus(tmp_path / "c")
+    (root / "pieces/p0/audio.wav").write_bytes(b"RIFF garbage" * 100)
+    _expect(root, capsys, "p0/audio.wav", None, "not a readable audio file")
+
+
+@pytest.mark.parametrize("bad", [float("nan"), None, "x", float("inf")])
+def test_non_finite_skeleton_offset(tmp_path, capsys, bad):
+    """A NaN offset loaded and `l2d synth` wrote it into its BVH."""
+    root = make_corpus(tmp_path / "c")
+    sk = root / "skeletons/sk.json"
+    d = json.loads(sk.read_text())
+    d["joints"][1]["offset"][1] = bad
+    sk.write_text(json.dumps(d))
+    with pytest.raises(CorpusError) as ei:
+        load_corpus(root, deep=True)
+    assert ei.value.path.endswith("sk.json") and "joints" in (ei.value.field or "")
+    assert l2d_main(["corpus", "check", str(root)]) == 1
+    assert "Traceback" not in capsys.readouterr().err
+
+
+def test_deeply_nested_piece_json(tmp_path, capsys):
+    root = make_corpus(tmp_path / "c")
+    pj = root / "pieces/p0/piece.json"
+    pj.write_text(pj.read_text()[:-1] + ', "x": ' + "[" * 50_000 + "]" * 50_000 + "}")
+    _expect(root, capsys, "p0/piece.json", None, "nested deeper")

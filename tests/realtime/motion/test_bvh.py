@@ -182,3 +182,90 @@ def test_cmu_salsa_fk_looks_human(shared_data):
         assert np.mean(low - floor < 0.1 * height) > 0.9, f.name
         # feet below hips, below head
         assert np.median(hip[:, 1] - low) > 0.3 * height
+
+
+# ------------------------------------------------------------------ issue 23: hostile BVH
+def deep_bvh(depth: int) -> str:
+    """A chain of ``depth`` joints, each inside the last."""
+    head = "HIERARCHY\nROOT J0\n{\n OFFSET 0 0 0\n CHANNELS 3 Zrotation Xrotation Yrotation\n"
+    body = "".join(f"JOINT J{i}\n{{\n OFFSET 0 1 0\n CHANNELS 0\n" for i in range(1, depth))
+    return head + body + "}\n" * depth + "MOTION\nFrames: 1\nFrame Time: 0.033\n0 0 0\n"
+
+
+def test_deep_hierarchy_refused_quickly(tmp_path):
+    """A 20,000-deep hierarchy gave `l2d render` a RecursionError traceback."""
+    from learn2dance.realtime.motion.bvh import MAX_DEPTH
+
+    p = tmp_path / "deep.bvh"
+    p.write_text(deep_bvh(20_000))
+    with pytest.raises(CorpusError, match=f"nested deeper than {MAX_DEPTH}"):
+        read_bvh(p)
+    p.write_text(deep_bvh(MAX_DEPTH))  # the bound itself reads
+    assert read_bvh(p).skeleton.n_joints == MAX_DEPTH
+
+
+@pytest.mark.parametrize("bad", ["nan", "inf", "-inf"])
+def test_non_finite_channels_refused(tmp_path, bad):
+    """A BVH with NaN channels rendered with exit 0 and no avatar."""
+    p = tmp_path / "nan.bvh"
+    p.write_text(SMALL.replace("0 0 0 45 0 0\n", f"0 0 0 45 0 {bad}\n", 1))
+    with pytest.raises(CorpusError, match="frame 0, channel 11"):
+        read_bvh(p)
+
+
+@pytest.mark.parametrize("ft", ["1e-9", "0", "-0.01", "inf", "nan", "2.0"])
+def test_frame_time_bounded(tmp_path, ft):
+    """`Frame Time: 1e-9` made a 1,000,000 fps video."""
+    p = tmp_path / "ft.bvh"
+    p.write_text(SMALL.replace("Frame Time: 0.0333333", f"Frame Time: {ft}"))
+    with pytest.raises(CorpusError, match="Frame Time"):
+        read_bvh(p)
+
+
+def test_gzip_bomb_bounded(tmp_path, monkeypatch):
+    """A 306 KB .bvh.gz took 3.45 GB before failing: the text read is bounded."""
+    import gzip
+
+    import learn2dance.realtime.motion.bvh as bvh_mod
+
+    assert bvh_mod.MAX_BVH_BYTES <= 256 * 2**20
+    monkeypatch.setattr(bvh_mod, "MAX_BVH_BYTES", 2**20)
+    p = tmp_path / "bomb.bvh.gz"
+    with gzip.open(p, "wb") as f:
+        f.write(SMALL.encode() + b"0 " * (4 * 2**20))
+    assert p.stat().st_size < 50_000
+    with pytest.raises(CorpusError, match="decompresses to more than 1 MB"):
+        read_bvh(p)
+    (tmp_path / "broken.bvh.gz").write_bytes(gzip.compress(SMALL.encode())[:40])
+    with pytest.raises(CorpusError, match="cannot read BVH"):
+        read_bvh(tmp_path / "broken.bvh.gz")
+
+
+def test_render_and_corpus_bvh_refuse_hostile_files(tmp_path, capsys):
+    """`l2d render` on the deep hierarchy and `l2d corpus bvh` on a 0-frame BVH: exit 1,
+    one line naming the file, no traceback."""
+    from learn2dance.realtime.cli.main import main
+
+    deep = tmp_path / "deep.bvh"
+    deep.write_text(deep_bvh(20_000))
+    assert main(["render", str(deep), "-o", str(tmp_path / "x.mp4")]) == 1
+    zero = tmp_path / "zero.bvh"
+    zero.write_text(SMALL.split("Frames:")[0] + "Frames: 0\nFrame Time: 0.0333333\n")
+    assert read_bvh(zero).n_frames == 0  # a skeleton-only file reads ...
+    import soundfile as sf
+
+    sf.write(tmp_path / "a.wav", np.zeros(22050 * 4, np.float32), 22050)
+    (tmp_path / "labels.txt").write_text("0.5 A\n1.5 B\n2.5\n")
+    rc = main(
+        [
+            "corpus",
+            "bvh",
+            str(zero),
+            str(tmp_path / "a.wav"),
+            str(tmp_path / "labels.txt"),
+            str(tmp_path / "corpus"),
+        ]
+    )
+    err = capsys.readouterr().err
+    assert rc == 1 and "zero.bvh" in err and "no frames" in err  # ... but is no take
+    assert "Traceback" not in err and "deep.bvh" in err
