@@ -475,7 +475,7 @@ def _piece_motion_skeleton(
     fps = _num(minfo["fps"], pj, "motion.fps", positive=True)
     start_s = _num(minfo.get("start_s", 0.0), pj, "motion.start_s")
     sk = minfo.get("skeleton")
-    if sk not in skels:
+    if not isinstance(sk, str) or sk not in skels:
         raise CorpusError(
             pj,
             "motion.skeleton",

@@ -84,8 +84,9 @@ class FeatureSettings:
     def __post_init__(self) -> None:
         for name in ("sample_rate", "win_length", "n_fft", "hop_length", "n_ceps"):
             v = getattr(self, name)
-            if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or v <= 0:
-                raise ParameterError(f"FeatureSettings.{name} must be a positive int, got {v!r}")
+            hi = 192_000 if name == "sample_rate" else 2**17
+            if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or not 0 < v <= hi:
+                raise ParameterError(f"FeatureSettings.{name} must be an int in 1..{hi}, got {v!r}")
         if self.n_fft < self.win_length:
             raise ParameterError(
                 f"FeatureSettings.n_fft ({self.n_fft}) must be >= win_length ({self.win_length})"
@@ -125,7 +126,7 @@ class FeatureSettings:
         missing = known - set(d)
         if missing:
             raise ParameterError(f"feature settings lack {sorted(missing)}")
-        return cls(**{k: int(d[k]) for k in known})
+        return cls(**{k: d[k] for k in known})  # __post_init__ checks types and ranges
 
 
 def semitone_freqs() -> np.ndarray:
