@@ -91,3 +91,37 @@ def tiny_corpus(root: Path, *, n_pieces: int = 3, n_bars: int = 12, seed: int = 
         ids.append(pid)
     write_corpus_json(root, "tiny", ids, {"tiny": sk})
     return root
+
+
+#: a 3-joint, 3-frame BVH with End Sites and mixed channel orders
+SMALL_BVH = """HIERARCHY
+ROOT Hips
+{
+  OFFSET 0.0 90.0 0.0
+  CHANNELS 6 Xposition Yposition Zposition Zrotation Yrotation Xrotation
+  JOINT Spine
+  {
+    OFFSET 0.0 10.0 0.0
+    CHANNELS 3 Zrotation Xrotation Yrotation
+    End Site
+    {
+      OFFSET 0.0 20.0 0.0
+    }
+  }
+  JOINT Leg
+  {
+    OFFSET 10.0 -5.0 0.0
+    CHANNELS 3 Xrotation Yrotation Zrotation
+    End Site
+    {
+      OFFSET 0.0 -40.0 0.0
+    }
+  }
+}
+MOTION
+Frames: 3
+Frame Time: 0.0333333
+1.5 0.25 -3 10 20 30 0 0 0 45 0 0
+1.5 0.25 -3 10 20 30 90 0 0 0 45 0
+0.123456789012345 0 0 -179.999 0.5 1e-05 0 90 0 0 0 90
+"""

@@ -18,7 +18,7 @@ from hypothesis import strategies as st
 
 from learn2dance.offline.corpus.format import load_corpus
 from learn2dance.realtime.errors import CorpusError
-from tests.offline.corpus.test_format import make_corpus
+from tests.support.format_corpus import make_corpus
 
 pytestmark = pytest.mark.fuzz
 

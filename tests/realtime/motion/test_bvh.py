@@ -9,38 +9,7 @@ import pytest
 from learn2dance.realtime.errors import CorpusError
 from learn2dance.realtime.motion.bvh import read_bvh, standard_channels, write_bvh
 from learn2dance.realtime.motion.kinematics import Skeleton, forward_kinematics
-
-SMALL = """HIERARCHY
-ROOT Hips
-{
-  OFFSET 0.0 90.0 0.0
-  CHANNELS 6 Xposition Yposition Zposition Zrotation Yrotation Xrotation
-  JOINT Spine
-  {
-    OFFSET 0.0 10.0 0.0
-    CHANNELS 3 Zrotation Xrotation Yrotation
-    End Site
-    {
-      OFFSET 0.0 20.0 0.0
-    }
-  }
-  JOINT Leg
-  {
-    OFFSET 10.0 -5.0 0.0
-    CHANNELS 3 Xrotation Yrotation Zrotation
-    End Site
-    {
-      OFFSET 0.0 -40.0 0.0
-    }
-  }
-}
-MOTION
-Frames: 3
-Frame Time: 0.0333333
-1.5 0.25 -3 10 20 30 0 0 0 45 0 0
-1.5 0.25 -3 10 20 30 90 0 0 0 45 0
-0.123456789012345 0 0 -179.999 0.5 1e-05 0 90 0 0 0 90
-"""
+from tests.support.motion import SMALL_BVH as SMALL
 
 
 def _skel() -> Skeleton:

@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 
 from learn2dance.realtime.errors import CorpusError
 from learn2dance.realtime.motion.bvh import read_bvh
-from tests.realtime.motion.test_bvh import SMALL
+from tests.support.motion import SMALL_BVH as SMALL
 
 pytestmark = pytest.mark.fuzz
 
