@@ -31,8 +31,9 @@ Protocol UDP), then in a Script/Execute DAT or a Panel callback::
     op('oscout1').sendOSC('/l2d/mode', ['likely'])
     op('oscout1').sendOSC('/l2d/pause', [])
 
-(an **OSC Out CHOP** sends channels as floats, which fits only ``/l2d/tempo``; strings
-and ints need the DAT). To receive the show, an **OSC In DAT** on port 9000 lists
+(an **OSC Out CHOP** sends channels as floats: ``/l2d/lag``, ``/l2d/meter``,
+``/l2d/tempo``, ``/l2d/accent`` and the triggers take them; strings need the DAT; see
+docs/control.md). To receive the show, an **OSC In DAT** on port 9000 lists
 ``/l2d/bar`` (bar, time, figure, next figure) and ``/l2d/beat``; an OSC In CHOP on the
 same port gives the numeric channels (``/l2d/root``, ``/l2d/tempo``).
 

@@ -388,6 +388,7 @@ class ResampledSource(AudioSource):
         self._pending = np.zeros(0, np.float32)
         self._next = 0  # output sample counter of the next block
         self._inner_next = 0
+        self.nonfinite_blocks = 0  #: device blocks with NaN / inf, zeroed before resampling
 
     def start(self) -> None:
         self.inner.start()
@@ -403,6 +404,9 @@ class ResampledSource(AudioSource):
                 gap = (s0 - self._inner_next) * self.sample_rate // self.inner.sample_rate
                 self._next += gap - gap % self.block_size
             self._inner_next = s0 + x.shape[0]
+            if not np.all(np.isfinite(x)):  # before the filter smears a NaN over its taps
+                self.nonfinite_blocks += 1
+                x = np.nan_to_num(x, nan=0.0, posinf=0.0, neginf=0.0)
             self._pending = np.concatenate([self._pending, self._rs.process(x)])
         blk = self._pending[: self.block_size].copy()
         self._pending = self._pending[self.block_size :]
@@ -416,6 +420,7 @@ class ResampledSource(AudioSource):
     def stats(self) -> dict:
         st = dict(self.inner.stats())
         st["device_rate"] = self.inner.sample_rate
+        st["nonfinite_device_blocks"] = self.nonfinite_blocks
         return st
 
 

@@ -495,6 +495,24 @@ def _bomb(rn: Runner, a: dict, work: Path) -> dict:
 
 
 # ------------------------------------------------------------------ main
+def table(before: Path, after: Path) -> str:
+    """The markdown table of docs/robustness.md from a before and an after record."""
+    b = json.loads(before.read_text())["details"]
+    a = json.loads(after.read_text())["details"]
+    rows = [
+        "| case | before (main) | after | after: what the user sees |",
+        "|---|---|---|---|",
+    ]
+    for name, r in a.items():
+        was = b.get(name, {})
+        before_text = was.get("outcome", "–") + (f" ({was['result']})" if was.get("result") else "")
+        after_text = r["outcome"] + (f" ({r['result']})" if r.get("result") else "")
+        says = r["says"].replace("|", "\\|")
+        says = says.split(": ", 1)[-1] if str(REPO) in says or "/" in says.split(":")[0] else says
+        rows.append(f"| `{name}`: {r['case']} | {before_text} | {after_text} | {says[:110]} |")
+    return "\n".join(rows) + "\n"
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -503,7 +521,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--work", type=Path, default=REPO / ".cache" / "hostile_cases")
     ap.add_argument("--only", nargs="*", help="case names (default: all)")
     ap.add_argument("--json", help="write the record here")
+    ap.add_argument(
+        "--table", nargs=2, type=Path, metavar=("BEFORE", "AFTER"), help="print the table"
+    )
     args = ap.parse_args(argv)
+    if args.table:
+        print(table(*args.table), end="")
+        return 0
     args.work.mkdir(parents=True, exist_ok=True)
     rn = Runner(args.code, args.work)
     a = assets(args.work, Runner(None, args.work))

@@ -260,3 +260,22 @@ def test_resampled_source_blocks_at_the_model_rate():
     assert [b[0] for b in blocks] == [512 * k for k in range(len(blocks))]
     assert all(b[1].shape == (512,) for b in blocks)
     assert len(blocks) >= 22050 // 512 - 2
+
+
+def test_resampled_source_zeroes_nonfinite_input_before_the_filter():
+    """A NaN from a 96 kHz device becomes zeros before resampling (the filter would
+    smear it over its taps): the model-rate blocks stay finite, the fault is counted."""
+    from learn2dance.realtime.audio.sources import ResampledSource
+
+    x = (0.5 * np.sin(2 * np.pi * 220 * np.arange(96000) / 96000)).astype(np.float32)
+    x[5000:5010] = np.nan
+    x[20000] = np.inf
+    src = ResampledSource(ArraySource(x, 96000, block_size=960), 22050, 512)
+    src.start()
+    out = []
+    while (b := src.read()) is not None:
+        out.append(b[1])
+    src.stop()
+    y = np.concatenate(out)
+    assert np.all(np.isfinite(y)) and src.stats()["nonfinite_device_blocks"] == 2
+    assert np.abs(y[: len(y) // 2]).max() > 0.4  # the music is still there
