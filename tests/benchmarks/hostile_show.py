@@ -114,12 +114,12 @@ def out_of_range() -> list[bytes]:
     ]
 
 
-def malformed(n_random: int, rng: random.Random) -> list[bytes]:
+def malformed(n_random: int, rng: random.Random, minus4: bool = True) -> list[bytes]:
     deep = msg("/l2d/pause")
     for _ in range(6):
         deep = bundle(deep)
-    out = [
-        bundle(msg("/l2d/stop"), sizes=[-4]),  # issue 23: python-osc looped forever
+    out = [bundle(msg("/l2d/stop"), sizes=[-4])] if minus4 else []  # python-osc looped
+    out += [
         bundle(msg("/l2d/stop"), sizes=[10**6]),
         bundle(msg("/l2d/stop"), sizes=[3]),
         deep,
@@ -197,7 +197,7 @@ class Session:
         for d in out_of_range():
             self.send(d)
         self.at(t0, 6)
-        for d in malformed(a.n_random, rng):
+        for d in malformed(a.n_random, rng, not a.no_minus4):
             self.send(d)
         self.at(t0, 10)
         self._flood(msg("/l2d/mode", "exchangeable"), a.flood, a.flood_s)
@@ -326,6 +326,25 @@ def summarise(rc, err, hang, st, sess, poses, times) -> dict:  # noqa: ANN001
     }
 
 
+def table(before: Path, after: Path) -> str:
+    """Markdown: the figures of a before and an after record side by side."""
+    b = {f["name"]: f for f in json.loads(before.read_text())["figures"]}
+    rows = ["| figure | before (main) | after |", "|---|---|---|"]
+    for f in json.loads(after.read_text())["figures"]:
+        was = b.get(f["name"], {})
+        rows.append(f"| {f['name']} | {_text(was)} | {_text(f)} |")
+    return "\n".join(rows) + "\n"
+
+
+def _text(f: dict) -> str:
+    v = f.get("value")
+    if v is None:
+        return "–"
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    return f"{v} {f['unit']}" if f.get("unit") else str(v)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -337,9 +356,19 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--flood", type=int, default=20_000, help="flood messages (default 20000)")
     ap.add_argument("--flood-s", type=float, default=2.0, help="flood duration (default 2 s)")
     ap.add_argument("--n-random", type=int, default=2000, help="random datagrams (default 2000)")
+    ap.add_argument(
+        "--no-minus4",
+        action="store_true",
+        help="leave the -4-size bundle out (on main it disables the control port for good, "
+        "so the flood after it measures nothing)",
+    )
     ap.add_argument("--grace-s", type=float, default=15.0, help="hang if no exit by then")
     ap.add_argument("--json", help="write the record here")
+    ap.add_argument("--table", nargs=2, type=Path, metavar=("BEFORE", "AFTER"))
     args = ap.parse_args(argv)
+    if args.table:
+        print(table(*args.table), end="")
+        return 0
     args.cache.mkdir(parents=True, exist_ok=True)
     model = args.model or demo_model(args.cache)
     audio = args.audio or sorted((args.cache / "corpus" / "pieces").glob("*/audio.wav"))[0]
