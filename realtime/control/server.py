@@ -8,8 +8,9 @@ its arguments and their ranges are in :mod:`.namespace` and docs/control.md.
 One datagram is handled in bounded work (:func:`handle_datagram`):
 
 1. a sender not on the allow-list, or a datagram over the rate budget
-   (:data:`RATE_PER_S` parsed datagrams per second, bursts of :data:`RATE_BURST`; a
-   ``/l2d/stop`` datagram is parsed even then), is rejected unparsed;
+   (:data:`RATE_PER_S` messages per second, bursts of :data:`RATE_BURST`, a message with
+   an address pattern costing :data:`PATTERN_COST`; a ``/l2d/stop`` datagram is handled
+   even then), is rejected (unparsed when the budget is empty);
 2. :mod:`.packets` splits it into messages (a malformed or oversized bundle is one
    rejected datagram);
 3. each message's address pattern (``*``, ``?``, ``[...]``, ``{a,b}``, at most
@@ -43,8 +44,9 @@ from learn2dance.realtime.errors import ParameterError
 
 log = logging.getLogger("learn2dance.control")
 
-RATE_PER_S = 2000.0  #: datagrams parsed per second (token bucket)
+RATE_PER_S = 1000.0  #: messages handled per second (token bucket)
 RATE_BURST = 500.0  #: bucket size
+PATTERN_COST = 8.0  #: tokens of a message whose address is a pattern (or unknown)
 STATUS_PER_S = 50.0  #: /l2d/status replies per second at most
 MAX_WILDCARDS = 8  #: ``*`` / ``?`` / ``[`` / ``{`` in one address pattern
 LOG_EVERY_S = 1.0  #: at most one rejection log line per second
@@ -132,12 +134,12 @@ class _RateLimiter:
         self.per_s, self.burst = float(per_s), float(burst)
         self.tokens, self.t = float(burst), time.monotonic()
 
-    def take(self) -> bool:
+    def take(self, n: float = 1.0) -> bool:
         now = time.monotonic()
         self.tokens = min(self.burst, self.tokens + (now - self.t) * self.per_s)
         self.t = now
-        if self.tokens >= 1.0:
-            self.tokens -= 1.0
+        if self.tokens >= n:
+            self.tokens -= n
             return True
         return False
 
@@ -248,13 +250,19 @@ class ControlServer:
         host = sender[0] if sender else None
         if self.allow is not None and host not in self.allow:
             return self._reject("sender_not_allowed", str(host), sender)
-        if not self._rate.take() and not data.startswith(b"/l2d/stop"):
+        stop = data.startswith(b"/l2d/stop")
+        if not self._rate.take() and not stop:
             return self._reject("rate_limited", "", sender)
         try:
             packets = split_datagram(data)
             msgs = [parse_message(p) for p in packets]
         except PacketError as e:
             return self._reject("malformed", str(e), sender)
+        # the rest of the datagram's cost: one token per further message, PATTERN_COST
+        # per address pattern (matching one compiles a regular expression)
+        cost = len(msgs) - 1 + sum(PATTERN_COST for a, _ in msgs if a not in NAMESPACE)
+        if cost and not self._rate.take(cost) and not stop:
+            return self._reject("rate_limited", f"{len(msgs)} messages", sender)
         acted0 = self.messages["accepted"]
         bad: tuple[str, str] | None = None
         for address, params in msgs:
