@@ -289,3 +289,17 @@ def test_help_states_the_ranges_the_server_checks():
         assert addr in CONTROL_RANGES
         if spec.kind in ("int", "float"):
             assert f"{addr} {spec.text}" in CONTROL_RANGES
+
+
+def test_rate_budget_counts_messages_and_patterns():
+    """A bundle of many messages, or of address patterns (each compiles a regular
+    expression), costs more of the budget than one plain message."""
+    from learn2dance.realtime.control.server import PATTERN_COST
+
+    srv = ControlServer(Sink(cap=10_000), rate_per_s=1e-9, rate_burst=2 * PATTERN_COST)
+    assert srv.handle_datagram(bundle(msg("/l2d/s?op", 0.0), msg("/l2d/p*", 0.0)), ME) == 0
+    assert srv.stats()["rate_limited"] == 1  # 1 + 1 + 2 * PATTERN_COST > the burst
+    assert srv.handle_datagram(bundle(*[msg("/l2d/seed", i) for i in range(10)]), ME) == 10
+    assert srv.handle_datagram(bundle(*[msg("/l2d/seed", i) for i in range(10)]), ME) == 0
+    assert srv.handle_datagram(msg("/l2d/stop"), ME) == 1  # always heard
+    check_invariant(srv)
