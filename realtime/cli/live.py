@@ -438,6 +438,8 @@ def open_soundcard(args: argparse.Namespace, model: Any, device: str) -> Any:
 def start_control(args: argparse.Namespace, eng: Any) -> Any:
     """The OSC control server of --control, started (None without --control)."""
     if not args.control:
+        if getattr(args, "control_allow", None):
+            raise ParameterError("--control-allow needs --control HOST:PORT")
         return None
     from learn2dance.realtime.control.server import ControlServer, parse_allow, parse_hostport
 
