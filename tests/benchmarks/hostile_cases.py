@@ -24,6 +24,7 @@ import argparse
 import gzip
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -88,10 +89,22 @@ def classify(r: dict, good: Callable[[dict], bool] | None = None) -> str:
     return "clear error" if r["rc"] == 1 and lines else f"exit {r['rc']}"
 
 
+SAYS_CHARS = 160  #: the message kept per case
+
+
+def short_text(line: str, cut: bool = False) -> str:
+    """A message without its folders (file names kept) or the ``l2d CMD: error:`` prefix;
+    ``cut``: it was truncated (a half path at its end is dropped, ... appended)."""
+    if cut:
+        line = re.sub(r"\s*(->\s*)?/\S*$", "", line) + " ..."
+    line = re.sub(r"/[^\s:']+/([^/\s:']+)", r"\1", line)
+    return re.sub(r"^l2d \w+: (error: )?", "", line)
+
+
 def last_line(r: dict) -> str:
     text = r["stderr"] if r["stderr"].strip() else r["stdout"]
     lines = [ln for ln in text.strip().splitlines() if ln.strip()]
-    return lines[-1][:160] if lines else ""
+    return short_text(lines[-1])[:SAYS_CHARS] if lines else ""
 
 
 # ------------------------------------------------------------------ shared inputs
@@ -214,19 +227,37 @@ def _nan_live(rn: Runner, a: dict, work: Path) -> dict:
     return r | {"outcome": classify(r, lambda r: True)}
 
 
-def _beats_at(rn: Runner, a: dict, work: Path, rate: int) -> dict:
-    import soundfile as sf
+#: the song of the sample-rate cases (CC BY, ../shared/data/music_cc), 128 BPM
+SONG = REPO.parent / "shared" / "data" / "music_cc" / "Kevin_MacLeod_-_Vibe_Ace.hq.ogg"
 
-    from learn2dance.realtime.beats.synthetic import synth_track
 
-    tr = synth_track(rate, bpm=128.0, bars=24)
-    f = work / f"song_{rate}.wav"
-    sf.write(f, tr.y, rate, subtype="FLOAT")
-    out = work / f"beats_{rate}.json"
+def _tempo(rn: Runner, f: Path, out: Path) -> tuple[dict, float | None]:
     r = rn.l2d("beats", str(f), "--json", str(out))
     bpm = json.loads(out.read_text())["tempo_bpm"] if out.is_file() and r["rc"] == 0 else None
-    r["result"] = f"{bpm:.1f} BPM" if bpm else None
-    return r | {"outcome": classify(r, lambda r: bpm is not None and abs(bpm - 128) < 3)}
+    return r, bpm
+
+
+def _beats_at(rn: Runner, a: dict, work: Path, rate: int) -> dict:
+    """The tempo `l2d beats` reports for a ``rate`` copy of the song, against the one
+    it reports for the 44.1 kHz copy (a synthetic 128 BPM track without the song)."""
+    import soundfile as sf
+
+    from learn2dance.realtime.audio.files import load_audio
+    from learn2dance.realtime.beats.synthetic import synth_track
+
+    copies = {}
+    for r in (44100, rate):
+        if SONG.is_file():
+            y, _ = load_audio(SONG, sr=r)
+        else:
+            y = synth_track(r, bpm=128.0, bars=24).y
+        copies[r] = work / f"song_{r}.wav"
+        sf.write(copies[r], y, r, subtype="FLOAT")
+    _, ref = _tempo(rn, copies[44100], work / "beats_44100.json")
+    r, bpm = _tempo(rn, copies[rate], work / f"beats_{rate}.json")
+    r["result"] = f"{bpm:.1f} BPM vs {ref:.1f} at 44.1 kHz" if bpm and ref else None
+    good = bpm is not None and ref is not None and abs(bpm / ref - 1) < 0.03
+    return r | {"outcome": classify(r, lambda r: good)}
 
 
 @case("beats_96k", "`l2d beats` on a 96 kHz copy of a 128 BPM song")
@@ -507,9 +538,8 @@ def table(before: Path, after: Path) -> str:
         was = b.get(name, {})
         before_text = was.get("outcome", "–") + (f" ({was['result']})" if was.get("result") else "")
         after_text = r["outcome"] + (f" ({r['result']})" if r.get("result") else "")
-        says = r["says"].replace("|", "\\|")
-        says = says.split(": ", 1)[-1] if str(REPO) in says or "/" in says.split(":")[0] else says
-        rows.append(f"| `{name}`: {r['case']} | {before_text} | {after_text} | {says[:110]} |")
+        says = short_text(r["says"], cut=len(r["says"]) >= SAYS_CHARS).replace("|", "\\|")
+        rows.append(f"| `{name}`: {r['case']} | {before_text} | {after_text} | {says} |")
     return "\n".join(rows) + "\n"
 
 
@@ -547,13 +577,19 @@ def main(argv: list[str] | None = None) -> int:
         }
         print(f"{name:28s} {r['outcome']:12s} {last_line(r)}", flush=True)
         shutil.rmtree(w, ignore_errors=True)
+    if args.json and args.only and Path(args.json).is_file():  # update those cases only
+        old = json.loads(Path(args.json).read_text())["details"]
+        results = {**old, **results}
+        results = {k: results[k] for k in CASES if k in results}
     if args.json:
         counts: dict[str, int] = {}
         for v in results.values():
             counts[v["outcome"]] = counts.get(v["outcome"], 0) + 1
         figs = [record.figure(k, v) for k, v in sorted(counts.items())]
         title = "Issue 23 cases" + (" (another checkout's code)" if args.code else "")
-        record.write(args.json, "tests.benchmarks.hostile_cases", title, figs, results)
+        full = ["--code", str(args.code)] if args.code else []  # what the whole record is
+        full += ["--json", args.json]
+        record.write(args.json, "tests.benchmarks.hostile_cases", title, figs, results, full)
     return 0
 
 
