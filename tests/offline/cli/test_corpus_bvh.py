@@ -62,12 +62,12 @@ def test_corpus_bvh_rejects_motion_outside_the_audio(take, tmp_path, capsys):
     assert _bvh(take, take[2], out, "--offset-s", "2") == 0  # partly outside: fine
 
 
-@pytest.mark.parametrize("fps", ["0", "-30"])
+@pytest.mark.parametrize("fps", ["0", "-30", "5000"])
 def test_corpus_bvh_rejects_fps_not_positive(take, tmp_path, capsys, fps):
     out = tmp_path / "corpus"
     assert _bvh(take, take[2], out, "--fps", fps) == 1
     err = capsys.readouterr().err
-    assert "--fps must be a frame rate > 0" in err and "leave --fps out" in err
+    assert "--fps must be a frame rate in (0, 1000]" in err and "leave --fps out" in err
     assert not (out / "corpus.json").exists()
 
 
