@@ -93,11 +93,12 @@ SAYS_CHARS = 160  #: the message kept per case
 
 
 def short_text(line: str, cut: bool = False) -> str:
-    """A message without its folders (file names kept) or the ``l2d CMD: error:`` prefix;
+    """A message with its absolute paths shortened to ``…/file`` and without the
+    ``l2d CMD: error:`` prefix;
     ``cut``: it was truncated (a half path at its end is dropped, ... appended)."""
     if cut:
         line = re.sub(r"\s*(->\s*)?/\S*$", "", line) + " ..."
-    line = re.sub(r"/[^\s:']+/([^/\s:']+)", r"\1", line)
+    line = re.sub(r"(?<![\w.])/(?:[^\s:'/]+/)+([^/\s:']+)", r"…/\1", line)  # absolute
     return re.sub(r"^l2d \w+: (error: )?", "", line)
 
 
