@@ -84,6 +84,9 @@ from learn2dance.realtime.engine.stats import log as stats_log
 from learn2dance.realtime.engine.status import EngineStatus
 from learn2dance.realtime.errors import L2DError, ParameterError
 
+#: control commands applied per audio block at most (a flood waits in the bounded queue)
+CONTROL_PER_BLOCK = 8
+
 __all__ = ["Engine", "EngineConfig", "EngineStatus", "default_generator", "default_tracker"]
 
 
@@ -192,16 +195,18 @@ class Engine:
 
     # ------------------------------------------------------------------ control
     def submit(self, cmd: str, *args: Any) -> bool:
-        """Queue a control command (any thread). False (and counted rejected) if full."""
+        """Queue a control command (any thread). False if full (counted in
+        ``control_messages.queue_full``; the OSC server counts it as its rejection)."""
         try:
             self.control.put_nowait((cmd, args))
             return True
         except queue.Full:
-            self.st.control_rejected += 1
+            self.st.control_queue_full += 1
             return False
 
     def _apply_controls(self) -> None:
-        while True:
+        """Apply at most CONTROL_PER_BLOCK queued commands (the rest wait a block)."""
+        for _ in range(CONTROL_PER_BLOCK):
             try:
                 cmd, args = self.control.get_nowait()
             except queue.Empty:
@@ -209,11 +214,12 @@ class Engine:
             try:
                 apply_control(self, cmd, args)
                 self.st.control_accepted += 1
-                self._log_control(f"control {cmd} {args}: accepted", logging.INFO)
+                self._log_control(f"control {cmd} {str(args)[:80]}: accepted", logging.INFO)
             except (L2DError, ValueError, TypeError, IndexError) as e:
                 self.st.control_rejected += 1
-                self.st.keep(f"control {cmd} {args}: rejected ({e})")
-                self._log_control(f"control {cmd} {args}: rejected ({e})", logging.WARNING)
+                msg = f"control {cmd} {str(args)[:80]}: rejected ({str(e)[:120]})"
+                self.st.keep(msg)
+                self._log_control(msg, logging.WARNING)
 
     def _log_control(self, msg: str, level: int) -> None:
         """A control command to the show log, at most a few a second (the rest counted)."""
@@ -487,6 +493,7 @@ class Engine:
             "decoder": {
                 "mode": self.decoder.mode,
                 "lag": self.decoder.lag,
+                "lag_target": self.decoder.lag_target,  # a larger lag grows a bar at a time
                 "lookahead": self.cfg.lookahead,
                 "seed": self.decoder.seed,
                 **self.decoder.counts,

@@ -186,10 +186,19 @@ def figures_of(setup: str, s: dict) -> list[dict]:
 
     tag = "bare" if setup == "bare" else "with OSC + VMC + BVH recorder"
     figs = [
-        figure(f"[{tag}] real-time factor (wall / audio), overall", s["rtf_overall"], readme=True),
+        figure(
+            f"[{tag}] real-time factor (wall / audio), overall",
+            s["rtf_overall"],
+            readme=setup != "bare",
+        ),
         figure(f"[{tag}] real-time factor, worst file", s["rtf_max"]),
-        figure(f"[{tag}] block p99, median over files", s["block_p99_ms_median"], "ms"),
-        figure(f"[{tag}] block p99, worst file", s["block_p99_ms_max"], "ms", readme=True),
+        figure(f"[{tag}] block p99, worst file", s["block_p99_ms_max"], "ms"),
+        figure(
+            f"[{tag}] block p99, median over files",
+            s["block_p99_ms_median"],
+            "ms",
+            readme=setup != "bare",
+        ),
         figure(f"[{tag}] bar decision p99, worst file", s["bar_decision_p99_ms_max"], "ms"),
         figure(f"[{tag}] block thread-CPU p99, worst file", s["block_cpu_p99_ms_max"], "ms"),
         figure(f"[{tag}] 1-min load average at the end of a run, max", s["load_1min_max"]),

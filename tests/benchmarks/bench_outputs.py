@@ -157,7 +157,6 @@ def main() -> int:
                     f"[{name}] VMC solve + encoding per frame ({r['vmc_bones']} bones)",
                     r["vmc_encode_us"],
                     "us",
-                    readme=name.startswith("demo"),
                 ),
                 figure(
                     f"[{name}] ... the reference (FK + matrices, message by message)",
