@@ -22,6 +22,13 @@ Evaluate choreography synthesis as in Section V-A of the paper.
   l2d eval TEST_CORPUS --model MODEL_DIR --json OUT.json [--plots DIR]
       a trained model on unseen pieces (L1 uses the model's groups G, L2 the test
       piece's own labels).
+  l2d eval TEST_CORPUS --model MODEL_DIR --live [--delay-bars L] --json OUT.json
+      also run the real live engine (beat tracker, streaming features, commit rule,
+      generator) on each test piece's audio at full speed and score the figure stream
+      it emits: each emitted bar is matched to the labelled bar it overlaps most;
+      missed and extra bars count at L3. JSON "live": aps, levels, bar_start_error_ms
+      {median, p90}, missed_bars, extra_bars, hold_bars, delay_bars, per_piece
+      (docs/choreography.md, "End-to-end live evaluation").
 
 The corpus is validated first as `l2d corpus check` does. When test bars carry a bar
 unit or a meter that their training data (the other folds, or the model) never saw,
@@ -77,6 +84,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="decode each piece only with the figures danced in its meter in training "
         "(default off: the paper's corpus has a single meter)",
     )
+    p.add_argument(
+        "--live",
+        action="store_true",
+        help="with --model: also score the figure stream the live engine emits on each "
+        "piece's audio (see above)",
+    )
     add_model_options(p)
     p.set_defaults(func=run)
 
@@ -93,6 +106,7 @@ def run(args: argparse.Namespace) -> int:
         format_table,
     )
     from learn2dance.realtime.cli.args import check_output_args
+    from learn2dance.realtime.errors import ParameterError
 
     check_output_args(args, json="file", plots="dir")
     t0 = time.perf_counter()
@@ -104,7 +118,13 @@ def run(args: argparse.Namespace) -> int:
         res = evaluate_model(
             model, corpus, seed=args.seed, meter_mask=args.meter_mask, progress=stderr_progress
         )
+        if args.live:
+            from learn2dance.offline.evaluation.live import evaluate_live
+
+            res["live"] = evaluate_live(model, corpus, seed=args.seed, progress=stderr_progress)
     else:
+        if args.live:
+            raise ParameterError("--live needs --model (a trained model to run live)")
         res = cross_validate(
             corpus,
             settings_from_args(args),
@@ -117,6 +137,10 @@ def run(args: argparse.Namespace) -> int:
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(res, indent=1) + "\n", encoding="utf-8")
     print(format_table(res))
+    if "live" in res:
+        from learn2dance.offline.evaluation.live import format_live
+
+        print(format_live(res["live"], res["scenarios"]["single_best"]["aps"]))
     for w in res.get("warnings", []):
         print(f"l2d eval: warning: {w}", file=sys.stderr, flush=True)
     if args.plots:
