@@ -90,6 +90,14 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="with --model: also score the figure stream the live engine emits on each "
         "piece's audio (see above)",
     )
+    p.add_argument(
+        "--delay-bars",
+        type=int,
+        default=0,
+        metavar="L",
+        help="with --live: run the engine in broadcast mode (l2d live --delay-bars L: each "
+        "figure committed having heard its bar and L-1 more) (default: 0)",
+    )
     add_model_options(p)
     p.set_defaults(func=run)
 
@@ -109,6 +117,8 @@ def run(args: argparse.Namespace) -> int:
     from learn2dance.realtime.errors import ParameterError
 
     check_output_args(args, json="file", plots="dir")
+    if args.delay_bars and not args.live:
+        raise ParameterError("--delay-bars needs --live")
     t0 = time.perf_counter()
     corpus = load_corpus(args.corpus, deep=True)  # what `l2d corpus check` validates
     if args.model:
@@ -121,7 +131,13 @@ def run(args: argparse.Namespace) -> int:
         if args.live:
             from learn2dance.offline.evaluation.live import evaluate_live
 
-            res["live"] = evaluate_live(model, corpus, seed=args.seed, progress=stderr_progress)
+            res["live"] = evaluate_live(
+                model,
+                corpus,
+                delay_bars=args.delay_bars,
+                seed=args.seed,
+                progress=stderr_progress,
+            )
     else:
         if args.live:
             raise ParameterError("--live needs --model (a trained model to run live)")

@@ -39,7 +39,6 @@ from learn2dance.offline.training.exchangeable import group_lists
 from learn2dance.realtime.audio.sources import ArraySource
 from learn2dance.realtime.engine.engine import Engine, EngineConfig
 from learn2dance.realtime.engine.sinks import BarInfo, Sink
-from learn2dance.realtime.errors import ParameterError
 
 Progress = Callable[[str], None]
 
@@ -155,11 +154,9 @@ def run_live(
 ) -> tuple[list[EmittedBar], dict[str, Any]]:
     """Run the live engine on ``samples`` (mono, at the model's rate) as fast as it goes;
     returns the emitted bars and the engine's stats."""
-    if delay_bars:
-        raise ParameterError("delay_bars > 0 needs the broadcast mode of the engine")
     sink = BarCollector()
     gen = StillPose() if model.figure_models is None else None
-    cfg = EngineConfig(seed=seed)
+    cfg = EngineConfig(seed=seed, delay_bars=delay_bars)
     eng = Engine(model, [sink], cfg, generator=gen, block_size=block_size)
     sr = int(model.sample_rate)
     st = eng.run(ArraySource(samples, sr, block_size=block_size, speed=0))

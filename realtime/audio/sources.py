@@ -443,6 +443,12 @@ class ArraySource(AudioSource):
     1.000x) delays the show instead of stalling it in its first bars. Stats:
     ``output_underflows``, ``output_latency_ms``, ``output_rate``, ``output_start_s``
     (the start-up wait), ``device_clock_rate`` (audio seconds per wall second, ~1.0).
+
+    ``lead_s`` (broadcast mode, ``l2d live --delay-bars``; with ``play``): the replay runs
+    ``lead_s`` ahead of what the audience *hears* (the device's position minus its output
+    latency), so the sound comes ``lead_s`` after the engine took it, as the engine's
+    delayed outputs do; the track is followed by ``lead_s`` of silence, so that the
+    device has played all of it when the replay ends.
     """
 
     def __init__(
@@ -457,6 +463,7 @@ class ArraySource(AudioSource):
         name: str = "array",
         stall_timeout_s: float = 2.0,
         preroll_s: float = 0.3,
+        lead_s: float = 0.0,
     ) -> None:
         if block_size < 16 or block_size > 16384:
             raise ParameterError(f"block_size must be in 16..16384 samples, got {block_size}")
@@ -478,6 +485,9 @@ class ArraySource(AudioSource):
         self.name = name
         self.stall_timeout_s = float(stall_timeout_s)
         self.preroll_s = max(0.0, float(preroll_s))
+        self.lead_s = 0.0
+        self._tail = 0  # samples of silence after the track (lead_s)
+        self.set_lead(lead_s)
         self._pre = 0  # silence samples (at out_rate) before the track in the play buffer
         self.output_start_s = 0.0
         self._pos = 0
@@ -498,6 +508,14 @@ class ArraySource(AudioSource):
     @property
     def duration_s(self) -> float:
         return len(self.samples) / self.sample_rate
+
+    def set_lead(self, lead_s: float) -> None:
+        """Set ``lead_s`` (see the class docstring; before :meth:`start`; only with
+        ``play``: without an output device there is no sound to delay)."""
+        if not 0 <= lead_s <= 120:
+            raise ParameterError(f"lead_s must be in 0..120 s, got {lead_s}")
+        self.lead_s = float(lead_s) if self.play else 0.0
+        self._tail = int(round(self.lead_s * self.sample_rate))
 
     # ---------------------------------------------------------------- playback
     def _callback(self, outdata, frames, time_info, status) -> None:  # noqa: ANN001
@@ -536,7 +554,8 @@ class ArraySource(AudioSource):
                 g = gcd(self.out_rate, self.sample_rate)
                 y = resample_poly(y, self.out_rate // g, self.sample_rate // g)
             self._pre = int(round(self.preroll_s * self.out_rate))
-            buf = np.zeros(self._pre + y.shape[0], np.float32)  # silence, then the track
+            tail = int(round(self.lead_s * self.out_rate))
+            buf = np.zeros(self._pre + y.shape[0] + tail, np.float32)  # silence, track, tail
             buf[self._pre :] = y
             self._play_buf = buf
             self._played = 0
@@ -597,14 +616,15 @@ class ArraySource(AudioSource):
             self._open_output()
 
     def read(self, timeout_s: float = 1.0) -> Block | None:
-        n = len(self.samples)
+        n = len(self.samples) + self._tail
         if self._pos >= n:
             self._t_end = self._t_end or time.monotonic()
             return None
         start = self._pos
         e = min(start + self.block_size, n)
-        if self._stream is not None:  # paced by the device clock
-            while self._device_position() < e:
+        if self._stream is not None:  # paced by the device clock (lead_s ahead of the ear)
+            ahead = (self.lead_s - self.latency_s) * self.sample_rate if self.lead_s else 0.0
+            while self._device_position() + ahead < e:
                 if time.monotonic() - self._cb_t > self.stall_timeout_s:
                     raise AudioError(
                         f"audio output {self.output_device or 'default'} stalled: no "
@@ -619,7 +639,9 @@ class ArraySource(AudioSource):
             elif wait < -0.1:
                 self.late_blocks += 1
         blk = np.zeros(self.block_size, np.float32)
-        blk[: e - start] = self.samples[start:e]
+        e = min(e, len(self.samples))
+        if e > start:
+            blk[: e - start] = self.samples[start:e]
         self._pos = start + self.block_size
         self.blocks_read += 1
         return start, blk
@@ -643,6 +665,7 @@ class ArraySource(AudioSource):
                 output_rate=self.out_rate,
                 output_start_s=round(self.output_start_s, 3),
                 device_clock_rate=self.clock_rate(),
+                output_delay_s=self.lead_s,
             )
         return st
 
@@ -662,6 +685,7 @@ class FileSource(ArraySource):
         speed: float = 0.0,
         play: bool = False,
         output_device: str | int | None = None,
+        lead_s: float = 0.0,
     ) -> None:
         from learn2dance.realtime.audio.files import load_audio
 
@@ -674,6 +698,7 @@ class FileSource(ArraySource):
             play=play,
             output_device=output_device,
             name=str(path),
+            lead_s=lead_s,
         )
         self.path = Path(path)
 

@@ -151,6 +151,18 @@ def _add_decoder_options(p: argparse.ArgumentParser) -> None:
         "the avatar always dances the committed figures) (default: 0)",
     )
     p.add_argument(
+        "--delay-bars",
+        type=int,
+        default=0,
+        metavar="L",
+        help="broadcast mode, for shows where the audience hears the music through this "
+        "system (--play) or a stream behind it: decode with fixed lag L (each figure is "
+        "chosen having heard its bar and L-1 more) and delay the audio of --play and every "
+        "pose output (window, OSC, VMC, recording) by the same time, L bars at the model's "
+        "tempo x 1.5 plus the pose delay (in --stats 'broadcast'); OSC/VMC frames carry the "
+        "delayed audio's time (default: 0 = off)",
+    )
+    p.add_argument(
         "--no-model-tempo",
         dest="model_tempo",
         action="store_false",
@@ -301,6 +313,8 @@ def run(args: argparse.Namespace) -> int:
     )
     close_failures = watch_recordings(sinks)  # the sinks that write --record
     eng = Engine(model, sinks, cfg, block_size=args.block)
+    if cfg.delay_bars and hasattr(src, "set_lead"):
+        src.set_lead(eng.delay_s)  # --play: the sound is delayed as the poses are
     ctl = start_control(args, eng)
     if not args.quiet:
         print_start(args, model, cfg, src)
@@ -343,6 +357,7 @@ def engine_config(args: argparse.Namespace) -> Any:
         mode=args.mode,
         lag=args.lag,
         lookahead=args.lookahead,
+        delay_bars=args.delay_bars,
         seed=args.seed,
         fps=args.fps,
         pose_thread=args.pose_thread,
@@ -438,6 +453,12 @@ def print_start(args: argparse.Namespace, model: Any, cfg: Any, src: Any) -> Non
         f"lookahead {cfg.lookahead}",
         file=sys.stderr,
     )
+    if cfg.delay_bars:
+        print(
+            f"[live] broadcast mode: figures decided {cfg.delay_bars} bar(s) after they are "
+            "heard; sound and poses delayed (see --stats 'broadcast')",
+            file=sys.stderr,
+        )
     print(
         f"[live] beat tracker tempo prior: {tempo_prior_text(model, cfg.model_tempo)}",
         file=sys.stderr,

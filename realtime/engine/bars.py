@@ -14,7 +14,7 @@ from learn2dance.realtime.choreography.model import DanceModel
 from learn2dance.realtime.engine.bar_clock import Bar, BarClock
 from learn2dance.realtime.engine.config import EngineConfig
 from learn2dance.realtime.engine.decisions import FigureDecisions
-from learn2dance.realtime.engine.ops import BarOp, BeginBarOp
+from learn2dance.realtime.engine.ops import PENDING_LABEL, BarOp, BeginBarOp
 from learn2dance.realtime.engine.pose_path import PosePath
 from learn2dance.realtime.engine.sinks import BarInfo
 from learn2dance.realtime.engine.stats import EngineStats, EngineTimings
@@ -63,6 +63,7 @@ class BarSequence:
             if not bar.hold:
                 self.st.lost_lock_events += 1
                 self.st.log(f"beat lock lost at {end:.2f} s: holding")
+            self.dec.commit_heard()  # broadcast: the bars heard before the hold
             self.dec.restart_pending = True
             self.begin_hold(end)
             return
@@ -80,6 +81,9 @@ class BarSequence:
         self, start: float, end: float, t0: float, pre: tuple[int, Any] | None = None
     ) -> None:
         dec = self.dec
+        if dec.delay_bars and pre is None:
+            self._begin_pending(start, end, t0)
+            return
         state, c = pre if pre is not None else dec.commit()
         label = self.labels[state]
         self.show_bar += 1
@@ -98,6 +102,23 @@ class BarSequence:
         self.st.bars += 1
         self.st.log_figure((self.show_bar, round(start, 4), state, c.how), self.cfg.max_log)
         self._announce(bar, nxt)
+
+    def _begin_pending(self, start: float, end: float, t0: float) -> None:
+        """Broadcast mode: begin a decoded bar whose figure is committed ``delay_bars``
+        bars later (:meth:`FigureDecisions.begin_heard`); its operations carry
+        :data:`PENDING_LABEL` and its decoder bar, resolved in the delay line."""
+        dec = self.dec
+        d = dec.begin_heard()
+        meter = dec.current_meter()
+        self.show_bar += 1
+        bar = Bar(self.show_bar, d, start, end, PENDING_LABEL, meter=meter)
+        dec.begin_bar(start)
+        self.clock.begin(bar)
+        self.timings.bar_ms.add((time.perf_counter() - t0) * 1e3)
+        self.timings.bar_cpu_ms.add((time.thread_time() - self._cpu0) * 1e3)
+        self.poses.emit(BeginBarOp(PENDING_LABEL, max(end - start, 1e-3), meter, d))
+        self.st.bars += 1
+        self._announce(bar)
 
     def begin_hold(self, start: float) -> None:
         dur = self.clock.nominal_bar_s if self.clock.nominal_bar_s > 0 else self.cfg.default_bar_s

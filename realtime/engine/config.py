@@ -17,6 +17,12 @@ class EngineConfig:
     mode: str = "best"  #: best | likely | exchangeable
     lag: int = 0  #: bars of delay of the smoothed label stream
     lookahead: int = 0  #: replay only: bars of evidence after the committed bar
+    #: broadcast mode (``--delay-bars L``): each figure is committed having heard its bar
+    #: and L - 1 more, and every pose output is delayed by :attr:`delay_s` (0 = off)
+    delay_bars: int = 0
+    #: broadcast delay in s of audio (None: L bars at the model's tempo x 1.5, plus the
+    #: pose delay; see ``Engine.delay_s``)
+    delay_s: float | None = None
     seed: int = 0
     fps: float = 60.0  #: pose frames per second of audio
     pose_delay_s: float | None = None  #: None = tracker latency + one block
@@ -63,5 +69,11 @@ class EngineConfig:
             raise ParameterError(f"--lag must be >= 0 bars, got {self.lag}")
         if self.lookahead < 0:
             raise ParameterError(f"--lookahead must be >= 0 bars, got {self.lookahead}")
+        if not 0 <= self.delay_bars <= 16:
+            raise ParameterError(f"--delay-bars must be in 0..16 bars, got {self.delay_bars}")
+        if self.delay_bars and self.lookahead:
+            raise ParameterError("--delay-bars and --lookahead cannot be combined")
+        if self.delay_s is not None and not 0 <= self.delay_s <= 120:
+            raise ParameterError(f"delay_s must be in 0..120 s, got {self.delay_s}")
         if not (1.0 <= self.fps <= 480.0):
             raise ParameterError(f"--fps must be in 1..480 frames/s, got {self.fps}")

@@ -1,10 +1,21 @@
 """Which figure each bar dances (:class:`FigureDecisions`): at each bar end the bar's
 CSCC is scored by the measure models and observed by the online decoder, and the next
 bar's figure is committed (live), or the analysed bars are observed up to the look-ahead
-(replay, :mod:`.lookahead`)."""
+(replay, :mod:`.lookahead`).
+
+**Broadcast mode** (``delay_bars = L >= 1``, ``l2d live --delay-bars L``): a bar begins
+with its figure pending; when bar ``n`` begins, the bars up to ``n - L`` are committed,
+each having been heard with the ``L - 1`` bars after it (the decoder's lattice rules with
+look-ahead, so the fixed-lag decoding of the paper's Viterbi). The pose path holds every
+operation back in the :mod:`.delay_line`, which fills in the committed figure
+(:meth:`FigureDecisions.resolve`). A pending bar still uncommitted when it leaves the
+line (a bar longer than the delay allows) is committed then, on the evidence so far, and
+counted (``late_commits``); at a lost beat lock and at the end every heard bar is
+committed."""
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -16,6 +27,7 @@ from learn2dance.realtime.engine.audio_history import AudioHistory
 from learn2dance.realtime.engine.bar_clock import Bar
 from learn2dance.realtime.engine.config import EngineConfig
 from learn2dance.realtime.engine.lookahead import FileAnalysis
+from learn2dance.realtime.engine.ops import PENDING_LABEL, BarOp, BeginBarOp, FrameOp, PoseOp
 from learn2dance.realtime.engine.stats import EngineStats
 from learn2dance.realtime.engine.streaming_features import (
     StreamingBarScorer,
@@ -75,6 +87,13 @@ class FigureDecisions:
         self.commit_meter: int | None = None
         self.observed = 0
         self.precommitted: tuple[int, Any] | None = None
+        #: broadcast mode: bars of delay (0 = commit each bar as it starts)
+        self.delay_bars = int(config.delay_bars)
+        self.heard_bar = 0  #: broadcast: the decoder bar the next heard bar gets
+        #: broadcast: decoder bar -> (show bar, start, end) of the heard bars not committed
+        self.heard: dict[int, tuple[int, float, float]] = {}
+        self.committed_labels: dict[int, str] = {}  #: broadcast: decoder bar -> figure
+        self.late_commits = 0
 
     # ------------------------------------------------------------------ audio
     def push_audio(self) -> None:
@@ -107,7 +126,10 @@ class FigureDecisions:
         sm = self.decoder.smoothed[-1] if self.decoder.smoothed else None
         if sm is not None and sm[0] == bar.decoder_bar - self.decoder.lag:
             self.st.log_smoothed(sm, self.cfg.max_log)
-        self.st.log_bar(bar.index, s, e, bar.label, self.cfg.max_log)
+        if self.delay_bars:
+            self.heard[bar.decoder_bar] = (bar.index, s, e)  # logged when committed
+        else:
+            self.st.log_bar(bar.index, s, e, bar.label, self.cfg.max_log)
 
     def _streamed_emissions(self, bar: Bar, e: float) -> tuple[np.ndarray, Any]:
         r = self.streaming.end_bar(e, self.history.segment, self.history.written)
@@ -154,7 +176,7 @@ class FigureDecisions:
     def restart_if_pending(self) -> None:
         """Beats are back: the decoder restarts from its start distribution."""
         if self.restart_pending:
-            self.decoder.restart(self.next_bar)
+            self.decoder.restart(self.heard_bar if self.delay_bars else self.next_bar)
             self.restart_pending = False
             if self.st.bars > 0:
                 self.st.relocks += 1
@@ -165,8 +187,8 @@ class FigureDecisions:
         if force is not None:
             force = self._resolve_force(force)
         meter = self.current_meter()
-        # a heard bar's emissions carry its meter already (replay with look-ahead)
-        heard = self.analysis is not None and self.cfg.lookahead > 0
+        # a heard bar's emissions carry its meter already (look-ahead replay, broadcast)
+        heard = (self.analysis is not None and self.cfg.lookahead > 0) or self.delay_bars > 0
         mask = None if heard else self.states.meter_mask(meter)
         self.commit_meter = meter
         c = self.decoder.commit(self.next_bar, force=force, meter_mask=mask)
@@ -178,6 +200,61 @@ class FigureDecisions:
             )
         self.next_bar += 1
         return c.state, c
+
+    # ------------------------------------------------------------------ broadcast
+    def begin_heard(self) -> int:
+        """Broadcast: a decoded bar begins with its figure pending; returns its decoder
+        bar, after committing the bars it completes the delay of (``<= bar - L``)."""
+        d = self.heard_bar
+        self.heard_bar += 1
+        self.commit_through(d - self.delay_bars)
+        return d
+
+    def commit_through(self, d: int, late: bool = False) -> None:
+        """Broadcast: commit every heard bar up to decoder bar ``d`` (in order)."""
+        while self.next_bar <= d and self.next_bar < self.heard_bar:
+            state, c = self.commit()
+            label = self.labels[state]
+            self.committed_labels[c.bar] = label
+            self.late_commits += int(late)
+            show, s, e = self.heard.pop(c.bar, (-1, float("nan"), float("nan")))
+            self.st.log_figure((show, round(s, 4), state, c.how), self.cfg.max_log)
+            if show >= 0:
+                self.st.log_bar(show, s, e, label, self.cfg.max_log)
+        for b in [b for b in self.committed_labels if b < d - 4 * self.decoder.history_bars]:
+            del self.committed_labels[b]
+
+    def commit_heard(self) -> None:
+        """Broadcast: commit every bar heard so far (lost lock, end of the show)."""
+        if self.delay_bars:
+            self.commit_through(self.heard_bar - 1)
+
+    def label_of(self, d: int) -> str:
+        """Broadcast: the figure committed for decoder bar ``d`` (committed now, on the
+        evidence so far, if it is not yet: a late commit)."""
+        if d not in self.committed_labels and d >= self.next_bar:
+            self.commit_through(d, late=True)
+        return self.committed_labels.get(d, "")
+
+    def resolve(self, op: PoseOp) -> PoseOp:
+        """Broadcast: ``op`` with its pending figure filled in (the :mod:`.delay_line`
+        calls it as the operation leaves)."""
+        if isinstance(op, (FrameOp, BeginBarOp)) and op.label == PENDING_LABEL:
+            return replace(op, label=self.label_of(op.decoder_bar))
+        if isinstance(op, BarOp) and op.info.label == PENDING_LABEL:
+            d = int(op.info.extra.get("decoder_bar", -1))
+            label = self.label_of(d)
+            nxt = self.committed_labels.get(d + 1)
+            extra = dict(op.info.extra, next_is_prediction=nxt is None)
+            nxt = nxt if nxt is not None else self._likely_successor(d, label)
+            return BarOp(replace(op.info, label=label, next_label=nxt, extra=extra))
+        return op
+
+    def _likely_successor(self, d: int, label: str) -> str:
+        if label not in self.label_index:
+            return ""
+        row = self.states.log_trans[self.decoder.committed.get(d, self.label_index[label])]
+        return self.labels[int(np.argmax(row))] if np.isfinite(row).any() else ""
 
     def precommit(self, t: int) -> str | None:
         """Look-ahead replay: observe the bars bar ``t`` may see (``< t + lookahead``)

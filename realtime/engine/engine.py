@@ -61,8 +61,10 @@ from learn2dance.realtime.engine.config import EngineConfig
 from learn2dance.realtime.engine.controls import apply_control
 from learn2dance.realtime.engine.decisions import FigureDecisions
 from learn2dance.realtime.engine.defaults import default_generator, default_tracker
+from learn2dance.realtime.engine.delay_line import DelayLine
 from learn2dance.realtime.engine.lookahead import analyse_file
 from learn2dance.realtime.engine.ops import (
+    PENDING_LABEL,
     BeatOp,
     FrameOp,
     PrepareOp,
@@ -79,6 +81,9 @@ from learn2dance.realtime.engine.stats import (
 )
 from learn2dance.realtime.engine.status import EngineStatus
 from learn2dance.realtime.errors import L2DError, ParameterError
+
+#: broadcast mode: the delay is this many times ``delay_bars`` bars at the model's tempo
+BROADCAST_MARGIN = 1.5
 
 __all__ = ["Engine", "EngineConfig", "EngineStatus", "default_generator", "default_tracker"]
 
@@ -131,6 +136,11 @@ class Engine:
             self.pose_delay_s = lat + self.block_size / self.sr
         else:
             self.pose_delay_s = float(cfg.pose_delay_s)
+        self.delay_s = self._broadcast_delay_s()  #: broadcast mode: output delay (s)
+        if cfg.delay_bars:
+            # a frame leaves in the block whose middle is nearest its delayed time
+            half_block = 0.5 * self.block_size / self.sr
+            self.poses.delay = DelayLine(self.delay_s - half_block, self.decisions.resolve)
         self.paused = False  #: ``/l2d/pause``: the avatar holds its pose
         self.stopped = False  #: ``/l2d/stop``: the run ends after this block
         self.extra_stats: dict[str, Any] = {}
@@ -142,6 +152,20 @@ class Engine:
         self._started = False
         self._finished = False
         self._wall0 = self._wall_s = self._cpu0 = self._cpu_s = 0.0
+
+    def _broadcast_delay_s(self) -> float:
+        """Broadcast mode: how long every output is held back: ``EngineConfig.delay_s``,
+        else ``delay_bars`` bars at the model's training tempo (2 s bars without one)
+        times 1.5 (a bar is committed once the next L - 1 bars are heard: music down to
+        2/3 of the model's tempo keeps its full look-ahead), plus the pose delay. 0 off."""
+        cfg = self.cfg
+        if not cfg.delay_bars:
+            return 0.0
+        if cfg.delay_s is not None:
+            return float(cfg.delay_s)
+        bpm = self.model.tracker_kwargs(True).get("tempo_prior_bpm")
+        bar_s = self.model.meter * 60.0 / bpm if bpm else cfg.default_bar_s
+        return cfg.delay_bars * bar_s * BROADCAST_MARGIN + self.pose_delay_s
 
     @property
     def sinks(self) -> list[Sink]:
@@ -165,7 +189,8 @@ class Engine:
             time_s=t,
             tempo_bpm=tempo,
             bar=bar.index if bar is not None else -1,
-            figure=bar.label if bar is not None else "",
+            # broadcast: the heard bar's figure is decided delay_bars bars later ("")
+            figure=bar.label if bar is not None and bar.label != PENDING_LABEL else "",
             next_figure=self.bars.next_label,
             meter=int((bar.meter if bar is not None else None) or self.model.meter),
             locked=self.clock.locked_at(t, self.cfg.lost_lock_s),
@@ -265,6 +290,7 @@ class Engine:
         self.st.audio_samples = max(self.st.audio_samples, end_sample)
         self._apply_controls()
         now = end_sample / self.sr
+        self.poses.now = now
         if self.decisions.analysis is None:
             for ev in self.tracker.process(x):
                 self._on_beat(ev)
@@ -381,6 +407,7 @@ class Engine:
                 float(self.clock.phase),
                 bar.label if bar else "",
                 self.paused,
+                bar.decoder_bar if bar else -1,
             )
         )
         self._next_frame += 1
@@ -392,12 +419,23 @@ class Engine:
         if self._finished:
             return
         self._finished = True
+        self.decisions.commit_heard()  # broadcast: the bars still pending
         pose_cpu = self.poses.drain()
         self._wall_s = time.perf_counter() - self._wall0
         self._cpu_s = time.thread_time() - self._cpu0 + pose_cpu
         for sm in self.decoder.flush():
             self.st.log_smoothed(sm, self.cfg.max_log)
         self.poses.close()
+
+    def _broadcast_stats(self) -> dict:
+        """``--stats`` ``broadcast``: the delay (bars, s of audio) and how it went."""
+        d = self.poses.delay
+        return {
+            "delay_bars": self.cfg.delay_bars,
+            "delay_s": round(self.delay_s, 4),
+            "late_commits": self.decisions.late_commits,
+            **(d.stats() if d is not None else {}),
+        }
 
     def stats(self) -> dict:
         """The ``--stats`` dictionary (see ``docs/live.md``)."""
@@ -428,6 +466,7 @@ class Engine:
                 "seed": self.decoder.seed,
                 **self.decoder.counts,
             },
+            "broadcast": self._broadcast_stats(),
             "sinks": sink_stats,
             "messages": self.st.messages[-50:],
             **self.extra_stats,

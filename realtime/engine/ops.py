@@ -11,6 +11,10 @@ from dataclasses import dataclass
 
 from learn2dance.realtime.engine.sinks import BarInfo, BeatInfo
 
+#: the label of a bar whose figure is not committed yet (broadcast mode: it is decided
+#: ``delay_bars`` bars later and filled in before the operation leaves the delay line)
+PENDING_LABEL = "<pending>"
+
 
 @dataclass(frozen=True)
 class FrameOp:
@@ -23,6 +27,7 @@ class FrameOp:
     phase: float
     label: str
     paused: bool
+    decoder_bar: int = -1  #: broadcast mode: the decoder bar of a :data:`PENDING_LABEL`
 
 
 @dataclass(frozen=True)
@@ -33,6 +38,7 @@ class BeginBarOp:
     label: str
     duration_s: float
     meter: int | None = None
+    decoder_bar: int = -1  #: broadcast mode: the decoder bar of a :data:`PENDING_LABEL`
 
 
 @dataclass(frozen=True)

@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from learn2dance.realtime.engine.config import EngineConfig
+from learn2dance.realtime.engine.delay_line import DelayLine
 from learn2dance.realtime.engine.ops import (
     BarOp,
     BeatOp,
@@ -56,12 +57,15 @@ class PosePath:
         self._held_pose: Any = None  # the pose held while paused
         self._blend: tuple[Any, int] | None = None  # (held pose, frames blended) on resume
         self._closing: PoseThread | None = None  # the pose thread, while finishing
+        #: broadcast mode: every operation passes this delay line (None: no delay)
+        self.delay: DelayLine | None = None
+        self.now = 0.0  #: audio time of the end of the current block (the delay line's clock)
 
     # ------------------------------------------------------------------ queueing
     def emit(self, op: PoseOp) -> None:
         """A generator / sink call: queued during a block, executed in order (by the pose
         thread, or inline at the block end / the next block's start); else at once."""
-        if self.in_block:
+        if self.in_block or self.delay is not None:
             self._queued.append(op)
         else:
             self.run_deferred()
@@ -72,12 +76,18 @@ class PosePath:
         of a block that begins a bar's poses (:class:`BeginBarOp`) are run at the start
         of the next block instead, so the bar decision and the pose generation of the new
         bar never land in the same block (same calls, same order: identical frames)."""
-        if not self._queued:
-            return
         ops, self._queued = self._queued, []
+        if self.delay is not None:
+            ops = self.delay.push(ops) + self.delay.due(self.now)
+        if not ops:
+            return
         if self.thread is not None:
             self.thread.put(ops)
-        elif self.cfg.defer_bar_poses and any(isinstance(o, BeginBarOp) for o in ops):
+        elif (
+            self.cfg.defer_bar_poses
+            and self.delay is None  # delayed, the bar was decided blocks ago
+            and any(isinstance(o, BeginBarOp) for o in ops)
+        ):
             self._deferred.extend(ops)
         else:
             for o in ops:
@@ -222,6 +232,11 @@ class PosePath:
         self._closing = pt
         self.in_block = False
         self.flush()
+        if self.delay is not None:
+            self._queued = self.delay.drain()
+            delay, self.delay = self.delay, None
+            self.flush()
+            self.delay = delay
         self.run_deferred()
         if pt is None:
             return 0.0

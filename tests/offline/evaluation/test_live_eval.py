@@ -160,6 +160,11 @@ def test_eval_live_cli_writes_the_live_object(tmp_path, capsys):
     assert sum(live["level_counts"]) == 12 + live["extra_bars"]
     assert "single_best" in r["scenarios"]
     assert "Live engine, delay 0 bars" in capsys.readouterr().out
+    out1 = tmp_path / "e1.json"
+    args = ["eval", str(test_c), "--model", str(model), "--live", "--delay-bars", "1"]
+    assert main([*args, "--json", str(out1)]) == 0
+    live1 = json.loads(out1.read_text())["live"]
+    assert live1["delay_bars"] == 1 and live1["n_bars"] == 12 and live1["delay_s"][0] > 0
     # --live needs a model: one line, exit 1
     assert main(["eval", str(test_c), "--live", "--json", str(out)]) == 1
     assert "--live needs --model" in capsys.readouterr().err

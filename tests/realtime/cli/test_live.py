@@ -227,3 +227,19 @@ def test_multi_meter_model_tracks_the_music_meter(tiny):
         live = [f["label"] for f in json.loads(st_path.read_text())["figures"]]
         right = [meter in um[lab] for lab in live[2:]]  # after the meter is settled
         assert len(right) >= 6 and all(right), live
+
+
+def test_delay_bars_broadcast_mode(tiny, capsys):
+    """--delay-bars L: the stats report the delay; every frame the recorder gets is a
+    committed figure; --delay-bars with --lookahead is refused."""
+    model, audio, d = tiny
+    out = d / "stats_delay.json"
+    base = ["live", str(model), "--input", str(audio), "--speed", "0", "--headless"]
+    assert main(base + ["--delay-bars", "2", "--stats", str(out)]) == 0
+    st = json.loads(out.read_text())
+    b = st["broadcast"]
+    assert b["delay_bars"] == 2 and b["delay_s"] > 2 * st["pose_delay_ms"] / 1e3
+    assert st["bars"] > 0 and all(f["label"] != "<pending>" for f in st["figures"])
+    assert "broadcast mode" in capsys.readouterr().err
+    assert main(base + ["--delay-bars", "1", "--lookahead", "2"]) == 1
+    assert "cannot be combined" in capsys.readouterr().err
