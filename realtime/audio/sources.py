@@ -556,7 +556,7 @@ class ArraySource(AudioSource):
             self._pre = int(round(self.preroll_s * self.out_rate))
             tail = int(round(self.lead_s * self.out_rate))
             buf = np.zeros(self._pre + y.shape[0] + tail, np.float32)  # silence, track, tail
-            buf[self._pre :] = y
+            buf[self._pre : self._pre + y.shape[0]] = y
             self._play_buf = buf
             self._played = 0
             self._stream = sd.OutputStream(
