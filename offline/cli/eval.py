@@ -26,8 +26,9 @@ Evaluate choreography synthesis as in Section V-A of the paper.
       also run the real live engine (beat tracker, streaming features, commit rule,
       generator) on each test piece's audio at full speed and score the figure stream
       it emits: each emitted bar is matched to the labelled bar it overlaps most;
-      missed and extra bars count at L3. JSON "live": aps, levels, bar_start_error_ms
-      {median, p90}, missed_bars, extra_bars, hold_bars, delay_bars, per_piece
+      missed and extra bars count at L3; bars outside the labelled span are not scored.
+      JSON "live": aps, levels, bar_start_error_ms {median, p90}, missed_bars,
+      extra_bars, outside_bars, hold_bars, delay_bars, per_piece
       (docs/choreography.md, "End-to-end live evaluation").
 
 The corpus is validated first as `l2d corpus check` does. When test bars carry a bar

@@ -9,8 +9,10 @@ paper's way:
 
 - each emitted bar is matched to the labelled bar it overlaps most in time; when several
   emitted bars pick the same labelled bar, the one with the largest overlap is its match
-  and the others are *extra*; an emitted bar that overlaps no labelled bar (before the
-  first or after the last) is extra too;
+  and the others are *extra*. Emitted bars entirely before the first labelled bar or
+  after the last one are not scored (the labels say nothing there: a ballroom piece's
+  labels cover about a minute of a song of up to four); they are counted as
+  ``outside_bars``;
 - a matched labelled bar gets the assessment level of the emitted bar unit against its
   own (L0 exact, L1 in the model's exchangeable group, L2 danced in the same piece, L3
   no match: :func:`~.choreography.assessment_levels`); a labelled bar no emitted bar
@@ -103,6 +105,7 @@ def match_bars(
     bt = np.asarray(bar_times, float)
     if not emitted or bt.size < 2:
         return {}, list(range(len(emitted)))
+    # (bars outside the labelled span are left out by the caller, :func:`inside_span`)
     s = np.array([e.start for e in emitted])[:, None]
     e = np.array([e.end for e in emitted])[:, None]
     ov = np.minimum(e, bt[None, 1:]) - np.maximum(s, bt[None, :-1])  # (E, T)
@@ -120,13 +123,21 @@ def match_bars(
     return matches, sorted(extra)
 
 
+def inside_span(emitted: list[EmittedBar], bar_times: np.ndarray) -> list[EmittedBar]:
+    """The emitted bars that overlap the labelled span ``[bar_times[0], bar_times[-1])``."""
+    a, b = float(bar_times[0]), float(bar_times[-1])
+    return [e for e in emitted if e.end > a and e.start < b]
+
+
 def live_levels(
     emitted: list[EmittedBar], piece: Piece, groups: dict[str, set[str]]
 ) -> dict[str, Any]:
     """The levels of one piece's emitted stream: ``levels`` (T + extra,) ints (labelled
     bars in order, then one L3 per extra bar), ``start_errors_s`` of the matched bars,
-    ``missed`` and ``extra`` counts."""
+    ``missed``, ``extra`` and ``outside`` counts."""
     ref = piece.bar_unit_labels()
+    n_all = len(emitted)
+    emitted = inside_span(emitted, piece.bar_times)
     matches, extra = match_bars(emitted, piece.bar_times)
     song = set(ref)
     lv = np.full(len(ref) + len(extra), 3, dtype=int)
@@ -140,6 +151,7 @@ def live_levels(
         "start_errors_s": err,
         "missed": len(ref) - len(matches),
         "extra": len(extra),
+        "outside": n_all - len(emitted),
         "hold": sum(1 for e in emitted if e.hold),
     }
 
@@ -187,6 +199,7 @@ def summarise_live(rows: list[dict[str, Any]], delay_bars: int) -> dict[str, Any
         "bar_start_error_ms": _percentiles_ms(err),
         "missed_bars": int(sum(r["missed"] for r in rows)),
         "extra_bars": int(sum(r["extra"] for r in rows)),
+        "outside_bars": int(sum(r.get("outside", 0) for r in rows)),
         "hold_bars": int(sum(r["hold"] for r in rows)),
         "delay_bars": int(delay_bars),
         "delay_s": [r["delay_s"] for r in rows],
@@ -223,6 +236,7 @@ def live_rows(
         emitted, st = run_live(model, y, delay_bars=delay_bars, seed=seed)
         r = live_levels(emitted, p, groups)
         r.update(
+            emitted=[(round(e.start, 4), round(e.end, 4), e.label, e.hold) for e in emitted],
             piece=p.id,
             audio_s=y.shape[0] / model.sample_rate,
             wall_s=time.perf_counter() - t0,
@@ -264,6 +278,7 @@ def format_live(live: dict[str, Any], offline_aps: float | None = None) -> str:
     return (
         f"{'Live engine, delay ' + str(live['delay_bars']) + ' bars':<28} {aps:>6}   {lv}{gap}\n"
         f"live: {live['n_bars']} labelled bars, missed {live['missed_bars']}, extra "
-        f"{live['extra_bars']}, hold {live['hold_bars']}; bar-start error median {med} ms, "
+        f"{live['extra_bars']}, hold {live['hold_bars']} (outside the labelled bars, not "
+        f"scored: {live['outside_bars']}); bar-start error median {med} ms, "
         f"p90 {p90} ms"
     )

@@ -115,7 +115,9 @@ def run_folds(corpus: Corpus, args: argparse.Namespace, delays: list[int]) -> li
             continue
         _progress(f"fold {f + 1}/{args.folds}: test {test_ids}")
         train_c = corpus.subset([p.id for p in pieces if p.id not in set(test_ids)])
-        mdir = train(train_c, work / f"model{f}", TrainSettings(seed=0), figure_models=False)
+        mdir = work / f"model{f}"
+        if not (mdir / "model.json").exists():  # a fold model is reused when rerun
+            train(train_c, mdir, TrainSettings(seed=0), figure_models=False)
         res = evaluate_pieces(DanceModel.load(mdir), corpus.subset(test_ids), delays)
         res.update(fold=f, fold_split=how)
         out.write_text(json.dumps(res) + "\n")
@@ -179,6 +181,10 @@ def main(argv: list[str] | None = None) -> int:
                 return 0
             what = f"{corpus.name}, {a.folds}-fold CV"
     res = pooled(parts, delays)
+    for p in parts:  # the emitted bars stay in the fold files, out of the record
+        for rows in p["live_rows"].values():
+            for r in rows:
+                r.pop("emitted", None)
     res["parts"] = parts
     for L in delays:
         lv = res["live"][str(L)]

@@ -79,12 +79,20 @@ def test_half_tempo_stream_misses_bars_and_double_tempo_adds_extra_bars():
     assert double["levels"].size == 16 and double["levels"].tolist().count(3) == 8
 
 
-def test_bars_outside_the_piece_are_extra():
-    out = [EmittedBar(-3.0, -1.0, "A"), EmittedBar(20.0, 21.0, "A")]
-    m, extra = match_bars(out, BARS)
-    assert m == {} and extra == [0, 1]
+def test_bars_outside_the_labelled_span_are_not_scored():
+    out = [EmittedBar(-3.0, -1.0, "A"), *_stream(LABELS, BARS[:-1]), EmittedBar(8.0, 9.5, "A")]
     r = live_levels(out, _piece(), GROUPS)
-    assert r["missed"] == 8 and r["extra"] == 2 and r["levels"].tolist() == [3] * 10
+    assert r["outside"] == 2 and r["extra"] == 0 and r["missed"] == 0
+    assert r["levels"].tolist() == [0] * 8
+    # a bar reaching into the span is scored (here: an extra bar at L3)
+    r = live_levels([EmittedBar(-1.0, 0.5, "A"), *_stream(LABELS, BARS[:-1])], _piece(), GROUPS)
+    assert r["outside"] == 0 and r["extra"] == 1 and r["levels"].tolist() == [0] * 8 + [3]
+    m, extra = match_bars([EmittedBar(20.0, 21.0, "A")], BARS)
+    assert m == {} and extra == [0]
+    nothing = live_levels([EmittedBar(20.0, 21.0, "A")], _piece(), GROUPS)
+    assert (
+        nothing["missed"] == 8 and nothing["outside"] == 1 and nothing["levels"].tolist() == [3] * 8
+    )
 
 
 def test_summary_pools_pieces_and_reports_the_bar_start_error():
