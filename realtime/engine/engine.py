@@ -63,8 +63,10 @@ from learn2dance.realtime.engine.config import EngineConfig
 from learn2dance.realtime.engine.controls import apply_control
 from learn2dance.realtime.engine.decisions import FigureDecisions
 from learn2dance.realtime.engine.defaults import default_generator, default_tracker
+from learn2dance.realtime.engine.delay_line import DelayLine
 from learn2dance.realtime.engine.lookahead import analyse_file
 from learn2dance.realtime.engine.ops import (
+    PENDING_LABEL,
     BeatOp,
     FrameOp,
     PrepareOp,
@@ -84,6 +86,8 @@ from learn2dance.realtime.engine.stats import log as stats_log
 from learn2dance.realtime.engine.status import EngineStatus
 from learn2dance.realtime.errors import L2DError, ParameterError
 
+#: broadcast mode: the delay is this many times ``delay_bars`` bars at the model's tempo
+BROADCAST_MARGIN = 1.5
 #: control commands applied per audio block at most (a flood waits in the bounded queue)
 CONTROL_PER_BLOCK = 8
 
@@ -142,6 +146,11 @@ class Engine:
             self.pose_delay_s = lat + self.block_size / self.sr
         else:
             self.pose_delay_s = float(cfg.pose_delay_s)
+        self.delay_s = self._broadcast_delay_s()  #: broadcast mode: output delay (s)
+        if cfg.delay_bars:
+            # a frame leaves in the block whose middle is nearest its delayed time
+            half_block = 0.5 * self.block_size / self.sr
+            self.poses.delay = DelayLine(self.delay_s - half_block, self.decisions.resolve)
         self.paused = False  #: ``/l2d/pause``: the avatar holds its pose
         self.stopped = False  #: ``/l2d/stop``: the run ends after this block
         self.extra_stats: dict[str, Any] = {}
@@ -156,6 +165,20 @@ class Engine:
         self._started = False
         self._finished = False
         self._wall0 = self._wall_s = self._cpu0 = self._cpu_s = 0.0
+
+    def _broadcast_delay_s(self) -> float:
+        """Broadcast mode: how long every output is held back: ``EngineConfig.delay_s``,
+        else ``delay_bars`` bars at the model's training tempo (2 s bars without one)
+        times 1.5 (a bar is committed once the next L - 1 bars are heard: music down to
+        2/3 of the model's tempo keeps its full look-ahead), plus the pose delay. 0 off."""
+        cfg = self.cfg
+        if not cfg.delay_bars:
+            return 0.0
+        if cfg.delay_s is not None:
+            return float(cfg.delay_s)
+        bpm = self.model.tracker_kwargs(True).get("tempo_prior_bpm")
+        bar_s = self.model.meter * 60.0 / bpm if bpm else cfg.default_bar_s
+        return cfg.delay_bars * bar_s * BROADCAST_MARGIN + self.pose_delay_s
 
     @property
     def sinks(self) -> list[Sink]:
@@ -179,7 +202,8 @@ class Engine:
             time_s=t,
             tempo_bpm=tempo,
             bar=bar.index if bar is not None else -1,
-            figure=bar.label if bar is not None else "",
+            # broadcast: the heard bar's figure is decided delay_bars bars later ("")
+            figure=bar.label if bar is not None and bar.label != PENDING_LABEL else "",
             next_figure=self.bars.next_label,
             meter=int((bar.meter if bar is not None else None) or self.model.meter),
             locked=self.clock.locked_at(t, self.cfg.lost_lock_s),
@@ -292,6 +316,7 @@ class Engine:
         self.st.audio_samples = max(self.st.audio_samples, end_sample)
         self._apply_controls()
         now = end_sample / self.sr
+        self.poses.now = now
         if self.decisions.analysis is None:
             tracked = self.tracker.process(x)  # runs always: the fallback of a clock
             external = self._external_beats(now)
@@ -433,6 +458,7 @@ class Engine:
                 float(self.clock.phase),
                 bar.label if bar else "",
                 self.paused,
+                bar.decoder_bar if bar else -1,
             )
         )
         self._next_frame += 1
@@ -447,6 +473,7 @@ class Engine:
         if self._control_log.suppressed:
             n, self._control_log.suppressed = self._control_log.suppressed, 0
             stats_log.info("%d more control messages not logged (at most 5 a second)", n)
+        self.decisions.commit_heard()  # broadcast: the bars still pending
         pose_cpu = self.poses.drain()
         self._wall_s = time.perf_counter() - self._wall0
         self._cpu_s = time.thread_time() - self._cpu0 + pose_cpu
@@ -466,6 +493,16 @@ class Engine:
             "external": None if self.ext_clock is None else self.ext_clock.name,
             "switches": [{"t": t, "clock": c} for t, c in self.clock_switches],
             **ext,
+        }
+
+    def _broadcast_stats(self) -> dict:
+        """``--stats`` ``broadcast``: the delay (bars, s of audio) and how it went."""
+        d = self.poses.delay
+        return {
+            "delay_bars": self.cfg.delay_bars,
+            "delay_s": round(self.delay_s, 4),
+            "late_commits": self.decisions.late_commits,
+            **(d.stats() if d is not None else {}),
         }
 
     def stats(self) -> dict:
@@ -498,6 +535,7 @@ class Engine:
                 "seed": self.decoder.seed,
                 **self.decoder.counts,
             },
+            "broadcast": self._broadcast_stats(),
             "sinks": sink_stats,
             "messages": self.st.messages[-50:],
             "clock": self._clock_stats(),

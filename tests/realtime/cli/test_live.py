@@ -229,6 +229,22 @@ def test_multi_meter_model_tracks_the_music_meter(tiny):
         assert len(right) >= 6 and all(right), live
 
 
+def test_delay_bars_broadcast_mode(tiny, capsys):
+    """--delay-bars L: the stats report the delay; every frame the recorder gets is a
+    committed figure; --delay-bars with --lookahead is refused."""
+    model, audio, d = tiny
+    out = d / "stats_delay.json"
+    base = ["live", str(model), "--input", str(audio), "--speed", "0", "--headless"]
+    assert main(base + ["--delay-bars", "2", "--stats", str(out)]) == 0
+    st = json.loads(out.read_text())
+    b = st["broadcast"]
+    assert b["delay_bars"] == 2 and b["delay_s"] > 2 * st["pose_delay_ms"] / 1e3
+    assert st["bars"] > 0 and all(f["label"] != "<pending>" for f in st["figures"])
+    assert "broadcast mode" in capsys.readouterr().err
+    assert main(base + ["--delay-bars", "1", "--lookahead", "2"]) == 1
+    assert "cannot be combined" in capsys.readouterr().err
+
+
 def test_live_controlled_as_touchosc_and_touchdesigner_send(tiny):
     """`l2d live` steered over real UDP with messages shaped as TouchOSC (fader floats,
     buttons 1.0 / 0.0) and TouchDesigner (a bundle per cook) send them, /l2d/lag 5 mid-show
