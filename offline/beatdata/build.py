@@ -1,0 +1,265 @@
+"""Build the beat / downbeat training and evaluation set (reproducibly, in resumable chunks).
+
+Sources (:mod:`~learn2dance.offline.beatdata.split` says which part each item is in):
+
+- ``music21``: works of music21's corpus (:mod:`~learn2dance.offline.beatdata.scores`),
+  the same number per meter (2, 3, 4) in each part; each performed with a tempo curve,
+  swing (a quarter of the works with a quarter-note beat), humanisation, an accompaniment
+  (60 %) and a drum kit (50 %), rendered with FluidSynth (train / dev: FluidR3_GM or
+  TimGM6mb, test: MuseScore_General, which training never hears), then augmented
+  (:mod:`~learn2dance.offline.beatdata.augment`: EQ, reverb, noise, gain), cut to at most
+  ``--seconds`` starting at a random point of the first bar. Exact beats and downbeats.
+- ``ballroom``: the training pieces of ``../shared/data/ballroom`` (no audio is copied:
+  the item names the file). Beats: the labels' grid where our offline tracker agrees with
+  it within 70 ms (``offline.training.beat_activation.grid_labels``), elsewhere unlabelled;
+  downbeats only for pieces with ``start_pos > 0`` (DATA.md), else beats without position.
+- ``synth``: the synthetic generator (seeds 1000 + i; the evaluation uses seeds 0-9),
+  meters 2-4, 70-170 BPM, half syncopated, augmented as above.
+
+Each item is written as ``<name>.flac`` (22.05 kHz, 16 bit; not for ballroom), and
+``<name>.json`` (source, part, meter, seed, what was applied) and ``<name>.beats``
+(``time position`` per line, position 0 = beat of unknown bar position; a line
+``# unlabelled a b`` marks a stretch without labels). Items already written are skipped,
+so a run can be stopped and repeated; ``manifest.json`` lists every item written.
+
+Usage::
+
+    python -m learn2dance.offline.beatdata.build --out DIR --source music21 --part train \
+        --count 300 [--max-new 150]
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from learn2dance.offline.beatdata import split
+
+SR = 22050
+REPO = Path(__file__).resolve().parents[2]
+DATA = Path(os.environ.get("L2D_SHARED_DATA", REPO.parent / "shared" / "data"))
+
+
+def _seed(*parts) -> int:
+    return int(hashlib.sha256("|".join(map(str, parts)).encode()).hexdigest()[:8], 16)
+
+
+def _write_item(out: Path, name: str, y, beats, positions, meta: dict, unlabelled=()) -> None:
+    import soundfile as sf
+
+    if y is not None:
+        sf.write(out / f"{name}.flac", np.asarray(y, np.float32), SR, subtype="PCM_16")
+        meta["audio"] = f"{name}.flac"
+    lines = [f"{t:.4f} {int(p)}" for t, p in zip(beats, positions, strict=True)]
+    lines += [f"# unlabelled {a:.3f} {b:.3f}" for a, b in unlabelled]
+    (out / f"{name}.beats").write_text("\n".join(lines) + "\n")
+    meta["beats"] = f"{name}.beats"
+    meta["name"] = name
+    (out / f"{name}.json").write_text(json.dumps(meta, indent=1) + "\n")
+
+
+def _cut(y, beats, positions, seconds: float, rng):
+    """Start at a random point of the first bar (so the audio does not start on a
+    downbeat), keep at most ``seconds``."""
+    meter = int(positions.max())
+    t0 = float(rng.uniform(0.0, beats[min(meter, beats.size - 1)])) if rng.random() < 0.8 else 0.0
+    i0 = int(t0 * SR)
+    y = y[i0 : i0 + int(seconds * SR)]
+    b = beats - i0 / SR
+    keep = (b >= 0) & (b < y.shape[0] / SR)
+    return y, b[keep], positions[keep]
+
+
+def render_work(work, part: str, seconds: float, rng) -> tuple:
+    """Perform, render and augment one work; returns (audio, beats, positions, meta)."""
+    from learn2dance.offline.beatdata import augment, render, scores
+
+    reps = 1
+    bpm = float(np.exp(rng.uniform(np.log(60.0), np.log(170.0))))
+    body_s = work.n_beats * 60.0 / bpm
+    reps = int(np.ceil((seconds + 6.0) / max(body_s, 1.0)))
+    notes = [work.notes]
+    acc = rng.random() < 0.6 or work.n_parts == 1 and rng.random() < 0.5
+    drums = rng.random() < 0.5
+    if acc:
+        notes.append(scores.accompaniment(work, rng))
+    if drums:
+        notes.append(scores.drum_pattern(work, rng))
+    one = np.vstack(notes)
+    body_ql = work.n_beats * work.beat_ql
+    allnotes = np.vstack([one + np.array([r * body_ql, 0, 0, 0, 0]) for r in range(reps)])
+    looped = scores.Work(**{**work.__dict__, "n_beats": work.n_beats * reps})
+    swing = 0.5
+    if work.beat_ql == 1.0 and rng.random() < 0.25:
+        swing = float(rng.uniform(0.58, 0.67))
+    midi, bt, _ = render.perform(looped, allnotes, bpm, rng, swing=swing)
+    sfonts = (split.TEST_SOUNDFONT,) if part == "test" else split.TRAIN_SOUNDFONTS
+    sf2 = str(sfonts[int(rng.integers(len(sfonts)))])
+    y = render.render_midi(midi, sf2, SR, reverb=bool(rng.random() < 0.3))
+    pos = (np.arange(bt.size) % work.meter) + 1
+    y, b, p = _cut(y, bt, pos, seconds, rng)
+    y, info = augment.augment(y, SR, rng)
+    meta = {
+        "source": "music21",
+        "spec": work.spec,
+        "part": part,
+        "meter": work.meter,
+        "bpm": round(bpm, 2),
+        "swing": round(swing, 3),
+        "accompaniment": bool(acc),
+        "drums": bool(drums),
+        "soundfont": Path(sf2).name,
+        "augment": info,
+    }
+    return y, b, p, meta
+
+
+def build_music21(out: Path, part: str, count: int, seconds: float, max_new: int) -> int:
+    """Render ``count`` works of ``part`` (count / 3 per meter); returns how many new."""
+    from learn2dance.offline.beatdata import scores
+
+    specs = [s for s in scores.work_specs() if split.score_split(s) == part]
+    order = np.random.default_rng(_seed("order", part)).permutation(len(specs))
+    quota = {m: count // 3 for m in (2, 3, 4)}
+    done = {m: 0 for m in quota}
+    new = 0
+    for i in order:
+        spec = specs[i]
+        name = f"m21_{part}_{_seed(spec) % 10**8:08d}"
+        meta_p = out / f"{name}.json"
+        if meta_p.is_file():
+            m = json.loads(meta_p.read_text())["meter"]
+            done[m] += 1
+            continue
+        if all(done[m] >= quota[m] for m in quota) or new >= max_new:
+            break
+        work = scores.load(spec)
+        if work is None or done[work.meter] >= quota[work.meter]:
+            continue
+        rng = np.random.default_rng(_seed("render", spec, part))
+        try:
+            y, b, p, meta = render_work(work, part, seconds, rng)
+        except Exception as e:  # noqa: BLE001 - one work that fails to render is skipped
+            print(f"skipping {spec}: {e}", file=sys.stderr)
+            continue
+        if b.size < 8:
+            continue
+        meta["seed"] = _seed("render", spec, part)
+        _write_item(out, name, y, b, p, meta)
+        done[work.meter] += 1
+        new += 1
+        print(f"{name} {spec} meter {work.meter} {meta['bpm']} BPM", file=sys.stderr, flush=True)
+    return new
+
+
+def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    """(start, end) index pairs of the True runs of a boolean array."""
+    d = np.diff(np.concatenate([[0], mask.astype(np.int8), [0]]))
+    return list(zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1), strict=True))
+
+
+def build_ballroom(out: Path) -> int:
+    """Label files for the ballroom training pieces: beats where the labels' grid and our
+    offline tracker agree (position 0: the bar phase is not used), the rest unlabelled."""
+    from learn2dance.offline.training.beat_activation import (
+        ballroom_grid,
+        ballroom_items,
+        grid_labels,
+    )
+    from learn2dance.realtime.audio.files import load_audio
+    from learn2dance.realtime.beats.frontend import ONSET_DELAY_FRAMES
+    from learn2dance.realtime.beats.offline import track_offline
+
+    new = 0
+    fps = 100.0
+    for name, mp3, entry in ballroom_items(DATA):
+        if split.ballroom_part(name) != "train" or (out / f"bal_{name}.json").is_file():
+            continue
+        y, sr = load_audio(mp3, mono=True)
+        T = int(y.shape[0] / sr * fps)
+        lab = grid_labels(ballroom_grid(entry), track_offline(y, sr).beats, fps, T)
+        beats = np.array([(a + b - 1) / 2.0 for a, b in _runs(lab == 1)])
+        beats = (beats + 1.0 - ONSET_DELAY_FRAMES) / fps
+        gaps = [(a / fps, b / fps) for a, b in _runs(lab < 0)]
+        meta = {
+            "source": "ballroom",
+            "part": "train",
+            "meter": 3 if name[0] == "W" else 4,
+            "shared_audio": str(mp3.relative_to(DATA)),
+            "labelled_beats": int(beats.size),
+        }
+        _write_item(out, f"bal_{name}", None, beats, np.zeros(beats.size, int), meta, gaps)
+        new += 1
+        print(f"bal_{name}: {beats.size} beats labelled", file=sys.stderr, flush=True)
+    return new
+
+
+def build_synth(out: Path, count: int, seconds: float) -> int:
+    """``count`` synthetic training tracks (seeds 1000 + i), augmented."""
+    from learn2dance.offline.beatdata import augment
+    from learn2dance.realtime.beats.synthetic import synth_track
+
+    new = 0
+    for i in range(count):
+        name = f"syn_{i:04d}"
+        if (out / f"{name}.json").is_file():
+            continue
+        rng = np.random.default_rng(1000 + i)
+        m = int(rng.choice([2, 3, 4]))
+        bpm = float(rng.uniform(70, 170))
+        bars = int(np.ceil(seconds * bpm / 60.0 / m)) + 1
+        kw: dict = {"syncopation": bool(i % 2)}
+        if rng.random() < 0.3:
+            kw["bpm_end"] = bpm * float(rng.uniform(0.85, 1.15))
+        tr = synth_track(SR, meter=m, bpm=bpm, bars=bars, seed=1000 + i, **kw)
+        y, b, p = _cut(tr.y, tr.beats, tr.positions, seconds, rng)
+        y, info = augment.augment(y, SR, rng)
+        meta = {"source": "synth", "part": "train", "meter": m, "bpm": round(bpm, 2)}
+        meta |= {"seed": 1000 + i, "augment": info, **kw}
+        _write_item(out, name, y, b, p, meta)
+        new += 1
+    return new
+
+
+def write_manifest(out: Path) -> Path:
+    """``manifest.json``: every item's metadata, sorted by name."""
+    items = [json.loads(p.read_text()) for p in sorted(out.glob("*.json"))]
+    items = [it for it in items if "source" in it]
+    p = out / "manifest.json"
+    p.write_text(json.dumps({"sample_rate": SR, "items": items}, indent=1) + "\n")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    ap.add_argument("--out", type=Path, required=True, help="folder of the set (not in git)")
+    ap.add_argument("--source", choices=["music21", "ballroom", "synth"], required=True)
+    ap.add_argument("--part", choices=["train", "dev", "test"], default="train")
+    ap.add_argument("--count", type=int, default=300, help="items of this part (music21, synth)")
+    ap.add_argument("--seconds", type=float, default=30.0, help="longest item (s)")
+    ap.add_argument("--max-new", type=int, default=10**9, help="stop after this many new items")
+    args = ap.parse_args(argv)
+    args.out.mkdir(parents=True, exist_ok=True)
+    t0 = time.time()
+    if args.source == "music21":
+        n = build_music21(args.out, args.part, args.count, args.seconds, args.max_new)
+    elif args.source == "ballroom":
+        n = build_ballroom(args.out)
+    else:
+        n = build_synth(args.out, args.count, args.seconds)
+    write_manifest(args.out)
+    print(f"{n} new items in {time.time() - t0:.0f} s; manifest {args.out / 'manifest.json'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

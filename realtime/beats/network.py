@@ -1,0 +1,139 @@
+"""The beat / downbeat network, run by numpy: input normalisation, a stack of
+unidirectional GRU layers (PyTorch's ``nn.GRU`` equations, gate order r, z, n) and a
+linear layer with a softmax over (none, beat, downbeat).
+
+Causal by construction: the state after frame t depends on frames 0..t only.
+:meth:`BeatNetwork.step` runs one frame with the state kept (the live path, no allocation),
+:meth:`BeatNetwork.run` a whole sequence from the reset state; both give the same numbers.
+
+Weights file (``.npz``, no pickles): ``schema_version``, ``n_layers``, ``mean`` / ``std``
+(80,), per layer ``l{i}_w_ih`` (3H, in), ``l{i}_w_hh`` (3H, H), ``l{i}_b_ih``,
+``l{i}_b_hh`` (3H,), ``out_w`` (3, H), ``out_b`` (3,), and a ``meta_json`` string (what
+trained it). ``learn2dance.offline.training.beat_network`` writes it.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+from scipy.special import expit as _expit
+
+from learn2dance.realtime.errors import ParameterError
+
+SCHEMA_VERSION = 1
+DEFAULT_PATH = Path(__file__).with_name("beat_network.npz")
+CLASSES = ("none", "beat", "downbeat")
+
+
+class BeatNetwork:
+    """Per-frame (none, beat, downbeat) probabilities from the 80 front-end features."""
+
+    def __init__(self, weights: dict) -> None:
+        try:
+            ver = int(np.asarray(weights["schema_version"]))
+            n_layers = int(np.asarray(weights["n_layers"]))
+            self.mean = np.asarray(weights["mean"], np.float32).reshape(-1)
+            std = np.asarray(weights["std"], np.float32).reshape(-1)
+            self.inv_std = 1.0 / np.maximum(std, 1e-6)
+            self.layers = []
+            for i in range(n_layers):
+                w_ih = np.asarray(weights[f"l{i}_w_ih"], np.float32)
+                w_hh = np.asarray(weights[f"l{i}_w_hh"], np.float32)
+                b_ih = np.asarray(weights[f"l{i}_b_ih"], np.float32).reshape(-1)
+                b_hh = np.asarray(weights[f"l{i}_b_hh"], np.float32).reshape(-1)
+                self.layers.append((w_ih, w_hh, b_ih, b_hh))
+            self.out_w = np.asarray(weights["out_w"], np.float32)
+            self.out_b = np.asarray(weights["out_b"], np.float32).reshape(-1)
+            meta = weights.get("meta_json", "{}")
+            self.meta = json.loads(str(np.asarray(meta)))
+        except KeyError as e:
+            raise ParameterError(f"BeatNetwork: weights lack {e.args[0]!r}") from None
+        if ver != SCHEMA_VERSION:
+            raise ParameterError(
+                f"BeatNetwork: schema_version {ver}, this code reads {SCHEMA_VERSION}"
+            )
+        self._check_shapes()
+        self.hidden = [w_hh.shape[1] for _, w_hh, _, _ in self.layers]
+        self._h = [np.zeros(h, np.float32) for h in self.hidden]
+        self._gi = [np.zeros(3 * h, np.float32) for h in self.hidden]
+        self._gh = [np.zeros(3 * h, np.float32) for h in self.hidden]
+        self._tmp = [np.zeros(h, np.float32) for h in self.hidden]
+        self._x = np.zeros(self.mean.size, np.float32)
+        self._logits = np.zeros(3, np.float32)
+        self.probs = np.zeros(3, np.float64)
+
+    def _check_shapes(self) -> None:
+        n_in = self.mean.size
+        if self.inv_std.size != n_in or not self.layers:
+            raise ParameterError("BeatNetwork: mean / std sizes differ or no GRU layer")
+        for i, (w_ih, w_hh, b_ih, b_hh) in enumerate(self.layers):
+            h = w_hh.shape[1]
+            if w_ih.shape != (3 * h, n_in) or w_hh.shape != (3 * h, h) or b_ih.size != 3 * h:
+                raise ParameterError(
+                    f"BeatNetwork: layer {i} shapes w_ih {w_ih.shape}, w_hh {w_hh.shape} "
+                    f"do not fit input {n_in}, hidden {h}"
+                )
+            if b_hh.size != 3 * h:
+                raise ParameterError(f"BeatNetwork: layer {i} b_hh has {b_hh.size} entries")
+            n_in = h
+        if self.out_w.shape != (3, n_in) or self.out_b.size != 3:
+            raise ParameterError(f"BeatNetwork: out_w {self.out_w.shape} does not fit {n_in}")
+
+    @classmethod
+    def load(cls, path: str | Path = DEFAULT_PATH) -> BeatNetwork:
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                w = {k: z[k] for k in z.files}
+        except (OSError, ValueError) as e:
+            raise ParameterError(f"BeatNetwork: cannot read {path}: {e}") from None
+        return cls(w)
+
+    def reset(self) -> None:
+        for h in self._h:
+            h[:] = 0.0
+
+    def step(self, features: np.ndarray) -> np.ndarray:
+        """One frame (80,) -> probabilities (3,) (none, beat, downbeat); keeps the state."""
+        x = self._x
+        np.subtract(features, self.mean, out=x)
+        x *= self.inv_std
+        for i, (w_ih, w_hh, b_ih, b_hh) in enumerate(self.layers):
+            h, gi, gh, tmp = self._h[i], self._gi[i], self._gh[i], self._tmp[i]
+            H = h.size
+            np.dot(w_ih, x, out=gi)
+            gi += b_ih
+            np.dot(w_hh, h, out=gh)
+            gh += b_hh
+            rz = gi[: 2 * H]
+            rz += gh[: 2 * H]
+            _expit(rz, out=rz)
+            n = gi[2 * H :]
+            np.multiply(rz[:H], gh[2 * H :], out=tmp)
+            n += tmp
+            np.tanh(n, out=n)
+            # h' = n + z (h - n)
+            np.subtract(h, n, out=tmp)
+            tmp *= rz[H:]
+            np.add(n, tmp, out=h)
+            x = h
+        z = self._logits
+        np.dot(self.out_w, x, out=z)
+        z += self.out_b
+        e = np.exp(z - z.max())
+        p = self.probs
+        p[:] = e / e.sum()
+        return p
+
+    def run(self, features: np.ndarray) -> np.ndarray:
+        """Probabilities (T, 3) of a whole sequence (T, 80) from the reset state: the same
+        arithmetic as :meth:`step` frame by frame (so bit-identical to the live path);
+        the state is left reset."""
+        self.reset()
+        out = np.zeros((features.shape[0], 3))
+        f = np.asarray(features, np.float32)
+        for t in range(f.shape[0]):
+            out[t] = self.step(f[t])
+        self.reset()
+        return out
