@@ -10,9 +10,10 @@ Sources (:mod:`~learn2dance.offline.beatdata.split` says which part each item is
   (:mod:`~learn2dance.offline.beatdata.augment`: EQ, reverb, noise, gain), cut to at most
   ``--seconds`` starting at a random point of the first bar. Exact beats and downbeats.
 - ``ballroom``: the training pieces of ``../shared/data/ballroom`` (no audio is copied:
-  the item names the file). Beats: the labels' grid where our offline tracker agrees with
-  it within 70 ms (``offline.training.beat_activation.grid_labels``), elsewhere unlabelled;
-  downbeats only for pieces with ``start_pos > 0`` (DATA.md), else beats without position.
+  the item names the file). Beats: the labels' grid fitted onto our offline tracker's
+  beats, where the two agree within 70 ms (:func:`ballroom_labels`), elsewhere
+  unlabelled; bar positions only for pieces with ``start_pos > 0`` (DATA.md) whose grid
+  the fit moved by less than a quarter beat, else beats without position.
 - ``synth``: the synthetic generator (seeds 1000 + i; the evaluation uses seeds 0-9),
   meters 2-4, 70-170 BPM, half syncopated, augmented as above.
 
@@ -99,10 +100,10 @@ def render_work(work, part: str, seconds: float, rng) -> tuple:
     swing = 0.5
     if work.beat_ql == 1.0 and rng.random() < 0.25:
         swing = float(rng.uniform(0.58, 0.67))
-    midi, bt, _ = render.perform(looped, allnotes, bpm, rng, swing=swing)
+    events, bt, _ = render.perform(looped, allnotes, bpm, rng, swing=swing)
     sfonts = (split.TEST_SOUNDFONT,) if part == "test" else split.TRAIN_SOUNDFONTS
     sf2 = str(sfonts[int(rng.integers(len(sfonts)))])
-    y = render.render_midi(midi, sf2, SR, reverb=bool(rng.random() < 0.3))
+    y = render.render_events(events, sf2, SR, reverb=bool(rng.random() < 0.3))
     pos = (np.arange(bt.size) % work.meter) + 1
     y, b, p = _cut(y, bt, pos, seconds, rng)
     y, info = augment.augment(y, SR, rng)
@@ -159,45 +160,57 @@ def build_music21(out: Path, part: str, count: int, seconds: float, max_new: int
     return new
 
 
-def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
-    """(start, end) index pairs of the True runs of a boolean array."""
-    d = np.diff(np.concatenate([[0], mask.astype(np.int8), [0]]))
-    return list(zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1), strict=True))
+def ballroom_positions(entry: dict, meter: int) -> np.ndarray:
+    """Bar position (1..meter) of each labelled beat: figure starts are downbeats, then
+    every ``meter`` beats inside a figure."""
+    pos = []
+    for d in entry["durations"]:
+        pos += [j % meter + 1 for j in range(int(d))]
+    return np.array(pos, int)
+
+
+def ballroom_labels(entry: dict, tracked: np.ndarray, meter: int):
+    """(beat times, positions, unlabelled stretches) of a ballroom piece: the labels' grid
+    fitted onto our offline tracker's beats (``fit_grid``); a grid beat with no tracked
+    beat within 70 ms is unlabelled. Positions only where ``start_pos > 0`` and the fit
+    moved the grid by less than a quarter beat (else 0 = unknown)."""
+    from learn2dance.offline.training.beat_activation import ballroom_grid, fit_grid
+
+    grid = ballroom_grid(entry)
+    g, kept, offset = fit_grid(grid, tracked)
+    ibi = float(np.median(np.diff(grid)))
+    pos = ballroom_positions(entry, meter)[: grid.size]
+    if entry["start_pos"] <= 0 or abs(offset) > 0.25 * ibi:
+        pos = np.zeros(grid.size, int)
+    ok = ~np.isnan(kept)
+    gaps = [(float(t - ibi / 2), float(t + ibi / 2)) for t in g[~ok]]
+    return kept[ok], pos[ok], gaps
 
 
 def build_ballroom(out: Path) -> int:
-    """Label files for the ballroom training pieces: beats where the labels' grid and our
-    offline tracker agree (position 0: the bar phase is not used), the rest unlabelled."""
-    from learn2dance.offline.training.beat_activation import (
-        ballroom_grid,
-        ballroom_items,
-        grid_labels,
-    )
+    """Label files for the ballroom training pieces (:func:`ballroom_labels`)."""
+    from learn2dance.offline.training.beat_activation import ballroom_items
     from learn2dance.realtime.audio.files import load_audio
-    from learn2dance.realtime.beats.frontend import ONSET_DELAY_FRAMES
     from learn2dance.realtime.beats.offline import track_offline
 
     new = 0
-    fps = 100.0
     for name, mp3, entry in ballroom_items(DATA):
         if split.ballroom_part(name) != "train" or (out / f"bal_{name}.json").is_file():
             continue
         y, sr = load_audio(mp3, mono=True)
-        T = int(y.shape[0] / sr * fps)
-        lab = grid_labels(ballroom_grid(entry), track_offline(y, sr).beats, fps, T)
-        beats = np.array([(a + b - 1) / 2.0 for a, b in _runs(lab == 1)])
-        beats = (beats + 1.0 - ONSET_DELAY_FRAMES) / fps
-        gaps = [(a / fps, b / fps) for a, b in _runs(lab < 0)]
+        meter = 3 if name[0] == "W" else 4
+        beats, pos, gaps = ballroom_labels(entry, track_offline(y, sr).beats, meter)
         meta = {
             "source": "ballroom",
             "part": "train",
-            "meter": 3 if name[0] == "W" else 4,
+            "meter": meter,
             "shared_audio": str(mp3.relative_to(DATA)),
             "labelled_beats": int(beats.size),
+            "downbeats_used": bool(pos.any()),
         }
-        _write_item(out, f"bal_{name}", None, beats, np.zeros(beats.size, int), meta, gaps)
+        _write_item(out, f"bal_{name}", None, beats, pos, meta, gaps)
         new += 1
-        print(f"bal_{name}: {beats.size} beats labelled", file=sys.stderr, flush=True)
+        print(f"bal_{name}: {beats.size} beats, positions {bool(pos.any())}", file=sys.stderr)
     return new
 
 

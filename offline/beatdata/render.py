@@ -4,17 +4,14 @@ Performance (every choice from the caller's seeded generator): a tempo in beats 
 minute with a slow random-walk tempo curve (and sometimes a ritardando / accelerando),
 swing of the off-beat eighths (works whose beat is a quarter note), humanised onsets
 (+-jitter, the beat annotations stay on the performed grid) and velocities, General MIDI
-programs per part. The result is a standard MIDI file at 1 ms per tick, rendered by the
-``fluidsynth`` command (Debian package ``fluidsynth``) through a GM soundfont.
+programs per part. The resulting note events (also writable as a MIDI file at 1 ms per
+tick, :func:`midi_bytes`) are rendered by the
+FluidSynth library (pyfluidsynth; Debian package ``libfluidsynth3``) through a GM soundfont.
 """
 
 from __future__ import annotations
 
-import shutil
 import struct
-import subprocess
-import tempfile
-from pathlib import Path
 
 import numpy as np
 
@@ -83,8 +80,9 @@ def midi_bytes(events: list[tuple[int, bytes]]) -> bytes:
 
 def perform(
     work: Work, notes: np.ndarray, bpm: float, rng: np.random.Generator, *, swing: float = 0.5
-) -> tuple[bytes, np.ndarray, float]:
-    """MIDI bytes, beat times (s, one per body beat) and the end time (s) of a performance."""
+) -> tuple[list[tuple[int, bytes]], np.ndarray, float]:
+    """MIDI events (time in ms, message), beat times (s, one per body beat) and the end
+    time (s) of a performance (``midi_bytes`` makes a MIDI file of the events)."""
     spb = tempo_curve(work.n_beats, bpm, rng)
     bt = beat_times(spb, lead_in_s=float(rng.uniform(0.2, 1.5)))
     jitter = float(rng.uniform(0.0, 0.012))
@@ -110,27 +108,47 @@ def perform(
         t0, t1 = int(round(1e3 * max(on[i], 0.0))), int(round(1e3 * off[i]))
         ev.append((t0, bytes([0x90 | c, pitch, int(vel[i])])))
         ev.append((t1, bytes([0x80 | c, pitch, 0])))
-    return midi_bytes(ev), bt[:-1], float(bt[-1])
+    return ev, bt[:-1], float(bt[-1])
 
 
-def fluidsynth_available() -> bool:
-    return shutil.which("fluidsynth") is not None
+_SYNTHS: dict = {}
 
 
-def render_midi(midi: bytes, soundfont: str, sr: int, *, reverb: bool = False) -> np.ndarray:
-    """Render MIDI bytes through ``soundfont`` with the ``fluidsynth`` command: mono float32."""
-    import soundfile as sf
+def _synth(soundfont: str, sr: int):
+    """A FluidSynth instance with ``soundfont`` loaded, kept per (soundfont, rate): loading
+    a compressed .sf3 takes many seconds, rendering a piece well under one."""
+    key = (soundfont, int(sr))
+    if key not in _SYNTHS:
+        import fluidsynth
 
-    with tempfile.TemporaryDirectory() as d:
-        mid, wav = Path(d) / "in.mid", Path(d) / "out.wav"
-        mid.write_bytes(midi)
-        cmd = [
-            "fluidsynth", "-ni", "-q", "-g", "0.5", "-r", str(sr), "-F", str(wav), "-T", "wav",
-            "-o", f"synth.reverb.active={'1' if reverb else '0'}", "-o", "synth.chorus.active=0",
-            soundfont, str(mid),
-        ]  # fmt: skip
-        subprocess.run(cmd, check=True, capture_output=True, timeout=300)
-        y, got = sf.read(wav, dtype="float32", always_2d=True)
-    if got != sr:
-        raise RuntimeError(f"fluidsynth wrote {got} Hz, asked for {sr}")
-    return y.mean(axis=1)
+        syn = fluidsynth.Synth(samplerate=float(sr), gain=0.5)
+        _SYNTHS[key] = (syn, syn.sfload(soundfont))
+    return _SYNTHS[key]
+
+
+def render_events(
+    events: list[tuple[int, bytes]], soundfont: str, sr: int, *, reverb: bool = False
+) -> np.ndarray:
+    """Render (ms, message) note-on / note-off / program-change events through
+    ``soundfont`` (pyfluidsynth), with a 2 s tail: mono float32 at ``sr``."""
+    syn, sfid = _synth(soundfont, sr)
+    syn.system_reset()
+    syn.set_reverb(roomsize=0.5, damping=0.3, width=0.8, level=0.6 if reverb else 0.0)
+    for ch in range(16):
+        syn.program_select(ch, sfid, 128 if ch == 9 else 0, 0)
+    chunks, now = [], 0
+    for t_ms, msg in sorted(events, key=lambda e: (e[0], e[1][0] & 0xF0 != 0x80)):
+        n = int(round(t_ms * sr / 1000.0)) - now
+        if n > 0:
+            chunks.append(syn.get_samples(n))
+            now += n
+        kind, ch = msg[0] & 0xF0, msg[0] & 0x0F
+        if kind == 0x90:
+            syn.noteon(ch, msg[1], msg[2])
+        elif kind == 0x80:
+            syn.noteoff(ch, msg[1])
+        elif kind == 0xC0:
+            syn.program_select(ch, sfid, 128 if ch == 9 else 0, msg[1])
+    chunks.append(syn.get_samples(int(2.0 * sr)))
+    y = np.concatenate(chunks).astype(np.float32).reshape(-1, 2).mean(axis=1)
+    return y / 32768.0

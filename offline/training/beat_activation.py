@@ -77,13 +77,10 @@ def _nearest(beats: np.ndarray, g: np.ndarray) -> np.ndarray:
     return np.where(np.abs(beats[j - 1] - g) < np.abs(beats[j] - g), beats[j - 1], beats[j])
 
 
-def grid_labels(grid: np.ndarray, beats: np.ndarray, fps: float, T: int) -> np.ndarray:
-    """Labels from an approximate uniform beat grid and tracked beats (see module doc)."""
-    lab = np.full(T, -1, np.int8)
-    if beats.size < 3 or grid.size < 3:
-        return lab
-    if abs(np.median(np.diff(grid)) / np.median(np.diff(beats)) - 1.0) < 0.06:
-        return labels_from_beats(beats, fps, T)
+def fit_grid(grid: np.ndarray, beats: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+    """Move and stretch an approximate uniform beat grid onto tracked beats: returns the
+    fitted grid, per grid beat the tracked beat within 70 ms of it (NaN where none) and
+    the offset (s) the search moved the grid by."""
     r0 = grid - grid[0]
     best = (-1, 0.0, 1.0)
     for sc in np.linspace(0.97, 1.03, 61):
@@ -102,7 +99,17 @@ def grid_labels(grid: np.ndarray, beats: np.ndarray, fps: float, T: int) -> np.n
         co = np.linalg.lstsq(A, k[ok], rcond=None)[0]
         g = co[0] + co[1] * grid
     k = _nearest(beats, g)
-    kept = np.where(np.abs(k - g) < 0.07, k, np.nan)
+    return g, np.where(np.abs(k - g) < 0.07, k, np.nan), float(best[1])
+
+
+def grid_labels(grid: np.ndarray, beats: np.ndarray, fps: float, T: int) -> np.ndarray:
+    """Labels from an approximate uniform beat grid and tracked beats (see module doc)."""
+    lab = np.full(T, -1, np.int8)
+    if beats.size < 3 or grid.size < 3:
+        return lab
+    if abs(np.median(np.diff(grid)) / np.median(np.diff(beats)) - 1.0) < 0.06:
+        return labels_from_beats(beats, fps, T)
+    _, kept, _ = fit_grid(grid, beats)
     for a, b in zip(kept[:-1], kept[1:], strict=True):
         if np.isnan(a) or np.isnan(b):
             continue

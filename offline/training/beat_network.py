@@ -260,7 +260,7 @@ def train(args) -> dict:
             loss.backward()
             torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
             opt.step()
-            tl.append(float(loss))
+            tl.append(float(loss.detach()))
         model.eval()
         dl = dev_loss(model, dev, mean, std)
         state["epoch"] += 1

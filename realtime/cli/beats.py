@@ -154,10 +154,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--activation",
         default=None,
-        metavar="learned|flux|NPZ",
-        help="beat activation: learned (the shipped MLP on the band flux; online default), "
-        "flux (the hand-made broadband flux; offline default) or a weights .npz trained with "
-        "python -m learn2dance.offline.training.beat_activation",
+        metavar="network|learned|flux|NPZ",
+        help="online: network (the network + bar-pointer tracker, realtime/beats/neural.py), "
+        "or the classic tracker with the activation learned (a small MLP on the band flux), "
+        "flux (the hand-made broadband flux) or a weights .npz from "
+        "python -m learn2dance.offline.training.beat_activation; the default is "
+        "realtime/beats/factory.py's DEFAULT_ACTIVATION. Offline: learned, flux (default) or NPZ",
     )
     p.add_argument("--json", required=True, metavar="OUT", help="output JSON file")
     p.set_defaults(func=run)
@@ -165,12 +167,18 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from learn2dance.realtime.audio.files import load_audio
+    from learn2dance.realtime.beats.factory import DEFAULT_ACTIVATION, NETWORK
     from learn2dance.realtime.errors import L2DError
     from learn2dance.realtime.paths import check_output_path
 
     check_output_path(args.json, kind="file", option="--json")
     kw, meter = tracker_settings(args)
-    activation = args.activation or ("flux" if args.mode == "offline" else "learned")
+    activation = args.activation or ("flux" if args.mode == "offline" else DEFAULT_ACTIVATION)
+    if args.mode == "offline" and activation == NETWORK:
+        raise L2DError(
+            "l2d beats: --activation network is online only (the offline mode "
+            "takes learned, flux or a weights .npz)"
+        )
     y, sr = load_audio(args.audio, mono=False)
     dur = y.shape[0] / sr
     t0 = time.perf_counter()
@@ -252,9 +260,9 @@ def beats_online(
     progress line on stderr every 2 s)."""
     import numpy as np
 
-    from learn2dance.realtime.beats.tracker import BeatTracker
+    from learn2dance.realtime.beats.factory import make_live_tracker
 
-    bt = BeatTracker(
+    bt = make_live_tracker(
         sr,
         meter=meter,
         channels=1 if y.ndim == 1 else y.shape[1],

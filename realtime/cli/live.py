@@ -161,11 +161,13 @@ def _add_decoder_options(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--beat-activation",
-        default="learned",
-        metavar="learned|flux|NPZ",
-        help="the live beat tracker's activation: learned (default: a small MLP on the band "
-        "flux, weights shipped for 44.1/48 kHz and for 22.05 kHz), flux (the hand-made "
-        "broadband flux) or a weights .npz from python -m learn2dance.offline.training.beat_activation",
+        default=None,
+        metavar="network|learned|flux|NPZ",
+        help="the live beat tracker: network (the network + bar-pointer tracker), or the "
+        "classic tracker with the activation learned (a small MLP on the band flux), flux "
+        "(the hand-made broadband flux) or a weights .npz from python -m "
+        "learn2dance.offline.training.beat_activation (default: "
+        "realtime/beats/factory.py DEFAULT_ACTIVATION)",
     )
     p.add_argument(
         "--lookahead",
@@ -337,6 +339,7 @@ def check_args(args: argparse.Namespace) -> None:
 
 def engine_config(args: argparse.Namespace) -> Any:
     """The :class:`~.engine.EngineConfig` of the command line."""
+    from learn2dance.realtime.beats.factory import DEFAULT_ACTIVATION
     from learn2dance.realtime.engine.engine import EngineConfig
 
     return EngineConfig(
@@ -348,7 +351,7 @@ def engine_config(args: argparse.Namespace) -> Any:
         pose_thread=args.pose_thread,
         model_tempo=args.model_tempo,
         beat_accent=args.beat_accent,
-        beat_activation=args.beat_activation,
+        beat_activation=args.beat_activation or DEFAULT_ACTIVATION,
     )
 
 

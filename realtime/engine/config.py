@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from learn2dance.realtime.beats.factory import DEFAULT_ACTIVATION
 from learn2dance.realtime.choreography.online_decoder import normalise_mode
 from learn2dance.realtime.errors import ParameterError
 from learn2dance.realtime.motion.figure_models import DEFAULT_BEAT_ACCENT, check_beat_accent
@@ -37,9 +38,10 @@ class EngineConfig:
     #: centre the beat tracker's tempo prior on the tempo the model was trained at
     #: (``--no-model-tempo`` turns it off: the tracker's default 110 BPM / 0.8 octave)
     model_tempo: bool = True
-    #: the live beat tracker's activation: "learned" (default), "flux" (hand-made) or a
-    #: weights .npz (``--beat-activation``)
-    beat_activation: str = "learned"
+    #: the live beat tracker: "network" (the network + bar-pointer tracker), or the classic
+    #: tracker's activation "learned", "flux" (hand-made) or a weights .npz
+    #: (``--beat-activation``; default ``beats.factory.DEFAULT_ACTIVATION``)
+    beat_activation: str = DEFAULT_ACTIVATION
     #: after ``/l2d/resume`` the avatar blends from the held pose into the dance over this
     #: long (s of audio; 0 = snap back at once)
     resume_blend_s: float = 0.3

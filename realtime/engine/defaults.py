@@ -11,21 +11,22 @@ from learn2dance.realtime.errors import ModelError
 
 
 def default_tracker(model: DanceModel, cfg: EngineConfig) -> Tracker:
-    """The live ``BeatTracker`` for ``model``: the meter estimated among the model's meters
+    """The live tracker for ``model`` (``cfg.beat_activation``: ``network`` = the network +
+    bar-pointer tracker, else ``BeatTracker`` with that activation): the meter estimated among the model's meters
     (multi-meter models, and a meter the tracker cannot follow, e.g. a 5/4 corpus, among
     2, 3, 4 as ``l2d synth`` does), the tempo prior of the model's training tempo."""
-    from learn2dance.realtime.beats.tracker import BeatTracker
+    from learn2dance.realtime.beats.factory import make_live_tracker
 
     kwargs = model.tracker_kwargs(cfg.model_tempo)
     if model.multi_meter:
-        return BeatTracker(
+        return make_live_tracker(
             int(model.sample_rate),
             meter=None,
             meters=model.tracked_meters,
             activation=cfg.beat_activation,
             **kwargs,
         )
-    return BeatTracker(
+    return make_live_tracker(
         int(model.sample_rate),
         meter=model.meter if model.meter in TRACKED_METERS else None,
         activation=cfg.beat_activation,

@@ -29,10 +29,24 @@ from learn2dance.realtime.beats.synthetic import synth_track  # noqa: E402
 from learn2dance.realtime.beats.tracker import BeatTracker  # noqa: E402
 
 
+def make_tracker(kind: str, sr: int, activation: str):
+    """``new``: the network + bar-pointer tracker; ``old``: ``BeatTracker``."""
+    if kind == "new":
+        from learn2dance.realtime.beats.neural import NeuralBeatTracker
+
+        return NeuralBeatTracker(sr)
+    return BeatTracker(sr, activation=activation)
+
+
 def bench(
-    y: np.ndarray, sr: int, block: int, repeats: int = 1, activation: str = "learned"
+    y: np.ndarray,
+    sr: int,
+    block: int,
+    repeats: int = 1,
+    activation: str = "learned",
+    tracker: str = "new",
 ) -> dict:
-    bt = BeatTracker(sr, activation=activation)
+    bt = make_tracker(tracker, sr, activation)
     costs = []
     cpu_costs = []
     total = 0.0
@@ -85,18 +99,25 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--activation", default="learned", help="learned (default), flux or a weights .npz"
     )
+    ap.add_argument(
+        "--tracker",
+        choices=["new", "old"],
+        default="new",
+        help="new: network + bar pointer (NeuralBeatTracker, default); old: BeatTracker",
+    )
     ap.add_argument("--json", default=None, help="write results here")
     args = ap.parse_args(argv)
     bars = int(args.seconds * 120 / 60 / 4) + 1
     tr = synth_track(args.sr, meter=4, bpm=120, bars=bars, seed=1)
     y = tr.y[: int(args.seconds * args.sr)]
-    rows = [bench(y, args.sr, args.block, activation=args.activation)]
+    kw = {"activation": args.activation, "tracker": args.tracker}
+    rows = [bench(y, args.sr, args.block, **kw)]
     for blk in (64, 4096):
         if blk != args.block:
-            rows.append(bench(y, args.sr, blk, activation=args.activation))
+            rows.append(bench(y, args.sr, blk, **kw))
     print(
         f"# bench_beats: {platform.processor() or platform.machine()}, python {platform.python_version()}, "
-        f"{os.cpu_count()} cpus, load avg {os.getloadavg()[0]:.2f}, activation {args.activation}"
+        f"{os.cpu_count()} cpus, load avg {os.getloadavg()[0]:.2f}, tracker {args.tracker}"
     )
     print(
         "| sr | block | audio s | RTF wall | RTF thread CPU | median us/block | p99 us/block "
@@ -116,12 +137,13 @@ def main(argv: list[str] | None = None) -> int:
         from tests.benchmarks.record import figure, write
 
         r = rows[0]
-        tag = f"{r['sr']} Hz, {r['block']}-sample blocks, activation {args.activation}"
+        what = "network + bar pointer" if args.tracker == "new" else f"old, {args.activation}"
+        tag = f"{r['sr']} Hz, {r['block']}-sample blocks, tracker {what}"
         figs = [
             figure(
                 f"real-time factor, wall clock ({tag})",
                 r["rtf"],
-                readme=args.activation == "learned",
+                readme=args.tracker == "new",
             ),
             figure(f"real-time factor, thread CPU ({tag})", r["rtf_cpu"]),
             figure("median cost per block", r["block_cost_us"]["median"] / 1e3, "ms", digits=3),

@@ -145,7 +145,12 @@ def _madmom_signal(y, sr):
     onnxruntime.set_default_logger_severity(3)
     from madmom.audio.signal import Signal
 
-    return Signal(_mono(y), sample_rate=sr)
+    x = _mono(y)
+    if sr != 44100:  # madmom's models run at 44.1 kHz (it would call ffmpeg to resample)
+        import soxr
+
+        x = soxr.resample(x, sr, 44100).astype(np.float32)
+    return Signal(x, sample_rate=44100)
 
 
 def m_madmom_online(y, sr, meter, given):
@@ -263,7 +268,33 @@ def ds_rendered(parts, folder: Path | None) -> list[Item]:
 
 
 # ----------------------------------------------------------------------------- run
-def evaluate(items: list[Item], methods: list[str]) -> list[dict]:
+#: reference methods whose results may be reused from ``--cache`` (they never change)
+CACHEABLE = ("librosa", "madmom_online", "madmom_downbeat")
+
+
+def _cached(cache: Path | None, method: str, it: Item, fn, given: bool):
+    """Run a method, or read its beats from the cache (reference methods only; keyed by
+    the method, the file and a hash of its audio)."""
+    if cache is None or method not in CACHEABLE:
+        return fn(it.y, it.sr, it.meter, given)
+    import hashlib
+
+    h = hashlib.sha256(np.ascontiguousarray(it.y).tobytes()).hexdigest()[:16]
+    p = cache / f"{method}_{h}.json"
+    if p.is_file():
+        d = json.loads(p.read_text())
+        return np.array(d["b"]), None if d["d"] is None else np.array(d["d"]), d["m"]
+    b, d, m = fn(it.y, it.sr, it.meter, given)
+    cache.mkdir(parents=True, exist_ok=True)
+    p.write_text(
+        json.dumps(
+            {"b": list(map(float, b)), "d": None if d is None else list(map(float, d)), "m": m}
+        )
+    )
+    return b, d, m
+
+
+def evaluate(items: list[Item], methods: list[str], cache: Path | None = None) -> list[dict]:
     rows = []
     for k, it in enumerate(items):
         row = {"file": it.name, "part": it.part, "meter": it.meter, "duration_s": None}
@@ -273,7 +304,7 @@ def evaluate(items: list[Item], methods: list[str]) -> list[dict]:
             if given and it.meter not in (2, 3, 4):
                 continue
             t0 = time.perf_counter()
-            b, d, est_meter = fn(it.y, it.sr, it.meter, given)
+            b, d, est_meter = _cached(cache, m, it, fn, given)
             sc = field_scores(it.ref, b, it.ref_db, d)
             sc["meter"] = est_meter
             sc["meter_correct"] = (
@@ -352,6 +383,12 @@ def main(argv: list[str] | None = None) -> int:
     )
     ap.add_argument("--rendered", type=Path, default=None, help="the set builder's folder")
     ap.add_argument("--limit", type=int, default=None, help="first N files per set")
+    ap.add_argument(
+        "--cache",
+        type=Path,
+        default=None,
+        help="reuse the reference methods' beats (librosa, madmom) from this folder",
+    )
     ap.add_argument("--json", default=None, help="write a results record here")
     args = ap.parse_args(argv)
     loaders = {
@@ -367,7 +404,7 @@ def main(argv: list[str] | None = None) -> int:
             sel = [it for it in items if it.part == part]
             if not sel:
                 continue
-            rows = evaluate(sel, args.methods)
+            rows = evaluate(sel, args.methods, args.cache)
             results[f"{ds} {part}"] = {"rows": rows, "summary": summarise(rows, args.methods)}
     print_tables(results, args.methods)
     if args.json:
