@@ -250,17 +250,61 @@ def write_manifest(out: Path) -> Path:
     return p
 
 
+def summary(out: Path, names: list[str] | None = None) -> str:
+    """A markdown table of the set (or of the items ``names``, e.g. the ones that trained
+    a weights file): items, minutes and meters per source and part."""
+    import soundfile as sf
+
+    man = json.loads((out / "manifest.json").read_text())
+    keep = None if names is None else set(names)
+    rows: dict = {}
+    for it in man["items"]:
+        if keep is not None and it["name"] not in keep:
+            continue
+        if "audio" in it:
+            dur = sf.info(str(out / it["audio"])).duration
+        else:
+            dur = sf.info(str(DATA / it["shared_audio"])).duration
+        r = rows.setdefault((it["source"], it["part"]), {"n": 0, "s": 0.0, "m": {}})
+        r["n"] += 1
+        r["s"] += dur
+        r["m"][it["meter"]] = r["m"].get(it["meter"], 0) + 1
+    lines = ["| source | part | items | minutes | meter 2 / 3 / 4 |", "|---|---|---|---|---|"]
+    for (src, part), r in sorted(rows.items()):
+        ms = " / ".join(str(r["m"].get(m, 0)) for m in (2, 3, 4))
+        lines.append(f"| {src} | {part} | {r['n']} | {r['s'] / 60:.1f} | {ms} |")
+    return "\n".join(lines)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     ap.add_argument("--out", type=Path, required=True, help="folder of the set (not in git)")
-    ap.add_argument("--source", choices=["music21", "ballroom", "synth"], required=True)
+    ap.add_argument("--source", choices=["music21", "ballroom", "synth"], default=None)
+    ap.add_argument(
+        "--summary",
+        nargs="?",
+        const="",
+        default=None,
+        metavar="WEIGHTS",
+        help="print a table of the set (or of the items that trained WEIGHTS .npz) and exit",
+    )
     ap.add_argument("--part", choices=["train", "dev", "test"], default="train")
     ap.add_argument("--count", type=int, default=300, help="items of this part (music21, synth)")
     ap.add_argument("--seconds", type=float, default=30.0, help="longest item (s)")
     ap.add_argument("--max-new", type=int, default=10**9, help="stop after this many new items")
     args = ap.parse_args(argv)
+    if args.summary is not None:
+        names = None
+        if args.summary:
+            from learn2dance.realtime.beats.network import BeatNetwork
+
+            names = BeatNetwork.load(args.summary).meta["train_items"]
+        print(summary(args.out, names))
+        return 0
+    if args.source is None:
+        ap.error("--source is required (or --summary)")
     args.out.mkdir(parents=True, exist_ok=True)
     t0 = time.time()
     if args.source == "music21":

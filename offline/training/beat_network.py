@@ -247,7 +247,11 @@ def train(args) -> dict:
         "seed": args.seed,
         "train_frames": int(sum(F.shape[0] for _, F, _ in tr)),
     }
+    start = time.time()
     for _ in range(args.epochs):
+        if args.max_minutes and time.time() - start > 60.0 * args.max_minutes:
+            print(f"stopping: --max-minutes {args.max_minutes} reached", flush=True)
+            break
         t0 = time.time()
         lr = args.lr * (0.5 ** (state["epoch"] // args.halve_every))
         for g in opt.param_groups:
@@ -293,6 +297,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--lr", type=float, default=3e-3)
     ap.add_argument("--halve-every", type=int, default=10, help="epochs per halving of lr")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument(
+        "--max-minutes", type=float, default=0.0, help="start no epoch after this (0 = no limit)"
+    )
     args = ap.parse_args(argv)
     args.work.mkdir(parents=True, exist_ok=True)
     st = train(args)

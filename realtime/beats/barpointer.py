@@ -76,6 +76,8 @@ class BarPointer:
             lp = -0.5 * (np.log2(self.bpm_of_tempo / tempo_prior_bpm) / tempo_prior_octaves) ** 2
         else:
             lp = np.zeros(self.n_tempi)
+        #: the tempo prior's density per tempo (not normalised)
+        self.tempo_prior = np.exp(lp)
         fp = np.exp(prior_strength * lp / self.fps)[self.tempo_of]
         #: per-frame tempo prior, one row per state, shifted by one row: ``fp_shift[i]`` is
         #: the weight of the state that row i of the belief moves into

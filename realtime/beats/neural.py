@@ -16,10 +16,11 @@ Method (live, :class:`NeuralBeatTracker`, same interface as
    hopped across it), at least 0.6 periods after the last one, dated to its phase-0
    frame; its bar position is the most probable beat-in-bar of the reported meter; the
    reported meter changes when another holds twice its posterior mass.
-5. **Silence** (window below -60 dBFS, e.g. the digital silence between the clicks of a
-   click track, a pause, the end of a song): the filter predicts through it without
-   evidence and emits no beat in it; after ``hold_s`` of quiet the phase is forgotten
-   progressively (time constant 1 s), the tempo kept, and tracking resumes with sound.
+5. **Silence** (window below -60 dBFS): no beat is emitted in a quiet frame. Quiet up to
+   ``gap_bridge_s`` after sound (the digital silence between the clicks of a click track,
+   a short pause) still carries the network's evidence; longer quiet carries none (the
+   filter only predicts, the tempo is held), and after ``hold_s`` of quiet the phase is
+   forgotten progressively (time constant 1 s); tracking resumes with sound.
 
 Latency: a beat is emitted on the frame whose window is centred on it, i.e. half a
 window (23.2 ms, :attr:`NeuralBeatTracker.latency_s`) after the beat, plus the wait until
@@ -63,9 +64,17 @@ class NeuralBeatTracker:
     meters : the meters estimated among (default 2, 3, 4)
     channels : 1, or more (blocks (n, channels), averaged)
     min_bpm, max_bpm : tempo range (default 55..215)
-    tempo_prior_bpm, tempo_prior_octaves : log-normal tempo prior (default 120 BPM, 1.0
-        octave; the live engine narrows it around a model's training tempo)
+    tempo_prior_bpm, tempo_prior_octaves : log-normal tempo prior (default 120 BPM, 0.5
+        octave; the live engine centres it on a model's training tempo)
+    transition_lambda : tempo-change stiffness per beat (default 100)
+    obs_lambda : a non-beat state's likelihood is p(none) / (obs_lambda - 1) (default 24)
+    mix : uniform mixing per frame (default 1e-11: the floor under dead hypotheses)
+    (the defaults of the last four were chosen on the dev renders and dev ballroom pieces,
+    ``tests/benchmarks/eval_beats_field.py``)
     hold_s : seconds of quiet before the phase is progressively forgotten (default 2)
+    gap_bridge_s : quiet frames up to this long after sound still carry the network's
+        evidence (so beats placed in the digital silence between clicks count against a
+        hypothesis), longer quiet carries none (the tempo is held); default 1.2 s
     weights : a network ``.npz`` (default the shipped ``beat_network.npz``)
     """
 
@@ -79,11 +88,13 @@ class NeuralBeatTracker:
         min_bpm: float = 55.0,
         max_bpm: float = 215.0,
         tempo_prior_bpm: float = 120.0,
-        tempo_prior_octaves: float = 1.0,
+        tempo_prior_octaves: float = 0.5,
         transition_lambda: float = 100.0,
+        obs_lambda: float = 24.0,
+        mix: float = 1e-11,
         hold_s: float = 2.0,
+        gap_bridge_s: float = 1.2,
         weights: str | Path | None = None,
-        **_ignored,
     ) -> None:
         self._meters = _candidate_meters(meters, "NeuralBeatTracker")
         _check_settings(
@@ -92,6 +103,11 @@ class NeuralBeatTracker:
         self.sample_rate = int(sample_rate)
         self.channels = int(channels)
         self.hold_s = float(hold_s)
+        if not gap_bridge_s >= 0:
+            raise ParameterError(
+                f"NeuralBeatTracker: gap_bridge_s must be >= 0, got {gap_bridge_s}"
+            )
+        self._bridge_frames = int(round(float(gap_bridge_s) * self._fe_fps(sample_rate)))
         self._fe = LogFilterbankFrontend(self.sample_rate)
         self.fps = self._fe.fps
         self.latency_s = self._fe.latency_s
@@ -102,12 +118,20 @@ class NeuralBeatTracker:
             transition_lambda=transition_lambda,
             tempo_prior_bpm=tempo_prior_bpm,
             tempo_prior_octaves=tempo_prior_octaves,
+            obs_lambda=obs_lambda,
+            mix=mix,
         )
         self._meter_arg = meter
         self._silence_energy = 10.0 ** (SILENCE_DB / 10.0)
         self._buf = np.zeros(4096, np.float32)
         self._bp = self._make_filter(meter)
         self.reset()
+
+    @staticmethod
+    def _fe_fps(sample_rate: int) -> float:
+        from learn2dance.realtime.beats.logfb import frame_params
+
+        return int(sample_rate) / frame_params(int(sample_rate))[0]
 
     def _make_filter(self, meter: int | None) -> BarPointer:
         meters = self._meters if meter is None else (meter,)
@@ -134,6 +158,11 @@ class NeuralBeatTracker:
     @property
     def meter(self) -> int:
         return int(self._meter)
+
+    @property
+    def meters(self) -> tuple[int, ...]:
+        """The meters the bar pointer follows (one when the meter is given)."""
+        return tuple(self._bp.meters)
 
     def set_meter(self, meter: int | None) -> None:
         """Fix the meter (2, 3, 4) or return to estimation (None); keeps tempo and phase."""
@@ -222,8 +251,9 @@ class NeuralBeatTracker:
         bp.predict()
         quiet = energy < self._silence_energy
         self._quiet = self._quiet + 1 if quiet else 0
-        if not quiet:
-            self._sound += 1
+        if self._sound or not quiet:
+            self._sound += 1  # frames since the first sound (the first-beat delay)
+        if not quiet or (self._sound and self._quiet <= self._bridge_frames):
             bp.observe(p_beat, p_down)
         else:
             if self._quiet > self.hold_s * self.fps:

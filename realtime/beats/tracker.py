@@ -506,6 +506,11 @@ class BeatTracker:
     def meter(self) -> int:
         return int(self._bar.meter)
 
+    @property
+    def meters(self) -> tuple[int, ...]:
+        """The meters the bar filter follows (one when the meter is given)."""
+        return tuple(self._bar.meters)
+
     def set_meter(self, meter: int | None) -> None:
         """Fix the meter (2, 3, 4) or return to estimation (None); keeps beat tracking."""
         if meter is not None and meter not in _METERS:

@@ -35,7 +35,8 @@ def test_cli_writes_json(wav, tmp_path, mode):
     late = b[b > tr.beats[0] + 4 * 2.0]
     late = late[late < tr.beats[-1] + 0.2]
     err = np.abs(late[:, None] - tr.beats[None, :]).min(axis=1)
-    assert late.size > 8 and np.all(err <= 0.02)
+    # offline (100 frames/s): 20 ms; online, the network tracker's 50 frames/s: 30 ms
+    assert late.size > 8 and np.all(err <= (0.03 if mode == "--online" else 0.02))
     if mode == "--online":
         assert d["latency_ms"]["declared"] > 0
         assert d["latency_ms"]["max"] <= 1e3 * 300 / 22050 + 50
@@ -113,7 +114,7 @@ def test_cli_activation_option(wav, tmp_path, capsys, mode):
     assert d["activation"] == "flux" and abs(d["tempo_bpm"] - 90) < 2
     assert main(["beats", str(p), mode, "--json", str(out)]) == 0
     assert json.loads(out.read_text())["activation"] == (
-        "learned" if mode == "--online" else "flux"
+        "network" if mode == "--online" else "flux"
     )
     bad = tmp_path / "none.npz"
     assert main(["beats", str(p), mode, "--activation", str(bad), "--json", str(out)]) == 1

@@ -317,17 +317,21 @@ def test_engine_tracker_uses_the_model_tempo_prior():
     ``model_tempo=False``); a model without one gets the tracker's generic prior."""
 
     def prior_peak(eng):
-        ss = eng.tracker._ss
+        # the network tracker's bar pointer (_bp) or the classic tracker's beat states (_ss)
+        ss = getattr(eng.tracker, "_bp", None) or eng.tracker._ss
         return float(ss.bpm_of_tempo[int(np.argmax(ss.tempo_prior))])
 
+    from learn2dance.realtime.beats.factory import DEFAULT_ACTIVATION
+
+    generic = 120.0 if DEFAULT_ACTIVATION == "network" else 110.0
     base = fake_model()
     m = fake_model(tempo_prior=(87.0, 0.3))
     eng = Engine(m, [RecordingSink()], EngineConfig(), generator=FakeGenerator())
     assert abs(prior_peak(eng) / 87.0 - 1) < 0.03
     eng = Engine(m, [RecordingSink()], EngineConfig(model_tempo=False), generator=FakeGenerator())
-    assert abs(prior_peak(eng) / 110.0 - 1) < 0.03
+    assert abs(prior_peak(eng) / generic - 1) < 0.03
     eng = Engine(base, [RecordingSink()], EngineConfig(), generator=FakeGenerator())
-    assert abs(prior_peak(eng) / 110.0 - 1) < 0.03
+    assert abs(prior_peak(eng) / generic - 1) < 0.03
     assert m.tracker_kwargs() == {"tempo_prior_bpm": 87.0, "tempo_prior_octaves": 0.3}
     assert m.tracker_kwargs(False) == {} and base.tracker_kwargs() == {}
 
@@ -487,7 +491,6 @@ def test_multi_meter_model_dances_each_bar_with_its_meters_figures():
     among the model's meters, and every bar is danced with figures of the tracked meter
     (and told the meter), also after the meter changes. Before, the tracker was fixed to
     the model's most common meter and any figure could land on any bar."""
-    from learn2dance.realtime.beats.tracker import BeatTracker
 
     masks = {3: np.array([1, 1, 1, 0, 0, 0], bool), 4: np.array([0, 0, 0, 1, 1, 1], bool)}
     unit_meters = {f"F{i}": [3] if i < 3 else [4] for i in range(6)}
@@ -496,7 +499,7 @@ def test_multi_meter_model_dances_each_bar_with_its_meters_figures():
     assert model.multi_meter and model.tracked_meters == (3, 4)
     # the default tracker estimates the meter among the model's meters
     eng0 = Engine(model, [], EngineConfig(), generator=FakeGenerator(), block_size=512)
-    assert isinstance(eng0.tracker, BeatTracker) and eng0.tracker._bar.meters == (3, 4)
+    assert eng0.tracker.meters == (3, 4)
     tr = FakeTracker(SR, bpm=120.0, meter=3)
     gen = FakeGenerator()
     eng = Engine(model, [], EngineConfig(), tracker=tr, generator=gen, block_size=512)
@@ -531,10 +534,8 @@ def test_model_meter_the_tracker_cannot_follow_is_estimated():
     """A model trained in 5/4 (the corpus format allows 1-16 beats per bar) runs live: the
     default tracker estimates the meter among 2, 3, 4 (as l2d synth does) instead of the
     engine refusing to start."""
-    from learn2dance.realtime.beats.tracker import BeatTracker
-
     eng = Engine(fake_model(meter=5), [], EngineConfig(), generator=FakeGenerator())
-    assert isinstance(eng.tracker, BeatTracker) and eng.tracker._bar.meters == (2, 3, 4)
+    assert eng.tracker.meters == (2, 3, 4)
 
 
 def test_status_is_a_read_only_view_of_the_show():
