@@ -33,7 +33,8 @@ Data sets and parts (:mod:`learn2dance.offline.beatdata.split` says which file i
 
 Usage::
 
-    python -m tests.benchmarks.eval_beats_field --parts dev test --json OUT
+    python -m tests.benchmarks.eval_beats_field --parts dev test --rendered SET --json OUT
+    python -m tests.benchmarks.eval_beats_field --table-from OUT   # the markdown table
 """
 
 from __future__ import annotations
@@ -391,6 +392,26 @@ def print_tables(results: dict, methods: list[str]) -> None:
             )
 
 
+def table_from_record(path: Path) -> str:
+    """One markdown table of a record: per set and part, beat F / CMLt / AMLt / downbeat F
+    / meter right of every method (for docs/beats.md)."""
+    rec = json.loads(Path(path).read_text())
+    lines = [
+        "| set | method | F | CMLt | AMLt | downbeat F (files) | meter right |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for key, res in rec["details"].items():
+        n = len(res["rows"])
+        for m, s in res["summary"].items():
+            if s["n_F"] == 0 and s["n_downbeat_F"] == 0:
+                continue
+            lines.append(
+                f"| {key} ({n}) | {m} | {_f(s['F'])} | {_f(s['CMLt'])} | {_f(s['AMLt'])} | "
+                f"{_f(s['downbeat_F'])} ({s['n_downbeat_F']}) | {_f(s['meter_correct'])} |"
+            )
+    return "\n".join(lines)
+
+
 def headline(results: dict, methods: list[str]) -> list[dict]:
     from tests.benchmarks.record import figure
 
@@ -435,7 +456,13 @@ def main(argv: list[str] | None = None) -> int:
         help="JSON of extra NeuralBeatTracker settings, e.g. '{\"transition_lambda\": 50}'",
     )
     ap.add_argument("--json", default=None, help="write a results record here")
+    ap.add_argument(
+        "--table-from", type=Path, default=None, help="print the table of a record and exit"
+    )
     args = ap.parse_args(argv)
+    if args.table_from is not None:
+        print(table_from_record(args.table_from))
+        return 0
     NEW["weights"], NEW["kw"] = args.weights, json.loads(args.new_kw)
     loaders = {
         "real": lambda: ds_real(args.parts),
