@@ -347,9 +347,10 @@ def evaluate(items: list[Item], methods: list[str], cache: Path | None = None) -
             b, d, est_meter = _cached(cache, m, it, fn, given)
             sc = field_scores(it.ref, b, it.ref_db, d)
             sc["meter"] = est_meter
-            sc["meter_correct"] = (
-                None if est_meter is None or it.meter is None else float(est_meter == it.meter)
-            )
+            known = est_meter is not None and it.meter is not None
+            sc["meter_correct"] = float(est_meter == it.meter) if known else None
+            # triple against duple (2 and 4 alike), the issue's "3 vs 4"
+            sc["meter_3v4"] = float((est_meter == 3) == (it.meter == 3)) if known else None
             sc["seconds"] = time.perf_counter() - t0
             row[m] = sc
         rows.append(row)
@@ -357,7 +358,7 @@ def evaluate(items: list[Item], methods: list[str], cache: Path | None = None) -
     return rows
 
 
-KEYS = ("F", "CMLt", "AMLt", "downbeat_F", "meter_correct")
+KEYS = ("F", "CMLt", "AMLt", "downbeat_F", "meter_correct", "meter_3v4")
 
 
 def summarise(rows: list[dict], methods: list[str]) -> dict:
@@ -380,15 +381,16 @@ def print_tables(results: dict, methods: list[str]) -> None:
     for key, res in results.items():
         n = len(res["rows"])
         print(f"\n## {key} ({n} files)\n")
-        print("| method | F | CMLt | AMLt | downbeat F | meter right |")
-        print("|---|---|---|---|---|---|")
+        print("| method | F | CMLt | AMLt | downbeat F | meter right | 3 vs 4 right |")
+        print("|---|---|---|---|---|---|---|")
         for m in methods:
             s = res["summary"][m]
             if s["n_F"] == 0 and s["n_downbeat_F"] == 0:
                 continue
             print(
                 f"| {m} | {_f(s['F'])} | {_f(s['CMLt'])} | {_f(s['AMLt'])} | "
-                f"{_f(s['downbeat_F'])} ({s['n_downbeat_F']}) | {_f(s['meter_correct'])} |"
+                f"{_f(s['downbeat_F'])} ({s['n_downbeat_F']}) | {_f(s['meter_correct'])} | "
+                f"{_f(s.get('meter_3v4'))} |"
             )
 
 
@@ -397,8 +399,8 @@ def table_from_record(path: Path) -> str:
     / meter right of every method (for docs/beats.md)."""
     rec = json.loads(Path(path).read_text())
     lines = [
-        "| set | method | F | CMLt | AMLt | downbeat F (files) | meter right |",
-        "|---|---|---|---|---|---|---|",
+        "| set | method | F | CMLt | AMLt | downbeat F (files) | meter right | 3 vs 4 right |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for key, res in rec["details"].items():
         n = len(res["rows"])
@@ -407,7 +409,8 @@ def table_from_record(path: Path) -> str:
                 continue
             lines.append(
                 f"| {key} ({n}) | {m} | {_f(s['F'])} | {_f(s['CMLt'])} | {_f(s['AMLt'])} | "
-                f"{_f(s['downbeat_F'])} ({s['n_downbeat_F']}) | {_f(s['meter_correct'])} |"
+                f"{_f(s['downbeat_F'])} ({s['n_downbeat_F']}) | {_f(s['meter_correct'])} | "
+                f"{_f(s.get('meter_3v4'))} |"
             )
     return "\n".join(lines)
 
