@@ -75,6 +75,8 @@ class NeuralBeatTracker:
     gap_bridge_s : quiet frames up to this long after sound still carry the network's
         evidence (so beats placed in the digital silence between clicks count against a
         hypothesis), longer quiet carries none (the tempo is held); default 1.2 s
+    hold_ratio : the reported bar position counts on unless another beat in the bar holds
+        this many times its posterior mass (default 3, as the classic tracker)
     weights : a network ``.npz`` (default the shipped ``beat_network.npz``)
     """
 
@@ -94,6 +96,7 @@ class NeuralBeatTracker:
         mix: float = 1e-11,
         hold_s: float = 2.0,
         gap_bridge_s: float = 1.2,
+        hold_ratio: float = 3.0,
         weights: str | Path | None = None,
     ) -> None:
         self._meters = _candidate_meters(meters, "NeuralBeatTracker")
@@ -122,6 +125,8 @@ class NeuralBeatTracker:
             mix=mix,
         )
         self._meter_arg = meter
+        #: bar-position hysteresis (see :meth:`_bar_position`); 1 = plain arg-max
+        self.hold_ratio = float(hold_ratio)
         self._silence_energy = 10.0 ** (SILENCE_DB / 10.0)
         self._buf = np.zeros(4096, np.float32)
         self._bp = self._make_filter(meter)
@@ -150,6 +155,7 @@ class NeuralBeatTracker:
         self._beat_count = 0
         self._events: list[BeatEvent] = []
         self._position = 0
+        self._last_meter = 0
         self._meter = 4 if 4 in self._bp.meters else self._bp.meters[0]
         self._best = (0, 0)
         self.tempo_bpm: float | None = None
@@ -288,12 +294,28 @@ class NeuralBeatTracker:
         ):
             self._meter = best
 
+    def _bar_position(self, col: np.ndarray) -> int:
+        """Position (1-based) of the beat being emitted: the most probable beat in bar of
+        the reported meter, except that counting on from the last beat (1, 2, 3, 1, ...)
+        wins unless the most probable one holds ``hold_ratio`` times its mass (two
+        near-equal alignments must not alternate beat by beat: each swap is a bar of the
+        wrong length for the live engine)."""
+        bp = self._bp
+        sel = np.flatnonzero(bp.slot_meter == self._meter)
+        mass = col[sel]
+        best = int(np.argmax(mass))
+        if self._position > 0 and self._last_meter == self._meter and self.hold_ratio > 1.0:
+            on = self._position % self._meter  # 0-based index of the counted-on beat
+            if mass[best] <= self.hold_ratio * mass[on] * (1.0 + 1e-6):
+                best = on
+        self._last_meter = self._meter
+        return int(bp.slot_beat[sel[best]]) + 1
+
     def _emit(self, beat_frame: int, s: int, tau: float) -> None:
         bp, fe = self._bp, self._fe
         col = bp.P.sum(axis=0)
         self._update_meter(col)
-        sel = np.flatnonzero(bp.slot_meter == self._meter)
-        pos = int(bp.slot_beat[sel[int(np.argmax(col[sel]))]]) + 1
+        pos = self._bar_position(col)
         q = bp.P.sum(axis=1)
         k = bp.tempo_of[s]
         near_t = np.abs(bp.intervals / bp.intervals[k] - 1.0) < 0.08
