@@ -8,7 +8,7 @@ from __future__ import annotations
 from pathlib import Path
 
 #: what the live engine and ``l2d beats --online`` run by default
-DEFAULT_ACTIVATION = "network"
+DEFAULT_ACTIVATION = "learned"
 NETWORK = "network"
 
 

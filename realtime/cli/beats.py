@@ -30,11 +30,11 @@ look-ahead (Viterbi), for corpus import and comparison; for the beats of a recor
 (not a live stream) it is the more accurate mode (ballroom local F 0.905 vs 0.881 online
 and 0.853 librosa; 30 s excerpts 0.884 vs 0.828 / 0.818; docs/beats.md).
 
---activation: online, the default is the network tracker ("network": a GRU's beat /
-downbeat probabilities and a bar-pointer filter, realtime/beats/beat_network.npz); learned
-(a small MLP on the band flux), flux (hand-made) or a weights .npz select the classic
-tracker with that activation. The offline mode is the classic one (flux by default;
-learned or a .npz also work).
+--activation: online, the default is the classic tracker with the learned activation (a
+small MLP on the band flux); flux (hand-made) or a weights .npz select another activation,
+and network the network tracker (a GRU's beat / downbeat probabilities and a bar-pointer
+filter, realtime/beats/beat_network.npz). The offline mode is the classic one (flux by
+default; learned or a .npz also work).
 
 The tempo prior is generic (network: 120 BPM, 0.5 octave; classic: 110 BPM, 0.8
 octave) unless --tempo BPM[:OCTAVES] centres it elsewhere, or --model MODEL_DIR takes

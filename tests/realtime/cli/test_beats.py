@@ -35,8 +35,11 @@ def test_cli_writes_json(wav, tmp_path, mode):
     late = b[b > tr.beats[0] + 4 * 2.0]
     late = late[late < tr.beats[-1] + 0.2]
     err = np.abs(late[:, None] - tr.beats[None, :]).min(axis=1)
-    # offline (100 frames/s): 20 ms; online, the network tracker's 50 frames/s: 30 ms
-    assert late.size > 8 and np.all(err <= (0.03 if mode == "--online" else 0.02))
+    # 100 frames/s: 20 ms; the network tracker's 50 frames/s: 30 ms
+    from learn2dance.realtime.beats.factory import DEFAULT_ACTIVATION
+
+    tol = 0.03 if mode == "--online" and DEFAULT_ACTIVATION == "network" else 0.02
+    assert late.size > 8 and np.all(err <= tol)
     if mode == "--online":
         assert d["latency_ms"]["declared"] > 0
         assert d["latency_ms"]["max"] <= 1e3 * 300 / 22050 + 50
@@ -107,6 +110,8 @@ def test_reported_meter_and_changes():
 
 @pytest.mark.parametrize("mode", ["--online", "--offline"])
 def test_cli_activation_option(wav, tmp_path, capsys, mode):
+    from learn2dance.realtime.beats.factory import DEFAULT_ACTIVATION
+
     p, tr = wav
     out = tmp_path / "a.json"
     assert main(["beats", str(p), mode, "--activation", "flux", "--json", str(out)]) == 0
@@ -114,7 +119,7 @@ def test_cli_activation_option(wav, tmp_path, capsys, mode):
     assert d["activation"] == "flux" and abs(d["tempo_bpm"] - 90) < 2
     assert main(["beats", str(p), mode, "--json", str(out)]) == 0
     assert json.loads(out.read_text())["activation"] == (
-        "network" if mode == "--online" else "flux"
+        DEFAULT_ACTIVATION if mode == "--online" else "flux"
     )
     bad = tmp_path / "none.npz"
     assert main(["beats", str(p), mode, "--activation", str(bad), "--json", str(out)]) == 1
