@@ -44,7 +44,7 @@ def bench(
     block: int,
     repeats: int = 1,
     activation: str = "learned",
-    tracker: str = "new",
+    tracker: str = "old",
 ) -> dict:
     bt = make_tracker(tracker, sr, activation)
     costs = []
@@ -102,8 +102,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--tracker",
         choices=["new", "old"],
-        default="new",
-        help="new: network + bar pointer (NeuralBeatTracker, default); old: BeatTracker",
+        default="old",
+        help="old: BeatTracker (the live default); new: the network tracker (NeuralBeatTracker)",
     )
     ap.add_argument("--json", default=None, help="write results here")
     args = ap.parse_args(argv)
@@ -137,13 +137,13 @@ def main(argv: list[str] | None = None) -> int:
         from tests.benchmarks.record import figure, write
 
         r = rows[0]
-        what = "network + bar pointer" if args.tracker == "new" else f"old, {args.activation}"
-        tag = f"{r['sr']} Hz, {r['block']}-sample blocks, tracker {what}"
+        what = "network tracker" if args.tracker == "new" else f"activation {args.activation}"
+        tag = f"{r['sr']} Hz, {r['block']}-sample blocks, {what}"
         figs = [
             figure(
                 f"real-time factor, wall clock ({tag})",
                 r["rtf"],
-                readme=args.tracker == "new",
+                readme=args.tracker == "old" and args.activation == "learned",
             ),
             figure(f"real-time factor, thread CPU ({tag})", r["rtf_cpu"]),
             figure("median cost per block", r["block_cost_us"]["median"] / 1e3, "ms", digits=3),
