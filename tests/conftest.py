@@ -44,3 +44,13 @@ def demo_corpus_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
     out = tmp_path_factory.mktemp("demo_corpus") / "corpus"
     return generate_demo_corpus(out, seed=DEMO_CORPUS_SEED, n_pieces=DEMO_CORPUS_PIECES)
+
+
+@pytest.fixture(autouse=True)
+def _capsules_after_each_test():
+    """``l2d live / render / demo --avatar`` set the show's body for the process; put the
+    renderer's default (capsules) back after every test."""
+    yield
+    from learn2dance.realtime.outputs import avatar_choice
+
+    avatar_choice.set_avatar("capsules")

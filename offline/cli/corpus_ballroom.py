@@ -106,6 +106,13 @@ def register(csub: argparse._SubParsersAction) -> None:
         "bass = then shift the labelled sequence by up to half a bar so bar starts fall on the "
         "beat position with the strongest bass onsets (flag 'downbeat_shifted')",
     )
+    p.add_argument(
+        "--no-ground",
+        dest="ground",
+        action="store_false",
+        help="keep the data's root height (pinned at the pelvis) instead of grounding the "
+        "dancer on the floor with planted feet locked (default)",
+    )
     p.set_defaults(func=run)
 
 
@@ -139,6 +146,7 @@ def run(args: argparse.Namespace) -> int:
             tracker=args.tracker,
             skeleton=args.skeleton,
             downbeat=args.downbeat,
+            ground=args.ground,
             progress=say,
         )
     except CorpusError as e:

@@ -19,6 +19,9 @@ Evaluate choreography synthesis as in Section V-A of the paper.
       meter instead (each meter's pieces, in the shuffled order, spread evenly over the
       folds; JSON "fold_split": "stratified_by_meter"). Otherwise, and always for a
       single-meter corpus, the shuffled split is used as is ("shuffled").
+  l2d eval CORPUS --motion --folds K --json OUT.json [--plots DIR] [--no-ground]
+      the generated motion against held-out real motion (FID_k, FID_g, Div, BAS,
+      foot height and skating, jerk, real-vs-real floor; docs/motion-quality.md).
   l2d eval TEST_CORPUS --model MODEL_DIR --json OUT.json [--plots DIR]
       a trained model on unseen pieces (L1 uses the model's groups G, L2 the test
       piece's own labels).
@@ -78,6 +81,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         "(default off: the paper's corpus has a single meter)",
     )
     add_model_options(p)
+    from learn2dance.offline.cli.eval_motion import add_motion_options
+
+    add_motion_options(p)
     p.set_defaults(func=run)
 
 
@@ -95,6 +101,10 @@ def run(args: argparse.Namespace) -> int:
     from learn2dance.realtime.cli.args import check_output_args
 
     check_output_args(args, json="file", plots="dir")
+    if getattr(args, "motion", False):
+        from learn2dance.offline.cli.eval_motion import run_motion
+
+        return run_motion(args)
     t0 = time.perf_counter()
     corpus = load_corpus(args.corpus, deep=True)  # what `l2d corpus check` validates
     if args.model:

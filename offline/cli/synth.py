@@ -91,6 +91,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="track bars with the tracker's generic tempo prior (110 BPM, 0.8 octave) "
         "instead of one centred on the tempo the model was trained at (default)",
     )
+    p.add_argument(
+        "--no-ground",
+        dest="ground",
+        action="store_false",
+        help="leave the root height and the feet as generated (default: ground the dancer "
+        "on the floor and lock planted feet, as the live engine does)",
+    )
     p.add_argument("-o", "--out", required=True, metavar="OUT", help="output path stem")
     p.add_argument(
         "--video",
@@ -117,6 +124,7 @@ def run(args: argparse.Namespace) -> int:
         video=args.video,
         progress=say,
         model_tempo=args.model_tempo,
+        ground=args.ground,
         K=args.K,
         variation=args.variation,
         delta=args.delta,

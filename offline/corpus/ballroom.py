@@ -637,6 +637,7 @@ def import_ballroom(
     tracker: str = "auto",
     skeleton: str = "piece",
     downbeat: str = "label",
+    ground: bool = True,
     progress: Any = None,
 ) -> dict[str, Any]:
     """Import the dances of type ``dance`` from ``src`` into the corpus directory ``out``.
@@ -662,6 +663,9 @@ def import_ballroom(
         position with the strongest bass onsets (:func:`downbeat_phase`; flag
         ``downbeat_shifted``). DATA.md found pieces with ``start_pos = 0`` whose labelled
         bar starts are one beat off the bass downbeat.
+    ground : the skeletons are pinned at the pelvis (no root height): ground the dancer on
+        the floor and lock planted feet (:func:`~learn2dance.realtime.motion.grounding.ground_motion`,
+        at the output fps); ``positions`` move with the root. False keeps the data's root.
     progress : optional callable ``progress(str)`` for one line per piece
 
     Returns the import report (also written to ``out/import_report.json``): per dance
@@ -706,7 +710,7 @@ def import_ballroom(
     out.mkdir(parents=True, exist_ok=True)
     ids_out = []
     for s in staged:
-        _write_staged_piece(out, s, skeletons, fps, meter)
+        _write_staged_piece(out, s, skeletons, fps, meter, ground)
         s.rep.imported = True
         s.rep.flags = s.flags
         ids_out.append(s.dance.piece_id)
@@ -723,6 +727,7 @@ def import_ballroom(
         "fps": fps,
         "tempo_tolerance": tol,
         "skeleton": skeleton,
+        "grounded": bool(ground),
         "imported": [r.piece_id for r in reports if r.imported],
         "left_out": {r.piece_id: r.reason for r in reports if not r.imported},
         "pieces": {
@@ -977,9 +982,10 @@ def _build_skeletons(staged: list[_StagedPiece], dance: str, skeleton: str) -> d
     return skeletons
 
 
-def _staged_motion(s: _StagedPiece, sk: Any, fps: float) -> Any:
+def _staged_motion(s: _StagedPiece, sk: Any, fps: float, ground: bool = True) -> Any:
     """The piece's skeleton points time-warped onto its beat grid at ``fps`` (frames up
-    to its last kept bar), as corpus motion; adds the FK errors to ``s.rep.info``."""
+    to its last kept bar), as corpus motion, grounded (``ground``); adds the FK errors to
+    ``s.rep.info``."""
     from learn2dance.offline.corpus import ballroom_skeleton as bsk
     from learn2dance.offline.corpus.format import Motion
 
@@ -990,6 +996,12 @@ def _staged_motion(s: _StagedPiece, sk: Any, fps: float) -> Any:
     s.rep.info["fk_error_cm_output"] = {k: round(v, 3) for k, v in err_out.items()}
     t_end = s.lay.bar_times[s.n_bars]
     keep = w["times"] < t_end
+    if ground:
+        from learn2dance.realtime.motion.grounding import ground_motion
+
+        root, ang = ground_motion(sk, w["root_pos"], w["angles"], fps)
+        w["positions"] = w["positions"] + (root - w["root_pos"])[:, None, :]
+        w["root_pos"], w["angles"] = root, ang
     return Motion(
         skeleton=sk,
         fps=float(fps),
@@ -1022,7 +1034,7 @@ def _copy_music(s: _StagedPiece, pdir: Path) -> str | None:
 
 
 def _write_staged_piece(
-    out: Path, s: _StagedPiece, skeletons: dict[str, Any], fps: float, meter: int
+    out: Path, s: _StagedPiece, skeletons: dict[str, Any], fps: float, meter: int, ground: bool
 ) -> None:
     """Pass 2 for one piece: its motion, music and ``piece.json`` under ``out``."""
     from learn2dance.offline.corpus.format import write_piece
@@ -1030,7 +1042,7 @@ def _write_staged_piece(
     d, rep, lay = s.dance, s.rep, s.lay
     motion = None
     if s.pts is not None:
-        motion = _staged_motion(s, skeletons[s.skel_name], fps)
+        motion = _staged_motion(s, skeletons[s.skel_name], fps, ground)
     pdir = out / "pieces" / d.piece_id
     pdir.mkdir(parents=True, exist_ok=True)
     audio_name = _copy_music(s, pdir)

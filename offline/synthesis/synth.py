@@ -227,12 +227,15 @@ def synth(
     video: str | Path | None = None,
     progress: Callable[[str], None] | None = None,
     model_tempo: bool = True,
+    ground: bool = True,
     **gen: Any,
 ) -> dict[str, Any]:
     """Run the whole pipeline and write ``OUT.json`` and ``OUT.bvh``; return the summary.
 
     ``out`` is the output path stem (``.json`` / ``.bvh`` suffixes are replaced).
     ``model_tempo``: centre the beat tracker's tempo prior on the model's training tempo.
+    ``ground``: ground the motion and lock planted feet frame by frame, as the live engine
+    does (:mod:`learn2dance.realtime.motion.grounding`).
     """
     from learn2dance.realtime.audio.files import load_audio
     from learn2dance.realtime.choreography.model import DanceModel
@@ -262,6 +265,10 @@ def synth(
     root, ang = synthesize_motion(
         fm, units, bar_times, ft, np.random.default_rng(seed), beats=beat_times, **gen
     )
+    if ground:
+        from learn2dance.realtime.motion.grounding import ground_motion
+
+        root, ang = ground_motion(fm.skeleton, root, ang, fps)
     try:
         stem.parent.mkdir(parents=True, exist_ok=True)
     except OSError as e:
@@ -279,6 +286,7 @@ def synth(
         "bars_source": bar_src,
         "meter": int(meter or model.meter),
         "n_frames": int(n_out),
+        "grounded": bool(ground),
         "bvh": bvh_path.name,
         "bars": _bar_summaries(bar_times, units, fps),
     }

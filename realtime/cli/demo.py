@@ -170,6 +170,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     _add_show_options(p)
     _add_build_options(p)
+    from learn2dance.realtime.outputs.avatar_choice import add_avatar_option
+
+    add_avatar_option(p)
     p.set_defaults(func=run)
 
 
@@ -255,6 +258,9 @@ def _add_build_options(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     t_start = time.perf_counter()
+    from learn2dance.realtime.outputs.avatar_choice import set_avatar
+
+    set_avatar(getattr(args, "avatar", "default"))
     plan = make_plan(args)
     out = Path(args.out)
     try:

@@ -230,6 +230,15 @@ def _add_engine_options(p: argparse.ArgumentParser) -> None:
     )
     add_beat_accent_option(p)
     p.add_argument(
+        "--no-ground",
+        dest="ground",
+        action="store_false",
+        help="leave root height and feet as generated (default: grounded, planted feet locked)",
+    )
+    from learn2dance.realtime.outputs.avatar_choice import add_avatar_option
+
+    add_avatar_option(p)
+    p.add_argument(
         "--block",
         type=int,
         default=512,
@@ -288,6 +297,9 @@ def run(args: argparse.Namespace) -> int:
     from learn2dance.realtime.engine.engine import Engine
 
     check_args(args)
+    from learn2dance.realtime.outputs.avatar_choice import set_avatar
+
+    set_avatar(getattr(args, "avatar", "default"))
     model = DanceModel.load(args.model)
     cfg = engine_config(args)
     src, audio_file = open_source(args, model)
@@ -349,6 +361,7 @@ def engine_config(args: argparse.Namespace) -> Any:
         model_tempo=args.model_tempo,
         beat_accent=args.beat_accent,
         beat_activation=args.beat_activation,
+        ground=getattr(args, "ground", True),
     )
 
 

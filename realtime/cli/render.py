@@ -85,6 +85,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="seconds to render, > 0 (default: all)",
     )
     p.add_argument("--no-hud", action="store_true", help="no HUD overlay")
+    from learn2dance.realtime.outputs.avatar_choice import add_avatar_option
+
+    add_avatar_option(p)
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     p.set_defaults(func=run)
 
@@ -237,6 +240,9 @@ def run(args: argparse.Namespace) -> int:
 
     if not args.output and not args.frames:
         raise ParameterError("give -o OUT.mp4 or --frames DIR")
+    from learn2dance.realtime.outputs.avatar_choice import set_avatar
+
+    set_avatar(args.avatar)
     if args.frames:
         check_output_path(args.frames, kind="dir", option="--frames")
     else:

@@ -51,6 +51,9 @@ class EngineConfig:
     #: beat-accent time warp of the generated motion (``figure_models.beat_accent``):
     #: 0 = none; the motion runs at (1 - a)x its speed on each beat, (1 + a)x mid-beat
     beat_accent: float = DEFAULT_BEAT_ACCENT
+    #: ground the dancer on the floor and lock planted feet (``motion.grounding``, causal,
+    #: per frame); ``--no-ground`` leaves the poses as generated
+    ground: bool = True
 
     def __post_init__(self) -> None:
         self.mode = normalise_mode(self.mode)

@@ -34,15 +34,21 @@ def default_tracker(model: DanceModel, cfg: EngineConfig) -> Tracker:
 
 
 def default_generator(model: DanceModel, cfg: EngineConfig) -> Generator:
-    """The pose generator of the model's figure models (:class:`FigureStream`)."""
+    """The pose generator of the model's figure models (:class:`FigureStream`), grounded
+    (:class:`~.motion.grounding.GroundedStream`) unless ``cfg.ground`` is off."""
     if model.figure_models is None:
         raise ModelError(model.source, "model has no figure models: cannot make poses")
     from learn2dance.realtime.motion.pose_stream import FigureStream
 
-    return FigureStream(
+    stream = FigureStream(
         model.figure_models,
         seed=cfg.seed,
         fps=cfg.fps,
         accent=cfg.beat_accent,
         meter=model.meter,
     )
+    if not cfg.ground:
+        return stream
+    from learn2dance.realtime.motion.grounding import GroundedStream
+
+    return GroundedStream(stream, model.figure_models.skeleton, cfg.fps)

@@ -112,7 +112,9 @@ class AvatarSink(Sink):
             visible=self.visible,
             samples=self.samples,
         )
-        self._renderer = self._backend.renderer(info.skeleton)
+        from learn2dance.realtime.outputs.avatar_choice import current_avatar
+
+        self._renderer = self._backend.renderer(info.skeleton, avatar=current_avatar())
         self._renderer.hud.title = info.title
         self._renderer.hud.meter = info.meter
         if self.record:

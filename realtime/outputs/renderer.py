@@ -1,7 +1,9 @@
 """The moderngl avatar renderer: a dancer of shaded capsules on a gridded floor, with a HUD.
 
 One :class:`Renderer` draws into any moderngl framebuffer (the contexts belong to
-:mod:`.gl_backends`). Scene conventions: the kinematics glossary (y up, right-handed, dancer
+:mod:`.gl_backends`). With an ``avatar`` (:mod:`.avatar_model`) the dancer is that skinned
+mesh (:mod:`.avatar_skin`, linear-blend skinning in ``skin.vert``) instead of capsules; the
+capsule model still places the floor, the camera and the blob shadow. Scene conventions: the kinematics glossary (y up, right-handed, dancer
 faces +z) with lengths converted to **metres** (:func:`~.humanoid.metres_per_unit`). The
 body (:class:`~.avatar_body.BodyModel`) is tapered capsules drawn in one instanced draw
 call; the floor has a grid and a soft blob shadow (the capsules splatted into a small
@@ -18,6 +20,8 @@ from learn2dance.realtime.engine.sinks import PoseFrame
 from learn2dance.realtime.errors import L2DError
 from learn2dance.realtime.motion.kinematics import Skeleton, forward_kinematics
 from learn2dance.realtime.outputs.avatar_body import BodyModel, Style
+from learn2dance.realtime.outputs.avatar_model import AvatarModel
+from learn2dance.realtime.outputs.avatar_skin import SkinnedMesh
 from learn2dance.realtime.outputs.camera import OrbitCamera
 from learn2dance.realtime.outputs.hud import FontAtlas, HudState, hud_vertices
 from learn2dance.shaders import read_shader
@@ -56,6 +60,7 @@ class Renderer:
         floor_y: float | None = None,
         hud: bool = True,
         mapping: dict[int, str] | None = None,
+        avatar: AvatarModel | None = None,
     ) -> None:
         self.ctx = ctx
         self.skeleton = skeleton
@@ -73,6 +78,7 @@ class Renderer:
         self._points: np.ndarray | None = None
         self.frames_drawn = 0
         self._text_cache: dict = {}
+        self.skin = None if avatar is None else SkinnedMesh(ctx, avatar, skeleton)
         self.set_rest_pose()
 
     def _compile_programs(self) -> None:
@@ -163,6 +169,8 @@ class Renderer:
         gpos, grot = forward_kinematics(self.skeleton, rp, ang)
         pts = self.body.points(gpos[0], grot[0])
         self._points = pts
+        if self.skin is not None:
+            self.skin.set_pose(rp[0], ang[0])
         a, b = pts[self.body.cap_a], pts[self.body.cap_b]
         r = self.body.cap_r
         if place_floor and self._floor_y_m is None:
@@ -210,7 +218,10 @@ class Renderer:
         ctx.viewport = (0, 0, width, height)
         ctx.clear(*self.style.background, 1.0, depth=1.0)
         self._draw_floor(vp_bytes, eye, floor_y, shadow_rect)
-        self._draw_body(vp_bytes, eye, floor_y)
+        if self.skin is not None:
+            self.skin.draw(vp_bytes, eye)
+        else:
+            self._draw_body(vp_bytes, eye, floor_y)
         if self.show_hud and self.hud.visible:
             self._draw_hud(width, height)
         self.frames_drawn += 1
@@ -338,6 +349,8 @@ class Renderer:
         ctx.disable(mgl.BLEND)
 
     def release(self) -> None:
+        if self.skin is not None:
+            self.skin.release()
         for obj in (
             self._apply_vao,
             self._apply_prog,

@@ -288,7 +288,9 @@ class VideoSink(Sink):
         fps = float(self.fps or info.fps)
         self._fps = fps
         self.backend = HeadlessBackend(self.size)
-        self.renderer = self.backend.renderer(info.skeleton, hud=self.hud)
+        from learn2dance.realtime.outputs.avatar_choice import current_avatar
+
+        self.renderer = self.backend.renderer(info.skeleton, hud=self.hud, avatar=current_avatar())
         self.renderer.hud.title = info.title
         self.renderer.hud.meter = info.meter
         if self.frames_dir is not None:

@@ -44,6 +44,11 @@ def main() -> int:
         "../shared/data/cmu_salsa (default procedural)",
     )
     ap.add_argument("--no-hud", action="store_true", help="without the HUD")
+    ap.add_argument(
+        "--avatar",
+        default="capsules",
+        help="the body: capsules (default), default (the skinned character) or a .glb/.vrm",
+    )
     ap.add_argument("--encode", metavar="OUT.mp4", help="also encode the frames to this .mp4")
     ap.add_argument("--json", metavar="FILE", help="write the result as JSON here too")
     args = ap.parse_args()
@@ -71,8 +76,10 @@ def main() -> int:
         angs = np.array([p[1] for p in poses])
     load0 = os.getloadavg()
     t_ctx = time.perf_counter()
+    from learn2dance.realtime.outputs.avatar_choice import load_choice
+
     be = HeadlessBackend((w, h))
-    r = be.renderer(skel, hud=not args.no_hud)
+    r = be.renderer(skel, hud=not args.no_hud, avatar=load_choice(args.avatar))
     setup_s = time.perf_counter() - t_ctx
     r.hud.on_bar(
         BarInfo(
@@ -123,6 +130,8 @@ def main() -> int:
         "skeleton": args.skeleton,
         "joints": skel.n_joints,
         "capsules": len(r.body.parts),
+        "avatar": args.avatar,
+        "avatar_triangles": 0 if r.skin is None else len(r.skin.model.indices) // 3,
         "hud": not args.no_hud,
         "encode": bool(args.encode),
         "frames": args.frames,
@@ -144,14 +153,20 @@ def main() -> int:
         tag = f"{res['size']}, {res['skeleton']} skeleton ({res['joints']} joints)"
         tag += ", HUD" if res["hud"] else ", no HUD"
         tag += ", H.264 encoding" if res["encode"] else ""
-        main_case = res["skeleton"] == "procedural" and not res["encode"]
+        tag += "" if args.avatar == "capsules" else f", avatar {args.avatar}"
+        main_case = (
+            res["skeleton"] == "procedural" and not res["encode"] and args.avatar == "capsules"
+        )
         figs = [
             figure(f"frames per second ({tag}, {res['renderer']})", res["fps"], readme=main_case),
             figure("frames per second, fastest 100 frames", res["fps_best_100"]),
             figure("wall time per frame", res["ms_per_frame"], "ms"),
             figure("CPU time per frame", res["cpu_ms_per_frame"], "ms"),
         ]
-        write(args.json, "tests.benchmarks.bench_render", "Avatar rendering", figs, res)
+        title = "Avatar rendering" + (
+            "" if args.avatar == "capsules" else f" ({args.avatar} avatar)"
+        )
+        write(args.json, "tests.benchmarks.bench_render", title, figs, res)
     return 0
 
 

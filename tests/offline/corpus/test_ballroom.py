@@ -300,8 +300,27 @@ def synth(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
             src / "skeletons" / f"DANCE_W_{did}.skeletons.json.gz", 4 * n_beats, rng
         )
     out = tmp_path_factory.mktemp("ballroom_out")
-    rep = br.import_ballroom(src, out, "W", tracker="librosa")
-    return out, {"report": rep, "pts": pts, "durations": durations, "start": start}
+    # the data's own root (pinned): the FK checks below are about the angle derivation
+    rep = br.import_ballroom(src, out, "W", tracker="librosa", ground=False)
+    return out, {"report": rep, "pts": pts, "durations": durations, "start": start, "src": src}
+
+
+def test_import_grounds_the_pinned_skeleton(synth: tuple[Path, dict], tmp_path: Path) -> None:
+    from learn2dance.offline.evaluation.dance_metrics import DanceClip, clip_metrics
+
+    out, info = synth
+    rep = br.import_ballroom(info["src"], tmp_path / "g", "W", ids=[1], tracker="librosa")
+    assert rep["grounded"] is True
+    p = load_corpus(tmp_path / "g").pieces[0]
+    raw = next(q for q in load_corpus(out).pieces if q.id == p.id).load_motion()
+    m = p.load_motion()
+    pos, _ = forward_kinematics(m.skeleton, m.root_pos, m.angles)
+    got = clip_metrics(DanceClip(pos, m.fps, m.skeleton, p.beats[:, 0], p.id, m.start_s))
+    assert abs(got["lowest_foot_median_cm"]) < 0.5 and got["lowest_foot_p90_cm"] < 3.0
+    pos0, _ = forward_kinematics(raw.skeleton, raw.root_pos, raw.angles)
+    before = clip_metrics(DanceClip(pos0, raw.fps, raw.skeleton, p.beats[:, 0], p.id, raw.start_s))
+    assert before["lowest_foot_median_cm"] > 10  # the random walk around 95 cm floats
+    np.testing.assert_allclose(m.root_pos[:, [0, 2]], raw.root_pos[:, [0, 2]])  # only lifted
 
 
 def test_synthetic_import_report(synth: tuple[Path, dict]) -> None:

@@ -25,7 +25,10 @@ def waltz(shared_data: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     src = shared_data / "ballroom"
     if not (src / "choreography" / "W.json").is_file():
         pytest.skip(f"no ballroom data at {src}")
-    rc = main(["corpus", "ballroom", str(src), str(out), "--dance", "W", "--ids", "2,4,16"])
+    # --no-ground: the FK test checks the angle derivation against the data's own points
+    rc = main(
+        ["corpus", "ballroom", str(src), str(out), "--dance", "W", "--ids", "2,4,16", "--no-ground"]
+    )
     assert rc == 0
     assert main(["corpus", "check", str(out)]) == 0
     return out

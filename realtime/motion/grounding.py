@@ -1,0 +1,391 @@
+"""Grounding and foot contacts: the dancer stands on the floor (y = 0) and planted feet stay
+put, one frame at a time (causal: the live engine and ``l2d synth`` run the same code).
+
+Per frame (:meth:`Grounder.step`):
+
+1. **Root height.** Forward kinematics of the pose; the root is moved vertically so that
+   the lowest foot point (each side's foot subtree: ankle, heel, toes) is on the floor.
+2. **Jumps are kept.** When the raw root rises faster than ``takeoff_mps`` while the
+   lowest foot rises too, the dancer takes off: the root then follows a ballistic
+   trajectory (the take-off vertical speed, gravity) with the raw pose around it, until
+   the lowest foot comes back to the floor (or after ``max_flight_s``).
+3. **Contacts.** A foot is in contact when its lowest point is within ``contact_m`` of
+   the floor and its ankle moves horizontally slower than ``contact_mps``.
+4. **Foot locking.** At contact onset the ankle's horizontal position is locked; while the
+   contact lasts, two-bone IK (hip, knee) puts the ankle there, at the height that puts
+   the foot's lowest point on the floor, the foot keeping its global orientation, so the
+   planted foot neither skates nor hovers. The lock is released when the contact
+   ends or the pose drifts more than ``max_drift_m`` away; the correction then fades out
+   over ``release_s``.
+
+Legs are found from the rest pose (no names needed): the foot points are the joints
+within ``foot_fraction`` of the rest height above the lowest joint; per side (the
+dancer's left is +x, kinematics glossary) the foot subtree's top joint is the ankle, its
+parent the knee, the knee's parent the hip.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from learn2dance.realtime.errors import ParameterError
+from learn2dance.realtime.motion.kinematics import (
+    Skeleton,
+    forward_kinematics,
+    local_matrices,
+)
+
+GRAVITY_MPS2 = 9.81
+_UNITS = {"m": 1.0, "metre": 1.0, "meter": 1.0, "cm": 0.01, "mm": 0.001, "in": 0.0254}
+
+
+@dataclass
+class GroundingSettings:
+    """Thresholds of :class:`Grounder` (metres, seconds)."""
+
+    contact_m: float = 0.03
+    contact_mps: float = 0.5
+    takeoff_mps: float = 0.6
+    max_flight_s: float = 1.0
+    max_drift_m: float = 0.25
+    release_s: float = 0.12
+    lock_feet: bool = True
+    foot_fraction: float = 0.12
+    #: time constant (s) with which the root follows the floor *down* (a foot that rises
+    #: lets the body sink smoothly; a foot below the floor lifts it at once); 0 = exact
+    settle_s: float = 0.05
+
+
+@dataclass
+class Leg:
+    """One leg: hip, knee, ankle joint indices and the foot points (ankle subtree)."""
+
+    hip: int
+    knee: int
+    ankle: int
+    points: list[int]
+
+
+def _metres_per_unit(skel: Skeleton, rest: np.ndarray) -> float:
+    u = skel.units.lower().strip()
+    if u in _UNITS:
+        return _UNITS[u]
+    h = float(np.ptp(rest[:, 1]))
+    for scale in (1.0, 0.01, 0.001, 0.0254):
+        if 0.4 <= h * scale <= 3.0:
+            return scale
+    return 1.7 / h if h > 0 else 1.0
+
+
+def find_legs(skel: Skeleton, foot_fraction: float = 0.12) -> list[Leg]:
+    """The two legs (left, right) of ``skel`` from its rest pose (see the module doc)."""
+    rest = forward_kinematics(skel, np.zeros((1, 3)), np.zeros((1, skel.n_joints, 3)))[0][0]
+    y = rest[:, 1]
+    low = y.min() + foot_fraction * np.ptp(y)
+    legs = []
+    for sign in (1.0, -1.0):
+        pts = [j for j in range(skel.n_joints) if y[j] <= low and sign * rest[j, 0] > 0]
+        tops = [j for j in pts if skel.parents[j] not in pts]
+        if not pts or len(tops) != 1:
+            raise ParameterError(
+                f"skeleton: cannot find the {'left' if sign > 0 else 'right'} foot from the rest "
+                f"pose (foot points {[skel.names[j] for j in pts]})"
+            )
+        ankle = tops[0]
+        knee = skel.parents[ankle]
+        hip = skel.parents[knee] if knee > 0 else -1
+        if knee <= 0 or hip < 0:
+            raise ParameterError(
+                f"skeleton: foot {skel.names[ankle]!r} has no knee and hip above it"
+            )
+        legs.append(Leg(hip, knee, ankle, pts))
+    return legs
+
+
+def axis_angle_matrix(axis: np.ndarray, angle: float) -> np.ndarray:
+    """Rotation matrix (3, 3) by ``angle`` (radians) about the unit ``axis``."""
+    x, y, z = axis
+    c, s = math.cos(angle), math.sin(angle)
+    t = 1 - c
+    return np.array(
+        [
+            [t * x * x + c, t * x * y - s * z, t * x * z + s * y],
+            [t * x * y + s * z, t * y * y + c, t * y * z - s * x],
+            [t * x * z - s * y, t * y * z + s * x, t * z * z + c],
+        ]
+    )
+
+
+def _norm(v: np.ndarray) -> float:
+    return math.sqrt(float(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]))
+
+
+def _cross(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    return np.array(
+        [u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0]]
+    )
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    n = _norm(v)
+    return v / n if n > 1e-12 else v
+
+
+def _angle(u: np.ndarray, v: np.ndarray) -> float:
+    return math.acos(max(-1.0, min(1.0, float(np.dot(_unit(u), _unit(v))))))
+
+
+def two_bone_ik(
+    a: np.ndarray, b: np.ndarray, c: np.ndarray, t: np.ndarray, bend_axis: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """World rotations (about ``a``, about ``b``) that move the chain a-b-c so that c reaches
+    ``t`` (as near as the bone lengths allow), keeping the bend plane; ``bend_axis`` is used
+    when the chain is straight. The upper bone's new global rotation is ``ra @ G_a``, the
+    lower one's ``ra @ rb @ G_b``."""
+    lab, lcb = _norm(b - a), _norm(c - b)
+    lat = min(max(_norm(t - a), 1e-6), (lab + lcb) * 0.9999)
+    ac_ab_0 = _angle(c - a, b - a)
+    ba_bc_0 = _angle(a - b, c - b)
+    ac_at_0 = _angle(c - a, t - a)
+    cos1 = (lcb * lcb - lab * lab - lat * lat) / (-2 * lab * lat)
+    cos2 = (lat * lat - lab * lab - lcb * lcb) / (-2 * lab * lcb)
+    ac_ab_1 = math.acos(max(-1.0, min(1.0, cos1)))
+    ba_bc_1 = math.acos(max(-1.0, min(1.0, cos2)))
+    axis0 = _cross(c - a, b - a)
+    axis0 = _unit(axis0) if _norm(axis0) > 1e-9 else _unit(bend_axis)
+    r0 = axis_angle_matrix(axis0, ac_ab_1 - ac_ab_0)
+    rb = axis_angle_matrix(axis0, ba_bc_1 - ba_bc_0)
+    axis1 = _cross(c - a, t - a)
+    r2 = axis_angle_matrix(_unit(axis1), ac_at_0) if _norm(axis1) > 1e-12 else np.eye(3)
+    return r2 @ r0, rb
+
+
+def _fk_one(skel: Skeleton, root: np.ndarray, angles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Forward kinematics of one pose: positions (J, 3), global rotations (J, 3, 3) (the
+    same as :func:`forward_kinematics` for one frame, without its per-frame batching)."""
+    loc = local_matrices(skel, angles[None])[0]
+    n = skel.n_joints
+    grot = np.empty((n, 3, 3))
+    gpos = np.empty((n, 3))
+    off = skel.offsets
+    for i, p in enumerate(skel.parents):
+        if p < 0:
+            grot[i] = loc[i]
+            gpos[i] = root + off[i]
+        else:
+            grot[i] = grot[p] @ loc[i]
+            gpos[i] = gpos[p] + grot[p] @ off[i]
+    return gpos, grot
+
+
+_AX = {"X": 0, "Y": 1, "Z": 2}
+
+
+def _euler_one(r: np.ndarray, order: str) -> np.ndarray:
+    """:func:`~.kinematics.matrix_to_euler` of one matrix, in scalar arithmetic."""
+    m = r.tolist()
+    i, j, k = (_AX[c] for c in order)
+    sign = 1.0 if (j - i) % 3 == 1 else -1.0
+    b = math.asin(max(-1.0, min(1.0, sign * m[i][k])))
+    if math.cos(b) < 1e-8:
+        a, c = math.atan2(sign * m[k][j], m[j][j]), 0.0
+    else:
+        a, c = math.atan2(-sign * m[j][k], m[k][k]), math.atan2(-sign * m[i][j], m[i][i])
+    return np.degrees(np.array([a, b, c]))
+
+
+def nearest_euler(r: np.ndarray, order: str, prev: np.ndarray) -> np.ndarray:
+    """Euler angles (3,) of rotation ``r`` in ``order``, on the branch (of the two
+    Tait-Bryan solutions, each +-360) nearest the angles ``prev``."""
+    e = _euler_one(r, order)
+    alt = np.array([e[0] + 180.0, 180.0 - e[1], e[2] + 180.0])
+    best, cost = e, math.inf
+    for cand in (e, alt):
+        c = cand + 360.0 * np.round((prev - cand) / 360.0)
+        d = float(np.abs(c - prev).sum())
+        if d < cost:
+            best, cost = c, d
+    return best
+
+
+@dataclass
+class _LegState:
+    lock: np.ndarray | None = None  # locked ankle position (units)
+    fade: np.ndarray = field(default_factory=lambda: np.zeros(3))  # released correction
+    fade_w: float = 0.0
+    prev_ankle: np.ndarray | None = None
+    contact: bool = False
+
+
+class Grounder:
+    """Causal grounding of one pose per frame at ``fps`` (see the module doc)."""
+
+    def __init__(self, skel: Skeleton, fps: float, settings: GroundingSettings | None = None):
+        if not fps > 0:
+            raise ParameterError(f"grounding: fps must be > 0, got {fps}")
+        self.skel = skel
+        self.fps = float(fps)
+        self.cfg = settings or GroundingSettings()
+        self.legs = find_legs(skel, self.cfg.foot_fraction)
+        rest = forward_kinematics(skel, np.zeros((1, 3)), np.zeros((1, skel.n_joints, 3)))[0][0]
+        self.unit_m = _metres_per_unit(skel, rest)
+        self.contacts = [False, False]
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget all state (contacts, locks, flight)."""
+        self._legs = [_LegState(), _LegState()]
+        self._prev_root_y: float | None = None
+        self._prev_low: float | None = None
+        self._air: tuple[float, float] | None = None  # (root height, vertical speed) in flight
+        self._air_t = 0.0
+        self._off: float | None = None  # the vertical correction of the last frame
+        self.airborne = False
+        self.contacts = [False, False]
+
+    def step(self, root: np.ndarray, angles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The grounded pose (root (3,), angles (J, 3)) of one frame."""
+        root = np.array(root, float).reshape(3)
+        angles = np.array(angles, float)
+        pos, grot = _fk_one(self.skel, root, angles)
+        low = float(min(pos[leg.points, 1].min() for leg in self.legs))
+        dy = self._vertical(root[1], low)
+        root[1] += dy
+        pos[:, 1] += dy
+        if self.cfg.lock_feet:
+            for i, leg in enumerate(self.legs):
+                self._foot(i, leg, pos, grot, angles)
+        return root, angles
+
+    def _vertical(self, root_y: float, low: float) -> float:
+        """The vertical correction (units) of this frame: grounded, or ballistic in flight."""
+        dt, u = 1.0 / self.fps, self.unit_m
+        vy = 0.0 if self._prev_root_y is None else (root_y - self._prev_root_y) * self.fps * u
+        dlow = 0.0 if self._prev_low is None else (low - self._prev_low) * self.fps * u
+        self._prev_root_y, self._prev_low = root_y, low
+        if self._air is None and vy > self.cfg.takeoff_mps and dlow > 0.5 * self.cfg.takeoff_mps:
+            self._air, self._air_t = (root_y - low + vy * dt / u, vy), 0.0
+        if self._air is not None:
+            y, v = self._air
+            self._air_t += dt
+            landing = (y - (root_y - low)) <= 0 and v < 0
+            if landing or self._air_t > self.cfg.max_flight_s:
+                self._air = None
+            else:
+                self._air = (y + v * dt / u, v - GRAVITY_MPS2 * dt)
+                self.airborne = True
+                self._off = None
+                return y - root_y
+        self.airborne = False
+        target = -low
+        if self._off is None or self.cfg.settle_s <= 0 or target >= self._off:
+            self._off = target
+        else:
+            self._off += (1.0 - math.exp(-dt / self.cfg.settle_s)) * (target - self._off)
+        return self._off
+
+    def _foot(
+        self, i: int, leg: Leg, pos: np.ndarray, grot: np.ndarray, angles: np.ndarray
+    ) -> None:
+        """Contact detection and the foot lock of one leg (angles changed in place)."""
+        st, cfg, u = self._legs[i], self.cfg, self.unit_m
+        ankle = pos[leg.ankle].copy()
+        h = float(pos[leg.points, 1].min()) * u
+        sp = 0.0 if st.prev_ankle is None else math.hypot(*(ankle - st.prev_ankle)[[0, 2]])
+        st.prev_ankle = ankle
+        contact = (not self.airborne) and h < cfg.contact_m and sp * self.fps * u < cfg.contact_mps
+        if contact and st.lock is None:
+            st.lock = ankle.copy()
+        if st.lock is not None and (not contact or _norm(st.lock - ankle) * u > cfg.max_drift_m):
+            st.fade, st.fade_w = st.lock - ankle, 1.0
+            st.lock = None
+        self.contacts[i] = st.lock is not None
+        if st.lock is not None:
+            # locked on the floor plane: x, z held, the foot's lowest point on y = 0
+            target = np.array([st.lock[0], ankle[1] - h / u, st.lock[2]])
+        elif st.fade_w > 0:
+            st.fade_w = max(0.0, st.fade_w - 1.0 / max(1.0, cfg.release_s * self.fps))
+            target = ankle + st.fade_w * st.fade
+        else:
+            return
+        if _norm(target - ankle) < 1e-6:
+            return
+        self._solve(leg, pos, grot, angles, target)
+
+    def _solve(
+        self, leg: Leg, pos: np.ndarray, grot: np.ndarray, angles: np.ndarray, target: np.ndarray
+    ) -> None:
+        """Two-bone IK of hip and knee to put the ankle on ``target``; the ankle keeps its
+        global rotation. Writes the three joints' angles."""
+        sk = self.skel
+        g_hip, g_knee, g_ankle = grot[leg.hip], grot[leg.knee], grot[leg.ankle]
+        ra, rb = two_bone_ik(pos[leg.hip], pos[leg.knee], pos[leg.ankle], target, g_hip[:, 0])
+        g_hip_new = ra @ g_hip
+        g_knee_new = ra @ rb @ g_knee
+        parent = sk.parents[leg.hip]
+        g_par = grot[parent] if parent >= 0 else np.eye(3)
+        for j, local in (
+            (leg.hip, g_par.T @ g_hip_new),
+            (leg.knee, g_hip_new.T @ g_knee_new),
+            (leg.ankle, g_knee_new.T @ g_ankle),
+        ):
+            angles[j] = nearest_euler(local, sk.orders[j], angles[j])
+
+
+def ground_motion(
+    skel: Skeleton,
+    root_pos: np.ndarray,
+    angles: np.ndarray,
+    fps: float,
+    settings: GroundingSettings | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """A whole motion (root (F, 3), angles (F, J, 3)) grounded frame by frame."""
+    g = Grounder(skel, fps, settings)
+    root = np.array(root_pos, float)
+    ang = np.array(angles, float)
+    for k in range(root.shape[0]):
+        root[k], ang[k] = g.step(root[k], ang[k])
+    return root, ang
+
+
+class GroundedStream:
+    """A pose generator (e.g. :class:`~.pose_stream.FigureStream`) whose poses are grounded
+    by a :class:`Grounder`: one ``pose()`` call per output frame at ``fps``, as the live
+    engine calls it. Every other call goes to the wrapped generator; ``reset()`` resets both.
+    """
+
+    def __init__(
+        self,
+        generator: object,
+        skel: Skeleton,
+        fps: float,
+        settings: GroundingSettings | None = None,
+    ) -> None:
+        self.generator = generator
+        self.grounder = Grounder(skel, fps, settings)
+
+    def __getattr__(self, name: str) -> object:
+        return getattr(self.__dict__["generator"], name)
+
+    def __setattr__(self, name: str, value: object) -> None:
+        # settings such as ``accent`` and ``meter`` (OSC controls) belong to the generator
+        if name in ("generator", "grounder"):
+            object.__setattr__(self, name, value)
+        else:
+            setattr(self.generator, name, value)
+
+    def reset(self) -> None:
+        self.generator.reset()  # type: ignore[attr-defined]
+        self.grounder.reset()
+
+    def pose(self, phase: float) -> object:
+        """The wrapped generator's pose at ``phase``, grounded (a copy: same type, new
+        ``root_pos`` and ``angles``)."""
+        import dataclasses
+
+        p = self.generator.pose(phase)  # type: ignore[attr-defined]
+        root, ang = self.grounder.step(p.root_pos, p.angles)
+        return dataclasses.replace(p, root_pos=root, angles=ang)

@@ -1,0 +1,211 @@
+"""Grounding and motion quality on held-out Waltz songs, end to end through the commands.
+
+    python -m tests.benchmarks.eval_waltz_motion CORPUS_DIR --out build/bench/waltz_motion
+        [--test-every 4] [--no-ground] [--json tests/benchmarks/results/eval_waltz_motion.json]
+
+CORPUS_DIR is an imported Waltz corpus (``l2d corpus ballroom ../shared/data/ballroom W
+--dance W``; with ``--no-ground`` the import should be ``--no-ground`` too: the state
+before grounding). Every ``--test-every``-th piece with music and motion (sorted by id) is
+held out; ``l2d train`` trains a model on the others; ``l2d synth`` (tracked bars,
+decoded figures, as a user runs it) dances each held-out song into a BVH, which is read
+back with the independent ``bvh`` package and put through its own forward kinematics
+(scipy rotations, not ours). The generated motion is scored against the held-out real
+motion with :mod:`learn2dance.offline.evaluation.dance_metrics` (music beats: the piece's
+beats from the import) over the span of the real motion (the labelled choreography; the
+song around it is danced too but has no reference); the real-vs-real floor splits all
+real Waltz pieces in two halves.
+
+Targets (issue 22): lowest foot height median <= 1 cm and p90 <= 3 cm outside jumps;
+foot skating <= the real data's; BAS >= 0.24 with <= 1.5 kinematic beats per music beat;
+FID_k(generated, real) <= 2 x the real-vs-real floor.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+
+def read_bvh_positions(path: Path) -> tuple[np.ndarray, list[str], list[int], np.ndarray, float]:
+    """Joint positions (F, J, 3) of a BVH by the ``bvh`` package and scipy's rotations:
+    (positions, names, parents, offsets, fps)."""
+    from bvh import Bvh
+    from scipy.spatial.transform import Rotation
+
+    doc = Bvh(path.read_text(encoding="utf-8"))
+    names = doc.get_joints_names()
+    parents = [names.index(doc.joint_parent(n).name) if doc.joint_parent(n) else -1 for n in names]
+    offsets = np.array([doc.joint_offset(n) for n in names], float)
+    f = doc.nframes
+    gpos = np.zeros((f, len(names), 3))
+    grot: list[Rotation] = []
+    for j, n in enumerate(names):
+        ch = doc.joint_channels(n)
+        vals = np.array(doc.frames_joint_channels(n, ch), float).reshape(f, len(ch))
+        rot_ch = [c for c in ch if c.endswith("rotation")]
+        order = "".join(c[0].upper() for c in rot_ch)
+        ang = vals[:, [ch.index(c) for c in rot_ch]]
+        local = Rotation.from_euler(order, ang, degrees=True)  # upper case: intrinsic
+        if parents[j] < 0:
+            trans = vals[:, [ch.index(c) for c in ("Xposition", "Yposition", "Zposition")]]
+            gpos[:, j] = trans + offsets[j]
+            grot.append(local)
+        else:
+            p = parents[j]
+            gpos[:, j] = gpos[:, p] + grot[p].apply(offsets[j])
+            grot.append(grot[p] * local)
+    return gpos, names, parents, offsets, 1.0 / doc.frame_time
+
+
+def _skeleton(names: list[str], parents: list[int], offsets: np.ndarray):  # noqa: ANN202
+    from learn2dance.realtime.motion.kinematics import Skeleton
+
+    return Skeleton(names, parents, offsets, ["ZXY"] * len(names), "cm")
+
+
+def _run(argv: list[str]) -> None:
+    from learn2dance.realtime.cli.main import main
+
+    rc = main(argv)
+    if rc != 0:
+        raise SystemExit(f"l2d {' '.join(argv)} failed ({rc})")
+
+
+def _check_targets(rep: dict) -> dict:
+    g, r = rep["generated"], rep["real"]
+    return {
+        "lowest_foot_median_le_1cm": g["lowest_foot_median_cm"] <= 1.0,
+        "lowest_foot_p90_le_3cm": g["lowest_foot_p90_cm"] <= 3.0,
+        "foot_skating_le_real": g["foot_skating"] <= r["foot_skating"],
+        "bas_ge_0.24": g["bas"] >= 0.24,
+        "kin_beats_per_beat_le_1.5": g["kin_beats_per_beat"] <= 1.5,
+        "fid_k_le_2x_floor": rep["distribution"]["fid_k"] <= 2 * rep["real_vs_real"]["fid_k"],
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    ap.add_argument("corpus")
+    ap.add_argument("--out", default="build/bench/waltz_motion", help="work directory")
+    ap.add_argument("--test-every", type=int, default=4, help="hold out every N-th piece")
+    ap.add_argument("--no-ground", action="store_true", help="synthesize with --no-ground")
+    ap.add_argument("--segment", type=float, default=5.0, help="FID window (s), default 5")
+    ap.add_argument("--json", help="write the benchmark record")
+    a = ap.parse_args(argv)
+
+    from learn2dance.offline.corpus.format import load_corpus
+    from learn2dance.offline.evaluation.dance_metrics import DanceClip, motion_report
+    from learn2dance.offline.evaluation.motion_eval import format_metric_table
+    from learn2dance.realtime.motion.kinematics import forward_kinematics
+
+    t0 = time.time()
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    corpus = load_corpus(a.corpus)
+    usable = sorted((p for p in corpus.pieces if p.has_motion and p.has_audio), key=lambda p: p.id)
+    test = usable[:: a.test_every]
+    test_ids = {p.id for p in test}
+    train_dir = out / "train_corpus"
+    corpus.subset([p.id for p in corpus.pieces if p.id not in test_ids])  # validates the ids
+    _write_subset(Path(a.corpus), train_dir, [p.id for p in corpus.pieces if p.id not in test_ids])
+    model = out / "model"
+    if not (model / "model.json").is_file():
+        _run(["train", str(train_dir), "-o", str(model)])
+    print(f"trained ({time.time() - t0:.0f} s); held out {sorted(test_ids)}", file=sys.stderr)
+    real_all, gen = [], []
+    for p in usable:
+        m = p.load_motion()
+        pos, _ = forward_kinematics(m.skeleton, m.root_pos, m.angles)
+        real_all.append(DanceClip(pos, m.fps, m.skeleton, p.beats[:, 0], p.id, m.start_s))
+    span = {c.piece: (c.start_s, c.start_s + (c.positions.shape[0] - 1) / c.fps) for c in real_all}
+    for p in test:
+        stem = out / f"synth_{p.id}"
+        extra = ["--no-ground"] if a.no_ground else []
+        if not stem.with_suffix(".bvh").is_file():
+            _run(["synth", str(model), str(p.audio_file), "-o", str(stem), *extra])
+        pos, names, parents, offsets, fps = read_bvh_positions(stem.with_suffix(".bvh"))
+        sk = _skeleton(names, parents, offsets)
+        # the song is danced from start to end; the real motion (and its beats) cover the
+        # labelled choreography only: score the generated motion over the same span
+        t = np.arange(pos.shape[0]) / fps
+        keep = (t >= span[p.id][0] - 1e-9) & (t <= span[p.id][1] + 1e-9)
+        gen.append(DanceClip(pos[keep], fps, sk, p.beats[:, 0], p.id, float(t[keep][0])))
+        print(
+            f"  {p.id}: {pos.shape[0]} frames read back ({time.time() - t0:.0f} s)", file=sys.stderr
+        )
+    real_test = [c for c in real_all if c.piece in test_ids]
+    rep = motion_report(real_test, gen, segment_s=a.segment)
+    floor = motion_report(real_all, real_all[:1], segment_s=a.segment)["real_vs_real"]
+    rep["real_vs_real"] = floor
+    rep["checks"] = _check_targets(rep)
+    rep["held_out"] = sorted(test_ids)
+    print(format_metric_table(rep))
+    for k, v in rep["checks"].items():
+        print(f"target {k}: {v}")
+    print(f"total {time.time() - t0:.0f} s", file=sys.stderr)
+    if a.json:
+        _record(a, rep, argv)
+    return 0
+
+
+def _write_subset(src: Path, dst: Path, ids: list[str]) -> None:
+    """A corpus directory with only ``ids`` (pieces linked, corpus.json rewritten)."""
+    import json
+    import shutil
+
+    if dst.exists():
+        shutil.rmtree(dst)
+    (dst / "pieces").mkdir(parents=True)
+    meta = json.loads((src / "corpus.json").read_text(encoding="utf-8"))
+    meta["pieces"] = [
+        p for p in meta["pieces"] if (p if isinstance(p, str) else p.get("id")) in ids
+    ]
+    (dst / "corpus.json").write_text(json.dumps(meta, indent=1), encoding="utf-8")
+    for name in os.listdir(src):
+        if name not in ("pieces", "corpus.json") and not name.endswith(".json"):
+            os.symlink((src / name).absolute(), dst / name)
+    for i in ids:
+        os.symlink((src / "pieces" / i).absolute(), dst / "pieces" / i)
+
+
+def _record(a: argparse.Namespace, rep: dict, argv: list[str] | None) -> None:
+    from tests.benchmarks.record import figure, write
+
+    g, r, d, f = rep["generated"], rep["real"], rep["distribution"], rep["real_vs_real"]
+    tag = " (no grounding)" if a.no_ground else ""
+    figs = [
+        figure(
+            f"lowest foot height median, generated{tag}",
+            g["lowest_foot_median_cm"],
+            "cm",
+        ),
+        figure(f"lowest foot height p90, generated{tag}", g["lowest_foot_p90_cm"], "cm"),
+        figure(f"foot skating, generated{tag}", g["foot_skating"]),
+        figure("foot skating, real", r["foot_skating"]),
+        figure(f"BAS (Bailando), generated{tag}", g["bas"], digits=3),
+        figure("BAS (Bailando), real", r["bas"], digits=3),
+        figure(
+            f"kinematic beats per music beat, generated{tag}", g["kin_beats_per_beat"], digits=3
+        ),
+        figure(f"FID_k generated vs real{tag}", d["fid_k"], digits=3),
+        figure("FID_k real vs real (floor)", f["fid_k"], digits=3),
+        figure(f"FID_g generated vs real{tag}", d["fid_g"], digits=3),
+        figure("FID_g real vs real (floor)", f["fid_g"], digits=3),
+    ]
+    title = (
+        f"Held-out Waltz songs through l2d train + l2d synth{tag}, BVH read back by the bvh package"
+    )
+    write(a.json, "tests.benchmarks.eval_waltz_motion", title, figs, rep, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,149 @@
+"""Grounding and foot contacts (realtime.motion.grounding): the Euler branch and the two-bone
+IK are exact, a floating or gliding dancer is put on the floor with planted feet locked, a
+ballistic jump is kept, the streaming wrapper gives the offline frames, and it can be off."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from learn2dance.offline.corpus.demo import demo_skeleton
+from learn2dance.offline.evaluation.dance_metrics import DanceClip, clip_metrics
+from learn2dance.realtime.motion.grounding import (
+    GroundedStream,
+    Grounder,
+    GroundingSettings,
+    find_legs,
+    ground_motion,
+    nearest_euler,
+    two_bone_ik,
+)
+from learn2dance.realtime.motion.kinematics import euler_to_matrix, forward_kinematics
+
+FPS = 30.0
+
+
+@pytest.mark.parametrize("order", ["ZXY", "XYZ", "YZX", "ZYX", "XZY", "YXZ"])
+def test_nearest_euler_is_the_same_rotation_near_the_previous_angles(order, rng):
+    for _ in range(20):
+        a = rng.uniform(-400, 400, size=3)
+        r = euler_to_matrix(a, order)
+        e = nearest_euler(r, order, a + rng.normal(0, 5, size=3))
+        np.testing.assert_allclose(euler_to_matrix(e, order), r, atol=1e-9)
+        assert np.abs(e - a).max() < 1e-6 or abs(abs(a[1] % 180) - 90) < 1  # away from gimbal
+
+
+def test_two_bone_ik_reaches_a_reachable_target(rng):
+    for _ in range(20):
+        a = np.zeros(3)
+        b = a + np.array([0, -45.0, 3.0])
+        c = b + np.array([0, -42.0, -4.0])
+        t = a + rng.uniform(-30, 30, size=3) + np.array([0, -60.0, 0])
+        if np.linalg.norm(t - a) > 0.98 * (np.linalg.norm(b - a) + np.linalg.norm(c - b)):
+            continue  # out of reach
+        ra, rb = two_bone_ik(a, b, c, t, np.array([1.0, 0, 0]))
+        b2 = a + ra @ (b - a)
+        c2 = b2 + ra @ rb @ (c - b)
+        np.testing.assert_allclose(c2, t, atol=1e-6)
+        assert np.linalg.norm(b2 - a) == pytest.approx(np.linalg.norm(b - a))
+
+
+def _standing(n: int) -> tuple[np.ndarray, np.ndarray]:
+    sk = demo_skeleton()
+    rest = forward_kinematics(sk, np.zeros((1, 3)), np.zeros((1, sk.n_joints, 3)))[0][0]
+    root = np.zeros((n, 3))
+    root[:, 1] = -rest[:, 1].min()  # lowest joint on y = 0
+    return root, np.zeros((n, sk.n_joints, 3))
+
+
+def _metrics(root, ang):
+    sk = demo_skeleton()
+    pos, _ = forward_kinematics(sk, root, ang)
+    return clip_metrics(DanceClip(pos, FPS, sk, np.arange(0, 20, 0.5)))
+
+
+def _stepping(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Alternating leg lifts (hip flexion with a bent knee) on slightly bent legs, 1 s per
+    step, floating 20 cm up and gliding forward at 0.25 m/s: feet planted in the pose,
+    skating in the world."""
+    sk = demo_skeleton()
+    root, ang = _standing(n)
+    t = np.arange(n) / FPS
+    root[:, 1] += 20.0
+    root[:, 2] += 25.0 * t
+    lift = np.clip(np.sin(np.pi * t), 0, None) ** 2
+    rlift = np.clip(-np.sin(np.pi * t), 0, None) ** 2
+    for side, w in (("Left", lift), ("Right", rlift)):
+        ang[:, sk.index(f"{side}UpLeg"), 1] = -20 - 35 * w
+        ang[:, sk.index(f"{side}Leg"), 1] = 40 + 60 * w
+    return root, ang
+
+
+def test_floating_gliding_dancer_is_grounded_and_stops_skating():
+    root, ang = _stepping(240)
+    before = _metrics(root, ang)
+    assert before["lowest_foot_median_cm"] > 19
+    r2, a2 = ground_motion(demo_skeleton(), root, ang, FPS)
+    after = _metrics(r2, a2)
+    assert after["lowest_foot_median_cm"] < 0.5 and after["lowest_foot_p90_cm"] < 1.5
+    root_only = _metrics(
+        *ground_motion(demo_skeleton(), root, ang, FPS, GroundingSettings(lock_feet=False))
+    )
+    assert root_only["lowest_foot_median_cm"] < 0.01
+    assert root_only["foot_skating"] > 0.5  # the standing foot glides at 0.25 m/s
+    assert after["foot_skating"] < 0.5 * root_only["foot_skating"]
+
+
+def test_a_ballistic_jump_is_kept():
+    n = 90
+    root, ang = _standing(n)
+    t = (np.arange(n) - 30) / FPS
+    flight = (t >= 0) & (t <= 0.5)
+    root[flight, 1] += 100 * (2.45 * t[flight] - 0.5 * 9.81 * t[flight] ** 2)  # cm, 0.5 s up
+    r2, _ = ground_motion(demo_skeleton(), root, ang, FPS)
+    rise = r2[:, 1] - r2[0, 1]
+    assert rise.max() > 25  # apex 30.6 cm
+    assert abs(rise[-1]) < 0.5 and abs(rise[:29]).max() < 0.5  # on the floor before and after
+
+
+def test_stream_matches_offline_and_turns_off():
+    from learn2dance.realtime.motion.pose_stream import StreamPose
+
+    root, ang = _stepping(60)
+
+    class Replay:
+        def __init__(self) -> None:
+            self.k = 0
+            self.accent = 0.0
+
+        def reset(self) -> None:
+            self.k = 0
+
+        def pose(self, phase: float) -> StreamPose:
+            self.k += 1
+            return StreamPose(root[self.k - 1], ang[self.k - 1], phase, "A")
+
+    s = GroundedStream(Replay(), demo_skeleton(), FPS)
+    s.accent = 0.3  # a setting goes to the wrapped generator
+    assert s.generator.accent == 0.3 and s.accent == 0.3
+    live = [s.pose(k / 60) for k in range(60)]
+    r2, a2 = ground_motion(demo_skeleton(), root, ang, FPS)
+    np.testing.assert_allclose(np.array([p.root_pos for p in live]), r2)
+    np.testing.assert_allclose(np.array([p.angles for p in live]), a2)
+    s.reset()
+    assert s.pose(0.0).root_pos[1] == pytest.approx(r2[0, 1])
+
+
+def test_legs_come_from_the_rest_pose():
+    sk = demo_skeleton()
+    left, right = find_legs(sk)
+    assert [sk.names[j] for j in (left.hip, left.knee, left.ankle)] == [
+        "LeftUpLeg",
+        "LeftLeg",
+        "LeftFoot",
+    ]
+    assert sk.names[right.ankle] == "RightFoot" and "RightToe" in [
+        sk.names[j] for j in right.points
+    ]
+    g = Grounder(sk, FPS)
+    assert g.unit_m == 0.01
