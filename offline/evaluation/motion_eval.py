@@ -47,7 +47,7 @@ def evaluate_motion(
     synthesis are sibling layers)."""
     from learn2dance.offline.training.figure_models import train_figure_models
     from learn2dance.realtime.motion.figure_models import DEFAULT_BEAT_ACCENT, FigureModels
-    from learn2dance.realtime.motion.grounding import ground_motion
+    from learn2dance.realtime.motion.grounding import can_ground, ground_motion
 
     say = progress or (lambda _s: None)
     pieces = [p for p in corpus.pieces if p.has_motion and (p.has_audio or p.beats is not None)]
@@ -75,7 +75,7 @@ def evaluate_motion(
                 fm, units, p.bar_times, ft, rng, meter=p.meter, beats=beats,
                 accent=DEFAULT_BEAT_ACCENT,
             )  # fmt: skip
-            if ground:
+            if ground and can_ground(fm.skeleton):
                 root, ang = ground_motion(fm.skeleton, root, ang, m.fps)
             pr, _ = forward_kinematics(m.skeleton, m.root_pos, m.angles)
             pg, _ = forward_kinematics(fm.skeleton, root, ang)

@@ -265,9 +265,10 @@ def synth(
     root, ang = synthesize_motion(
         fm, units, bar_times, ft, np.random.default_rng(seed), beats=beat_times, **gen
     )
-    if ground:
-        from learn2dance.realtime.motion.grounding import ground_motion
+    from learn2dance.realtime.motion.grounding import can_ground, ground_motion
 
+    ground = ground and can_ground(fm.skeleton)  # a skeleton without legs is left as is
+    if ground:
         root, ang = ground_motion(fm.skeleton, root, ang, fps)
     try:
         stem.parent.mkdir(parents=True, exist_ok=True)

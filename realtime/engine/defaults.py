@@ -47,8 +47,8 @@ def default_generator(model: DanceModel, cfg: EngineConfig) -> Generator:
         accent=cfg.beat_accent,
         meter=model.meter,
     )
-    if not cfg.ground:
-        return stream
-    from learn2dance.realtime.motion.grounding import GroundedStream
+    from learn2dance.realtime.motion.grounding import GroundedStream, can_ground
 
+    if not cfg.ground or not can_ground(model.figure_models.skeleton):
+        return stream  # off, or a skeleton without two legs to stand on
     return GroundedStream(stream, model.figure_models.skeleton, cfg.fps)

@@ -105,6 +105,15 @@ def find_legs(skel: Skeleton, foot_fraction: float = 0.12) -> list[Leg]:
     return legs
 
 
+def can_ground(skel: Skeleton, foot_fraction: float = 0.12) -> bool:
+    """Whether :func:`find_legs` finds two legs (a skeleton without legs is not grounded)."""
+    try:
+        find_legs(skel, foot_fraction)
+    except ParameterError:
+        return False
+    return True
+
+
 def axis_angle_matrix(axis: np.ndarray, angle: float) -> np.ndarray:
     """Rotation matrix (3, 3) by ``angle`` (radians) about the unit ``axis``."""
     x, y, z = axis

@@ -13,6 +13,7 @@ from learn2dance.realtime.motion.grounding import (
     GroundedStream,
     Grounder,
     GroundingSettings,
+    can_ground,
     find_legs,
     ground_motion,
     nearest_euler,
@@ -132,6 +133,12 @@ def test_stream_matches_offline_and_turns_off():
     np.testing.assert_allclose(np.array([p.angles for p in live]), a2)
     s.reset()
     assert s.pose(0.0).root_pos[1] == pytest.approx(r2[0, 1])
+
+
+def test_a_skeleton_without_two_legs_is_not_grounded():
+    from tests.support.motion import tiny_skeleton
+
+    assert can_ground(demo_skeleton()) and not can_ground(tiny_skeleton())  # one leg only
 
 
 def test_legs_come_from_the_rest_pose():
