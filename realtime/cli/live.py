@@ -423,7 +423,6 @@ def _run_show(args: argparse.Namespace) -> int:
     """The show of the resolved settings ``args`` (with its log started)."""
     from learn2dance.realtime.choreography.model import DanceModel
     from learn2dance.realtime.engine.engine import Engine
-
     from learn2dance.realtime.outputs.avatar_choice import set_avatar
 
     set_avatar(getattr(args, "avatar", "default"))
