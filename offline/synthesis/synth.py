@@ -267,11 +267,7 @@ def synth(
     root, ang = synthesize_motion(
         fm, units, bar_times, ft, np.random.default_rng(seed), beats=beat_times, **gen
     )
-    from learn2dance.realtime.motion.grounding import can_ground, ground_motion
-
-    ground = ground and can_ground(fm.skeleton)  # a skeleton without legs is left as is
-    if ground:
-        root, ang = ground_motion(fm.skeleton, root, ang, fps)
+    root, ang, ground = _grounded(fm, root, ang, fps, ground)
     try:
         stem.parent.mkdir(parents=True, exist_ok=True)
     except OSError as e:
@@ -308,6 +304,18 @@ def synth(
         )
         summary["video"] = str(video)
     return summary
+
+
+def _grounded(
+    fm: FigureModels, root: np.ndarray, ang: np.ndarray, fps: float, ground: bool
+) -> tuple[np.ndarray, np.ndarray, bool]:
+    """The motion grounded (``ground`` and a skeleton with two legs), and whether it is."""
+    from learn2dance.realtime.motion.grounding import can_ground, ground_motion
+
+    if not (ground and can_ground(fm.skeleton)):
+        return root, ang, False
+    root, ang = ground_motion(fm.skeleton, root, ang, fps)
+    return root, ang, True
 
 
 def _check_synth_options(out: str | Path, mode: str, fps: float, video: str | Path | None) -> Path:
