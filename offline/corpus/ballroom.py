@@ -624,6 +624,16 @@ class _MusicBeats:
     peaks: np.ndarray
 
 
+def _check_import_options(fps: float, downbeat: str, skeleton: str) -> None:
+    """The options of :func:`import_ballroom` that have a fixed range."""
+    if fps <= 0:
+        raise ParameterError(f"fps must be > 0, got {fps}")
+    if downbeat not in ("label", "bass"):
+        raise ParameterError(f"downbeat must be 'label' or 'bass', got {downbeat!r}")
+    if skeleton not in ("piece", "shared"):
+        raise ParameterError(f"skeleton must be 'piece' or 'shared', got {skeleton!r}")
+
+
 def import_ballroom(
     src: str | Path,
     out: str | Path,
@@ -675,12 +685,7 @@ def import_ballroom(
     from learn2dance.offline.corpus.format import write_corpus_json
 
     say = progress or (lambda _s: None)
-    if fps <= 0:
-        raise ParameterError(f"fps must be > 0, got {fps}")
-    if downbeat not in ("label", "bass"):
-        raise ParameterError(f"downbeat must be 'label' or 'bass', got {downbeat!r}")
-    if skeleton not in ("piece", "shared"):
-        raise ParameterError(f"skeleton must be 'piece' or 'shared', got {skeleton!r}")
+    _check_import_options(fps, downbeat, skeleton)
     src, out = Path(src), Path(out)
     opts = _ImportSettings(keep_misaligned, require_audio, fps, tol, tracker, skeleton, downbeat)
     meter = METERS[dance]

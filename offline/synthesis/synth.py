@@ -215,6 +215,26 @@ def relative_to_dir(path: str | Path, base: str | Path) -> str:
         return str(p)
 
 
+def _music_bars(
+    model: Any,
+    y: np.ndarray,
+    sr: int,
+    bars_file: str | Path | None,
+    model_tempo: bool,
+    say: Callable[[str], None],
+) -> MusicBars:
+    """The bars to dance: from ``bars_file``, else tracked; cut to the audio (>= 1 bar)."""
+    duration = y.shape[0] / sr
+    if bars_file is not None:
+        mb = MusicBars(read_bars_file(bars_file, duration), None, None, f"file {bars_file}")
+    else:
+        mb = _track_music_bars(model, y, sr, model_tempo, say)
+    bar_times = mb.bar_times[mb.bar_times <= duration + 0.05]
+    if bar_times.size < 2:
+        raise ParameterError("no complete bar inside the audio")
+    return MusicBars(bar_times, mb.beat_times, mb.meter, mb.source)
+
+
 def synth(
     model_dir: str | Path,
     audio: str | Path,
@@ -249,14 +269,8 @@ def synth(
     y, sr = load_audio(audio, sr=model.sample_rate)
     check_music(y, sr, audio)  # silence, DC or noise: a clear error, not a dance
     duration = y.shape[0] / sr
-    if bars_file is not None:
-        mb = MusicBars(read_bars_file(bars_file, duration), None, None, f"file {bars_file}")
-    else:
-        mb = _track_music_bars(model, y, sr, model_tempo, say)
+    mb = _music_bars(model, y, sr, bars_file, model_tempo, say)
     bar_times, beat_times, meter, bar_src = mb.bar_times, mb.beat_times, mb.meter, mb.source
-    bar_times = bar_times[bar_times <= duration + 0.05]
-    if bar_times.size < 2:
-        raise ParameterError("no complete bar inside the audio")
     say(f"{bar_times.size - 1} bars ({bar_src}); decoding figures ({mode}) ...")
     units = decode_units(model, y, sr, bar_times, mode, seed, meter=meter)
     say("generating motion ...")

@@ -250,28 +250,26 @@ def feed(sink, data: dict, *, meter: int, start_s: float, end_s: float, progress
     return count
 
 
-def run(args: argparse.Namespace) -> int:
+def _check_render_args(args: argparse.Namespace) -> None:
+    """The output path and the numeric options of ``l2d render``."""
     from learn2dance.realtime.errors import ParameterError
-    from learn2dance.realtime.outputs.video import VideoSink, check_video_path, probe
+    from learn2dance.realtime.outputs.video import check_video_path
     from learn2dance.realtime.paths import check_output_path
 
-    if not args.output and not args.frames:
-        raise ParameterError("give -o OUT.mp4 or --frames DIR")
-    from learn2dance.realtime.outputs.avatar_choice import set_avatar
-
-    set_avatar(args.avatar)
     if args.frames:
         check_output_path(args.frames, kind="dir", option="--frames")
     else:
         check_video_path(args.output, option="-o")
-    size = parse_size(args.size)
     if args.fps is not None and not 0 < args.fps <= MAX_VIDEO_FPS:
         raise ParameterError(f"--fps must be a number in (0, {MAX_VIDEO_FPS:g}], got {args.fps}")
     if not 0 <= args.start < float("inf"):  # argparse refuses these; a Namespace may not
         raise ParameterError(f"--start must be a finite number >= 0, got {args.start}")
     if args.duration is not None and not 0 < args.duration < float("inf"):
         raise ParameterError(f"--duration must be a finite number > 0, got {args.duration}")
-    data = load_input(args.input)
+
+
+def _render_audio(args: argparse.Namespace, data: dict) -> str | None:
+    """The audio to mux: --audio, else the motion's own (warned about when missing)."""
     audio = args.audio if args.audio not in (None, "none") else None
     if args.audio is None and data["audio"]:
         audio = data["audio"]
@@ -282,6 +280,22 @@ def run(args: argparse.Namespace) -> int:
             "audio (give --audio FILE)",
             file=sys.stderr,
         )
+    return audio
+
+
+def run(args: argparse.Namespace) -> int:
+    from learn2dance.realtime.errors import ParameterError
+    from learn2dance.realtime.outputs.video import VideoSink, probe
+
+    if not args.output and not args.frames:
+        raise ParameterError("give -o OUT.mp4 or --frames DIR")
+    from learn2dance.realtime.outputs.avatar_choice import set_avatar
+
+    set_avatar(args.avatar)
+    _check_render_args(args)
+    size = parse_size(args.size)
+    data = load_input(args.input)
+    audio = _render_audio(args, data)
     meter = args.meter or data["meter"] or 4
     if not isinstance(meter, int) or isinstance(meter, bool) or meter < 1:
         raise ParameterError(f"--meter must be an integer >= 1, got {meter!r}")
