@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
 import subprocess
 import sys
 import time
@@ -19,6 +18,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
+from tests.support.pulse import pulse_ready
 
 pytestmark = pytest.mark.audio
 
@@ -58,36 +59,6 @@ print(json.dumps({"bars": [f["t"] for f in st["figures"]], "beats": st["beats"],
 """
 
 
-def _pulse_ready() -> str | None:
-    """None when a PulseAudio server with the l2d_null sink and a PortAudio 'pulse' device
-    are available (starting the server / loading the sink if needed), else the reason."""
-    if not (shutil.which("pactl") and shutil.which("paplay")):
-        return "pactl/paplay not installed (pulseaudio-utils)"
-    if subprocess.run(["pactl", "info"], capture_output=True).returncode != 0:
-        if shutil.which("pulseaudio"):
-            subprocess.run(["pulseaudio", "--start", "--exit-idle-time=-1"], capture_output=True)
-            time.sleep(1.0)
-        if subprocess.run(["pactl", "info"], capture_output=True).returncode != 0:
-            return "no PulseAudio server (start one: pulseaudio --start)"
-    sinks = subprocess.run(["pactl", "list", "short", "sinks"], capture_output=True, text=True)
-    if SINK not in sinks.stdout:
-        r = subprocess.run(
-            ["pactl", "load-module", "module-null-sink", f"sink_name={SINK}"],
-            capture_output=True,
-        )
-        if r.returncode != 0:
-            return f"cannot load module-null-sink {SINK}"
-    try:
-        import sounddevice as sd
-
-        names = [d["name"] for d in sd.query_devices()]
-    except Exception as e:  # noqa: BLE001
-        return f"PortAudio unavailable ({e})"
-    if "pulse" not in names:
-        return f"PortAudio has no 'pulse' device (devices: {names})"
-    return None
-
-
 def _first_onset(y: np.ndarray, thr: float = 0.05) -> int:
     idx = np.flatnonzero(np.abs(y) > thr)
     return int(idx[0]) if idx.size else -1
@@ -95,7 +66,7 @@ def _first_onset(y: np.ndarray, thr: float = 0.05) -> int:
 
 @pytest.mark.slow
 def test_null_sink_loopback_bars_match_file_replay(tmp_path: Path):
-    why = _pulse_ready()
+    why = pulse_ready()
     if why:
         pytest.skip(why)
     import soundfile as sf
