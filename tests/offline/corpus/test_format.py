@@ -82,142 +82,191 @@ def test_piece_without_audio_or_motion_is_valid(tmp_path):
 # ----------------------------------------------------------------------------- missing files
 
 
-def test_missing_corpus_json(tmp_path, capsys):
+@pytest.mark.parametrize(
+    "rel,file_part,words",
+    [
+        ("corpus.json", "corpus.json", "file not found"),
+        ("pieces/p1/piece.json", "p1/piece.json", "file not found"),
+        ("pieces/p0/audio.wav", "p0/audio.wav", "audio.file"),
+        ("pieces/p1/motion.npz", "p1/motion.npz", "motion.file"),
+        ("skeletons/sk.json", "skeletons/sk.json", "not found"),
+    ],
+)
+def test_missing_file(tmp_path, capsys, rel, file_part, words):
     root = make_corpus(tmp_path)
-    (root / "corpus.json").unlink()
-    _expect(root, capsys, "corpus.json", None, "file not found")
-
-
-def test_missing_piece_json(tmp_path, capsys):
-    root = make_corpus(tmp_path)
-    (root / "pieces/p1/piece.json").unlink()
-    _expect(root, capsys, "p1/piece.json", None, "file not found")
-
-
-def test_missing_audio_file(tmp_path, capsys):
-    root = make_corpus(tmp_path)
-    (root / "pieces/p0/audio.wav").unlink()
-    _expect(root, capsys, "p0/audio.wav", None, "audio.file")
-
-
-def test_missing_motion_file(tmp_path, capsys):
-    root = make_corpus(tmp_path)
-    (root / "pieces/p1/motion.npz").unlink()
-    _expect(root, capsys, "p1/motion.npz", None, "motion.file")
-
-
-def test_missing_skeleton_file(tmp_path, capsys):
-    root = make_corpus(tmp_path)
-    (root / "skeletons/sk.json").unlink()
-    _expect(root, capsys, "skeletons/sk.json", None, "not found")
+    (root / rel).unlink()
+    _expect(root, capsys, file_part, None, words)
 
 
 # ----------------------------------------------------------------------------- bad fields
 
 
-def test_label_count_differs_from_bar_count(tmp_path, capsys):
-    root = make_corpus(tmp_path)
+def _swap_beats_3_4(d: dict) -> None:
+    d["beats"][3][0], d["beats"][4][0] = d["beats"][4][0], d["beats"][3][0]
+
+
+P0, P1 = "pieces/p0/piece.json", "pieces/p1/piece.json"
+# (JSON file, edit, the file the error names, the field, words of the message)
+BAD_JSON_FIELDS = {
     # 3 bars, but the figures cover 1 + 1 = 2
-    _edit_json(root / "pieces/p0/piece.json", lambda d: d["figures"][1].update(bars=1))
-    _expect(root, capsys, "p0/piece.json", "figures", "label count must equal bar count")
+    "label count": (
+        P0,
+        lambda d: d["figures"][1].update(bars=1),
+        "p0/piece.json",
+        "figures",
+        "label count must equal bar count",
+    ),
+    "repeated bar time": (
+        P1,
+        lambda d: d.update(bars=[0.1, 0.7, 0.7, 1.9]),
+        "p1/piece.json",
+        "bars[2]",
+        "times must increase",
+    ),
+    "decreasing bar times": (
+        P1,
+        lambda d: d.update(bars=[0.1, 1.3, 0.7, 1.9]),
+        "p1/piece.json",
+        "bars[2]",
+        "times must increase",
+    ),
+    "decreasing beat times": (
+        P0,
+        _swap_beats_3_4,
+        "p0/piece.json",
+        "beats[4]",
+        "beat times must increase",
+    ),
+    "bar outside the audio": (
+        P0,
+        lambda d: d.update(bars=[0.1, 0.7, 1.3, 2.6]),
+        "p0/piece.json",
+        "bars[3]",
+        "outside the audio",
+    ),
+    "duration contradicts the file": (
+        P0,
+        lambda d: d["audio"].update(duration_s=9.0),
+        "p0/piece.json",
+        "audio.duration_s",
+        "the file lasts 2.00 s",
+    ),
+    "missing sample rate": (
+        P1,
+        lambda d: d["audio"].pop("sample_rate"),
+        "p1/piece.json",
+        "audio.sample_rate",
+        "missing sample rate",
+    ),
+    "negative sample rate": (
+        P1,
+        lambda d: d["audio"].update(sample_rate=-5),
+        "p1/piece.json",
+        "audio.sample_rate",
+        "must be > 0",
+    ),
+    "missing fps": (
+        P0,
+        lambda d: d["motion"].pop("fps"),
+        "p0/piece.json",
+        "motion.fps",
+        "missing motion frame rate",
+    ),
+    "unknown skeleton": (
+        P0,
+        lambda d: d["motion"].update(skeleton="nope"),
+        "p0/piece.json",
+        "motion.skeleton",
+        "unknown skeleton 'nope'",
+    ),
+    "meter as a string": (
+        P0,
+        lambda d: d.update(meter="3/4"),
+        "p0/piece.json",
+        "meter",
+        "integer number of beats",
+    ),
+    "empty figure label": (
+        P0,
+        lambda d: d["figures"][0].update(label=""),
+        "p0/piece.json",
+        "figures[0].label",
+        "non-empty string",
+    ),
+    "wrong format tag": (
+        "corpus.json",
+        lambda d: d.update(format="something-else"),
+        "corpus.json",
+        "format",
+        "learn2dance.corpus",
+    ),
+    "skeleton path a number": (
+        "corpus.json",
+        lambda d: d["skeletons"].update(sk=3),
+        "corpus.json",
+        "skeletons.sk",
+        "skeleton JSON path",
+    ),
+    "unknown piece listed": (
+        "corpus.json",
+        lambda d: d["pieces"].append("p9"),
+        "p9/piece.json",
+        None,
+        "file not found",
+    ),
+    "skeleton joint without offset": (
+        "skeletons/sk.json",
+        lambda d: d["joints"][1].pop("offset"),
+        "skeletons/sk.json",
+        "joints[1].offset",
+        "missing",
+    ),
+}
 
 
-def test_non_increasing_bar_times(tmp_path, capsys):
+@pytest.mark.parametrize("case", sorted(BAD_JSON_FIELDS))
+def test_bad_json_field(tmp_path, capsys, case):
+    rel, edit, file_part, field, words = BAD_JSON_FIELDS[case]
     root = make_corpus(tmp_path)
-    _edit_json(root / "pieces/p1/piece.json", lambda d: d.update(bars=[0.1, 0.7, 0.7, 1.9]))
-    _expect(root, capsys, "p1/piece.json", "bars[2]", "times must increase")
+    _edit_json(root / rel, edit)
+    _expect(root, capsys, file_part, field, words)
 
 
-def test_decreasing_bar_times(tmp_path, capsys):
+def _set_joint_names(a: dict) -> None:
+    a["joint_names"] = np.array(["Hips", "Tail"])
+
+
+def _nan_angle(a: dict) -> None:
+    a["angles"][17, 1, 2] = np.nan
+
+
+def _inf_root(a: dict) -> None:
+    a["root_pos"][3, 1] = np.inf
+
+
+def _short_root(a: dict) -> None:
+    a["root_pos"] = a["root_pos"][:-1]
+
+
+# (piece, edit of the motion arrays, field, words of the message)
+BAD_MOTION_ARRAYS = {
+    "unknown joints": ("p1", _set_joint_names, "joint_names", "unknown skeleton joints ['Tail']"),
+    "NaN angle": ("p0", _nan_angle, "angles", "NaN or inf (first at index (17, 1, 2))"),
+    "inf root translation": ("p0", _inf_root, "root_pos", "NaN or inf"),
+    "wrong root shape": ("p0", _short_root, "root_pos", "must be (60, 3)"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD_MOTION_ARRAYS))
+def test_bad_motion_array(tmp_path, capsys, case):
+    piece, edit, field, words = BAD_MOTION_ARRAYS[case]
     root = make_corpus(tmp_path)
-    _edit_json(root / "pieces/p1/piece.json", lambda d: d.update(bars=[0.1, 1.3, 0.7, 1.9]))
-    _expect(root, capsys, "p1/piece.json", "bars[2]", "times must increase")
-
-
-def test_non_increasing_beat_times(tmp_path, capsys):
-    root = make_corpus(tmp_path)
-
-    def swap(d):
-        d["beats"][3][0], d["beats"][4][0] = d["beats"][4][0], d["beats"][3][0]
-
-    _edit_json(root / "pieces/p0/piece.json", swap)
-    _expect(root, capsys, "p0/piece.json", "beats[4]", "beat times must increase")
-
-
-def test_bars_outside_the_audio(tmp_path, capsys):
-    root = make_corpus(tmp_path)
-    _edit_json(root / "pieces/p0/piece.json", lambda d: d.update(bars=[0.1, 0.7, 1.3, 2.6]))
-    _expect(root, capsys, "p0/piece.json", "bars[3]", "outside the audio")
-
-
-def test_audio_duration_contradicts_file(tmp_path, capsys):
-    root = make_corpus(tmp_path)
-    _edit_json(root / "pieces/p0/piece.json", lambda d: d["audio"].update(duration_s=9.0))
-    _expect(root, capsys, "p0/piece.json", "audio.duration_s", "the file lasts 2.00 s")
-
-
-def test_missing_sample_rate(tmp_path, capsys):
-    root = make_corpus(tmp_path)
-    _edit_json(root / "pieces/p1/piece.json", lambda d: d["audio"].pop("sample_rate"))
-    _expect(root, capsys, "p1/piece.json", "audio.sample_rate", "missing sample rate")
-
-
-def test_bad_sample_rate(tmp_path, capsys):
-    root = make_corpus(tmp_path)
-    _edit_json(root / "pieces/p1/piece.json", lambda d: d["audio"].update(sample_rate=-5))
-    _expect(root, capsys, "p1/piece.json", "audio.sample_rate", "must be > 0")
-
-
-def test_missing_fps(tmp_path, capsys):
-    root = make_corpus(tmp_path)
-    _edit_json(root / "pieces/p0/piece.json", lambda d: d["motion"].pop("fps"))
-    _expect(root, capsys, "p0/piece.json", "motion.fps", "missing motion frame rate")
-
-
-def test_unknown_skeleton_name(tmp_path, capsys):
-    root = make_corpus(tmp_path)
-    _edit_json(root / "pieces/p0/piece.json", lambda d: d["motion"].update(skeleton="nope"))
-    _expect(root, capsys, "p0/piece.json", "motion.skeleton", "unknown skeleton 'nope'")
-
-
-def test_unknown_skeleton_joints(tmp_path, capsys):
-    root = make_corpus(tmp_path)
-    f = root / "pieces/p1/motion.npz"
+    f = root / f"pieces/{piece}/motion.npz"
     with np.load(f) as z:
         arrs = {k: z[k] for k in z.files}
-    arrs["joint_names"] = np.array(["Hips", "Tail"])
+    edit(arrs)
     save_npz(f, arrs)
-    _expect(root, capsys, "p1/motion.npz", "joint_names", "unknown skeleton joints ['Tail']")
-
-
-def test_nan_in_motion(tmp_path, capsys):
-    root = make_corpus(tmp_path)
-    f = root / "pieces/p0/motion.npz"
-    with np.load(f) as z:
-        arrs = {k: z[k] for k in z.files}
-    arrs["angles"][17, 1, 2] = np.nan
-    save_npz(f, arrs)
-    _expect(root, capsys, "p0/motion.npz", "angles", "NaN or inf (first at index (17, 1, 2))")
-
-
-def test_nan_in_root_translation(tmp_path, capsys):
-    root = make_corpus(tmp_path)
-    f = root / "pieces/p0/motion.npz"
-    with np.load(f) as z:
-        arrs = {k: z[k] for k in z.files}
-    arrs["root_pos"][3, 1] = np.inf
-    save_npz(f, arrs)
-    _expect(root, capsys, "p0/motion.npz", "root_pos", "NaN or inf")
-
-
-def test_wrong_motion_shape(tmp_path, capsys):
-    root = make_corpus(tmp_path)
-    f = root / "pieces/p0/motion.npz"
-    with np.load(f) as z:
-        arrs = {k: z[k] for k in z.files}
-    arrs["root_pos"] = arrs["root_pos"][:-1]
-    save_npz(f, arrs)
-    _expect(root, capsys, "p0/motion.npz", "root_pos", "must be (60, 3)")
+    _expect(root, capsys, f"{piece}/motion.npz", field, words)
 
 
 def test_corrupt_motion_file(tmp_path, capsys):
@@ -233,62 +282,22 @@ def test_nan_bar_time_in_json(tmp_path, capsys):
     _expect(root, capsys, "p0/piece.json", "bars[0]", "finite number")
 
 
-def test_bad_meter(tmp_path, capsys):
-    root = make_corpus(tmp_path)
-    _edit_json(root / "pieces/p0/piece.json", lambda d: d.update(meter="3/4"))
-    _expect(root, capsys, "p0/piece.json", "meter", "integer number of beats")
-
-
-def test_bad_figure_label(tmp_path, capsys):
-    root = make_corpus(tmp_path)
-    _edit_json(root / "pieces/p0/piece.json", lambda d: d["figures"][0].update(label=""))
-    _expect(root, capsys, "p0/piece.json", "figures[0].label", "non-empty string")
-
-
-def test_wrong_format_tag(tmp_path, capsys):
-    root = make_corpus(tmp_path)
-    _edit_json(root / "corpus.json", lambda d: d.update(format="something-else"))
-    _expect(root, capsys, "corpus.json", "format", "learn2dance.corpus")
-
-
-def test_bad_skeleton_path(tmp_path, capsys):
-    root = make_corpus(tmp_path)
-    _edit_json(root / "corpus.json", lambda d: d["skeletons"].update(sk=3))
-    _expect(root, capsys, "corpus.json", "skeletons.sk", "skeleton JSON path")
-
-
-def test_unknown_piece_listed(tmp_path, capsys):
-    root = make_corpus(tmp_path)
-    _edit_json(root / "corpus.json", lambda d: d["pieces"].append("p9"))
-    _expect(root, capsys, "p9/piece.json", None, "file not found")
-
-
 # ----------------------------------------------------------------------------- bad JSON
 
 
-def test_bad_json_piece(tmp_path, capsys):
+@pytest.mark.parametrize(
+    "rel,text,file_part,words",
+    [
+        ("pieces/p1/piece.json", None, "p1/piece.json", "not valid JSON"),
+        ("corpus.json", '{"format": "learn2dance.corpus",,}', "corpus.json", "not valid JSON"),
+        ("skeletons/sk.json", "{joints: []}", "skeletons/sk.json", "JSON"),
+    ],
+)
+def test_unparsable_json(tmp_path, capsys, rel, text, file_part, words):
     root = make_corpus(tmp_path)
-    pj = root / "pieces/p1/piece.json"
-    pj.write_text(pj.read_text()[:-20])
-    _expect(root, capsys, "p1/piece.json", None, "not valid JSON")
-
-
-def test_bad_json_corpus(tmp_path, capsys):
-    root = make_corpus(tmp_path)
-    (root / "corpus.json").write_text('{"format": "learn2dance.corpus",,}')
-    _expect(root, capsys, "corpus.json", None, "not valid JSON")
-
-
-def test_bad_json_skeleton(tmp_path, capsys):
-    root = make_corpus(tmp_path)
-    (root / "skeletons/sk.json").write_text("{joints: []}")
-    _expect(root, capsys, "skeletons/sk.json", None, "JSON")
-
-
-def test_skeleton_with_missing_joint_field(tmp_path, capsys):
-    root = make_corpus(tmp_path)
-    _edit_json(root / "skeletons/sk.json", lambda d: d["joints"][1].pop("offset"))
-    _expect(root, capsys, "skeletons/sk.json", "joints[1].offset", "missing")
+    f = root / rel
+    f.write_text(f.read_text()[:-20] if text is None else text)
+    _expect(root, capsys, file_part, None, words)
 
 
 # ----------------------------------------------------------------------------- writing
