@@ -45,15 +45,16 @@ from learn2dance.offline.corpus.bvh_import import (  # noqa: F401 - also re-expo
     read_labels,
     reorder_joints,
 )
+from learn2dance.realtime.cli.args import add_command
 from learn2dance.realtime.paths import check_output_path
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser(
+    p = add_command(
+        sub,
         "bvh",
         help="add a BVH take + its audio + figure labels to a corpus",
         description=__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("bvh", metavar="BVH", help="motion file (.bvh or .bvh.gz)")
     p.add_argument("audio", metavar="AUDIO", help="music file (wav, flac, ogg, mp3)")

@@ -8,6 +8,8 @@ import sys
 import time
 from pathlib import Path
 
+from learn2dance.realtime.cli.args import add_command
+
 HELP = """\
 Evaluate choreography synthesis as in Section V-A of the paper.
 
@@ -58,11 +60,11 @@ A table like the paper's Table I is printed; progress goes to stderr.
 def register(sub: argparse._SubParsersAction) -> None:
     from learn2dance.offline.cli.train import add_model_options
 
-    p = sub.add_parser(
+    p = add_command(
+        sub,
         "eval",
         help="evaluate choreography synthesis (k-fold CV or a trained model), Table I",
         description=HELP,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument(
         "corpus", metavar="CORPUS", help="corpus directory (the test corpus with --model)"

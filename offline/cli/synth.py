@@ -5,7 +5,13 @@ from __future__ import annotations
 import argparse
 import sys
 
-from learn2dance.realtime.cli.args import SEED_MAX, finite_float, int_range, seed_type
+from learn2dance.realtime.cli.args import (
+    SEED_MAX,
+    add_command,
+    finite_float,
+    int_range,
+    seed_type,
+)
 
 HELP = """\
 Synthesize a dance for AUDIO with the model in MODEL_DIR (trained by `l2d train` on a
@@ -36,11 +42,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     from learn2dance.offline.synthesis.synth import MODES
     from learn2dance.realtime.cli.live import add_beat_accent_option
 
-    p = sub.add_parser(
+    p = add_command(
+        sub,
         "synth",
         help="choreograph + animate a piece of music (writes OUT.json, OUT.bvh)",
         description=HELP,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("model_dir", metavar="MODEL_DIR", help="model directory from `l2d train`")
     p.add_argument("audio", metavar="AUDIO", help="music file (wav, flac, ogg, mp3)")

@@ -6,6 +6,8 @@ import argparse
 import sys
 import time
 
+from learn2dance.realtime.cli.args import add_command
+
 HELP = """\
 Train the Learn2Dance models on a corpus (docs/corpus-format.md) and write a model
 directory (model.json + .npz arrays, no pickle; docs/choreography.md):
@@ -185,11 +187,11 @@ def stderr_progress(msg: str) -> None:
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser(
+    p = add_command(
+        sub,
         "train",
         help="train the choreography (and motion) models on a corpus",
         description=HELP,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("corpus", metavar="CORPUS", help="corpus directory (with corpus.json)")
     p.add_argument(

@@ -3,6 +3,8 @@
 Light on purpose (argparse, os, pathlib only): every command module imports it at
 registration time.
 
+- :func:`add_command`: one ``l2d`` subcommand's parser (its module docstring as the
+  description, laid out as written);
 - :func:`seed_type`: the ``type=`` of every ``--seed`` option (0 .. 2**32 - 1, the
   range numpy and scikit-learn accept);
 - :func:`finite_float` / :func:`int_range`: ``type=`` factories for numeric options with
@@ -25,6 +27,19 @@ from learn2dance.realtime.paths import check_output_path
 
 #: largest ``--seed`` (numpy's SeedSequence and scikit-learn take 32-bit seeds)
 SEED_MAX = 2**32 - 1
+
+
+def add_command(
+    sub: argparse._SubParsersAction, name: str, *, help: str, description: str
+) -> argparse.ArgumentParser:
+    """Register subcommand ``name``: ``help`` is its line in ``l2d --help``, ``description``
+    the text of ``l2d NAME --help`` (kept as written: paragraphs, lists, commands)."""
+    return sub.add_parser(
+        name,
+        help=help,
+        description=description,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
 
 
 def seed_type(s: str) -> int:

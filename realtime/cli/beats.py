@@ -10,6 +10,8 @@ from collections import Counter
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from learn2dance.realtime.cli.args import add_command
+
 if TYPE_CHECKING:
     import numpy as np
 
@@ -103,11 +105,11 @@ def meter_changes(times: list[float], meters: list[int]) -> list[list[float | in
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser(
+    p = add_command(
+        sub,
         "beats",
         help="track beats / bars / tempo of an audio file (online or offline), write JSON",
         description=HELP,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("audio", metavar="AUDIO", help="audio file (wav, flac, ogg, mp3)")
     g = p.add_mutually_exclusive_group()

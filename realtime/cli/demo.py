@@ -44,7 +44,7 @@ import sys
 import time
 from pathlib import Path
 
-from learn2dance.realtime.cli.args import seed_type
+from learn2dance.realtime.cli.args import add_command, seed_type
 from learn2dance.realtime.cli.demo_assets import (
     TRACK_SEED_OFFSET,
     DemoPlan,
@@ -156,11 +156,11 @@ def make_plan(args: argparse.Namespace) -> DemoPlan:
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser(
+    p = add_command(
+        sub,
         "demo",
         help=HELP,
         description=DESCRIPTION,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument(
         "--out",

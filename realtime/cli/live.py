@@ -10,7 +10,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from learn2dance.realtime.cli.args import finite_float, int_range, seed_type
+from learn2dance.realtime.cli.args import add_command, finite_float, int_range, seed_type
 from learn2dance.realtime.cli.clock_setup import (
     add_clock_options,
     check_clock_args,
@@ -84,11 +84,11 @@ Examples:
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser(
+    p = add_command(
+        sub,
         "live",
         help=HELP,
         description=DESCRIPTION,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument(
         "model",

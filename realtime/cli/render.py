@@ -8,7 +8,7 @@ import sys
 import time
 from pathlib import Path
 
-from learn2dance.realtime.cli.args import finite_float, int_range
+from learn2dance.realtime.cli.args import add_command, finite_float, int_range
 
 HELP = """\
 Render a dance headless (EGL; Mesa llvmpipe on a CPU-only machine) with the avatar
@@ -33,11 +33,11 @@ MAX_SIDE = 8192
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser(
+    p = add_command(
+        sub,
         "render",
         help="render a BVH or an `l2d synth` result to .mp4 (or PNG frames), headless",
         description=HELP,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("input", metavar="MOTION.bvh|SYNTH.json", help="motion to render")
     p.add_argument("-o", "--output", metavar="OUT.mp4", help="output video (.mp4)")
