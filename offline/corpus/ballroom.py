@@ -690,19 +690,7 @@ def import_ballroom(
     opts = _ImportSettings(keep_misaligned, require_audio, fps, tol, tracker, skeleton, downbeat)
     meter = METERS[dance]
     dances = _select_dances(src, dance, ids)
-    reports: list[PieceReport] = []
-    staged: list[_StagedPiece] = []
-    # pass 1: audio, beats, alignment, bars; read skeletons
-    for k, d in enumerate(dances):
-        rep = PieceReport(d.piece_id, False)
-        reports.append(rep)
-        head = f"[{k + 1}/{len(dances)}] {d.piece_id}:"
-        s = _stage_piece(src, d, rep, meter, opts)
-        if s is None:
-            say(f"{head} left out: {rep.reason}")
-            continue
-        staged.append(s)
-        say(_staged_line(head, s))
+    reports, staged = _stage_pieces(src, dances, meter, opts, say)
     if not staged:
         raise CorpusError(
             src,
@@ -719,12 +707,7 @@ def import_ballroom(
         s.rep.imported = True
         s.rep.flags = s.flags
         ids_out.append(s.dance.piece_id)
-    write_corpus_json(
-        out,
-        f"ballroom-{DANCE_NAMES[dance]}",
-        ids_out,
-        skeletons,
-    )
+    write_corpus_json(out, f"ballroom-{DANCE_NAMES[dance]}", ids_out, skeletons)
     report = {
         "dance": dance,
         "meter": meter,
@@ -733,6 +716,35 @@ def import_ballroom(
         "tempo_tolerance": tol,
         "skeleton": skeleton,
         "grounded": bool(ground),
+        **_piece_summary(reports),
+    }
+    (out / "import_report.json").write_text(json.dumps(report, indent=1) + "\n", encoding="utf-8")
+    return report
+
+
+def _stage_pieces(
+    src: Path, dances: list[Dance], meter: int, opts: _ImportSettings, say: Any
+) -> tuple[list[PieceReport], list[_StagedPiece]]:
+    """Pass 1 of the import: audio, beats, alignment, bars and skeleton of each dance; a
+    report for every dance, a staged piece for each one that can be imported."""
+    reports: list[PieceReport] = []
+    staged: list[_StagedPiece] = []
+    for k, d in enumerate(dances):
+        rep = PieceReport(d.piece_id, False)
+        reports.append(rep)
+        head = f"[{k + 1}/{len(dances)}] {d.piece_id}:"
+        s = _stage_piece(src, d, rep, meter, opts)
+        if s is None:
+            say(f"{head} left out: {rep.reason}")
+            continue
+        staged.append(s)
+        say(_staged_line(head, s))
+    return reports, staged
+
+
+def _piece_summary(reports: list[PieceReport]) -> dict[str, Any]:
+    """The import report's ``imported``, ``left_out`` and ``pieces`` entries."""
+    return {
         "imported": [r.piece_id for r in reports if r.imported],
         "left_out": {r.piece_id: r.reason for r in reports if not r.imported},
         "pieces": {
@@ -740,8 +752,6 @@ def import_ballroom(
             for r in reports
         },
     }
-    (out / "import_report.json").write_text(json.dumps(report, indent=1) + "\n", encoding="utf-8")
-    return report
 
 
 def _select_dances(src: Path, dance: str, ids: list[int] | None) -> list[Dance]:

@@ -405,23 +405,10 @@ def train_figure_models(
     home_root = np.concatenate([r for _, _, r, _ in motion.pieces]).mean(axis=0)
 
     fit = _UnitFit(n_states, n_iter, tol, reg, retime)
-    meta_units: dict[str, Any] = {}
-    arrays: dict[str, np.ndarray] = {}
-    trained: list[str] = []
     keys, meter_fallback = _model_keys(labels, bars)
-    total = len(keys)
     with threadpool_limits(1):
-        for done, (key, lab, inst) in enumerate(keys, start=1):
-            if not inst:
-                notes.append(f"unit {lab}: no training bars with motion")
-            else:
-                unit_arrays, info = _train_unit(corpus, key, inst, skel, active, fit, notes)
-                i = len(trained)
-                arrays.update({f"u{i}_{k}": v for k, v in unit_arrays.items()})
-                meta_units[key] = {"index": i, "unit": lab, **info}
-                trained.append(key)
-            if progress is not None:
-                progress(done, total, lab)
+        meta_units, arrays = _train_units(corpus, keys, skel, active, fit, notes, progress)
+    trained = list(meta_units)
     if not trained:
         raise ModelError(corpus.dir, "figure models: no bar of any label has motion")
     arrays["active"] = active
@@ -448,6 +435,32 @@ def train_figure_models(
         "notes": notes,
     }
     return meta, arrays
+
+
+def _train_units(
+    corpus: Corpus,
+    keys: list[tuple[str, str, list[_Bar]]],
+    skel: Skeleton,
+    active: np.ndarray,
+    fit: _UnitFit,
+    notes: list[str],
+    progress: Callable[[int, int, str], None] | None,
+) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+    """One H^d per model key with training bars (the others get a note): the per-unit
+    meta (in training order, ``index`` i) and the arrays ``u{i}_*``."""
+    meta_units: dict[str, Any] = {}
+    arrays: dict[str, np.ndarray] = {}
+    for done, (key, lab, inst) in enumerate(keys, start=1):
+        if not inst:
+            notes.append(f"unit {lab}: no training bars with motion")
+        else:
+            unit_arrays, info = _train_unit(corpus, key, inst, skel, active, fit, notes)
+            i = len(meta_units)
+            arrays.update({f"u{i}_{k}": v for k, v in unit_arrays.items()})
+            meta_units[key] = {"index": i, "unit": lab, **info}
+        if progress is not None:
+            progress(done, len(keys), lab)
+    return meta_units, arrays
 
 
 def _training_motion(corpus: Corpus, notes: list[str]) -> _TrainingMotion:

@@ -174,24 +174,11 @@ def _repair(h: GMMHMM, prev: dict[str, np.ndarray]) -> None:
     h.covars_ = np.where(bad_c[..., None], prev["covars"], h.covars_)
 
 
-def train_one(
-    bars: list[np.ndarray],
-    settings: MeasureModelSettings,
-    seed: int,
-) -> tuple[GMMHMM, dict[str, Any]]:
-    """Train one left-to-right diag GMM-HMM on normalised bars (each (frames, D)).
-
-    Returns the hmmlearn model and an info dict (states, mixtures, examples, frames,
-    iterations, final log-likelihood per frame, flags).
-    """
-    if not bars:
-        raise ParameterError("train_one needs at least one bar")
-    rng = np.random.default_rng(seed)
-    lens = np.array([b.shape[0] for b in bars])
-    n_frames = int(lens.sum())
-    s = int(min(settings.n_states, max(1, lens.min())))
-    m = int(min(settings.n_mix, max(1, n_frames // (s * settings.min_frames_per_component))))
-    init = _segmental_init(bars, s, m, settings.var_floor, rng)
+def _initial_model(
+    s: int, m: int, n_features: int, init: dict[str, np.ndarray], seed: int
+) -> _LRGMMHMM:
+    """A left-to-right GMM-HMM with ``s`` states of ``m`` mixtures set to ``init``; its
+    ``fit`` runs one EM iteration (the loop of :func:`_fit_em` drives it)."""
     h = _LRGMMHMM(
         n_components=s,
         n_mix=m,
@@ -203,14 +190,26 @@ def train_one(
         random_state=int(seed) % (2**32),
         implementation="scaling",
     )
-    h.n_features = bars[0].shape[1]
+    h.n_features = n_features
     h.startprob_ = init["startprob"]
     h.transmat_ = init["transmat"]
     h.weights_ = init["weights"]
     h.means_ = init["means"]
     h.covars_ = init["covars"]
-    x = np.concatenate(bars)
-    flags: list[str] = []
+    return h
+
+
+def _fit_em(
+    h: _LRGMMHMM,
+    x: np.ndarray,
+    lens: np.ndarray,
+    settings: MeasureModelSettings,
+    flags: list[str],
+) -> tuple[int, float]:
+    """Baum-Welch one iteration at a time until the gain per frame falls below
+    ``settings.tol`` (an iteration that fails or leaves non-finite parameters is undone
+    and flagged ``em_failed``). Returns (iterations, final log-likelihood)."""
+    n_frames = int(lens.sum())
     prev_ll = -np.inf
     it = 0
     ll = float("nan")
@@ -243,6 +242,31 @@ def train_one(
         if np.isfinite(prev_ll) and (ll - prev_ll) / n_frames < settings.tol:
             break
         prev_ll = ll
+    return it, ll
+
+
+def train_one(
+    bars: list[np.ndarray],
+    settings: MeasureModelSettings,
+    seed: int,
+) -> tuple[GMMHMM, dict[str, Any]]:
+    """Train one left-to-right diag GMM-HMM on normalised bars (each (frames, D)).
+
+    Returns the hmmlearn model and an info dict (states, mixtures, examples, frames,
+    iterations, final log-likelihood per frame, flags).
+    """
+    if not bars:
+        raise ParameterError("train_one needs at least one bar")
+    rng = np.random.default_rng(seed)
+    lens = np.array([b.shape[0] for b in bars])
+    n_frames = int(lens.sum())
+    s = int(min(settings.n_states, max(1, lens.min())))
+    m = int(min(settings.n_mix, max(1, n_frames // (s * settings.min_frames_per_component))))
+    init = _segmental_init(bars, s, m, settings.var_floor, rng)
+    h = _initial_model(s, m, bars[0].shape[1], init, seed)
+    x = np.concatenate(bars)
+    flags: list[str] = []
+    it, ll = _fit_em(h, x, lens, settings, flags)
     h.implementation = "log"  # robust scoring for whoever uses the hmmlearn object
     # the topology zeros are structural: enforce them bit-exactly (they are already zero)
     h.transmat_ = np.where(topology_mask(s), h.transmat_, 0.0)
