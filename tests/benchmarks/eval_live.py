@@ -38,6 +38,10 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from functools import partial
+from typing import Any
 
 import numpy as np
 from threadpoolctl import threadpool_limits
@@ -146,7 +150,74 @@ def smoothed(dec: OnlineDecoder, log_b: np.ndarray, desc: list) -> list[int]:
     return [pub[t] for t in range(T)]
 
 
-def main() -> int:
+@dataclass
+class FoldModel:
+    """One fold's trained models, in the form the decoders take them."""
+
+    labels: list[str]
+    A: np.ndarray
+    pi: np.ndarray
+    G: np.ndarray
+    gdict: dict[str, set[str]]
+    scorer: Any
+    unit_meters: dict[str, set[int]]  # unit -> meters of the training pieces it occurs in
+    use_mask: bool
+
+
+@dataclass
+class HeldOut:
+    """One held-out piece as every decoder variant reads it."""
+
+    log_b: np.ndarray
+    desc: list
+    mask: np.ndarray | None
+    seed: int
+    keys: list | None  # structure keys (``structure_keys``) when they cover every bar
+    n_bars: int
+
+
+def _live(m: FoldModel, x: HeldOut, lookahead: int = 0, decoder=OnlineDecoder, **kw) -> list[int]:
+    """Committed figures of ``decoder(A, pi, groups=G, **kw)`` (the piece's meter mask is
+    passed at look-ahead 0, as the engine does)."""
+    dec = decoder(m.A, m.pi, groups=m.G, **kw)
+    return committed(dec, x.log_b, x.desc, lookahead, x.mask if lookahead == 0 else None)
+
+
+def _oracle(m: FoldModel, x: HeldOut) -> list[int] | None:
+    """``live`` with anticipation told the true structure; None without a recorded form."""
+    if x.keys is None:
+        return None
+    return _live(m, x, decoder=StructureOracle, keys=x.keys)
+
+
+def _lagged(m: FoldModel, x: HeldOut, lag: int) -> list[int]:
+    return smoothed(OnlineDecoder(m.A, m.pi, lag=lag, groups=m.G), x.log_b, x.desc)
+
+
+Variant = Callable[[FoldModel, HeldOut], "list[int] | None"]
+
+#: the decoder variants of the module docstring, in report order (None: not applicable)
+VARIANTS: tuple[tuple[str, Variant], ...] = (
+    ("offline_single_best", lambda m, x: list(decoding.single_best(x.log_b, m.A, m.pi))),
+    ("offline_likely", lambda m, x: list(decoding.likely(x.log_b, m.A, m.pi, x.seed))),
+    (
+        "offline_exchangeable",
+        lambda m, x: list(decoding.exchangeable(x.log_b, m.A, m.pi, m.G, x.seed)),
+    ),
+    ("live", _live),
+    ("live_recover_history", partial(_live, recover="history")),
+    ("live_flat", partial(_live, anticipate="flat")),
+    ("live_path", partial(_live, commit_rule="path")),
+    ("live_oracle_structure", _oracle),
+    ("live_likely", lambda m, x: _live(m, x, mode="likely", seed=x.seed)),
+    ("live_exchangeable", lambda m, x: _live(m, x, mode="exchangeable", seed=x.seed)),
+    *((f"lag_{L}", partial(_lagged, lag=L)) for L in LAGS),
+    *((f"lookahead_{N}", partial(_live, lookahead=N)) for N in LOOKAHEADS),
+    ("lookahead_all", lambda m, x: _live(m, x, lookahead=x.n_bars)),
+)
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
@@ -167,7 +238,107 @@ def main() -> int:
         default=2000,
         help="paired bootstrap resamples over pieces for the gap's 95%% interval (0 = off)",
     )
-    args = ap.parse_args()
+    return ap.parse_args(argv)
+
+
+def train_fold(
+    corpus, train_ids: list[str], settings: TrainSettings, feats, clusters, meter_mask: str
+) -> FoldModel:
+    """Train the choreography models on ``train_ids`` (pieces with audio) for one fold."""
+    train_c = corpus.subset(train_ids)
+    train_c.pieces = [p for p in train_c.pieces if p.has_audio]
+    tr = train_choreography(train_c, settings, features=feats, clusters=clusters)
+    labels = tr.labels
+    gdict = {u: set(v) for u, v in group_lists(tr.groups, labels).items()}
+    um: dict[str, set[int]] = {u: set() for u in labels}
+    for q in train_c.pieces:
+        for u in q.bar_unit_labels():
+            um.setdefault(u, set()).add(q.meter)
+    n_meters = len({q.meter for q in train_c.pieces if q.meter in (2, 3, 4)})
+    use_mask = meter_mask == "on" or (meter_mask == "auto" and n_meters > 1)
+    A, pi, G = tr.ngram.log_A_, tr.ngram.log_start_, np.asarray(tr.groups, bool)
+    return FoldModel(labels, A, pi, G, gdict, tr.scorer, um, use_mask)
+
+
+def held_out(m: FoldModel, p, bl: np.ndarray, seed: int) -> HeldOut:
+    """The decoder input of held-out piece ``p`` (bar features ``bl``)."""
+    log_b = m.scorer.score_bars(bl)
+    mask = None
+    if m.use_mask:  # the engine's rule (DecodingStates.meter_penalty), the true meter
+        mk = np.array([p.meter in m.unit_meters.get(u, set()) for u in m.labels])
+        pen = penalty_of_mask(mk)
+        if pen is not None:
+            mask = mk
+            log_b = log_b + pen[None, :]
+    desc = [bar_descriptor(b) for b in bl]
+    keys = structure_keys(p)
+    if keys is not None and len(keys) != len(bl):
+        keys = None
+    return HeldOut(log_b, desc, mask, seed, keys, len(bl))
+
+
+def score_piece(levels: dict[str, list[np.ndarray]], m: FoldModel, p, x: HeldOut) -> None:
+    """Decode ``x`` with every variant; append its assessment levels to ``levels``."""
+    ref = p.bar_unit_labels()
+    song = set(ref)
+    for name, decode in VARIANTS:
+        path = decode(m, x)
+        if path is not None:
+            pred = [m.labels[i] for i in path]
+            levels.setdefault(name, []).append(assessment_levels(pred, ref, m.gdict, song))
+
+
+def run_folds(
+    args: argparse.Namespace, corpus, pieces: list, bars: dict, settings, feats, clusters
+) -> tuple[dict[str, list[np.ndarray]], list[float]]:
+    """The k-fold loop: per variant the levels of every held-out piece; s per fold."""
+    ids = [p.id for p in pieces]
+    perm = np.random.default_rng(args.seed).permutation(len(ids))
+    split = [[ids[i] for i in part] for part in np.array_split(perm, args.folds)]
+    by_id = {p.id: p for p in pieces}
+    levels: dict[str, list[np.ndarray]] = {}
+    timing = []
+    for f, test_ids in enumerate(split):
+        t0 = time.perf_counter()
+        train_ids = [i for i in ids if i not in set(test_ids)]
+        m = train_fold(corpus, train_ids, settings, feats, clusters, args.meter_mask)
+        for pi_k, pid in enumerate(test_ids):
+            seed = int(np.random.default_rng([args.seed, f, pi_k]).integers(1 << 30))
+            score_piece(levels, m, by_id[pid], held_out(m, by_id[pid], bars[pid], seed))
+        timing.append(round(time.perf_counter() - t0, 2))
+        print(
+            f"fold {f + 1}/{args.folds}: {len(test_ids)} test pieces, {len(m.labels)} labels "
+            f"({timing[-1]} s)",
+            file=sys.stderr,
+            flush=True,
+        )
+    return levels, timing
+
+
+def summarise(levels: dict[str, list[np.ndarray]], n_boot: int) -> dict[str, dict]:
+    """Per variant: APS and levels, the gap to offline single best and its interval."""
+    res = {name: level_summary(np.concatenate(v)) for name, v in levels.items()}
+    base = res["offline_single_best"]["aps"]
+    for r in res.values():
+        r["gap_vs_offline_single_best"] = round(r["aps"] - base, 4)
+    ci = gap_bootstrap(levels, n_boot=n_boot, seed=0)
+    for name, r in res.items():
+        if name in ci:
+            r["gap_ci95"] = ci[name]
+    return res
+
+
+def print_table(res: dict[str, dict]) -> None:
+    print(f"{'variant':24s} {'APS':>6s} {'gap':>7s}  L0    L1    L2    L3   gap 95% CI (pieces)")
+    for name, r in res.items():
+        lv = " ".join(f"{x:.2f}" for x in r["levels"])
+        c = r.get("gap_ci95")
+        cs = f"  [{c[0]:+.3f}, {c[1]:+.3f}]" if c else ""
+        print(f"{name:24s} {r['aps']:6.3f} {r['gap_vs_offline_single_best']:+7.3f}  {lv}{cs}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
     threadpool_limits(1)
     t_start = time.perf_counter()
     corpus = load_corpus(args.corpus)
@@ -178,182 +349,13 @@ def main() -> int:
         settings.affinity_scale, (settings.k_min, settings.k_max), settings.seed
     )
     bars = {p.id: feats.get(p) for p in pieces}
-    ids = [p.id for p in pieces]
-    perm = np.random.default_rng(args.seed).permutation(len(ids))
-    split = [[ids[i] for i in part] for part in np.array_split(perm, args.folds)]
-    by_id = {p.id: p for p in pieces}
-    levels: dict[str, list[np.ndarray]] = {}
-    timing = []
-
-    def add(name: str, path: list[int], labels, ref, gdict, song) -> None:
-        pred = [labels[i] for i in path]
-        levels.setdefault(name, []).append(assessment_levels(pred, ref, gdict, song))
-
-    for f, test_ids in enumerate(split):
-        t0 = time.perf_counter()
-        train_c = corpus.subset([i for i in ids if i not in set(test_ids)])
-        train_c.pieces = [p for p in train_c.pieces if p.has_audio]
-        tr = train_choreography(train_c, settings, features=feats, clusters=clusters)
-        labels = tr.labels
-        A, pi, G = tr.ngram.log_A_, tr.ngram.log_start_, np.asarray(tr.groups, bool)
-        gdict = {u: set(v) for u, v in group_lists(tr.groups, labels).items()}
-        um: dict[str, set[int]] = {u: set() for u in labels}
-        for q in train_c.pieces:
-            for u in q.bar_unit_labels():
-                um.setdefault(u, set()).add(q.meter)
-        n_meters = len({q.meter for q in train_c.pieces if q.meter in (2, 3, 4)})
-        use_mask = args.meter_mask == "on" or (args.meter_mask == "auto" and n_meters > 1)
-        for pi_k, pid in enumerate(test_ids):
-            p = by_id[pid]
-            ref = p.bar_unit_labels()
-            song = set(ref)
-            bl = bars[pid]
-            log_b = tr.scorer.score_bars(bl)
-            mask = pen = None
-            if use_mask:  # the engine's rule (DecodingStates.meter_penalty), the true meter
-                mk = np.array([p.meter in um.get(u, set()) for u in labels])
-                pen = penalty_of_mask(mk)
-            if pen is not None:
-                mask = mk
-                log_b = log_b + pen[None, :]
-            desc = [bar_descriptor(b) for b in bl]
-            seed = int(np.random.default_rng([args.seed, f, pi_k]).integers(1 << 30))
-            add(
-                "offline_single_best",
-                list(decoding.single_best(log_b, A, pi)),
-                labels,
-                ref,
-                gdict,
-                song,
-            )
-            add(
-                "offline_likely",
-                list(decoding.likely(log_b, A, pi, seed)),
-                labels,
-                ref,
-                gdict,
-                song,
-            )
-            add(
-                "offline_exchangeable",
-                list(decoding.exchangeable(log_b, A, pi, G, seed)),
-                labels,
-                ref,
-                gdict,
-                song,
-            )
-            add(
-                "live",
-                committed(OnlineDecoder(A, pi, groups=G), log_b, desc, 0, mask),
-                labels,
-                ref,
-                gdict,
-                song,
-            )
-            add(
-                "live_recover_history",
-                committed(OnlineDecoder(A, pi, groups=G, recover="history"), log_b, desc, 0, mask),
-                labels,
-                ref,
-                gdict,
-                song,
-            )
-            add(
-                "live_flat",
-                committed(OnlineDecoder(A, pi, groups=G, anticipate="flat"), log_b, desc, 0, mask),
-                labels,
-                ref,
-                gdict,
-                song,
-            )
-            add(
-                "live_path",
-                committed(OnlineDecoder(A, pi, groups=G, commit_rule="path"), log_b, desc, 0, mask),
-                labels,
-                ref,
-                gdict,
-                song,
-            )
-            keys = structure_keys(p)
-            if keys is not None and len(keys) == len(bl):
-                add(
-                    "live_oracle_structure",
-                    committed(StructureOracle(A, pi, groups=G, keys=keys), log_b, desc, 0, mask),
-                    labels,
-                    ref,
-                    gdict,
-                    song,
-                )
-            add(
-                "live_likely",
-                committed(
-                    OnlineDecoder(A, pi, mode="likely", seed=seed, groups=G), log_b, desc, 0, mask
-                ),
-                labels,
-                ref,
-                gdict,
-                song,
-            )
-            add(
-                "live_exchangeable",
-                committed(
-                    OnlineDecoder(A, pi, mode="exchangeable", seed=seed, groups=G),
-                    log_b,
-                    desc,
-                    0,
-                    mask,
-                ),
-                labels,
-                ref,
-                gdict,
-                song,
-            )
-            for L in LAGS:
-                add(
-                    f"lag_{L}",
-                    smoothed(OnlineDecoder(A, pi, lag=L, groups=G), log_b, desc),
-                    labels,
-                    ref,
-                    gdict,
-                    song,
-                )
-            for N in LOOKAHEADS:
-                add(
-                    f"lookahead_{N}",
-                    committed(OnlineDecoder(A, pi, groups=G), log_b, desc, N),
-                    labels,
-                    ref,
-                    gdict,
-                    song,
-                )
-            add(
-                "lookahead_all",
-                committed(OnlineDecoder(A, pi, groups=G), log_b, desc, len(bl)),
-                labels,
-                ref,
-                gdict,
-                song,
-            )
-        timing.append(round(time.perf_counter() - t0, 2))
-        print(
-            f"fold {f + 1}/{args.folds}: {len(test_ids)} test pieces, {len(labels)} labels "
-            f"({timing[-1]} s)",
-            file=sys.stderr,
-            flush=True,
-        )
-    res = {name: level_summary(np.concatenate(v)) for name, v in levels.items()}
-    base = res["offline_single_best"]["aps"]
-    for r in res.values():
-        r["gap_vs_offline_single_best"] = round(r["aps"] - base, 4)
-    ci = gap_bootstrap(levels, n_boot=args.bootstrap, seed=0)
-    for name, r in res.items():
-        if name in ci:
-            r["gap_ci95"] = ci[name]
+    levels, timing = run_folds(args, corpus, pieces, bars, settings, feats, clusters)
+    res = summarise(levels, args.bootstrap)
     out = {
         "corpus": args.corpus,
         "folds": args.folds,
         "n_pieces": len(pieces),
-        "n_bars": int(sum(len(bars[i]) for i in ids)),
+        "n_bars": int(sum(len(bars[p.id]) for p in pieces)),
         "results": res,
         "fold_seconds": timing,
         "seconds": round(time.perf_counter() - t_start, 1),
@@ -366,12 +368,7 @@ def main() -> int:
             for name, v in levels.items()
         },
     }
-    print(f"{'variant':24s} {'APS':>6s} {'gap':>7s}  L0    L1    L2    L3   gap 95% CI (pieces)")
-    for name, r in res.items():
-        lv = " ".join(f"{x:.2f}" for x in r["levels"])
-        c = r.get("gap_ci95")
-        cs = f"  [{c[0]:+.3f}, {c[1]:+.3f}]" if c else ""
-        print(f"{name:24s} {r['aps']:6.3f} {r['gap_vs_offline_single_best']:+7.3f}  {lv}{cs}")
+    print_table(res)
     if args.json:
         from tests.benchmarks.record import write
 
