@@ -33,7 +33,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 
 
-def main() -> int:
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
@@ -43,35 +43,13 @@ def main() -> int:
         "--with-figure-models", action="store_true", help="also time the motion models H^d"
     )
     ap.add_argument("--folds", type=int, default=5)
-    args = ap.parse_args()
+    return ap.parse_args(argv)
 
-    from learn2dance.offline.corpus.format import load_corpus
-    from learn2dance.offline.evaluation.choreography import cross_validate, format_table
-    from learn2dance.offline.training.train import (
-        FeatureCache,
-        TrainSettings,
-        model_files,
-        train_choreography,
-        train_figure_section,
-    )
-    from learn2dance.realtime.choreography.decoding import viterbi_step
-    from learn2dance.realtime.choreography.scoring import MeasureScorer
 
-    res: dict = {"cpu_count": os.cpu_count()}
-    tmp = None
-    if args.corpus is None:
-        from learn2dance.offline.corpus.demo import generate_demo_corpus
+def time_features(corpus, settings, res: dict):
+    """1. CSCC features of every piece; returns the cache and the minutes of audio."""
+    from learn2dance.offline.training.train import FeatureCache
 
-        tmp = tempfile.TemporaryDirectory()
-        t0 = time.perf_counter()
-        cdir = generate_demo_corpus(Path(tmp.name) / "demo", seed=0, n_pieces=16)
-        res["corpus_generation_s"] = round(time.perf_counter() - t0, 2)
-    else:
-        cdir = Path(args.corpus)
-    corpus = load_corpus(cdir)
-    settings = TrainSettings()
-
-    # 1. features
     fc = FeatureCache(settings.features)
     t0 = time.perf_counter()
     for p in corpus.pieces:
@@ -82,8 +60,17 @@ def main() -> int:
     res["features_s"] = round(t_feat, 2)
     res["features_s_per_audio_min"] = round(t_feat / minutes, 3)
     print(f"features: {t_feat:.2f} s for {minutes:.1f} min of audio ({t_feat / minutes:.3f} s/min)")
+    return fc, minutes
 
-    # 2. training on >= 20 min (features computed inside, fresh cache: the full cost)
+
+def time_training(corpus, settings, res: dict, with_figure_models: bool):
+    """2. training on >= 20 min (features computed inside, fresh cache: the full cost)."""
+    from learn2dance.offline.training.train import (
+        model_files,
+        train_choreography,
+        train_figure_section,
+    )
+
     ids, acc = [], 0.0
     for p in corpus.pieces:
         ids.append(p.id)
@@ -100,26 +87,36 @@ def main() -> int:
     res["train_s_per_audio_min"] = round(t_train / (acc / 60), 3)
     res["train_breakdown_s"] = tr.summary["seconds"]
     print(f"train H^m + X + F on {acc / 60:.1f} min: {t_train:.2f} s ({tr.summary['seconds']})")
-    if args.with_figure_models:
+    if with_figure_models:
         t0 = time.perf_counter()
         train_figure_section(sub, tr.labels, 0)
         res["train_figure_models_s"] = round(time.perf_counter() - t0, 2)
         print(f"train H^d on {acc / 60:.1f} min: {res['train_figure_models_s']:.2f} s")
+    return tr
 
-    # 3. cross-validation
+
+def time_cross_validation(corpus, settings, folds: int, minutes: float, res: dict) -> None:
+    """3. ``l2d eval``'s k-fold cross-validation, without the plots."""
+    from learn2dance.offline.evaluation.choreography import cross_validate, format_table
+
     t0 = time.perf_counter()
-    ev = cross_validate(corpus, settings, folds=args.folds, seed=0)
+    ev = cross_validate(corpus, settings, folds=folds, seed=0)
     t_cv = time.perf_counter() - t0
-    res["cv_folds"] = args.folds
+    res["cv_folds"] = folds
     res["cv_s"] = round(t_cv, 2)
     res["cv_s_per_audio_min"] = round(t_cv / minutes, 3)
     res["cv_table"] = {k: v["aps"] for k, v in {**ev["scenarios"], **ev["controls"]}.items()}
     res["recognition_rate"] = ev["recognition_rate"]
     res["majority_rate"] = ev["majority_rate"]
-    print(f"{args.folds}-fold CV: {t_cv:.2f} s ({t_cv / minutes:.3f} s per min of audio)")
+    print(f"{folds}-fold CV: {t_cv:.2f} s ({t_cv / minutes:.3f} s per min of audio)")
     print(format_table(ev))
 
-    # 4. a live bar decision for 32 figures
+
+def time_bar_decision(tr, bars: np.ndarray, res: dict) -> None:
+    """4. a live bar decision for 32 figures (the scorer's models repeated to 32)."""
+    from learn2dance.realtime.choreography.decoding import viterbi_step
+    from learn2dance.realtime.choreography.scoring import MeasureScorer
+
     arr = tr.scorer.to_arrays()
     reps = int(np.ceil(32 / tr.scorer.n_models))
     big = {
@@ -127,7 +124,6 @@ def main() -> int:
         for k, v in arr.items()
     }
     sc32 = MeasureScorer.from_arrays(big)
-    bars = fc.get(corpus.pieces[0])
     bar = bars[len(bars) // 2]
     log_a = np.log(np.full((32, 32), 1 / 32))
     phi = np.zeros(32)
@@ -148,36 +144,63 @@ def main() -> int:
     print(
         f"bar decision, 32 figures, {bar.shape[0]} frames: p50 {np.median(ms):.2f} ms, p99 {np.percentile(ms, 99):.2f} ms"
     )
-    if args.json:
-        from learn2dance.offline.evaluation.choreography import SCENARIO_TITLES
-        from tests.benchmarks.record import figure, write
 
-        figs = [
-            figure(
-                f"APS, {SCENARIO_TITLES.get(k, k)} ({args.folds}-fold CV by piece)",
-                v,
-                digits=3,
-                readme=k == "single_best",
-            )
-            for k, v in res["cv_table"].items()
-        ]
-        figs += [
-            figure("recognition rate of H^m", res["recognition_rate"], digits=3),
-            figure("majority-figure rate", res["majority_rate"], digits=3),
-        ]
-        figs += [
-            figure("CSCC features, per minute of audio", res["features_s_per_audio_min"], "s"),
-            figure(
-                f"training H^m + X + F on {res['train_audio_minutes']} min", res["train_s"], "s"
-            ),
-            figure(f"{args.folds}-fold cross-validation", res["cv_s"], "s"),
-            figure("bar decision, 32 figures, p50", res["bar_decision_32_figures_ms"]["p50"], "ms"),
-            figure("bar decision, 32 figures, p99", res["bar_decision_32_figures_ms"]["p99"], "ms"),
-        ]
-        if "train_figure_models_s" in res:
-            figs.append(figure("training H^d", res["train_figure_models_s"], "s"))
-        title = "Choreography stack (demo corpus unless --corpus)"
-        write(args.json, "tests.benchmarks.bench_choreo", title, figs, res)
+
+def write_record(path: str, folds: int, res: dict) -> None:
+    from learn2dance.offline.evaluation.choreography import SCENARIO_TITLES
+    from tests.benchmarks.record import figure, write
+
+    figs = [
+        figure(
+            f"APS, {SCENARIO_TITLES.get(k, k)} ({folds}-fold CV by piece)",
+            v,
+            digits=3,
+            readme=k == "single_best",
+        )
+        for k, v in res["cv_table"].items()
+    ]
+    figs += [
+        figure("recognition rate of H^m", res["recognition_rate"], digits=3),
+        figure("majority-figure rate", res["majority_rate"], digits=3),
+    ]
+    figs += [
+        figure("CSCC features, per minute of audio", res["features_s_per_audio_min"], "s"),
+        figure(f"training H^m + X + F on {res['train_audio_minutes']} min", res["train_s"], "s"),
+        figure(f"{folds}-fold cross-validation", res["cv_s"], "s"),
+        figure("bar decision, 32 figures, p50", res["bar_decision_32_figures_ms"]["p50"], "ms"),
+        figure("bar decision, 32 figures, p99", res["bar_decision_32_figures_ms"]["p99"], "ms"),
+    ]
+    if "train_figure_models_s" in res:
+        figs.append(figure("training H^d", res["train_figure_models_s"], "s"))
+    title = "Choreography stack (demo corpus unless --corpus)"
+    write(path, "tests.benchmarks.bench_choreo", title, figs, res)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+
+    from learn2dance.offline.corpus.format import load_corpus
+    from learn2dance.offline.training.train import TrainSettings
+
+    res: dict = {"cpu_count": os.cpu_count()}
+    tmp = None
+    if args.corpus is None:
+        from learn2dance.offline.corpus.demo import generate_demo_corpus
+
+        tmp = tempfile.TemporaryDirectory()
+        t0 = time.perf_counter()
+        cdir = generate_demo_corpus(Path(tmp.name) / "demo", seed=0, n_pieces=16)
+        res["corpus_generation_s"] = round(time.perf_counter() - t0, 2)
+    else:
+        cdir = Path(args.corpus)
+    corpus = load_corpus(cdir)
+    settings = TrainSettings()
+    fc, minutes = time_features(corpus, settings, res)
+    tr = time_training(corpus, settings, res, args.with_figure_models)
+    time_cross_validation(corpus, settings, args.folds, minutes, res)
+    time_bar_decision(tr, fc.get(corpus.pieces[0]), res)
+    if args.json:
+        write_record(args.json, args.folds, res)
     if tmp is not None:
         tmp.cleanup()
     return 0

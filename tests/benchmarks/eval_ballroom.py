@@ -211,7 +211,19 @@ def verdict(ev: dict) -> dict:
     }
 
 
-def main() -> int:
+EVAL_KEYS = (
+    "n_pieces",
+    "n_bars",
+    "n_figures",
+    "recognition_rate",
+    "majority_rate",
+    "chance_rate",
+    "scenarios",
+    "controls",
+)
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
@@ -224,7 +236,116 @@ def main() -> int:
     ap.add_argument("--skip-import", action="store_true", help="reuse OUT/D corpora")
     ap.add_argument("--skip-eval", action="store_true", help="reuse OUT/D_eval.json")
     ap.add_argument("--json", help="also write the headline numbers here (docs/results.md)")
-    a = ap.parse_args()
+    return ap.parse_args(argv)
+
+
+def import_and_eval(
+    a: argparse.Namespace, src: Path, out: Path, name: str, dance: str, keep: bool
+) -> tuple[dict, int, dict]:
+    """``l2d corpus ballroom`` / ``corpus check`` / ``eval`` of one dance (the steps
+    ``--skip-import`` / ``--skip-eval`` reuse); its import report, folds and eval JSON."""
+    cdir = out / name
+    if not a.skip_import:
+        run(
+            L2D
+            + ["corpus", "ballroom", str(src), str(cdir), "--dance", dance]
+            + (["--keep-misaligned"] if keep else []),
+            out / f"{name}_import.log",
+        )
+    rep = json.loads((cdir / "import_report.json").read_text())
+    n_audio = sum(1 for p in rep["imported"] if rep["pieces"][p].get("has_music"))
+    folds = min(a.folds, n_audio)  # fewer pieces than folds: leave-one-piece-out
+    run(
+        L2D + ["corpus", "check", str(cdir), "--json", str(out / f"{name}_check.json")],
+        out / f"{name}_check.log",
+    )
+    ej = out / f"{name}_eval.json"
+    if not a.skip_eval:
+        run(
+            L2D + ["eval", str(cdir), "--folds", str(folds), "--json", str(ej)],
+            out / f"{name}_eval.log",
+        )
+    return rep, folds, json.loads(ej.read_text())
+
+
+def import_lines(st: dict, ds: dict, rep: dict) -> list[str]:
+    """The markdown paragraphs on one dance's import: pieces, timing, downbeats, FK."""
+    md = [
+        f"Imported {st['imported']} pieces ({st['with_music']} with music, {st['with_motion']} with motion); "
+        f"left out {len(st['left_out'])}:"
+    ]
+    md += [f"- {p}: {why}" for p, why in st["left_out"].items()]
+    if st["flags"]:
+        md.append("Flagged: " + "; ".join(f"{p} ({', '.join(f)})" for p, f in st["flags"].items()))
+    md.append("")
+    md.append(
+        f"Timing: bar starts to onset peaks, median of per-piece medians {st['bar_onset_median_ms']:.1f} ms "
+        f"(same grid shifted by half a beat: {st['bar_onset_halfbeat_control_ms']:.1f} ms); tracked beats vs "
+        f"evenly spaced labelled beats: median {st['label_grid_median_dev_ms']:.0f} ms; |anchor shift| "
+        f"{st['anchor_shift_abs_median_ms']:.0f} ms; |end error| {st['end_error_abs_median_ms']:.0f} ms; "
+        f"tempo ratio (tracked/label) of imported pieces {st['tempo_ratio_range'][0]:.3f}-{st['tempo_ratio_range'][1]:.3f}; "
+        f"tracker chosen: {st['trackers']}."
+    )
+    md.append(
+        f"Downbeats: onset strength at bar starts / at the other beats, median over pieces: "
+        f"full band {ds['full']['median']:.2f} ({100 * ds['full']['frac_above_1']:.0f}% of pieces > 1), "
+        f"bass < 200 Hz {ds['bass']['median']:.2f} ({100 * ds['bass']['frac_above_1']:.0f}% > 1); "
+        f"control, the grid off by one beat (beat 2 as bar start): full {ds['full_pos2']['median']:.2f}, "
+        f"bass {ds['bass_pos2']['median']:.2f}."
+    )
+    if st["fk_error_cm_mean"] is not None:
+        md.append(
+            f"FK reconstruction error (23 points, source frames): mean {st['fk_error_cm_mean']:.2f} cm, "
+            f"median {st['fk_error_cm_median']:.2f} cm, p95 {st['fk_error_cm_p95']:.2f} cm; "
+            f"at the {rep['fps']:.0f} fps output: mean {st['fk_error_cm_output_mean']:.2f} cm."
+        )
+    return md
+
+
+def dance_section(a: argparse.Namespace, src: Path, out: Path, spec: str) -> tuple[str, dict, list]:
+    """Import, check and evaluate one ``--dances`` entry: its name, summary entry and
+    markdown section."""
+    # "C+" = the C corpus imported with --keep-misaligned (a second, flawed-bars run)
+    keep = spec.endswith("+")
+    dance = spec.rstrip("+")
+    name = f"{dance}_keep" if keep else dance
+    cdir = out / name
+    rep, folds, ev = import_and_eval(a, src, out, name, dance, keep)
+    st = import_stats(rep)
+    vd = verdict(ev)
+    pp = position_prior(cdir, ev)
+    ds = downbeat_salience(cdir)
+    vd["single_best_L0_above_position_prior"] = (
+        ev["scenarios"]["single_best"]["levels"][0] > pp["l0"]
+    )
+    entry = {
+        "keep_misaligned": keep,
+        "folds": folds,
+        "import": st,
+        "eval": {k: ev[k] for k in EVAL_KEYS},
+        "position_prior": pp,
+        "downbeat_salience": ds,
+        "verdict": vd,
+    }
+    title = f"{dance}" + (" with --keep-misaligned (bars drift off the music!)" if keep else "")
+    md = [f"## {title}", "", f"{folds}-fold CV by pieces.", ""]
+    md += import_lines(st, ds, rep)
+    md += [
+        "",
+        table(ev, name),
+        "",
+        f"Position-prior control (same folds, bar index only, no music, no transitions): "
+        f"exact (L0) {100 * pp['l0']:.1f}% of bars; first 4 bars {100 * pp['l0_first4']:.1f}%, "
+        f"last 4 bars {100 * pp['l0_last4']:.1f}% (compare the L0 column above).",
+        "",
+        "Verdict: " + ", ".join(f"{k} = {v}" for k, v in vd.items()),
+        "",
+    ]
+    return name, entry, md
+
+
+def main(argv: list[str] | None = None) -> int:
+    a = parse_args(argv)
     src, out = Path(a.src), Path(a.out)
     if not (src / "choreography").is_dir():
         print(f"no ballroom data at {src}: nothing to evaluate", file=sys.stderr)
@@ -238,104 +359,9 @@ def main() -> int:
         "",
     ]
     for spec in a.dances.split(","):
-        # "C+" = the C corpus imported with --keep-misaligned (a second, flawed-bars run)
-        keep = spec.endswith("+")
-        dance = spec.rstrip("+")
-        name = f"{dance}_keep" if keep else dance
-        cdir = out / name
-        if not a.skip_import:
-            run(
-                L2D
-                + ["corpus", "ballroom", str(src), str(cdir), "--dance", dance]
-                + (["--keep-misaligned"] if keep else []),
-                out / f"{name}_import.log",
-            )
-        rep = json.loads((cdir / "import_report.json").read_text())
-        n_audio = sum(1 for p in rep["imported"] if rep["pieces"][p].get("has_music"))
-        folds = min(a.folds, n_audio)  # fewer pieces than folds: leave-one-piece-out
-        run(
-            L2D + ["corpus", "check", str(cdir), "--json", str(out / f"{name}_check.json")],
-            out / f"{name}_check.log",
-        )
-        ej = out / f"{name}_eval.json"
-        if not a.skip_eval:
-            run(
-                L2D + ["eval", str(cdir), "--folds", str(folds), "--json", str(ej)],
-                out / f"{name}_eval.log",
-            )
-        ev = json.loads(ej.read_text())
-        st = import_stats(rep)
-        vd = verdict(ev)
-        pp = position_prior(cdir, ev)
-        ds = downbeat_salience(cdir)
-        vd["single_best_L0_above_position_prior"] = (
-            ev["scenarios"]["single_best"]["levels"][0] > pp["l0"]
-        )
-        summary["dances"][name] = {
-            "keep_misaligned": keep,
-            "folds": folds,
-            "import": st,
-            "eval": {
-                k: ev[k]
-                for k in (
-                    "n_pieces",
-                    "n_bars",
-                    "n_figures",
-                    "recognition_rate",
-                    "majority_rate",
-                    "chance_rate",
-                    "scenarios",
-                    "controls",
-                )
-            },
-            "position_prior": pp,
-            "downbeat_salience": ds,
-            "verdict": vd,
-        }
-        title = f"{dance}" + (" with --keep-misaligned (bars drift off the music!)" if keep else "")
-        md += [f"## {title}", "", f"{folds}-fold CV by pieces.", ""]
-        md.append(
-            f"Imported {st['imported']} pieces ({st['with_music']} with music, {st['with_motion']} with motion); "
-            f"left out {len(st['left_out'])}:"
-        )
-        md += [f"- {p}: {why}" for p, why in st["left_out"].items()]
-        if st["flags"]:
-            md.append(
-                "Flagged: " + "; ".join(f"{p} ({', '.join(f)})" for p, f in st["flags"].items())
-            )
-        md.append("")
-        md.append(
-            f"Timing: bar starts to onset peaks, median of per-piece medians {st['bar_onset_median_ms']:.1f} ms "
-            f"(same grid shifted by half a beat: {st['bar_onset_halfbeat_control_ms']:.1f} ms); tracked beats vs "
-            f"evenly spaced labelled beats: median {st['label_grid_median_dev_ms']:.0f} ms; |anchor shift| "
-            f"{st['anchor_shift_abs_median_ms']:.0f} ms; |end error| {st['end_error_abs_median_ms']:.0f} ms; "
-            f"tempo ratio (tracked/label) of imported pieces {st['tempo_ratio_range'][0]:.3f}-{st['tempo_ratio_range'][1]:.3f}; "
-            f"tracker chosen: {st['trackers']}."
-        )
-        md.append(
-            f"Downbeats: onset strength at bar starts / at the other beats, median over pieces: "
-            f"full band {ds['full']['median']:.2f} ({100 * ds['full']['frac_above_1']:.0f}% of pieces > 1), "
-            f"bass < 200 Hz {ds['bass']['median']:.2f} ({100 * ds['bass']['frac_above_1']:.0f}% > 1); "
-            f"control, the grid off by one beat (beat 2 as bar start): full {ds['full_pos2']['median']:.2f}, "
-            f"bass {ds['bass_pos2']['median']:.2f}."
-        )
-        if st["fk_error_cm_mean"] is not None:
-            md.append(
-                f"FK reconstruction error (23 points, source frames): mean {st['fk_error_cm_mean']:.2f} cm, "
-                f"median {st['fk_error_cm_median']:.2f} cm, p95 {st['fk_error_cm_p95']:.2f} cm; "
-                f"at the {rep['fps']:.0f} fps output: mean {st['fk_error_cm_output_mean']:.2f} cm."
-            )
-        md += [
-            "",
-            table(ev, name),
-            "",
-            f"Position-prior control (same folds, bar index only, no music, no transitions): "
-            f"exact (L0) {100 * pp['l0']:.1f}% of bars; first 4 bars {100 * pp['l0_first4']:.1f}%, "
-            f"last 4 bars {100 * pp['l0_last4']:.1f}% (compare the L0 column above).",
-            "",
-            "Verdict: " + ", ".join(f"{k} = {v}" for k, v in vd.items()),
-            "",
-        ]
+        name, entry, section = dance_section(a, src, out, spec)
+        summary["dances"][name] = entry
+        md += section
         print("\n".join(md[-5:]), file=sys.stderr)
     (out / "ballroom_tables.md").write_text("\n".join(md) + "\n")
     (out / "ballroom_summary.json").write_text(json.dumps(summary, indent=1) + "\n")

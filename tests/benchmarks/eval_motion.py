@@ -29,7 +29,26 @@ import numpy as np
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 
-def main(argv: list[str] | None = None) -> int:
+#: the per-clip metrics of the summary table (``_max`` / ``excess_deg``: worst piece,
+#: the others: mean over pieces)
+KEYS = [
+    "bas",
+    "bas_sigma_0.1",
+    "n_kinematic_beats",
+    "foot_skating",
+    "boundary_change_max",
+    "within_change_p99",
+    "change_p99",
+    "boundary_jump_max",
+    "within_jump_p99",
+    "jump_p99",
+    "loglik_per_frame",
+    "angle_outside_fraction",
+    "angle_max_excess_deg",
+]
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     from learn2dance.realtime.motion.figure_models import DEFAULT_BEAT_ACCENT
 
     ap = argparse.ArgumentParser(
@@ -72,101 +91,108 @@ def main(argv: list[str] | None = None) -> int:
         default=DEFAULT_BEAT_ACCENT,
         help=f"beat-accent strength of the generated motion (default {DEFAULT_BEAT_ACCENT:g}, 0 = none)",
     )
-    a = ap.parse_args(argv)
+    return ap.parse_args(argv)
 
-    from learn2dance.offline.corpus.format import load_corpus
-    from learn2dance.offline.evaluation.motion_metrics import MotionClip, evaluate_clip
-    from learn2dance.offline.synthesis.synth import synthesize_motion
+
+def train_fold(a: argparse.Namespace, corpus, train_ids: list[str], labels: list[str]):
+    """The figure models H^d trained on ``train_ids`` and the size of that training set."""
     from learn2dance.offline.training.figure_models import train_figure_models
     from learn2dance.realtime.motion.figure_models import FigureModels
 
-    corpus = load_corpus(a.corpus)
-    pieces = [p for p in corpus.pieces if p.has_motion]
-    if a.max_pieces:
-        pieces = pieces[: a.max_pieces]
+    train = corpus.subset(train_ids)
+    meta, arr = train_figure_models(
+        train,
+        labels,
+        n_states=a.n_states,
+        seed=a.seed,
+        beat_phase=not a.no_beat_phase,
+        retime=a.retime,
+    )
+    return FigureModels.from_model(meta, arr), len(meta["labels"]), len(train.pieces)
+
+
+def music_beats(p) -> np.ndarray:
+    """The piece's beat times: ``piece.json["beats"]`` when present, else tracked."""
+    if p.beats is not None and len(p.beats):
+        return p.beats[:, 0]
+    from learn2dance.realtime.beats.offline import track_offline
+
+    y, sr = p.load_audio()
+    return track_offline(y, sr, meter=p.meter).beats
+
+
+def score_piece(a: argparse.Namespace, fm, p, k: int) -> dict | None:
+    """Generate held-out piece ``p`` (fold ``k``) on its true units and score real and
+    generated motion; None (a note on stderr) for a piece without audio."""
+    from learn2dance.offline.evaluation.motion_metrics import MotionClip, evaluate_clip
+    from learn2dance.offline.synthesis.synth import synthesize_motion
+
+    m = p.load_motion()
+    if not p.has_audio:
+        print(f"  {p.id}: no audio (no music beats), skipped", file=sys.stderr)
+        return None
+    beats = music_beats(p)
+    units = p.bar_unit_labels()
+    real = MotionClip(m.root_pos, m.angles, m.fps, m.start_s, p.bar_times, units)
+    t_end = min(m.start_s + (m.n_frames - 1) / m.fps, p.bar_times[-1])
+    ft = np.arange(p.bar_times[0], t_end + 1e-9, 1.0 / a.fps)
+    rng = np.random.default_rng(
+        [a.seed, k, int(p.id.strip("p") or 0) if p.id.strip("p").isdigit() else 0]
+    )
+    root, ang = synthesize_motion(
+        fm,
+        units,
+        p.bar_times,
+        ft,
+        rng,
+        meter=p.meter,
+        beats=None if a.no_beat_phase else beats,
+        adaptive=not a.no_adaptive,
+        accent=a.accent,
+    )
+    gen = MotionClip(root, ang, a.fps, float(ft[0]), p.bar_times, units)
+    r_real = evaluate_clip(fm, real, beats)
+    r_gen = evaluate_clip(fm, gen, beats)
+    print(
+        f"  {p.id}: BAS real {r_real['bas']:.3f} gen {r_gen['bas']:.3f}; "
+        f"boundary change gen max {r_gen['boundary_change_max']:.2f} vs real p99 "
+        f"{r_real['change_p99']:.2f}; LL real {r_real['loglik_per_frame']:.1f} gen "
+        f"{r_gen['loglik_per_frame']:.1f}",
+        file=sys.stderr,
+    )
+    return {"piece": p.id, "fold": k, "real": r_real, "generated": r_gen}
+
+
+def run_folds(a: argparse.Namespace, corpus, pieces: list, t0: float) -> list[dict]:
+    """The cross-validation loop: one row per scored held-out piece."""
     labels = sorted({u for p in pieces for u in p.bar_unit_labels()})
     folds = [pieces[i :: a.folds] for i in range(a.folds)]
     rows = []
-    t0 = time.time()
     for k, test in enumerate(folds):
         if not test:
             continue
         ids = {p.id for p in test}
-        train = corpus.subset([p.id for p in pieces if p.id not in ids])
-        meta, arr = train_figure_models(
-            train,
-            labels,
-            n_states=a.n_states,
-            seed=a.seed,
-            beat_phase=not a.no_beat_phase,
-            retime=a.retime,
+        fm, n_units, n_train = train_fold(
+            a, corpus, [p.id for p in pieces if p.id not in ids], labels
         )
-        fm = FigureModels.from_model(meta, arr)
         print(
-            f"fold {k + 1}/{a.folds}: trained {len(meta['labels'])} units on {len(train.pieces)} pieces "
+            f"fold {k + 1}/{a.folds}: trained {n_units} units on {n_train} pieces "
             f"({time.time() - t0:.0f} s)",
             file=sys.stderr,
         )
         for p in test:
-            m = p.load_motion()
-            if not p.has_audio:
-                print(f"  {p.id}: no audio (no music beats), skipped", file=sys.stderr)
-                continue
-            if p.beats is not None and len(p.beats):
-                beats = p.beats[:, 0]
-            else:
-                from learn2dance.realtime.beats.offline import track_offline
+            row = score_piece(a, fm, p, k)
+            if row is not None:
+                rows.append(row)
+    return rows
 
-                y, sr = p.load_audio()
-                beats = track_offline(y, sr, meter=p.meter).beats
-            units = p.bar_unit_labels()
-            real = MotionClip(m.root_pos, m.angles, m.fps, m.start_s, p.bar_times, units)
-            t_end = min(m.start_s + (m.n_frames - 1) / m.fps, p.bar_times[-1])
-            ft = np.arange(p.bar_times[0], t_end + 1e-9, 1.0 / a.fps)
-            rng = np.random.default_rng(
-                [a.seed, k, int(p.id.strip("p") or 0) if p.id.strip("p").isdigit() else 0]
-            )
-            root, ang = synthesize_motion(
-                fm,
-                units,
-                p.bar_times,
-                ft,
-                rng,
-                meter=p.meter,
-                beats=None if a.no_beat_phase else beats,
-                adaptive=not a.no_adaptive,
-                accent=a.accent,
-            )
-            gen = MotionClip(root, ang, a.fps, float(ft[0]), p.bar_times, units)
-            r_real = evaluate_clip(fm, real, beats)
-            r_gen = evaluate_clip(fm, gen, beats)
-            rows.append({"piece": p.id, "fold": k, "real": r_real, "generated": r_gen})
-            print(
-                f"  {p.id}: BAS real {r_real['bas']:.3f} gen {r_gen['bas']:.3f}; "
-                f"boundary change gen max {r_gen['boundary_change_max']:.2f} vs real p99 "
-                f"{r_real['change_p99']:.2f}; LL real {r_real['loglik_per_frame']:.1f} gen "
-                f"{r_gen['loglik_per_frame']:.1f}",
-                file=sys.stderr,
-            )
-    keys = [
-        "bas",
-        "bas_sigma_0.1",
-        "n_kinematic_beats",
-        "foot_skating",
-        "boundary_change_max",
-        "within_change_p99",
-        "change_p99",
-        "boundary_jump_max",
-        "within_jump_p99",
-        "jump_p99",
-        "loglik_per_frame",
-        "angle_outside_fraction",
-        "angle_max_excess_deg",
-    ]
-    summary = {}
+
+def summarise(rows: list[dict]) -> dict:
+    """Real and generated aggregates of :data:`KEYS` and the per-figure log-likelihood."""
+    summary: dict = {}
     for who in ("real", "generated"):
         summary[who] = {}
-        for key in keys:
+        for key in KEYS:
             v = np.array([r[who][key] for r in rows], float)
             agg = (
                 np.nanmax(v)
@@ -190,8 +216,12 @@ def main(argv: list[str] | None = None) -> int:
         }
         for fig, v in sorted(by_fig.items())
     }
-    real_p99 = float(np.percentile([r["real"]["change_p99"] for r in rows], 50))
-    checks = {
+    return summary
+
+
+def quality_checks(rows: list[dict], summary: dict) -> dict:
+    """The checks of the module docstring (issue 5)."""
+    return {
         "bas_generated_ge_real": summary["generated"]["bas"] >= summary["real"]["bas"],
         "bas_pieces_generated_ge_real": int(
             sum(r["generated"]["bas"] >= r["real"]["bas"] for r in rows)
@@ -205,8 +235,11 @@ def main(argv: list[str] | None = None) -> int:
         ),
         "angles_within_training_range": summary["generated"]["angle_outside_fraction"] == 0.0,
     }
+
+
+def print_report(summary: dict, checks: dict, real_p99: float) -> None:
     print(f"\n{'metric':34s} {'real':>10s} {'generated':>10s}")
-    for key in keys:
+    for key in KEYS:
         print(f"{key:34s} {summary['real'][key]:10.4f} {summary['generated'][key]:10.4f}")
     print(f"\n{'figure':16s} {'bars':>5s} {'LL/frame real':>14s} {'generated':>10s}")
     for fig, v in summary["loglik_by_figure"].items():
@@ -214,25 +247,46 @@ def main(argv: list[str] | None = None) -> int:
     print(f"median real change p99 {real_p99:.3f} (units/frame)")
     for k2, v in checks.items():
         print(f"check {k2}: {v}")
+
+
+def write_record(a: argparse.Namespace, summary: dict, checks: dict, rows: list[dict]) -> None:
+    from tests.benchmarks.record import figure, write
+
+    g, r = summary["generated"], summary["real"]
+    figs = [
+        figure("Beat Alignment Score, real", r["bas"], digits=3),
+        figure("Beat Alignment Score, generated", g["bas"], digits=3, readme=True),
+        figure(
+            "pieces with generated BAS >= real",
+            f"{checks['bas_pieces_generated_ge_real']} / {checks['n_pieces']}",
+        ),
+        figure("worst bar-boundary pose change, generated", g["boundary_change_max"]),
+        figure("99th-percentile frame change, real", r["change_p99"]),
+        figure("generated angles outside the training range", g["angle_outside_fraction"]),
+    ]
+    details = {"args": vars(a), "summary": summary, "checks": checks, "pieces": rows}
+    title = f"Motion quality of the figure models H^d ({a.folds}-fold, held-out pieces)"
+    write(a.json, "tests.benchmarks.eval_motion", title, figs, details)
+
+
+def main(argv: list[str] | None = None) -> int:
+    a = parse_args(argv)
+
+    from learn2dance.offline.corpus.format import load_corpus
+
+    corpus = load_corpus(a.corpus)
+    pieces = [p for p in corpus.pieces if p.has_motion]
+    if a.max_pieces:
+        pieces = pieces[: a.max_pieces]
+    t0 = time.time()
+    rows = run_folds(a, corpus, pieces, t0)
+    summary = summarise(rows)
+    real_p99 = float(np.percentile([r["real"]["change_p99"] for r in rows], 50))
+    checks = quality_checks(rows, summary)
+    print_report(summary, checks, real_p99)
     print(f"total {time.time() - t0:.0f} s", file=sys.stderr)
     if a.json:
-        from tests.benchmarks.record import figure, write
-
-        g, r = summary["generated"], summary["real"]
-        figs = [
-            figure("Beat Alignment Score, real", r["bas"], digits=3),
-            figure("Beat Alignment Score, generated", g["bas"], digits=3, readme=True),
-            figure(
-                "pieces with generated BAS >= real",
-                f"{checks['bas_pieces_generated_ge_real']} / {checks['n_pieces']}",
-            ),
-            figure("worst bar-boundary pose change, generated", g["boundary_change_max"]),
-            figure("99th-percentile frame change, real", r["change_p99"]),
-            figure("generated angles outside the training range", g["angle_outside_fraction"]),
-        ]
-        details = {"args": vars(a), "summary": summary, "checks": checks, "pieces": rows}
-        title = f"Motion quality of the figure models H^d ({a.folds}-fold, held-out pieces)"
-        write(a.json, "tests.benchmarks.eval_motion", title, figs, details)
+        write_record(a, summary, checks, rows)
     return 0
 
 

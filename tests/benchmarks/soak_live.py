@@ -19,6 +19,7 @@ import resource
 import sys
 import time
 import tracemalloc
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -46,7 +47,20 @@ class Count(Sink):
         self.n += 1
 
 
-def main() -> int:
+ENGINE_STATS = (
+    "audio_seconds",
+    "wall_seconds",
+    "realtime_factor",
+    "blocks",
+    "block_ms",
+    "bars",
+    "beats",
+    "hold_bars",
+    "pose_frames",
+)
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
@@ -54,20 +68,18 @@ def main() -> int:
     ap.add_argument("--minutes", type=float, default=10.0)
     ap.add_argument("--tracemalloc", action="store_true")
     ap.add_argument("--json", default=None)
-    args = ap.parse_args()
-    model = DanceModel.load(args.model)
-    parts = [
-        load_audio(f, sr=model.sample_rate)[0] for f in sorted((DATA / "music_cc").glob("*.ogg"))
-    ]
+    return ap.parse_args(argv)
+
+
+def looped_music(sr: int, minutes: float) -> np.ndarray:
+    """The music of ``DATA/music_cc`` concatenated and looped to ``minutes`` (float32)."""
+    parts = [load_audio(f, sr=sr)[0] for f in sorted((DATA / "music_cc").glob("*.ogg"))]
     y = np.concatenate(parts)
-    sr = model.sample_rate
-    y = np.resize(y, int(args.minutes * 60 * sr)).astype(np.float32)
-    del parts
-    sink = Count()
-    eng = Engine(model, [sink], EngineConfig())
-    if args.tracemalloc:
-        tracemalloc.start()
-    samples = []
+    return np.resize(y, int(minutes * 60 * sr)).astype(np.float32)
+
+
+def memory_sampler(sr: int, traced: bool, samples: list[dict]) -> Callable[[Engine], None]:
+    """The engine's ``progress`` callback: append a memory sample every 30 s of audio."""
     state = {"next": 0.0}
     t0 = time.perf_counter()
 
@@ -80,15 +92,19 @@ def main() -> int:
                 "rss_mb": round(rss_mb(), 2),
                 "wall_s": round(time.perf_counter() - t0, 1),
             }
-            if args.tracemalloc:
+            if traced:
                 row["traced_mb"] = round(tracemalloc.get_traced_memory()[0] / 2**20, 3)
             samples.append(row)
             print(row, file=sys.stderr, flush=True)
 
-    st = eng.run(ArraySource(y, sr, block_size=512, speed=0), progress=progress)
+    return progress
+
+
+def summarise(minutes: float, samples: list[dict], st: dict) -> dict:
+    """Growth and slope of the samples after the first minute, and the engine's stats."""
     warm = [s for s in samples if s["audio_s"] >= 60.0]
     x = np.array([s["audio_s"] / 60 for s in warm])
-    out = {"minutes": args.minutes, "samples": samples}
+    out = {"minutes": minutes, "samples": samples}
     for key in ("rss_mb", "traced_mb"):
         if warm and key in warm[0]:
             v = np.array([s[key] for s in warm])
@@ -96,39 +112,44 @@ def main() -> int:
             out[f"{key}_slope_per_min"] = (
                 round(float(np.polyfit(x, v, 1)[0]), 4) if v.size > 1 else 0.0
             )
-    out.update(
-        {
-            k: st[k]
-            for k in (
-                "audio_seconds",
-                "wall_seconds",
-                "realtime_factor",
-                "blocks",
-                "block_ms",
-                "bars",
-                "beats",
-                "hold_bars",
-                "pose_frames",
-            )
-        }
-    )
+    out.update({k: st[k] for k in ENGINE_STATS})
     out["figures_logged"] = len(st["figures"])
+    return out
+
+
+def write_record(path: str, minutes: float, samples: list[dict], out: dict) -> None:
+    from tests.benchmarks.record import figure, write
+
+    figs = [
+        figure(f"{k} after the first minute", out[k], "MB")
+        for k in ("rss_mb_growth_after_warmup", "traced_mb_growth_after_warmup")
+        if k in out
+    ]
+    figs += [
+        figure("RSS at the end", samples[-1]["rss_mb"], "MB") if samples else None,
+        figure("real-time factor", out["realtime_factor"]),
+        figure("hold bars", out["hold_bars"]),
+    ]
+    title = f"Soak: {minutes:g} minutes of live engine"
+    write(path, "tests.benchmarks.soak_live", title, [f for f in figs if f], out)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    model = DanceModel.load(args.model)
+    sr = model.sample_rate
+    y = looped_music(sr, args.minutes)
+    sink = Count()
+    eng = Engine(model, [sink], EngineConfig())
+    if args.tracemalloc:
+        tracemalloc.start()
+    samples: list[dict] = []
+    progress = memory_sampler(sr, args.tracemalloc, samples)
+    st = eng.run(ArraySource(y, sr, block_size=512, speed=0), progress=progress)
+    out = summarise(args.minutes, samples, st)
     print(json.dumps({k: v for k, v in out.items() if k != "samples"}, indent=1))
     if args.json:
-        from tests.benchmarks.record import figure, write
-
-        figs = [
-            figure(f"{k} after the first minute", out[k], "MB")
-            for k in ("rss_mb_growth_after_warmup", "traced_mb_growth_after_warmup")
-            if k in out
-        ]
-        figs += [
-            figure("RSS at the end", samples[-1]["rss_mb"], "MB") if samples else None,
-            figure("real-time factor", out["realtime_factor"]),
-            figure("hold bars", out["hold_bars"]),
-        ]
-        title = f"Soak: {args.minutes:g} minutes of live engine"
-        write(args.json, "tests.benchmarks.soak_live", title, [f for f in figs if f], out)
+        write_record(args.json, args.minutes, samples, out)
     return 0
 
 
