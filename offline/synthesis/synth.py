@@ -287,7 +287,32 @@ def synth(
     except OSError as e:
         raise ParameterError(f"-o {out}: cannot create {stem.parent} ({e})") from e
     bvh_path = write_bvh(stem.with_suffix(".bvh"), fm.skeleton, root, ang, fps)
-    summary = {
+    summary = _synth_summary(
+        model_dir, audio, stem, mode, seed, fps, duration, mb, int(meter or model.meter)
+    )
+    summary.update(n_frames=int(n_out), grounded=bool(ground), bvh=bvh_path.name)
+    summary["bars"] = _bar_summaries(bar_times, units, fps)
+    stem.with_suffix(".json").write_text(json.dumps(summary, indent=1) + "\n", encoding="utf-8")
+    if video is not None:
+        say(f"rendering {n_out} frames to {video} ...")
+        _render_synth_video(video, fm, root, ang, fps, audio, summary)
+    return summary
+
+
+def _synth_summary(
+    model_dir: str | Path,
+    audio: str | Path,
+    stem: Path,
+    mode: str,
+    seed: int,
+    fps: float,
+    duration: float,
+    mb: MusicBars,
+    meter: int,
+) -> dict[str, Any]:
+    """The head of ``OUT.json``: what was danced, to what, with which decoder and bars
+    (``synth`` adds the frame count, grounding, the BVH name and the bars)."""
+    return {
         # relative to OUT.json's directory, as "bvh" is (see resolve_synth_path)
         "model": relative_to_dir(model_dir, stem.parent),
         "audio": relative_to_dir(audio, stem.parent),
@@ -296,28 +321,25 @@ def synth(
         "seed": int(seed),
         "fps": float(fps),
         "duration_s": round(duration, 6),
-        "bars_source": bar_src,
-        "meter": int(meter or model.meter),
-        "n_frames": int(n_out),
-        "grounded": bool(ground),
-        "bvh": bvh_path.name,
-        "bars": _bar_summaries(bar_times, units, fps),
+        "bars_source": mb.source,
+        "meter": meter,
     }
-    stem.with_suffix(".json").write_text(json.dumps(summary, indent=1) + "\n", encoding="utf-8")
-    if video is not None:
-        say(f"rendering {n_out} frames to {video} ...")
-        render_video(
-            video,
-            fm,
-            root,
-            ang,
-            fps,
-            audio=audio,
-            bars=summary["bars"],
-            meter=int(meter or model.meter),
-        )
-        summary["video"] = str(video)
-    return summary
+
+
+def _render_synth_video(
+    video: str | Path,
+    fm: FigureModels,
+    root: np.ndarray,
+    ang: np.ndarray,
+    fps: float,
+    audio: str | Path,
+    summary: dict[str, Any],
+) -> None:
+    """Render the dance of ``summary`` to ``video`` (with the music) and note it there."""
+    render_video(
+        video, fm, root, ang, fps, audio=audio, bars=summary["bars"], meter=summary["meter"]
+    )
+    summary["video"] = str(video)
 
 
 def _grounded(

@@ -401,8 +401,6 @@ def train_figure_models(
     active = fa.std(axis=0) > 1e-6
     if not active.any():
         raise ModelError(corpus.dir, "figure models: the motion never moves")
-    angle_min, angle_max = _angle_ranges(allang, centre)
-    home_root = np.concatenate([r for _, _, r, _ in motion.pieces]).mean(axis=0)
 
     fit = _UnitFit(n_states, n_iter, tol, reg, retime)
     keys, meter_fallback = _model_keys(labels, bars)
@@ -411,12 +409,41 @@ def train_figure_models(
     trained = list(meta_units)
     if not trained:
         raise ModelError(corpus.dir, "figure models: no bar of any label has motion")
-    arrays["active"] = active
-    arrays["angle_min"] = angle_min
-    arrays["angle_max"] = angle_max
-    arrays["centre"] = centre.reshape(-1, 3)
-    arrays["home_root"] = home_root
-    meta = {
+    arrays.update(_global_arrays(motion, allang, centre, active))
+    fallback = _label_fallbacks(labels, trained, meta_units, meter_fallback)
+    meta = _section_meta(skel, fps, n_states, beat_phase, retime, meta_units, fallback)
+    meta["n_active_dims"] = int(active.sum())
+    meta["notes"] = notes
+    return meta, arrays
+
+
+def _global_arrays(
+    motion: _TrainingMotion, allang: np.ndarray, centre: np.ndarray, active: np.ndarray
+) -> dict[str, np.ndarray]:
+    """The section's arrays shared by all units: active dimensions, angle ranges and
+    centre (degrees), the mean root position."""
+    angle_min, angle_max = _angle_ranges(allang, centre)
+    return {
+        "active": active,
+        "angle_min": angle_min,
+        "angle_max": angle_max,
+        "centre": centre.reshape(-1, 3),
+        "home_root": np.concatenate([r for _, _, r, _ in motion.pieces]).mean(axis=0),
+    }
+
+
+def _section_meta(
+    skel: Skeleton,
+    fps: float,
+    n_states: int,
+    beat_phase: bool,
+    retime: str,
+    meta_units: dict[str, Any],
+    fallback: dict[str, Any],
+) -> dict[str, Any]:
+    """``model.json["figure_models"]`` up to the label fallbacks (the caller adds the
+    active dimensions and the notes)."""
+    return {
         "version": SECTION_VERSION,
         "kind": "left-to-right GaussianHMM per bar unit, full covariances",
         "features": "[d1, d2] of joint angles (eq. 4-6), degrees/frame at fps; wrap rule",
@@ -428,13 +455,10 @@ def train_figure_models(
         "fps": float(fps),
         "n_states": int(n_states),
         "n_mean": N_MEAN,
-        "labels": trained,
+        "labels": list(meta_units),
         "units": meta_units,
-        "fallback": _label_fallbacks(labels, trained, meta_units, meter_fallback),
-        "n_active_dims": int(active.sum()),
-        "notes": notes,
+        "fallback": fallback,
     }
-    return meta, arrays
 
 
 def _train_units(
