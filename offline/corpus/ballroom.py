@@ -682,8 +682,6 @@ def import_ballroom(
     whether it was imported, why not, its flags, tempos, bar-to-onset distances and FK
     error. Raises :class:`CorpusError` if nothing could be imported.
     """
-    from learn2dance.offline.corpus.format import write_corpus_json
-
     say = progress or (lambda _s: None)
     _check_import_options(fps, downbeat, skeleton)
     src, out = Path(src), Path(out)
@@ -699,15 +697,7 @@ def import_ballroom(
             "is in the progress lines)",
         )
     skeletons = _build_skeletons(staged, dance, skeleton)
-    # pass 2: motion + write
-    out.mkdir(parents=True, exist_ok=True)
-    ids_out = []
-    for s in staged:
-        _write_staged_piece(out, s, skeletons, fps, meter, ground)
-        s.rep.imported = True
-        s.rep.flags = s.flags
-        ids_out.append(s.dance.piece_id)
-    write_corpus_json(out, f"ballroom-{DANCE_NAMES[dance]}", ids_out, skeletons)
+    _write_pieces(out, staged, skeletons, dance, fps, ground)
     report = {
         "dance": dance,
         "meter": meter,
@@ -720,6 +710,27 @@ def import_ballroom(
     }
     (out / "import_report.json").write_text(json.dumps(report, indent=1) + "\n", encoding="utf-8")
     return report
+
+
+def _write_pieces(
+    out: Path,
+    staged: list[_StagedPiece],
+    skeletons: dict[str, Any],
+    dance: str,
+    fps: float,
+    ground: bool,
+) -> None:
+    """Pass 2: the motion of every staged piece, its files and ``corpus.json``."""
+    from learn2dance.offline.corpus.format import write_corpus_json
+
+    out.mkdir(parents=True, exist_ok=True)
+    ids_out = []
+    for s in staged:
+        _write_staged_piece(out, s, skeletons, fps, METERS[dance], ground)
+        s.rep.imported = True
+        s.rep.flags = s.flags
+        ids_out.append(s.dance.piece_id)
+    write_corpus_json(out, f"ballroom-{DANCE_NAMES[dance]}", ids_out, skeletons)
 
 
 def _stage_pieces(
