@@ -1,7 +1,9 @@
-"""House rules that CI enforces on the package code (realtime/ and offline/).
+"""House rules that CI enforces on the package code (realtime/ and offline/) and on the
+benchmark scripts (tests/benchmarks/).
 
-- no function longer than :data:`MAX_FUNCTION_LINES` lines of code (blank lines, comment
-  lines and the docstring not counted; nested functions count in their parent too);
+- no function longer than :data:`MAX_FUNCTION_LINES` physical lines, counted from its
+  ``def`` line to its last line, docstring, comments and blank lines included (decorators
+  not counted; a nested function counts in its parent too);
 - every package module can be imported on its own (no import cycles at import time).
 
 The import layering itself is checked by import-linter (``.importlinter``), complexity
@@ -12,67 +14,91 @@ from __future__ import annotations
 
 import ast
 import importlib
+import warnings
 from pathlib import Path
 
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 PACKAGES = {"realtime": "learn2dance.realtime", "offline": "learn2dance.offline"}
+CHECKED = ("realtime", "offline", "tests/benchmarks")
 MAX_FUNCTION_LINES = 80
 
-
-def function_code_lines(source: str, node: ast.FunctionDef | ast.AsyncFunctionDef) -> int:
-    """Lines of code of a function: physical lines from ``def`` to its end, less blank
-    lines, comment-only lines and the docstring."""
-    doc: tuple[int, int] | None = None
-    first = node.body[0] if node.body else None
-    if (
-        isinstance(first, ast.Expr)
-        and isinstance(first.value, ast.Constant)
-        and isinstance(first.value.value, str)
-    ):
-        doc = (first.lineno, first.end_lineno or first.lineno)
-    lines = source.splitlines()[node.lineno - 1 : node.end_lineno]
-    n = 0
-    for lineno, line in enumerate(lines, start=node.lineno):
-        text = line.strip()
-        if not text or text.startswith("#"):
-            continue
-        if doc is not None and doc[0] <= lineno <= doc[1]:
-            continue
-        n += 1
-    return n
+#: functions still over the limit, ``"path::name"``, while their split is under way on
+#: another branch. The length test only reports them; the stale-entry test fails once one
+#: is short enough (or gone), so remove each entry when its split is merged.
+PENDING_SPLIT = frozenset(
+    {
+        "tests/benchmarks/bench_render.py::main",
+        "tests/benchmarks/eval_beats.py::main",
+        "tests/benchmarks/eval_broadcast_sync.py::measure",
+    }
+)
 
 
-def long_functions(root: Path, limit: int = MAX_FUNCTION_LINES) -> list[str]:
-    """``path:line name (N lines)`` for every function under ``root`` over ``limit``."""
-    found = []
+def function_lines(node: ast.FunctionDef | ast.AsyncFunctionDef) -> int:
+    """Physical lines of a function: from its ``def`` line to its last line, inclusive
+    (docstring, comments and blank lines inside it count; decorators do not)."""
+    return (node.end_lineno or node.lineno) - node.lineno + 1
+
+
+def long_functions(
+    root: Path, limit: int = MAX_FUNCTION_LINES, base: Path = REPO
+) -> dict[str, int]:
+    """``{"path::name": lines}`` for every function under ``root`` over ``limit`` lines
+    (path relative to ``base``, the repository)."""
+    found = {}
     for path in sorted(root.rglob("*.py")):
-        source = path.read_text(encoding="utf-8")
-        for node in ast.walk(ast.parse(source)):
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
             if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
-                n = function_code_lines(source, node)
+                n = function_lines(node)
                 if n > limit:
-                    rel = path.relative_to(REPO)
-                    found.append(f"{rel}:{node.lineno} {node.name} ({n} lines)")
+                    found[f"{path.relative_to(base).as_posix()}::{node.name}"] = n
     return found
 
 
-def test_function_length_counter_counts_code_only() -> None:
-    src = 'def f():\n    """Doc.\n\n    more doc\n    """\n    # note\n\n    a = 1\n    return a\n'
+def test_function_length_counts_physical_lines() -> None:
+    src = (
+        "@decorator\n"
+        'def f():\n    """Doc.\n\n    more doc\n    """\n    # note\n\n    a = 1\n    return a\n'
+        "\n\nx = 2\n"
+    )
     node = ast.parse(src).body[0]
-    assert function_code_lines(src, node) == 3  # def, a = 1, return
+    assert function_lines(node) == 9  # def .. return a: docstring, comment, blank included
 
 
-def test_function_length_counter_flags_a_long_function() -> None:
-    src = "def f():\n" + "".join(f"    x{i} = {i}\n" for i in range(MAX_FUNCTION_LINES))
-    assert function_code_lines(src, ast.parse(src).body[0]) == MAX_FUNCTION_LINES + 1
+def test_function_length_flags_a_long_function_with_a_long_docstring(tmp_path: Path) -> None:
+    body = "    pass\n"
+    doc = '    """' + "\n" * (MAX_FUNCTION_LINES - 2) + '    """\n'  # def + doc = the limit
+    ok = "def ok():\n" + doc
+    over = "def over():\n" + doc + body
+    (tmp_path / "m.py").write_text(ok + "\n\n" + over, encoding="utf-8")
+    assert function_lines(ast.parse(ok).body[0]) == MAX_FUNCTION_LINES
+    assert long_functions(tmp_path, base=tmp_path) == {"m.py::over": MAX_FUNCTION_LINES + 1}
 
 
-@pytest.mark.parametrize("folder", sorted(PACKAGES))
+@pytest.mark.parametrize("folder", CHECKED)
 def test_no_function_over_the_limit(folder: str) -> None:
-    long = long_functions(REPO / folder)
-    assert not long, f"functions over {MAX_FUNCTION_LINES} lines of code:\n" + "\n".join(long)
+    found = long_functions(REPO / folder)
+    pending = {k: n for k, n in found.items() if k in PENDING_SPLIT}
+    long = [f"{k} ({n} lines)" for k, n in found.items() if k not in PENDING_SPLIT]
+    if pending:
+        warnings.warn(
+            f"PENDING_SPLIT: still over {MAX_FUNCTION_LINES} lines: "
+            + ", ".join(f"{k} ({n})" for k, n in pending.items()),
+            stacklevel=1,
+        )
+    assert not long, f"functions over {MAX_FUNCTION_LINES} lines:\n" + "\n".join(long)
+
+
+def test_pending_split_has_no_stale_entry() -> None:
+    found: dict[str, int] = {}
+    for folder in CHECKED:
+        found.update(long_functions(REPO / folder))
+    stale = sorted(PENDING_SPLIT - set(found))
+    assert not stale, (
+        f"now within {MAX_FUNCTION_LINES} lines (or gone): remove from PENDING_SPLIT: {stale}"
+    )
 
 
 def _modules(folder: str) -> list[str]:
