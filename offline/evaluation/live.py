@@ -9,10 +9,11 @@ paper's way:
 
 - each emitted bar is matched to the labelled bar it overlaps most in time; when several
   emitted bars pick the same labelled bar, the one with the largest overlap is its match
-  and the others are *extra*. Emitted bars entirely before the first labelled bar or
-  after the last one are not scored (the labels say nothing there: a ballroom piece's
-  labels cover about a minute of a song of up to four); they are counted as
-  ``outside_bars``;
+  and the others are *extra*. Emitted bars before the first labelled bar or after the
+  last one are not scored (the labels say nothing there: a ballroom piece's labels cover
+  about a minute of a song of up to four); they are counted as ``outside_bars``. A bar
+  with less than a tenth of its length inside the labelled span counts as outside (it
+  ends a few ms after the first labelled bar starts: an error of its end, not a bar);
 - a matched labelled bar gets the assessment level of the emitted bar unit against its
   own (L0 exact, L1 in the model's exchangeable group, L2 danced in the same piece, L3
   no match: :func:`~.choreography.assessment_levels`); a labelled bar no emitted bar
@@ -123,21 +124,38 @@ def match_bars(
     return matches, sorted(extra)
 
 
-def inside_span(emitted: list[EmittedBar], bar_times: np.ndarray) -> list[EmittedBar]:
-    """The emitted bars that overlap the labelled span ``[bar_times[0], bar_times[-1])``."""
+#: an emitted bar with less than this fraction of its length inside the labelled span is
+#: outside it (a bar that ends a few ms after the first labelled bar starts is a bar-start
+#: error at the span's edge, not an extra bar)
+EDGE_FRACTION = 0.1
+
+
+def inside_span(
+    emitted: list[EmittedBar], bar_times: np.ndarray, min_inside: float = EDGE_FRACTION
+) -> list[EmittedBar]:
+    """The emitted bars with at least ``min_inside`` of their length inside the labelled
+    span ``[bar_times[0], bar_times[-1])`` (0: any overlap)."""
     a, b = float(bar_times[0]), float(bar_times[-1])
-    return [e for e in emitted if e.end > a and e.start < b]
+    out = []
+    for e in emitted:
+        inside = min(e.end, b) - max(e.start, a)
+        if inside > 0 and inside >= min_inside * (e.end - e.start):
+            out.append(e)
+    return out
 
 
 def live_levels(
-    emitted: list[EmittedBar], piece: Piece, groups: dict[str, set[str]]
+    emitted: list[EmittedBar],
+    piece: Piece,
+    groups: dict[str, set[str]],
+    min_inside: float = EDGE_FRACTION,
 ) -> dict[str, Any]:
     """The levels of one piece's emitted stream: ``levels`` (T + extra,) ints (labelled
     bars in order, then one L3 per extra bar), ``start_errors_s`` of the matched bars,
     ``missed``, ``extra`` and ``outside`` counts."""
     ref = piece.bar_unit_labels()
     n_all = len(emitted)
-    emitted = inside_span(emitted, piece.bar_times)
+    emitted = inside_span(emitted, piece.bar_times, min_inside)
     matches, extra = match_bars(emitted, piece.bar_times)
     song = set(ref)
     lv = np.full(len(ref) + len(extra), 3, dtype=int)

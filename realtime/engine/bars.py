@@ -17,6 +17,7 @@ from learn2dance.realtime.engine.config import EngineConfig
 from learn2dance.realtime.engine.decisions import FigureDecisions
 from learn2dance.realtime.engine.ops import PENDING_LABEL, BarOp, BeginBarOp
 from learn2dance.realtime.engine.pose_path import PosePath
+from learn2dance.realtime.engine.regrid import LockRegrid
 from learn2dance.realtime.engine.sinks import BarInfo
 from learn2dance.realtime.engine.stats import EngineStats, EngineTimings
 
@@ -49,6 +50,8 @@ class BarSequence:
         self.show_bar = -1
         self.next_label = ""
         self._cpu0 = 0.0  # CPU clock at the start of the current bar decision
+        #: broadcast mode: the bars of the lock-up window revised in the delay line
+        self.regrid = LockRegrid(self, decisions, poses, clock)
 
     def end_bar(self, bar: Bar) -> None:
         """Bar ``bar`` ends at ``bar.end``: observe it, commit the next one, begin it."""
@@ -76,6 +79,7 @@ class BarSequence:
         else:
             new_end = end + bar_s
         self.clock.predicted_end = None
+        self.regrid.before_bar(bar, end)
         self.begin_decoded(end, new_end, t0)
 
     def begin_decoded(
@@ -126,6 +130,7 @@ class BarSequence:
         self.show_bar += 1
         bar = Bar(self.show_bar, -1, start, start + dur, self.hold_label, hold=True)
         self.clock.begin(bar)
+        self.regrid.on_hold(start)
         self.poses.emit(BeginBarOp(self.hold_label, dur))
         if start > 0:
             self.st.hold_bars += 1

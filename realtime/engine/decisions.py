@@ -94,6 +94,8 @@ class FigureDecisions:
         self.heard: dict[int, tuple[int, float, float, str, float]] = {}
         self.committed_labels: dict[int, str] = {}  #: broadcast: decoder bar -> figure
         self.late_commits = 0
+        self.regrid_bars = 0  #: broadcast: past bars re-gridded on the locked grid
+        self.regrid_dropped = 0  #: broadcast: heard bars those re-grids replaced
 
     # ------------------------------------------------------------------ audio
     def push_audio(self) -> None:
@@ -231,6 +233,32 @@ class FigureDecisions:
         """Broadcast: commit every bar heard so far (lost lock, end of the show)."""
         if self.delay_bars:
             self.commit_through(self.heard_bar - 1)
+
+    def regrid(self, bars: list[Bar]) -> None:
+        """Broadcast mode, hindsight re-grid (:mod:`.regrid`): the heard bars not yet
+        committed are dropped and ``bars`` (past bars on the locked grid, in order, whose
+        ``decoder_bar`` is set here) are observed instead, on a new lattice; they are
+        committed as usual, ``delay_bars`` bars later."""
+        self.regrid_dropped += len(self.heard)
+        self.heard.clear()
+        d = self.heard_bar
+        self.decoder.restart(d)
+        self.next_bar = d
+        for bar in bars:
+            bar.decoder_bar = d
+            r = None if self.streaming is None else self.streaming.score_span(bar.start, bar.end)
+            if r is None:
+                lb, desc = self._bar_end_emissions(bar, bar.start, bar.end)
+            else:
+                lb, desc = r[0], bar_descriptor(r[1])
+                if self.states.state_label is not None:
+                    lb = lb[self.states.state_label]
+                lb = self._meter_penalised(lb, bar)
+            self.decoder.observe(d, lb, desc)
+            self.heard[d] = (bar.index, bar.start, bar.end, bar.clock, bar.clock_tempo_bpm)
+            d += 1
+        self.heard_bar = d
+        self.regrid_bars += len(bars)
 
     def label_of(self, d: int) -> str:
         """Broadcast: the figure committed for decoder bar ``d`` (committed now, on the

@@ -19,7 +19,7 @@ from __future__ import annotations
 from collections import deque
 from collections.abc import Callable
 
-from learn2dance.realtime.engine.ops import FrameOp, PoseOp
+from learn2dance.realtime.engine.ops import PENDING_LABEL, FrameOp, PoseOp
 
 
 class DelayLine:
@@ -35,6 +35,8 @@ class DelayLine:
         self._frames = 0  # frames in the line
         self.overflows = 0
         self.max_len = 0
+        #: stamp of the newest frame that has left the line (-inf: none yet)
+        self.last_out_t = float("-inf")
 
     def __len__(self) -> int:
         return len(self._ops)
@@ -67,6 +69,38 @@ class DelayLine:
             out.append(self._pop())
         return out
 
+    def first_frame_t(self) -> float | None:
+        """The stamp of the oldest frame still in the line (None: no frame)."""
+        return next((op.t for op in self._ops if isinstance(op, FrameOp)), None)
+
+    def last_pending_bar(self) -> int:
+        """The newest decoder bar a pending frame in the line names (-1: none)."""
+        return max(
+            (
+                o.decoder_bar
+                for o in self._ops
+                if isinstance(o, FrameOp) and o.label == PENDING_LABEL
+            ),
+            default=-1,
+        )
+
+    def take_from(self, t: float) -> list[PoseOp]:
+        """Remove and return (unresolved) the operations after the last frame stamped
+        before ``t``: what may still be revised from ``t`` on (:mod:`.regrid`); they go
+        back with :meth:`push`. Bounded by the line's capacity."""
+        cut = 0
+        for i, op in enumerate(self._ops):
+            if isinstance(op, FrameOp) and op.t < t - 1e-9:
+                cut = i + 1
+        out: list[PoseOp] = []
+        while len(self._ops) > cut:
+            op = self._ops.pop()
+            if isinstance(op, FrameOp):
+                self._frames -= 1
+            out.append(op)
+        out.reverse()
+        return out
+
     def drain(self) -> list[PoseOp]:
         """Everything still in the line (end of the show), resolved."""
         return [self._pop() for _ in range(len(self._ops))]
@@ -75,6 +109,7 @@ class DelayLine:
         op = self._ops.popleft()
         if isinstance(op, FrameOp):
             self._frames -= 1
+            self.last_out_t = op.t
         return self.resolve(op)
 
     def stats(self) -> dict:

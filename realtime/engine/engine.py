@@ -503,6 +503,7 @@ class Engine:
             "delay_s": round(self.delay_s, 4),
             "late_commits": self.decisions.late_commits,
             **(d.stats() if d is not None else {}),
+            **(self.bars.regrid.stats() if d is not None else {}),
         }
 
     def stats(self) -> dict:

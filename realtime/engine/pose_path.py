@@ -72,6 +72,11 @@ class PosePath:
             self.run_deferred()
             self.execute(op)
 
+    def take_queued(self) -> list[PoseOp]:
+        """Remove and return the current block's operations (broadcast re-grid)."""
+        ops, self._queued = self._queued, []
+        return ops
+
     def flush(self) -> None:
         """End of a block: hand its calls over. Inline with ``defer_bar_poses``, the calls
         of a block that begins a bar's poses (:class:`BeginBarOp`) are run at the start

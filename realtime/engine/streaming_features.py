@@ -143,6 +143,32 @@ class StreamingBarScorer:
             self._fw = self._fw_init(e) if self._fw is None else self._fw_step(self._fw, e)
             self._fw_next = n + 1
 
+    def score_span(self, t0: float, t1: float) -> tuple[np.ndarray, np.ndarray] | None:
+        """Scores (N,) and features of a past span ``[t0, t1)`` from the frames kept in
+        the ring (broadcast mode's re-grid, :mod:`.regrid`): the forward recursion over
+        its final frames, and over the ones not final yet (at most the regression
+        context) from the statics there are. The current bar's state is not touched.
+        None when the span has no frame in the ring."""
+        lo = max(self.frame_of(max(t0, 0.0)), self.n_final - self.cap + 1, 0)
+        hi = min(max(self.frame_of(t1), lo + 1), self.n_static)
+        if self._emis is None or hi <= lo:
+            return None
+        fin = min(hi, self.n_final)
+        feats = self._feat[np.arange(lo, fin) % self.cap]
+        emis = self._emis[np.arange(lo, fin) % self.cap]
+        if hi > fin:
+            tail = self._deltas(max(fin, lo), hi, self.n_static)
+            feats = np.vstack([feats, tail])
+            emis = np.concatenate([emis, self.sc.frame_log_emissions(self.sc.normalise(tail))])
+        fw = None
+        for e in emis:
+            fw = self._fw_init(e) if fw is None else self._fw_step(fw, e)
+        a, ll = fw
+        with np.errstate(divide="ignore"):
+            score = ll + np.log(a.sum(axis=1))
+        score[~np.isfinite(score)] = -np.inf
+        return score, feats
+
     def end_bar(
         self, t_end: float, hist: Any, written: int
     ) -> tuple[np.ndarray, np.ndarray] | None:
