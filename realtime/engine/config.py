@@ -24,6 +24,10 @@ class EngineConfig:
     #: broadcast delay in s of audio (None: L bars at the model's tempo x 1.5, plus the
     #: pose delay; see ``Engine.delay_s``)
     delay_s: float | None = None
+    #: broadcast mode: when a bar is committed: ``leave`` (default) as its first operation
+    #: leaves the delay line (as late as the delay allows: its bar and at least L - 1 more
+    #: heard, 1.5 L - 1 at the model's tempo); ``lag``: when bar n begins, the bars <= n - L
+    broadcast_commit: str = "leave"
     seed: int = 0
     fps: float = 60.0  #: pose frames per second of audio
     pose_delay_s: float | None = None  #: None = tracker latency + one block
@@ -78,6 +82,10 @@ class EngineConfig:
             raise ParameterError(f"--delay-bars must be in 0..16 bars, got {self.delay_bars}")
         if self.delay_bars and self.lookahead:
             raise ParameterError("--delay-bars and --lookahead cannot be combined")
+        if self.broadcast_commit not in ("leave", "lag"):
+            raise ParameterError(
+                f"broadcast_commit must be 'leave' or 'lag', got {self.broadcast_commit!r}"
+            )
         if self.delay_s is not None and not 0 <= self.delay_s <= 120:
             raise ParameterError(f"delay_s must be in 0..120 s, got {self.delay_s}")
         if not (1.0 <= self.fps <= 480.0):

@@ -4,12 +4,15 @@ bar's figure is committed (live), or the analysed bars are observed up to the lo
 (replay, :mod:`.lookahead`).
 
 **Broadcast mode** (``delay_bars = L >= 1``, ``l2d live --delay-bars L``): a bar begins
-with its figure pending; when bar ``n`` begins, the bars up to ``n - L`` are committed,
-each having been heard with the ``L - 1`` bars after it (the decoder's lattice rules with
-look-ahead, so the fixed-lag decoding of the paper's Viterbi). The pose path holds every
-operation back in the :mod:`.delay_line`, which fills in the committed figure
-(:meth:`FigureDecisions.resolve`). A pending bar still uncommitted when it leaves the
-line (a bar longer than the delay allows) is committed then, on the evidence so far, and
+with its figure pending. The pose path holds every operation back in the
+:mod:`.delay_line`, which fills in the committed figure (:meth:`FigureDecisions.resolve`).
+A bar is committed as its first operation leaves the line (``broadcast_commit =
+"leave"``, the default): as late as the delay allows, having heard its bar and the bars
+after it up to then (at least ``L - 1``; ``1.5 L - 1`` at the model's tempo). With
+``"lag"``, when bar ``n`` begins the bars up to ``n - L`` are committed, each having been
+heard with exactly the ``L - 1`` bars after it. Either way the decoder's lattice rules
+with look-ahead decide: the fixed-lag decoding of the paper's Viterbi. A commit that has
+heard fewer than ``L - 1`` bars after its own (a bar longer than the delay allows) is
 counted (``late_commits``); at a lost beat lock and at the end every heard bar is
 committed."""
 
@@ -211,16 +214,20 @@ class FigureDecisions:
         bar, after committing the bars it completes the delay of (``<= bar - L``)."""
         d = self.heard_bar
         self.heard_bar += 1
-        self.commit_through(d - self.delay_bars)
+        if self.cfg.broadcast_commit == "lag":
+            self.commit_through(d - self.delay_bars)
         return d
 
-    def commit_through(self, d: int, late: bool = False) -> None:
-        """Broadcast: commit every heard bar up to decoder bar ``d`` (in order)."""
+    def commit_through(self, d: int, count_late: bool = True) -> None:
+        """Broadcast: commit every heard bar up to decoder bar ``d`` (in order); a commit
+        that has heard fewer than L - 1 bars after its bar is counted late (not at a lost
+        lock, the end or a re-grid: ``count_late`` False)."""
         while self.next_bar <= d and self.next_bar < self.heard_bar:
+            seen = self.decoder.K - self.next_bar
             state, c = self.commit()
             label = self.labels[state]
             self.committed_labels[c.bar] = label
-            self.late_commits += int(late)
+            self.late_commits += int(count_late and seen < self.delay_bars - 1)
             nan = float("nan")
             show, s, e, clock, bpm = self.heard.pop(c.bar, (-1, nan, nan, "audio", 0.0))
             self.st.log_figure((show, round(s, 4), state, c.how), self.cfg.max_log)
@@ -232,7 +239,7 @@ class FigureDecisions:
     def commit_heard(self) -> None:
         """Broadcast: commit every bar heard so far (lost lock, end of the show)."""
         if self.delay_bars:
-            self.commit_through(self.heard_bar - 1)
+            self.commit_through(self.heard_bar - 1, count_late=False)
 
     def regrid(self, bars: list[Bar]) -> None:
         """Broadcast mode, hindsight re-grid (:mod:`.regrid`): the heard bars not yet
@@ -262,9 +269,10 @@ class FigureDecisions:
 
     def label_of(self, d: int) -> str:
         """Broadcast: the figure committed for decoder bar ``d`` (committed now, on the
-        evidence so far, if it is not yet: a late commit)."""
+        evidence so far, if it is not yet: ``broadcast_commit = "leave"``, or a bar
+        longer than the delay allows)."""
         if d not in self.committed_labels and d >= self.next_bar:
-            self.commit_through(d, late=True)
+            self.commit_through(d)
         return self.committed_labels.get(d, "")
 
     def resolve(self, op: PoseOp) -> PoseOp:

@@ -120,7 +120,7 @@ class LockRegrid:
             bar.clock, bar.clock_tempo_bpm = "audio", float(self.clock.tempo_bpm)
             bars.append(bar)
         # the kept operations before the cut name their bars' figures: committed now
-        self.dec.commit_through(self.poses.delay.last_pending_bar())
+        self.dec.commit_through(self.poses.delay.last_pending_bar(), count_late=False)
         self.dec.regrid(bars)
         shown = self.poses.delay.last_out_t  # frames up to here were shown: not revised
         return rephased(ops, bars, self.clock.tempo_bpm, meter or self.bars.model.meter, shown)

@@ -65,13 +65,30 @@ def _run(y: np.ndarray, delay_bars: int, **kw):
 
 @pytest.mark.parametrize("L", [1, 2])
 def test_each_figure_is_committed_having_heard_its_bar_and_l_minus_1_more(track, L):
-    eng, sink, gen, st, commits = _run(track, L)
+    eng, sink, gen, st, commits = _run(track, L, broadcast_commit="lag")
     assert len(commits) >= 15
     # every bar but the last L (committed at the end, on what was heard) saw bars <= t+L-1
+    # (the lock-up bars a re-grid put in the line may have seen more: regrid.py)
     body = commits[:-L]
-    assert all(k == t + L - 1 for t, k in body), body
+    assert all(k >= t + L - 1 for t, k in body), body
+    n_regrid = st["broadcast"]["regrid_bars"]
+    assert all(k == t + L - 1 for t, k in body[n_regrid + 1 :]), body
     assert st["decoder"]["anticipated"] <= L
     assert st["broadcast"]["late_commits"] == 0
+
+
+@pytest.mark.parametrize("L", [1, 2])
+def test_by_default_each_figure_is_committed_as_it_leaves_the_line(track, L):
+    eng, sink, gen, st, commits = _run(track, L)
+    assert len(commits) >= 15
+    # 1.5 L bars of delay at the model's tempo (the fake model's 2 s bars; the track's
+    # are 1.5 s): every bar but the last heard its bar and more than L - 1 after it
+    body = commits[: -2 * L]
+    assert all(k >= t + L - 1 for t, k in body), body
+    assert sum(k > t + L - 1 for t, k in body) > 0.5 * len(body)
+    assert st["broadcast"]["late_commits"] == 0
+    # committed before its first frame left the line: no frame shows a pending figure
+    assert PENDING_LABEL not in {f[4] for f in sink.frames}
 
 
 def test_without_delay_each_bar_is_committed_unheard(track):
@@ -118,12 +135,14 @@ def test_no_pending_figure_reaches_the_outputs(track, L):
             assert a.next_label == b.label
 
 
-def test_frames_and_bars_equal_in_number_to_the_undelayed_run(track):
+def test_frames_and_late_bars_equal_to_the_undelayed_run(track):
     _, s0, g0, st0, _ = _run(track, 0)
     _, s2, g2, st2, _ = _run(track, 2)
     assert [f[1] for f in s0.frames] == [f[1] for f in s2.frames]
-    assert [round(b.t, 6) for b in s0.bars] == [round(b.t, 6) for b in s2.bars]
-    assert st0["bars"] == st2["bars"]
+    # after the lock-up (whose bars the delayed run re-grids: regrid.py) the same bars
+    late0 = [round(b.t, 6) for b in s0.bars if b.t > 10.0]
+    assert late0 == [round(b.t, 6) for b in s2.bars if b.t > 10.0]
+    assert len(late0) > 5
 
 
 def test_a_delay_too_short_commits_late_and_still_resolves(track):
