@@ -87,6 +87,13 @@ def test_bars_outside_the_labelled_span_are_not_scored():
     # a bar reaching into the span is scored (here: an extra bar at L3)
     r = live_levels([EmittedBar(-1.0, 0.5, "A"), *_stream(LABELS, BARS[:-1])], _piece(), GROUPS)
     assert r["outside"] == 0 and r["extra"] == 1 and r["levels"].tolist() == [0] * 8 + [3]
+    # a bar with less than a tenth of it inside the span (it ends a few ms after the first
+    # labelled bar starts) is outside; with min_inside=0 any overlap is scored
+    edge = [EmittedBar(-1.0, 0.004, "A"), *_stream(LABELS, BARS[:-1] + 0.004)]
+    r = live_levels(edge, _piece(), GROUPS)
+    assert r["outside"] == 1 and r["extra"] == 0 and r["levels"].tolist() == [0] * 8
+    r = live_levels(edge, _piece(), GROUPS, min_inside=0.0)
+    assert r["outside"] == 0 and r["extra"] == 1
     m, extra = match_bars([EmittedBar(20.0, 21.0, "A")], BARS)
     assert m == {} and extra == [0]
     nothing = live_levels([EmittedBar(20.0, 21.0, "A")], _piece(), GROUPS)
