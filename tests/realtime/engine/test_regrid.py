@@ -160,3 +160,18 @@ def test_delay_line_take_from_and_push_back():
     dl.push(tail)
     assert dl.drain() == ops
     assert dl.last_out_t == pytest.approx(0.9)
+
+
+def test_a_lost_lock_mid_show_is_re_gridded_at_the_relock():
+    tr = synth_track(SR, meter=3, bpm=120.0, bars=24, silence_bar=10, silence_s=4.0, seed=5)
+    eng, sink, st = _run(tr.y, 2)
+    assert st["lost_lock_events"] >= 1 and st["relocks"] >= 1
+    assert st["broadcast"]["regrids"] >= 2  # the start and the relock
+    assert PENDING_LABEL not in {f[4] for f in sink.frames} | {b.label for b in sink.bars}
+    assert [f[0] for f in sink.frames] == list(range(len(sink.frames)))
+    # after the relock the bars shown lie on the music's downbeats again
+    down = np.asarray(tr.beats)[np.asarray(tr.positions) == 1]
+    gap_end = down[10]
+    after = [b for b in sink.bars if gap_end - 0.05 <= b.t < down[-1]]
+    assert after and not any(b.extra["hold"] for b in after)
+    assert max(np.min(np.abs(down - b.t)) for b in after) < 0.06
