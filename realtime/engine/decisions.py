@@ -4,12 +4,15 @@ bar's figure is committed (live), or the analysed bars are observed up to the lo
 (replay, :mod:`.lookahead`).
 
 **Broadcast mode** (``delay_bars = L >= 1``, ``l2d live --delay-bars L``): a bar begins
-with its figure pending; when bar ``n`` begins, the bars up to ``n - L`` are committed,
-each having been heard with the ``L - 1`` bars after it (the decoder's lattice rules with
-look-ahead, so the fixed-lag decoding of the paper's Viterbi). The pose path holds every
-operation back in the :mod:`.delay_line`, which fills in the committed figure
-(:meth:`FigureDecisions.resolve`). A pending bar still uncommitted when it leaves the
-line (a bar longer than the delay allows) is committed then, on the evidence so far, and
+with its figure pending. The pose path holds every operation back in the
+:mod:`.delay_line`, which fills in the committed figure (:meth:`FigureDecisions.resolve`).
+A bar is committed as its first operation leaves the line (``broadcast_commit =
+"leave"``, the default): as late as the delay allows, having heard its bar and the bars
+after it up to then (at least ``L - 1``; ``1.5 L - 1`` at the model's tempo). With
+``"lag"``, when bar ``n`` begins the bars up to ``n - L`` are committed, each having been
+heard with exactly the ``L - 1`` bars after it. Either way the decoder's lattice rules
+with look-ahead decide: the fixed-lag decoding of the paper's Viterbi. A commit that has
+heard fewer than ``L - 1`` bars after its own (a bar longer than the delay allows) is
 counted (``late_commits``); at a lost beat lock and at the end every heard bar is
 committed."""
 
@@ -94,6 +97,8 @@ class FigureDecisions:
         self.heard: dict[int, tuple[int, float, float, str, float]] = {}
         self.committed_labels: dict[int, str] = {}  #: broadcast: decoder bar -> figure
         self.late_commits = 0
+        self.regrid_bars = 0  #: broadcast: past bars re-gridded on the locked grid
+        self.regrid_dropped = 0  #: broadcast: heard bars those re-grids replaced
 
     # ------------------------------------------------------------------ audio
     def push_audio(self) -> None:
@@ -209,16 +214,20 @@ class FigureDecisions:
         bar, after committing the bars it completes the delay of (``<= bar - L``)."""
         d = self.heard_bar
         self.heard_bar += 1
-        self.commit_through(d - self.delay_bars)
+        if self.cfg.broadcast_commit == "lag":
+            self.commit_through(d - self.delay_bars)
         return d
 
-    def commit_through(self, d: int, late: bool = False) -> None:
-        """Broadcast: commit every heard bar up to decoder bar ``d`` (in order)."""
+    def commit_through(self, d: int, count_late: bool = True) -> None:
+        """Broadcast: commit every heard bar up to decoder bar ``d`` (in order); a commit
+        that has heard fewer than L - 1 bars after its bar is counted late (not at a lost
+        lock, the end or a re-grid: ``count_late`` False)."""
         while self.next_bar <= d and self.next_bar < self.heard_bar:
+            seen = self.decoder.K - self.next_bar
             state, c = self.commit()
             label = self.labels[state]
             self.committed_labels[c.bar] = label
-            self.late_commits += int(late)
+            self.late_commits += int(count_late and seen < self.delay_bars - 1)
             nan = float("nan")
             show, s, e, clock, bpm = self.heard.pop(c.bar, (-1, nan, nan, "audio", 0.0))
             self.st.log_figure((show, round(s, 4), state, c.how), self.cfg.max_log)
@@ -230,13 +239,40 @@ class FigureDecisions:
     def commit_heard(self) -> None:
         """Broadcast: commit every bar heard so far (lost lock, end of the show)."""
         if self.delay_bars:
-            self.commit_through(self.heard_bar - 1)
+            self.commit_through(self.heard_bar - 1, count_late=False)
+
+    def regrid(self, bars: list[Bar]) -> None:
+        """Broadcast mode, hindsight re-grid (:mod:`.regrid`): the heard bars not yet
+        committed are dropped and ``bars`` (past bars on the locked grid, in order, whose
+        ``decoder_bar`` is set here) are observed instead, on a new lattice; they are
+        committed as usual, ``delay_bars`` bars later."""
+        self.regrid_dropped += len(self.heard)
+        self.heard.clear()
+        d = self.heard_bar
+        self.decoder.restart(d)
+        self.next_bar = d
+        for bar in bars:
+            bar.decoder_bar = d
+            r = None if self.streaming is None else self.streaming.score_span(bar.start, bar.end)
+            if r is None:
+                lb, desc = self._bar_end_emissions(bar, bar.start, bar.end)
+            else:
+                lb, desc = r[0], bar_descriptor(r[1])
+                if self.states.state_label is not None:
+                    lb = lb[self.states.state_label]
+                lb = self._meter_penalised(lb, bar)
+            self.decoder.observe(d, lb, desc)
+            self.heard[d] = (bar.index, bar.start, bar.end, bar.clock, bar.clock_tempo_bpm)
+            d += 1
+        self.heard_bar = d
+        self.regrid_bars += len(bars)
 
     def label_of(self, d: int) -> str:
         """Broadcast: the figure committed for decoder bar ``d`` (committed now, on the
-        evidence so far, if it is not yet: a late commit)."""
+        evidence so far, if it is not yet: ``broadcast_commit = "leave"``, or a bar
+        longer than the delay allows)."""
         if d not in self.committed_labels and d >= self.next_bar:
-            self.commit_through(d, late=True)
+            self.commit_through(d)
         return self.committed_labels.get(d, "")
 
     def resolve(self, op: PoseOp) -> PoseOp:
