@@ -144,11 +144,14 @@ def loss_fn(logits, Y):
     return -(ll.sum() / w.sum().clamp(min=1.0))
 
 
-def batches(data, seq: int, batch: int, rng: np.random.Generator):
-    """Random crops of ``seq`` frames, ``batch`` per step, about one pass over the frames."""
+def batches(data, seq: int, batch: int, rng: np.random.Generator, weights=None):
+    """Random crops of ``seq`` frames, ``batch`` per step, about one pass over the frames;
+    an item is drawn in proportion to its length times its weight (``weights``, default
+    1 each)."""
     lens = np.array([F.shape[0] for _, F, _ in data])
     n_steps = max(1, int(lens.sum() // (seq * batch)))
-    p = lens / lens.sum()
+    p = lens * (np.ones(len(data)) if weights is None else np.asarray(weights, float))
+    p = p / p.sum()
     for _ in range(n_steps):
         X = np.zeros((batch, seq, N_FEATURES), np.float32)
         Y = np.zeros((batch, seq, 4), np.float32)
@@ -231,6 +234,7 @@ def train(args) -> dict:
     dev = load_features(args.data, args.work, "dev")
     mean, std = _norm(tr)
     trn = [(n, (F - mean) / std, Y) for n, F, Y in tr]
+    item_w = [args.ballroom_weight if n.startswith("bal_") else 1.0 for n, _, _ in tr]
     model = make_model(args.hidden, args.layers)
     opt = torch.optim.Adam(model.parameters(), lr=args.lr)
     ck = args.work / "checkpoint.npz"
@@ -246,6 +250,7 @@ def train(args) -> dict:
         "layers": args.layers,
         "seed": args.seed,
         "train_frames": int(sum(F.shape[0] for _, F, _ in tr)),
+        "ballroom_weight": args.ballroom_weight,
     }
     start = time.time()
     for _ in range(args.epochs):
@@ -258,7 +263,7 @@ def train(args) -> dict:
             g["lr"] = lr
         model.train()
         tl = []
-        for X, Y in batches(trn, args.seq, args.batch, rng):
+        for X, Y in batches(trn, args.seq, args.batch, rng, item_w):
             opt.zero_grad()
             loss = loss_fn(model(torch.from_numpy(X)), torch.from_numpy(Y))
             loss.backward()
@@ -297,6 +302,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--lr", type=float, default=3e-3)
     ap.add_argument("--halve-every", type=int, default=10, help="epochs per halving of lr")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument(
+        "--ballroom-weight",
+        type=float,
+        default=1.0,
+        help="draw the ballroom items this many times as often (per frame) as the others",
+    )
     ap.add_argument(
         "--max-minutes", type=float, default=0.0, help="start no epoch after this (0 = no limit)"
     )

@@ -22,6 +22,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.fft import rfft as _rfft
 
+from learn2dance.realtime.errors import ParameterError
+
 #: frames between the true onset and the frame the tracker dates it to (window centre)
 ONSET_DELAY_FRAMES = 1.8
 #: use the SuperFlux maximum filter over bands of the previous frame
@@ -82,7 +84,89 @@ def chroma_matrix(
     return cm.astype(np.float32), b0, b1
 
 
-class OnsetFrontend:
+class RingFramer:
+    """Re-blocking into a fixed hop over a ring buffer of one window (shared by the
+    front ends). A subclass sets ``n`` (window), ``hop``, ``window`` and the buffers
+    ``_ring`` / ``_frame`` (float32, ``n``), calls :meth:`_reset_ring` from ``reset``,
+    and implements ``_analyse`` (which may call :meth:`_windowed`)."""
+
+    n: int
+    hop: int
+    window: np.ndarray
+    _ring: np.ndarray
+    _frame: np.ndarray
+
+    def _reset_ring(self) -> None:
+        self._ring[:] = 0.0
+        self._w = 0  # ring write index
+        self._fill = 0  # samples since the last frame
+        self.frames = 0  # frames completed
+
+    def push(self, x: np.ndarray, on_frame) -> None:
+        """Feed mono float32 samples ``x`` (n,), calling ``on_frame(t)`` per new frame."""
+        n, hop, ring = self.n, self.hop, self._ring
+        i, total = 0, x.shape[0]
+        while i < total:
+            k = min(hop - self._fill, total - i, n - self._w)
+            ring[self._w : self._w + k] = x[i : i + k]
+            self._w = (self._w + k) % n
+            self._fill += k
+            i += k
+            if self._fill == hop:
+                self._fill = 0
+                self._analyse()
+                on_frame(self.frames)
+                self.frames += 1
+
+    def _analyse(self) -> None:  # pragma: no cover - every subclass implements it
+        raise NotImplementedError
+
+    def _windowed(self) -> np.ndarray:
+        """The last ``n`` samples, oldest first, times the window (into ``_frame``)."""
+        n, w, frame, win = self.n, self._w, self._frame, self.window
+        # oldest sample sits at the write index
+        np.multiply(self._ring[w:], win[: n - w], out=frame[: n - w])
+        np.multiply(self._ring[:w], win[n - w :], out=frame[n - w :])
+        return frame
+
+    @property
+    def end_s(self) -> float:
+        """Audio time (s) of the last sample pushed."""
+        return (self.frames * self.hop + self._fill) / self.sr
+
+
+def feed_block(block, channels: int, who: str, buf: np.ndarray, push) -> None:
+    """Check a block, (n,) or (n, channels), float or int16 / int32 (scaled to [-1, 1]),
+    and pass it to ``push`` (a front end's :meth:`RingFramer.push` with its callback
+    bound) in chunks of at most ``buf.size`` mono float32 samples: channels averaged,
+    non-finite samples 0, clipped to [-1, 1]. ``who`` names the caller in errors."""
+    x = np.asarray(block)
+    if x.ndim == 2:
+        if x.shape[1] != channels and not (channels == 1 and x.shape[1] == 1):
+            raise ParameterError(
+                f"{who}.process: block has {x.shape[1]} channels, expected {channels}"
+            )
+    elif x.ndim != 1:
+        raise ParameterError(f"{who}.process: block must be (n,) or (n, channels), got {x.shape}")
+    scale = 1.0 / float(np.iinfo(x.dtype).max) if x.dtype.kind in "iu" else 1.0
+    step = buf.shape[0]
+    for i in range(0, x.shape[0], step):
+        seg = x[i : i + step]
+        b = buf[: seg.shape[0]]
+        if seg.ndim == 2:
+            np.sum(seg, axis=1, out=b, dtype=np.float32)
+            b *= 1.0 / seg.shape[1]
+        else:
+            b[:] = seg
+        if scale != 1.0:
+            b *= scale
+        if not np.isfinite(np.dot(b, b)):  # rare path: NaN / inf somewhere
+            b[~np.isfinite(b)] = 0.0
+        np.clip(b, -1.0, 1.0, out=b)
+        push(b)
+
+
+class OnsetFrontend(RingFramer):
     """Streaming spectral-flux front end at a fixed hop (re-blocks any input size).
 
     Per frame (complete window of ``frame_size`` samples ending at the sample counter) it
@@ -124,11 +208,8 @@ class OnsetFrontend:
         self.reset()
 
     def reset(self) -> None:
-        self._ring[:] = 0.0
+        self._reset_ring()
         self._logm_prev[:] = 0.0
-        self._w = 0  # ring write index
-        self._fill = 0  # samples since the last frame
-        self.frames = 0  # frames completed
         self._bass_prev = 0.0
         self.odf = 0.0
         self.bass = 0.0
@@ -139,27 +220,8 @@ class OnsetFrontend:
         """Audio time (s) of frame index ``t`` (may be fractional)."""
         return ((t + 1.0) * self.hop) / self.sr - ONSET_DELAY_FRAMES / self.fps
 
-    def push(self, x: np.ndarray, on_frame) -> None:
-        """Feed mono float32 samples ``x`` (n,), calling ``on_frame(t)`` per new frame."""
-        n, hop, ring = self.n, self.hop, self._ring
-        i, total = 0, x.shape[0]
-        while i < total:
-            k = min(hop - self._fill, total - i, n - self._w)
-            ring[self._w : self._w + k] = x[i : i + k]
-            self._w = (self._w + k) % n
-            self._fill += k
-            i += k
-            if self._fill == hop:
-                self._fill = 0
-                self._analyse()
-                on_frame(self.frames)
-                self.frames += 1
-
     def _analyse(self) -> None:
-        n, w, frame, win = self.n, self._w, self._frame, self.window
-        # oldest sample sits at the write index
-        np.multiply(self._ring[w:], win[: n - w], out=frame[: n - w])
-        np.multiply(self._ring[:w], win[n - w :], out=frame[n - w :])
+        frame = self._windowed()
         energy = float(np.dot(frame, frame))
         spec = _rfft(frame)  # scipy.fft: single precision, ~1.5x faster than numpy
         mag = self._mag

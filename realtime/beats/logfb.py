@@ -20,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.fft import rfft as _rfft
 
-from learn2dance.realtime.beats.frontend import mel_filterbank
+from learn2dance.realtime.beats.frontend import RingFramer, mel_filterbank
 
 FPS = 50.0
 N_BANDS = 40
@@ -33,7 +33,7 @@ def frame_params(sr: int) -> tuple[int, int]:
     return int(round(sr / FPS)), (2048 if sr >= 32000 else 1024)
 
 
-class LogFilterbankFrontend:
+class LogFilterbankFrontend(RingFramer):
     """Streaming features, one frame per ``hop`` samples (``features`` (80,), ``energy``)."""
 
     def __init__(self, sr: int) -> None:
@@ -57,11 +57,8 @@ class LogFilterbankFrontend:
         self.reset()
 
     def reset(self) -> None:
-        self._ring[:] = 0.0
+        self._reset_ring()
         self._prev[:] = 0.0
-        self._w = 0
-        self._fill = 0
-        self.frames = 0
         self.energy = 0.0  # mean square of the windowed frame, relative to full scale
         self.features[:] = 0.0
 
@@ -69,26 +66,8 @@ class LogFilterbankFrontend:
         """Audio time (s) of frame ``t`` (may be fractional): the centre of its window."""
         return ((t + 1.0) * self.hop) / self.sr - self.latency_s
 
-    def push(self, x: np.ndarray, on_frame) -> None:
-        """Feed mono float32 samples ``x``, calling ``on_frame(t)`` for each new frame."""
-        n, hop, ring = self.n, self.hop, self._ring
-        i, total = 0, x.shape[0]
-        while i < total:
-            k = min(hop - self._fill, total - i, n - self._w)
-            ring[self._w : self._w + k] = x[i : i + k]
-            self._w = (self._w + k) % n
-            self._fill += k
-            i += k
-            if self._fill == hop:
-                self._fill = 0
-                self._analyse()
-                on_frame(self.frames)
-                self.frames += 1
-
     def _analyse(self) -> None:
-        n, w, frame, win = self.n, self._w, self._frame, self.window
-        np.multiply(self._ring[w:], win[: n - w], out=frame[: n - w])
-        np.multiply(self._ring[:w], win[n - w :], out=frame[n - w :])
+        frame = self._windowed()
         self.energy = float(np.dot(frame, frame)) * self.energy_scale
         np.abs(_rfft(frame), out=self._mag)
         b = self._band

@@ -137,3 +137,19 @@ class BeatNetwork:
             out[t] = self.step(f[t])
         self.reset()
         return out
+
+
+_NET_CACHE: dict[str, dict] = {}
+
+
+def load_network(path: str | Path | None = None) -> BeatNetwork:
+    """The shipped network (or the weights at ``path``), each file read once per process
+    (every tracker gets its own state)."""
+    p = str(DEFAULT_PATH if path is None else path)
+    if p not in _NET_CACHE:
+        try:
+            with np.load(p, allow_pickle=False) as z:
+                _NET_CACHE[p] = {k: z[k] for k in z.files}
+        except (OSError, ValueError) as e:
+            raise ParameterError(f"BeatNetwork: cannot read {p}: {e}") from None
+    return BeatNetwork(_NET_CACHE[p])

@@ -34,24 +34,15 @@ from pathlib import Path
 import numpy as np
 
 from learn2dance.realtime.beats.barpointer import METERS, BarPointer
+from learn2dance.realtime.beats.frontend import feed_block
 from learn2dance.realtime.beats.logfb import LogFilterbankFrontend
-from learn2dance.realtime.beats.network import DEFAULT_PATH, BeatNetwork
+from learn2dance.realtime.beats.network import load_network
 from learn2dance.realtime.beats.tracker import BeatEvent, _candidate_meters, _check_settings
 from learn2dance.realtime.errors import ParameterError
 
 _FIRST_BEAT_S = 1.0
 _METER_SWITCH = 2.0
 SILENCE_DB = -60.0
-_NET_CACHE: dict[str, dict] = {}
-
-
-def load_network(path: str | Path | None = None) -> BeatNetwork:
-    """The shipped network (or the weights at ``path``), each file read once per process."""
-    p = str(DEFAULT_PATH if path is None else path)
-    if p not in _NET_CACHE:
-        with np.load(p, allow_pickle=False) as z:
-            _NET_CACHE[p] = {k: z[k] for k in z.files}
-    return BeatNetwork(_NET_CACHE[p])
 
 
 class NeuralBeatTracker:
@@ -214,38 +205,15 @@ class NeuralBeatTracker:
     def process(self, block: np.ndarray) -> list[BeatEvent]:
         """Feed one block, (n,) or (n, channels), float (int16 / int32 are scaled).
         Returns the beats whose frame completed inside this block."""
-        x = np.asarray(block)
-        if x.ndim == 2:
-            if x.shape[1] != self.channels and not (self.channels == 1 and x.shape[1] == 1):
-                raise ParameterError(
-                    f"NeuralBeatTracker.process: block has {x.shape[1]} channels, "
-                    f"expected {self.channels}"
-                )
-        elif x.ndim != 1:
-            raise ParameterError(
-                f"NeuralBeatTracker.process: block must be (n,) or (n, channels), got {x.shape}"
-            )
-        scale = 1.0 / float(np.iinfo(x.dtype).max) if x.dtype.kind in "iu" else 1.0
         self._events = []
-        step = self._buf.shape[0]
-        for i in range(0, x.shape[0], step):
-            seg = x[i : i + step]
-            buf = self._buf[: seg.shape[0]]
-            if seg.ndim == 2:
-                np.sum(seg, axis=1, out=buf, dtype=np.float32)
-                buf *= 1.0 / seg.shape[1]
-            else:
-                buf[:] = seg
-            if scale != 1.0:
-                buf *= scale
-            if not np.isfinite(np.dot(buf, buf)):
-                buf[~np.isfinite(buf)] = 0.0
-            np.clip(buf, -1.0, 1.0, out=buf)
-            self._fe.push(buf, self._on_frame)
-        end_s = (self._fe.frames * self._fe.hop + self._fe._fill) / self.sample_rate
+        feed_block(block, self.channels, "NeuralBeatTracker", self._buf, self._push)
+        end_s = self._fe.end_s
         for e in self._events:
             e.reported_s = end_s
         return self._events
+
+    def _push(self, buf: np.ndarray) -> None:
+        self._fe.push(buf, self._on_frame)
 
     def _on_frame(self, t: int) -> None:
         p = self._net.step(self._fe.features)

@@ -63,7 +63,12 @@ import numpy as np
 import scipy.fft as _sfft
 
 from learn2dance.realtime.beats.activation import LearnedActivation, default_path
-from learn2dance.realtime.beats.frontend import ONSET_DELAY_FRAMES, BeatStateSpace, OnsetFrontend
+from learn2dance.realtime.beats.frontend import (
+    ONSET_DELAY_FRAMES,
+    BeatStateSpace,
+    OnsetFrontend,
+    feed_block,
+)
 from learn2dance.realtime.errors import ParameterError
 
 __all__ = [
@@ -382,6 +387,13 @@ class BeatTracker:
         ``beat_activation.LearnedActivation``), ``"flux"`` (the hand-made activation of the
         broadband flux) or the path of a weights ``.npz`` trained with
         ``python -m learn2dance.offline.training.beat_activation``
+    downbeats : None (default: the bar filter weighs hand-made accents: bass, onset,
+        harmonic change), ``"network"`` (also the beat network's downbeat evidence, the
+        shipped ``beat_network.npz``: its front end and GRU run beside the classic front
+        end, and at each beat ``downbeat_weight x log(p(downbeat) / p(beat))`` over the
+        network frames within one frame of the beat is added to the accents, scaled by
+        ``accent_weight``) or the path of another network ``.npz``. The beats themselves
+        are the same with or without it.
 
     Attributes: ``latency_s`` (declared analysis latency, s), ``tempo_bpm`` (None until
     the first beat), ``meter``, ``locked`` (True while beats are confident), ``fps``.
@@ -406,6 +418,9 @@ class BeatTracker:
         comb_window_s: float = 6.0,
         meters: tuple[int, ...] | None = None,
         activation: str | Path = "learned",
+        downbeats: str | Path | None = None,
+        downbeat_weight: float = 1.0,
+        accent_weight: float = 1.0,
     ) -> None:
         self._meters = _candidate_meters(meters, "BeatTracker")
         _check_settings(
@@ -441,7 +456,31 @@ class BeatTracker:
         self._level = _PeakLevel(self.fps)
         self.activation = activation
         self._act = make_activation(activation, self.sample_rate)
+        self._init_downbeats(downbeats, downbeat_weight, accent_weight)
         self.reset()
+
+    def _init_downbeats(self, downbeats, weight: float, accent_weight: float) -> None:
+        """The network's downbeat evidence for the bar filter (``downbeats``: None = the
+        hand-weighted accents only, ``"network"`` = the shipped network, or a weights
+        ``.npz``)."""
+        #: weight of the network's log(p(downbeat) / p(beat)) and of the accent z-scores
+        self.downbeat_weight, self.accent_weight = float(weight), float(accent_weight)
+        self._nfe = self._dnet = None
+        # frames after a beat at which its bar evidence is read (50 ms with the network:
+        # the network frames centred within one frame of the beat have completed)
+        self._bar_delay = 3
+        if downbeats is None:
+            return
+        from learn2dance.realtime.beats.logfb import LogFilterbankFrontend
+        from learn2dance.realtime.beats.network import load_network
+
+        self._nfe = LogFilterbankFrontend(self.sample_rate)
+        self._dnet = load_network(None if str(downbeats) == "network" else downbeats)
+        self._nhist = 64
+        self._pd_ring = np.zeros(self._nhist)
+        self._pb_ring = np.zeros(self._nhist)
+        self._nsilence = 10.0 ** (-60.0 / 10.0)
+        self._bar_delay = 5
 
     def _allocate(self, comb_window_s: float) -> None:
         """The filter's and the feature rings' buffers (no allocation per frame)."""
@@ -471,6 +510,11 @@ class BeatTracker:
     def reset(self) -> None:
         """Restore the state right after construction (keeps the meter setting)."""
         self._fe.reset()
+        if self._dnet is not None:
+            self._nfe.reset()
+            self._dnet.reset()
+            self._pd_ring[:] = 0.0
+            self._pb_ring[:] = 0.0
         self._fwd[:] = self._init_fwd
         self._level.reset()
         if self._act is not None:
@@ -553,42 +597,46 @@ class BeatTracker:
         Non-finite samples become 0, samples are clipped to [-1, 1]. Returns the beats
         whose analysis frame completed inside this block (possibly empty).
         """
-        x = np.asarray(block)
-        if x.ndim == 2:
-            if x.shape[1] != self.channels and not (self.channels == 1 and x.shape[1] == 1):
-                raise ParameterError(
-                    f"BeatTracker.process: block has {x.shape[1]} channels, expected {self.channels}"
-                )
-        elif x.ndim != 1:
-            raise ParameterError(
-                f"BeatTracker.process: block must be (n,) or (n, channels), got {x.shape}"
-            )
-        scale = 1.0
-        if x.dtype.kind in "iu":
-            scale = 1.0 / float(np.iinfo(x.dtype).max)
         self._events = []
-        n = x.shape[0]
-        step = self._buf.shape[0]
-        for i in range(0, n, step):
-            seg = x[i : i + step]
-            k = seg.shape[0]
-            buf = self._buf[:k]
-            if seg.ndim == 2:
-                np.sum(seg, axis=1, out=buf, dtype=np.float32)
-                buf *= 1.0 / seg.shape[1]
-            else:
-                buf[:] = seg
-            if scale != 1.0:
-                buf *= scale
-            if not np.isfinite(np.dot(buf, buf)):  # rare path: NaN / inf somewhere
-                buf[~np.isfinite(buf)] = 0.0
-            np.minimum(buf, 1.0, out=buf)
-            np.maximum(buf, -1.0, out=buf)
-            self._fe.push(buf, self._on_frame)
-        self._block_end_s = (self._fe.frames * self._fe.hop + self._fe._fill) / self.sample_rate
+        feed_block(block, self.channels, "BeatTracker", self._buf, self._push)
+        self._block_end_s = self._fe.end_s
         for e in self._events:
             e.reported_s = self._block_end_s
         return self._events
+
+    def _push(self, buf: np.ndarray) -> None:
+        if self._dnet is None:
+            self._fe.push(buf, self._on_frame)
+            return
+        # the two front ends in time order, whatever the block size: every network frame
+        # that ends at or before a classic frame's last sample is computed first
+        fe, nfe = self._fe, self._nfe
+        i, n = 0, buf.shape[0]
+        while i < n:
+            k = min(n - i, fe.hop - fe._fill)
+            nfe.push(buf[i : i + k], self._on_net_frame)
+            fe.push(buf[i : i + k], self._on_frame)
+            i += k
+
+    def _on_net_frame(self, t: int) -> None:
+        p = self._dnet.step(self._nfe.features)
+        h = t % self._nhist
+        quiet = self._nfe.energy < self._nsilence
+        self._pd_ring[h] = 0.0 if quiet else p[2]
+        self._pb_ring[h] = 0.0 if quiet else p[1]
+
+    def _net_downbeat(self, beat_frame: int) -> float:
+        """log(p(downbeat) / p(beat)) of the network, summed over the network frames
+        within one frame of the beat (0 without them)."""
+        nfe = self._nfe
+        tb = self._fe.frame_time(beat_frame)
+        j = int(np.rint((tb + nfe.latency_s) * nfe.fps - 1.0))
+        lo, hi = max(j - 1, nfe.frames - self._nhist + 1, 0), min(j + 1, nfe.frames - 1)
+        if hi < lo:
+            return 0.0
+        idx = np.arange(lo, hi + 1) % self._nhist
+        pd, pb = float(self._pd_ring[idx].sum()), float(self._pb_ring[idx].sum())
+        return float(np.clip(np.log((pd + 1e-3) / (pb + 1e-3)), -6.0, 6.0))
 
     def _on_frame(self, t: int) -> None:
         fe, ss = self._fe, self._ss
@@ -759,7 +807,7 @@ class BeatTracker:
             self._bar.advance()
         m, pos = self._bar.position()
         self._position = pos
-        self._pending = (beat_frame + 3, float(beat_frame))
+        self._pending = (beat_frame + self._bar_delay, float(beat_frame))
         ibi = 60.0 / bpm
         t_s = fe.frame_time(beat_frame)
         k = m - pos + 1
@@ -786,7 +834,13 @@ class BeatTracker:
             return
         zb = self._z_bass.z(float(self._bass_ring[idx].max()))
         zl = self._z_loud.z(float(self._odf_ring[idx].max()))
-        self._bar.update(_W_BASS * zb + _W_LOUD * zl, _W_HARM * self._h_prev)
+        down = _W_BASS * zb + _W_LOUD * zl
+        prev = _W_HARM * self._h_prev
+        if self._dnet is not None:
+            a = self.accent_weight
+            down = a * down + self.downbeat_weight * self._net_downbeat(bf)
+            prev *= a
+        self._bar.update(down, prev)
         self._bar.position(same_beat=True)
 
 

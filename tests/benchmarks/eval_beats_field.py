@@ -11,6 +11,8 @@ Methods (``--methods``):
   (``BeatTracker``, learned activation, 512-sample blocks), meter estimated / given;
 - ``new`` / ``new_meter``: the network + bar-pointer tracker (``NeuralBeatTracker``),
   meter estimated / given;
+- ``hybrid`` / ``hybrid_meter``: the classic tracker's beats with the network's downbeat
+  evidence in its bar filter (``BeatTracker(downbeats="network")``);
 - ``librosa``: ``librosa.beat.beat_track`` (offline, beats only);
 - ``madmom_online``: madmom's online beat tracker (``RNNBeatProcessor(online=True)`` +
   ``DBNBeatTrackingProcessor(online=True)``, the ``DBNBeatTracker online`` program);
@@ -142,6 +144,18 @@ def m_new(y, sr, meter, given):
     return run_causal(bt, y)
 
 
+#: the hybrid tracker's settings (``--hybrid-kw``; the weights follow ``--weights``)
+HYBRID = {"kw": {}}
+
+
+def m_hybrid(y, sr, meter, given):
+    from learn2dance.realtime.beats.tracker import BeatTracker
+
+    ch = 1 if y.ndim == 1 else y.shape[1]
+    kw = {"downbeats": NEW["weights"] or "network", **HYBRID["kw"]}
+    return run_causal(BeatTracker(sr, meter=meter if given else None, channels=ch, **kw), y)
+
+
 def m_librosa(y, sr, meter, given):
     import librosa
 
@@ -187,6 +201,8 @@ METHODS: dict[str, tuple[Callable, bool]] = {
     "old_meter": (m_old, True),
     "new": (m_new, False),
     "new_meter": (m_new, True),
+    "hybrid": (m_hybrid, False),
+    "hybrid_meter": (m_hybrid, True),
     "librosa": (m_librosa, False),
     "madmom_online": (m_madmom_online, False),
     "madmom_downbeat": (m_madmom_downbeat, False),
@@ -458,6 +474,11 @@ def main(argv: list[str] | None = None) -> int:
         default="{}",
         help="JSON of extra NeuralBeatTracker settings, e.g. '{\"transition_lambda\": 50}'",
     )
+    ap.add_argument(
+        "--hybrid-kw",
+        default="{}",
+        help="JSON of extra BeatTracker settings for hybrid, e.g. '{\"downbeat_weight\": 2}'",
+    )
     ap.add_argument("--json", default=None, help="write a results record here")
     ap.add_argument(
         "--table-from", type=Path, default=None, help="print the table of a record and exit"
@@ -467,6 +488,7 @@ def main(argv: list[str] | None = None) -> int:
         print(table_from_record(args.table_from))
         return 0
     NEW["weights"], NEW["kw"] = args.weights, json.loads(args.new_kw)
+    HYBRID["kw"] = json.loads(args.hybrid_kw)
     loaders = {
         "real": lambda: ds_real(args.parts),
         "ballroom": lambda: ds_ballroom(args.parts),
