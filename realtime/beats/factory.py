@@ -1,7 +1,10 @@
-"""The live tracker for an activation name: ``"network"`` is the network + bar-pointer
-tracker (:class:`~learn2dance.realtime.beats.neural.NeuralBeatTracker`); ``"learned"``,
-``"flux"`` or a weights ``.npz`` are the classic tracker
-(:class:`~learn2dance.realtime.beats.tracker.BeatTracker`) with that beat activation."""
+"""The live tracker for an activation name: ``"hybrid"`` is the classic tracker's beats
+with the beat network's downbeat evidence in its bar filter
+(:class:`~learn2dance.realtime.beats.tracker.BeatTracker` with ``downbeats="network"``);
+``"network"`` is the network + bar-pointer tracker
+(:class:`~learn2dance.realtime.beats.neural.NeuralBeatTracker`); ``"learned"``,
+``"flux"`` or a weights ``.npz`` are the classic tracker with that beat activation and
+its hand-weighted bar accents only."""
 
 from __future__ import annotations
 
@@ -10,6 +13,11 @@ from pathlib import Path
 #: what the live engine and ``l2d beats --online`` run by default
 DEFAULT_ACTIVATION = "learned"
 NETWORK = "network"
+HYBRID = "hybrid"
+#: the online-only names (the offline mode takes learned, flux or a weights .npz)
+ONLINE_ONLY = (NETWORK, HYBRID)
+#: the hybrid's settings (chosen on the dev sets, ``tests/benchmarks/eval_beats_field.py``)
+HYBRID_SETTINGS = {"downbeats": "network", "downbeat_weight": 1.0, "accent_weight": 1.0}
 
 
 def make_live_tracker(sample_rate: int, activation: str | Path | None = None, **kwargs):
@@ -22,4 +30,6 @@ def make_live_tracker(sample_rate: int, activation: str | Path | None = None, **
         return NeuralBeatTracker(sample_rate, **kwargs)
     from learn2dance.realtime.beats.tracker import BeatTracker
 
+    if str(act) == HYBRID:
+        return BeatTracker(sample_rate, activation="learned", **HYBRID_SETTINGS, **kwargs)
     return BeatTracker(sample_rate, activation=act, **kwargs)

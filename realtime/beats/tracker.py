@@ -465,21 +465,15 @@ class BeatTracker:
         ``.npz``)."""
         #: weight of the network's log(p(downbeat) / p(beat)) and of the accent z-scores
         self.downbeat_weight, self.accent_weight = float(weight), float(accent_weight)
-        self._nfe = self._dnet = None
+        self._dnet = None
         # frames after a beat at which its bar evidence is read (50 ms with the network:
         # the network frames centred within one frame of the beat have completed)
         self._bar_delay = 3
         if downbeats is None:
             return
-        from learn2dance.realtime.beats.logfb import LogFilterbankFrontend
-        from learn2dance.realtime.beats.network import load_network
+        from learn2dance.realtime.beats.downbeat_net import NetworkDownbeats
 
-        self._nfe = LogFilterbankFrontend(self.sample_rate)
-        self._dnet = load_network(None if str(downbeats) == "network" else downbeats)
-        self._nhist = 64
-        self._pd_ring = np.zeros(self._nhist)
-        self._pb_ring = np.zeros(self._nhist)
-        self._nsilence = 10.0 ** (-60.0 / 10.0)
+        self._dnet = NetworkDownbeats(self._fe, None if str(downbeats) == "network" else downbeats)
         self._bar_delay = 5
 
     def _allocate(self, comb_window_s: float) -> None:
@@ -511,10 +505,7 @@ class BeatTracker:
         """Restore the state right after construction (keeps the meter setting)."""
         self._fe.reset()
         if self._dnet is not None:
-            self._nfe.reset()
             self._dnet.reset()
-            self._pd_ring[:] = 0.0
-            self._pb_ring[:] = 0.0
         self._fwd[:] = self._init_fwd
         self._level.reset()
         if self._act is not None:
@@ -605,38 +596,7 @@ class BeatTracker:
         return self._events
 
     def _push(self, buf: np.ndarray) -> None:
-        if self._dnet is None:
-            self._fe.push(buf, self._on_frame)
-            return
-        # the two front ends in time order, whatever the block size: every network frame
-        # that ends at or before a classic frame's last sample is computed first
-        fe, nfe = self._fe, self._nfe
-        i, n = 0, buf.shape[0]
-        while i < n:
-            k = min(n - i, fe.hop - fe._fill)
-            nfe.push(buf[i : i + k], self._on_net_frame)
-            fe.push(buf[i : i + k], self._on_frame)
-            i += k
-
-    def _on_net_frame(self, t: int) -> None:
-        p = self._dnet.step(self._nfe.features)
-        h = t % self._nhist
-        quiet = self._nfe.energy < self._nsilence
-        self._pd_ring[h] = 0.0 if quiet else p[2]
-        self._pb_ring[h] = 0.0 if quiet else p[1]
-
-    def _net_downbeat(self, beat_frame: int) -> float:
-        """log(p(downbeat) / p(beat)) of the network, summed over the network frames
-        within one frame of the beat (0 without them)."""
-        nfe = self._nfe
-        tb = self._fe.frame_time(beat_frame)
-        j = int(np.rint((tb + nfe.latency_s) * nfe.fps - 1.0))
-        lo, hi = max(j - 1, nfe.frames - self._nhist + 1, 0), min(j + 1, nfe.frames - 1)
-        if hi < lo:
-            return 0.0
-        idx = np.arange(lo, hi + 1) % self._nhist
-        pd, pb = float(self._pd_ring[idx].sum()), float(self._pb_ring[idx].sum())
-        return float(np.clip(np.log((pd + 1e-3) / (pb + 1e-3)), -6.0, 6.0))
+        self._fe.push(buf, self._on_frame)
 
     def _on_frame(self, t: int) -> None:
         fe, ss = self._fe, self._ss
@@ -644,6 +604,8 @@ class BeatTracker:
         h = t % self._hist
         self._odf_ring[h] = fe.odf
         self._bass_ring[h] = fe.bass
+        if self._dnet is not None:
+            self._dnet.on_frame(t)
         self._predict(fwd, new)
         # --- observe
         # quiet before the first sound, or longer than the bridge, is silence
@@ -838,7 +800,7 @@ class BeatTracker:
         prev = _W_HARM * self._h_prev
         if self._dnet is not None:
             a = self.accent_weight
-            down = a * down + self.downbeat_weight * self._net_downbeat(bf)
+            down = a * down + self.downbeat_weight * self._dnet.evidence(self._fe.frame_time(bf))
             prev *= a
         self._bar.update(down, prev)
         self._bar.position(same_beat=True)

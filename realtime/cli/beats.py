@@ -157,9 +157,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--activation",
         default=None,
-        metavar="network|learned|flux|NPZ",
-        help="online: network (the network + bar-pointer tracker, realtime/beats/neural.py), "
-        "or the classic tracker with the activation learned (a small MLP on the band flux), "
+        metavar="hybrid|network|learned|flux|NPZ",
+        help="online: hybrid (the classic tracker's beats, the beat network's downbeat "
+        "evidence in its bar filter), network (the network + bar-pointer tracker, "
+        "realtime/beats/neural.py), or the classic tracker with the activation learned (a small MLP on the band flux), "
         "flux (the hand-made broadband flux) or a weights .npz from "
         "python -m learn2dance.offline.training.beat_activation; the default is "
         "realtime/beats/factory.py's DEFAULT_ACTIVATION. Offline: learned, flux (default) or NPZ",
@@ -170,16 +171,16 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from learn2dance.realtime.audio.files import load_audio
-    from learn2dance.realtime.beats.factory import DEFAULT_ACTIVATION, NETWORK
+    from learn2dance.realtime.beats.factory import DEFAULT_ACTIVATION, ONLINE_ONLY
     from learn2dance.realtime.errors import L2DError
     from learn2dance.realtime.paths import check_output_path
 
     check_output_path(args.json, kind="file", option="--json")
     kw, meter = tracker_settings(args)
     activation = args.activation or ("flux" if args.mode == "offline" else DEFAULT_ACTIVATION)
-    if args.mode == "offline" and activation == NETWORK:
+    if args.mode == "offline" and activation in ONLINE_ONLY:
         raise L2DError(
-            "l2d beats: --activation network is online only (the offline mode "
+            f"l2d beats: --activation {activation} is online only (the offline mode "
             "takes learned, flux or a weights .npz)"
         )
     y, sr = load_audio(args.audio, mono=False)

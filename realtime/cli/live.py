@@ -213,8 +213,9 @@ def _add_decoder_options(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--beat-activation",
         default=None,
-        metavar="network|learned|flux|NPZ",
-        help="the live beat tracker: network (the network + bar-pointer tracker), or the "
+        metavar="hybrid|network|learned|flux|NPZ",
+        help="the live beat tracker: hybrid (the classic tracker's beats with the beat "
+        "network's downbeat evidence), network (the network + bar-pointer tracker), or the "
         "classic tracker with the activation learned (a small MLP on the band flux), flux "
         "(the hand-made broadband flux) or a weights .npz from python -m "
         "learn2dance.offline.training.beat_activation (default: "

@@ -30,7 +30,12 @@ from learn2dance.realtime.beats.tracker import BeatTracker  # noqa: E402
 
 
 def make_tracker(kind: str, sr: int, activation: str):
-    """``new``: the network + bar-pointer tracker; ``old``: ``BeatTracker``."""
+    """``new``: the network + bar-pointer tracker; ``old``: ``BeatTracker``; ``hybrid``:
+    ``BeatTracker`` with the network's downbeat evidence (``beats.factory``'s settings)."""
+    if kind == "hybrid":
+        from learn2dance.realtime.beats.factory import HYBRID, make_live_tracker
+
+        return make_live_tracker(sr, HYBRID)
     if kind == "new":
         from learn2dance.realtime.beats.neural import NeuralBeatTracker
 
@@ -101,9 +106,10 @@ def main(argv: list[str] | None = None) -> int:
     )
     ap.add_argument(
         "--tracker",
-        choices=["new", "old"],
+        choices=["new", "old", "hybrid"],
         default="old",
-        help="old: BeatTracker (the live default); new: the network tracker (NeuralBeatTracker)",
+        help="old: BeatTracker; new: the network tracker (NeuralBeatTracker); hybrid: "
+        "BeatTracker with the network's downbeat evidence",
     )
     ap.add_argument("--json", default=None, help="write results here")
     args = ap.parse_args(argv)
@@ -137,7 +143,9 @@ def main(argv: list[str] | None = None) -> int:
         from tests.benchmarks.record import figure, write
 
         r = rows[0]
-        what = "network tracker" if args.tracker == "new" else f"activation {args.activation}"
+        what = {"new": "network tracker", "hybrid": "hybrid tracker"}.get(
+            args.tracker, f"activation {args.activation}"
+        )
         tag = f"{r['sr']} Hz, {r['block']}-sample blocks, {what}"
         figs = [
             figure(

@@ -149,10 +149,11 @@ HYBRID = {"kw": {}}
 
 
 def m_hybrid(y, sr, meter, given):
+    from learn2dance.realtime.beats.factory import HYBRID_SETTINGS
     from learn2dance.realtime.beats.tracker import BeatTracker
 
     ch = 1 if y.ndim == 1 else y.shape[1]
-    kw = {"downbeats": NEW["weights"] or "network", **HYBRID["kw"]}
+    kw = {**HYBRID_SETTINGS, "downbeats": NEW["weights"] or "network", **HYBRID["kw"]}
     return run_causal(BeatTracker(sr, meter=meter if given else None, channels=ch, **kw), y)
 
 

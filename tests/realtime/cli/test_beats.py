@@ -124,3 +124,11 @@ def test_cli_activation_option(wav, tmp_path, capsys, mode):
     bad = tmp_path / "none.npz"
     assert main(["beats", str(p), mode, "--activation", str(bad), "--json", str(out)]) == 1
     assert "none.npz" in capsys.readouterr().err
+    # the network and hybrid trackers are online only
+    for act in ("hybrid", "network"):
+        rc = main(["beats", str(p), mode, "--activation", act, "--json", str(out)])
+        if mode == "--online":
+            d = json.loads(out.read_text())
+            assert rc == 0 and d["activation"] == act and abs(d["tempo_bpm"] - 90) < 2
+        else:
+            assert rc == 1 and "online only" in capsys.readouterr().err

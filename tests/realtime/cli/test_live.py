@@ -158,7 +158,7 @@ def test_beat_activation_option(tiny, capsys):
     bad = d / "no_weights.npz"
     assert main(base + ["--beat-activation", str(bad)]) == 1
     assert "no_weights.npz" in capsys.readouterr().err
-    for act in ("flux", "learned"):
+    for act in ("flux", "learned", "hybrid"):
         out = d / f"stats_{act}.json"
         assert main(base + ["--beat-activation", act, "--stats", str(out)]) == 0
         st = json.loads(out.read_text())
