@@ -10,14 +10,15 @@ from __future__ import annotations
 
 from pathlib import Path
 
-#: what the live engine and ``l2d beats --online`` run by default
-DEFAULT_ACTIVATION = "learned"
 NETWORK = "network"
 HYBRID = "hybrid"
+#: what the live engine and ``l2d beats --online`` run by default (chosen on the dev sets:
+#: the classic tracker's beats, higher downbeat F and meter accuracy, docs/beats.md)
+DEFAULT_ACTIVATION = HYBRID
 #: the online-only names (the offline mode takes learned, flux or a weights .npz)
 ONLINE_ONLY = (NETWORK, HYBRID)
 #: the hybrid's settings (chosen on the dev sets, ``tests/benchmarks/eval_beats_field.py``)
-HYBRID_SETTINGS = {"downbeats": "network", "downbeat_weight": 1.0, "accent_weight": 1.0}
+HYBRID_SETTINGS = {"downbeats": "network", "downbeat_weight": 0.75, "accent_weight": 1.0}
 
 
 def make_live_tracker(sample_rate: int, activation: str | Path | None = None, **kwargs):

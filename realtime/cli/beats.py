@@ -17,7 +17,7 @@ HELP = """\
 Track beats, downbeats, tempo and meter in an audio file and write them as JSON:
 {"tempo_bpm": float, "meter": int, "meter_changes": [[s, meter]...], "beats": [s...],
  "downbeats": [s...], "positions": [1..meter per beat], "latency_ms": {...},
- "mode": "online"|"offline", "activation": "network"|"learned"|"flux"|NPZ}.
+ "mode": "online"|"offline", "activation": "hybrid"|"network"|"learned"|"flux"|NPZ}.
 Times are seconds of audio from the start of the file. "tempo_bpm" is 60 / the median
 beat interval; "meter" is the meter most beats were reported in (online, the tracker
 revises it as it goes: "meter_changes" lists each change, the first at the first beat;
@@ -30,14 +30,15 @@ look-ahead (Viterbi), for corpus import and comparison; for the beats of a recor
 (not a live stream) it is the more accurate mode (ballroom local F 0.905 vs 0.881 online
 and 0.853 librosa; 30 s excerpts 0.884 vs 0.828 / 0.818; docs/beats.md).
 
---activation: online, the default is the classic tracker with the learned activation (a
-small MLP on the band flux); flux (hand-made) or a weights .npz select another activation,
-and network the network tracker (a GRU's beat / downbeat probabilities and a bar-pointer
-filter, realtime/beats/beat_network.npz). The offline mode is the classic one (flux by
-default; learned or a .npz also work).
+--activation: online, the default is hybrid: the classic tracker (the learned activation,
+a small MLP on the band flux) with the beat network's downbeat evidence in its bar filter
+(realtime/beats/beat_network.npz). learned, flux (hand-made) or a weights .npz select the
+classic tracker without the network, network the network tracker (a GRU's beat /
+downbeat probabilities and a bar-pointer filter). The offline mode is the classic one
+(flux by default; learned or a .npz also work).
 
-The tempo prior is generic (network: 120 BPM, 0.5 octave; classic: 110 BPM, 0.8
-octave) unless --tempo BPM[:OCTAVES] centres it elsewhere, or --model MODEL_DIR takes
+The tempo prior is generic (network: 120 BPM, 0.5 octave; hybrid and classic: 110 BPM,
+0.8 octave) unless --tempo BPM[:OCTAVES] centres it elsewhere, or --model MODEL_DIR takes
 the meter and the training tempo of a dance
 model, exactly as `l2d live` / `l2d synth` track with that model (use it to check what
 the live engine will hear).

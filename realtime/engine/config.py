@@ -44,8 +44,9 @@ class EngineConfig:
     #: centre the beat tracker's tempo prior on the tempo the model was trained at
     #: (``--no-model-tempo`` turns it off: the tracker's default 110 BPM / 0.8 octave)
     model_tempo: bool = True
-    #: the live beat tracker: "network" (the network + bar-pointer tracker), or the classic
-    #: tracker's activation "learned", "flux" (hand-made) or a weights .npz
+    #: the live beat tracker: "hybrid" (the classic tracker with the beat network's downbeat
+    #: evidence), "network" (the network + bar-pointer tracker), or the classic tracker's
+    #: activation "learned", "flux" (hand-made) or a weights .npz
     #: (``--beat-activation``; default ``beats.factory.DEFAULT_ACTIVATION``)
     beat_activation: str = DEFAULT_ACTIVATION
     #: after ``/l2d/resume`` the avatar blends from the held pose into the dance over this

@@ -11,8 +11,9 @@ from learn2dance.realtime.errors import ModelError
 
 
 def default_tracker(model: DanceModel, cfg: EngineConfig) -> Tracker:
-    """The live tracker for ``model`` (``cfg.beat_activation``: ``network`` = the network +
-    bar-pointer tracker, else ``BeatTracker`` with that activation): the meter estimated among the model's meters
+    """The live tracker for ``model`` (``cfg.beat_activation``: ``hybrid`` = ``BeatTracker``
+    with the network's downbeat evidence, ``network`` = the network + bar-pointer tracker,
+    else ``BeatTracker`` with that activation): the meter estimated among the model's meters
     (multi-meter models, and a meter the tracker cannot follow, e.g. a 5/4 corpus, among
     2, 3, 4 as ``l2d synth`` does), the tempo prior of the model's training tempo."""
     from learn2dance.realtime.beats.factory import make_live_tracker

@@ -1,0 +1,145 @@
+"""Choose the hybrid tracker's evidence weights on the dev sets (never test).
+
+The hybrid (``BeatTracker(downbeats="network")``) emits the classic tracker's beats; only
+its bar filter differs. So the classic tracker runs once per dev file (meter estimated and
+meter given), each beat's accent evidence is recorded, the network's
+``log(p(downbeat) / p(beat))`` at the beats is computed as the hybrid computes it
+(``downbeat_net.NetworkDownbeats``), and the bar filter is replayed with each
+(``downbeat_weight``, ``accent_weight``) of the grid. Printed per setting: downbeat F and
+meter accuracy per dev set (rendered dev, ballroom dev, synthetic), the numbers
+``eval_beats_field.py`` computes (the replay can differ from a full run in the meter
+reported after the last beat).
+
+Usage::
+
+    python -m tests.benchmarks.tune_hybrid --rendered SET [--weights NPZ] [--grid 0.5:1 1:1]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from pathlib import Path
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+
+from learn2dance.realtime.beats import tracker as T  # noqa: E402
+from tests.benchmarks import eval_beats_field as E  # noqa: E402
+
+GRID = [(0.0, 1.0)] + [(w, a) for a in (1.0, 0.5, 0.0) for w in (0.5, 0.75, 1.0, 1.5, 2.0, 3.0)]
+
+
+class _Recorder(T.BeatTracker):
+    """The classic tracker, recording each beat's accent evidence instead of using it."""
+
+    def _bar_update(self, t: int) -> None:
+        bf = int(self._pending[1])
+        self._pending = None
+        idx = [(bf + j) % self._hist for j in range(-2, 3) if t - self._hist < bf + j <= t]
+        if not idx:
+            return
+        zb = self._z_bass.z(float(self._bass_ring[idx].max()))
+        zl = self._z_loud.z(float(self._odf_ring[idx].max()))
+        down = T._W_BASS * zb + T._W_LOUD * zl
+        self.log.append((self._fe.frame_time(bf), down, T._W_HARM * self._h_prev))
+
+
+def record(it, given: bool) -> dict:
+    bt = _Recorder(it.sr, meter=it.meter if given else None)
+    bt.log = []
+    b, _, _ = E.run_causal(bt, E._mono(it.y))
+    return {"beats": b, "log": bt.log}
+
+
+def net_evidence(y: np.ndarray, sr: int, times, weights) -> np.ndarray:
+    """The hybrid's network evidence at ``times`` (its front end and network, all frames
+    kept)."""
+    from learn2dance.realtime.beats.downbeat_net import NetworkDownbeats
+    from learn2dance.realtime.beats.frontend import OnsetFrontend
+    from learn2dance.realtime.beats.neural import mono_samples
+
+    fe = OnsetFrontend(sr)
+    dn = NetworkDownbeats(fe, weights)
+    n = y.shape[0] // fe.hop + 8
+    dn._hist, dn._pd, dn._pb = n, np.zeros(n), np.zeros(n)
+    fe.push(mono_samples(y), dn.on_frame)
+    return np.array([dn.evidence(t) for t in times])
+
+
+def replay(it, rec: dict, net: np.ndarray, w: float, a: float, given: bool):
+    """(downbeat F or None, meter right, 3 vs 4 right) of the bar filter on the record."""
+    bar = T._BarFilter((it.meter,) if given else T._METERS)
+    pos = []
+    for k in range(len(rec["beats"])):
+        if k > 0 and k - 1 < len(rec["log"]):
+            _, down, prev = rec["log"][k - 1]
+            bar.update(a * down + w * net[k - 1], a * prev)
+            bar.position(same_beat=True)
+        if k > 0:
+            bar.advance()
+        pos.append(bar.position()[1])
+    b = np.asarray(rec["beats"])
+    d = b[np.asarray(pos, int) == 1] if b.size else b
+    sc = E.field_scores(it.ref, b, it.ref_db, d)
+    return (
+        sc["downbeat_F"],
+        float(bar.meter == it.meter),
+        float((bar.meter == 3) == (it.meter == 3)),
+    )
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    ap.add_argument("--rendered", type=Path, required=True, help="the set builder's folder")
+    ap.add_argument("--weights", default=None, help="network .npz (default the shipped one)")
+    ap.add_argument("--grid", nargs="*", default=None, help="W:A pairs (default a grid)")
+    args = ap.parse_args(argv)
+    grid = [tuple(map(float, g.split(":"))) for g in args.grid] if args.grid else GRID
+    sets = {
+        "rendered dev": E.ds_rendered(["dev"], args.rendered),
+        "ballroom dev": E.ds_ballroom(["dev"]),
+        "synth dev": E.ds_synth(["dev"]),
+    }
+    runs = []  # (set, item, given, record, network evidence)
+    for name, items in sets.items():
+        for it in items:
+            for given in (False, True):
+                rec = record(it, given)
+                times = [x[0] for x in rec["log"]]
+                runs.append(
+                    (name, it, given, rec, net_evidence(E._mono(it.y), it.sr, times, args.weights))
+                )
+            print(f"{name} {it.name}", file=sys.stderr, flush=True)
+    print(
+        "| downbeat_weight | accent_weight | set | downbeat F | downbeat F, meter given | meter right | 3 vs 4 right |"
+    )
+    print("|---|---|---|---|---|---|---|")
+    for w, a in grid:
+        for name in sets:
+            res = {
+                g: [
+                    replay(it, rec, net, w, a, g)
+                    for s, it, g, rec, net in runs
+                    if s == name and g == gv
+                ]
+                for g, gv in ((0, False), (1, True))
+            }
+            df = [np.mean([x[0] for x in res[g] if x[0] is not None] or [np.nan]) for g in (0, 1)]
+            n = sum(x[0] is not None for x in res[0])
+            mr = np.mean([x[1] for x in res[0]])
+            m34 = np.mean([x[2] for x in res[0]])
+            print(
+                f"| {w} | {a} | {name} ({n}) | {df[0]:.3f} | {df[1]:.3f} | {mr:.3f} | {m34:.3f} |",
+                flush=True,
+            )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
