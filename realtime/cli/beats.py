@@ -19,7 +19,7 @@ HELP = """\
 Track beats, downbeats, tempo and meter in an audio file and write them as JSON:
 {"tempo_bpm": float, "meter": int, "meter_changes": [[s, meter]...], "beats": [s...],
  "downbeats": [s...], "positions": [1..meter per beat], "latency_ms": {...},
- "mode": "online"|"offline", "activation": "network"|"learned"|"flux"|NPZ}.
+ "mode": "online"|"offline", "activation": "hybrid"|"network"|"learned"|"flux"|NPZ}.
 Times are seconds of audio from the start of the file. "tempo_bpm" is 60 / the median
 beat interval; "meter" is the meter most beats were reported in (online, the tracker
 revises it as it goes: "meter_changes" lists each change, the first at the first beat;
@@ -32,14 +32,15 @@ look-ahead (Viterbi), for corpus import and comparison; for the beats of a recor
 (not a live stream) it is the more accurate mode (ballroom local F 0.905 vs 0.881 online
 and 0.853 librosa; 30 s excerpts 0.884 vs 0.828 / 0.818; docs/beats.md).
 
---activation: online, the default is the classic tracker with the learned activation (a
-small MLP on the band flux); flux (hand-made) or a weights .npz select another activation,
-and network the network tracker (a GRU's beat / downbeat probabilities and a bar-pointer
-filter, realtime/beats/beat_network.npz). The offline mode is the classic one (flux by
-default; learned or a .npz also work).
+--activation: online, the default is hybrid: the classic tracker (the learned activation,
+a small MLP on the band flux) with the beat network's downbeat evidence in its bar filter
+(realtime/beats/beat_network.npz). learned, flux (hand-made) or a weights .npz select the
+classic tracker without the network, network the network tracker (a GRU's beat /
+downbeat probabilities and a bar-pointer filter). The offline mode is the classic one
+(flux by default; learned or a .npz also work).
 
-The tempo prior is generic (network: 120 BPM, 0.5 octave; classic: 110 BPM, 0.8
-octave) unless --tempo BPM[:OCTAVES] centres it elsewhere, or --model MODEL_DIR takes
+The tempo prior is generic (network: 120 BPM, 0.5 octave; hybrid and classic: 110 BPM,
+0.8 octave) unless --tempo BPM[:OCTAVES] centres it elsewhere, or --model MODEL_DIR takes
 the meter and the training tempo of a dance
 model, exactly as `l2d live` / `l2d synth` track with that model (use it to check what
 the live engine will hear).
@@ -159,9 +160,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--activation",
         default=None,
-        metavar="network|learned|flux|NPZ",
-        help="online: network (the network + bar-pointer tracker, realtime/beats/neural.py), "
-        "or the classic tracker with the activation learned (a small MLP on the band flux), "
+        metavar="hybrid|network|learned|flux|NPZ",
+        help="online: hybrid (the classic tracker's beats, the beat network's downbeat "
+        "evidence in its bar filter), network (the network + bar-pointer tracker, "
+        "realtime/beats/neural.py), or the classic tracker with the activation learned (a small MLP on the band flux), "
         "flux (the hand-made broadband flux) or a weights .npz from "
         "python -m learn2dance.offline.training.beat_activation; the default is "
         "realtime/beats/factory.py's DEFAULT_ACTIVATION. Offline: learned, flux (default) or NPZ",
@@ -172,16 +174,16 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from learn2dance.realtime.audio.files import load_audio
-    from learn2dance.realtime.beats.factory import DEFAULT_ACTIVATION, NETWORK
+    from learn2dance.realtime.beats.factory import DEFAULT_ACTIVATION, ONLINE_ONLY
     from learn2dance.realtime.errors import L2DError
     from learn2dance.realtime.paths import check_output_path
 
     check_output_path(args.json, kind="file", option="--json")
     kw, meter = tracker_settings(args)
     activation = args.activation or ("flux" if args.mode == "offline" else DEFAULT_ACTIVATION)
-    if args.mode == "offline" and activation == NETWORK:
+    if args.mode == "offline" and activation in ONLINE_ONLY:
         raise L2DError(
-            "l2d beats: --activation network is online only (the offline mode "
+            f"l2d beats: --activation {activation} is online only (the offline mode "
             "takes learned, flux or a weights .npz)"
         )
     y, sr = load_audio(args.audio, mono=False)
