@@ -124,7 +124,9 @@ def test_no_pending_figure_reaches_the_outputs(track, L):
     assert {b.label for b in sink.bars} <= labels
     assert {lab for lab, _ in gen.bars} <= labels
     # what the generator dances is what was committed, bar by bar (the figure log)
-    decoded = [lab for lab, _ in gen.bars][1:]  # after the first (hold) bar
+    decoded = [lab for lab, _ in gen.bars]
+    while decoded and decoded[0] == eng.hold_label:  # the hold bars before the lock
+        decoded.pop(0)  # (none when the re-grid replaced them)
     logged = [f["label"] for f in st["figures"]]
     assert decoded[: len(logged)] == logged
     # the bar log has the committed figure of every heard bar, with its times
