@@ -70,6 +70,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -534,24 +535,14 @@ class FigureModels:
         n_frames: int,
         rng: np.random.Generator,
         *,
-        K: int = 4,
-        variation: float = 1.0,
-        smooth: float = 0.0,
-        envelope: bool = False,
-        meter: int | None = None,
         clip: bool = True,
+        **bar_kw: Any,
     ) -> np.ndarray:
-        """Joint angles (n_frames, J, 3), degrees, of one bar of unit ``label`` (IV-B)."""
-        ang, _ = self.generate_bar(
-            label,
-            n_frames,
-            rng,
-            K=K,
-            variation=variation,
-            smooth=smooth,
-            envelope=envelope,
-            meter=meter,
-        )
+        """Joint angles (n_frames, J, 3), degrees, of one bar of unit ``label`` (IV-B):
+        :meth:`generate_bar` (``bar_kw``: its keywords K, variation, smooth, envelope,
+        meter, z) without the next bar's start sample, clipped to the training range
+        unless ``clip`` is False."""
+        ang, _ = self.generate_bar(label, n_frames, rng, **bar_kw)
         ang = ang[:-1]
         return self.clip(ang) if clip else ang
 

@@ -46,7 +46,10 @@ class AvatarModel:
     (N, 4, 4) each node's local rest matrix; rest_global : (N, 4, 4); skin_node /
     skin_ibm : per skin joint, its node and inverse bind matrix (S, 4, 4); vertices:
     positions (V, 3), normals (V, 3), colors (V, 4), joints (V, 4) skin-joint indices,
-    weights (V, 4); indices (3T,); humanoid : {HumanBodyBones name: node index}."""
+    weights (V, 4); indices (3T,); humanoid : {HumanBodyBones name: node index};
+    double_sided : draw back faces too (a material says ``doubleSided``, or a skin joint's
+    rest matrix mirrors); else the triangles are counter-clockwise seen from outside, as
+    glTF defines, and back faces are culled (half the triangles to rasterise)."""
 
     source: str
     nodes: list[str]
@@ -62,6 +65,7 @@ class AvatarModel:
     weights: np.ndarray
     indices: np.ndarray
     humanoid: dict[str, int] = field(default_factory=dict)
+    double_sided: bool = True
 
     @property
     def order(self) -> list[int]:
@@ -230,7 +234,7 @@ def _meshes(g, rd: _Reader, glob: np.ndarray) -> dict:  # noqa: ANN001
     parts: dict[str, list[np.ndarray]] = {
         k: [] for k in ("positions", "normals", "colors", "joints", "weights", "indices")
     }
-    n_vert = 0
+    n_vert, double = 0, False
     for ni, node in enumerate(g.nodes):
         if node.mesh is None:
             continue
@@ -250,6 +254,8 @@ def _meshes(g, rd: _Reader, glob: np.ndarray) -> dict:  # noqa: ANN001
         for prim in g.meshes[node.mesh].primitives:
             if (prim.mode if prim.mode is not None else 4) != 4 or prim.attributes.POSITION is None:
                 continue
+            mat = g.materials[prim.material] if prim.material is not None else None
+            double = double or bool(mat is not None and mat.doubleSided)
             part = _primitive(g, rd, prim, base, node.skin is not None)
             parts["indices"].append(part.pop("indices") + n_vert)
             n_vert += part["positions"].shape[0]
@@ -259,6 +265,9 @@ def _meshes(g, rd: _Reader, glob: np.ndarray) -> dict:  # noqa: ANN001
         raise ParameterError(f"--avatar {rd.path}: meshes: no triangle mesh to draw")
     out = {k: np.concatenate(v) for k, v in parts.items()}
     out["skin_node"], out["skin_ibm"] = skin_node, np.stack(skin_ibm)
+    rest_skin = glob[skin_node] @ out["skin_ibm"]
+    # a mirroring rest matrix flips the winding: draw both sides then
+    out["double_sided"] = double or bool(np.any(np.linalg.det(rest_skin[:, :3, :3]) < 0))
     return out
 
 

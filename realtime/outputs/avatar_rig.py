@@ -88,10 +88,17 @@ class AvatarRig:
             [model.rest_global[n][1, 3] - self.avatar_floor for n in self._av_feet]
         )
 
-    def pose(self, root_pos: np.ndarray, angles: np.ndarray) -> np.ndarray:
-        """The avatar's node global matrices (N, 4, 4) for one pose of ours (metres)."""
+    def pose(
+        self,
+        root_pos: np.ndarray,
+        angles: np.ndarray,
+        fk: tuple[np.ndarray, np.ndarray] | None = None,
+    ) -> np.ndarray:
+        """The avatar's node global matrices (N, 4, 4) for one pose of ours (metres).
+        ``fk``: the pose's :func:`forward_kinematics` (positions (1, J, 3), rotations
+        (1, J, 3, 3)) when the caller has it already (the renderer does)."""
         sk, m = self.skel, self.model
-        gpos, grot = forward_kinematics(
+        gpos, grot = fk or forward_kinematics(
             sk,
             np.asarray(root_pos, float).reshape(1, 3),
             np.asarray(angles, float).reshape(1, sk.n_joints, 3),
@@ -115,9 +122,15 @@ class AvatarRig:
             g[:, 1, 3] += ours - (theirs - self.avatar_floor)
         return g
 
-    def skin_matrices(self, root_pos: np.ndarray, angles: np.ndarray) -> np.ndarray:
-        """Skinning matrices (S, 4, 4) ``G_node(s) @ IBM_s`` for one pose."""
-        g = self.pose(root_pos, angles)
+    def skin_matrices(
+        self,
+        root_pos: np.ndarray,
+        angles: np.ndarray,
+        fk: tuple[np.ndarray, np.ndarray] | None = None,
+    ) -> np.ndarray:
+        """Skinning matrices (S, 4, 4) ``G_node(s) @ IBM_s`` for one pose (``fk``: see
+        :meth:`pose`)."""
+        g = self.pose(root_pos, angles, fk)
         return g[self.model.skin_node] @ self.model.skin_ibm
 
 

@@ -54,21 +54,32 @@ class SkinnedMesh:
         self.tex.filter = (moderngl.NEAREST, moderngl.NEAREST)
         self.matrices = np.tile(np.eye(4), (n, 1, 1))
 
-    def set_pose(self, root_pos: np.ndarray, angles: np.ndarray) -> None:
-        """Pose (skeleton units, degrees) -> skinning matrices, uploaded at the next draw."""
-        self.matrices = self.rig.skin_matrices(root_pos, angles)
+    def set_pose(
+        self,
+        root_pos: np.ndarray,
+        angles: np.ndarray,
+        fk: tuple[np.ndarray, np.ndarray] | None = None,
+    ) -> None:
+        """Pose (skeleton units, degrees) -> skinning matrices, uploaded at the next draw
+        (``fk``: the pose's forward kinematics, if known; :meth:`.AvatarRig.pose`)."""
+        self.matrices = self.rig.skin_matrices(root_pos, angles, fk)
 
     def draw(self, vp_bytes: bytes, eye: np.ndarray) -> None:
         ctx, mgl = self.ctx, self._mgl
         # texel (column c, row s) = column c of joint s's matrix
         self.tex.write(np.ascontiguousarray(self.matrices.transpose(0, 2, 1), dtype="f4").tobytes())
         ctx.enable(mgl.DEPTH_TEST)
+        if not self.model.double_sided:  # glTF: counter-clockwise front faces
+            ctx.front_face = "ccw"
+            ctx.cull_face = "back"
+            ctx.enable(mgl.CULL_FACE)
         self.tex.use(0)
         self.prog["u_joints"].value = 0
         self.prog["u_viewproj"].write(vp_bytes)
         self.prog["u_eye"].value = tuple(float(x) for x in eye)
         self.prog["u_light_dir"].value = tuple(float(x) for x in _LIGHT)
         self.vao.render(mgl.TRIANGLES)
+        ctx.disable(mgl.CULL_FACE)
 
     def release(self) -> None:
         for obj in (self.vao, self.vbo, self.ibo, self.tex, self.prog):

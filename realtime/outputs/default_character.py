@@ -90,7 +90,7 @@ class _Mesh:
             for s in range(sides):
                 a0, a1 = i * sides + s, i * sides + (s + 1) % sides
                 b0, b1 = a0 + sides, a1 + sides
-                tri += [(a0, b0, a1), (a1, b0, b1)]
+                tri += [(a0, a1, b0), (a1, b1, b0)]  # counter-clockwise seen from outside
         c0, c1 = r * sides, r * sides + 1
         for s in range(sides):
             tri += [

@@ -170,7 +170,7 @@ class Renderer:
         pts = self.body.points(gpos[0], grot[0])
         self._points = pts
         if self.skin is not None:
-            self.skin.set_pose(rp[0], ang[0])
+            self.skin.set_pose(rp[0], ang[0], (gpos, grot))
         a, b = pts[self.body.cap_a], pts[self.body.cap_b]
         r = self.body.cap_r
         if place_floor and self._floor_y_m is None:

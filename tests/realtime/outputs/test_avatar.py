@@ -148,6 +148,58 @@ def test_gpu_skinning_puts_each_bone_where_its_joint_is(character):
         be.close()
 
 
+def test_default_character_winds_outwards_and_is_single_sided(character):
+    """glTF front faces are counter-clockwise seen from outside: every tube's signed volume
+    is positive, and each side triangle's normal points away from its tube's axis."""
+    from learn2dance.realtime.outputs import default_character as dc
+
+    m = dc._Mesh()
+    dc._limb(m, "LeftUpperArm", "LeftLowerArm", 0.05, 0.04, dc.SKIN)
+    dc._torso(m)
+    for verts, idx in zip(m.pos, m.idx, strict=True):
+        tri = verts[idx.reshape(-1, 3) - (idx.min())]
+        vol = np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])).sum() / 6
+        assert vol > 0
+    assert not character.double_sided  # no doubleSided material: back faces are culled
+    tri = m.pos[0][m.idx[0].reshape(-1, 3)]
+    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    axis = dc._POS["LeftLowerArm"] - dc._POS["LeftUpperArm"]
+    axis /= np.linalg.norm(axis)
+    c = tri.mean(axis=1) - dc._POS["LeftUpperArm"]
+    radial = c - np.outer(c @ axis, axis)
+    side = np.linalg.norm(np.cross(n, axis), axis=1) > 0.5 * np.linalg.norm(n, axis=1)
+    assert np.all(np.einsum("ij,ij->i", n[side], radial[side]) > 0)
+
+
+@pytest.mark.gl
+def test_culling_back_faces_does_not_change_the_default_character(character):
+    """The default character is drawn with back faces culled (half the triangles for
+    llvmpipe to rasterise); drawn two-sided, every pixel is the same."""
+    from learn2dance.realtime.outputs.gl_backends import HeadlessBackend, RenderError
+    from tests.support.render import dance_pose
+
+    try:
+        be = HeadlessBackend((320, 240))
+    except RenderError as e:  # pragma: no cover - CI has Mesa EGL
+        pytest.skip(f"no EGL context: {e}")
+    skel = humanoid_skeleton()
+    try:
+        r = be.renderer(skel, hud=False, avatar=character)
+        for t in (0.0, 0.9, 2.1):
+            root, ang = dance_pose(skel, t)
+            imgs = []
+            for double in (False, True):
+                r.skin.model.double_sided = double
+                r.set_pose(root, ang, t)
+                imgs.append(be.render(r).astype(int))
+            assert (imgs[0] != imgs[1]).any(axis=2).sum() <= 2, t
+            assert (imgs[0] != imgs[0][0, 0]).any(axis=2).sum() > 500  # something is drawn
+        r.skin.model.double_sided = False
+        r.release()
+    finally:
+        be.close()
+
+
 @pytest.mark.shared_data
 def test_vrm_1_sample_loads_maps_and_moves(shared_data):
     path = shared_data / "avatars" / "vrm1_isbinary_overrides.vrm"
