@@ -99,6 +99,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--test-every", type=int, default=4, help="hold out every N-th piece")
     ap.add_argument("--no-ground", action="store_true", help="synthesize with --no-ground")
     ap.add_argument("--segment", type=float, default=5.0, help="FID window (s), default 5")
+    ap.add_argument(
+        "--dev",
+        action="store_true",
+        help="development split: drop the held-out pieces, hold out every 3rd of the rest "
+        "(train on the others); for choosing settings without looking at the test pieces",
+    )
     ap.add_argument("--json", help="write the benchmark record")
     a = ap.parse_args(argv)
 
@@ -113,10 +119,17 @@ def main(argv: list[str] | None = None) -> int:
     corpus = load_corpus(a.corpus)
     usable = sorted((p for p in corpus.pieces if p.has_motion and p.has_audio), key=lambda p: p.id)
     test = usable[:: a.test_every]
+    pool = [p.id for p in corpus.pieces]
+    if a.dev:  # the test pieces are left out entirely; dev pieces are held out of the rest
+        gone = {p.id for p in test}
+        usable = [p for p in usable if p.id not in gone]
+        pool = [i for i in pool if i not in gone]
+        test = usable[::3]
     test_ids = {p.id for p in test}
+    train_ids = [i for i in pool if i not in test_ids]
     train_dir = out / "train_corpus"
-    corpus.subset([p.id for p in corpus.pieces if p.id not in test_ids])  # validates the ids
-    _write_subset(Path(a.corpus), train_dir, [p.id for p in corpus.pieces if p.id not in test_ids])
+    corpus.subset(train_ids)  # validates the ids
+    _write_subset(Path(a.corpus), train_dir, train_ids)
     model = out / "model"
     if not (model / "model.json").is_file():
         _run(["train", str(train_dir), "-o", str(model)])
@@ -148,19 +161,69 @@ def main(argv: list[str] | None = None) -> int:
     rep["real_vs_real"] = floor
     rep["checks"] = _check_targets(rep)
     rep["held_out"] = sorted(test_ids)
+    rep["split"] = "dev" if a.dev else "test"
+    rep["fid_k_dimensions"] = kinetic_gap(real_test, gen, a.segment)
     print(format_metric_table(rep))
     for k, v in rep["checks"].items():
         print(f"target {k}: {v}")
+    print("FID_k dimensions with the largest gap (standardised by the real set):")
+    for row in rep["fid_k_dimensions"][:12]:
+        print(
+            f"  {row['joint']:>14} {row['feature']:<9} mean gap {row['mean_gap']:+6.2f} sd "
+            f"std ratio {row['std_ratio']:5.2f}  share {row['share']:.3f}"
+        )
     print(f"total {time.time() - t0:.0f} s", file=sys.stderr)
     if a.json:
         _record(a, rep, argv)
     return 0
 
 
+def kinetic_gap(real: list, gen: list, segment_s: float) -> list[dict]:
+    """Per kinetic feature dimension (SMPL joint x {horizontal speed^2, vertical speed^2,
+    acceleration}): the generated mean minus the real mean and the generated / real std,
+    both in units of the real std (the standardisation FID_k uses), and the dimension's
+    share of the sum of squared mean gaps plus squared std gaps; sorted by share."""
+    from learn2dance.offline.evaluation.dance_features import SMPL_JOINTS
+    from learn2dance.offline.evaluation.dance_metrics import clip_features
+
+    rk = np.concatenate([clip_features(c, segment_s)[0] for c in real])
+    gk = np.concatenate([clip_features(c, segment_s)[0] for c in gen])
+    mu, sd = rk.mean(axis=0), rk.std(axis=0) + 1e-10
+    gap = (gk.mean(axis=0) - mu) / sd
+    ratio = gk.std(axis=0) / sd
+    cost = gap**2 + (ratio - 1) ** 2
+    kinds = ("h_speed2", "v_speed2", "accel")
+    rows = [
+        {
+            "joint": SMPL_JOINTS[d // 3],
+            "feature": kinds[d % 3],
+            "mean_gap": float(gap[d]),
+            "std_ratio": float(ratio[d]),
+            "share": float(cost[d] / cost.sum()),
+        }
+        for d in range(rk.shape[1])
+    ]
+    return sorted(rows, key=lambda r: -r["share"])
+
+
 def _write_subset(src: Path, dst: Path, ids: list[str]) -> None:
-    """A corpus directory with only ``ids`` (pieces linked, corpus.json rewritten)."""
+    """A corpus directory with only ``ids`` (corpus.json rewritten; the other files
+    hard-linked where the file system allows, else copied: a corpus may not point outside
+    its folder through symbolic links, see ``offline.corpus.format.confined``)."""
     import json
     import shutil
+
+    def link(a: str, b: str) -> None:
+        try:
+            os.link(a, b)
+        except OSError:
+            shutil.copy2(a, b)
+
+    def put(a: Path, b: Path) -> None:
+        if a.is_dir():
+            shutil.copytree(a, b, copy_function=link)
+        else:
+            link(str(a), str(b))
 
     if dst.exists():
         shutil.rmtree(dst)
@@ -172,9 +235,9 @@ def _write_subset(src: Path, dst: Path, ids: list[str]) -> None:
     (dst / "corpus.json").write_text(json.dumps(meta, indent=1), encoding="utf-8")
     for name in os.listdir(src):
         if name not in ("pieces", "corpus.json") and not name.endswith(".json"):
-            os.symlink((src / name).absolute(), dst / name)
+            put(src / name, dst / name)
     for i in ids:
-        os.symlink((src / "pieces" / i).absolute(), dst / "pieces" / i)
+        put(src / "pieces" / i, dst / "pieces" / i)
 
 
 def _record(a: argparse.Namespace, rep: dict, argv: list[str] | None) -> None:
