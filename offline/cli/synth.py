@@ -76,6 +76,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="scale of the HMM-sampled variation around each figure's mean trajectory, "
         ">= 0 (0 = mean trajectories only; default 1)",
     )
+    p.add_argument(
+        "--smooth",
+        type=finite_float(min=0.0),
+        default=None,
+        help="Gaussian sigma, in model frames, of the low-pass on the sampled variation's "
+        "frame-to-frame differences, >= 0 (0 = the paper's white differences; default 4)",
+    )
     add_beat_accent_option(p)
     p.add_argument(
         "--delta",
@@ -129,6 +136,7 @@ def run(args: argparse.Namespace) -> int:
         variation=args.variation,
         delta=args.delta,
         accent=args.beat_accent,
+        **({} if args.smooth is None else {"smooth": args.smooth}),
     )
     labels = [b["label"] for b in s["bars"]]
     print(

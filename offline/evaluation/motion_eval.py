@@ -46,7 +46,11 @@ def evaluate_motion(
     :func:`learn2dance.offline.synthesis.synth.synthesize_motion` (passed in: evaluation and
     synthesis are sibling layers)."""
     from learn2dance.offline.training.figure_models import train_figure_models
-    from learn2dance.realtime.motion.figure_models import DEFAULT_BEAT_ACCENT, FigureModels
+    from learn2dance.realtime.motion.figure_models import (
+        DEFAULT_BEAT_ACCENT,
+        DEFAULT_DEVIATION_SMOOTH,
+        FigureModels,
+    )
     from learn2dance.realtime.motion.grounding import can_ground, ground_motion
 
     say = progress or (lambda _s: None)
@@ -73,7 +77,7 @@ def evaluate_motion(
             rng = np.random.default_rng([seed, k, len(rows)])
             root, ang = synthesize(
                 fm, units, p.bar_times, ft, rng, meter=p.meter, beats=beats,
-                accent=DEFAULT_BEAT_ACCENT,
+                accent=DEFAULT_BEAT_ACCENT, smooth=DEFAULT_DEVIATION_SMOOTH,
             )  # fmt: skip
             if ground and can_ground(fm.skeleton):
                 root, ang = ground_motion(fm.skeleton, root, ang, m.fps)

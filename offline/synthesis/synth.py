@@ -33,6 +33,7 @@ from learn2dance.realtime.beats.tracker import downbeats_to_bars, tempo_prior_kw
 from learn2dance.realtime.errors import CorpusError, ModelError, ParameterError
 from learn2dance.realtime.motion.figure_models import (
     DEFAULT_BEAT_ACCENT,
+    DEFAULT_DEVIATION_SMOOTH,
     FigureModels,
     bar_phase_knots,
     beat_accent_inverse,
@@ -278,6 +279,7 @@ def synth(
     ft = np.arange(n_out) / fps
     gen.setdefault("meter", int(meter or model.meter))
     gen.setdefault("accent", DEFAULT_BEAT_ACCENT)
+    gen.setdefault("smooth", DEFAULT_DEVIATION_SMOOTH)
     root, ang = synthesize_motion(
         fm, units, bar_times, ft, np.random.default_rng(seed), beats=beat_times, **gen
     )

@@ -39,6 +39,7 @@ def default_generator(model: DanceModel, cfg: EngineConfig) -> Generator:
     (:class:`~.motion.grounding.GroundedStream`) unless ``cfg.ground`` is off."""
     if model.figure_models is None:
         raise ModelError(model.source, "model has no figure models: cannot make poses")
+    from learn2dance.realtime.motion.figure_models import DEFAULT_DEVIATION_SMOOTH
     from learn2dance.realtime.motion.pose_stream import FigureStream
 
     stream = FigureStream(
@@ -47,6 +48,7 @@ def default_generator(model: DanceModel, cfg: EngineConfig) -> Generator:
         fps=cfg.fps,
         accent=cfg.beat_accent,
         meter=model.meter,
+        smooth=DEFAULT_DEVIATION_SMOOTH,
     )
     from learn2dance.realtime.motion.grounding import GroundedStream, can_ground
 

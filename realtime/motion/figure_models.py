@@ -36,8 +36,13 @@ Generation of one bar of L frames (paper IV-B)
    capped at 2). Real repetitions of a figure differ mostly where it moves (timing and
    amplitude variation scale with velocity), and a dancer is still on the beats; white
    deviation added at still moments can move the speed minima off the beats. The
-   default is the paper's additive rule as is. ``smooth`` (samples,
-   default 0) optionally low-passes the deviation.
+   default is the paper's additive rule as is. ``smooth`` (samples, default 0 here;
+   the product commands use :data:`DEFAULT_DEVIATION_SMOOTH`) low-passes the sampled
+   first differences with a Gaussian of that sigma before integration. The HMM draws
+   each frame's differences independently, so the integrated deviation is a random walk
+   whose velocity is white noise: jerky, with accelerations far above real dance.
+   Smoothing the differences keeps their low frequencies (the bar-scale variation of
+   the walk) and removes the frame-to-frame jitter.
    A unit trained in several meters (a figure danced in 3/4 and in 4/4) has one model
    per meter, ``"LABEL@3"``/``"LABEL@4"``; pass ``meter`` to pick it.
 4. Figure-to-figure boundaries: :meth:`FigureModels.generate_sequence` replaces the frames
@@ -136,6 +141,12 @@ _ACCENT_GRID = np.linspace(0.0, 1.0, 2049)
 #: beat-accent strength of the product commands (``l2d synth``, ``l2d live``): the motion
 #: runs at 0.8x its speed on each beat and 1.2x mid-beat (see :func:`beat_accent`)
 DEFAULT_BEAT_ACCENT = 0.2
+
+#: Gaussian sigma (samples of the generated bar, at the model's fps) with which the
+#: product commands (``l2d synth``, ``l2d live``, ``l2d eval --motion``) low-pass the
+#: sampled deviation (``smooth`` of :meth:`FigureModels.generate_bar`); chosen on the
+#: Waltz dev split (docs/motion-quality.md)
+DEFAULT_DEVIATION_SMOOTH = 4.0
 
 
 def check_beat_accent(accent: float) -> float:

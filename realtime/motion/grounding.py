@@ -11,12 +11,19 @@ Per frame (:meth:`Grounder.step`):
    the lowest foot comes back to the floor (or after ``max_flight_s``).
 3. **Contacts.** A foot is in contact when its lowest point is within ``contact_m`` of
    the floor and its ankle moves horizontally slower than ``contact_mps``.
-4. **Foot locking.** At contact onset the ankle's horizontal position is locked; while the
+4. **Foot locking.** At contact onset the foot's horizontal position is locked; while the
    contact lasts, two-bone IK (hip, knee) puts the ankle there, at the height that puts
    the foot's lowest point on the floor, the foot keeping its global orientation, so the
    planted foot neither skates nor hovers. The lock is released when the contact
-   ends or the pose drifts more than ``max_drift_m`` away; the correction then fades out
-   over ``release_s``.
+   ends or the pose drifts more than ``max_drift_m`` away. The correction (IK target minus
+   the pose's ankle) is never switched on or off at once. At onset it follows the lock
+   as a critically damped spring (within 2 % after ``onset_s``), the lock placed where
+   the moving foot comes to rest with zero acceleration at onset: the foot decelerates
+   within ``onset_s`` instead of stopping in one frame. At the release the foot is
+   blended from where it was let go back to the pose with a smootherstep over
+   ``release_s``: it leaves the floor with zero velocity and acceleration. Position,
+   velocity and acceleration of the foot stay continuous (``onset_s = 0``: the old
+   switch: locked at once, the correction faded out linearly over ``release_s``).
 
 Legs are found from the rest pose (no names needed): the foot points are the joints
 within ``foot_fraction`` of the rest height above the lowest joint; per side (the
@@ -51,7 +58,11 @@ class GroundingSettings:
     takeoff_mps: float = 0.6
     max_flight_s: float = 1.0
     max_drift_m: float = 0.25
-    release_s: float = 0.12
+    #: the foot lock's correction settles within 2 % of the lock in ``onset_s`` after
+    #: contact onset, and back to zero in ``release_s`` after the release (critically
+    #: damped); ``onset_s = 0``: locked at once and faded out linearly over ``release_s``
+    onset_s: float = 0.15
+    release_s: float = 0.2
     lock_feet: bool = True
     foot_fraction: float = 0.12
     #: time constant (s) with which the root follows the floor *down* (a foot that rises
@@ -227,6 +238,34 @@ class _LegState:
     fade_w: float = 0.0
     prev_ankle: np.ndarray | None = None
     contact: bool = False
+    corr: np.ndarray = field(default_factory=lambda: np.zeros(3))  # IK target - ankle
+    corr_v: np.ndarray = field(default_factory=lambda: np.zeros(3))  # its rate (units/s)
+    anchor: np.ndarray | None = None  # released: where the foot was let go (units)
+    rel_t: float = 0.0  # s since the release
+
+
+def smootherstep(x: float) -> float:
+    """``6x^5 - 15x^4 + 10x^3`` on [0, 1] (clipped): 0 -> 1 with zero first and second
+    derivatives at both ends."""
+    x = min(1.0, max(0.0, x))
+    return x * x * x * (x * (6.0 * x - 15.0) + 10.0)
+
+
+#: a critically damped spring of rate omega is within 2 % (1.7 %) of its target after
+#: 6 / omega (from rest)
+_SETTLE = 6.0
+
+
+def spring_step(
+    x: np.ndarray, v: np.ndarray, target: np.ndarray, omega: float, dt: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """One exact step of length ``dt`` of the critically damped spring
+    ``x'' = -2 omega x' - omega^2 (x - target)`` (target held over the step):
+    the new ``(x, v)``."""
+    e = x - target
+    b = v + omega * e
+    k = math.exp(-omega * dt)
+    return target + (e + b * dt) * k, (b - omega * (e + b * dt)) * k
 
 
 class Grounder:
@@ -306,23 +345,64 @@ class Grounder:
         sp = 0.0 if st.prev_ankle is None else math.hypot(*(ankle - st.prev_ankle)[[0, 2]])
         st.prev_ankle = ankle
         contact = (not self.airborne) and h < cfg.contact_m and sp * self.fps * u < cfg.contact_mps
+        if cfg.onset_s <= 0:
+            target = self._snap_target(st, ankle, h, contact)
+        else:
+            target = self._spring_target(st, ankle, h, contact)
+        self.contacts[i] = st.lock is not None
+        if target is None or _norm(target - ankle) < 1e-6:
+            return
+        self._solve(leg, pos, grot, angles, target)
+
+    def _snap_target(
+        self, st: _LegState, ankle: np.ndarray, h: float, contact: bool
+    ) -> np.ndarray | None:
+        """``onset_s = 0``: the lock takes the foot at once; a release fades linearly."""
+        cfg, u = self.cfg, self.unit_m
         if contact and st.lock is None:
             st.lock = ankle.copy()
         if st.lock is not None and (not contact or _norm(st.lock - ankle) * u > cfg.max_drift_m):
             st.fade, st.fade_w = st.lock - ankle, 1.0
             st.lock = None
-        self.contacts[i] = st.lock is not None
         if st.lock is not None:
             # locked on the floor plane: x, z held, the foot's lowest point on y = 0
-            target = np.array([st.lock[0], ankle[1] - h / u, st.lock[2]])
-        elif st.fade_w > 0:
+            return np.array([st.lock[0], ankle[1] - h / u, st.lock[2]])
+        if st.fade_w > 0:
             st.fade_w = max(0.0, st.fade_w - 1.0 / max(1.0, cfg.release_s * self.fps))
-            target = ankle + st.fade_w * st.fade
-        else:
-            return
-        if _norm(target - ankle) < 1e-6:
-            return
-        self._solve(leg, pos, grot, angles, target)
+            return ankle + st.fade_w * st.fade
+        return None
+
+    def _spring_target(
+        self, st: _LegState, ankle: np.ndarray, h: float, contact: bool
+    ) -> np.ndarray | None:
+        """Locked: the correction follows the lock as a critically damped spring, the lock
+        put where the foot's output comes to rest with zero acceleration at onset (the
+        current output minus ``2 corr_v / omega``, x and z). Released: the foot is
+        blended from where it was let go (``anchor``) back to the pose with a
+        smootherstep over ``release_s`` (position, velocity and acceleration continuous)."""
+        cfg, u, dt = self.cfg, self.unit_m, 1.0 / self.fps
+        w_on = _SETTLE / cfg.onset_s
+        if contact and st.lock is None:
+            st.lock = ankle + st.corr - 2.0 * st.corr_v / w_on
+            st.lock[1] = ankle[1]
+            st.anchor = None
+        if st.lock is not None and (not contact or _norm(st.lock - ankle) * u > cfg.max_drift_m):
+            st.lock, st.anchor, st.rel_t = None, ankle + st.corr, 0.0
+        prev = st.corr.copy()
+        if st.lock is not None:
+            goal = np.array([st.lock[0] - ankle[0], -h / u, st.lock[2] - ankle[2]])
+            st.corr, st.corr_v = spring_step(st.corr, st.corr_v, goal, w_on, dt)
+            return ankle + st.corr
+        if st.anchor is None:
+            return None
+        st.rel_t += dt
+        w = 1.0 - smootherstep(st.rel_t / max(cfg.release_s, dt))
+        st.corr = w * (st.anchor - ankle)
+        st.corr_v = (st.corr - prev) / dt
+        if w <= 0.0:
+            st.anchor, st.corr[:], st.corr_v[:] = None, 0.0, 0.0
+            return None
+        return ankle + st.corr
 
     def _solve(
         self, leg: Leg, pos: np.ndarray, grot: np.ndarray, angles: np.ndarray, target: np.ndarray

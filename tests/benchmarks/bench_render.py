@@ -49,6 +49,12 @@ def main() -> int:
         default="capsules",
         help="the body: capsules (default), default (the skinned character) or a .glb/.vrm",
     )
+    ap.add_argument(
+        "--two-sided",
+        action="store_true",
+        help="draw the avatar's back faces too (what a doubleSided material costs; the "
+        "default character is single-sided)",
+    )
     ap.add_argument("--encode", metavar="OUT.mp4", help="also encode the frames to this .mp4")
     ap.add_argument("--json", metavar="FILE", help="write the result as JSON here too")
     args = ap.parse_args()
@@ -79,7 +85,10 @@ def main() -> int:
     from learn2dance.realtime.outputs.avatar_choice import load_choice
 
     be = HeadlessBackend((w, h))
-    r = be.renderer(skel, hud=not args.no_hud, avatar=load_choice(args.avatar))
+    avatar = load_choice(args.avatar)
+    if avatar is not None and args.two_sided:
+        avatar.double_sided = True
+    r = be.renderer(skel, hud=not args.no_hud, avatar=avatar)
     setup_s = time.perf_counter() - t_ctx
     r.hud.on_bar(
         BarInfo(
@@ -132,6 +141,7 @@ def main() -> int:
         "capsules": len(r.body.parts),
         "avatar": args.avatar,
         "avatar_triangles": 0 if r.skin is None else len(r.skin.model.indices) // 3,
+        "avatar_two_sided": r.skin is not None and r.skin.model.double_sided,
         "hud": not args.no_hud,
         "encode": bool(args.encode),
         "frames": args.frames,
@@ -154,6 +164,7 @@ def main() -> int:
         tag += ", HUD" if res["hud"] else ", no HUD"
         tag += ", H.264 encoding" if res["encode"] else ""
         tag += "" if args.avatar == "capsules" else f", avatar {args.avatar}"
+        tag += ", two-sided" if res["avatar_two_sided"] else ""
         main_case = (
             res["skeleton"] == "procedural" and not res["encode"] and args.avatar == "capsules"
         )

@@ -456,3 +456,26 @@ def test_figure_model_active_mask_must_be_bool(trained):
     _, meta, arrays = trained
     with pytest.raises(ModelError, match="active"):
         FigureModels.from_model(meta, dict(arrays, active=arrays["active"].astype(float)))
+
+
+def test_smoothed_deviation_keeps_the_variation_and_drops_the_jitter(fm):
+    """``smooth`` low-passes the sampled differences: the deviation from the mean
+    trajectory keeps its bar-scale spread (mid-bar std) and loses its frame-to-frame
+    jitter (third differences), for the same draws ``z``."""
+    from learn2dance.realtime.motion.figure_models import DEFAULT_DEVIATION_SMOOTH
+
+    n, d = 60, fm.units["A"].means.shape[1]
+    spread, jerk = {}, {}
+    for sm in (0.0, DEFAULT_DEVIATION_SMOOTH):
+        devs = []
+        for k in range(30):
+            z = np.random.default_rng(k).standard_normal((4 * n, d))
+            a, _ = fm.generate_bar("A", n, np.random.default_rng(0), smooth=sm, z=z)
+            mean, _ = fm.generate_bar("A", n, np.random.default_rng(0), variation=0.0, z=z)
+            devs.append((a - mean).reshape(n + 1, -1))
+        devs = np.array(devs)
+        spread[sm] = devs[:, n // 2].std(axis=0).mean()
+        jerk[sm] = np.abs(np.diff(devs, 3, axis=1)).mean()
+    assert spread[0.0] > 0.05  # there is a deviation to keep
+    assert spread[DEFAULT_DEVIATION_SMOOTH] > 0.7 * spread[0.0]
+    assert jerk[DEFAULT_DEVIATION_SMOOTH] < 0.05 * jerk[0.0]

@@ -154,3 +154,40 @@ def test_legs_come_from_the_rest_pose():
     ]
     g = Grounder(sk, FPS)
     assert g.unit_m == 0.01
+
+
+def _foot_accelerations(cfg: GroundingSettings) -> tuple[list[float], list[float]]:
+    """Largest horizontal ankle acceleration (m/s^2) near each lock onset and release of
+    the stepping dancer grounded with ``cfg``."""
+    sk = demo_skeleton()
+    root, ang = _stepping(240)
+    g = Grounder(sk, FPS, cfg)
+    out, con = [], []
+    for k in range(root.shape[0]):
+        out.append(g.step(root[k], ang[k]))
+        con.append(list(g.contacts))
+    pos, _ = forward_kinematics(sk, np.array([o[0] for o in out]), np.array([o[1] for o in out]))
+    con = np.array(con)
+    onset, release = [], []
+    for i, leg in enumerate(g.legs):
+        x = pos[:, leg.ankle][:, [0, 2]] / 100.0
+        acc = np.linalg.norm(np.diff(x, 2, axis=0), axis=1) * FPS**2  # acc[k]: frame k + 1
+        for k in np.flatnonzero(con[1:, i] & ~con[:-1, i]) + 1:
+            onset.append(float(acc[max(0, k - 3) : k + 6].max()))
+        for k in np.flatnonzero(~con[1:, i] & con[:-1, i]) + 1:
+            release.append(float(acc[max(0, k - 3) : k + 8].max()))
+    return onset, release
+
+
+def test_lock_onset_and_release_keep_the_foot_acceleration_bounded():
+    """The lock's correction is blended in (critically damped) and out (smootherstep):
+    a planted foot decelerates instead of stopping in one frame, and leaves the floor
+    without a velocity step. The old switch (``onset_s = 0``, linear fade) is the
+    reference; the stepping dancer's contacts last long enough to lock and release."""
+    far = {"max_drift_m": 1.0}  # releases by the end of a contact, not by drift
+    on_snap, rel_snap = _foot_accelerations(GroundingSettings(onset_s=0.0, release_s=0.12, **far))
+    on, rel = _foot_accelerations(GroundingSettings(**far))
+    assert len(on) >= 6 and len(rel) >= 6
+    assert max(on) < 0.5 * max(on_snap)
+    assert max(on) < 1.0  # m/s^2: a 0.25 m/s glide stopped over ~0.15 s
+    assert max(rel) < 0.7 * max(rel_snap)

@@ -1,0 +1,177 @@
+"""Choose grounding settings on the Waltz DEV split (never on the held-out test pieces).
+
+    python -m tests.benchmarks.tune_waltz_grounding RAW_CORPUS DEV_MODEL --out build/dev/tune
+        [--variant NAME=key:value,key:value ...] [--json FILE]
+
+RAW_CORPUS is a Waltz import without grounding (``l2d corpus ballroom ../shared/data/ballroom
+build/waltz_raw --dance W --no-ground``). DEV_MODEL is the model that
+``python -m tests.benchmarks.eval_waltz_motion build/waltz --dev --out build/dev/base``
+trains (``build/dev/base/model``): the test pieces (every 4th piece with music and
+motion) are left out entirely, every 3rd of the others is a dev piece, and the model is
+trained on the rest. Each dev song is danced once by ``synth(..., ground=False)`` (cached);
+then, for each variant of :class:`~learn2dance.realtime.motion.grounding.GroundingSettings`,
+the generated motion *and* the raw real motion (as the import would ground it) are
+grounded with that variant and scored as the held-out benchmark scores them (our FK, not
+the independent BVH reader: the choice is relative). The real-vs-real floor uses the
+non-test real pieces. The model was trained on data grounded with the default settings;
+the held-out benchmark retrains on data imported with the chosen ones.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+
+def _parse_variant(text: str) -> tuple[str, dict]:
+    name, _, body = text.partition("=")
+    kw: dict = {}
+    for item in filter(None, body.split(",")):
+        k, _, v = item.partition(":")
+        kw[k] = v.lower() == "true" if v.lower() in ("true", "false") else float(v)
+    return name, kw
+
+
+def dev_split(corpus) -> tuple[list, list]:  # noqa: ANN001
+    """(dev pieces, all non-test pieces with music and motion), as ``eval_waltz_motion --dev``."""
+    usable = sorted((p for p in corpus.pieces if p.has_motion and p.has_audio), key=lambda p: p.id)
+    test = {p.id for p in usable[::4]}
+    rest = [p for p in usable if p.id not in test]
+    return rest[::3], rest
+
+
+def _clip(skel, root, ang, fps, piece, start_s):  # noqa: ANN001, ANN202
+    from learn2dance.offline.evaluation.dance_metrics import DanceClip
+    from learn2dance.realtime.motion.kinematics import forward_kinematics
+
+    pos, _ = forward_kinematics(skel, root, ang)
+    return DanceClip(pos, fps, skel, piece.beats[:, 0], piece.id, start_s)
+
+
+#: variant keys that are ``synth`` generation keywords (the rest: GroundingSettings fields,
+#: ``ground`` (False: no grounding at all) and ``post_sigma_s`` (a zero-phase Gaussian
+#: smoothing of the generated angles and root, seconds, before grounding))
+GEN_KEYS = ("accent", "smooth", "variation", "envelope")
+
+
+def _generated(model: Path, dev: list, out: Path, gen_kw: dict | None = None) -> dict:
+    """Per dev piece: the ungrounded generated (skeleton, root, angles, fps)."""
+    from learn2dance.offline.synthesis.synth import synth
+    from learn2dance.realtime.motion.bvh import read_bvh
+
+    gen = {}
+    gen_kw = gen_kw or {}
+    tag = "".join(f"_{k}{v:g}" for k, v in sorted(gen_kw.items()))
+    for p in dev:
+        stem = out / f"synth_raw_{p.id}{tag}"
+        if not stem.with_suffix(".bvh").is_file():
+            synth(model, p.audio_file, stem, ground=False, **gen_kw)
+        m = read_bvh(stem.with_suffix(".bvh"), units="cm")
+        gen[p.id] = (m.skeleton, m.root_pos, m.angles, 1.0 / m.frame_time)
+    return gen
+
+
+def _smooth(x: np.ndarray, sigma_frames: float) -> np.ndarray:
+    from scipy.ndimage import gaussian_filter1d
+
+    return gaussian_filter1d(x, sigma_frames, axis=0, mode="nearest") if sigma_frames > 0 else x
+
+
+def score(settings: dict, corpus, gen: dict, dev: list, rest: list, seg: float) -> dict:  # noqa: ANN001
+    """The benchmark's metrics with both sets grounded by ``settings``."""
+    from learn2dance.offline.evaluation.dance_metrics import motion_report
+    from learn2dance.realtime.motion.grounding import GroundingSettings, ground_motion
+    from tests.benchmarks.eval_waltz_motion import kinetic_gap
+
+    settings = dict(settings)
+    on = settings.pop("ground", True)
+    post = settings.pop("post_sigma_s", 0.0)
+    cfg = GroundingSettings(**settings)
+
+    def grounded(sk, root, ang, fps):  # noqa: ANN001, ANN202
+        return ground_motion(sk, root, ang, fps, cfg) if on else (root, ang)
+
+    real = []
+    for p in rest:
+        m = p.load_motion()
+        root, ang = grounded(m.skeleton, m.root_pos, m.angles, m.fps)
+        real.append(_clip(m.skeleton, root, ang, m.fps, p, m.start_s))
+    clips = []
+    span = {c.piece: (c.start_s, c.start_s + (c.positions.shape[0] - 1) / c.fps) for c in real}
+    for p in dev:
+        sk, root, ang, fps = gen[p.id]
+        if post > 0:  # unwrapped first: a 360-degree jump is no motion
+            flat = np.unwrap(ang.reshape(ang.shape[0], -1), period=360.0, axis=0)
+            root, ang = _smooth(root, post * fps), _smooth(flat, post * fps).reshape(ang.shape)
+        root, ang = grounded(sk, root, ang, fps)
+        t = np.arange(root.shape[0]) / fps
+        keep = (t >= span[p.id][0] - 1e-9) & (t <= span[p.id][1] + 1e-9)
+        clips.append(_clip(sk, root[keep], ang[keep], fps, p, float(t[keep][0])))
+    dev_ids = {p.id for p in dev}
+    real_dev = [c for c in real if c.piece in dev_ids]
+    rep = motion_report(real_dev, clips, segment_s=seg)
+    rep["real_vs_real"] = motion_report(real, real[:1], segment_s=seg)["real_vs_real"]
+    rep["fid_k_dimensions"] = kinetic_gap(real_dev, clips, seg)[:8]
+    return rep
+
+
+def _line(name: str, rep: dict) -> str:
+    g, r, d, f = rep["generated"], rep["real"], rep["distribution"], rep["real_vs_real"]
+    return (
+        f"{name:<14} FID_k {d['fid_k']:6.2f} (floor {f['fid_k']:5.2f}, x{d['fid_k'] / f['fid_k']:4.1f})"
+        f"  FID_g {d['fid_g']:5.2f}  skate {g['foot_skating']:.3f}/{r['foot_skating']:.3f}"
+        f"  jerk {g['jerk']:4.0f}/{r['jerk']:4.0f}  BAS {g['bas']:.3f} kb/b {g['kin_beats_per_beat']:.2f}"
+        f"  foot med/p90 {g['lowest_foot_median_cm']:.2f}/{g['lowest_foot_p90_cm']:.2f} cm"
+    )
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    ap.add_argument("raw_corpus")
+    ap.add_argument("model")
+    ap.add_argument("--out", default="build/dev/tune")
+    ap.add_argument("--segment", type=float, default=5.0)
+    ap.add_argument("--variant", action="append", default=[], help="NAME=key:value,...")
+    ap.add_argument("--json", help="write all variants' reports here")
+    a = ap.parse_args(argv)
+
+    from learn2dance.offline.corpus.format import load_corpus
+
+    t0 = time.time()
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    corpus = load_corpus(a.raw_corpus)
+    dev, rest = dev_split(corpus)
+    print(f"dev pieces {[p.id for p in dev]}; real pool {len(rest)} pieces", file=sys.stderr)
+    reports = {}
+    for text in a.variant or ["default="]:
+        name, kw = _parse_variant(text)
+        gen_kw = {k: kw.pop(k) for k in GEN_KEYS if k in kw}
+        gen = _generated(Path(a.model), dev, out, gen_kw)
+        rep = score(kw, corpus, gen, dev, rest, a.segment)
+        reports[name] = {"settings": kw, **rep}
+        print(_line(name, rep), flush=True)
+        for row in rep["fid_k_dimensions"][:5]:
+            print(
+                f"    {row['joint']:>12} {row['feature']:<9} gap {row['mean_gap']:+6.2f} "
+                f"std x{row['std_ratio']:4.2f} share {row['share']:.3f}",
+                flush=True,
+            )
+    if a.json:
+        Path(a.json).write_text(json.dumps(reports, indent=1, default=float), encoding="utf-8")
+    print(f"total {time.time() - t0:.0f} s", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
