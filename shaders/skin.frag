@@ -12,7 +12,7 @@ out vec4 f_color;
 void main() {
     vec3 n = normalize(v_normal);
     vec3 v = normalize(u_eye - v_world);
-    if (dot(n, v) < 0.0) n = -n;  // two-sided: thin parts and flipped windings
+    if (dot(n, v) < 0.0) n = -n;  // a back face (double-sided material) or a silhouette
     float key = max(dot(n, u_light_dir), 0.0);
     float hemi = 0.5 + 0.5 * n.y;
     vec3 ambient = mix(vec3(0.22, 0.20, 0.19), vec3(0.42, 0.45, 0.52), hemi);

@@ -20,7 +20,6 @@ the held-out benchmark retrains on data imported with the chosen ones.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import time
@@ -133,6 +132,23 @@ def _line(name: str, rep: dict) -> str:
     )
 
 
+def _record(path: str, reports: dict, argv: list[str] | None) -> None:
+    from tests.benchmarks.record import figure, write
+
+    figs = []
+    for name, rep in reports.items():
+        g, r, d, f = rep["generated"], rep["real"], rep["distribution"], rep["real_vs_real"]
+        figs += [
+            figure(f"{name}: FID_k / real-vs-real floor", d["fid_k"] / f["fid_k"], digits=3),
+            figure(f"{name}: foot skating, generated", g["foot_skating"], digits=3),
+            figure(f"{name}: foot skating, real", r["foot_skating"], digits=3),
+            figure(f"{name}: jerk, generated", g["jerk"], "m/s^3", digits=3),
+            figure(f"{name}: BAS, generated", g["bas"], digits=3),
+        ]
+    title = "Waltz dev split: grounding and generation settings (test pieces not used)"
+    write(path, "tests.benchmarks.tune_waltz_grounding", title, figs, reports, argv)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -168,7 +184,7 @@ def main(argv: list[str] | None = None) -> int:
                 flush=True,
             )
     if a.json:
-        Path(a.json).write_text(json.dumps(reports, indent=1, default=float), encoding="utf-8")
+        _record(a.json, reports, argv)
     print(f"total {time.time() - t0:.0f} s", file=sys.stderr)
     return 0
 
