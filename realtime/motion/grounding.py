@@ -59,8 +59,9 @@ class GroundingSettings:
     max_flight_s: float = 1.0
     max_drift_m: float = 0.25
     #: the foot lock's correction settles within 2 % of the lock in ``onset_s`` after
-    #: contact onset, and back to zero in ``release_s`` after the release (critically
-    #: damped); ``onset_s = 0``: locked at once and faded out linearly over ``release_s``
+    #: contact onset (critically damped) and is blended back to zero over ``release_s``
+    #: after the release (smootherstep); ``onset_s = 0``: locked at once and faded out
+    #: linearly over ``release_s``
     onset_s: float = 0.15
     release_s: float = 0.2
     lock_feet: bool = True
