@@ -346,6 +346,7 @@ def test_synth_stores_paths_relative_to_its_json(tiny, tmp_path, monkeypatch):
 BAD_NUMBERS = [
     (["synth", "nomodel", "no.wav", "-o", "s", "--variation", "-1"], "--variation", ">= 0"),
     (["synth", "nomodel", "no.wav", "-o", "s", "--variation", "nan"], "--variation", ">= 0"),
+    (["synth", "nomodel", "no.wav", "-o", "s", "--smooth", "-1"], "--smooth", ">= 0"),
     (["synth", "nomodel", "no.wav", "-o", "s", "--delta", "-1"], "--delta", ">= 0"),
     (["synth", "nomodel", "no.wav", "-o", "s", "-K", "0"], "-K", ">= 1"),
     (["synth", "nomodel", "no.wav", "-o", "s", "--beat-accent", "1"], "--beat-accent", "[0, 1)"),
