@@ -36,8 +36,13 @@ Generation of one bar of L frames (paper IV-B)
    capped at 2). Real repetitions of a figure differ mostly where it moves (timing and
    amplitude variation scale with velocity), and a dancer is still on the beats; white
    deviation added at still moments can move the speed minima off the beats. The
-   default is the paper's additive rule as is. ``smooth`` (samples,
-   default 0) optionally low-passes the deviation.
+   default is the paper's additive rule as is. ``smooth`` (samples, default 0 here;
+   the product commands use :data:`DEFAULT_DEVIATION_SMOOTH`) low-passes the sampled
+   first differences with a Gaussian of that sigma before integration. The HMM draws
+   each frame's differences independently, so the integrated deviation is a random walk
+   whose velocity is white noise: jerky, with accelerations far above real dance.
+   Smoothing the differences keeps their low frequencies (the bar-scale variation of
+   the walk) and removes the frame-to-frame jitter.
    A unit trained in several meters (a figure danced in 3/4 and in 4/4) has one model
    per meter, ``"LABEL@3"``/``"LABEL@4"``; pass ``meter`` to pick it.
 4. Figure-to-figure boundaries: :meth:`FigureModels.generate_sequence` replaces the frames
@@ -70,6 +75,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -135,6 +141,12 @@ _ACCENT_GRID = np.linspace(0.0, 1.0, 2049)
 #: beat-accent strength of the product commands (``l2d synth``, ``l2d live``): the motion
 #: runs at 0.8x its speed on each beat and 1.2x mid-beat (see :func:`beat_accent`)
 DEFAULT_BEAT_ACCENT = 0.2
+
+#: Gaussian sigma (samples of the generated bar, at the model's fps) with which the
+#: product commands (``l2d synth``, ``l2d live``, ``l2d eval --motion``) low-pass the
+#: sampled deviation (``smooth`` of :meth:`FigureModels.generate_bar`); chosen on the
+#: Waltz dev split (docs/motion-quality.md)
+DEFAULT_DEVIATION_SMOOTH = 4.0
 
 
 def check_beat_accent(accent: float) -> float:
@@ -534,24 +546,14 @@ class FigureModels:
         n_frames: int,
         rng: np.random.Generator,
         *,
-        K: int = 4,
-        variation: float = 1.0,
-        smooth: float = 0.0,
-        envelope: bool = False,
-        meter: int | None = None,
         clip: bool = True,
+        **bar_kw: Any,
     ) -> np.ndarray:
-        """Joint angles (n_frames, J, 3), degrees, of one bar of unit ``label`` (IV-B)."""
-        ang, _ = self.generate_bar(
-            label,
-            n_frames,
-            rng,
-            K=K,
-            variation=variation,
-            smooth=smooth,
-            envelope=envelope,
-            meter=meter,
-        )
+        """Joint angles (n_frames, J, 3), degrees, of one bar of unit ``label`` (IV-B):
+        :meth:`generate_bar` (``bar_kw``: its keywords K, variation, smooth, envelope,
+        meter, z) without the next bar's start sample, clipped to the training range
+        unless ``clip`` is False."""
+        ang, _ = self.generate_bar(label, n_frames, rng, **bar_kw)
         ang = ang[:-1]
         return self.clip(ang) if clip else ang
 
