@@ -29,8 +29,6 @@ MAX_FUNCTION_LINES = 80
 #: is short enough (or gone), so remove each entry when its split is merged.
 PENDING_SPLIT = frozenset(
     {
-        "tests/benchmarks/bench_render.py::main",
-        "tests/benchmarks/eval_beats.py::main",
         "tests/benchmarks/eval_broadcast_sync.py::measure",
     }
 )

@@ -49,7 +49,7 @@ def bench(
     block: int,
     repeats: int = 1,
     activation: str = "learned",
-    tracker: str = "old",
+    tracker: str = "hybrid",
 ) -> dict:
     bt = make_tracker(tracker, sr, activation)
     costs = []
@@ -107,9 +107,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--tracker",
         choices=["new", "old", "hybrid"],
-        default="old",
-        help="old: BeatTracker; new: the network tracker (NeuralBeatTracker); hybrid: "
-        "BeatTracker with the network's downbeat evidence",
+        default="hybrid",
+        help="hybrid (default, what l2d live and l2d beats --online run): BeatTracker with "
+        "the network's downbeat evidence; old: the classic BeatTracker; new: the network "
+        "tracker (NeuralBeatTracker)",
     )
     ap.add_argument("--json", default=None, help="write results here")
     args = ap.parse_args(argv)
@@ -144,14 +145,14 @@ def main(argv: list[str] | None = None) -> int:
 
         r = rows[0]
         what = {"new": "network tracker", "hybrid": "hybrid tracker"}.get(
-            args.tracker, f"activation {args.activation}"
+            args.tracker, f"classic tracker, activation {args.activation}"
         )
         tag = f"{r['sr']} Hz, {r['block']}-sample blocks, {what}"
         figs = [
             figure(
                 f"real-time factor, wall clock ({tag})",
                 r["rtf"],
-                readme=args.tracker == "old" and args.activation == "learned",
+                readme=args.tracker == "hybrid" and args.activation == "learned",
             ),
             figure(f"real-time factor, thread CPU ({tag})", r["rtf_cpu"]),
             figure("median cost per block", r["block_cost_us"]["median"] / 1e3, "ms", digits=3),

@@ -20,6 +20,7 @@ import resource
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -29,7 +30,7 @@ def _cpu() -> float:
     return u.ru_utime + u.ru_stime
 
 
-def main() -> int:
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
@@ -46,8 +47,9 @@ def main() -> int:
     ap.add_argument("--no-hud", action="store_true", help="without the HUD")
     ap.add_argument(
         "--avatar",
-        default="capsules",
-        help="the body: capsules (default), default (the skinned character) or a .glb/.vrm",
+        default="default",
+        help="the body: default (the skinned character, what l2d render / live / demo "
+        "show), capsules, or a .glb/.vrm",
     )
     ap.add_argument(
         "--two-sided",
@@ -57,13 +59,12 @@ def main() -> int:
     )
     ap.add_argument("--encode", metavar="OUT.mp4", help="also encode the frames to this .mp4")
     ap.add_argument("--json", metavar="FILE", help="write the result as JSON here too")
-    args = ap.parse_args()
+    return ap.parse_args(argv)
 
-    from learn2dance.realtime.engine.sinks import BarInfo, BeatInfo
-    from learn2dance.realtime.outputs.gl_backends import HeadlessBackend
 
-    w, h = (int(v) for v in args.size.split("x"))
-    if args.skeleton == "cmu":
+def load_motion(skeleton: str) -> tuple:
+    """(skeleton, root positions, joint angles) of the dancer to render."""
+    if skeleton == "cmu":
         from learn2dance.realtime.motion.bvh import read_bvh
 
         data = Path(
@@ -72,35 +73,74 @@ def main() -> int:
             )
         )
         mot = read_bvh(data / "cmu_salsa" / "60_01_scaled.bvh.gz")
-        skel, roots, angs = mot.skeleton, mot.root_pos[::2], mot.angles[::2]
-    else:
-        from tests.support.render import dance_pose, humanoid_skeleton
+        return mot.skeleton, mot.root_pos[::2], mot.angles[::2]
+    from tests.support.render import dance_pose, humanoid_skeleton
 
-        skel = humanoid_skeleton()
-        poses = [dance_pose(skel, i / 60) for i in range(240)]
-        roots = np.array([p[0] for p in poses])
-        angs = np.array([p[1] for p in poses])
+    skel = humanoid_skeleton()
+    poses = [dance_pose(skel, i / 60) for i in range(240)]
+    return skel, np.array([p[0] for p in poses]), np.array([p[1] for p in poses])
+
+
+def time_frames(frame: Any, warmup: int, n: int, ctx: Any) -> tuple[float, float, float]:
+    """Render ``warmup`` untimed frames, then ``n`` timed ones: (wall s, fastest 100
+    consecutive frames s, CPU s)."""
+    for i in range(warmup):
+        frame(i)
+    ctx.finish()
+    t0, c0 = time.perf_counter(), _cpu()
+    stamps = np.empty(n + 1)
+    stamps[0] = t0
+    for i in range(n):
+        frame(warmup + i)
+        stamps[i + 1] = time.perf_counter()
+    wall = time.perf_counter() - t0
+    win = min(100, n)
+    best = float(np.min(stamps[win:] - stamps[:-win])) if n >= win else wall
+    return wall, best, _cpu() - c0
+
+
+def write_record(args: argparse.Namespace, res: dict) -> None:
+    from tests.benchmarks.record import figure, write
+
+    tag = f"{res['size']}, {res['skeleton']} skeleton ({res['joints']} joints)"
+    tag += ", HUD" if res["hud"] else ", no HUD"
+    tag += ", H.264 encoding" if res["encode"] else ""
+    tag += "" if args.avatar == "capsules" else f", avatar {args.avatar}"
+    tag += ", two-sided" if res["avatar_two_sided"] else ""
+    main_case = (
+        res["skeleton"] == "procedural"
+        and not res["encode"]
+        and args.avatar == "default"
+        and not args.two_sided
+    )
+    figs = [
+        figure(f"frames per second ({tag}, {res['renderer']})", res["fps"], readme=main_case),
+        figure("frames per second, fastest 100 frames", res["fps_best_100"]),
+        figure("wall time per frame", res["ms_per_frame"], "ms"),
+        figure("CPU time per frame", res["cpu_ms_per_frame"], "ms"),
+    ]
+    title = "Avatar rendering" + ("" if args.avatar == "capsules" else f" ({args.avatar} avatar)")
+    write(args.json, "tests.benchmarks.bench_render", title, figs, res)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    from learn2dance.realtime.engine.sinks import BarInfo, BeatInfo
+    from learn2dance.realtime.outputs.avatar_choice import load_choice
+    from learn2dance.realtime.outputs.gl_backends import HeadlessBackend
+
+    w, h = (int(v) for v in args.size.split("x"))
+    skel, roots, angs = load_motion(args.skeleton)
     load0 = os.getloadavg()
     t_ctx = time.perf_counter()
-    from learn2dance.realtime.outputs.avatar_choice import load_choice
-
     be = HeadlessBackend((w, h))
     avatar = load_choice(args.avatar)
     if avatar is not None and args.two_sided:
         avatar.double_sided = True
     r = be.renderer(skel, hud=not args.no_hud, avatar=avatar)
     setup_s = time.perf_counter() - t_ctx
-    r.hud.on_bar(
-        BarInfo(
-            index=0,
-            t=0.0,
-            duration_s=2.0,
-            label="W-22-1",
-            next_label="W-18-1",
-            tempo_bpm=90.0,
-            meter=3,
-        )
-    )
+    bar = BarInfo(0, 0.0, 2.0, "W-22-1", "W-18-1", tempo_bpm=90.0, meter=3)
+    r.hud.on_bar(bar)
     writer = None
     if args.encode:
         from learn2dance.realtime.outputs.video import VideoWriter
@@ -119,19 +159,7 @@ def main() -> int:
         if writer is not None:
             writer.write(img)
 
-    for i in range(args.warmup):
-        frame(i)
-    be.ctx.finish()
-    t0, c0 = time.perf_counter(), _cpu()
-    stamps = np.empty(args.frames + 1)
-    stamps[0] = t0
-    for i in range(args.frames):
-        frame(args.warmup + i)
-        stamps[i + 1] = time.perf_counter()
-    wall = time.perf_counter() - t0
-    win = min(100, args.frames)
-    best = float(np.min(stamps[win:] - stamps[:-win])) if args.frames >= win else wall
-    cpu = _cpu() - c0
+    wall, best, cpu = time_frames(frame, args.warmup, args.frames, be.ctx)
     if writer is not None:
         writer.close()
     res = {
@@ -146,7 +174,7 @@ def main() -> int:
         "encode": bool(args.encode),
         "frames": args.frames,
         "fps": round(args.frames / wall, 1),
-        "fps_best_100": round(win / best, 1),  # fastest 100 consecutive frames
+        "fps_best_100": round(min(100, args.frames) / best, 1),  # fastest 100 frames
         "ms_per_frame": round(1000 * wall / args.frames, 2),
         "cpu_ms_per_frame": round(1000 * cpu / args.frames, 2),
         "setup_s": round(setup_s, 2),
@@ -158,26 +186,7 @@ def main() -> int:
     be.close()
     print(json.dumps(res))
     if args.json:
-        from tests.benchmarks.record import figure, write
-
-        tag = f"{res['size']}, {res['skeleton']} skeleton ({res['joints']} joints)"
-        tag += ", HUD" if res["hud"] else ", no HUD"
-        tag += ", H.264 encoding" if res["encode"] else ""
-        tag += "" if args.avatar == "capsules" else f", avatar {args.avatar}"
-        tag += ", two-sided" if res["avatar_two_sided"] else ""
-        main_case = (
-            res["skeleton"] == "procedural" and not res["encode"] and args.avatar == "capsules"
-        )
-        figs = [
-            figure(f"frames per second ({tag}, {res['renderer']})", res["fps"], readme=main_case),
-            figure("frames per second, fastest 100 frames", res["fps_best_100"]),
-            figure("wall time per frame", res["ms_per_frame"], "ms"),
-            figure("CPU time per frame", res["cpu_ms_per_frame"], "ms"),
-        ]
-        title = "Avatar rendering" + (
-            "" if args.avatar == "capsules" else f" ({args.avatar} avatar)"
-        )
-        write(args.json, "tests.benchmarks.bench_render", title, figs, res)
+        write_record(args, res)
     return 0
 
 

@@ -605,7 +605,7 @@ def print_ballroom_summary(rows: list) -> None:
             )
 
 
-def main(argv: list[str] | None = None) -> int:
+def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
@@ -642,7 +642,11 @@ def main(argv: list[str] | None = None) -> int:
         "used on them (a warning says so)",
     )
     ap.add_argument("--json", default=None, help="write all per-file results here")
-    args = ap.parse_args(argv)
+    return ap.parse_args(argv)
+
+
+def set_activation(args: argparse.Namespace) -> None:
+    """The online tracker's activation weights, per piece with --activation-folds."""
     ACTIVATION["default"] = args.activation
     if args.activation_folds is not None:
         from learn2dance.offline.training.beat_activation import fold_of
@@ -657,6 +661,75 @@ def main(argv: list[str] | None = None) -> int:
             "give --activation-folds DIR for held-out scores",
             file=sys.stderr,
         )
+
+
+def eval_ballroom(limit: int | None) -> list[dict]:
+    """Every ballroom piece (up to ``limit``), its tables printed; the per-file rows."""
+    rows = []
+    items = ds_ballroom(limit)
+    for i, (name, mp3, entry) in enumerate(items):
+        ref, ref_db, m = ballroom_truth(entry)
+        prior = loo_model_prior(items, name)
+        y, sr = load_audio(mp3, mono=False)
+        y = y[: int((ref[-1] + 3.0) * sr)]  # audio up to the end of the labelled span
+        r = evaluate_file(
+            name,
+            y,
+            sr,
+            ref,
+            ref_db,
+            local=True,
+            model_prior=prior,
+            extra={
+                "misaligned_flag": name in MISALIGNED,
+                "label_bpm": 60.0 / float(np.median(np.diff(ref))),
+                "true_meter": m,
+                "start_pos": entry["start_pos"],
+            },
+        )
+        rows.append(r)
+        print(
+            f"[{i + 1}/{len(items)}] {name}: localF online {r['online']['localF']:.3f}  "
+            f"online+model {r['online_model']['localF']:.3f}  offline "
+            f"{r['offline']['localF']:.3f}  librosa {r['librosa']['localF']:.3f}  tempo "
+            f"{r['online']['tempo_bpm'] or 0:.1f} / {r['online_model']['tempo_bpm'] or 0:.1f} "
+            f"(labels {r['label_bpm']:.1f})",
+            file=sys.stderr,
+            flush=True,
+        )
+    print_table(
+        "ballroom, pieces not flagged (approximate grid ground truth)",
+        [r for r in rows if not r["misaligned_flag"]],
+    )
+    print_table(
+        "ballroom, pieces flagged misaligned in DATA.md",
+        [r for r in rows if r["misaligned_flag"]],
+    )
+    print_ballroom_summary(rows)
+    return rows
+
+
+def print_synth(rows: list[dict]) -> None:
+    print_table("synthetic (exact ground truth)", rows)
+    print(
+        "\n| case | beats <=20 ms (after 4 bars) | max err ms | bar pos correct | meter | "
+        "first bar lock (bars) | same, meter given | re-lock beats / bars (bars after event) |"
+    )
+    print("|---|---|---|---|---|---|---|---|")
+    for r in rows:
+        s = r["synth"]
+        rl = s.get("relock_jump") or s.get("relock_silence")
+        rl_s = "-" if rl is None else f"{fmt(rl['beats_bars'])} / {fmt(rl['bars_bars'])}"
+        print(
+            f"| {r['file']} | {s['within_20ms']:.3f} | {fmt(s['max_err_ms'])} | "
+            f"{s['bar_pos_correct']:.3f} | {s['meter_online']} | {fmt(s['first_lock_bars'])} | "
+            f"{fmt(s['first_lock_bars_meter_given'])} | {rl_s} |"
+        )
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    set_activation(args)
     out: dict = {}
     if "beats" in args.datasets:
         rows = [
@@ -666,70 +739,14 @@ def main(argv: list[str] | None = None) -> int:
         out["beats"] = rows
         print_table("beats/ (human annotations)", rows)
     if "ballroom" in args.datasets:
-        rows = []
-        items = ds_ballroom(args.limit)
-        for i, (name, mp3, entry) in enumerate(items):
-            ref, ref_db, m = ballroom_truth(entry)
-            prior = loo_model_prior(items, name)
-            y, sr = load_audio(mp3, mono=False)
-            y = y[: int((ref[-1] + 3.0) * sr)]  # audio up to the end of the labelled span
-            r = evaluate_file(
-                name,
-                y,
-                sr,
-                ref,
-                ref_db,
-                local=True,
-                model_prior=prior,
-                extra={
-                    "misaligned_flag": name in MISALIGNED,
-                    "label_bpm": 60.0 / float(np.median(np.diff(ref))),
-                    "true_meter": m,
-                    "start_pos": entry["start_pos"],
-                },
-            )
-            rows.append(r)
-            print(
-                f"[{i + 1}/{len(items)}] {name}: localF online {r['online']['localF']:.3f}  "
-                f"online+model {r['online_model']['localF']:.3f}  offline "
-                f"{r['offline']['localF']:.3f}  librosa {r['librosa']['localF']:.3f}  tempo "
-                f"{r['online']['tempo_bpm'] or 0:.1f} / {r['online_model']['tempo_bpm'] or 0:.1f} "
-                f"(labels {r['label_bpm']:.1f})",
-                file=sys.stderr,
-                flush=True,
-            )
-        out["ballroom"] = rows
-        print_table(
-            "ballroom, pieces not flagged (approximate grid ground truth)",
-            [r for r in rows if not r["misaligned_flag"]],
-        )
-        print_table(
-            "ballroom, pieces flagged misaligned in DATA.md",
-            [r for r in rows if r["misaligned_flag"]],
-        )
-        print_ballroom_summary(rows)
+        out["ballroom"] = eval_ballroom(args.limit)
     if "excerpts" in args.datasets:
         rows = eval_excerpts(args.limit)
         out["excerpts"] = rows
         print_excerpts(rows)
     if "synth" in args.datasets:
-        rows = eval_synth()
-        out["synth"] = rows
-        print_table("synthetic (exact ground truth)", rows)
-        print(
-            "\n| case | beats <=20 ms (after 4 bars) | max err ms | bar pos correct | meter | "
-            "first bar lock (bars) | same, meter given | re-lock beats / bars (bars after event) |"
-        )
-        print("|---|---|---|---|---|---|---|---|")
-        for r in rows:
-            s = r["synth"]
-            rl = s.get("relock_jump") or s.get("relock_silence")
-            rl_s = "-" if rl is None else f"{fmt(rl['beats_bars'])} / {fmt(rl['bars_bars'])}"
-            print(
-                f"| {r['file']} | {s['within_20ms']:.3f} | {fmt(s['max_err_ms'])} | "
-                f"{s['bar_pos_correct']:.3f} | {s['meter_online']} | {fmt(s['first_lock_bars'])} | "
-                f"{fmt(s['first_lock_bars_meter_given'])} | {rl_s} |"
-            )
+        out["synth"] = rows = eval_synth()
+        print_synth(rows)
     if args.json:
         from tests.benchmarks import record
 

@@ -27,6 +27,7 @@ import os
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -90,7 +91,7 @@ def _check_targets(rep: dict) -> dict:
     }
 
 
-def main(argv: list[str] | None = None) -> int:
+def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
@@ -106,17 +107,11 @@ def main(argv: list[str] | None = None) -> int:
         "(train on the others); for choosing settings without looking at the test pieces",
     )
     ap.add_argument("--json", help="write the benchmark record")
-    a = ap.parse_args(argv)
+    return ap.parse_args(argv)
 
-    from learn2dance.offline.corpus.format import load_corpus
-    from learn2dance.offline.evaluation.dance_metrics import DanceClip, motion_report
-    from learn2dance.offline.evaluation.motion_eval import format_metric_table
-    from learn2dance.realtime.motion.kinematics import forward_kinematics
 
-    t0 = time.time()
-    out = Path(a.out)
-    out.mkdir(parents=True, exist_ok=True)
-    corpus = load_corpus(a.corpus)
+def split_pieces(corpus: Any, a: argparse.Namespace) -> tuple[list, list, list[str]]:
+    """(pieces with motion and music, the held-out ones among them, the training ids)."""
     usable = sorted((p for p in corpus.pieces if p.has_motion and p.has_audio), key=lambda p: p.id)
     test = usable[:: a.test_every]
     pool = [p.id for p in corpus.pieces]
@@ -126,43 +121,43 @@ def main(argv: list[str] | None = None) -> int:
         pool = [i for i in pool if i not in gone]
         test = usable[::3]
     test_ids = {p.id for p in test}
-    train_ids = [i for i in pool if i not in test_ids]
-    train_dir = out / "train_corpus"
-    corpus.subset(train_ids)  # validates the ids
-    _write_subset(Path(a.corpus), train_dir, train_ids)
-    model = out / "model"
-    if not (model / "model.json").is_file():
-        _run(["train", str(train_dir), "-o", str(model)])
-    print(f"trained ({time.time() - t0:.0f} s); held out {sorted(test_ids)}", file=sys.stderr)
-    real_all, gen = [], []
+    return usable, test, [i for i in pool if i not in test_ids]
+
+
+def real_clips(usable: list) -> list:
+    """The real motion of each piece as a DanceClip (positions by our FK)."""
+    from learn2dance.offline.evaluation.dance_metrics import DanceClip
+    from learn2dance.realtime.motion.kinematics import forward_kinematics
+
+    clips = []
     for p in usable:
         m = p.load_motion()
         pos, _ = forward_kinematics(m.skeleton, m.root_pos, m.angles)
-        real_all.append(DanceClip(pos, m.fps, m.skeleton, p.beats[:, 0], p.id, m.start_s))
-    span = {c.piece: (c.start_s, c.start_s + (c.positions.shape[0] - 1) / c.fps) for c in real_all}
-    for p in test:
-        stem = out / f"synth_{p.id}"
-        extra = ["--no-ground"] if a.no_ground else []
-        if not stem.with_suffix(".bvh").is_file():
-            _run(["synth", str(model), str(p.audio_file), "-o", str(stem), *extra])
-        pos, names, parents, offsets, fps = read_bvh_positions(stem.with_suffix(".bvh"))
-        sk = _skeleton(names, parents, offsets)
-        # the song is danced from start to end; the real motion (and its beats) cover the
-        # labelled choreography only: score the generated motion over the same span
-        t = np.arange(pos.shape[0]) / fps
-        keep = (t >= span[p.id][0] - 1e-9) & (t <= span[p.id][1] + 1e-9)
-        gen.append(DanceClip(pos[keep], fps, sk, p.beats[:, 0], p.id, float(t[keep][0])))
-        print(
-            f"  {p.id}: {pos.shape[0]} frames read back ({time.time() - t0:.0f} s)", file=sys.stderr
-        )
-    real_test = [c for c in real_all if c.piece in test_ids]
-    rep = motion_report(real_test, gen, segment_s=a.segment)
-    floor = motion_report(real_all, real_all[:1], segment_s=a.segment)["real_vs_real"]
-    rep["real_vs_real"] = floor
-    rep["checks"] = _check_targets(rep)
-    rep["held_out"] = sorted(test_ids)
-    rep["split"] = "dev" if a.dev else "test"
-    rep["fid_k_dimensions"] = kinetic_gap(real_test, gen, a.segment)
+        clips.append(DanceClip(pos, m.fps, m.skeleton, p.beats[:, 0], p.id, m.start_s))
+    return clips
+
+
+def generated_clip(p: Any, model: Path, out: Path, span: tuple[float, float], no_ground: bool):
+    """``l2d synth`` of piece ``p``'s song (cached), read back with the independent BVH
+    reader, over the span of the real motion."""
+    from learn2dance.offline.evaluation.dance_metrics import DanceClip
+
+    stem = out / f"synth_{p.id}"
+    extra = ["--no-ground"] if no_ground else []
+    if not stem.with_suffix(".bvh").is_file():
+        _run(["synth", str(model), str(p.audio_file), "-o", str(stem), *extra])
+    pos, names, parents, offsets, fps = read_bvh_positions(stem.with_suffix(".bvh"))
+    sk = _skeleton(names, parents, offsets)
+    # the song is danced from start to end; the real motion (and its beats) cover the
+    # labelled choreography only: score the generated motion over the same span
+    t = np.arange(pos.shape[0]) / fps
+    keep = (t >= span[0] - 1e-9) & (t <= span[1] + 1e-9)
+    return DanceClip(pos[keep], fps, sk, p.beats[:, 0], p.id, float(t[keep][0])), pos.shape[0]
+
+
+def print_report(rep: dict) -> None:
+    from learn2dance.offline.evaluation.motion_eval import format_metric_table
+
     print(format_metric_table(rep))
     for k, v in rep["checks"].items():
         print(f"target {k}: {v}")
@@ -172,6 +167,41 @@ def main(argv: list[str] | None = None) -> int:
             f"  {row['joint']:>14} {row['feature']:<9} mean gap {row['mean_gap']:+6.2f} sd "
             f"std ratio {row['std_ratio']:5.2f}  share {row['share']:.3f}"
         )
+
+
+def main(argv: list[str] | None = None) -> int:
+    a = parse_args(argv)
+    from learn2dance.offline.corpus.format import load_corpus
+    from learn2dance.offline.evaluation.dance_metrics import motion_report
+
+    t0 = time.time()
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    corpus = load_corpus(a.corpus)
+    usable, test, train_ids = split_pieces(corpus, a)
+    test_ids = {p.id for p in test}
+    train_dir = out / "train_corpus"
+    corpus.subset(train_ids)  # validates the ids
+    _write_subset(Path(a.corpus), train_dir, train_ids)
+    model = out / "model"
+    if not (model / "model.json").is_file():
+        _run(["train", str(train_dir), "-o", str(model)])
+    print(f"trained ({time.time() - t0:.0f} s); held out {sorted(test_ids)}", file=sys.stderr)
+    real_all = real_clips(usable)
+    span = {c.piece: (c.start_s, c.start_s + (c.positions.shape[0] - 1) / c.fps) for c in real_all}
+    gen = []
+    for p in test:
+        clip, n = generated_clip(p, model, out, span[p.id], a.no_ground)
+        gen.append(clip)
+        print(f"  {p.id}: {n} frames read back ({time.time() - t0:.0f} s)", file=sys.stderr)
+    real_test = [c for c in real_all if c.piece in test_ids]
+    rep = motion_report(real_test, gen, segment_s=a.segment)
+    rep["real_vs_real"] = motion_report(real_all, real_all[:1], segment_s=a.segment)["real_vs_real"]
+    rep["checks"] = _check_targets(rep)
+    rep["held_out"] = sorted(test_ids)
+    rep["split"] = "dev" if a.dev else "test"
+    rep["fid_k_dimensions"] = kinetic_gap(real_test, gen, a.segment)
+    print_report(rep)
     print(f"total {time.time() - t0:.0f} s", file=sys.stderr)
     if a.json:
         _record(a, rep, argv)

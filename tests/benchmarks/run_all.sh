@@ -57,6 +57,8 @@ fi
 if [ "$WHAT" = all ] || [ "$WHAT" = timing ]; then
     bench bench_choreo --json "$R/bench_choreo.json"
     bench bench_beats --json "$R/bench_beats.json"
+    bench bench_beats --sr 22050 --json "$R/bench_beats_22k.json"
+    bench bench_beats --sr 22050 --tracker old --json "$R/bench_beats_22k_classic.json"
     bench bench_beats --activation flux --json "$R/bench_beats_flux.json"
     bench bench_live "$W/waltz_model" --json "$R/bench_live.json"
     bench bench_live "$W/demo8_model" --per-dance 1 --json "$R/bench_live_demo.json"
