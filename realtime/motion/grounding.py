@@ -41,8 +41,8 @@ import numpy as np
 from learn2dance.realtime.errors import ParameterError
 from learn2dance.realtime.motion.kinematics import (
     Skeleton,
+    euler_to_matrix,
     forward_kinematics,
-    local_matrices,
 )
 
 GRAVITY_MPS2 = 9.81
@@ -184,22 +184,53 @@ def two_bone_ik(
     return r2 @ r0, rb
 
 
-def _fk_one(skel: Skeleton, root: np.ndarray, angles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Forward kinematics of one pose: positions (J, 3), global rotations (J, 3, 3) (the
-    same as :func:`forward_kinematics` for one frame, without its per-frame batching)."""
-    loc = local_matrices(skel, angles[None])[0]
-    n = skel.n_joints
-    grot = np.empty((n, 3, 3))
-    gpos = np.empty((n, 3))
-    off = skel.offsets
-    for i, p in enumerate(skel.parents):
-        if p < 0:
-            grot[i] = loc[i]
-            gpos[i] = root + off[i]
-        else:
-            grot[i] = grot[p] @ loc[i]
-            gpos[i] = gpos[p] + grot[p] @ off[i]
-    return gpos, grot
+def leg_chain(skel: Skeleton, legs: list[Leg]) -> list[int]:
+    """The joints grounding needs, in skeleton order: each leg's joints and foot points
+    and all their ancestors (the root, the pelvis, the hip's parent)."""
+    need: set[int] = set()
+    for leg in legs:
+        for j in (leg.hip, leg.knee, leg.ankle, *leg.points):
+            while j >= 0 and j not in need:
+                need.add(j)
+                j = skel.parents[j]
+    return sorted(need)
+
+
+class LegFK:
+    """Forward kinematics of one pose over the joints of :func:`leg_chain` only: their
+    positions and global rotations equal :func:`forward_kinematics`'s (the same
+    operations); the other joints' rows are left at zero. A few joints per frame
+    instead of the whole skeleton is most of the grounder's cost saved."""
+
+    def __init__(self, skel: Skeleton, joints: list[int]):
+        if any(skel.parents[j] >= j for j in joints):
+            raise ParameterError("grounding: the skeleton lists a joint before its parent")
+        self.skel = skel
+        self.joints = joints
+        idx = np.asarray(joints)
+        self.groups = [
+            (order, idx[[skel.orders[j] == order for j in joints]])
+            for order in sorted({skel.orders[j] for j in joints})
+        ]
+        self.pos = np.zeros((skel.n_joints, 3))
+        self.grot = np.zeros((skel.n_joints, 3, 3))
+        self.loc = np.zeros((skel.n_joints, 3, 3))
+
+    def __call__(self, root: np.ndarray, angles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Positions (J, 3) and global rotations (J, 3, 3) (fresh arrays)."""
+        loc, off, parents = self.loc, self.skel.offsets, self.skel.parents
+        for order, idx in self.groups:
+            loc[idx] = euler_to_matrix(angles[idx], order)
+        grot, gpos = self.grot.copy(), self.pos.copy()
+        for i in self.joints:
+            p = parents[i]
+            if p < 0:
+                grot[i] = loc[i]
+                gpos[i] = root + off[i]
+            else:
+                grot[i] = grot[p] @ loc[i]
+                gpos[i] = gpos[p] + grot[p] @ off[i]
+        return gpos, grot
 
 
 _AX = {"X": 0, "Y": 1, "Z": 2}
@@ -279,6 +310,7 @@ class Grounder:
         self.fps = float(fps)
         self.cfg = settings or GroundingSettings()
         self.legs = find_legs(skel, self.cfg.foot_fraction)
+        self._fk = LegFK(skel, leg_chain(skel, self.legs))
         rest = forward_kinematics(skel, np.zeros((1, 3)), np.zeros((1, skel.n_joints, 3)))[0][0]
         self.unit_m = _metres_per_unit(skel, rest)
         self.contacts = [False, False]
@@ -299,7 +331,7 @@ class Grounder:
         """The grounded pose (root (3,), angles (J, 3)) of one frame."""
         root = np.array(root, float).reshape(3)
         angles = np.array(angles, float)
-        pos, grot = _fk_one(self.skel, root, angles)
+        pos, grot = self._fk(root, angles)
         low = float(min(pos[leg.points, 1].min() for leg in self.legs))
         dy = self._vertical(root[1], low)
         root[1] += dy
