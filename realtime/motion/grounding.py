@@ -140,23 +140,29 @@ def axis_angle_matrix(axis: np.ndarray, angle: float) -> np.ndarray:
     )
 
 
-def _norm(v: np.ndarray) -> float:
+_Vec = list[float]
+
+
+def _norm(v) -> float:
     return math.sqrt(float(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]))
 
 
-def _cross(u: np.ndarray, v: np.ndarray) -> np.ndarray:
-    return np.array(
-        [u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0]]
-    )
+def _sub(u, v) -> _Vec:
+    return [u[0] - v[0], u[1] - v[1], u[2] - v[2]]
 
 
-def _unit(v: np.ndarray) -> np.ndarray:
+def _cross(u, v) -> _Vec:
+    return [u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0]]
+
+
+def _unit(v) -> _Vec:
     n = _norm(v)
-    return v / n if n > 1e-12 else v
+    return [v[0] / n, v[1] / n, v[2] / n] if n > 1e-12 else list(v)
 
 
-def _angle(u: np.ndarray, v: np.ndarray) -> float:
-    return math.acos(max(-1.0, min(1.0, float(np.dot(_unit(u), _unit(v))))))
+def _angle(u, v) -> float:
+    a, b = _unit(u), _unit(v)
+    return math.acos(max(-1.0, min(1.0, a[0] * b[0] + a[1] * b[1] + a[2] * b[2])))
 
 
 def two_bone_ik(
@@ -165,21 +171,23 @@ def two_bone_ik(
     """World rotations (about ``a``, about ``b``) that move the chain a-b-c so that c reaches
     ``t`` (as near as the bone lengths allow), keeping the bend plane; ``bend_axis`` is used
     when the chain is straight. The upper bone's new global rotation is ``ra @ G_a``, the
-    lower one's ``ra @ rb @ G_b``."""
-    lab, lcb = _norm(b - a), _norm(c - b)
-    lat = min(max(_norm(t - a), 1e-6), (lab + lcb) * 0.9999)
-    ac_ab_0 = _angle(c - a, b - a)
-    ba_bc_0 = _angle(a - b, c - b)
-    ac_at_0 = _angle(c - a, t - a)
+    lower one's ``ra @ rb @ G_b``. Scalar arithmetic (twice per frame on the live path)."""
+    a, b, c, t = (x.tolist() for x in (a, b, c, t))
+    ab, cb, ca, ta = _sub(b, a), _sub(c, b), _sub(c, a), _sub(t, a)
+    lab, lcb = _norm(ab), _norm(cb)
+    lat = min(max(_norm(ta), 1e-6), (lab + lcb) * 0.9999)
+    ac_ab_0 = _angle(ca, ab)
+    ba_bc_0 = _angle(_sub(a, b), cb)
+    ac_at_0 = _angle(ca, ta)
     cos1 = (lcb * lcb - lab * lab - lat * lat) / (-2 * lab * lat)
     cos2 = (lat * lat - lab * lab - lcb * lcb) / (-2 * lab * lcb)
     ac_ab_1 = math.acos(max(-1.0, min(1.0, cos1)))
     ba_bc_1 = math.acos(max(-1.0, min(1.0, cos2)))
-    axis0 = _cross(c - a, b - a)
-    axis0 = _unit(axis0) if _norm(axis0) > 1e-9 else _unit(bend_axis)
+    axis0 = _cross(ca, ab)
+    axis0 = _unit(axis0) if _norm(axis0) > 1e-9 else _unit(bend_axis.tolist())
     r0 = axis_angle_matrix(axis0, ac_ab_1 - ac_ab_0)
     rb = axis_angle_matrix(axis0, ba_bc_1 - ba_bc_0)
-    axis1 = _cross(c - a, t - a)
+    axis1 = _cross(ca, ta)
     r2 = axis_angle_matrix(_unit(axis1), ac_at_0) if _norm(axis1) > 1e-12 else np.eye(3)
     return r2 @ r0, rb
 
@@ -236,8 +244,9 @@ class LegFK:
 _AX = {"X": 0, "Y": 1, "Z": 2}
 
 
-def _euler_one(r: np.ndarray, order: str) -> np.ndarray:
-    """:func:`~.kinematics.matrix_to_euler` of one matrix, in scalar arithmetic."""
+def _euler_one(r: np.ndarray, order: str) -> list[float]:
+    """:func:`~.kinematics.matrix_to_euler` of one matrix, in scalar arithmetic
+    (degrees, as a list)."""
     m = r.tolist()
     i, j, k = (_AX[c] for c in order)
     sign = 1.0 if (j - i) % 3 == 1 else -1.0
@@ -246,21 +255,22 @@ def _euler_one(r: np.ndarray, order: str) -> np.ndarray:
         a, c = math.atan2(sign * m[k][j], m[j][j]), 0.0
     else:
         a, c = math.atan2(-sign * m[j][k], m[k][k]), math.atan2(-sign * m[i][j], m[i][i])
-    return np.degrees(np.array([a, b, c]))
+    return [math.degrees(a), math.degrees(b), math.degrees(c)]
 
 
 def nearest_euler(r: np.ndarray, order: str, prev: np.ndarray) -> np.ndarray:
     """Euler angles (3,) of rotation ``r`` in ``order``, on the branch (of the two
-    Tait-Bryan solutions, each +-360) nearest the angles ``prev``."""
+    Tait-Bryan solutions, each +-360) nearest the angles ``prev``. Scalar arithmetic:
+    it runs three times per leg and frame on the live path."""
     e = _euler_one(r, order)
-    alt = np.array([e[0] + 180.0, 180.0 - e[1], e[2] + 180.0])
+    q = [float(x) for x in prev]
     best, cost = e, math.inf
-    for cand in (e, alt):
-        c = cand + 360.0 * np.round((prev - cand) / 360.0)
-        d = float(np.abs(c - prev).sum())
+    for cand in (e, [e[0] + 180.0, 180.0 - e[1], e[2] + 180.0]):
+        c = [x + 360.0 * round((p - x) / 360.0) for x, p in zip(cand, q, strict=True)]
+        d = abs(c[0] - q[0]) + abs(c[1] - q[1]) + abs(c[2] - q[2])
         if d < cost:
             best, cost = c, d
-    return best
+    return np.array(best)
 
 
 @dataclass
