@@ -34,6 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
+from learn2dance.realtime.audio.delay_ring import MAX_BLOCK, DelayRing
 from learn2dance.realtime.errors import AudioError, ParameterError
 
 Block = tuple[int, np.ndarray]
@@ -171,6 +172,18 @@ def resolve_device(device: str | int | None, kind: str = "input") -> int | None:
     return (exact or matches)[0]
 
 
+def mix_mono(indata: np.ndarray, m: np.ndarray) -> None:
+    """The channels of ``indata`` (frames, channels) averaged into ``m`` (frames,), in
+    place: for the audio callback (``np.mean(axis=1, out=m)`` allocates an iteration
+    buffer, 32 KiB at 2048 frames)."""
+    m[:] = indata[:, 0]
+    ch = indata.shape[1]
+    if ch > 1:
+        for c in range(1, ch):
+            np.add(m, indata[:, c], out=m)
+        np.multiply(m, 1.0 / ch, out=m)
+
+
 class SoundcardSource(AudioSource):
     """Live input from a sound card through sounddevice (PortAudio).
 
@@ -183,6 +196,18 @@ class SoundcardSource(AudioSource):
     ring_seconds : ring-buffer capacity in seconds of audio
     stall_timeout_s : no samples for this long while running = a stalled / vanished device
     reconnect : reopen a stalled device (up to ``max_reconnects`` times) instead of raising
+    pass_through : broadcast mode (``l2d live --pass-through``): open ONE full-duplex
+        stream (input and output in the same callback, so one clock: nothing drifts) and
+        play the input, mixed to mono, to ``pass_through_device`` (None: the input
+        device), delayed so that it is *heard* :meth:`set_lead` seconds after it was
+        captured, as the engine's delayed poses are: the callback copies the input into
+        the engine's ring and into a preallocated :class:`DelayRing` of ``lead_s -
+        output latency`` samples (the stream's reported output latency; silence until it
+        fills), whose output it writes to the device. Rule: a pose stamped ``t`` leaves
+        the engine when it has read the audio up to ``t + lead_s``, i.e. ``lead_s`` +
+        the input latency after ``t`` was captured; the sound of ``t`` leaves the
+        callback ``ring delay`` + the input latency after its capture and is heard the
+        output latency later; the input latency is on both sides.
     """
 
     is_live = True
@@ -198,6 +223,8 @@ class SoundcardSource(AudioSource):
         stall_timeout_s: float = 2.0,
         reconnect: bool = True,
         max_reconnects: int = 5,
+        pass_through: bool = False,
+        pass_through_device: str | int | None = None,
     ) -> None:
         if block_size < 16 or block_size > 16384:
             raise ParameterError(f"block_size must be in 16..16384 samples, got {block_size}")
@@ -213,7 +240,7 @@ class SoundcardSource(AudioSource):
         cap = max(int(ring_seconds * sample_rate), 4 * self.block_size)
         self._ring = RingBuffer(cap)
         # callback scratch: preallocated for the largest block PortAudio may hand us
-        self._mono = np.zeros(16384, dtype=np.float32)
+        self._mono = np.zeros(MAX_BLOCK, dtype=np.float32)
         self._stream = None
         self._next_sample = 0
         self._error: BaseException | None = None
@@ -223,6 +250,27 @@ class SoundcardSource(AudioSource):
         self.blocks_read = 0
         self._last_data_wall = 0.0
         self.name = str(device)
+        self.pass_through = bool(pass_through)
+        self.pass_through_device = pass_through_device
+        self.lead_s = 0.0
+        self._delay: DelayRing | None = None  # the pass-through ring (set_lead)
+        self._pt_out = np.zeros(MAX_BLOCK, dtype=np.float32)  # callback scratch
+        self.pt_name = ""
+        self.pt_latency = (0.0, 0.0)  # the duplex stream's (input, output) latency, s
+        self.output_underflows = 0  # PortAudio flags seen by the duplex callback
+        self.input_overflows = 0
+        if self.pass_through:
+            self.set_lead(0.0)
+
+    def set_lead(self, lead_s: float) -> None:
+        """Broadcast mode: the pass-through is heard ``lead_s`` after its capture (see
+        the class docstring); before :meth:`start`. No effect without ``pass_through``."""
+        if not 0 <= lead_s <= 120:
+            raise ParameterError(f"lead_s must be in 0..120 s, got {lead_s}")
+        if not self.pass_through:
+            return
+        self.lead_s = float(lead_s)
+        self._delay = DelayRing(int(round(self.lead_s * self.sample_rate)))
 
     # the real-time callback: copy, count, never raise
     def _callback(self, indata, frames, time_info, status) -> None:  # noqa: ANN001
@@ -230,14 +278,59 @@ class SoundcardSource(AudioSource):
             if status:
                 self.status_flags += 1
             m = self._mono[:frames]
-            if indata.shape[1] == 1:
-                m[:] = indata[:, 0]
-            else:
-                np.mean(indata, axis=1, out=m)
+            mix_mono(indata, m)
             self._ring.write(m)
         except BaseException as e:  # noqa: BLE001 - must never propagate into PortAudio
             self.callback_errors += 1
             self._error = e
+
+    # the full-duplex callback (pass-through): the same, and the delayed mono to outdata
+    def _duplex_callback(self, indata, outdata, frames, time_info, status) -> None:  # noqa: ANN001
+        try:
+            if status:
+                self.status_flags += 1
+                if status.output_underflow:
+                    self.output_underflows += 1
+                if status.input_overflow:
+                    self.input_overflows += 1
+            m = self._mono[:frames]
+            mix_mono(indata, m)
+            self._ring.write(m)
+            o = self._pt_out[:frames]
+            self._delay.process(m, o)
+            outdata[:] = o[:, None]
+        except BaseException as e:  # noqa: BLE001 - must never propagate into PortAudio
+            outdata.fill(0)
+            self.callback_errors += 1
+            self._error = e
+
+    def _duplex_stream(self, sd, idx: int | None, ch: int):  # noqa: ANN001, ANN202
+        """The pass-through's full-duplex stream (opened, not started), its ring delay
+        set from the stream's reported output latency."""
+        spec = self.pass_through_device
+        out = resolve_device(self.device if spec in (None, "") else spec, "output")
+        oinfo = (
+            sd.query_devices(out, "output") if out is not None else sd.query_devices(kind="output")
+        )
+        och = min(2, int(oinfo["max_output_channels"])) or 1
+        stream = sd.Stream(
+            device=(idx, out),
+            samplerate=self.sample_rate,
+            blocksize=self.block_size,
+            channels=(ch, och),
+            dtype="float32",
+            callback=self._duplex_callback,
+        )
+        self.pt_name = f"{oinfo['name']}"
+        self.pt_latency = (float(stream.latency[0]), float(stream.latency[1]))
+        ring = self._delay
+        ring.set_delay(
+            min(
+                ring.max_delay, max(0, round((self.lead_s - self.pt_latency[1]) * self.sample_rate))
+            )
+        )
+        ring.reset()
+        return stream
 
     def _open(self) -> None:
         import sounddevice as sd
@@ -251,14 +344,17 @@ class SoundcardSource(AudioSource):
             )
             self.name = f"{info['name']}"
             ch = min(self.channels, int(info["max_input_channels"])) or 1
-            self._stream = sd.InputStream(
-                device=idx,
-                samplerate=self.sample_rate,
-                blocksize=self.block_size,
-                channels=ch,
-                dtype="float32",
-                callback=self._callback,
-            )
+            if self.pass_through:
+                self._stream = self._duplex_stream(sd, idx, ch)
+            else:
+                self._stream = sd.InputStream(
+                    device=idx,
+                    samplerate=self.sample_rate,
+                    blocksize=self.block_size,
+                    channels=ch,
+                    dtype="float32",
+                    callback=self._callback,
+                )
             self._stream.start()
         except AudioError:
             raise
@@ -332,6 +428,23 @@ class SoundcardSource(AudioSource):
             "status_flags": self.status_flags,
             "callback_errors": self.callback_errors,
             "reconnects": self.reconnects,
+            **({"pass_through": self.pass_through_stats()} if self.pass_through else {}),
+        }
+
+    def pass_through_stats(self) -> dict:
+        """``--stats`` ``source.pass_through``: the output device, the ring's delay, the
+        duplex stream's reported latencies and the PortAudio under/overflow flags."""
+        d = self._delay
+        return {
+            "device": self.pt_name,
+            "lead_s": self.lead_s,
+            "delay_samples": d.delay if d is not None else 0,
+            "delay_s": round(d.delay / self.sample_rate, 6) if d is not None else 0.0,
+            "input_latency_ms": round(self.pt_latency[0] * 1e3, 2),
+            "output_latency_ms": round(self.pt_latency[1] * 1e3, 2),
+            "output_underflows": self.output_underflows,
+            "input_overflows": self.input_overflows,
+            "oversize_calls": d.oversize_calls if d is not None else 0,
         }
 
 
@@ -389,6 +502,11 @@ class ResampledSource(AudioSource):
         self._next = 0  # output sample counter of the next block
         self._inner_next = 0
         self.nonfinite_blocks = 0  #: device blocks with NaN / inf, zeroed before resampling
+
+    def set_lead(self, lead_s: float) -> None:
+        """The inner source's :meth:`SoundcardSource.set_lead` (the pass-through)."""
+        if hasattr(self.inner, "set_lead"):
+            self.inner.set_lead(lead_s)
 
     def start(self) -> None:
         self.inner.start()

@@ -155,6 +155,16 @@ def _add_input_options(p: argparse.ArgumentParser) -> None:
         "system default output)",
     )
     p.add_argument(
+        "--pass-through",
+        nargs="?",
+        const="input",
+        default=None,
+        metavar="DEVICE",
+        help="broadcast mode with a sound-card input (needs --delay-bars >= 1): also play "
+        "the input to DEVICE (an index or (part of) its name; 'input' or none: the input "
+        "device), delayed as the poses are, through one full-duplex stream (default: off)",
+    )
+    p.add_argument(
         "--samplerate",
         type=int,
         default=None,
@@ -446,7 +456,7 @@ def _run_show(args: argparse.Namespace) -> int:
     clock = open_clock(args, model)
     eng = Engine(model, sinks, cfg, block_size=args.block, clock=clock)
     if cfg.delay_bars and hasattr(src, "set_lead"):
-        src.set_lead(eng.delay_s)  # --play: the sound is delayed as the poses are
+        src.set_lead(eng.delay_s)  # --play / --pass-through: the sound is delayed as the poses
     ctl = start_control(args, eng)
     log_start(args, model, cfg, src, sinks)
     log.info("clock: %s", clock_text(args, clock, model))
@@ -491,6 +501,11 @@ def check_args(args: argparse.Namespace) -> None:
         raise ParameterError(f"--speed must be a finite number >= 0, got {args.speed}")
     if args.play and args.speed != 1:
         raise ParameterError(f"--play needs --speed 1 (real time), got --speed {args.speed:g}")
+    if getattr(args, "pass_through", None) is not None and args.delay_bars < 1:
+        raise ParameterError(
+            "--pass-through needs broadcast mode (--delay-bars 1 or more): without a delay "
+            "the input is heard directly"
+        )
     check_outputs(args)
     check_clock_args(args)
     inp = str(args.input)
@@ -530,6 +545,10 @@ def open_source(args: argparse.Namespace, model: Any) -> tuple[Any, str | None]:
     inp = str(args.input)
     p = Path(inp)
     if p.is_file():
+        if args.pass_through is not None:
+            raise ParameterError(
+                "--pass-through needs a sound-card --input (a file is played with --play)"
+            )
         src = FileSource(
             p,
             sample_rate=model.sample_rate,
@@ -561,7 +580,15 @@ def open_soundcard(args: argparse.Namespace, model: Any, device: str) -> Any:
     if args.channels < 1:
         raise ParameterError(f"--channels must be >= 1, got {args.channels}")
     dev_block = max(16, round(args.block * rate / model.sample_rate))
-    src = SoundcardSource(device, sample_rate=rate, block_size=dev_block, channels=args.channels)
+    pt = args.pass_through
+    src = SoundcardSource(
+        device,
+        sample_rate=rate,
+        block_size=dev_block,
+        channels=args.channels,
+        pass_through=pt is not None,
+        pass_through_device=None if pt in (None, "", "input") else _device(pt),
+    )
     if rate != model.sample_rate:
         src = ResampledSource(src, model.sample_rate, args.block)
     return src
