@@ -31,7 +31,6 @@ PENDING_SPLIT = frozenset(
     {
         "tests/benchmarks/bench_render.py::main",
         "tests/benchmarks/eval_beats.py::main",
-        "tests/benchmarks/eval_broadcast_sync.py::measure",
     }
 )
 

@@ -257,6 +257,13 @@ class SoundcardSource(AudioSource):
         self._pt_out = np.zeros(MAX_BLOCK, dtype=np.float32)  # callback scratch
         self.pt_name = ""
         self.pt_latency = (0.0, 0.0)  # the duplex stream's (input, output) latency, s
+        #: the latest duplex callback's (monotonic, stream time, ADC time, DAC time, the
+        #: samples before its first one since the stream opened)
+        self._pt_clock = np.zeros(5)
+        #: a full-duplex stream on the ALSA ``pulse`` plugin delivers nothing for ~2 s
+        #: after its first callbacks: its first block may take this much longer
+        self._grace_s = 4.0 if self.pass_through else 0.0
+        self._got_data = False
         self.output_underflows = 0  # PortAudio flags seen by the duplex callback
         self.input_overflows = 0
         if self.pass_through:
@@ -299,6 +306,12 @@ class SoundcardSource(AudioSource):
             o = self._pt_out[:frames]
             self._delay.process(m, o)
             outdata[:] = o[:, None]
+            c = self._pt_clock  # the latest callback's times (they date sample 0)
+            c[0] = time.monotonic()
+            c[1] = time_info.currentTime
+            c[2] = time_info.inputBufferAdcTime
+            c[3] = time_info.outputBufferDacTime
+            c[4] = self._delay.total_written - frames
         except BaseException as e:  # noqa: BLE001 - must never propagate into PortAudio
             outdata.fill(0)
             self.callback_errors += 1
@@ -330,6 +343,7 @@ class SoundcardSource(AudioSource):
             )
         )
         ring.reset()
+        self._pt_clock[:] = 0.0
         return stream
 
     def _open(self) -> None:
@@ -364,6 +378,7 @@ class SoundcardSource(AudioSource):
                 f"{self.channels} ch ({type(e).__name__}: {e})"
             ) from e
         self._last_data_wall = time.monotonic()
+        self._got_data = False
 
     def start(self) -> None:
         self._open()
@@ -391,11 +406,13 @@ class SoundcardSource(AudioSource):
                 self._next_sample += self.block_size
                 self.blocks_read += 1
                 self._last_data_wall = time.monotonic()
+                self._got_data = True
                 return start, out
             now = time.monotonic()
             stream = self._stream
             dead = stream is None or not stream.active
-            if dead or now - self._last_data_wall > self.stall_timeout_s:
+            limit = self.stall_timeout_s + (self._grace_s if not self._got_data else 0.0)
+            if dead or now - self._last_data_wall > limit:
                 self._handle_stall(dead)
                 continue
             time.sleep(min(0.002, self.block_size / self.sample_rate / 4))
@@ -445,6 +462,26 @@ class SoundcardSource(AudioSource):
             "output_underflows": self.output_underflows,
             "input_overflows": self.input_overflows,
             "oversize_calls": d.oversize_calls if d is not None else 0,
+            **self._pt_clock_stats(),
+        }
+
+    def _pt_clock_stats(self) -> dict:
+        """The latest callback's stream times as the monotonic times
+        (``time.monotonic()``, s) of sample 0 of the stream's input, extrapolated back
+        from its reported ADC time, and of the output's sample 0 (its DAC time), i.e.
+        PortAudio's view of the pass-through's timing in its steady state (None when the
+        host API reports no stream times); ``input_backlog_ms``: how long before the
+        callback its input was captured (the ALSA ``pulse`` plugin's start-up can leave
+        a lasting backlog, on the sound and the poses alike)."""
+        mono, now, adc, dac, n0 = (float(v) for v in self._pt_clock)
+        if not mono or not now:
+            return {"sample0_adc_monotonic": None, "sample0_dac_monotonic": None}
+        off, t0 = mono - now, n0 / self.sample_rate
+        return {
+            "sample0_adc_monotonic": round(adc + off - t0, 6) if adc else None,
+            "sample0_dac_monotonic": round(dac + off - t0, 6) if dac else None,
+            "input_backlog_ms": round((now - adc) * 1e3, 2) if adc else None,
+            "output_ahead_ms": round((dac - now) * 1e3, 2) if dac else None,
         }
 
 

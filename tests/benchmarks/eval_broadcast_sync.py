@@ -163,30 +163,7 @@ def measure(model: str, delay_bars: int, seconds: float, fps: float = 60.0) -> d
             line = recorder.stdout.readline()
             if not line.startswith("READY"):
                 raise RuntimeError(f"recorder failed: {recorder.stderr.read()[-2000:]}")
-            cmd = [
-                sys.executable,
-                "-m",
-                "learn2dance.realtime.cli.main",
-                "live",
-                model,
-                "--input",
-                str(wav),
-                "--speed",
-                "1",
-                "--play",
-                "--device-out",
-                "pulse",
-                "--delay-bars",
-                str(delay_bars),
-                "--osc",
-                f"127.0.0.1:{rx.port}",
-                "--fps",
-                str(fps),
-                "--headless",
-                "--quiet",
-                "--stats",
-                str(stats),
-            ]
+            cmd = live_command(model, wav, delay_bars, rx.port, fps, stats)
             live = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600)
             if live.returncode != 0:
                 raise RuntimeError(f"l2d live failed: {live.stderr[-2000:]}")
@@ -199,13 +176,53 @@ def measure(model: str, delay_bars: int, seconds: float, fps: float = 60.0) -> d
         meta = json.loads(Path(str(rec) + ".json").read_text())
         heard, dating = heard_times(np.load(str(rec) + ".npy"), meta)
     err = sync_errors(heard, clicks, rx.frames, fps)
+    return {
+        **error_figures(err, fps),
+        "delay_bars": delay_bars,
+        "delay_s": st["broadcast"]["delay_s"],
+        "clicks": int(len(clicks)),
+        "recorder": {**dating, "input_latency_ms": meta["latency"] * 1e3},
+        "source": st["source"],
+        "broadcast": st["broadcast"],
+        "pose_frames_received": len(rx.frames),
+    }
+
+
+def live_command(model: str, wav: Path, delay_bars: int, port: int, fps: float, stats: Path):
+    """``l2d live`` replaying ``wav`` with --play into the null sink, OSC to ``port``."""
+    return [
+        sys.executable,
+        "-m",
+        "learn2dance.realtime.cli.main",
+        "live",
+        model,
+        "--input",
+        str(wav),
+        "--speed",
+        "1",
+        "--play",
+        "--device-out",
+        "pulse",
+        "--delay-bars",
+        str(delay_bars),
+        "--osc",
+        f"127.0.0.1:{port}",
+        "--fps",
+        str(fps),
+        "--headless",
+        "--quiet",
+        "--stats",
+        str(stats),
+    ]
+
+
+def error_figures(err: np.ndarray, fps: float) -> dict:
+    """The sync errors (s) summarised: median, 90th percentile and max of |error| (ms),
+    the share within one frame."""
     a = np.abs(err)
     return {
         "fps": fps,
         "frame_ms": 1e3 / fps,
-        "delay_bars": delay_bars,
-        "delay_s": st["broadcast"]["delay_s"],
-        "clicks": int(len(clicks)),
         "clicks_matched": int(err.size),
         "sync_error_ms": {
             "median": float(np.median(err) * 1e3) if err.size else None,
@@ -213,10 +230,6 @@ def measure(model: str, delay_bars: int, seconds: float, fps: float = 60.0) -> d
             "max_abs": float(a.max() * 1e3) if err.size else None,
         },
         "within_one_frame": float(np.mean(a <= 1.0 / fps)) if err.size else None,
-        "recorder": {**dating, "input_latency_ms": meta["latency"] * 1e3},
-        "source": st["source"],
-        "broadcast": st["broadcast"],
-        "pose_frames_received": len(rx.frames),
     }
 
 

@@ -105,6 +105,10 @@ def _duplex_source(lead_s: float, channels: int = 2, block: int = 256) -> Soundc
     return src
 
 
+class _Times:
+    currentTime, inputBufferAdcTime, outputBufferDacTime = 100.0, 99.99, 100.05
+
+
 class _Flags:
     def __init__(self, under: bool = False, over: bool = False) -> None:
         self.output_underflow, self.input_overflow = under, over
@@ -121,7 +125,7 @@ def test_duplex_callback_feeds_the_engine_and_delays_the_output():
     for i in range(0, 8000, 256):
         blk = x[i : i + 256]
         out = np.full((blk.shape[0], 2), np.nan, np.float32)
-        src._duplex_callback(blk, out, blk.shape[0], None, _Flags(under=i == 512))
+        src._duplex_callback(blk, out, blk.shape[0], _Times(), _Flags(under=i == 512))
         played.append(out)
     y = np.concatenate(played)
     mono = x.mean(axis=1)
@@ -135,6 +139,9 @@ def test_duplex_callback_feeds_the_engine_and_delays_the_output():
     assert st["delay_samples"] == 800
     assert st["output_underflows"] == 1 and st["input_overflows"] == 0
     assert src.callback_errors == 0
+    # sample 0's capture and play on the monotonic clock, from the latest callback
+    assert st["sample0_dac_monotonic"] - st["sample0_adc_monotonic"] == pytest.approx(0.06)
+    assert st["input_backlog_ms"] == pytest.approx(10.0)
 
 
 def test_duplex_callback_does_not_allocate():
@@ -144,7 +151,7 @@ def test_duplex_callback_does_not_allocate():
     flags = _Flags()
 
     def call() -> None:
-        src._duplex_callback(ind, out, 2048, None, flags)
+        src._duplex_callback(ind, out, 2048, _Times(), flags)
         src._ring.clear()  # the engine reads it
 
     assert _peak_growth(call, 2000) < 2048
