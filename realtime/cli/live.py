@@ -206,7 +206,8 @@ def _add_decoder_options(p: argparse.ArgumentParser) -> None:
         metavar="L",
         help="broadcast mode, for shows where the audience hears the music through this "
         "system (--play) or a stream behind it: decode with fixed lag L (each figure is "
-        "chosen having heard its bar and L-1 more) and delay the audio of --play and every "
+        "chosen having heard its bar and L-1 more) and delay the audio of --play or "
+        "--pass-through and every "
         "pose output (window, OSC, VMC, recording) by the same time, L bars at the model's "
         "tempo x 1.5 plus the pose delay (in --stats 'broadcast'); OSC/VMC frames carry the "
         "delayed audio's time (default: 0 = off)",

@@ -44,42 +44,18 @@ from tests.benchmarks.eval_broadcast_sync import (
     error_figures,
     heard_times,
 )
-from tests.support.pulse import RECORDER, SINK, pulse_ready
+from tests.support.pulse import (
+    SINK,
+    SINK_B,
+    load_null_sink,
+    pulse_ready,
+    start_recorder,
+    unload_module,
+)
 
-SINK_B = "l2d_null2"
 #: seconds from starting ``l2d live`` to playing the clicks (model load, the duplex
 #: stream's start-up stall on the ALSA pulse plugin)
 SETTLE_S = 7.0
-
-
-def load_sink_b() -> str:
-    """Load the null sink B; returns the module index (for :func:`unload`)."""
-    r = subprocess.run(
-        ["pactl", "load-module", "module-null-sink", f"sink_name={SINK_B}"],
-        capture_output=True,
-        text=True,
-        check=True,
-    )
-    return r.stdout.strip()
-
-
-def unload(module: str) -> None:
-    subprocess.run(["pactl", "unload-module", module], capture_output=True)
-
-
-def start_recorder(source: str, sr: int, seconds: float, out: Path) -> subprocess.Popen:
-    """A recorder of the PulseAudio source ``source`` (running once it returns)."""
-    env = dict(os.environ, PULSE_SOURCE=source)
-    p = subprocess.Popen(
-        [sys.executable, "-c", RECORDER, str(sr), str(seconds), str(out)],
-        env=env,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    if not p.stdout.readline().startswith("READY"):
-        raise RuntimeError(f"recorder of {source} failed: {p.stderr.read()[-2000:]}")
-    return p
 
 
 def live_command(model: str, delay_bars: int, port: int, fps: float, stats: Path) -> list:
@@ -184,7 +160,9 @@ def measure(model: str, delay_bars: int, seconds: float, fps: float = 60.0) -> d
         "delay_s": st["broadcast"]["delay_s"],
         "clicks": int(clicks.size),
         "sound_delay_s_median": float(np.median(h - a)) if n else None,
+        "sound_delay_spread_ms": float(np.ptp(np.percentile(h - a, [10, 90])) * 1e3) if n else None,
         "pose_delay_s_median": float(np.median(p[ok] - a[ok])) if ok.any() else None,
+        "sync_errors_ms": [round(float(e) * 1e3, 2) for e in err],
         "recorder_a": dating_a,
         "recorder_b": dating_b,
         "source": st["source"],
@@ -208,7 +186,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"eval_passthrough_sync: {why}", file=sys.stderr)
         return 1
     runs, figs = {}, []
-    module = load_sink_b()
+    module = load_null_sink(SINK_B)
     try:
         for L in (int(x) for x in a.delay_bars.split(",")):
             r = runs[f"delay_{L}"] = measure(a.model, L, a.seconds)
@@ -232,7 +210,7 @@ def main(argv: list[str] | None = None) -> int:
                 record.figure(f"delay {L} bars: clicks measured", r["clicks_matched"]),
             ]
     finally:
-        unload(module)
+        unload_module(module)
     if a.json:
         record.write(
             a.json,

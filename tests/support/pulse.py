@@ -6,11 +6,16 @@ a stream)."""
 
 from __future__ import annotations
 
+import os
 import shutil
 import subprocess
+import sys
 import time
+from pathlib import Path
 
 SINK = "l2d_null"
+#: a second null sink (the pass-through's output in its tests), loaded by the tests
+SINK_B = "l2d_null2"
 
 #: child process: record the monitor for ARGV[2] s at ARGV[1] Hz into ARGV[3].npy, with
 #: every callback's (monotonic, wall, stream time, ADC time of its first sample, frames)
@@ -61,3 +66,35 @@ def pulse_ready() -> str | None:
     if "pulse" not in names:
         return f"PortAudio has no 'pulse' device (devices: {names})"
     return None
+
+
+def load_null_sink(name: str) -> str:
+    """Load a null sink ``name``; returns the module index (for :func:`unload_module`)."""
+    r = subprocess.run(
+        ["pactl", "load-module", "module-null-sink", f"sink_name={name}"],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    return r.stdout.strip()
+
+
+def unload_module(module: str) -> None:
+    subprocess.run(["pactl", "unload-module", module], capture_output=True)
+
+
+def start_recorder(source: str, sr: int, seconds: float, out: Path) -> subprocess.Popen:
+    """A :data:`RECORDER` process of the PulseAudio source ``source`` (recording once this
+    returns): ``out``.npy and ``out``.json when it ends."""
+    env = dict(os.environ, PULSE_SOURCE=source)
+    p = subprocess.Popen(
+        [sys.executable, "-c", RECORDER, str(sr), str(seconds), str(out)],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    if not p.stdout.readline().startswith("READY"):
+        p.kill()
+        raise RuntimeError(f"recorder of {source} failed: {p.stderr.read()[-2000:]}")
+    return p

@@ -1,0 +1,44 @@
+"""Real-device test of the broadcast pass-through (``l2d live --input pulse --pass-through
+--delay-bars 1``): a click track played into the null sink ``l2d_null`` is recorded by the
+engine, passed through one full-duplex stream to a second null sink ``l2d_null2`` (loaded
+here), heard there ``delay_s`` later at a constant delay, and the OSC pose frames arrive
+within one frame of it (``tests/benchmarks/eval_passthrough_sync.py`` does the
+measurement; CI: ``.ci/test`` loads ``l2d_null``)."""
+
+from __future__ import annotations
+
+import pytest
+
+from tests.support.pulse import SINK_B, load_null_sink, pulse_ready, unload_module
+
+pytestmark = [pytest.mark.audio, pytest.mark.osc, pytest.mark.slow]
+
+
+def test_passed_through_sound_and_poses_within_one_frame(tmp_path):
+    why = pulse_ready()
+    if why:
+        pytest.skip(why)
+    from learn2dance.realtime.cli.main import main
+    from tests.benchmarks.eval_passthrough_sync import measure
+
+    corpus, model = tmp_path / "corpus", tmp_path / "model"
+    assert main(["corpus", "demo", str(corpus), "--pieces", "2"]) == 0
+    fast = ["--iter", "3", "--states", "3", "--mix", "1", "--k-max", "4"]
+    assert main(["train", str(corpus), "-o", str(model), *fast]) == 0
+    module = load_null_sink(SINK_B)
+    try:
+        r = measure(str(model), delay_bars=1, seconds=10.0)
+    finally:
+        unload_module(module)
+    assert r["clicks_matched"] >= 12, r
+    pt = r["source"]["pass_through"]
+    assert r["source"]["callback_errors"] == 0 and r["source"]["reconnects"] == 0, r
+    assert pt["lead_s"] == pytest.approx(r["broadcast"]["delay_s"], abs=1e-3)
+    # the ring's delay is the broadcast delay less the output latency
+    assert pt["delay_s"] == pytest.approx(pt["lead_s"] - pt["output_latency_ms"] / 1e3, abs=1e-3)
+    # one clock: the sound's delay does not wander (no bursts, no drift)
+    assert r["sound_delay_spread_ms"] <= 10.0, r
+    assert abs(r["sound_delay_s_median"] - pt["lead_s"]) <= 0.2, r
+    frame_ms = r["frame_ms"]
+    assert abs(r["sync_error_ms"]["median"]) <= frame_ms, r
+    assert r["within_one_frame"] >= 0.8, r
