@@ -39,6 +39,14 @@ from learn2dance.realtime.errors import AudioError, ParameterError
 
 Block = tuple[int, np.ndarray]
 
+#: the output latency the pass-through asks for (s): a deep output buffer rides out a
+#: late callback on a loaded machine (an output underflow), and costs nothing in sync,
+#: since the ring's delay is shortened by the output latency the stream reports
+PASS_THROUGH_OUTPUT_LATENCY_S = 0.2
+#: the pass-through's delay is calibrated on the output lead reported from this much
+#: audio on (s; after the ALSA pulse plugin's start-up stall)
+CALIBRATE_FROM_S = 1.0
+
 
 class RingBuffer:
     """Single-producer single-consumer float32 ring of ``capacity`` samples.
@@ -260,6 +268,8 @@ class SoundcardSource(AudioSource):
         #: the latest duplex callback's (monotonic, stream time, ADC time, DAC time, the
         #: samples before its first one since the stream opened)
         self._pt_clock = np.zeros(5)
+        self._pt_cal = np.zeros(2)  # the output leads measured: sum, count (_calibrate)
+        self._calibrating = False
         #: a full-duplex stream on the ALSA ``pulse`` plugin delivers nothing for ~2 s
         #: after its first callbacks: its first block may take this much longer
         self._grace_s = 4.0 if self.pass_through else 0.0
@@ -303,6 +313,8 @@ class SoundcardSource(AudioSource):
             m = self._mono[:frames]
             mix_mono(indata, m)
             self._ring.write(m)
+            if self._calibrating:
+                self._calibrate(time_info, frames)
             o = self._pt_out[:frames]
             self._delay.process(m, o)
             outdata[:] = o[:, None]
@@ -316,6 +328,27 @@ class SoundcardSource(AudioSource):
             outdata.fill(0)
             self.callback_errors += 1
             self._error = e
+
+    def _calibrate(self, time_info, frames: int) -> None:  # noqa: ANN001
+        """In the callback, while the pass-through still plays the ring's initial
+        silence (where a change of its delay is not heard): the ring's delay from the
+        output's lead PortAudio reports in each callback (DAC time - stream time),
+        averaged over the callbacks from :data:`CALIBRATE_FROM_S` of audio on (after the
+        ALSA ``pulse`` plugin's start-up), instead of the stream's reported latency."""
+        d, cal = self._delay, self._pt_cal
+        w = d.total_written
+        ahead = time_info.outputBufferDacTime - time_info.currentTime
+        if w + 2 * frames > d.delay or not 0.0 < ahead < 2.0:
+            self._calibrating = w + 2 * frames <= d.delay  # past the silence: frozen
+            return
+        if w < CALIBRATE_FROM_S * self.sample_rate:
+            return
+        cal[0] += ahead
+        cal[1] += 1.0
+        new = int(round((self.lead_s - cal[0] / cal[1]) * self.sample_rate))
+        new = min(d.max_delay, max(0, new))
+        if w + 2 * frames <= new:
+            d.delay = new
 
     def _duplex_stream(self, sd, idx: int | None, ch: int):  # noqa: ANN001, ANN202
         """The pass-through's full-duplex stream (opened, not started), its ring delay
@@ -332,6 +365,10 @@ class SoundcardSource(AudioSource):
             blocksize=self.block_size,
             channels=(ch, och),
             dtype="float32",
+            latency=(
+                "high",
+                max(PASS_THROUGH_OUTPUT_LATENCY_S, 4 * self.block_size / self.sample_rate),
+            ),
             callback=self._duplex_callback,
         )
         self.pt_name = f"{oinfo['name']}"
@@ -344,6 +381,8 @@ class SoundcardSource(AudioSource):
         )
         ring.reset()
         self._pt_clock[:] = 0.0
+        self._pt_cal[:] = 0.0
+        self._calibrating = True
         return stream
 
     def _open(self) -> None:
@@ -462,6 +501,10 @@ class SoundcardSource(AudioSource):
             "output_underflows": self.output_underflows,
             "input_overflows": self.input_overflows,
             "oversize_calls": d.oversize_calls if d is not None else 0,
+            "calibrated_output_ms": round(self._pt_cal[0] / self._pt_cal[1] * 1e3, 2)
+            if self._pt_cal[1]
+            else None,
+            "calibration_callbacks": int(self._pt_cal[1]),
             **self._pt_clock_stats(),
         }
 

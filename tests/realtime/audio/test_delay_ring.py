@@ -179,3 +179,25 @@ def test_input_callback_does_not_allocate():
         np.stack([np.ones(2048), np.zeros(2048)], axis=1).astype(np.float32), 2048, None, _Flags()
     )
     assert src._ring.read_into(got) and np.all(got == 0.5)
+
+
+def test_duplex_delay_calibrated_on_the_reported_output_lead_during_the_silence():
+    src = SoundcardSource("none", sample_rate=8000, block_size=256, pass_through=True)
+    src.set_lead(2.0)
+    src._delay.set_delay(16000 - 560)  # as opened: the lead less the reported latency
+    src._calibrating = True
+    times = _Times()  # DAC time - stream time = 50 ms
+    rng = np.random.default_rng(2)
+    x = rng.uniform(-1, 1, (40192, 1)).astype(np.float32)
+    played = []
+    for i in range(0, 40192, 256):
+        out = np.zeros((256, 2), np.float32)
+        src._duplex_callback(x[i : i + 256], out, 256, times, _Flags())
+        played.append(out[:, 0])
+    y = np.concatenate(played)
+    d = 16000 - 400  # the lead less the 50 ms measured
+    st = src.stats()["pass_through"]
+    assert st["delay_samples"] == d and st["calibrated_output_ms"] == pytest.approx(50.0)
+    assert st["calibration_callbacks"] > 10 and not src._calibrating
+    assert np.all(y[:d] == 0.0)
+    np.testing.assert_array_equal(y[d:], x[: x.shape[0] - d, 0])
