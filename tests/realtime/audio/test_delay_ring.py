@@ -74,9 +74,10 @@ def test_oversize_call_is_silence_and_counted():
 
 def _peak_growth(fn, calls: int) -> int:
     """Bytes the traced peak rises above the start while ``fn`` runs ``calls`` times."""
-    fn()  # warm up (first-call caches)
     tracemalloc.start()
     try:
+        for _ in range(200):  # warm up, traced (one-time caches; the lead is followed after 1 s)
+            fn()
         base, _ = tracemalloc.get_traced_memory()
         tracemalloc.reset_peak()
         for _ in range(calls):
