@@ -43,13 +43,9 @@ Block = tuple[int, np.ndarray]
 #: late callback on a loaded machine (an output underflow), and costs nothing in sync,
 #: since the ring's delay is shortened by the output latency the stream reports
 PASS_THROUGH_OUTPUT_LATENCY_S = 0.2
-#: the pass-through's delay follows the output lead PortAudio reports from this much
+#: the pass-through's delay is calibrated on the output lead reported from this much
 #: audio on (s; after the ALSA pulse plugin's start-up stall)
 CALIBRATE_FROM_S = 1.0
-#: once the sound plays, the pass-through's delay moves when it is this far off (s) ...
-SLIP_DEADBAND_S = 0.0005
-#: ... by at most this many samples a callback
-MAX_SLIP = 2
 
 
 class RingBuffer:
@@ -209,7 +205,7 @@ class SoundcardSource(AudioSource):
     stall_timeout_s : no samples for this long while running = a stalled / vanished device
     reconnect : reopen a stalled device (up to ``max_reconnects`` times) instead of raising
     pass_through : broadcast mode (``l2d live --pass-through``): open ONE full-duplex
-        stream (input and output in the same callback, so one clock: nothing drifts) and
+        stream (input and output in the same callback, paced together) and
         play the input, mixed to mono, to ``pass_through_device`` (None: the input
         device), delayed so that it is *heard* :meth:`set_lead` seconds after it was
         captured, as the engine's delayed poses are: the callback copies the input into
@@ -272,8 +268,7 @@ class SoundcardSource(AudioSource):
         #: the latest duplex callback's (monotonic, stream time, ADC time, DAC time, the
         #: samples before its first one since the stream opened)
         self._pt_clock = np.zeros(5)
-        #: the output lead (smoothed, s), callbacks measured, samples slipped (_calibrate)
-        self._pt_cal = np.zeros(3)
+        self._pt_cal = np.zeros(2)  # the output leads measured: sum, count (_calibrate)
         self._calibrating = False
         #: a full-duplex stream on the ALSA ``pulse`` plugin delivers nothing for ~2 s
         #: after its first callbacks: its first block may take this much longer
@@ -335,29 +330,25 @@ class SoundcardSource(AudioSource):
             self._error = e
 
     def _calibrate(self, time_info, frames: int) -> None:  # noqa: ANN001
-        """In the callback: keep the sound heard ``lead_s`` after its capture, i.e. the
-        ring's delay D = ``lead_s`` - the output's lead, with the lead PortAudio reports
-        in each callback (DAC time - stream time), smoothed (time constant ~20
-        callbacks), from :data:`CALIBRATE_FROM_S` of audio on (after the ALSA ``pulse``
-        plugin's start-up). While the ring still plays its initial silence D jumps to its
-        target (not heard); after, it moves by at most :data:`MAX_SLIP` samples a
-        callback once it is :data:`SLIP_DEADBAND_S` off (a skipped or repeated sample: the
-        ALSA ``pulse`` plugin's capture and playback run on two clocks, ~2 ms/s apart)."""
+        """In the callback, while the pass-through still plays the ring's initial
+        silence (where a change of its delay is not heard): the ring's delay from the
+        output's lead PortAudio reports in each callback (DAC time - stream time),
+        averaged over the callbacks from :data:`CALIBRATE_FROM_S` of audio on (after the
+        ALSA ``pulse`` plugin's start-up), instead of the stream's reported latency."""
         d, cal = self._delay, self._pt_cal
         w = d.total_written
         ahead = time_info.outputBufferDacTime - time_info.currentTime
-        if not 0.0 < ahead < 2.0 or w < CALIBRATE_FROM_S * self.sample_rate:
+        if w + 2 * frames > d.delay or not 0.0 < ahead < 2.0:
+            self._calibrating = w + 2 * frames <= d.delay  # past the silence: frozen
             return
+        if w < CALIBRATE_FROM_S * self.sample_rate:
+            return
+        cal[0] += ahead
         cal[1] += 1.0
-        cal[0] = ahead if cal[1] == 1.0 else cal[0] + 0.05 * (ahead - cal[0])
-        target = min(d.max_delay, max(0, int(round((self.lead_s - cal[0]) * self.sample_rate))))
-        diff = target - d.delay
-        if w + 2 * frames <= min(target, d.delay):  # still silence: not heard
-            d.delay = target
-        elif abs(diff) > SLIP_DEADBAND_S * self.sample_rate:
-            step = max(-MAX_SLIP, min(MAX_SLIP, diff))
-            d.delay += step
-            cal[2] += abs(step)
+        new = int(round((self.lead_s - cal[0] / cal[1]) * self.sample_rate))
+        new = min(d.max_delay, max(0, new))
+        if w + 2 * frames <= new:
+            d.delay = new
 
     def _duplex_stream(self, sd, idx: int | None, ch: int):  # noqa: ANN001, ANN202
         """The pass-through's full-duplex stream (opened, not started), its ring delay
@@ -510,9 +501,10 @@ class SoundcardSource(AudioSource):
             "output_underflows": self.output_underflows,
             "input_overflows": self.input_overflows,
             "oversize_calls": d.oversize_calls if d is not None else 0,
-            "output_lead_ms": round(self._pt_cal[0] * 1e3, 2) if self._pt_cal[1] else None,
-            "lead_callbacks": int(self._pt_cal[1]),
-            "slipped_samples": int(self._pt_cal[2]),
+            "calibrated_output_ms": round(self._pt_cal[0] / self._pt_cal[1] * 1e3, 2)
+            if self._pt_cal[1]
+            else None,
+            "calibration_callbacks": int(self._pt_cal[1]),
             **self._pt_clock_stats(),
         }
 

@@ -147,7 +147,7 @@ def test_duplex_callback_feeds_the_engine_and_delays_the_output():
 
 def test_duplex_callback_does_not_allocate():
     src = _duplex_source(0.5, channels=2, block=2048)  # a mono temporary: 8 KiB
-    src._calibrating = True  # the delay follows the output lead, as on a device
+    src._calibrating = True  # the delay calibrated on the output lead, as on a device
     ind = np.ones((2048, 2), np.float32)
     out = np.zeros((2048, 2), np.float32)
     flags = _Flags()
@@ -199,42 +199,7 @@ def test_duplex_delay_calibrated_on_the_reported_output_lead_during_the_silence(
     y = np.concatenate(played)
     d = 16000 - 400  # the lead less the 50 ms measured
     st = src.stats()["pass_through"]
-    assert st["delay_samples"] == d and st["output_lead_ms"] == pytest.approx(50.0)
-    assert st["lead_callbacks"] > 10 and st["slipped_samples"] == 0
+    assert st["delay_samples"] == d and st["calibrated_output_ms"] == pytest.approx(50.0)
+    assert st["calibration_callbacks"] > 10 and not src._calibrating
     assert np.all(y[:d] == 0.0)
     np.testing.assert_array_equal(y[d:], x[: x.shape[0] - d, 0])
-
-
-class _DriftingTimes:
-    """An output lead that shrinks by 2 ms per second of audio (two clocks)."""
-
-    def __init__(self, sr: int) -> None:
-        self.sr, self.n = sr, 0
-        self.currentTime = 100.0
-        self.inputBufferAdcTime = 99.99
-
-    @property
-    def outputBufferDacTime(self) -> float:
-        return self.currentTime + 0.05 - 0.002 * self.n / self.sr
-
-
-def test_duplex_delay_follows_a_drifting_output_lead_by_bounded_slips():
-    sr = 8000
-    src = SoundcardSource("none", sample_rate=sr, block_size=256, pass_through=True)
-    src.set_lead(2.0)
-    src._delay.set_delay(16000 - 400)
-    src._calibrating = True
-    times = _DriftingTimes(sr)
-    x = np.ones((256, 1), np.float32)
-    out = np.zeros((256, 2), np.float32)
-    delays = []
-    for _ in range(int(12 * sr / 256)):  # 12 s: the lead shrinks by 24 ms
-        src._duplex_callback(x, out, 256, times, _Flags())
-        times.n += 256
-        delays.append(src._delay.delay)
-    steps = np.abs(np.diff(delays[int(3 * sr / 256) :]))  # after the silence
-    assert steps.max() <= 2  # bounded slips
-    # the heard delay D + the lead stays at lead_s within the deadband and the smoothing
-    lead_now = 0.05 - 0.002 * times.n / sr
-    assert abs(delays[-1] / sr + lead_now - 2.0) < 0.002
-    assert src.stats()["pass_through"]["slipped_samples"] > 0

@@ -34,9 +34,9 @@ def test_passed_through_sound_and_poses_within_one_frame(tmp_path):
     pt = r["source"]["pass_through"]
     assert r["source"]["callback_errors"] == 0 and r["source"]["reconnects"] == 0, r
     assert pt["lead_s"] == pytest.approx(r["broadcast"]["delay_s"], abs=1e-3)
-    # the ring's delay: the broadcast delay less the output lead PortAudio reports (at the end)
-    lead = pt["output_lead_ms"] or pt["output_latency_ms"]
-    assert pt["delay_s"] == pytest.approx(pt["lead_s"] - lead / 1e3, abs=2e-3)
+    # the ring's delay: the broadcast delay less the output lead PortAudio reports
+    lead = pt["calibrated_output_ms"] or pt["output_latency_ms"]
+    assert pt["delay_s"] == pytest.approx(pt["lead_s"] - lead / 1e3, abs=1e-3)
     # one clock: the sound's delay does not wander (no bursts, no drift)
     assert r["sound_delay_spread_ms"] <= 10.0, r
     assert abs(r["sound_delay_s_median"] - pt["lead_s"]) <= 0.2, r
