@@ -473,3 +473,12 @@ def test_demo_try_next_keeps_the_run_options():
     # a look-ahead run suggests the live one to compare with
     line = demo_compare_line(parse(["demo", "--out", "d", "--lookahead", "4"]))
     assert "l2d demo --out d --headless" in line and "--lookahead" not in line.split("#")[0]
+
+
+def test_pass_through_needs_broadcast_mode_and_a_sound_card(tiny, capsys):
+    model, clip = tiny
+    assert main(["live", str(model), "--input", "default", "--pass-through", "--quiet"]) == 1
+    assert "--pass-through needs broadcast mode (--delay-bars 1" in capsys.readouterr().err
+    file_in = ["live", str(model), "--input", str(clip), "--delay-bars", "1", "--quiet"]
+    assert main(file_in + ["--pass-through"]) == 1
+    assert "--pass-through needs a sound-card --input" in capsys.readouterr().err
