@@ -27,11 +27,7 @@ MAX_FUNCTION_LINES = 80
 #: functions still over the limit, ``"path::name"``, while their split is under way on
 #: another branch. The length test only reports them; the stale-entry test fails once one
 #: is short enough (or gone), so remove each entry when its split is merged.
-PENDING_SPLIT = frozenset(
-    {
-        "tests/benchmarks/eval_broadcast_sync.py::measure",
-    }
-)
+PENDING_SPLIT: frozenset[str] = frozenset()
 
 
 def function_lines(node: ast.FunctionDef | ast.AsyncFunctionDef) -> int:

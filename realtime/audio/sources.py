@@ -34,9 +34,18 @@ from pathlib import Path
 
 import numpy as np
 
+from learn2dance.realtime.audio.delay_ring import MAX_BLOCK, DelayRing
 from learn2dance.realtime.errors import AudioError, ParameterError
 
 Block = tuple[int, np.ndarray]
+
+#: the output latency the pass-through asks for (s): a deep output buffer rides out a
+#: late callback on a loaded machine (an output underflow), and costs nothing in sync,
+#: since the ring's delay is shortened by the output latency the stream reports
+PASS_THROUGH_OUTPUT_LATENCY_S = 0.2
+#: the pass-through's delay is calibrated on the output lead reported from this much
+#: audio on (s; after the ALSA pulse plugin's start-up stall)
+CALIBRATE_FROM_S = 1.0
 
 
 class RingBuffer:
@@ -171,6 +180,18 @@ def resolve_device(device: str | int | None, kind: str = "input") -> int | None:
     return (exact or matches)[0]
 
 
+def mix_mono(indata: np.ndarray, m: np.ndarray) -> None:
+    """The channels of ``indata`` (frames, channels) averaged into ``m`` (frames,), in
+    place: for the audio callback (``np.mean(axis=1, out=m)`` allocates an iteration
+    buffer, 32 KiB at 2048 frames)."""
+    m[:] = indata[:, 0]
+    ch = indata.shape[1]
+    if ch > 1:
+        for c in range(1, ch):
+            np.add(m, indata[:, c], out=m)
+        np.multiply(m, 1.0 / ch, out=m)
+
+
 class SoundcardSource(AudioSource):
     """Live input from a sound card through sounddevice (PortAudio).
 
@@ -183,6 +204,18 @@ class SoundcardSource(AudioSource):
     ring_seconds : ring-buffer capacity in seconds of audio
     stall_timeout_s : no samples for this long while running = a stalled / vanished device
     reconnect : reopen a stalled device (up to ``max_reconnects`` times) instead of raising
+    pass_through : broadcast mode (``l2d live --pass-through``): open ONE full-duplex
+        stream (input and output in the same callback, paced together) and
+        play the input, mixed to mono, to ``pass_through_device`` (None: the input
+        device), delayed so that it is *heard* :meth:`set_lead` seconds after it was
+        captured, as the engine's delayed poses are: the callback copies the input into
+        the engine's ring and into a preallocated :class:`DelayRing` of ``lead_s -
+        output latency`` samples (the stream's reported output latency; silence until it
+        fills), whose output it writes to the device. Rule: a pose stamped ``t`` leaves
+        the engine when it has read the audio up to ``t + lead_s``, i.e. ``lead_s`` +
+        the input latency after ``t`` was captured; the sound of ``t`` leaves the
+        callback ``ring delay`` + the input latency after its capture and is heard the
+        output latency later; the input latency is on both sides.
     """
 
     is_live = True
@@ -198,6 +231,8 @@ class SoundcardSource(AudioSource):
         stall_timeout_s: float = 2.0,
         reconnect: bool = True,
         max_reconnects: int = 5,
+        pass_through: bool = False,
+        pass_through_device: str | int | None = None,
     ) -> None:
         if block_size < 16 or block_size > 16384:
             raise ParameterError(f"block_size must be in 16..16384 samples, got {block_size}")
@@ -213,7 +248,7 @@ class SoundcardSource(AudioSource):
         cap = max(int(ring_seconds * sample_rate), 4 * self.block_size)
         self._ring = RingBuffer(cap)
         # callback scratch: preallocated for the largest block PortAudio may hand us
-        self._mono = np.zeros(16384, dtype=np.float32)
+        self._mono = np.zeros(MAX_BLOCK, dtype=np.float32)
         self._stream = None
         self._next_sample = 0
         self._error: BaseException | None = None
@@ -223,6 +258,36 @@ class SoundcardSource(AudioSource):
         self.blocks_read = 0
         self._last_data_wall = 0.0
         self.name = str(device)
+        self.pass_through = bool(pass_through)
+        self.pass_through_device = pass_through_device
+        self.lead_s = 0.0
+        self._delay: DelayRing | None = None  # the pass-through ring (set_lead)
+        self._pt_out = np.zeros(MAX_BLOCK, dtype=np.float32)  # callback scratch
+        self.pt_name = ""
+        self.pt_latency = (0.0, 0.0)  # the duplex stream's (input, output) latency, s
+        #: the latest duplex callback's (monotonic, stream time, ADC time, DAC time, the
+        #: samples before its first one since the stream opened)
+        self._pt_clock = np.zeros(5)
+        self._pt_cal = np.zeros(2)  # the output leads measured: sum, count (_calibrate)
+        self._calibrating = False
+        #: a full-duplex stream on the ALSA ``pulse`` plugin delivers nothing for ~2 s
+        #: after its first callbacks: its first block may take this much longer
+        self._grace_s = 4.0 if self.pass_through else 0.0
+        self._got_data = False
+        self.output_underflows = 0  # PortAudio flags seen by the duplex callback
+        self.input_overflows = 0
+        if self.pass_through:
+            self.set_lead(0.0)
+
+    def set_lead(self, lead_s: float) -> None:
+        """Broadcast mode: the pass-through is heard ``lead_s`` after its capture (see
+        the class docstring); before :meth:`start`. No effect without ``pass_through``."""
+        if not 0 <= lead_s <= 120:
+            raise ParameterError(f"lead_s must be in 0..120 s, got {lead_s}")
+        if not self.pass_through:
+            return
+        self.lead_s = float(lead_s)
+        self._delay = DelayRing(int(round(self.lead_s * self.sample_rate)))
 
     # the real-time callback: copy, count, never raise
     def _callback(self, indata, frames, time_info, status) -> None:  # noqa: ANN001
@@ -230,14 +295,95 @@ class SoundcardSource(AudioSource):
             if status:
                 self.status_flags += 1
             m = self._mono[:frames]
-            if indata.shape[1] == 1:
-                m[:] = indata[:, 0]
-            else:
-                np.mean(indata, axis=1, out=m)
+            mix_mono(indata, m)
             self._ring.write(m)
         except BaseException as e:  # noqa: BLE001 - must never propagate into PortAudio
             self.callback_errors += 1
             self._error = e
+
+    # the full-duplex callback (pass-through): the same, and the delayed mono to outdata
+    def _duplex_callback(self, indata, outdata, frames, time_info, status) -> None:  # noqa: ANN001
+        try:
+            if status:
+                self.status_flags += 1
+                if status.output_underflow:
+                    self.output_underflows += 1
+                if status.input_overflow:
+                    self.input_overflows += 1
+            m = self._mono[:frames]
+            mix_mono(indata, m)
+            self._ring.write(m)
+            if self._calibrating:
+                self._calibrate(time_info, frames)
+            o = self._pt_out[:frames]
+            self._delay.process(m, o)
+            outdata[:] = o[:, None]
+            c = self._pt_clock  # the latest callback's times (they date sample 0)
+            c[0] = time.monotonic()
+            c[1] = time_info.currentTime
+            c[2] = time_info.inputBufferAdcTime
+            c[3] = time_info.outputBufferDacTime
+            c[4] = self._delay.total_written - frames
+        except BaseException as e:  # noqa: BLE001 - must never propagate into PortAudio
+            outdata.fill(0)
+            self.callback_errors += 1
+            self._error = e
+
+    def _calibrate(self, time_info, frames: int) -> None:  # noqa: ANN001
+        """In the callback, while the pass-through still plays the ring's initial
+        silence (where a change of its delay is not heard): the ring's delay from the
+        output's lead PortAudio reports in each callback (DAC time - stream time),
+        averaged over the callbacks from :data:`CALIBRATE_FROM_S` of audio on (after the
+        ALSA ``pulse`` plugin's start-up), instead of the stream's reported latency."""
+        d, cal = self._delay, self._pt_cal
+        w = d.total_written
+        ahead = time_info.outputBufferDacTime - time_info.currentTime
+        if w + 2 * frames > d.delay or not 0.0 < ahead < 2.0:
+            self._calibrating = w + 2 * frames <= d.delay  # past the silence: frozen
+            return
+        if w < CALIBRATE_FROM_S * self.sample_rate:
+            return
+        cal[0] += ahead
+        cal[1] += 1.0
+        new = int(round((self.lead_s - cal[0] / cal[1]) * self.sample_rate))
+        new = min(d.max_delay, max(0, new))
+        if w + 2 * frames <= new:
+            d.delay = new
+
+    def _duplex_stream(self, sd, idx: int | None, ch: int):  # noqa: ANN001, ANN202
+        """The pass-through's full-duplex stream (opened, not started), its ring delay
+        set from the stream's reported output latency."""
+        spec = self.pass_through_device
+        out = resolve_device(self.device if spec in (None, "") else spec, "output")
+        oinfo = (
+            sd.query_devices(out, "output") if out is not None else sd.query_devices(kind="output")
+        )
+        och = min(2, int(oinfo["max_output_channels"])) or 1
+        stream = sd.Stream(
+            device=(idx, out),
+            samplerate=self.sample_rate,
+            blocksize=self.block_size,
+            channels=(ch, och),
+            dtype="float32",
+            latency=(
+                "high",
+                max(PASS_THROUGH_OUTPUT_LATENCY_S, 4 * self.block_size / self.sample_rate),
+            ),
+            callback=self._duplex_callback,
+        )
+        self.pt_name = f"{oinfo['name']}"
+        self.pt_latency = (float(stream.latency[0]), float(stream.latency[1]))
+        ring = self._delay
+        ring.set_delay(
+            min(
+                ring.max_delay, max(0, round((self.lead_s - self.pt_latency[1]) * self.sample_rate))
+            )
+        )
+        ring.reset()
+        self._pt_clock[:] = 0.0
+        self._pt_cal[:] = 0.0
+        self._calibrating = True
+        return stream
 
     def _open(self) -> None:
         import sounddevice as sd
@@ -251,14 +397,17 @@ class SoundcardSource(AudioSource):
             )
             self.name = f"{info['name']}"
             ch = min(self.channels, int(info["max_input_channels"])) or 1
-            self._stream = sd.InputStream(
-                device=idx,
-                samplerate=self.sample_rate,
-                blocksize=self.block_size,
-                channels=ch,
-                dtype="float32",
-                callback=self._callback,
-            )
+            if self.pass_through:
+                self._stream = self._duplex_stream(sd, idx, ch)
+            else:
+                self._stream = sd.InputStream(
+                    device=idx,
+                    samplerate=self.sample_rate,
+                    blocksize=self.block_size,
+                    channels=ch,
+                    dtype="float32",
+                    callback=self._callback,
+                )
             self._stream.start()
         except AudioError:
             raise
@@ -268,6 +417,7 @@ class SoundcardSource(AudioSource):
                 f"{self.channels} ch ({type(e).__name__}: {e})"
             ) from e
         self._last_data_wall = time.monotonic()
+        self._got_data = False
 
     def start(self) -> None:
         self._open()
@@ -295,11 +445,13 @@ class SoundcardSource(AudioSource):
                 self._next_sample += self.block_size
                 self.blocks_read += 1
                 self._last_data_wall = time.monotonic()
+                self._got_data = True
                 return start, out
             now = time.monotonic()
             stream = self._stream
             dead = stream is None or not stream.active
-            if dead or now - self._last_data_wall > self.stall_timeout_s:
+            limit = self.stall_timeout_s + (self._grace_s if not self._got_data else 0.0)
+            if dead or now - self._last_data_wall > limit:
                 self._handle_stall(dead)
                 continue
             time.sleep(min(0.002, self.block_size / self.sample_rate / 4))
@@ -332,6 +484,47 @@ class SoundcardSource(AudioSource):
             "status_flags": self.status_flags,
             "callback_errors": self.callback_errors,
             "reconnects": self.reconnects,
+            **({"pass_through": self.pass_through_stats()} if self.pass_through else {}),
+        }
+
+    def pass_through_stats(self) -> dict:
+        """``--stats`` ``source.pass_through``: the output device, the ring's delay, the
+        duplex stream's reported latencies and the PortAudio under/overflow flags."""
+        d = self._delay
+        return {
+            "device": self.pt_name,
+            "lead_s": self.lead_s,
+            "delay_samples": d.delay if d is not None else 0,
+            "delay_s": round(d.delay / self.sample_rate, 6) if d is not None else 0.0,
+            "input_latency_ms": round(self.pt_latency[0] * 1e3, 2),
+            "output_latency_ms": round(self.pt_latency[1] * 1e3, 2),
+            "output_underflows": self.output_underflows,
+            "input_overflows": self.input_overflows,
+            "oversize_calls": d.oversize_calls if d is not None else 0,
+            "calibrated_output_ms": round(self._pt_cal[0] / self._pt_cal[1] * 1e3, 2)
+            if self._pt_cal[1]
+            else None,
+            "calibration_callbacks": int(self._pt_cal[1]),
+            **self._pt_clock_stats(),
+        }
+
+    def _pt_clock_stats(self) -> dict:
+        """The latest callback's stream times as the monotonic times
+        (``time.monotonic()``, s) of sample 0 of the stream's input, extrapolated back
+        from its reported ADC time, and of the output's sample 0 (its DAC time), i.e.
+        PortAudio's view of the pass-through's timing in its steady state (None when the
+        host API reports no stream times); ``input_backlog_ms``: how long before the
+        callback its input was captured (the ALSA ``pulse`` plugin's start-up can leave
+        a lasting backlog, on the sound and the poses alike)."""
+        mono, now, adc, dac, n0 = (float(v) for v in self._pt_clock)
+        if not mono or not now:
+            return {"sample0_adc_monotonic": None, "sample0_dac_monotonic": None}
+        off, t0 = mono - now, n0 / self.sample_rate
+        return {
+            "sample0_adc_monotonic": round(adc + off - t0, 6) if adc else None,
+            "sample0_dac_monotonic": round(dac + off - t0, 6) if dac else None,
+            "input_backlog_ms": round((now - adc) * 1e3, 2) if adc else None,
+            "output_ahead_ms": round((dac - now) * 1e3, 2) if dac else None,
         }
 
 
@@ -389,6 +582,11 @@ class ResampledSource(AudioSource):
         self._next = 0  # output sample counter of the next block
         self._inner_next = 0
         self.nonfinite_blocks = 0  #: device blocks with NaN / inf, zeroed before resampling
+
+    def set_lead(self, lead_s: float) -> None:
+        """The inner source's :meth:`SoundcardSource.set_lead` (the pass-through)."""
+        if hasattr(self.inner, "set_lead"):
+            self.inner.set_lead(lead_s)
 
     def start(self) -> None:
         self.inner.start()
