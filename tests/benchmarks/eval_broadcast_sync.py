@@ -163,7 +163,7 @@ def measure(model: str, delay_bars: int, seconds: float, fps: float = 60.0) -> d
             line = recorder.stdout.readline()
             if not line.startswith("READY"):
                 raise RuntimeError(f"recorder failed: {recorder.stderr.read()[-2000:]}")
-            cmd = live_command(model, wav, delay_bars, rx.port, fps, stats)
+            cmd = live_command(model, replay_source(wav), delay_bars, rx.port, fps, stats)
             live = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600)
             if live.returncode != 0:
                 raise RuntimeError(f"l2d live failed: {live.stderr[-2000:]}")
@@ -188,21 +188,18 @@ def measure(model: str, delay_bars: int, seconds: float, fps: float = 60.0) -> d
     }
 
 
-def live_command(model: str, wav: Path, delay_bars: int, port: int, fps: float, stats: Path):
-    """``l2d live`` replaying ``wav`` with --play into the null sink, OSC to ``port``."""
+def live_command(
+    model: str, source: list[str], delay_bars: int, port: int, fps: float, stats: Path
+) -> list[str]:
+    """``l2d live MODEL SOURCE... --delay-bars L --osc 127.0.0.1:PORT`` (headless, quiet,
+    ``--stats``); ``source`` is the input and its playback options."""
     return [
         sys.executable,
         "-m",
         "learn2dance.realtime.cli.main",
         "live",
         model,
-        "--input",
-        str(wav),
-        "--speed",
-        "1",
-        "--play",
-        "--device-out",
-        "pulse",
+        *source,
         "--delay-bars",
         str(delay_bars),
         "--osc",
@@ -213,6 +210,28 @@ def live_command(model: str, wav: Path, delay_bars: int, port: int, fps: float, 
         "--quiet",
         "--stats",
         str(stats),
+    ]
+
+
+def replay_source(wav: Path) -> list[str]:
+    """The click track replayed at speed 1 and played to the null sink (``--play``)."""
+    return ["--input", str(wav), "--speed", "1", "--play", "--device-out", "pulse"]
+
+
+def sync_figures(delay_bars: int, r: dict, extra: list | None = None) -> list:
+    """The record's figures of one run of :func:`measure`: the delay, ``extra`` figures,
+    then the sync error's median, 90th percentile and max, the share within a frame."""
+    from tests.benchmarks import record
+
+    L, e = delay_bars, r["sync_error_ms"]
+    return [
+        record.figure(f"delay {L} bars: broadcast delay", r["delay_s"], "s"),
+        *(extra or []),
+        record.figure(f"delay {L} bars: sync error (pose - sound), median", e["median"], "ms"),
+        record.figure(f"delay {L} bars: 90th percentile of abs(sync error)", e["p90_abs"], "ms"),
+        record.figure(f"delay {L} bars: max abs(sync error)", e["max_abs"], "ms"),
+        record.figure(f"delay {L} bars: clicks within one frame (16.7 ms)", r["within_one_frame"]),
+        record.figure(f"delay {L} bars: clicks measured", r["clicks_matched"]),
     ]
 
 
@@ -251,19 +270,7 @@ def main(argv: list[str] | None = None) -> int:
     for L in (int(x) for x in a.delay_bars.split(",")):
         r = runs[f"delay_{L}"] = measure(a.model, L, a.seconds)
         print(json.dumps(r, indent=1))
-        e = r["sync_error_ms"]
-        figs += [
-            record.figure(f"delay {L} bars: broadcast delay", r["delay_s"], "s"),
-            record.figure(f"delay {L} bars: sync error (pose - sound), median", e["median"], "ms"),
-            record.figure(
-                f"delay {L} bars: 90th percentile of abs(sync error)", e["p90_abs"], "ms"
-            ),
-            record.figure(f"delay {L} bars: max abs(sync error)", e["max_abs"], "ms"),
-            record.figure(
-                f"delay {L} bars: clicks within one frame (16.7 ms)", r["within_one_frame"]
-            ),
-            record.figure(f"delay {L} bars: clicks measured", r["clicks_matched"]),
-        ]
+        figs += sync_figures(L, r)
     if a.json:
         record.write(
             a.json,

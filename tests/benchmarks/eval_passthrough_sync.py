@@ -43,6 +43,8 @@ from tests.benchmarks.eval_broadcast_sync import (
     click_track,
     error_figures,
     heard_times,
+    live_command,
+    sync_figures,
 )
 from tests.support.pulse import (
     SINK,
@@ -58,27 +60,8 @@ from tests.support.pulse import (
 SETTLE_S = 7.0
 
 
-def live_command(model: str, delay_bars: int, port: int, fps: float, stats: Path) -> list:
-    return [
-        sys.executable,
-        "-m",
-        "learn2dance.realtime.cli.main",
-        "live",
-        model,
-        "--input",
-        "pulse",
-        "--pass-through",
-        "--delay-bars",
-        str(delay_bars),
-        "--osc",
-        f"127.0.0.1:{port}",
-        "--fps",
-        str(fps),
-        "--headless",
-        "--quiet",
-        "--stats",
-        str(stats),
-    ]
+#: the sound-card input (the null sink's monitor) passed through to the output device
+PASS_THROUGH_SOURCE = ["--input", "pulse", "--pass-through"]
 
 
 def run_show(model: str, wav: Path, delay_bars: int, seconds: float, tmp: Path, rx, fps):  # noqa: ANN001, ANN201, PLR0913
@@ -93,7 +76,7 @@ def run_show(model: str, wav: Path, delay_bars: int, seconds: float, tmp: Path, 
     ]
     env = dict(os.environ, PULSE_SOURCE=f"{SINK}.monitor", PULSE_SINK=SINK_B)
     stats = tmp / "stats.json"
-    cmd = live_command(model, delay_bars, rx.port, fps, stats)
+    cmd = live_command(model, PASS_THROUGH_SOURCE, delay_bars, rx.port, fps, stats)
     live = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         time.sleep(SETTLE_S)
@@ -191,24 +174,10 @@ def main(argv: list[str] | None = None) -> int:
         for L in (int(x) for x in a.delay_bars.split(",")):
             r = runs[f"delay_{L}"] = measure(a.model, L, a.seconds)
             print(json.dumps(r, indent=1))
-            e = r["sync_error_ms"]
-            figs += [
-                record.figure(f"delay {L} bars: broadcast delay", r["delay_s"], "s"),
-                record.figure(
-                    f"delay {L} bars: sound delay (B - A), median", r["sound_delay_s_median"], "s"
-                ),
-                record.figure(
-                    f"delay {L} bars: sync error (pose - sound), median", e["median"], "ms"
-                ),
-                record.figure(
-                    f"delay {L} bars: 90th percentile of abs(sync error)", e["p90_abs"], "ms"
-                ),
-                record.figure(f"delay {L} bars: max abs(sync error)", e["max_abs"], "ms"),
-                record.figure(
-                    f"delay {L} bars: clicks within one frame (16.7 ms)", r["within_one_frame"]
-                ),
-                record.figure(f"delay {L} bars: clicks measured", r["clicks_matched"]),
-            ]
+            sound = record.figure(
+                f"delay {L} bars: sound delay (B - A), median", r["sound_delay_s_median"], "s"
+            )
+            figs += sync_figures(L, r, [sound])
     finally:
         unload_module(module)
     if a.json:
