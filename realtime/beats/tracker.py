@@ -788,16 +788,24 @@ class BeatTracker:
         self._beat_count += 1
         self._last_beat_frame = beat_frame
 
-    def _bar_update(self, t: int) -> None:
+    def _accent_evidence(self, t: int) -> tuple[int, float, float] | None:
+        """The pending beat's frame and its classic accent evidence for the bar filter:
+        ``(beat frame, downbeat evidence, previous-harmony evidence)``; None when the
+        beat's frames are no longer in the rings. Clears the pending beat."""
         bf = int(self._pending[1])
         self._pending = None
         idx = [(bf + j) % self._hist for j in range(-2, 3) if t - self._hist < bf + j <= t]
         if not idx:
-            return
+            return None
         zb = self._z_bass.z(float(self._bass_ring[idx].max()))
         zl = self._z_loud.z(float(self._odf_ring[idx].max()))
-        down = _W_BASS * zb + _W_LOUD * zl
-        prev = _W_HARM * self._h_prev
+        return bf, _W_BASS * zb + _W_LOUD * zl, _W_HARM * self._h_prev
+
+    def _bar_update(self, t: int) -> None:
+        ev = self._accent_evidence(t)
+        if ev is None:
+            return
+        bf, down, prev = ev
         if self._dnet is not None:
             a = self.accent_weight
             down = a * down + self.downbeat_weight * self._dnet.evidence(self._fe.frame_time(bf))

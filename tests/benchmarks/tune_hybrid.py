@@ -37,15 +37,10 @@ class _Recorder(T.BeatTracker):
     """The classic tracker, recording each beat's accent evidence instead of using it."""
 
     def _bar_update(self, t: int) -> None:
-        bf = int(self._pending[1])
-        self._pending = None
-        idx = [(bf + j) % self._hist for j in range(-2, 3) if t - self._hist < bf + j <= t]
-        if not idx:
-            return
-        zb = self._z_bass.z(float(self._bass_ring[idx].max()))
-        zl = self._z_loud.z(float(self._odf_ring[idx].max()))
-        down = T._W_BASS * zb + T._W_LOUD * zl
-        self.log.append((self._fe.frame_time(bf), down, T._W_HARM * self._h_prev))
+        ev = self._accent_evidence(t)
+        if ev is not None:
+            bf, down, prev = ev
+            self.log.append((self._fe.frame_time(bf), down, prev))
 
 
 def record(it, given: bool) -> dict:
