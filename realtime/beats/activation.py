@@ -22,11 +22,11 @@ learn2dance.offline.training.beat_activation --help``); the shipped file is
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import numpy as np
 
+from learn2dance.realtime.beats.kernels import mlp_activation
 from learn2dance.realtime.errors import ParameterError
 
 SCHEMA_VERSION = 1
@@ -66,9 +66,9 @@ class LearnedActivation:
     def __init__(self, weights: dict) -> None:
         try:
             ver = int(np.asarray(weights["schema_version"]))
-            self.W1 = np.asarray(weights["W1"], np.float64)
-            self.b1 = np.asarray(weights["b1"], np.float64).reshape(-1)
-            self.W2 = np.asarray(weights["W2"], np.float64).reshape(-1)
+            self.W1 = np.ascontiguousarray(weights["W1"], np.float64)
+            self.b1 = np.ascontiguousarray(weights["b1"], np.float64).reshape(-1)
+            self.W2 = np.ascontiguousarray(weights["W2"], np.float64).reshape(-1)
             self.b2 = float(np.asarray(weights["b2"]).reshape(-1)[0])
             self.ctx = int(np.asarray(weights["ctx"]))
             self.calib_k = float(np.asarray(weights["calib_k"]))
@@ -93,9 +93,6 @@ class LearnedActivation:
         self._ring = np.zeros(2 * self.ctx * N_BANDS)
         self._pos = 0
         self._h = np.zeros(self.b1.size)
-        self._b = np.zeros(N_BANDS)
-        # band averaging as one product: (48,) flux @ (48, 16)
-        self._avg = np.kron(np.eye(N_BANDS), np.full((GROUP, 1), 1.0 / GROUP))
 
     @classmethod
     def load(cls, path: str | Path = DEFAULT_PATH) -> LearnedActivation:
@@ -125,23 +122,15 @@ class LearnedActivation:
         self._pos = 0
 
     def __call__(self, diff48: np.ndarray, level: float) -> float:
-        """Feed one frame's rectified 48-band flux and the peak level; return the activation."""
-        b, n, c = self._b, N_BANDS, self.ctx
+        """Feed one frame's rectified 48-band flux (float32) and the peak level; return the
+        activation (compiled: :func:`~learn2dance.realtime.beats.kernels.mlp_activation`)."""
+        c = self.ctx
         p = self._pos - 1 if self._pos > 0 else c - 1  # the window moves back one slot
         self._pos = p
-        np.dot(diff48, self._avg, out=b)
-        b *= 1.0 / max(level, 1e-6)
-        np.log1p(b, out=b)
-        ring = self._ring
-        ring[p * n : (p + 1) * n] = b
-        ring[(p + c) * n : (p + c + 1) * n] = b
-        h = self._h
-        np.dot(ring[p * n : (p + c) * n], self.W1, out=h)
-        h += self.b1
-        np.tanh(h, out=h)
-        z = self.calib_k * (float(np.dot(h, self.W2)) + self.b2) + self.calib_b
-        a = 1.0 / (1.0 + math.exp(-z)) if z > -50.0 else 0.0
-        return 0.01 if a < 0.01 else (0.99 if a > 0.99 else a)
+        return mlp_activation(
+            diff48, level, self._ring, p, c, GROUP, self.W1, self.b1, self.W2, self.b2,
+            self.calib_k, self.calib_b, self._h,
+        )  # fmt: skip
 
     def logits(self, X: np.ndarray) -> np.ndarray:
         """Uncalibrated output logits for a (T, 16 ctx) feature matrix."""

@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from learn2dance.realtime.beats.frontend import OnsetFrontend, mel_filterbank
+from learn2dance.realtime.beats.kernels import logmel_features, row_ranges
 from learn2dance.realtime.beats.logfb import FMAX, FMIN, N_BANDS, N_FEATURES
 from learn2dance.realtime.beats.network import load_network
 
@@ -31,9 +32,9 @@ class NetworkDownbeats:
     def __init__(self, fe: OnsetFrontend, weights: str | Path | None = None) -> None:
         self._fe = fe
         self.fb = mel_filterbank(fe.sr, fe.n, N_BANDS, FMIN, min(FMAX, 0.5 * fe.sr))
+        self._fb_lo, self._fb_hi = row_ranges(self.fb)
         self.net = load_network(weights)
         self.hop = 2 * fe.hop
-        self._band = np.zeros(N_BANDS, np.float32)
         self._prev = np.zeros(N_BANDS, np.float32)
         self.features = np.zeros(N_FEATURES, np.float32)
         self._hist = 64
@@ -53,15 +54,8 @@ class NetworkDownbeats:
         ``2 j + 1`` (its window ends at sample ``(j + 1) * 2 * hop``)."""
         if k % 2 == 0:
             return
-        b = self._band
-        np.dot(self.fb, self._fe._mag, out=b)
-        b *= 1000.0
-        np.log1p(b, out=b)
         f = self.features
-        f[:N_BANDS] = b
-        np.subtract(b, self._prev, out=f[N_BANDS:])
-        np.maximum(f[N_BANDS:], 0.0, out=f[N_BANDS:])
-        self._prev[:] = b
+        logmel_features(self._fe._mag, self.fb, self._fb_lo, self._fb_hi, self._prev, f)
         p = self.net.step(f)
         h = self.frames % self._hist
         quiet = self._fe.silent

@@ -1,7 +1,8 @@
 """Building blocks of the beat and bar tracker: a streaming onset-strength front end and
 the beat / bar state spaces (forward filter for live use, Viterbi for the offline mode).
 
-Everything here is plain numpy, allocated once in ``__init__`` and reused per frame.
+Buffers are allocated once in ``__init__`` and reused per frame; the per-frame arithmetic
+after the FFT is compiled (:mod:`~learn2dance.realtime.beats.kernels`).
 
 Glossary
 --------
@@ -22,12 +23,11 @@ from __future__ import annotations
 import numpy as np
 from scipy.fft import rfft as _rfft
 
+from learn2dance.realtime.beats.kernels import onset_features, reblock, row_ranges
 from learn2dance.realtime.errors import ParameterError
 
 #: frames between the true onset and the frame the tracker dates it to (window centre)
 ONSET_DELAY_FRAMES = 1.8
-#: use the SuperFlux maximum filter over bands of the previous frame
-SUPERFLUX = False  # tried: lower beat F with 48 mel bands (synthetic + sanity files)
 
 
 def frame_params(sr: int) -> tuple[int, int]:
@@ -84,17 +84,25 @@ def chroma_matrix(
     return cm.astype(np.float32), b0, b1
 
 
+#: frames windowed into one buffer and transformed by one FFT call (per ``push``)
+BATCH_FRAMES = 16
+
+
 class RingFramer:
     """Re-blocking into a fixed hop over a ring buffer of one window (shared by the
-    front ends). A subclass sets ``n`` (window), ``hop``, ``window`` and the buffers
-    ``_ring`` / ``_frame`` (float32, ``n``), calls :meth:`_reset_ring` from ``reset``,
-    and implements ``_analyse`` (which may call :meth:`_windowed`)."""
+    front ends). A subclass sets ``n`` (window), ``hop`` and ``window`` (float32, ``n``),
+    calls :meth:`_alloc_ring` from ``__init__`` and :meth:`_reset_ring` from ``reset``,
+    and implements ``_analyse(spec, energy)`` (one frame's spectrum, ``rfft`` of the
+    windowed frame, and its energy)."""
 
     n: int
     hop: int
     window: np.ndarray
-    _ring: np.ndarray
-    _frame: np.ndarray
+
+    def _alloc_ring(self) -> None:
+        self._ring = np.zeros(self.n, np.float32)
+        self._frames = np.zeros((BATCH_FRAMES, self.n), np.float32)  # windowed frames
+        self._energy = np.zeros(BATCH_FRAMES)  # their sums of squares
 
     def _reset_ring(self) -> None:
         self._ring[:] = 0.0
@@ -103,31 +111,29 @@ class RingFramer:
         self.frames = 0  # frames completed
 
     def push(self, x: np.ndarray, on_frame) -> None:
-        """Feed mono float32 samples ``x`` (n,), calling ``on_frame(t)`` per new frame."""
-        n, hop, ring = self.n, self.hop, self._ring
-        i, total = 0, x.shape[0]
-        while i < total:
-            k = min(hop - self._fill, total - i, n - self._w)
-            ring[self._w : self._w + k] = x[i : i + k]
-            self._w = (self._w + k) % n
-            self._fill += k
-            i += k
-            if self._fill == hop:
-                self._fill = 0
-                self._analyse()
+        """Feed mono float32 samples ``x`` (n,), calling ``on_frame(t)`` per new frame;
+        non-finite samples count as 0, all are clipped to [-1, 1].
+
+        The frames a call completes are windowed (compiled, ``kernels.reblock``) and
+        transformed together, up to :data:`BATCH_FRAMES` at a time; then each is analysed
+        and ``on_frame`` called, in order."""
+        x = np.ascontiguousarray(x, np.float32)
+        i = 0
+        while i < x.shape[0]:
+            k, i, self._w, self._fill = reblock(
+                x, i, self._ring, self._w, self._fill, self.hop, self.window, self._frames,
+                self._energy,
+            )  # fmt: skip
+            if k == 0:
+                break
+            spec = _rfft(self._frames[:k])  # scipy.fft: single precision, rows at once
+            for j in range(k):
+                self._analyse(spec[j], float(self._energy[j]))
                 on_frame(self.frames)
                 self.frames += 1
 
-    def _analyse(self) -> None:  # pragma: no cover - every subclass implements it
+    def _analyse(self, spec: np.ndarray, energy: float) -> None:  # pragma: no cover
         raise NotImplementedError
-
-    def _windowed(self) -> np.ndarray:
-        """The last ``n`` samples, oldest first, times the window (into ``_frame``)."""
-        n, w, frame, win = self.n, self._w, self._frame, self.window
-        # oldest sample sits at the write index
-        np.multiply(self._ring[w:], win[: n - w], out=frame[: n - w])
-        np.multiply(self._ring[:w], win[n - w :], out=frame[n - w :])
-        return frame
 
     @property
     def end_s(self) -> float:
@@ -138,8 +144,9 @@ class RingFramer:
 def feed_block(block, channels: int, who: str, buf: np.ndarray, push) -> None:
     """Check a block, (n,) or (n, channels), float or int16 / int32 (scaled to [-1, 1]),
     and pass it to ``push`` (a front end's :meth:`RingFramer.push` with its callback
-    bound) in chunks of at most ``buf.size`` mono float32 samples: channels averaged,
-    non-finite samples 0, clipped to [-1, 1]. ``who`` names the caller in errors."""
+    bound) in chunks of at most ``buf.size`` mono float32 samples, channels averaged
+    (``push`` makes non-finite samples 0 and clips to [-1, 1]). ``who`` names the caller
+    in errors."""
     x = np.asarray(block)
     if x.ndim == 2:
         if x.shape[1] != channels and not (channels == 1 and x.shape[1] == 1):
@@ -160,10 +167,7 @@ def feed_block(block, channels: int, who: str, buf: np.ndarray, push) -> None:
             b[:] = seg
         if scale != 1.0:
             b *= scale
-        if not np.isfinite(np.dot(b, b)):  # rare path: NaN / inf somewhere
-            b[~np.isfinite(b)] = 0.0
-        np.clip(b, -1.0, 1.0, out=b)
-        push(b)
+        push(b)  # RingFramer.push: non-finite samples become 0, all are clipped
 
 
 class OnsetFrontend(RingFramer):
@@ -190,21 +194,23 @@ class OnsetFrontend(RingFramer):
         freqs = np.arange(n // 2 + 1) * self.sr / n
         self.bass_lo = int(np.searchsorted(freqs, 30.0))
         self.bass_hi = max(int(np.searchsorted(freqs, 180.0)), self.bass_lo + 2)
+        self._fb_lo, self._fb_hi = row_ranges(self.fb)
         self.cm, self.c0, self.c1 = chroma_matrix(self.sr, n)
+        self._cm_t = np.ascontiguousarray(self.cm.T)
         # silence threshold on the mean squared windowed sample (window sums to 2)
         self.silence_energy = (10.0 ** (silence_db / 10.0)) * float(np.sum(self.window**2))
         # buffers
-        self._ring = np.zeros(n, np.float32)
-        self._frame = np.zeros(n, np.float32)
+        self._alloc_ring()
         self._mag = np.zeros(n // 2 + 1, np.float32)
-        self._melv = np.zeros(self.fb.shape[0], np.float32)
-        self._logm = np.zeros(self.fb.shape[0], np.float32)
         self._logm_prev = np.zeros(self.fb.shape[0], np.float32)
         self._diff = np.zeros(self.fb.shape[0], np.float32)
         #: this frame's half-wave-rectified log-mel flux per band (48,), updated in place
         self.bands = self._diff
-        self._pmax = np.zeros(self.fb.shape[0], np.float32)
         self.chroma = np.zeros(12, np.float32)
+        # the arguments of kernels.onset_features after the spectrum (arrays filled in place)
+        self._onset_args = (self._mag, self.fb, self._fb_lo, self._fb_hi, self._logm_prev)
+        self._onset_args += (self._diff, self.bass_lo, self.bass_hi, self._cm_t, self.c0)
+        self._onset_args += (self.chroma,)
         self.reset()
 
     def reset(self) -> None:
@@ -220,37 +226,10 @@ class OnsetFrontend(RingFramer):
         """Audio time (s) of frame index ``t`` (may be fractional)."""
         return ((t + 1.0) * self.hop) / self.sr - ONSET_DELAY_FRAMES / self.fps
 
-    def _analyse(self) -> None:
-        frame = self._windowed()
-        energy = float(np.dot(frame, frame))
-        spec = _rfft(frame)  # scipy.fft: single precision, ~1.5x faster than numpy
-        mag = self._mag
-        np.abs(spec, out=mag)
-        np.dot(self.fb, mag, out=self._melv)
-        lg = self._logm
-        np.multiply(self._melv, 1.0e4, out=lg)
-        np.log1p(lg, out=lg)
-        d = self._diff
-        if SUPERFLUX:
-            # SuperFlux (Boeck & Widmer 2013): compare with the maximum of the three
-            # neighbouring bands of the previous frame (suppresses vibrato)
-            pm = self._pmax
-            lp = self._logm_prev
-            np.maximum(lp[:-2], lp[1:-1], out=pm[1:-1])
-            np.maximum(pm[1:-1], lp[2:], out=pm[1:-1])
-            pm[0] = max(lp[0], lp[1])
-            pm[-1] = max(lp[-1], lp[-2])
-            np.subtract(lg, pm, out=d)
-        else:
-            np.subtract(lg, self._logm_prev, out=d)
-        np.maximum(d, 0.0, out=d)
-        self.odf = float(d.sum()) / d.shape[0]
-        self._logm, self._logm_prev = self._logm_prev, self._logm
-        b = mag[self.bass_lo : self.bass_hi]
-        lb = float(np.log1p(1.0e8 * float(np.dot(b, b))))
+    def _analyse(self, spec: np.ndarray, energy: float) -> None:
+        self.odf, lb = onset_features(spec, *self._onset_args)
         self.bass = max(0.0, lb - self._bass_prev)
         self._bass_prev = lb
-        np.dot(self.cm, mag[self.c0 : self.c1], out=self.chroma)
         self.silent = energy < self.silence_energy
 
 

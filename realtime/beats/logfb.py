@@ -18,9 +18,9 @@ Everything is allocated in ``__init__``; :meth:`push` re-blocks any input size.
 from __future__ import annotations
 
 import numpy as np
-from scipy.fft import rfft as _rfft
 
 from learn2dance.realtime.beats.frontend import RingFramer, mel_filterbank
+from learn2dance.realtime.beats.kernels import logmel_features, row_ranges
 
 FPS = 50.0
 N_BANDS = 40
@@ -44,13 +44,12 @@ class LogFilterbankFrontend(RingFramer):
         self.window = np.hanning(n + 1)[:-1].astype(np.float32)
         self.window *= 2.0 / self.window.sum()  # full-scale sine -> peak magnitude 1
         self.fb = mel_filterbank(self.sr, n, N_BANDS, FMIN, min(FMAX, 0.5 * self.sr))
+        self._fb_lo, self._fb_hi = row_ranges(self.fb)
         #: mean squared windowed sample of a full-scale sine would be ~ sum(window^2) / 2
         self.energy_scale = 1.0 / float(np.sum(self.window**2))
         self.latency_s = 0.5 * n / self.sr
-        self._ring = np.zeros(n, np.float32)
-        self._frame = np.zeros(n, np.float32)
+        self._alloc_ring()
         self._mag = np.zeros(n // 2 + 1, np.float32)
-        self._band = np.zeros(N_BANDS, np.float32)
         self._prev = np.zeros(N_BANDS, np.float32)
         #: this frame's features (80,): log bands, then their rectified difference
         self.features = np.zeros(N_FEATURES, np.float32)
@@ -66,19 +65,10 @@ class LogFilterbankFrontend(RingFramer):
         """Audio time (s) of frame ``t`` (may be fractional): the centre of its window."""
         return ((t + 1.0) * self.hop) / self.sr - self.latency_s
 
-    def _analyse(self) -> None:
-        frame = self._windowed()
-        self.energy = float(np.dot(frame, frame)) * self.energy_scale
-        np.abs(_rfft(frame), out=self._mag)
-        b = self._band
-        np.dot(self.fb, self._mag, out=b)
-        b *= 1000.0
-        np.log1p(b, out=b)
-        f = self.features
-        f[:N_BANDS] = b
-        np.subtract(b, self._prev, out=f[N_BANDS:])
-        np.maximum(f[N_BANDS:], 0.0, out=f[N_BANDS:])
-        self._prev[:] = b
+    def _analyse(self, spec: np.ndarray, energy: float) -> None:
+        self.energy = energy * self.energy_scale
+        np.abs(spec, out=self._mag)
+        logmel_features(self._mag, self.fb, self._fb_lo, self._fb_hi, self._prev, self.features)
 
 
 def file_features(y: np.ndarray, sr: int) -> tuple[np.ndarray, np.ndarray, float]:

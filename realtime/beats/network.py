@@ -1,10 +1,11 @@
-"""The beat / downbeat network, run by numpy: input normalisation, a stack of
+"""The beat / downbeat network, run without torch: input normalisation, a stack of
 unidirectional GRU layers (PyTorch's ``nn.GRU`` equations, gate order r, z, n) and a
 linear layer with a softmax over (none, beat, downbeat).
 
 Causal by construction: the state after frame t depends on frames 0..t only.
-:meth:`BeatNetwork.step` runs one frame with the state kept (the live path, no allocation),
-:meth:`BeatNetwork.run` a whole sequence from the reset state; both give the same numbers.
+:meth:`BeatNetwork.step` runs one frame with the state kept (the live path, no allocation;
+compiled, :mod:`~learn2dance.realtime.beats.kernels`), :meth:`BeatNetwork.run` a whole
+sequence from the reset state; both give the same numbers.
 
 Weights file (``.npz``, no pickles): ``schema_version``, ``n_layers``, ``mean`` / ``std``
 (80,), per layer ``l{i}_w_ih`` (3H, in), ``l{i}_w_hh`` (3H, H), ``l{i}_b_ih``,
@@ -18,8 +19,8 @@ import json
 from pathlib import Path
 
 import numpy as np
-from scipy.special import expit as _expit
 
+from learn2dance.realtime.beats.kernels import gru_layer, normalise, softmax_out
 from learn2dance.realtime.errors import ParameterError
 
 SCHEMA_VERSION = 1
@@ -34,18 +35,18 @@ class BeatNetwork:
         try:
             ver = int(np.asarray(weights["schema_version"]))
             n_layers = int(np.asarray(weights["n_layers"]))
-            self.mean = np.asarray(weights["mean"], np.float32).reshape(-1)
-            std = np.asarray(weights["std"], np.float32).reshape(-1)
+            self.mean = np.ascontiguousarray(weights["mean"], np.float32).reshape(-1)
+            std = np.ascontiguousarray(weights["std"], np.float32).reshape(-1)
             self.inv_std = 1.0 / np.maximum(std, 1e-6)
             self.layers = []
             for i in range(n_layers):
                 w_ih = np.asarray(weights[f"l{i}_w_ih"], np.float32)
                 w_hh = np.asarray(weights[f"l{i}_w_hh"], np.float32)
-                b_ih = np.asarray(weights[f"l{i}_b_ih"], np.float32).reshape(-1)
-                b_hh = np.asarray(weights[f"l{i}_b_hh"], np.float32).reshape(-1)
+                b_ih = np.ascontiguousarray(weights[f"l{i}_b_ih"], np.float32).reshape(-1)
+                b_hh = np.ascontiguousarray(weights[f"l{i}_b_hh"], np.float32).reshape(-1)
                 self.layers.append((w_ih, w_hh, b_ih, b_hh))
-            self.out_w = np.asarray(weights["out_w"], np.float32)
-            self.out_b = np.asarray(weights["out_b"], np.float32).reshape(-1)
+            self.out_w = np.ascontiguousarray(weights["out_w"], np.float32)
+            self.out_b = np.ascontiguousarray(weights["out_b"], np.float32).reshape(-1)
             meta = weights.get("meta_json", "{}")
             self.meta = json.loads(str(np.asarray(meta)))
         except KeyError as e:
@@ -57,9 +58,13 @@ class BeatNetwork:
         self._check_shapes()
         self.hidden = [w_hh.shape[1] for _, w_hh, _, _ in self.layers]
         self._h = [np.zeros(h, np.float32) for h in self.hidden]
-        self._gi = [np.zeros(3 * h, np.float32) for h in self.hidden]
-        self._gh = [np.zeros(3 * h, np.float32) for h in self.hidden]
-        self._tmp = [np.zeros(h, np.float32) for h in self.hidden]
+        # per layer the arguments of the compiled step (kernels.gru_layer): the weights
+        # transposed (C order), the biases, the state and two scratch vectors
+        self._step_layers = [
+            (np.ascontiguousarray(w_ih.T), np.ascontiguousarray(w_hh.T), b_ih, b_hh, h)
+            + (np.zeros(3 * h.size, np.float32), np.zeros(3 * h.size, np.float32))
+            for (w_ih, w_hh, b_ih, b_hh), h in zip(self.layers, self._h, strict=True)
+        ]
         self._x = np.zeros(self.mean.size, np.float32)
         self._logits = np.zeros(3, np.float32)
         self.probs = np.zeros(3, np.float64)
@@ -95,36 +100,15 @@ class BeatNetwork:
             h[:] = 0.0
 
     def step(self, features: np.ndarray) -> np.ndarray:
-        """One frame (80,) -> probabilities (3,) (none, beat, downbeat); keeps the state."""
+        """One frame (80,) float32 -> probabilities (3,) (none, beat, downbeat); keeps the
+        state."""
         x = self._x
-        np.subtract(features, self.mean, out=x)
-        x *= self.inv_std
-        for i, (w_ih, w_hh, b_ih, b_hh) in enumerate(self.layers):
-            h, gi, gh, tmp = self._h[i], self._gi[i], self._gh[i], self._tmp[i]
-            H = h.size
-            np.dot(w_ih, x, out=gi)
-            gi += b_ih
-            np.dot(w_hh, h, out=gh)
-            gh += b_hh
-            rz = gi[: 2 * H]
-            rz += gh[: 2 * H]
-            _expit(rz, out=rz)
-            n = gi[2 * H :]
-            np.multiply(rz[:H], gh[2 * H :], out=tmp)
-            n += tmp
-            np.tanh(n, out=n)
-            # h' = n + z (h - n)
-            np.subtract(h, n, out=tmp)
-            tmp *= rz[H:]
-            np.add(n, tmp, out=h)
+        normalise(features, self.mean, self.inv_std, x)
+        for w_ih_t, w_hh_t, b_ih, b_hh, h, gi, gh in self._step_layers:
+            gru_layer(x, w_ih_t, w_hh_t, b_ih, b_hh, h, gi, gh)
             x = h
-        z = self._logits
-        np.dot(self.out_w, x, out=z)
-        z += self.out_b
-        e = np.exp(z - z.max())
-        p = self.probs
-        p[:] = e / e.sum()
-        return p
+        softmax_out(x, self.out_w, self.out_b, self._logits, self.probs)
+        return self.probs
 
     def run(self, features: np.ndarray) -> np.ndarray:
         """Probabilities (T, 3) of a whole sequence (T, 80) from the reset state: the same
@@ -132,7 +116,7 @@ class BeatNetwork:
         the state is left reset."""
         self.reset()
         out = np.zeros((features.shape[0], 3))
-        f = np.asarray(features, np.float32)
+        f = np.ascontiguousarray(features, np.float32)
         for t in range(f.shape[0]):
             out[t] = self.step(f[t])
         self.reset()

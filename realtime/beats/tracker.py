@@ -69,6 +69,14 @@ from learn2dance.realtime.beats.frontend import (
     OnsetFrontend,
     feed_block,
 )
+from learn2dance.realtime.beats.kernels import (
+    MODE_EVIDENCE,
+    MODE_FORGET,
+    MODE_PREDICT,
+    beat_confidence,
+    beat_filter_step,
+    comb_score,
+)
 from learn2dance.realtime.errors import ParameterError
 
 __all__ = [
@@ -309,15 +317,8 @@ def comb_loglik(x: np.ndarray, ss: BeatStateSpace, strength: float) -> np.ndarra
     r = _sfft.irfft(spec * np.conj(spec), nfft)[:n]
     if r[0] <= 1e-12:
         return np.zeros(ss.n_tempi)
-    r = r / r[0]
-    r = r / np.maximum(1.0 - np.arange(n) / n, 0.25)  # unbiased
-    rm = np.maximum(np.maximum(r[:-2], r[1:-1]), r[2:])  # rm[l-1] = max r[l-1..l+1]
-    lag = np.arange(1, 5)[:, None] * ss.intervals[None, :]  # (4, n_tempi)
-    wm = 1.0 / np.arange(1, 5)[:, None]
-    w = wm * (lag < n - 2)
-    vals = rm[np.minimum(lag, rm.size) - 1] * w
-    wsum = w.sum(axis=0)
-    score = np.where(wsum > 0, vals.sum(axis=0) / np.maximum(wsum, 1e-9), 0.0)
+    score = np.empty(ss.n_tempi)
+    comb_score(r, ss.intervals.astype(np.int64), score)
     return strength / ss.fps * 8.0 * (score - score.max())
 
 
@@ -436,6 +437,8 @@ class BeatTracker:
         self._fe = OnsetFrontend(self.sample_rate)
         self.fps = self._fe.fps
         self._bridge_frames = int(round(self.gap_bridge_s * self.fps))
+        self._first_beat_frames = _FIRST_BEAT_S * self.fps
+        self._forget_frames = self.hold_s * self.fps  # quiet frames before the phase fades
         self._ss = BeatStateSpace(
             self.fps,
             min_bpm=min_bpm,
@@ -447,12 +450,12 @@ class BeatTracker:
         # a beat is emitted on the frame that completes ONSET_DELAY_FRAMES after it
         self.latency_s = ONSET_DELAY_FRAMES / self.fps
         self._allocate(comb_window_s)
-        self.max_product = False
         self.switch_ratio = float(switch_ratio)
         if comb_strength is None:
             comb_strength = 2.0 if activation == "flux" else 1.0
         self.comb_strength = float(comb_strength)
         self._meter_arg = meter
+        self._bind_filter()
         self._level = _PeakLevel(self.fps)
         self.activation = activation
         self._act = make_activation(activation, self.sample_rate)
@@ -482,23 +485,34 @@ class BeatTracker:
         self._init_fwd = ss.initial()
         self._fwd = self._init_fwd.copy()
         self._new = np.empty_like(self._fwd)
-        self._tl = np.empty(ss.n_tempi)
-        self._tn = np.empty(ss.n_tempi)
-        self._tt = np.empty((ss.n_tempi, ss.n_tempi))
+        self._tn = np.empty(ss.n_tempi)  # the compiled filter step's scratch
+        self._first, self._last = ss.first.astype(np.int64), ss.last.astype(np.int64)
+        self._intervals = ss.intervals.astype(np.int64)
+        self._beat_idx = ss.beat_idx.astype(np.int64)
+        # per-state phase fraction, period and phase as Python numbers (beat emission)
+        self._frac_l, self._tau_l = ss.frac_of.tolist(), ss.tau_of.tolist()
+        self._phase_l = ss.phase_of.tolist()
         self._acf_ring = np.zeros(int(round(comb_window_s * self.fps)))
         self._acf_nfft = 1 << int(np.ceil(np.log2(2 * self._acf_ring.size)))
         self._comb_every = 25
         self._comb_w = np.ones(ss.n_states)
         self._koff = np.arange(-2, 3)
         self._poff = np.arange(-2, 3)
-        self._tb = np.empty(ss.beat_idx.size)
-        self._tm = np.empty(ss.n_tempi)
-        self._sw = np.empty_like(self._fwd)
         self._buf = np.zeros(4096, np.float32)
         self._hist = 64  # ring of per-frame features for the bar accents
         self._odf_ring = np.zeros(self._hist)
         self._bass_ring = np.zeros(self._hist)
         self._chroma_acc = np.zeros(12)
+
+    def _bind_filter(self) -> None:
+        """The beat filter step's fixed arguments (``kernels.beat_filter_step`` after
+        ``fwd, new, mode, act``; the arrays are updated in place)."""
+        ss = self._ss
+        self._filter_args = (
+            self._first, self._last, ss.trans, ss.frame_prior, self._comb_w, self._tn,
+            self._beat_idx, float(ss.obs_lambda), self._intervals, self._init_fwd,
+            float(self.mix),
+        )  # fmt: skip
 
     # ------------------------------------------------------------------ state
     def reset(self) -> None:
@@ -521,6 +535,7 @@ class BeatTracker:
         self._acf_ring[:] = 0.0
         self._acf_n = 0
         self._comb_w[:] = 1.0
+        self._comb_pending = False
         self._events: list[BeatEvent] = []
         self._block_end_s = 0.0
         self._odf_ring[:] = 0.0
@@ -599,55 +614,43 @@ class BeatTracker:
         self._fe.push(buf, self._on_frame)
 
     def _on_frame(self, t: int) -> None:
-        fe, ss = self._fe, self._ss
-        fwd, new = self._fwd, self._new
+        fe = self._fe
         h = t % self._hist
         self._odf_ring[h] = fe.odf
         self._bass_ring[h] = fe.bass
         if self._dnet is not None:
             self._dnet.on_frame(t)
-        self._predict(fwd, new)
-        # --- observe
         # quiet before the first sound, or longer than the bridge, is silence
         self._quiet_frames = self._quiet_frames + 1 if fe.silent else 0
         if self._quiet_frames <= self._bridge_frames and (self._sound_frames or not fe.silent):
-            self._observe(new)
+            act = self._observe()
+            # a bridged quiet frame carries no beat evidence either way: the filter
+            # predicts through it (a pause in the music must not argue against the
+            # beats that continue through it), but it counts as sound
+            mode = MODE_PREDICT if fe.silent else MODE_EVIDENCE
         else:
-            self._silence(new)
-        s = new.sum()
-        if not (s > 0 and np.isfinite(s)):
-            new[:] = self._init_fwd
-            s = 1.0
-        new *= (1.0 - self.mix) / s
-        new += self.mix / ss.n_states
+            # silence: no observation; after hold_s the phase is forgotten progressively
+            # (time constant 1 s), the tempo kept
+            self._silent_frames += 1
+            act = 1.0 / self.fps
+            mode = MODE_FORGET if self._quiet_frames > self._forget_frames else MODE_PREDICT
+        fwd, new = self._fwd, self._new
+        best = beat_filter_step(fwd, new, mode, act, *self._filter_args)
         self._fwd, self._new = new, fwd
-        best = self._follow(new) if self.switch_ratio > 1.0 else int(np.argmax(new))
+        if self._comb_pending:  # the new comb weights apply from the next prediction on
+            self._comb_pending = False
+            self._update_comb()
+        best = self._follow(new) if self.switch_ratio > 1.0 else best
         self._best = best
         # --- pending bar update (accents of a beat, a few frames after it)
         if self._pending is not None and t >= self._pending[0]:
             self._bar_update(t)
         self._maybe_emit(t, best)
 
-    def _predict(self, fwd: np.ndarray, new: np.ndarray) -> None:
-        """Filter prediction into ``new``: phase advance, tempo change at beat boundaries,
-        the frame prior and the comb tempo weights."""
-        ss = self._ss
-        new[1:] = fwd[:-1]
-        np.take(fwd, ss.last, out=self._tl)
-        if self.max_product:
-            np.multiply(self._tl[:, None], ss.trans, out=self._tt)
-            np.max(self._tt, axis=0, out=self._tn)
-        else:
-            np.dot(self._tl, ss.trans, out=self._tn)
-        new[ss.first] = self._tn
-        new *= ss.frame_prior
-        if self.comb_strength > 0:
-            new *= self._comb_w
-
-    def _observe(self, new: np.ndarray) -> None:
-        """A frame with sound (or a bridged quiet one): activation level, comb ring, beat
-        evidence (not in a quiet frame) and the chroma of the beat segment."""
-        fe, ss = self._fe, self._ss
+    def _observe(self) -> float:
+        """A frame with sound (or a bridged quiet one): activation level, comb ring and
+        the chroma of the beat segment; returns the beat activation."""
+        fe = self._fe
         self._silent_frames = 0
         self._sound_frames += 1
         xr = self._level.update(fe.odf)
@@ -659,50 +662,26 @@ class BeatTracker:
             self._acf_ring[self._acf_n % self._acf_ring.size] = act
             self._acf_n += 1
             if self._acf_n % self._comb_every == 0 and self._acf_n >= self._acf_ring.size // 3:
-                self._update_comb()
-        if not fe.silent:
-            # a bridged quiet frame carries no beat evidence either way: the filter
-            # predicts through it (a pause in the music must not argue against the
-            # beats that continue through it), but it counts as sound
-            nb = (1.0 - act) / (ss.obs_lambda - 1.0)
-            new *= nb
-            np.take(new, ss.beat_idx, out=self._tb)
-            self._tb *= act / nb
-            new[ss.beat_idx] = self._tb
+                self._comb_pending = True
         self._chroma_acc += fe.chroma
-
-    def _silence(self, new: np.ndarray) -> None:
-        """A silent frame: no observation; after ``hold_s`` the phase is forgotten
-        progressively (time constant 1 s), the tempo kept."""
-        ss = self._ss
-        self._silent_frames += 1
-        if self._quiet_frames > self.hold_s * self.fps:
-            np.add.reduceat(new, ss.first, out=self._tm)
-            self._tm /= ss.intervals
-            np.take(self._tm, ss.tempo_of, out=self._sw)
-            r = 1.0 / self.fps
-            new *= 1.0 - r
-            self._sw *= r
-            new += self._sw
+        return act
 
     def _maybe_emit(self, t: int, best: int) -> None:
         """Beat emission: when the best state has just passed phase 0 and no beat came in
         the last 0.6 periods (a phase correction may date the beat a few frames back), or
         when it hopped across phase 0 to another phase hypothesis past 0.2: that beat is
         still emitted, dated to its phase-0 frame, not skipped."""
-        ss = self._ss
-        frac = ss.frac_of[best]
+        frac = self._frac_l[best]
         wrapped = self._last_frac > 0.6 and frac < 0.5
         self._last_frac = frac
-        tau = ss.tau_of[best]
-        beat_frame = t - int(ss.phase_of[best])
         if (
             (frac < 0.2 or wrapped)
             and self._quiet_frames == 0  # never a beat in a quiet frame
-            and self._sound_frames >= _FIRST_BEAT_S * self.fps  # sound before the first beat
-            and beat_frame - self._last_beat_frame >= 0.6 * tau
+            and self._sound_frames >= self._first_beat_frames  # sound before the first beat
         ):
-            self._emit(beat_frame, best)
+            beat_frame = t - self._phase_l[best]
+            if beat_frame - self._last_beat_frame >= 0.6 * self._tau_l[best]:
+                self._emit(beat_frame, best)
 
     def _update_comb(self) -> None:
         """Refresh the comb tempo weights from the activation ring (oldest first)."""
@@ -748,12 +727,7 @@ class BeatTracker:
             self._bar_update(beat_frame)
         fwd = self._fwd
         # confidence: mass within 8% of the phase and tempo of the best state
-        d = np.abs(ss.frac_of - ss.frac_of[best])
-        d = np.minimum(d, 1.0 - d)
-        near = (d < 0.08) & (np.abs(ss.tau_of / ss.tau_of[best] - 1.0) < 0.08)
-        mass = fwd[near]
-        conf = float(mass.sum())
-        bpm = float((mass * (60.0 * self.fps / ss.tau_of[near])).sum() / max(conf, 1e-12))
+        conf, bpm = beat_confidence(fwd, ss.frac_of, ss.tau_of, best, self.fps)
         self._conf = conf
         self.tempo_bpm = bpm
         self.locked = conf > 0.3
