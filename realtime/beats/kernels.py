@@ -70,7 +70,7 @@ def row_ranges(w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 @_jit("f8(f4[::1], i8, f4[::1], f4[::1])")
-def window_frame(ring, w, window, frame):  # pragma: no cover - compiled
+def window_frame(ring, w, window, frame):  # pragma: no cover (compiled)
     """``frame`` = the ring's samples oldest first (the oldest sits at write index ``w``)
     times ``window``; returns the frame's energy (sum of squares)."""
     n = ring.shape[0]
@@ -87,7 +87,7 @@ def window_frame(ring, w, window, frame):  # pragma: no cover - compiled
 
 
 @_jit("UniTuple(i8, 4)(f4[::1], i8, f4[::1], i8, i8, i8, f4[::1], f4[:, ::1], f8[::1])")
-def reblock(x, i, ring, w, fill, hop, window, frames, energy):  # pragma: no cover - compiled
+def reblock(x, i, ring, w, fill, hop, window, frames, energy):  # pragma: no cover (compiled)
     """Re-blocking into a fixed hop: samples ``x[i:]`` go into the ring buffer (write
     index ``w``, ``fill`` samples since the last frame), non-finite ones as 0, all clipped
     to [-1, 1]; every ``hop`` samples the window
@@ -110,8 +110,8 @@ def reblock(x, i, ring, w, fill, hop, window, frames, energy):  # pragma: no cov
     return k, i, w, fill
 
 
-@_jit("f4(f4[:, ::1], i8[::1], i8[::1], i8, f4[::1])")
-def _row_dot(w, lo, hi, b, x):  # pragma: no cover - compiled
+@_jit("f4(f4[:, ::1], i8[::1], i8[::1], i8, f4[::1])", fastmath=True)
+def _row_dot(w, lo, hi, b, x):  # pragma: no cover (compiled)
     """Row ``b`` of ``w`` times ``x``, over the nonzero columns ``lo[b]:hi[b]``."""
     m = np.float32(0.0)
     for k in range(lo[b], hi[b]):
@@ -121,18 +121,20 @@ def _row_dot(w, lo, hi, b, x):  # pragma: no cover - compiled
 
 @_jit(
     "UniTuple(f8, 2)(c8[::1], f4[::1], f4[:, ::1], i8[::1], i8[::1], f4[::1], f4[::1], "
-    "i8, i8, f4[:, ::1], i8, f4[::1])"
+    "i8, i8, f4[:, ::1], i8, f4[::1])",
+    fastmath=True,
 )
 def onset_features(
     spec, mag, fb, lo, hi, prev, diff, bass_lo, bass_hi, cm_t, c0, chroma
-):  # pragma: no cover - compiled
+):  # pragma: no cover (compiled)
     """The onset front end's frame from its spectrum ``spec``: ``mag`` = ``|spec|``;
     per mel band (filterbank ``fb``, nonzero columns ``lo:hi``) the log level
     ``log1p(1e4 mel)``, its half-wave-rectified rise over ``prev`` into ``diff`` (and the
     level into ``prev``); ``chroma`` = ``mag[c0:c0 + n] @ cm_t``. Returns ``(odf, bass)``:
     the mean of ``diff`` and ``log1p(1e8 sum(mag[bass_lo:bass_hi] ** 2))``."""
     for k in range(mag.shape[0]):
-        mag[k] = abs(spec[k])
+        re, im = spec[k].real, spec[k].imag
+        mag[k] = math.sqrt(re * re + im * im)
     nb = fb.shape[0]
     total = 0.0
     for b in range(nb):
@@ -154,8 +156,8 @@ def onset_features(
     return total / nb, math.log1p(1.0e8 * e)
 
 
-@_jit("void(f4[::1], f4[:, ::1], i8[::1], i8[::1], f4[::1], f4[::1])")
-def logmel_features(mag, fb, lo, hi, prev, feat):  # pragma: no cover - compiled
+@_jit("void(f4[::1], f4[:, ::1], i8[::1], i8[::1], f4[::1], f4[::1])", fastmath=True)
+def logmel_features(mag, fb, lo, hi, prev, feat):  # pragma: no cover (compiled)
     """The beat network's input frame: ``log1p(1000 mel)`` per band of ``fb`` into
     ``feat[:n]``, its half-wave-rectified rise over ``prev`` into ``feat[n:]`` (and the
     bands into ``prev``)."""
@@ -169,33 +171,31 @@ def logmel_features(mag, fb, lo, hi, prev, feat):  # pragma: no cover - compiled
 
 
 @_jit("void(f4[::1], f4[::1], f4[::1], f4[::1])")
-def normalise(x, mean, inv_std, out):  # pragma: no cover - compiled
+def normalise(x, mean, inv_std, out):  # pragma: no cover (compiled)
     """``out = (x - mean) * inv_std``."""
     for i in range(x.shape[0]):
         out[i] = (x[i] - mean[i]) * inv_std[i]
 
 
-@_jit("void(f4[::1], f4[:, ::1], f4[:, ::1], f4[::1], f4[::1], f4[::1], f4[::1], f4[::1])")
-def gru_layer(x, w_ih_t, w_hh_t, b_ih, b_hh, h, gi, gh):  # pragma: no cover - compiled
+@_jit(
+    "void(f4[::1], f4[:, ::1], f4[:, ::1], f4[::1], f4[::1], f4[::1], f4[::1], f4[::1])",
+    fastmath=True,
+)
+def gru_layer(x, w_ih, w_hh, b_ih, b_hh, h, gi, gh):  # pragma: no cover (compiled)
     """One step of a GRU layer (PyTorch's equations, gate order r, z, n), state ``h``
     updated in place: ``gi = W_ih x + b_ih``, ``gh = W_hh h + b_hh``,
-    ``r, z = sigmoid(gi + gh)``, ``n = tanh(gi_n + r gh_n)``, ``h' = n + z (h - n)``.
-    The weights are given transposed (``w_ih_t`` = ``W_ih.T``, C order); ``gi`` and
-    ``gh`` (3H,) are scratch."""
+    ``r, z = sigmoid(gi + gh)``, ``n = tanh(gi_n + r gh_n)``, ``h' = n + z (h - n)``;
+    ``gi`` and ``gh`` (3H,) are scratch."""
     H = h.shape[0]
-    gi[:] = 0.0
-    gh[:] = 0.0
-    for i in range(x.shape[0]):
-        v = x[i]
-        for j in range(3 * H):
-            gi[j] += w_ih_t[i, j] * v
-    for i in range(H):
-        v = h[i]
-        for j in range(3 * H):
-            gh[j] += w_hh_t[i, j] * v
     for j in range(3 * H):
-        gi[j] += b_ih[j]
-        gh[j] += b_hh[j]
+        s = np.float32(0.0)
+        for i in range(x.shape[0]):
+            s += w_ih[j, i] * x[i]
+        gi[j] = s + b_ih[j]
+        s = np.float32(0.0)
+        for i in range(H):
+            s += w_hh[j, i] * h[i]
+        gh[j] = s + b_hh[j]
     for j in range(H):
         r = np.float32(1.0 / (1.0 + math.exp(-(gi[j] + gh[j]))))
         z = np.float32(1.0 / (1.0 + math.exp(-(gi[H + j] + gh[H + j]))))
@@ -203,8 +203,8 @@ def gru_layer(x, w_ih_t, w_hh_t, b_ih, b_hh, h, gi, gh):  # pragma: no cover - c
         h[j] = n + (h[j] - n) * z
 
 
-@_jit("void(f4[::1], f4[:, ::1], f4[::1], f4[::1], f8[::1])")
-def softmax_out(h, w, b, logits, probs):  # pragma: no cover - compiled
+@_jit("void(f4[::1], f4[:, ::1], f4[::1], f4[::1], f8[::1])", fastmath=True)
+def softmax_out(h, w, b, logits, probs):  # pragma: no cover (compiled)
     """``probs = softmax(w h + b)`` (``logits`` scratch, float32; ``probs`` float64)."""
     for c in range(w.shape[0]):
         s = np.float32(0.0)
@@ -221,10 +221,13 @@ def softmax_out(h, w, b, logits, probs):  # pragma: no cover - compiled
         probs[c] = np.float32(probs[c]) / tot
 
 
-@_jit("f8(f4[::1], f8, f8[::1], i8, i8, i8, f8[:, ::1], f8[::1], f8[::1], f8, f8, f8, f8[::1])")
+@_jit(
+    "f8(f4[::1], f8, f8[::1], i8, i8, i8, f8[:, ::1], f8[::1], f8[::1], f8, f8, f8, f8[::1])",
+    fastmath=True,
+)
 def mlp_activation(
     diff48, level, ring, p, ctx, group, w1, b1, w2, b2, calib_k, calib_b, h
-):  # pragma: no cover - compiled
+):  # pragma: no cover (compiled)
     """The learned beat activation of one frame (``activation.LearnedActivation``): the
     flux bands averaged in groups of ``group``, divided by ``level``, ``log1p``; written
     at ring slots ``p`` and ``p + ctx`` (the newest-first window is slots ``p`` ..
@@ -254,7 +257,7 @@ def mlp_activation(
 
 
 @_jit("f8(f8[::1])", fastmath=True)
-def _sum(x):  # pragma: no cover - compiled
+def _sum(x):  # pragma: no cover (compiled)
     """Sum in any order (vectorised)."""
     s = 0.0
     for i in range(x.shape[0]):
@@ -262,38 +265,25 @@ def _sum(x):  # pragma: no cover - compiled
     return s
 
 
-@_jit("f8(f8[::1])", fastmath=True)
-def _max(x):  # pragma: no cover - compiled
-    """Maximum of finite numbers (vectorised)."""
-    m = x[0]
-    for i in range(x.shape[0]):
-        m = max(m, x[i])
-    return m
-
-
-@_jit("void(f8[::1], f8[::1], i8[::1], i8[::1], f8[:, ::1], f8[::1])")
-def _predict(fwd, new, first, last, trans, tn):  # pragma: no cover - compiled
-    """``new[s] = fwd[s - 1]``, then ``new[first] = fwd[last] @ trans``."""
+@_jit("void(f8[::1], f8[::1], i8[::1], i8[::1], f8[:, ::1], f8[::1], f8[::1], f8[::1], f8)")
+def _predict(fwd, new, first, last, trans, tn, prior, comb_w, c):  # pragma: no cover
+    """``new[s] = fwd[s - 1]``, then ``new[first] = fwd[last] @ trans`` (the first state
+    of each tempo), each times ``prior[s] * comb_w[s] * c`` (in that order)."""
     K = first.shape[0]
     tn[:] = 0.0
     for i in range(K):
         v = fwd[last[i]]
         for j in range(K):
             tn[j] += v * trans[i, j]
-    new[1:] = fwd[:-1]
+    for s in range(1, new.shape[0]):
+        new[s] = fwd[s - 1] * prior[s] * comb_w[s] * c
     for k in range(K):
-        new[first[k]] = tn[k]
-
-
-@_jit("void(f8[::1], f8[::1], f8[::1], f8)")
-def _scale3(new, a, b, c):  # pragma: no cover - compiled
-    """``new = new * a * b * c`` (elementwise, in that order)."""
-    for s in range(new.shape[0]):
-        new[s] = new[s] * a[s] * b[s] * c
+        a = first[k]
+        new[a] = tn[k] * prior[a] * comb_w[a] * c
 
 
 @_jit("void(f8[::1], i8[::1], i8[::1], f8)")
-def _forget(new, first, intervals, r):  # pragma: no cover - compiled
+def _forget(new, first, intervals, r):  # pragma: no cover (compiled)
     """Each state keeps ``1 - r`` of its mass; its tempo's mean mass times ``r`` is added
     (the phase is forgotten at rate ``r``, the tempo kept)."""
     for k in range(first.shape[0]):
@@ -306,13 +296,33 @@ def _forget(new, first, intervals, r):  # pragma: no cover - compiled
             new[s] = new[s] * (1.0 - r) + add
 
 
+@_jit("i8(f8[::1], f8, f8)")
+def _normalise_argmax(x, scale, floor):  # pragma: no cover (compiled)
+    """``x = x * scale + floor``; returns the index of the first maximum."""
+    m0 = m1 = m2 = m3 = -np.inf  # four running maxima (exact in any order)
+    n4 = x.shape[0] - x.shape[0] % 4
+    for s in range(0, n4, 4):
+        v0, v1 = x[s] * scale + floor, x[s + 1] * scale + floor
+        v2, v3 = x[s + 2] * scale + floor, x[s + 3] * scale + floor
+        x[s], x[s + 1], x[s + 2], x[s + 3] = v0, v1, v2, v3
+        m0, m1, m2, m3 = max(m0, v0), max(m1, v1), max(m2, v2), max(m3, v3)
+    for s in range(n4, x.shape[0]):
+        x[s] = x[s] * scale + floor
+        m0 = max(m0, x[s])
+    m = max(max(m0, m1), max(m2, m3))
+    for s in range(x.shape[0]):
+        if x[s] == m:
+            return s
+    return 0
+
+
 @_jit(
     "i8(f8[::1], f8[::1], i8, f8, i8[::1], i8[::1], f8[:, ::1], f8[::1], f8[::1], "
     "f8[::1], i8[::1], f8, i8[::1], f8[::1], f8)"
 )
 def beat_filter_step(
     fwd, new, mode, act, first, last, trans, prior, comb_w, tn, beat_idx, lam, intervals, init, mix
-):  # pragma: no cover - compiled
+):  # pragma: no cover (compiled)
     """One step of the beat filter (``tracker.BeatTracker``) from ``fwd`` into ``new``;
     returns the most probable state (the first of equal ones).
 
@@ -326,33 +336,25 @@ def beat_filter_step(
     ``1 - mix`` plus ``mix`` spread evenly (back to ``init`` if the mass is not positive
     and finite).
     """
-    _predict(fwd, new, first, last, trans, tn)
     if mode == MODE_EVIDENCE:
         nb = (1.0 - act) / (lam - 1.0)
-        _scale3(new, prior, comb_w, nb)
+        _predict(fwd, new, first, last, trans, tn, prior, comb_w, nb)
         ab = act / nb
         for s in beat_idx:
             new[s] *= ab
     else:
-        _scale3(new, prior, comb_w, 1.0)
+        _predict(fwd, new, first, last, trans, tn, prior, comb_w, 1.0)
     if mode == MODE_FORGET:
         _forget(new, first, intervals, act)
     tot = _sum(new)
     if not (tot > 0.0 and math.isfinite(tot)):
         new[:] = init
         tot = 1.0
-    scale, floor = (1.0 - mix) / tot, mix / new.shape[0]
-    for s in range(new.shape[0]):
-        new[s] = new[s] * scale + floor
-    m = _max(new)
-    for s in range(new.shape[0]):
-        if new[s] == m:
-            return s
-    return 0
+    return _normalise_argmax(new, (1.0 - mix) / tot, mix / new.shape[0])
 
 
 @_jit("UniTuple(f8, 2)(f8[::1], f8[::1], f8[::1], i8, f8)")
-def beat_confidence(p, frac_of, tau_of, best, fps):  # pragma: no cover - compiled
+def beat_confidence(p, frac_of, tau_of, best, fps):  # pragma: no cover (compiled)
     """``(mass, bpm)``: the probability mass of the states within 0.08 of state ``best``'s
     phase fraction (circularly) and within 8% of its period, and their mean tempo
     ``60 fps / tau`` weighted by ``p`` (divided by ``max(mass, 1e-12)``)."""
@@ -368,7 +370,7 @@ def beat_confidence(p, frac_of, tau_of, best, fps):  # pragma: no cover - compil
 
 
 @_jit("void(f8[::1], i8[::1], f8[::1])")
-def comb_score(r, intervals, score):  # pragma: no cover - compiled
+def comb_score(r, intervals, score):  # pragma: no cover (compiled)
     """The comb score per beat period (``tracker.comb_loglik``) from the autocorrelation
     ``r`` (lags 0 .. n-1, ``r[0] > 0``): ``u[l] = r[l] / r[0] / max(1 - l / n, 0.25)``
     (normalised, unbiased), ``um[l] = max(u[l-1], u[l], u[l+1])``; the score of period

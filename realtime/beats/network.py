@@ -40,8 +40,8 @@ class BeatNetwork:
             self.inv_std = 1.0 / np.maximum(std, 1e-6)
             self.layers = []
             for i in range(n_layers):
-                w_ih = np.asarray(weights[f"l{i}_w_ih"], np.float32)
-                w_hh = np.asarray(weights[f"l{i}_w_hh"], np.float32)
+                w_ih = np.ascontiguousarray(weights[f"l{i}_w_ih"], np.float32)
+                w_hh = np.ascontiguousarray(weights[f"l{i}_w_hh"], np.float32)
                 b_ih = np.ascontiguousarray(weights[f"l{i}_b_ih"], np.float32).reshape(-1)
                 b_hh = np.ascontiguousarray(weights[f"l{i}_b_hh"], np.float32).reshape(-1)
                 self.layers.append((w_ih, w_hh, b_ih, b_hh))
@@ -58,11 +58,11 @@ class BeatNetwork:
         self._check_shapes()
         self.hidden = [w_hh.shape[1] for _, w_hh, _, _ in self.layers]
         self._h = [np.zeros(h, np.float32) for h in self.hidden]
-        # per layer the arguments of the compiled step (kernels.gru_layer): the weights
-        # transposed (C order), the biases, the state and two scratch vectors
+        # per layer the arguments of the compiled step (kernels.gru_layer): the weights,
+        # the biases, the state and two scratch vectors
         self._step_layers = [
-            (np.ascontiguousarray(w_ih.T), np.ascontiguousarray(w_hh.T), b_ih, b_hh, h)
-            + (np.zeros(3 * h.size, np.float32), np.zeros(3 * h.size, np.float32))
+            (w_ih, w_hh, b_ih, b_hh, h, np.zeros(3 * h.size, np.float32))
+            + (np.zeros(3 * h.size, np.float32),)
             for (w_ih, w_hh, b_ih, b_hh), h in zip(self.layers, self._h, strict=True)
         ]
         self._x = np.zeros(self.mean.size, np.float32)
@@ -104,8 +104,8 @@ class BeatNetwork:
         state."""
         x = self._x
         normalise(features, self.mean, self.inv_std, x)
-        for w_ih_t, w_hh_t, b_ih, b_hh, h, gi, gh in self._step_layers:
-            gru_layer(x, w_ih_t, w_hh_t, b_ih, b_hh, h, gi, gh)
+        for w_ih, w_hh, b_ih, b_hh, h, gi, gh in self._step_layers:
+            gru_layer(x, w_ih, w_hh, b_ih, b_hh, h, gi, gh)
             x = h
         softmax_out(x, self.out_w, self.out_b, self._logits, self.probs)
         return self.probs
