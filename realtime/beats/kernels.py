@@ -33,11 +33,10 @@ __all__ = [
     "gru_layer",
     "logmel_features",
     "mlp_activation",
-    "normalise",
+    "network_step",
     "onset_features",
     "reblock",
     "row_ranges",
-    "softmax_out",
     "window_frame",
 ]
 
@@ -170,13 +169,6 @@ def logmel_features(mag, fb, lo, hi, prev, feat):  # pragma: no cover (compiled)
         prev[b] = v
 
 
-@_jit("void(f4[::1], f4[::1], f4[::1], f4[::1])")
-def normalise(x, mean, inv_std, out):  # pragma: no cover (compiled)
-    """``out = (x - mean) * inv_std``."""
-    for i in range(x.shape[0]):
-        out[i] = (x[i] - mean[i]) * inv_std[i]
-
-
 @_jit(
     "void(f4[::1], f4[:, ::1], f4[:, ::1], f4[::1], f4[::1], f4[::1], f4[::1], f4[::1])",
     fastmath=True,
@@ -203,21 +195,48 @@ def gru_layer(x, w_ih, w_hh, b_ih, b_hh, h, gi, gh):  # pragma: no cover (compil
         h[j] = n + (h[j] - n) * z
 
 
-@_jit("void(f4[::1], f4[:, ::1], f4[::1], f4[::1], f8[::1])", fastmath=True)
-def softmax_out(h, w, b, logits, probs):  # pragma: no cover (compiled)
-    """``probs = softmax(w h + b)`` (``logits`` scratch, float32; ``probs`` float64)."""
-    for c in range(w.shape[0]):
+@_jit(
+    "void(f4[::1], f4[::1], f4[::1], f4[::1], i8[:, ::1], f4[::1], f4[::1], f4[:, ::1], "
+    "f4[::1], f8[::1])",
+    fastmath=True,
+)
+def network_step(
+    features, mean, inv_std, weights, layout, state, scratch, out_w, out_b, probs
+):  # pragma: no cover (compiled)
+    """One frame of the beat network (``network.BeatNetwork``): ``x = (features - mean)
+    * inv_std`` through the GRU layers (:func:`gru_layer`; layer l's input size, hidden
+    size, the offsets of its ``W_ih``, ``W_hh``, ``b_ih``, ``b_hh`` in ``weights`` and of
+    its state in ``state`` are ``layout[l]``), then ``probs = softmax(out_w h + out_b)``.
+    ``scratch`` holds the input, the gates and the logits."""
+    n0 = features.shape[0]
+    x = scratch[:n0]
+    for i in range(n0):
+        x[i] = (features[i] - mean[i]) * inv_std[i]
+    for row in range(layout.shape[0]):
+        n_in, H, o_ih, o_hh, o_bi, o_bh, o_h = layout[row]
+        w_ih = weights[o_ih : o_ih + 3 * H * n_in].reshape((3 * H, n_in))
+        w_hh = weights[o_hh : o_hh + 3 * H * H].reshape((3 * H, H))
+        h = state[o_h : o_h + H]
+        gi = scratch[n0 : n0 + 3 * H]
+        gh = scratch[n0 + 3 * H : n0 + 6 * H]
+        gru_layer(
+            x, w_ih, w_hh, weights[o_bi : o_bi + 3 * H], weights[o_bh : o_bh + 3 * H], h, gi, gh
+        )
+        x = h
+    nc = out_w.shape[0]
+    logits = scratch[scratch.shape[0] - nc :]
+    for c in range(nc):
         s = np.float32(0.0)
-        for i in range(h.shape[0]):
-            s += w[c, i] * h[i]
-        logits[c] = s + b[c]
+        for i in range(x.shape[0]):
+            s += out_w[c, i] * x[i]
+        logits[c] = s + out_b[c]
     zmax = logits.max()
     tot = np.float32(0.0)
-    for c in range(w.shape[0]):
+    for c in range(nc):
         e = np.float32(math.exp(logits[c] - zmax))
         probs[c] = e
         tot += e
-    for c in range(w.shape[0]):
+    for c in range(nc):
         probs[c] = np.float32(probs[c]) / tot
 
 

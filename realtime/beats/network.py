@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from learn2dance.realtime.beats.kernels import gru_layer, normalise, softmax_out
+from learn2dance.realtime.beats.kernels import network_step
 from learn2dance.realtime.errors import ParameterError
 
 SCHEMA_VERSION = 1
@@ -57,17 +57,30 @@ class BeatNetwork:
             )
         self._check_shapes()
         self.hidden = [w_hh.shape[1] for _, w_hh, _, _ in self.layers]
-        self._h = [np.zeros(h, np.float32) for h in self.hidden]
-        # per layer the arguments of the compiled step (kernels.gru_layer): the weights,
-        # the biases, the state and two scratch vectors
-        self._step_layers = [
-            (w_ih, w_hh, b_ih, b_hh, h, np.zeros(3 * h.size, np.float32))
-            + (np.zeros(3 * h.size, np.float32),)
-            for (w_ih, w_hh, b_ih, b_hh), h in zip(self.layers, self._h, strict=True)
-        ]
-        self._x = np.zeros(self.mean.size, np.float32)
-        self._logits = np.zeros(3, np.float32)
+        self._pack()
         self.probs = np.zeros(3, np.float64)
+
+    def _pack(self) -> None:
+        """The compiled step's arguments (``kernels.network_step``): every layer's weights
+        and biases in one float32 vector, their offsets per layer, the states in one
+        vector (``_h`` holds views of it) and scratch for the input and the gates."""
+        parts, layout, off, h_off = [], [], 0, 0
+        n_in = self.mean.size
+        for w_ih, w_hh, b_ih, b_hh in self.layers:
+            H = w_hh.shape[1]
+            row = [n_in, H]
+            for a in (w_ih, w_hh, b_ih, b_hh):
+                row.append(off)
+                parts.append(a.ravel())
+                off += a.size
+            layout.append([*row, h_off])
+            h_off += H
+            n_in = H
+        self._weights = np.concatenate(parts).astype(np.float32)
+        self._layout = np.asarray(layout, np.int64)
+        self._state = np.zeros(h_off, np.float32)
+        self._h = [self._state[r[6] : r[6] + r[1]] for r in layout]
+        self._scratch = np.zeros(self.mean.size + 6 * max(self.hidden) + 3, np.float32)
 
     def _check_shapes(self) -> None:
         n_in = self.mean.size
@@ -102,12 +115,10 @@ class BeatNetwork:
     def step(self, features: np.ndarray) -> np.ndarray:
         """One frame (80,) float32 -> probabilities (3,) (none, beat, downbeat); keeps the
         state."""
-        x = self._x
-        normalise(features, self.mean, self.inv_std, x)
-        for w_ih, w_hh, b_ih, b_hh, h, gi, gh in self._step_layers:
-            gru_layer(x, w_ih, w_hh, b_ih, b_hh, h, gi, gh)
-            x = h
-        softmax_out(x, self.out_w, self.out_b, self._logits, self.probs)
+        network_step(
+            features, self.mean, self.inv_std, self._weights, self._layout, self._state,
+            self._scratch, self.out_w, self.out_b, self.probs,
+        )  # fmt: skip
         return self.probs
 
     def run(self, features: np.ndarray) -> np.ndarray:

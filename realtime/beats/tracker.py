@@ -55,6 +55,7 @@ The offline (look-ahead) mode over a whole file is :mod:`~learn2dance.realtime.b
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -225,7 +226,8 @@ class _RunningZ:
 
 
 class _BarFilter:
-    """Forward filter over (meter, position) states, one step per beat."""
+    """Forward filter over (meter, position) states, one step per beat (at most 9 states:
+    plain Python floats, cheaper than numpy calls on arrays this small)."""
 
     def __init__(
         self,
@@ -236,38 +238,47 @@ class _BarFilter:
         hold_ratio: float = 3.0,
     ) -> None:
         self.meters = tuple(meters)
-        self.m_of = np.concatenate([[m] * m for m in self.meters])
-        self.p_of = np.concatenate([np.arange(m) for m in self.meters])
-        self.n = self.m_of.size
-        # deterministic successor (position + 1 within the same meter)
-        starts = np.concatenate([[0], np.cumsum(self.meters)[:-1]])
-        self.start_of = np.repeat(starts, self.meters)
-        self.succ = self.start_of + (self.p_of + 1) % self.m_of
+        self.m_of = [m for m in self.meters for _ in range(m)]
+        self.p_of = [p for m in self.meters for p in range(m)]
+        self.n = len(self.m_of)
+        # the states of each meter, and the deterministic successor (position + 1 within
+        # the same meter)
+        self.states_of: dict[int, list[int]] = {}
+        for i, m in enumerate(self.m_of):
+            self.states_of.setdefault(m, []).append(i)
+        self.succ = [
+            self.states_of[m][(p + 1) % m] for m, p in zip(self.m_of, self.p_of, strict=True)
+        ]
         self.eps, self.switch = eps, switch
         #: the reported bar position counts on (1, 2, 3, 1, ...) until another
         #: alignment holds this many times its belief (hysteresis: two near-equal
         #: alignments otherwise alternate beat by beat, each swap an irregular bar)
         self.hold_ratio = float(hold_ratio)
         self.auto = len(self.meters) > 1
-        self.bias = np.array([_METER_BIAS[m] if self.auto else 0.0 for m in self.m_of])
-        self.post = np.full(self.n, 1.0 / self.n)
-        self.prior = self.post.copy()
+        self.bias = [_METER_BIAS[m] if self.auto else 0.0 for m in self.m_of]
+        # downbeat evidence goes to position 0, "the previous beat was one" to position 1
+        self._down_now = [p == 0 for p in self.p_of]
+        self._down_prev = [(p - 1) % m == 0 for m, p in zip(self.m_of, self.p_of, strict=True)]
+        self.post = [1.0 / self.n] * self.n
+        self.prior = list(self.post)
         self.meter = 4 if 4 in self.meters else self.meters[0]
         self._last: tuple[int, int] | None = None  # (meter, 0-based position) last reported
 
-    def marg(self, p: np.ndarray) -> dict[int, float]:
-        return {m: float(p[self.m_of == m].sum()) for m in self.meters}
+    def marg(self, p: list[float]) -> dict[int, float]:
+        return {m: sum(p[i] for i in idx) for m, idx in self.states_of.items()}
 
     def advance(self) -> None:
         """Predict the next beat's state (call when a beat is emitted)."""
-        pr = np.zeros(self.n)
-        np.add.at(pr, self.succ, self.post)
+        pr = [0.0] * self.n
+        for i, j in enumerate(self.succ):
+            pr[j] += self.post[i]
         mm = self.marg(pr)
-        within = np.array([mm[m] / m for m in self.m_of])
-        pr = (1 - self.eps) * pr + self.eps * within
-        pr = (1 - self.switch) * pr + self.switch / self.n
-        self.prior = pr / pr.sum()
-        self.post = self.prior.copy()
+        e, sw, n = self.eps, self.switch, self.n
+        pr = [(1 - e) * v + e * (mm[m] / m) for v, m in zip(pr, self.m_of, strict=True)]
+        pr = [(1 - sw) * v + sw / n for v in pr]
+        tot = sum(pr)
+        self.prior = [v / tot for v in pr]
+        self.post = list(self.prior)
 
     def position(self, same_beat: bool = False) -> tuple[int, int]:
         """(meter, 1-based position) of the current beat from the current belief
@@ -276,9 +287,8 @@ class _BarFilter:
         best = max(mm, key=mm.get)
         if best != self.meter and mm[best] > _METER_SWITCH * mm.get(self.meter, 0.0):
             self.meter = best
-        sel = np.flatnonzero(self.m_of == self.meter)
-        ps = self.post[sel]
-        p = int(np.argmax(ps))
+        ps = [self.post[i] for i in self.states_of[self.meter]]
+        p = ps.index(max(ps))
         # counting on from the last position wins unless another alignment holds
         # hold_ratio times its belief: a tie (no evidence yet, e.g. the first beats, or
         # identical clicks) keeps counting instead of reporting position 1 at every beat,
@@ -292,11 +302,14 @@ class _BarFilter:
 
     def update(self, down_now: float, down_prev: float) -> None:
         """Evidence: log-LR that the current beat / the previous beat is a downbeat."""
-        ll = self.bias.copy()
-        ll[self.p_of == 0] += down_now
-        ll[(self.p_of - 1) % self.m_of == 0] += down_prev
-        p = self.post * np.exp(ll - ll.max())
-        self.post = p / p.sum()
+        ll = [
+            b + (down_now if a else 0.0) + (down_prev if c else 0.0)
+            for b, a, c in zip(self.bias, self._down_now, self._down_prev, strict=True)
+        ]
+        top = max(ll)
+        p = [q * math.exp(v - top) for q, v in zip(self.post, ll, strict=True)]
+        tot = sum(p)
+        self.post = [v / tot for v in p]
 
 
 def comb_loglik(x: np.ndarray, ss: BeatStateSpace, strength: float) -> np.ndarray:
@@ -569,9 +582,9 @@ class BeatTracker:
         old_pos = self._position
         self._bar = _BarFilter(self._meters if meter is None else (meter,))
         if old_pos > 0 and meter is not None:
-            post = np.full(self._bar.n, 0.3 / self._bar.n)
+            post = [0.3 / self._bar.n] * self._bar.n
             post[(old_pos - 1) % meter] += 0.7
-            self._bar.post = post / post.sum()
+            self._bar.post = [v / sum(post) for v in post]
 
     def tempo_hint(self, bpm: float) -> None:
         """Bias the beat filter towards ``bpm`` (e.g. the tempo a model was trained on)."""
