@@ -23,7 +23,6 @@ from learn2dance.realtime.errors import L2DError
 EXTRA_OF_MODULE = {
     "hmmlearn": "train",
     "sklearn": "train",
-    "numba": "train",
     "threadpoolctl": "train",
     "librosa": "train",
     "tqdm": "train",
@@ -31,7 +30,7 @@ EXTRA_OF_MODULE = {
     "mir_eval": "eval",
 }
 #: the modules the training commands import (``l2d train``, the folds of ``l2d eval``)
-TRAINING_MODULES = ("hmmlearn", "sklearn", "numba", "threadpoolctl")
+TRAINING_MODULES = ("hmmlearn", "sklearn", "threadpoolctl")
 
 
 class MissingExtraError(L2DError):

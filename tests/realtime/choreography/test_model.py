@@ -385,7 +385,7 @@ def test_realtime_side_does_not_import_the_training_stack():
     code = (
         "import sys, learn2dance.realtime.choreography.model, learn2dance.realtime.choreography.decoding, "
         "learn2dance.realtime.choreography.cscc, learn2dance.realtime.choreography.scoring; "
-        "bad = [m for m in ('hmmlearn', 'sklearn', 'numba') if m in sys.modules]; "
+        "bad = [m for m in ('hmmlearn', 'sklearn') if m in sys.modules]; "
         "print(bad); sys.exit(1 if bad else 0)"
     )
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
