@@ -473,6 +473,10 @@ class BeatTracker:
         self.activation = activation
         self._act = make_activation(activation, self.sample_rate)
         self._init_downbeats(downbeats, downbeat_weight, accent_weight)
+        # two windows of a quiet tone through every stage, then the initial state: the first call
+        # of each compiled kernel and the FFT plans happen here, not in the audio callback
+        self.reset()
+        self.process(0.01 * np.sin(np.arange(2 * self._fe.n, dtype=np.float32)))
         self.reset()
 
     def _init_downbeats(self, downbeats, weight: float, accent_weight: float) -> None:
