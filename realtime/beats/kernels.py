@@ -29,6 +29,7 @@ __all__ = [
     "MODE_PREDICT",
     "beat_confidence",
     "beat_filter_step",
+    "autocorrelation",
     "comb_score",
     "gru_layer",
     "logmel_features",
@@ -388,14 +389,14 @@ def beat_confidence(p, frac_of, tau_of, best, fps):  # pragma: no cover (compile
     return mass, acc / max(mass, 1e-12)
 
 
-@_jit("void(f8[::1], i8[::1], f8[::1])")
-def comb_score(r, intervals, score):  # pragma: no cover (compiled)
+@_jit("void(f8[::1], i8, i8[::1], f8[::1])")
+def comb_score(r, n, intervals, score):  # pragma: no cover (compiled)
     """The comb score per beat period (``tracker.comb_loglik``) from the autocorrelation
-    ``r`` (lags 0 .. n-1, ``r[0] > 0``): ``u[l] = r[l] / r[0] / max(1 - l / n, 0.25)``
-    (normalised, unbiased), ``um[l] = max(u[l-1], u[l], u[l+1])``; the score of period
-    ``tau`` is the mean of ``um[m tau]`` over m = 1..4 with ``m tau < n - 2``, weighted
-    ``1 / m`` (0 without any)."""
-    n = r.shape[0]
+    ``r`` of ``n`` samples (lags 0 .. r.size - 1, ``r[0] > 0``; the lags up to 4 periods
+    + 1 are read): ``u[l] = r[l] / r[0] / max(1 - l / n, 0.25)`` (normalised, unbiased),
+    ``um[l] = max(u[l-1], u[l], u[l+1])``; the score of period ``tau`` is the mean of
+    ``um[m tau]`` over m = 1..4 with ``m tau < n - 2``, weighted ``1 / m`` (0 without
+    any)."""
     for k in range(intervals.shape[0]):
         num, wsum = 0.0, 0.0
         for m in range(1, 5):
@@ -407,3 +408,14 @@ def comb_score(r, intervals, score):  # pragma: no cover (compiled)
                 num += v * (1.0 / m)
                 wsum += 1.0 / m
         score[k] = num / max(wsum, 1e-9) if wsum > 0 else 0.0
+
+
+@_jit("void(f8[::1], f8[::1])")
+def autocorrelation(x, r):  # pragma: no cover (compiled)
+    """``r[l] = sum_i x[i] x[i + l]`` for the lags ``l < r.size`` (``r.size <= x.size``)."""
+    n = x.shape[0]
+    r[:] = 0.0
+    for i in range(n):
+        v = x[i]
+        for lag in range(min(r.shape[0], n - i)):
+            r[lag] += v * x[i + lag]

@@ -61,7 +61,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import scipy.fft as _sfft
 
 from learn2dance.realtime.beats.activation import LearnedActivation, default_path
 from learn2dance.realtime.beats.frontend import (
@@ -74,6 +73,7 @@ from learn2dance.realtime.beats.kernels import (
     MODE_EVIDENCE,
     MODE_FORGET,
     MODE_PREDICT,
+    autocorrelation,
     beat_confidence,
     beat_filter_step,
     comb_score,
@@ -324,14 +324,14 @@ def comb_loglik(x: np.ndarray, ss: BeatStateSpace, strength: float) -> np.ndarra
     n = x.shape[0]
     if n < 8:
         return np.zeros(ss.n_tempi)
-    x = x - x.mean()
-    nfft = 1 << int(np.ceil(np.log2(2 * n)))
-    spec = _sfft.rfft(x, nfft)
-    r = _sfft.irfft(spec * np.conj(spec), nfft)[:n]
+    x = np.ascontiguousarray(x - x.mean(), np.float64)
+    # the lags the comb reads (4 periods + 1), computed directly
+    r = np.empty(min(n, 4 * int(ss.intervals[-1]) + 3))
+    autocorrelation(x, r)
     if r[0] <= 1e-12:
         return np.zeros(ss.n_tempi)
     score = np.empty(ss.n_tempi)
-    comb_score(r, ss.intervals.astype(np.int64), score)
+    comb_score(r, n, ss.intervals.astype(np.int64), score)
     return strength / ss.fps * 8.0 * (score - score.max())
 
 

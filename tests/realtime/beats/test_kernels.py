@@ -1,7 +1,8 @@
 """The compiled per-frame kernels (``realtime/beats/kernels.py``) equal the plain numpy
 formulas they replace, up to float round-off, on random inputs: the front ends' features,
 the re-blocking, the beat network, the activation MLP, the beat filter step (all three
-modes and the reset of a dead filter), the comb score and the beat confidence."""
+modes and the reset of a dead filter), the autocorrelation, the comb score and the beat
+confidence."""
 
 from __future__ import annotations
 
@@ -173,8 +174,16 @@ def test_comb_score_equals_the_numpy_formula(n):
     r = RNG.standard_normal(n)
     r[0] = 5.0
     score = np.empty(ss.n_tempi)
-    K.comb_score(r, ss.intervals.astype(np.int64), score)
+    K.comb_score(r[: 4 * ss.intervals[-1] + 3], n, ss.intervals.astype(np.int64), score)
     np.testing.assert_allclose(score, _comb_numpy(r, ss.intervals), rtol=1e-12)
+
+
+@pytest.mark.parametrize("n", [5, 100, 601])
+def test_autocorrelation_equals_numpy_correlate(n):
+    x = RNG.standard_normal(n)
+    r = np.empty(min(n, 50))
+    K.autocorrelation(x, r)
+    np.testing.assert_allclose(r, np.correlate(x, x, "full")[n - 1 : n - 1 + r.size], rtol=1e-10)
 
 
 def test_beat_confidence_equals_the_numpy_formula():
