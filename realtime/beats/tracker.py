@@ -510,7 +510,6 @@ class BeatTracker:
         self._frac_l, self._tau_l = ss.frac_of.tolist(), ss.tau_of.tolist()
         self._phase_l = ss.phase_of.tolist()
         self._acf_ring = np.zeros(int(round(comb_window_s * self.fps)))
-        self._acf_nfft = 1 << int(np.ceil(np.log2(2 * self._acf_ring.size)))
         self._comb_every = 25
         self._comb_w = np.ones(ss.n_states)
         self._koff = np.arange(-2, 3)
