@@ -30,7 +30,9 @@ __all__ = [
     "beat_confidence",
     "beat_filter_step",
     "autocorrelation",
+    "comb_loglik_into",
     "comb_score",
+    "comb_weights",
     "gru_layer",
     "logmel_features",
     "mlp_activation",
@@ -419,3 +421,42 @@ def autocorrelation(x, r):  # pragma: no cover (compiled)
         v = x[i]
         for lag in range(min(r.shape[0], n - i)):
             r[lag] += v * x[i + lag]
+
+
+@_jit("void(f8[::1], i8[::1], f8, f8[::1], f8[::1])")
+def comb_loglik_into(x, intervals, scale, r, ll):  # pragma: no cover (compiled)
+    """``tracker.comb_loglik`` of ``x`` (``x.size >= 8``, centred in place): into ``ll``
+    ``scale * (score - max score)`` of :func:`comb_score` on the autocorrelation (the lags
+    up to ``r.size - 1``, ``r`` scratch), all 0 when ``x`` has no energy."""
+    n = x.shape[0]
+    mean = 0.0
+    for i in range(n):
+        mean += x[i]
+    mean /= n
+    for i in range(n):
+        x[i] -= mean
+    rr = r[: min(n, r.shape[0])]
+    autocorrelation(x, rr)
+    if rr[0] <= 1e-12:
+        ll[:] = 0.0
+        return
+    comb_score(rr, n, intervals, ll)
+    top = ll.max()
+    for k in range(ll.shape[0]):
+        ll[k] = scale * (ll[k] - top)
+
+
+@_jit("void(f8[::1], i8, i8, i8[::1], i8[::1], f8, f8[::1], f8[::1], f8[::1], f8[::1])")
+def comb_weights(ring, k, n, first, intervals, scale, x, r, ll, comb_w):  # pragma: no cover
+    """The comb tempo weights per state, ``exp(ll)`` of its tempo, from the last ``n``
+    values of the activation ring ``ring`` (the oldest at index ``k``);
+    :func:`comb_loglik_into` with ``x`` (``ring.size``), ``r`` and ``ll`` scratch."""
+    L = ring.shape[0]
+    xs = x[:n]
+    for i in range(n):
+        xs[i] = ring[(k + L - n + i) % L]
+    comb_loglik_into(xs, intervals, scale, r, ll)
+    for t in range(first.shape[0]):
+        e = math.exp(ll[t])
+        for s in range(first[t], first[t] + intervals[t]):
+            comb_w[s] = e

@@ -73,10 +73,10 @@ from learn2dance.realtime.beats.kernels import (
     MODE_EVIDENCE,
     MODE_FORGET,
     MODE_PREDICT,
-    autocorrelation,
     beat_confidence,
     beat_filter_step,
-    comb_score,
+    comb_loglik_into,
+    comb_weights,
 )
 from learn2dance.realtime.errors import ParameterError
 
@@ -322,17 +322,17 @@ def comb_loglik(x: np.ndarray, ss: BeatStateSpace, strength: float) -> np.ndarra
     per second.
     """
     n = x.shape[0]
-    if n < 8:
-        return np.zeros(ss.n_tempi)
-    x = np.ascontiguousarray(x - x.mean(), np.float64)
-    # the lags the comb reads (4 periods + 1), computed directly
-    r = np.empty(min(n, 4 * int(ss.intervals[-1]) + 3))
-    autocorrelation(x, r)
-    if r[0] <= 1e-12:
-        return np.zeros(ss.n_tempi)
-    score = np.empty(ss.n_tempi)
-    comb_score(r, n, ss.intervals.astype(np.int64), score)
-    return strength / ss.fps * 8.0 * (score - score.max())
+    ll = np.zeros(ss.n_tempi)
+    if n >= 8:
+        r = np.empty(_comb_lags(ss))
+        scale = strength / ss.fps * 8.0
+        comb_loglik_into(np.array(x, np.float64), ss.intervals.astype(np.int64), scale, r, ll)
+    return ll
+
+
+def _comb_lags(ss: BeatStateSpace) -> int:
+    """The autocorrelation lags the comb reads: up to 4 of the longest period, + 1."""
+    return 4 * int(ss.intervals[-1]) + 3
 
 
 def _check_settings(
@@ -512,6 +512,12 @@ class BeatTracker:
         self._acf_ring = np.zeros(int(round(comb_window_s * self.fps)))
         self._comb_every = 25
         self._comb_w = np.ones(ss.n_states)
+        # comb_weights' scratch: the ring unrolled, the autocorrelation, the log-weights
+        self._comb_scratch = (
+            np.zeros(self._acf_ring.size),
+            np.zeros(_comb_lags(ss)),
+            np.zeros(ss.n_tempi),
+        )
         self._koff = np.arange(-2, 3)
         self._poff = np.arange(-2, 3)
         self._buf = np.zeros(4096, np.float32)
@@ -700,13 +706,14 @@ class BeatTracker:
                 self._emit(beat_frame, best)
 
     def _update_comb(self) -> None:
-        """Refresh the comb tempo weights from the activation ring (oldest first)."""
+        """Refresh the comb tempo weights from the activation ring (compiled:
+        ``kernels.comb_weights``, the arithmetic of :func:`comb_loglik`)."""
         L = self._acf_ring.size
-        k = self._acf_n % L
-        x = np.concatenate([self._acf_ring[k:], self._acf_ring[:k]])
         n = min(self._acf_n, L)
-        ll = comb_loglik(x[L - n :], self._ss, self.comb_strength)
-        np.take(np.exp(ll), self._ss.tempo_of, out=self._comb_w)
+        comb_weights(
+            self._acf_ring, self._acf_n % L, n, self._first, self._intervals,
+            self.comb_strength / self.fps * 8.0, *self._comb_scratch, self._comb_w,
+        )  # fmt: skip
 
     def _region(self, p: np.ndarray, s: int, advance: bool) -> tuple[int, float]:
         """Best state and probability mass in the neighbourhood of state ``s`` (tempo

@@ -14,7 +14,7 @@ from learn2dance.realtime.beats import kernels as K
 from learn2dance.realtime.beats.activation import LearnedActivation, default_path, features
 from learn2dance.realtime.beats.frontend import BeatStateSpace, OnsetFrontend, mel_filterbank
 from learn2dance.realtime.beats.network import BeatNetwork
-from learn2dance.realtime.beats.tracker import BeatTracker
+from learn2dance.realtime.beats.tracker import BeatTracker, comb_loglik
 from tests.realtime.beats.test_neural import random_weights
 
 RNG = np.random.default_rng(7)
@@ -184,6 +184,34 @@ def test_autocorrelation_equals_numpy_correlate(n):
     r = np.empty(min(n, 50))
     K.autocorrelation(x, r)
     np.testing.assert_allclose(r, np.correlate(x, x, "full")[n - 1 : n - 1 + r.size], rtol=1e-10)
+
+
+@pytest.mark.parametrize("n", [7, 200, 601])
+def test_comb_loglik_equals_the_fft_formula(n):
+    ss = BeatStateSpace(100.0, min_bpm=55.0, max_bpm=215.0)
+    x = RNG.random(n)
+    ll = comb_loglik(x, ss, 1.5)
+    if n < 8:
+        assert np.all(ll == 0)
+        return
+    xc = x - x.mean()
+    spec = np.fft.rfft(xc, 2048)
+    r = np.fft.irfft(spec * np.conj(spec), 2048)[:n]
+    score = _comb_numpy(r, ss.intervals)
+    np.testing.assert_allclose(ll, 1.5 / 100.0 * 8.0 * (score - score.max()), atol=1e-12)
+
+
+def test_comb_weights_equal_comb_loglik_per_state():
+    bt = BeatTracker(22050)
+    L = bt._acf_ring.size
+    bt._acf_ring[:] = RNG.random(L)
+    for acf_n in (L // 3, L + 123):
+        bt._acf_n = acf_n
+        bt._update_comb()
+        k, n = acf_n % L, min(acf_n, L)
+        x = np.concatenate([bt._acf_ring[k:], bt._acf_ring[:k]])[L - n :]
+        ll = comb_loglik(x, bt._ss, bt.comb_strength)
+        np.testing.assert_allclose(bt._comb_w, np.exp(ll)[bt._ss.tempo_of], rtol=1e-12)
 
 
 def test_beat_confidence_equals_the_numpy_formula():
