@@ -23,7 +23,6 @@ from learn2dance.realtime.errors import L2DError
 EXTRA_OF_MODULE = {
     "hmmlearn": "train",
     "sklearn": "train",
-    "numba": "train",
     "threadpoolctl": "train",
     "librosa": "train",
     "tqdm": "train",

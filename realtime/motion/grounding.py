@@ -33,19 +33,15 @@ parent the knee, the knee's parent the hip.
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass, field
+import dataclasses
+from dataclasses import dataclass
 
 import numpy as np
 
 from learn2dance.realtime.errors import ParameterError
-from learn2dance.realtime.motion.kinematics import (
-    Skeleton,
-    euler_to_matrix,
-    forward_kinematics,
-)
+from learn2dance.realtime.motion import grounding_kernels as k
+from learn2dance.realtime.motion.kinematics import Skeleton, forward_kinematics
 
-GRAVITY_MPS2 = 9.81
 _UNITS = {"m": 1.0, "metre": 1.0, "meter": 1.0, "cm": 0.01, "mm": 0.001, "in": 0.0254}
 
 
@@ -126,43 +122,15 @@ def can_ground(skel: Skeleton, foot_fraction: float = 0.12) -> bool:
     return True
 
 
+def _axes(order: str) -> np.ndarray:
+    return np.array([_AX[c] for c in order], dtype=np.int64)
+
+
 def axis_angle_matrix(axis: np.ndarray, angle: float) -> np.ndarray:
     """Rotation matrix (3, 3) by ``angle`` (radians) about the unit ``axis``."""
-    x, y, z = axis
-    c, s = math.cos(angle), math.sin(angle)
-    t = 1 - c
-    return np.array(
-        [
-            [t * x * x + c, t * x * y - s * z, t * x * z + s * y],
-            [t * x * y + s * z, t * y * y + c, t * y * z - s * x],
-            [t * x * z - s * y, t * y * z + s * x, t * z * z + c],
-        ]
-    )
-
-
-_Vec = list[float]
-
-
-def _norm(v) -> float:
-    return math.sqrt(float(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]))
-
-
-def _sub(u, v) -> _Vec:
-    return [u[0] - v[0], u[1] - v[1], u[2] - v[2]]
-
-
-def _cross(u, v) -> _Vec:
-    return [u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0]]
-
-
-def _unit(v) -> _Vec:
-    n = _norm(v)
-    return [v[0] / n, v[1] / n, v[2] / n] if n > 1e-12 else list(v)
-
-
-def _angle(u, v) -> float:
-    a, b = _unit(u), _unit(v)
-    return math.acos(max(-1.0, min(1.0, a[0] * b[0] + a[1] * b[1] + a[2] * b[2])))
+    out = np.empty((3, 3))
+    k.axis_angle_matrix(tuple(float(x) for x in axis), float(angle), out)
+    return out
 
 
 def two_bone_ik(
@@ -171,25 +139,12 @@ def two_bone_ik(
     """World rotations (about ``a``, about ``b``) that move the chain a-b-c so that c reaches
     ``t`` (as near as the bone lengths allow), keeping the bend plane; ``bend_axis`` is used
     when the chain is straight. The upper bone's new global rotation is ``ra @ G_a``, the
-    lower one's ``ra @ rb @ G_b``. Scalar arithmetic (twice per frame on the live path)."""
-    a, b, c, t = (x.tolist() for x in (a, b, c, t))
-    ab, cb, ca, ta = _sub(b, a), _sub(c, b), _sub(c, a), _sub(t, a)
-    lab, lcb = _norm(ab), _norm(cb)
-    lat = min(max(_norm(ta), 1e-6), (lab + lcb) * 0.9999)
-    ac_ab_0 = _angle(ca, ab)
-    ba_bc_0 = _angle(_sub(a, b), cb)
-    ac_at_0 = _angle(ca, ta)
-    cos1 = (lcb * lcb - lab * lab - lat * lat) / (-2 * lab * lat)
-    cos2 = (lat * lat - lab * lab - lcb * lcb) / (-2 * lab * lcb)
-    ac_ab_1 = math.acos(max(-1.0, min(1.0, cos1)))
-    ba_bc_1 = math.acos(max(-1.0, min(1.0, cos2)))
-    axis0 = _cross(ca, ab)
-    axis0 = _unit(axis0) if _norm(axis0) > 1e-9 else _unit(bend_axis.tolist())
-    r0 = axis_angle_matrix(axis0, ac_ab_1 - ac_ab_0)
-    rb = axis_angle_matrix(axis0, ba_bc_1 - ba_bc_0)
-    axis1 = _cross(ca, ta)
-    r2 = axis_angle_matrix(_unit(axis1), ac_at_0) if _norm(axis1) > 1e-12 else np.eye(3)
-    return r2 @ r0, rb
+    lower one's ``ra @ rb @ G_b``. (The grounder's kernel, :func:`.grounding_kernels.two_bone_ik`.)"""
+    ra, rb, work = np.empty((3, 3)), np.empty((3, 3)), np.empty((2, 3, 3))
+    vec = [np.asarray(x, dtype=float).reshape(3) for x in (a, b, c, t)]
+    bend = tuple(float(x) for x in np.asarray(bend_axis, dtype=float).reshape(3))
+    k.two_bone_ik(*vec, bend, ra, rb, work)
+    return ra, rb
 
 
 def leg_chain(skel: Skeleton, legs: list[Leg]) -> list[int]:
@@ -204,114 +159,27 @@ def leg_chain(skel: Skeleton, legs: list[Leg]) -> list[int]:
     return sorted(need)
 
 
-class LegFK:
-    """Forward kinematics of one pose over the joints of :func:`leg_chain` only: their
-    positions and global rotations equal :func:`forward_kinematics`'s (the same
-    operations); the other joints' rows are left at zero. A few joints per frame
-    instead of the whole skeleton is most of the grounder's cost saved."""
-
-    def __init__(self, skel: Skeleton, joints: list[int]):
-        if any(skel.parents[j] >= j for j in joints):
-            raise ParameterError("grounding: the skeleton lists a joint before its parent")
-        self.skel = skel
-        self.joints = joints
-        idx = np.asarray(joints)
-        self.groups = [
-            (order, idx[[skel.orders[j] == order for j in joints]])
-            for order in sorted({skel.orders[j] for j in joints})
-        ]
-        self.pos = np.zeros((skel.n_joints, 3))
-        self.grot = np.zeros((skel.n_joints, 3, 3))
-        self.loc = np.zeros((skel.n_joints, 3, 3))
-
-    def __call__(self, root: np.ndarray, angles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Positions (J, 3) and global rotations (J, 3, 3) (fresh arrays)."""
-        loc, off, parents = self.loc, self.skel.offsets, self.skel.parents
-        for order, idx in self.groups:
-            loc[idx] = euler_to_matrix(angles[idx], order)
-        grot, gpos = self.grot.copy(), self.pos.copy()
-        for i in self.joints:
-            p = parents[i]
-            if p < 0:
-                grot[i] = loc[i]
-                gpos[i] = root + off[i]
-            else:
-                grot[i] = grot[p] @ loc[i]
-                gpos[i] = gpos[p] + grot[p] @ off[i]
-        return gpos, grot
-
-
 _AX = {"X": 0, "Y": 1, "Z": 2}
-
-
-def _euler_one(r: np.ndarray, order: str) -> list[float]:
-    """:func:`~.kinematics.matrix_to_euler` of one matrix, in scalar arithmetic
-    (degrees, as a list)."""
-    m = r.tolist()
-    i, j, k = (_AX[c] for c in order)
-    sign = 1.0 if (j - i) % 3 == 1 else -1.0
-    b = math.asin(max(-1.0, min(1.0, sign * m[i][k])))
-    if math.cos(b) < 1e-8:
-        a, c = math.atan2(sign * m[k][j], m[j][j]), 0.0
-    else:
-        a, c = math.atan2(-sign * m[j][k], m[k][k]), math.atan2(-sign * m[i][j], m[i][i])
-    return [math.degrees(a), math.degrees(b), math.degrees(c)]
 
 
 def nearest_euler(r: np.ndarray, order: str, prev: np.ndarray) -> np.ndarray:
     """Euler angles (3,) of rotation ``r`` in ``order``, on the branch (of the two
-    Tait-Bryan solutions, each +-360) nearest the angles ``prev``. Scalar arithmetic:
-    it runs three times per leg and frame on the live path."""
-    e = _euler_one(r, order)
-    q = [float(x) for x in prev]
-    best, cost = e, math.inf
-    for cand in (e, [e[0] + 180.0, 180.0 - e[1], e[2] + 180.0]):
-        c = [x + 360.0 * round((p - x) / 360.0) for x, p in zip(cand, q, strict=True)]
-        d = abs(c[0] - q[0]) + abs(c[1] - q[1]) + abs(c[2] - q[2])
-        if d < cost:
-            best, cost = c, d
-    return np.array(best)
+    Tait-Bryan solutions, each +-360) nearest the angles ``prev`` (the grounder's kernel,
+    :func:`.grounding_kernels.nearest_euler`)."""
+    out = np.empty(3)
+    k.nearest_euler(np.asarray(r, dtype=float), _axes(order), np.asarray(prev, float), out)
+    return out
 
 
-@dataclass
-class _LegState:
-    lock: np.ndarray | None = None  # locked ankle position (units)
-    fade: np.ndarray = field(default_factory=lambda: np.zeros(3))  # released correction
-    fade_w: float = 0.0
-    prev_ankle: np.ndarray | None = None
-    contact: bool = False
-    corr: np.ndarray = field(default_factory=lambda: np.zeros(3))  # IK target - ankle
-    corr_v: np.ndarray = field(default_factory=lambda: np.zeros(3))  # its rate (units/s)
-    anchor: np.ndarray | None = None  # released: where the foot was let go (units)
-    rel_t: float = 0.0  # s since the release
-
-
-def smootherstep(x: float) -> float:
-    """``6x^5 - 15x^4 + 10x^3`` on [0, 1] (clipped): 0 -> 1 with zero first and second
-    derivatives at both ends."""
-    x = min(1.0, max(0.0, x))
-    return x * x * x * (x * (6.0 * x - 15.0) + 10.0)
-
-
-#: a critically damped spring of rate omega is within 2 % (1.7 %) of its target after
-#: 6 / omega (from rest)
-_SETTLE = 6.0
-
-
-def spring_step(
-    x: np.ndarray, v: np.ndarray, target: np.ndarray, omega: float, dt: float
-) -> tuple[np.ndarray, np.ndarray]:
-    """One exact step of length ``dt`` of the critically damped spring
-    ``x'' = -2 omega x' - omega^2 (x - target)`` (target held over the step):
-    the new ``(x, v)``."""
-    e = x - target
-    b = v + omega * e
-    k = math.exp(-omega * dt)
-    return target + (e + b * dt) * k, (b - omega * (e + b * dt)) * k
+smootherstep = k.smootherstep
 
 
 class Grounder:
-    """Causal grounding of one pose per frame at ``fps`` (see the module doc)."""
+    """Causal grounding of one pose per frame at ``fps`` (see the module doc).
+
+    The arithmetic is one compiled call per frame (:func:`.grounding_kernels.ground_step`)
+    on flat arrays made here; the construction compiles it (or loads it from numba's
+    cache) and runs it once, so no frame ever waits for the compiler."""
 
     def __init__(self, skel: Skeleton, fps: float, settings: GroundingSettings | None = None):
         if not fps > 0:
@@ -320,151 +188,68 @@ class Grounder:
         self.fps = float(fps)
         self.cfg = settings or GroundingSettings()
         self.legs = find_legs(skel, self.cfg.foot_fraction)
-        self._fk = LegFK(skel, leg_chain(skel, self.legs))
+        chain = leg_chain(skel, self.legs)
+        if any(skel.parents[j] >= j for j in chain):
+            raise ParameterError("grounding: the skeleton lists a joint before its parent")
         rest = forward_kinematics(skel, np.zeros((1, 3)), np.zeros((1, skel.n_joints, 3)))[0][0]
         self.unit_m = _metres_per_unit(skel, rest)
-        self.contacts = [False, False]
+        self._cfgv = self._settings_vector()
+        n_pts = max(len(leg.points) for leg in self.legs)
+        points = np.full((2, n_pts), -1, dtype=np.int64)
+        for i, leg in enumerate(self.legs):
+            points[i, : len(leg.points)] = leg.points
+        self._sk = (
+            np.asarray(skel.parents, dtype=np.int64),
+            np.array([_axes(o) for o in skel.orders], dtype=np.int64).reshape(-1, 3),
+            np.array([[g.hip, g.knee, g.ankle] for g in self.legs], dtype=np.int64),
+            points,
+            np.ascontiguousarray(skel.offsets, dtype=float),
+            np.asarray(chain, dtype=np.int64),
+        )
+        self._pos = np.zeros((skel.n_joints, 3))
+        self._grot = np.zeros((skel.n_joints, 3, 3))
+        self._work = np.zeros((k.N_WORK, 3, 3))
         self.reset()
+        self.step(np.array([0.0, 1.0, 0.0]), np.zeros((skel.n_joints, 3)))  # compile, warm
+        self.reset()
+
+    def _settings_vector(self) -> np.ndarray:
+        c = self.cfg
+        v = np.zeros(k.N_SETTINGS)
+        v[k.C_CONTACT_M], v[k.C_CONTACT_MPS] = c.contact_m, c.contact_mps
+        v[k.C_TAKEOFF_MPS], v[k.C_MAX_FLIGHT_S] = c.takeoff_mps, c.max_flight_s
+        v[k.C_MAX_DRIFT_M], v[k.C_ONSET_S], v[k.C_RELEASE_S] = c.max_drift_m, c.onset_s, c.release_s
+        v[k.C_LOCK_FEET], v[k.C_SETTLE_S] = float(bool(c.lock_feet)), c.settle_s
+        v[k.C_FPS], v[k.C_UNIT_M] = self.fps, self.unit_m
+        return v
 
     def reset(self) -> None:
         """Forget all state (contacts, locks, flight)."""
-        self._legs = [_LegState(), _LegState()]
-        self._prev_root_y: float | None = None
-        self._prev_low: float | None = None
-        self._air: tuple[float, float] | None = None  # (root height, vertical speed) in flight
-        self._air_t = 0.0
-        self._off: float | None = None  # the vertical correction of the last frame
-        self.airborne = False
-        self.contacts = [False, False]
+        self._state = k.new_state()
+
+    @property
+    def contacts(self) -> list[bool]:
+        """Per leg (left, right): whether its foot is locked on the floor now."""
+        s = self._state
+        return [bool(s[k.S_LEGS + i * k.LEG_STRIDE + k.L_CONTACT]) for i in range(2)]
+
+    @property
+    def airborne(self) -> bool:
+        """Whether the dancer is in a jump (the root on its ballistic path)."""
+        return bool(self._state[k.S_AIRBORNE])
 
     def step(self, root: np.ndarray, angles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The grounded pose (root (3,), angles (J, 3)) of one frame."""
-        root = np.array(root, float).reshape(3)
-        angles = np.array(angles, float)
-        pos, grot = self._fk(root, angles)
-        low = float(min(pos[leg.points, 1].min() for leg in self.legs))
-        dy = self._vertical(root[1], low)
-        root[1] += dy
-        pos[:, 1] += dy
-        if self.cfg.lock_feet:
-            for i, leg in enumerate(self.legs):
-                self._foot(i, leg, pos, grot, angles)
+        """The grounded pose (root (3,), angles (J, 3)) of one frame (new arrays)."""
+        root = np.array(root, dtype=float).reshape(3)
+        angles = np.array(angles, dtype=float)
+        if angles.shape != self._pos.shape:
+            raise ParameterError(
+                f"grounding: angles must be ({self._pos.shape[0]}, 3), got {angles.shape}"
+            )
+        k.ground_step(
+            root, angles, self._state, self._cfgv, self._sk, self._pos, self._grot, self._work
+        )
         return root, angles
-
-    def _vertical(self, root_y: float, low: float) -> float:
-        """The vertical correction (units) of this frame: grounded, or ballistic in flight."""
-        dt, u = 1.0 / self.fps, self.unit_m
-        vy = 0.0 if self._prev_root_y is None else (root_y - self._prev_root_y) * self.fps * u
-        dlow = 0.0 if self._prev_low is None else (low - self._prev_low) * self.fps * u
-        self._prev_root_y, self._prev_low = root_y, low
-        if self._air is None and vy > self.cfg.takeoff_mps and dlow > 0.5 * self.cfg.takeoff_mps:
-            self._air, self._air_t = (root_y - low + vy * dt / u, vy), 0.0
-        if self._air is not None:
-            y, v = self._air
-            self._air_t += dt
-            landing = (y - (root_y - low)) <= 0 and v < 0
-            if landing or self._air_t > self.cfg.max_flight_s:
-                self._air = None
-            else:
-                self._air = (y + v * dt / u, v - GRAVITY_MPS2 * dt)
-                self.airborne = True
-                self._off = None
-                return y - root_y
-        self.airborne = False
-        target = -low
-        if self._off is None or self.cfg.settle_s <= 0 or target >= self._off:
-            self._off = target
-        else:
-            self._off += (1.0 - math.exp(-dt / self.cfg.settle_s)) * (target - self._off)
-        return self._off
-
-    def _foot(
-        self, i: int, leg: Leg, pos: np.ndarray, grot: np.ndarray, angles: np.ndarray
-    ) -> None:
-        """Contact detection and the foot lock of one leg (angles changed in place)."""
-        st, cfg, u = self._legs[i], self.cfg, self.unit_m
-        ankle = pos[leg.ankle].copy()
-        h = float(pos[leg.points, 1].min()) * u
-        sp = 0.0 if st.prev_ankle is None else math.hypot(*(ankle - st.prev_ankle)[[0, 2]])
-        st.prev_ankle = ankle
-        contact = (not self.airborne) and h < cfg.contact_m and sp * self.fps * u < cfg.contact_mps
-        if cfg.onset_s <= 0:
-            target = self._snap_target(st, ankle, h, contact)
-        else:
-            target = self._spring_target(st, ankle, h, contact)
-        self.contacts[i] = st.lock is not None
-        if target is None or _norm(target - ankle) < 1e-6:
-            return
-        self._solve(leg, pos, grot, angles, target)
-
-    def _snap_target(
-        self, st: _LegState, ankle: np.ndarray, h: float, contact: bool
-    ) -> np.ndarray | None:
-        """``onset_s = 0``: the lock takes the foot at once; a release fades linearly."""
-        cfg, u = self.cfg, self.unit_m
-        if contact and st.lock is None:
-            st.lock = ankle.copy()
-        if st.lock is not None and (not contact or _norm(st.lock - ankle) * u > cfg.max_drift_m):
-            st.fade, st.fade_w = st.lock - ankle, 1.0
-            st.lock = None
-        if st.lock is not None:
-            # locked on the floor plane: x, z held, the foot's lowest point on y = 0
-            return np.array([st.lock[0], ankle[1] - h / u, st.lock[2]])
-        if st.fade_w > 0:
-            st.fade_w = max(0.0, st.fade_w - 1.0 / max(1.0, cfg.release_s * self.fps))
-            return ankle + st.fade_w * st.fade
-        return None
-
-    def _spring_target(
-        self, st: _LegState, ankle: np.ndarray, h: float, contact: bool
-    ) -> np.ndarray | None:
-        """Locked: the correction follows the lock as a critically damped spring, the lock
-        put where the foot's output comes to rest with zero acceleration at onset (the
-        current output minus ``2 corr_v / omega``, x and z). Released: the foot is
-        blended from where it was let go (``anchor``) back to the pose with a
-        smootherstep over ``release_s`` (position, velocity and acceleration continuous)."""
-        cfg, u, dt = self.cfg, self.unit_m, 1.0 / self.fps
-        w_on = _SETTLE / cfg.onset_s
-        if contact and st.lock is None:
-            st.lock = ankle + st.corr - 2.0 * st.corr_v / w_on
-            st.lock[1] = ankle[1]
-            st.anchor = None
-        if st.lock is not None and (not contact or _norm(st.lock - ankle) * u > cfg.max_drift_m):
-            st.lock, st.anchor, st.rel_t = None, ankle + st.corr, 0.0
-        prev = st.corr.copy()
-        if st.lock is not None:
-            goal = np.array([st.lock[0] - ankle[0], -h / u, st.lock[2] - ankle[2]])
-            st.corr, st.corr_v = spring_step(st.corr, st.corr_v, goal, w_on, dt)
-            return ankle + st.corr
-        if st.anchor is None:
-            return None
-        st.rel_t += dt
-        w = 1.0 - smootherstep(st.rel_t / max(cfg.release_s, dt))
-        st.corr = w * (st.anchor - ankle)
-        st.corr_v = (st.corr - prev) / dt
-        if w <= 0.0:
-            st.anchor, st.corr[:], st.corr_v[:] = None, 0.0, 0.0
-            return None
-        return ankle + st.corr
-
-    def _solve(
-        self, leg: Leg, pos: np.ndarray, grot: np.ndarray, angles: np.ndarray, target: np.ndarray
-    ) -> None:
-        """Two-bone IK of hip and knee to put the ankle on ``target``; the ankle keeps its
-        global rotation. Writes the three joints' angles."""
-        sk = self.skel
-        g_hip, g_knee, g_ankle = grot[leg.hip], grot[leg.knee], grot[leg.ankle]
-        ra, rb = two_bone_ik(pos[leg.hip], pos[leg.knee], pos[leg.ankle], target, g_hip[:, 0])
-        g_hip_new = ra @ g_hip
-        g_knee_new = ra @ rb @ g_knee
-        parent = sk.parents[leg.hip]
-        g_par = grot[parent] if parent >= 0 else np.eye(3)
-        for j, local in (
-            (leg.hip, g_par.T @ g_hip_new),
-            (leg.knee, g_hip_new.T @ g_knee_new),
-            (leg.ankle, g_knee_new.T @ g_ankle),
-        ):
-            angles[j] = nearest_euler(local, sk.orders[j], angles[j])
 
 
 def ground_motion(
@@ -478,8 +263,8 @@ def ground_motion(
     g = Grounder(skel, fps, settings)
     root = np.array(root_pos, float)
     ang = np.array(angles, float)
-    for k in range(root.shape[0]):
-        root[k], ang[k] = g.step(root[k], ang[k])
+    for f in range(root.shape[0]):
+        root[f], ang[f] = g.step(root[f], ang[f])
     return root, ang
 
 
@@ -516,8 +301,6 @@ class GroundedStream:
     def pose(self, phase: float) -> object:
         """The wrapped generator's pose at ``phase``, grounded (a copy: same type, new
         ``root_pos`` and ``angles``)."""
-        import dataclasses
-
         p = self.generator.pose(phase)  # type: ignore[attr-defined]
         root, ang = self.grounder.step(p.root_pos, p.angles)
         return dataclasses.replace(p, root_pos=root, angles=ang)

@@ -1,7 +1,7 @@
 """The show runs without the training stack (the base install, ``pip install learn2dance``).
 
 ``l2d live`` runs in a subprocess whose import system refuses hmmlearn, scikit-learn,
-numba, matplotlib, mir_eval, librosa and tqdm (a ``sys.meta_path`` blocker installed
+matplotlib, mir_eval, librosa and tqdm (a ``sys.meta_path`` blocker installed
 before learn2dance is imported), on a model trained here with the full stack, and its
 poses arrive over OSC on a UDP socket. Under the same blocker ``l2d train`` exits 1 with
 one line naming the extra to install, no traceback. (The real check, a fresh venv with
@@ -22,7 +22,7 @@ import pytest
 from tests.support.corpora import FAST, chord_corpus
 
 #: the training / evaluation stack (import names) a show machine does not install
-BLOCKED = ("hmmlearn", "sklearn", "numba", "matplotlib", "mir_eval", "librosa", "tqdm")
+BLOCKED = ("hmmlearn", "sklearn", "matplotlib", "mir_eval", "librosa", "tqdm")
 
 BOOT = f"""
 import sys

@@ -191,3 +191,67 @@ def test_lock_onset_and_release_keep_the_foot_acceleration_bounded():
     assert max(on) < 0.5 * max(on_snap)
     assert max(on) < 1.0  # m/s^2: a 0.25 m/s glide stopped over ~0.15 s
     assert max(rel) < 0.7 * max(rel_snap)
+
+
+def _jumping(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """The stepping dancer with a 0.5 s ballistic jump at 1 s."""
+    root, ang = _stepping(n)
+    t = (np.arange(n) - 30) / FPS
+    flight = (t >= 0) & (t <= 0.5)
+    root[flight, 1] += 100 * (2.45 * t[flight] - 0.5 * 9.81 * t[flight] ** 2)
+    return root, ang
+
+
+@pytest.mark.parametrize(
+    "settings",
+    [
+        GroundingSettings(),
+        GroundingSettings(onset_s=0.0, release_s=0.12),
+        GroundingSettings(max_drift_m=0.02, settle_s=0.0),
+        GroundingSettings(lock_feet=False),
+    ],
+    ids=["default", "snap", "drift", "root-only"],
+)
+@pytest.mark.parametrize("motion", [_stepping, _jumping])
+def test_the_compiled_grounder_matches_the_plain_reference(settings, motion, rng):
+    """The compiled kernel (grounding_kernels) gives the frames, contacts and flights of the
+    plain numpy implementation it replaced (tests/support/grounding_reference.py), to float
+    round-off: the motions lock, drift, release, fade and jump, with noise on every angle.
+    Angles to 1e-5 degrees: a correction just above the IK threshold (1e-6 cm) has an
+    ill-conditioned axis, its rotation a few 1e-8 rad."""
+    from tests.support import grounding_reference as ref
+
+    root, ang = motion(240)
+    ang = ang + rng.normal(0.0, 2.0, size=ang.shape)
+    sk = demo_skeleton()
+    new, old = Grounder(sk, FPS, settings), ref.Grounder(sk, FPS, settings)
+    locks = flights = 0
+    for k in range(root.shape[0]):
+        r_new, a_new = new.step(root[k], ang[k])
+        r_old, a_old = old.step(root[k], ang[k])
+        np.testing.assert_allclose(r_new, r_old, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(a_new, a_old, rtol=0, atol=1e-5)
+        assert new.contacts == old.contacts and new.airborne == old.airborne
+        locks += sum(new.contacts)
+        flights += new.airborne
+    assert locks > 0 if settings.lock_feet else locks == 0
+    assert (flights > 5) == (motion is _jumping)
+
+
+def test_kernel_euler_and_ik_match_the_reference(rng):
+    from tests.support import grounding_reference as ref
+
+    for order in ("ZXY", "XYZ", "YZX", "ZYX", "XZY", "YXZ"):
+        for _ in range(50):
+            a = rng.uniform(-400, 400, size=3)
+            r = euler_to_matrix(a, order)
+            prev = a + rng.normal(0, 30, size=3)
+            np.testing.assert_allclose(
+                nearest_euler(r, order, prev), ref.nearest_euler(r, order, prev), atol=1e-9
+            )
+    for _ in range(50):
+        a, b, c, t = (rng.normal(0, 40, size=3) for _ in range(4))
+        bend = rng.normal(size=3)
+        new, old = two_bone_ik(a, b, c, t, bend), ref.two_bone_ik(a, b, c, t, bend)
+        np.testing.assert_allclose(new[0], old[0], atol=1e-9)
+        np.testing.assert_allclose(new[1], old[1], atol=1e-9)
