@@ -47,6 +47,7 @@ calls as typed operations), :mod:`.controls` (OSC control commands), :mod:`.stat
 from __future__ import annotations
 
 import logging
+import math
 import queue
 import time
 from typing import Any
@@ -230,6 +231,8 @@ class Engine:
 
     def _apply_controls(self) -> None:
         """Apply at most CONTROL_PER_BLOCK queued commands (the rest wait a block)."""
+        if self.control.empty():  # the usual block: no exception raised and caught
+            return
         for _ in range(CONTROL_PER_BLOCK):
             try:
                 cmd, args = self.control.get_nowait()
@@ -348,10 +351,16 @@ class Engine:
         x = np.asarray(block, dtype=np.float32)
         if x.ndim == 2:
             x = x.mean(axis=1)
-        if not np.all(np.isfinite(x)):
+        if not x.size:
+            self.st.silent_blocks += 1
+            return x
+        # two reductions, no temporary: a NaN or inf makes the extremes non-finite
+        hi, lo = float(x.max()), float(x.min())
+        if not (math.isfinite(hi) and math.isfinite(lo)):
             self.st.nonfinite_blocks += 1
             x = np.nan_to_num(x, nan=0.0, posinf=0.0, neginf=0.0)
-        peak = float(np.max(np.abs(x))) if x.size else 0.0
+            hi, lo = float(x.max()), float(x.min())
+        peak = max(hi, -lo)
         if peak > 1.0:
             self.st.clipped_blocks += 1
             x = np.clip(x, -1.0, 1.0)

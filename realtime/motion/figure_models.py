@@ -80,6 +80,7 @@ from typing import Any
 import numpy as np
 
 from learn2dance.realtime.errors import ModelError, ParameterError
+from learn2dance.realtime.motion import pose_kernels as pk
 from learn2dance.realtime.motion.features import motion_features
 from learn2dance.realtime.motion.kinematics import Skeleton, euler_to_matrix, matrix_to_euler
 
@@ -439,12 +440,24 @@ class FigureModels:
 
     def wrap_to_range(self, angles: np.ndarray) -> np.ndarray:
         """Shift angles (..., J, 3) by multiples of 360° to within ±180° of ``centre``."""
-        c = self.centre
-        return c + (np.asarray(angles, float) - c + 180.0) % 360.0 - 180.0
+        return self._wrap_clip(angles, False)
 
     def clip(self, angles: np.ndarray) -> np.ndarray:
         """Wrap (:meth:`wrap_to_range`) then clip to the training range per joint angle."""
-        return np.clip(self.wrap_to_range(angles), self.angle_min, self.angle_max)
+        return self._wrap_clip(angles, True)
+
+    def _wrap_clip(self, angles: np.ndarray, clip: bool) -> np.ndarray:
+        """:func:`~.pose_kernels.wrap_clip` of angles (..., J, 3) (a new array)."""
+        a = np.asarray(angles, dtype=float)
+        c, lo, hi = self.centre.reshape(-1), self.angle_min.reshape(-1), self.angle_max.reshape(-1)
+        shape = a.shape if a.shape[-2:] == self.centre.shape else None
+        if shape is None:  # broadcast as numpy would (e.g. one joint's 3 angles)
+            shape = np.broadcast_shapes(a.shape, self.centre.shape)
+            a = np.broadcast_to(a, shape)
+        a = a.reshape(-1, c.size)  # a copy where a is not contiguous: then it is
+        out = np.empty_like(a)
+        pk.wrap_clip(a, c, lo, hi, clip, out)
+        return out.reshape(shape)
 
     # ------------------------------------------------------------------ generation
     def place_bar(

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from learn2dance.realtime.errors import ParameterError
+from learn2dance.realtime.motion import pose_kernels as pk
 from learn2dance.realtime.motion.figure_models import (
     FigureModels,
     check_beat_accent,
@@ -95,6 +96,11 @@ class FigureStream:
         self.clip_angles = bool(clip)
         self.fps = float(fps) if fps else models.fps
         self.reset()
+        # the compiled kernels of pose() load (or compile) now, not at the first frame
+        z = np.zeros((2, models.centre.size + 3))
+        pk.traj_eval(z, 0.5, True, z[0], z[0], 0.5, z[1], z[1])
+        models.clip(models.centre)
+        models.wrap_to_range(models.centre)
 
     def reset(self) -> None:
         """Forget all bars and restart the random generator from ``seed``."""
@@ -209,23 +215,15 @@ class FigureStream:
         self._dur = float(duration_s)
 
     def _eval(self, phase: float) -> tuple[np.ndarray, np.ndarray]:
+        """The trajectory's value and velocity (per phase) at motion phase ``phase``, with
+        the bar-start correction (:func:`~.pose_kernels.traj_eval`; new arrays)."""
         traj = self._traj
-        g = traj.shape[0] - 1
-        x = min(max(phase, 0.0), 1.0) * g
-        i = min(int(x), g - 1)
-        w = x - i
-        val = traj[i] * (1 - w) + traj[i + 1] * w
-        vel = (traj[i + 1] - traj[i]) * g  # per phase
+        val, vel = np.empty(traj.shape[1]), np.empty(traj.shape[1])
         if self._corr is not None:
             dp, dv, dph = self._corr
-            if phase < dph:
-                s = max(phase, 0.0) / dph
-                h00 = 2 * s**3 - 3 * s**2 + 1
-                h10 = s**3 - 2 * s**2 + s
-                val = val + h00 * dp + h10 * dph * dv
-                dh00 = (6 * s**2 - 6 * s) / dph
-                dh10 = (3 * s**2 - 4 * s + 1) / dph
-                vel = vel + dh00 * dp + dh10 * dph * dv
+            pk.traj_eval(traj, float(phase), True, dp, dv, float(dph), val, vel)
+        else:
+            pk.traj_eval(traj, float(phase), False, val, val, 1.0, val, vel)
         return val, vel
 
     def _motion_phase(self, phase: float) -> float:

@@ -1,0 +1,61 @@
+"""Compiled (numba ``njit``, cached on disk) per-frame arithmetic of the pose stream: a
+bar trajectory evaluated at a phase with its bar-start Hermite correction
+(:func:`traj_eval`, :class:`~.pose_stream.FigureStream`) and the angle wrap / clip of the
+figure models (:func:`wrap_clip`, :meth:`~.figure_models.FigureModels.clip`). One call
+each instead of a dozen numpy operations on a few dozen numbers (microseconds each)."""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def traj_eval(
+    traj: np.ndarray,
+    phase: float,
+    corr: bool,
+    dp: np.ndarray,
+    dv: np.ndarray,
+    dph: float,
+    val: np.ndarray,
+    vel: np.ndarray,
+) -> None:
+    """``val`` = the trajectory ``traj`` (G+1, D) on the phase grid k / G, linearly
+    interpolated at ``phase`` (clamped to [0, 1]), ``vel`` its slope per phase; with
+    ``corr``, before phase ``dph`` the cubic Hermite that adds ``dp`` (position) and
+    ``dv`` (velocity per phase) at phase 0 and fades to zero at ``dph``."""
+    g = traj.shape[0] - 1
+    x = min(max(phase, 0.0), 1.0) * g
+    i = min(int(x), g - 1)
+    w = x - i
+    for d in range(traj.shape[1]):
+        val[d] = traj[i, d] * (1 - w) + traj[i + 1, d] * w
+        vel[d] = (traj[i + 1, d] - traj[i, d]) * g
+    if corr and phase < dph:
+        s = max(phase, 0.0) / dph
+        h00 = 2 * s**3 - 3 * s**2 + 1
+        h10 = s**3 - 2 * s**2 + s
+        dh00 = (6 * s**2 - 6 * s) / dph
+        dh10 = (3 * s**2 - 4 * s + 1) / dph
+        for d in range(traj.shape[1]):
+            val[d] = val[d] + h00 * dp[d] + h10 * dph * dv[d]
+            vel[d] = vel[d] + dh00 * dp[d] + dh10 * dph * dv[d]
+
+
+@njit(cache=True)
+def wrap_clip(
+    a: np.ndarray, centre: np.ndarray, lo: np.ndarray, hi: np.ndarray, clip: bool, out: np.ndarray
+) -> None:
+    """Rows of ``a`` (N, M): each value shifted by a multiple of 360 to within +-180 of
+    ``centre`` (M,), then (``clip``) clipped to ``[lo, hi]`` (M,), into ``out`` (N, M)."""
+    for n in range(a.shape[0]):
+        for m in range(a.shape[1]):
+            c = centre[m]
+            v = c + (a[n, m] - c + 180.0) % 360.0 - 180.0
+            if clip:  # np.clip: max with lo, then min with hi (NaN stays NaN)
+                if v < lo[m]:
+                    v = lo[m]
+                if v > hi[m]:
+                    v = hi[m]
+            out[n, m] = v
