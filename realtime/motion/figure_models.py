@@ -78,6 +78,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from scipy.ndimage import correlate1d
 
 from learn2dance.realtime.errors import ModelError, ParameterError
 from learn2dance.realtime.motion import pose_kernels as pk
@@ -534,13 +535,17 @@ class FigureModels:
         # see offline.figure_training); only the deviation from the state mean is used:
         # the mean motion itself comes from the mean trajectory
         # states are sorted (np.repeat of arange): one matrix product per state segment,
-        # not one gathered (D, D) factor per frame (which copied ~60 MB per bar)
-        x = np.empty_like(z)
+        # not one gathered (D, D) factor per frame (which copied ~60 MB per bar); the K
+        # oversampled frames of an output frame are averaged (downsampled by K), and the
+        # product is linear, so the draws are summed first per (output frame, state)
+        # piece: K times fewer rows through the product
+        x = np.zeros((L, d))
+        zs = z.reshape(L, K, d).sum(axis=1)  # per output frame
         ends = np.cumsum(counts)
         for s_idx, (a, b) in enumerate(zip(ends - counts, ends, strict=True)):
             if b > a:
-                x[a:b] = z[a:b] @ u.resid_chol[s_idx].T
-        x = x.reshape(L, K, -1).mean(axis=1)  # downsample by K
+                _add_state_segment(x, zs, z, a, b, K, u.resid_chol[s_idx].T)
+        x /= K
         e = self._expand(x)[:, : self._d] * (u.n_train / L)  # degrees per output frame
         dmu = np.diff(mu, axis=0)  # (L, D): forward differences of the mean, per output frame
         if smooth > 0:
@@ -744,16 +749,27 @@ class FigureModels:
         return motion_features(angles, rule=self.rule)
 
 
+def _add_state_segment(
+    x: np.ndarray, zs: np.ndarray, z: np.ndarray, a: int, b: int, k: int, ct: np.ndarray
+) -> None:
+    """Add ``z[a:b] @ ct`` summed per output frame of ``k`` rows into ``x``: the frames
+    wholly in [a, b) from their sums ``zs``, the (at most two) frames it cuts from their
+    rows in [a, b)."""
+    f0, f1 = -(-a // k), b // k  # the frames wholly inside
+    if f1 > f0:
+        x[f0:f1] += zs[f0:f1] @ ct
+    for f in {a // k, (b - 1) // k} - set(range(f0, f1)):  # the frames it cuts
+        x[f] += z[max(a, f * k) : min(b, (f + 1) * k)].sum(axis=0) @ ct
+
+
 def _gauss_smooth(x: np.ndarray, sigma: float) -> np.ndarray:
-    """Gaussian low-pass along axis 0 (sigma in samples), edges reflected."""
+    """Gaussian low-pass along axis 0 (sigma in samples), edges reflected (the sample at
+    the edge not repeated; repeated when there are too few samples to reflect): one
+    ``scipy.ndimage.correlate1d`` pass (the kernel is symmetric)."""
     r = max(1, int(np.ceil(3 * sigma)))
     k = np.exp(-0.5 * (np.arange(-r, r + 1) / sigma) ** 2)
     k /= k.sum()
-    pad = np.pad(x, ((r, r), (0, 0)), mode="reflect" if x.shape[0] > r else "edge")
-    out = np.empty_like(x)
-    for d in range(x.shape[1]):
-        out[:, d] = np.convolve(pad[:, d], k, mode="valid")
-    return out
+    return correlate1d(x, k, axis=0, mode="mirror" if x.shape[0] > r else "nearest")
 
 
 def _logsumexp(a: np.ndarray, axis: int) -> np.ndarray:
