@@ -257,8 +257,8 @@ def delta(x: np.ndarray, width: int = DELTA_WIDTH) -> np.ndarray:
     edges replicated. x: (frames, dims) -> (frames, dims)."""
     if x.shape[0] == 0:
         return x.copy()
-    xp = np.pad(x, ((width, width), (0, 0)), mode="edge")
     n = x.shape[0]
+    xp = x[np.clip(np.arange(-width, n + width), 0, n - 1)]  # edges replicated (np.pad "edge")
     num = sum(
         r * (xp[width + r : width + r + n] - xp[width - r : width - r + n])
         for r in range(1, width + 1)

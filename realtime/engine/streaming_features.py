@@ -8,6 +8,50 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def forward_frames(
+    a: np.ndarray,
+    ll: np.ndarray,
+    fresh: bool,
+    log_start: np.ndarray,
+    trans: np.ndarray,
+    emis: np.ndarray,
+    lo: int,
+    hi: int,
+) -> None:
+    """Fold the emission rows ``emis[n % len(emis)]`` (each (N, S)), n = lo..hi-1, into the
+    rescaled forward state of N measure models, in place: ``a`` (N, S) the scaled forward
+    variables, ``ll`` (N,) their log scale (``fresh``: the first row starts them from
+    ``log_start`` (N, S)); ``trans`` (N, S, S) the transition matrices. The forward
+    recursion of :meth:`~learn2dance.realtime.choreography.scoring.MeasureScorer.score_bars`
+    (-inf stays -inf; a model that cannot explain a frame ends as NaN, scored -inf)."""
+    cap = emis.shape[0]
+    n_mod, n_st = a.shape
+    p = np.empty(n_st)
+    for n in range(lo, hi):
+        e = emis[n % cap]
+        for m in range(n_mod):
+            for k in range(n_st):
+                if fresh:
+                    p[k] = log_start[m, k] + e[m, k]
+                else:
+                    acc = 0.0
+                    for j in range(n_st):
+                        acc += a[m, j] * trans[m, j, k]
+                    p[k] = np.log(acc) + e[m, k]
+            mx = p[0]  # the maximum, NaN if any is (as numpy's max)
+            for k in range(1, n_st):
+                if np.isnan(mx):
+                    break
+                if np.isnan(p[k]) or p[k] > mx:
+                    mx = p[k]
+            for k in range(n_st):
+                a[m, k] = np.exp(p[k] - mx)
+            ll[m] = mx if fresh else ll[m] + mx
+        fresh = False
 
 
 def bar_descriptor(F: np.ndarray) -> np.ndarray:
@@ -59,8 +103,8 @@ class StreamingBarScorer:
         self._static = np.zeros((self.cap, nc))
         self._feat = np.zeros((self.cap, 3 * nc))
         self._emis: np.ndarray | None = None
-        self._trans = np.exp(np.asarray(scorer.log_transmat, float))
-        self._log_start = np.asarray(scorer.log_startprob, float)
+        self._trans = np.ascontiguousarray(np.exp(np.asarray(scorer.log_transmat, float)))
+        self._log_start = np.ascontiguousarray(scorer.log_startprob, dtype=float)
         self.n_static = 0  # static frames computed: 0..n_static-1
         self.n_final = 0  # frames whose full features (and emissions) are final
         self._bar_lo: int | None = None
@@ -109,20 +153,18 @@ class StreamingBarScorer:
             self._emis = np.zeros((self.cap,) + e.shape[1:])
         self._emis[idx] = e
 
-    # forward recursion of the current bar (the rescaled forward of MeasureScorer)
-    def _fw_init(self, e: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-            la = self._log_start + e
-            mx = la.max(axis=1)
-            return np.exp(la - mx[:, None]), mx
-
-    def _fw_step(self, fw: tuple[np.ndarray, np.ndarray], e: np.ndarray):
-        a, ll = fw
-        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-            p = np.einsum("ns,nsk->nk", a, self._trans)
-            la = np.log(p) + e
-            mx = la.max(axis=1)
-            return np.exp(la - mx[:, None]), ll + mx
+    def _forward(self, fw: Any, emis: np.ndarray, lo: int, hi: int) -> Any:
+        """The forward state ``fw`` ((a, ll) or None: none yet) after the emission rows
+        ``emis[n % len(emis)]``, n = lo..hi-1 (:func:`forward_frames`; a new state)."""
+        if hi <= lo:
+            return fw
+        if fw is None:
+            a, ll = np.empty(emis.shape[1:]), np.empty(emis.shape[1])
+        else:
+            a, ll = fw[0].copy(), fw[1].copy()
+        emis = np.ascontiguousarray(emis, dtype=float)  # one compiled signature
+        forward_frames(a, ll, fw is None, self._log_start, self._trans, emis, int(lo), int(hi))
+        return a, ll
 
     def begin_bar(self, t_s: float) -> None:
         """A bar starts at time t_s: restart its forward state (replaying final frames)."""
@@ -138,10 +180,9 @@ class StreamingBarScorer:
         if self._bar_lo is None or self._emis is None:
             return
         lo0 = max(self._fw_next, self.n_final - self.cap + 1)
-        for n in range(lo0, self.n_final):
-            e = self._emis[n % self.cap]
-            self._fw = self._fw_init(e) if self._fw is None else self._fw_step(self._fw, e)
-            self._fw_next = n + 1
+        if lo0 < self.n_final:
+            self._fw = self._forward(self._fw, self._emis, lo0, self.n_final)
+            self._fw_next = self.n_final
 
     def score_span(self, t0: float, t1: float) -> tuple[np.ndarray, np.ndarray] | None:
         """Scores (N,) and features of a past span ``[t0, t1)`` from the frames kept in
@@ -160,10 +201,7 @@ class StreamingBarScorer:
             tail = self._deltas(max(fin, lo), hi, self.n_static)
             feats = np.vstack([feats, tail])
             emis = np.concatenate([emis, self.sc.frame_log_emissions(self.sc.normalise(tail))])
-        fw = None
-        for e in emis:
-            fw = self._fw_init(e) if fw is None else self._fw_step(fw, e)
-        a, ll = fw
+        a, ll = self._forward(None, emis, 0, emis.shape[0])
         with np.errstate(divide="ignore"):
             score = ll + np.log(a.sum(axis=1))
         score[~np.isfinite(score)] = -np.inf
@@ -212,10 +250,7 @@ class StreamingBarScorer:
         fw = self._fw
         nxt = self._fw_next
         if nxt > hi:  # the forward ran past the bar end (audio ahead of the clock): replay
-            fw = None
-            for n in range(lo, hi):
-                e = self._emis[n % self.cap]
-                fw = self._fw_init(e) if fw is None else self._fw_step(fw, e)
+            fw = self._forward(None, self._emis, lo, hi)
             nxt = hi
         tail0 = max(nxt, lo)
         tail_f = None
@@ -226,8 +261,7 @@ class StreamingBarScorer:
             else:
                 tail_f = self._deltas(tail0, hi, n_avail)
                 e_tail = self.sc.frame_log_emissions(self.sc.normalise(tail_f))
-            for e in e_tail:
-                fw = self._fw_init(e) if fw is None else self._fw_step(fw, e)
+            fw = self._forward(fw, e_tail, 0, e_tail.shape[0])
         if fw is None:
             return None
         a, ll = fw
