@@ -101,10 +101,11 @@ class FigureDecisions:
         self.regrid_dropped = 0  #: broadcast: heard bars those re-grids replaced
 
     # ------------------------------------------------------------------ audio
-    def push_audio(self) -> None:
-        """Live: compute the bar features the audio written so far completes."""
+    def push_audio(self, flush: bool = False) -> None:
+        """Live: compute the bar features the audio written so far completes (``flush``:
+        all of them now, not in a batch later: a bar ends in the next block)."""
         if self.streaming is not None and self.analysis is None:
-            self.streaming.push(self.history.segment, self.history.written)
+            self.streaming.push(self.history.segment, self.history.written, flush)
 
     def begin_bar(self, start: float) -> None:
         """Live: a bar starts (or its start was re-dated) at ``start`` s."""

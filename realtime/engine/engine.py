@@ -309,16 +309,17 @@ class Engine:
         c0 = time.thread_time()
         self.poses.check()
         self._bars_at_block = self.st.bars + self.st.hold_bars
+        poses_begun = self.poses.deferred  # the previous block decided a bar
         self.poses.run_deferred()  # the previous block's deferred pose calls, first
         self.poses.in_block = True
         x = self._sanitised(block)
         end_sample = start_sample + x.shape[0]
         self.history.write(start_sample, x)
-        self.decisions.push_audio()
+        now = end_sample / self.sr
+        self._push_features(now, poses_begun)
         self.st.blocks += 1
         self.st.audio_samples = max(self.st.audio_samples, end_sample)
         self._apply_controls()
-        now = end_sample / self.sr
         self.poses.now = now
         if self.decisions.analysis is None:
             tracked = self.tracker.process(x)  # runs always: the fallback of a clock
@@ -345,6 +346,23 @@ class Engine:
             self.timings.block_cpu_ms_steady.add(cpu)  # blocks without a bar boundary
         else:
             self.timings.block_cpu_ms_bar.add(cpu)
+
+    def _push_features(self, now: float, poses_begun: bool) -> None:
+        """The bar features of the audio so far (:meth:`FigureDecisions.push_audio`),
+        spread so that they never add to a bar's busy blocks: none in the block that
+        decides a bar (its bar end computes what is missing) or the one that begins its
+        poses (``poses_begun``; the next batch catches up), all that are due in the block
+        before a decision
+        (so the decision only computes the bar's last frames), else in batches."""
+        bar = self.clock.bar
+        horizon = now - self.pose_delay_s  # the pose clock at the end of this block
+        if bar is not None and not bar.hold:
+            if bar.end <= horizon or poses_begun:
+                return
+            if bar.end <= horizon + self.block_size / self.sr:
+                self.decisions.push_audio(flush=True)
+                return
+        self.decisions.push_audio()
 
     def _sanitised(self, block: np.ndarray) -> np.ndarray:
         """Mono float32, NaN/inf -> 0, clipped to [-1, 1] (each fault counted)."""

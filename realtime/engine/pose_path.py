@@ -99,6 +99,11 @@ class PosePath:
             for o in ops:
                 self.execute(o)
 
+    @property
+    def deferred(self) -> bool:
+        """Whether calls of the previous block wait to run at the start of this one."""
+        return bool(self._deferred)
+
     def run_deferred(self) -> None:
         """Run the previous block's deferred calls (inline mode)."""
         if self._deferred:

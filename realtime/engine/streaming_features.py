@@ -115,10 +115,15 @@ class StreamingBarScorer:
         """First frame whose centre is at or after time t_s."""
         return int(np.ceil(t_s * self.st.sample_rate / self.hop - 1e-9))
 
-    def push(self, hist: Callable[[int, int], tuple[np.ndarray, int]], written: int) -> None:
-        """Compute the frames completed by the audio written so far (absolute samples)."""
+    def push(
+        self, hist: Callable[[int, int], tuple[np.ndarray, int]], written: int, flush: bool = False
+    ) -> None:
+        """Compute the frames completed by the audio written so far (absolute samples):
+        in batches of ``batch`` frames (per-call overhead dominates); all of them with
+        ``flush`` (the block before a bar end: the bar-end block then only computes the
+        bar's last frames)."""
         last = (written - self.half) // self.hop  # newest frame whose window is complete
-        if last + 1 - self.n_static >= self.batch:  # batched: per-call overhead dominates
+        if last + 1 - self.n_static >= (1 if flush else self.batch):
             self._compute_static(hist, self.n_static, last + 1)
             self.n_static = last + 1
         fin = self.n_static - self.k  # frames < fin have all their regression context
