@@ -81,7 +81,6 @@ import numpy as np
 from scipy.ndimage import correlate1d
 
 from learn2dance.realtime.errors import ModelError, ParameterError
-from learn2dance.realtime.motion import pose_kernels as pk
 from learn2dance.realtime.motion.features import motion_features
 from learn2dance.realtime.motion.kinematics import Skeleton, euler_to_matrix, matrix_to_euler
 
@@ -448,7 +447,11 @@ class FigureModels:
         return self._wrap_clip(angles, True)
 
     def _wrap_clip(self, angles: np.ndarray, clip: bool) -> np.ndarray:
-        """:func:`~.pose_kernels.wrap_clip` of angles (..., J, 3) (a new array)."""
+        """:func:`~.pose_kernels.wrap_clip` of angles (..., J, 3) (a new array). The
+        kernel's module (numba) is imported at the first call: loading a model does not
+        need it (``FigureStream`` calls this when it is built)."""
+        from learn2dance.realtime.motion import pose_kernels as pk
+
         a = np.asarray(angles, dtype=float)
         c, lo, hi = self.centre.reshape(-1), self.angle_min.reshape(-1), self.angle_max.reshape(-1)
         shape = a.shape if a.shape[-2:] == self.centre.shape else None
