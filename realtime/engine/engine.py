@@ -47,6 +47,7 @@ calls as typed operations), :mod:`.controls` (OSC control commands), :mod:`.stat
 from __future__ import annotations
 
 import logging
+import math
 import queue
 import time
 from typing import Any
@@ -230,6 +231,8 @@ class Engine:
 
     def _apply_controls(self) -> None:
         """Apply at most CONTROL_PER_BLOCK queued commands (the rest wait a block)."""
+        if self.control.empty():  # the usual block: no exception raised and caught
+            return
         for _ in range(CONTROL_PER_BLOCK):
             try:
                 cmd, args = self.control.get_nowait()
@@ -306,16 +309,17 @@ class Engine:
         c0 = time.thread_time()
         self.poses.check()
         self._bars_at_block = self.st.bars + self.st.hold_bars
+        poses_begun = self.poses.deferred  # the previous block decided a bar
         self.poses.run_deferred()  # the previous block's deferred pose calls, first
         self.poses.in_block = True
         x = self._sanitised(block)
         end_sample = start_sample + x.shape[0]
         self.history.write(start_sample, x)
-        self.decisions.push_audio()
+        now = end_sample / self.sr
+        self._push_features(now, poses_begun)
         self.st.blocks += 1
         self.st.audio_samples = max(self.st.audio_samples, end_sample)
         self._apply_controls()
-        now = end_sample / self.sr
         self.poses.now = now
         if self.decisions.analysis is None:
             tracked = self.tracker.process(x)  # runs always: the fallback of a clock
@@ -343,15 +347,38 @@ class Engine:
         else:
             self.timings.block_cpu_ms_bar.add(cpu)
 
+    def _push_features(self, now: float, poses_begun: bool) -> None:
+        """The bar features of the audio so far (:meth:`FigureDecisions.push_audio`),
+        spread so that they never add to a bar's busy blocks: none in the block that
+        decides a bar (its bar end computes what is missing) or the one that begins its
+        poses (``poses_begun``; the next batch catches up), all that are due in the block
+        before a decision
+        (so the decision only computes the bar's last frames), else in batches."""
+        bar = self.clock.bar
+        horizon = now - self.pose_delay_s  # the pose clock at the end of this block
+        if bar is not None and not bar.hold:
+            if bar.end <= horizon or poses_begun:
+                return
+            if bar.end <= horizon + self.block_size / self.sr:
+                self.decisions.push_audio(flush=True)
+                return
+        self.decisions.push_audio()
+
     def _sanitised(self, block: np.ndarray) -> np.ndarray:
         """Mono float32, NaN/inf -> 0, clipped to [-1, 1] (each fault counted)."""
         x = np.asarray(block, dtype=np.float32)
         if x.ndim == 2:
             x = x.mean(axis=1)
-        if not np.all(np.isfinite(x)):
+        if not x.size:
+            self.st.silent_blocks += 1
+            return x
+        # two reductions, no temporary: a NaN or inf makes the extremes non-finite
+        hi, lo = float(x.max()), float(x.min())
+        if not (math.isfinite(hi) and math.isfinite(lo)):
             self.st.nonfinite_blocks += 1
             x = np.nan_to_num(x, nan=0.0, posinf=0.0, neginf=0.0)
-        peak = float(np.max(np.abs(x))) if x.size else 0.0
+            hi, lo = float(x.max()), float(x.min())
+        peak = max(hi, -lo)
         if peak > 1.0:
             self.st.clipped_blocks += 1
             x = np.clip(x, -1.0, 1.0)
