@@ -46,6 +46,51 @@ PASS_THROUGH_OUTPUT_LATENCY_S = 0.2
 #: the pass-through's delay is calibrated on the output lead reported from this much
 #: audio on (s; after the ALSA pulse plugin's start-up stall)
 CALIBRATE_FROM_S = 1.0
+#: callbacks whose reported stream times date the output (and the input): the median of
+#: the last this many (about 6 s at 512 samples, 22050 Hz) is taken, which rides out a
+#: callback run late (the interpreter lock) and the ALSA ``pulse`` plugin's sawtooth in
+#: the capture delay it reports (about ±4 ms over ~6 s)
+STREAM_TIMES = 256
+#: the ADC times kept for ``--stats`` (``sample0_adc_monotonic``: the whole show's median
+#: up to about 3 minutes, as a recorder of the same input dates it)
+ADC_TIMES = 8192
+
+
+class StreamTimes:
+    """The monotonic time of sample 0 of a stream, from PortAudio's per-callback times.
+
+    The audio callback calls :meth:`add` with the callback's ``time.monotonic()``, the
+    stream time (``currentTime``), the ADC / DAC time PortAudio reports for the
+    callback's first sample and that sample's index: it stores ``time + (monotonic -
+    currentTime) - index / rate`` into a preallocated ring (no allocation, no lock).
+    Another thread reads :meth:`sample0`, the median of the last :data:`STREAM_TIMES`
+    (a torn entry is one outlier of the median)."""
+
+    def __init__(self, rate: float, n: int = STREAM_TIMES) -> None:
+        self.rate = float(rate)
+        self._v = np.zeros(int(n))
+        self.count = 0
+        self._cache = (-1, None)
+
+    def reset(self) -> None:
+        self.count = 0
+        self._cache = (-1, None)
+
+    def add(self, mono: float, now: float, t: float, index: int) -> None:
+        """In the callback; ``t`` = 0 (no time reported) is not stored."""
+        if t and now:
+            c = self.count
+            self._v[c % self._v.shape[0]] = t + (mono - now) - index / self.rate
+            self.count = c + 1
+
+    def sample0(self) -> float | None:
+        """The median monotonic time of sample 0 (None: none reported yet)."""
+        c = self.count
+        if not c:
+            return None
+        if self._cache[0] != c:
+            self._cache = (c, float(np.median(self._v[: min(c, self._v.shape[0])])))
+        return self._cache[1]
 
 
 class RingBuffer:
@@ -134,6 +179,16 @@ class AudioSource:
 
     def stop(self) -> None:
         """Close the device / file; safe to call twice."""
+
+    #: True for a source that plays its audio to an output device (``--play``,
+    #: ``--pass-through``): :meth:`output_time` then dates when it is heard
+    plays_output: bool = False
+
+    def output_time(self, t: float) -> float | None:
+        """When the sound of audio time ``t`` (s, the block stamps' clock) leaves the
+        output device, on ``time.monotonic()``, from the DAC times the device reports;
+        None when it plays nothing or has reported no times yet."""
+        return None
 
     def stats(self) -> dict:
         """Counters for ``--stats``: ``dropped_blocks``, ``overflows``, ``reconnects``..."""
@@ -269,6 +324,11 @@ class SoundcardSource(AudioSource):
         #: samples before its first one since the stream opened)
         self._pt_clock = np.zeros(5)
         self._pt_cal = np.zeros(2)  # the output leads measured: sum, count (_calibrate)
+        #: the duplex stream's sample 0 on the monotonic clock: played (DAC), captured (ADC)
+        self._dac_times = StreamTimes(self.sample_rate)
+        self._adc_times = StreamTimes(self.sample_rate, ADC_TIMES)
+        #: this source's sample index of the open stream's sample 0 (a reconnect's gap)
+        self._stream_base = 0
         self._calibrating = False
         #: a full-duplex stream on the ALSA ``pulse`` plugin delivers nothing for ~2 s
         #: after its first callbacks: its first block may take this much longer
@@ -318,12 +378,13 @@ class SoundcardSource(AudioSource):
             o = self._pt_out[:frames]
             self._delay.process(m, o)
             outdata[:] = o[:, None]
+            mono, now = time.monotonic(), time_info.currentTime
+            adc, dac = time_info.inputBufferAdcTime, time_info.outputBufferDacTime
+            n0 = self._delay.total_written - frames
             c = self._pt_clock  # the latest callback's times (they date sample 0)
-            c[0] = time.monotonic()
-            c[1] = time_info.currentTime
-            c[2] = time_info.inputBufferAdcTime
-            c[3] = time_info.outputBufferDacTime
-            c[4] = self._delay.total_written - frames
+            c[0], c[1], c[2], c[3], c[4] = mono, now, adc, dac, n0
+            self._dac_times.add(mono, now, dac, n0)
+            self._adc_times.add(mono, now, adc, n0)
         except BaseException as e:  # noqa: BLE001 - must never propagate into PortAudio
             outdata.fill(0)
             self.callback_errors += 1
@@ -381,6 +442,8 @@ class SoundcardSource(AudioSource):
         )
         ring.reset()
         self._pt_clock[:] = 0.0
+        self._dac_times.reset()
+        self._adc_times.reset()
         self._pt_cal[:] = 0.0
         self._calibrating = True
         return stream
@@ -399,6 +462,8 @@ class SoundcardSource(AudioSource):
             ch = min(self.channels, int(info["max_input_channels"])) or 1
             if self.pass_through:
                 self._stream = self._duplex_stream(sd, idx, ch)
+                # the stream's input sample 0 is read after what the ring still holds
+                self._stream_base = self._next_sample + self._ring.available
             else:
                 self._stream = sd.InputStream(
                     device=idx,
@@ -421,6 +486,21 @@ class SoundcardSource(AudioSource):
 
     def start(self) -> None:
         self._open()
+
+    @property
+    def plays_output(self) -> bool:  # type: ignore[override]
+        return self.pass_through
+
+    def output_time(self, t: float) -> float | None:
+        """Pass-through: when the sound of audio time ``t`` leaves the output, on the
+        monotonic clock: input sample ``t * rate`` is played as the stream's output
+        sample D (the ring's delay) later, dated by the median of the DAC times PortAudio
+        reports (:class:`StreamTimes`). None without pass-through or stream times."""
+        s0 = self._dac_times.sample0() if self._delay is not None else None
+        if s0 is None or not self.pass_through:
+            return None
+        n = t * self.sample_rate - self._stream_base + self._delay.delay
+        return s0 + n / self.sample_rate
 
     def _close_stream(self) -> None:
         s, self._stream = self._stream, None
@@ -509,20 +589,21 @@ class SoundcardSource(AudioSource):
         }
 
     def _pt_clock_stats(self) -> dict:
-        """The latest callback's stream times as the monotonic times
-        (``time.monotonic()``, s) of sample 0 of the stream's input, extrapolated back
-        from its reported ADC time, and of the output's sample 0 (its DAC time), i.e.
-        PortAudio's view of the pass-through's timing in its steady state (None when the
-        host API reports no stream times); ``input_backlog_ms``: how long before the
-        callback its input was captured (the ALSA ``pulse`` plugin's start-up can leave
-        a lasting backlog, on the sound and the poses alike)."""
-        mono, now, adc, dac, n0 = (float(v) for v in self._pt_clock)
+        """The monotonic times (``time.monotonic()``, s) of sample 0 of the stream's
+        input, extrapolated back from the ADC times PortAudio reports, and of the
+        output's sample 0 (its DAC times), the medians of the last callbacks
+        (:class:`StreamTimes`), i.e. PortAudio's view of the pass-through's timing in its
+        steady state (None when the host API reports no stream times); from the latest
+        callback, ``input_backlog_ms``: how long before the callback its input was
+        captured (the ALSA ``pulse`` plugin's start-up can leave a lasting backlog, on
+        the sound and the poses alike) and ``output_ahead_ms``."""
+        mono, now, adc, dac, _ = (float(v) for v in self._pt_clock)
+        a0, d0 = self._adc_times.sample0(), self._dac_times.sample0()
         if not mono or not now:
             return {"sample0_adc_monotonic": None, "sample0_dac_monotonic": None}
-        off, t0 = mono - now, n0 / self.sample_rate
         return {
-            "sample0_adc_monotonic": round(adc + off - t0, 6) if adc else None,
-            "sample0_dac_monotonic": round(dac + off - t0, 6) if dac else None,
+            "sample0_adc_monotonic": round(a0, 6) if a0 is not None else None,
+            "sample0_dac_monotonic": round(d0, 6) if d0 is not None else None,
             "input_backlog_ms": round((now - adc) * 1e3, 2) if adc else None,
             "output_ahead_ms": round((dac - now) * 1e3, 2) if dac else None,
         }
@@ -587,6 +668,15 @@ class ResampledSource(AudioSource):
         """The inner source's :meth:`SoundcardSource.set_lead` (the pass-through)."""
         if hasattr(self.inner, "set_lead"):
             self.inner.set_lead(lead_s)
+
+    @property
+    def plays_output(self) -> bool:  # type: ignore[override]
+        return self.inner.plays_output
+
+    def output_time(self, t: float) -> float | None:
+        """The inner source's (the resampler is aligned: audio time ``t`` is the same
+        instant at both rates)."""
+        return self.inner.output_time(t)
 
     def start(self) -> None:
         self.inner.start()
@@ -707,6 +797,7 @@ class ArraySource(AudioSource):
         self._cb_t = 0.0
         self._cb_n = 0
         self._t_end = 0.0
+        self._dac_times = StreamTimes(self.sample_rate)  # the play buffer's sample 0 (DAC)
 
     @property
     def duration_s(self) -> float:
@@ -731,9 +822,11 @@ class ArraySource(AudioSource):
             k = max(0, min(frames, n - p))
             outdata[:k, 0] = buf[p : p + k]
             outdata[k:, 0] = 0.0
-            self._cb_t = time.monotonic()
+            mono = self._cb_t = time.monotonic()
             self._cb_n = frames
             self._played = p + frames
+            if time_info is not None:
+                self._dac_times.add(mono, time_info.currentTime, time_info.outputBufferDacTime, p)
         except BaseException:  # noqa: BLE001 - must never propagate into PortAudio
             outdata.fill(0)
 
@@ -762,6 +855,7 @@ class ArraySource(AudioSource):
             buf[self._pre : self._pre + y.shape[0]] = y
             self._play_buf = buf
             self._played = 0
+            self._dac_times = StreamTimes(self.out_rate)
             self._stream = sd.OutputStream(
                 device=dev,
                 samplerate=self.out_rate,
@@ -798,6 +892,17 @@ class ArraySource(AudioSource):
         dt = time.monotonic() - self._cb_t
         pos = self._played - self._cb_n + min(self._cb_n, dt * self.out_rate) - self._pre
         return pos * self.sample_rate / self.out_rate
+
+    @property
+    def plays_output(self) -> bool:  # type: ignore[override]
+        return self.play
+
+    def output_time(self, t: float) -> float | None:
+        """``play``: when track time ``t`` leaves the output device, on the monotonic
+        clock (the play buffer's sample 0 dated by the median of the DAC times PortAudio
+        reports, :class:`StreamTimes`, plus the pre-roll and ``t``); else None."""
+        s0 = self._dac_times.sample0() if self.play else None
+        return None if s0 is None else s0 + self._pre / self.out_rate + t
 
     def clock_rate(self) -> float | None:
         """Audio seconds the device took per wall second so far (None before 1 s)."""

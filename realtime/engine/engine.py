@@ -88,6 +88,10 @@ from learn2dance.realtime.errors import L2DError, ParameterError
 
 #: broadcast mode: the delay is this many times ``delay_bars`` bars at the model's tempo
 BROADCAST_MARGIN = 1.5
+#: broadcast mode, paced by the output's DAC times: the delay line lets a frame out this
+#: long before its sound is due (more than a block, the input backlog beyond a block and
+#: a slow block: it waits in the output process for its time)
+PACE_AHEAD_S = 0.1
 #: control commands applied per audio block at most (a flood waits in the bounded queue)
 CONTROL_PER_BLOCK = 8
 
@@ -272,12 +276,25 @@ class Engine:
         fm = self.model.figure_models
         skel = fm.skeleton if fm is not None else None
         info = ShowInfo(skeleton=skel, fps=self.cfg.fps, labels=self.labels, meter=self.model.meter)
+        self._pace_by(source)
         self.poses.start(info)
         self.bars.begin_hold(0.0)
         self.poses.flush()
         self.decisions.warm_up()
         self._wall0 = time.perf_counter()
         self._cpu0 = time.thread_time()
+
+    def _pace_by(self, source: AudioSource | None) -> None:
+        """Broadcast mode with a source that plays the sound (``--play``,
+        ``--pass-through``): every pose frame is dated by when its sound leaves the
+        output device (``PoseFrame.due``, from the DAC times the device reports), and the
+        delay line lets the frames out :data:`PACE_AHEAD_S` earlier, so that they are
+        there before it (the output process holds each frame until it is due)."""
+        d = self.poses.delay
+        if d is None or source is None or not getattr(source, "plays_output", False):
+            return
+        self.poses.present = source.output_time
+        d.delay_s = max(0.0, self.delay_s - PACE_AHEAD_S)
 
     def run(self, source: AudioSource, *, progress: Any = None) -> dict:
         """Drive the pipeline until the source ends or ``/l2d/stop``; returns the stats."""

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -61,6 +62,9 @@ class PosePath:
         #: broadcast mode: every operation passes this delay line (None: no delay)
         self.delay: DelayLine | None = None
         self.now = 0.0  #: audio time of the end of the current block (the delay line's clock)
+        #: broadcast mode with a source that plays the sound: audio time -> when it is
+        #: heard on the monotonic clock (``AudioSource.output_time``), each frame's ``due``
+        self.present: Callable[[float], float | None] | None = None
 
     # ------------------------------------------------------------------ queueing
     def emit(self, op: PoseOp) -> None:
@@ -149,6 +153,7 @@ class PosePath:
             self._held_pose = p if paused else None
             if self._blend is not None:
                 root, ang = self._blended(root, ang)
+        due = self.present(op.t) if self.present is not None else None
         frame = PoseFrame(
             index=op.index,
             t=op.t,
@@ -157,6 +162,7 @@ class PosePath:
             bar=op.bar,
             bar_phase=op.phase,
             label=op.label,
+            due=due or 0.0,
         )
         self._to_sinks("on_frame", frame)
 
@@ -245,8 +251,10 @@ class PosePath:
         if self.delay is not None:
             self._queued = self.delay.drain()
             delay, self.delay = self.delay, None
+            present, self.present = self.present, None  # the show is over: at once
             self.flush()
-            self.delay = delay
+            self.run_deferred()
+            self.delay, self.present = delay, present
         self.run_deferred()
         if pt is None:
             return 0.0

@@ -39,6 +39,10 @@ class PoseFrame:
     bar: int = -1
     bar_phase: float = 0.0  # 0..1 position inside the current bar
     label: str = ""
+    #: broadcast mode with a source that plays the sound (``--play``, ``--pass-through``):
+    #: when the sound of ``t`` leaves the output device, on ``time.monotonic()``, so a
+    #: sink that presents the frame then is in sync with it (0: at once)
+    due: float = 0.0
 
 
 @dataclass

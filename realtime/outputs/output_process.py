@@ -20,11 +20,20 @@ in-process) and brings back their statistics.
 
 Wire format (parent -> child; native byte order; each message its 4-byte length and
 its bytes, in one ``write``): ``S`` + JSON show info (skeleton, fps, labels, meter, title) at start; ``F`` + frame
-index (int64), time (float64), bar (int64), bar phase (float64), root (3 float64),
-angles (3 J float64); ``B`` + beat index, time, position, tempo, confidence; ``R`` +
+index (int64), time (float64), bar (int64), bar phase (float64), due (float64), root (3
+float64), angles (3 J float64); ``B`` + beat index, time, position, tempo, confidence; ``R`` +
 JSON bar; ``C`` close. Child -> parent: JSON ``{"ok": ...}`` after start, then
 ``{"stats": ..., "errors": [...]}`` after close. The frame's ``label`` is not sent
 (none of these sinks uses it).
+
+**Paced frames** (broadcast mode with ``--play`` / ``--pass-through``): a frame whose
+``due`` is set (the monotonic time its sound leaves the output device, from the DAC
+times the device reports; ``PoseFrame.due``) is held in the child until then, and the
+messages queued before it (its beats and bars) leave with it (:class:`Pacer`); the
+engine lets the frames out of its delay line early enough for that
+(``engine.PACE_AHEAD_S``). A frame that comes after its time goes at once and is
+counted (``outputs_frames_late``), as is a due time more than :data:`MAX_HOLD_S` away
+(``outputs_frames_unpaced``: a clock gone wrong; the frame goes at once).
 """
 
 from __future__ import annotations
@@ -33,6 +42,7 @@ import json
 import multiprocessing as mp
 import os
 import struct
+from collections import deque
 from dataclasses import asdict
 from typing import Any
 
@@ -43,12 +53,94 @@ from learn2dance.realtime.errors import L2DError
 
 #: the largest message written in one go, with its 4-byte length (PIPE_BUF: atomic)
 MAX_MESSAGE_BYTES = 4092
-_FRAME_HEAD = struct.Struct("=cqdqd")
+_FRAME_HEAD = struct.Struct("=cqdqdd")
 _BEAT = struct.Struct("=cqdqdd")
 _F_SETPIPE_SZ = 1031  # Linux fcntl
 _LEN = struct.Struct("=I")
 #: how often the child looks for new messages (s)
 POLL_S = 0.001
+#: a paced frame is held at most this long after it arrives (a due time further off is
+#: a clock gone wrong: the frame goes at once, counted)
+MAX_HOLD_S = 1.0
+#: a paced frame that arrives later than this after its due time is counted late (s)
+LATE_S = 0.001
+
+
+class Pacer:
+    """The child's messages in their order, each paced frame (``F`` with a due time)
+    held until it is due; the messages before a frame leave with it once frames are
+    paced (before that, and for frames without a due time, at once)."""
+
+    def __init__(self) -> None:
+        self._groups: deque[tuple[float, list[bytes]]] = deque()
+        self._tail: list[bytes] = []
+        self.pacing = False
+        self.paced = self.late = self.unpaced = 0
+        self.max_late_ms = 0.0
+        #: how long after its due time each paced frame went to the sinks (s; bounded)
+        self._sent_after: list[float] = []
+
+    def add(self, msg: bytes, now: float) -> None:
+        """Queue one message that arrived at ``now`` (monotonic)."""
+        self._tail.append(msg)
+        if msg[:1] != b"F":
+            return
+        due = _FRAME_HEAD.unpack_from(msg)[5]
+        if due > 0.0:
+            self.pacing = True
+            if due > now + MAX_HOLD_S:
+                self.unpaced += 1
+                due = 0.0
+            else:
+                self.paced += 1
+                if now - due > LATE_S:
+                    self.late += 1
+                    self.max_late_ms = max(self.max_late_ms, (now - due) * 1e3)
+        self._groups.append((due, self._tail))
+        self._tail = []
+
+    def due(self, now: float) -> list[bytes]:
+        """The messages due at ``now``, in order."""
+        out: list[bytes] = []
+        while self._groups and self._groups[0][0] <= now:
+            due, msgs = self._groups.popleft()
+            if due > 0.0 and len(self._sent_after) < 1_000_000:
+                self._sent_after.append(now - due)
+            out += msgs
+        if not self.pacing and not self._groups and self._tail:
+            out += self._tail
+            self._tail = []
+        return out
+
+    def next_due(self) -> float | None:
+        """The due time of the next held frame (None: none held)."""
+        return self._groups[0][0] if self._groups else None
+
+    def flush(self) -> list[bytes]:
+        """Everything still held, in order (the end of the show)."""
+        out = [m for _, g in self._groups for m in g] + self._tail
+        self._groups.clear()
+        self._tail = []
+        return out
+
+    def stats(self) -> dict:
+        """Frames paced, late (arrived after their time) and unpaced (due too far off);
+        when the paced frames went to the sinks after their due time (median, 90th
+        percentile, max; ms)."""
+        a = np.array(self._sent_after) * 1e3 if self._sent_after else None
+        return {
+            "frames_paced": self.paced,
+            "frames_late": self.late,
+            "max_late_ms": round(self.max_late_ms, 2),
+            "frames_unpaced": self.unpaced,
+            "sent_after_due_ms": None
+            if a is None
+            else {
+                "median": round(float(np.median(a)), 3),
+                "p90": round(float(np.percentile(a, 90)), 3),
+                "max": round(float(a.max()), 3),
+            },
+        }
 
 
 def build_sink(kind: str, kwargs: dict) -> Sink:
@@ -97,10 +189,16 @@ class _Child:
     def handle(self, msg: bytes) -> None:
         kind = msg[:1]
         if kind == b"F":
-            _, index, t, bar, phase = _FRAME_HEAD.unpack_from(msg)
+            _, index, t, bar, phase, due = _FRAME_HEAD.unpack_from(msg)
             v = np.frombuffer(msg, dtype=np.float64, offset=_FRAME_HEAD.size)
             fr = PoseFrame(
-                index, t, v[:3].copy(), v[3:].reshape(self.n_joints, 3).copy(), bar, phase
+                index,
+                t,
+                v[:3].copy(),
+                v[3:].reshape(self.n_joints, 3).copy(),
+                bar,
+                phase,
+                due=due,
             )
             self._to_sinks("on_frame", fr)
         elif kind == b"B":
@@ -118,7 +216,7 @@ class _Child:
                 if self.sink_errors <= 5:
                     self.errors.append(f"sink {s.name}.{hook} failed: {e!r}")
 
-    def close(self) -> dict:
+    def close(self, paced: dict | None = None) -> dict:
         failed: dict[str, str] = {}
         for s in self.sinks:
             try:
@@ -130,6 +228,7 @@ class _Child:
             "errors": self.errors,
             "sink_errors": self.sink_errors,
             "close_failed": failed,
+            "paced": paced or {},
         }
 
 
@@ -148,9 +247,10 @@ def _messages(buf: bytearray):
 
 
 def _child_main(specs: list[tuple[str, dict]], inbox, outbox) -> None:
-    """The child process: start the sinks, feed them until ``C``, report. It polls the
-    pipe every millisecond instead of sleeping in ``read``, so the engine's writes wake
-    nobody (a cheaper system call on the engine's thread)."""
+    """The child process: start the sinks, feed them (each paced frame at its time,
+    :class:`Pacer`) until ``C``, report. It polls the pipe every millisecond instead of
+    sleeping in ``read``, so the engine's writes wake nobody (a cheaper system call on
+    the engine's thread)."""
     import os
     import time
 
@@ -164,20 +264,31 @@ def _child_main(specs: list[tuple[str, dict]], inbox, outbox) -> None:
     fd = inbox.fileno()
     os.set_blocking(fd, False)
     buf = bytearray()
+    pacer = Pacer()
     while True:
         try:
             data = os.read(fd, 1 << 20)
         except BlockingIOError:
-            time.sleep(POLL_S)
-            continue
-        if not data:  # the parent went away
+            data = None
+        if data == b"":  # the parent went away
             return
-        buf += data
-        for msg in _messages(buf):
+        now = time.monotonic()
+        if data:
+            buf += data
+        for msg in _messages(buf) if data else ():
             if msg[:1] == b"C":
-                outbox.send_bytes(json.dumps(child.close(), default=str).encode())
+                for m in pacer.flush():
+                    child.handle(m)
+                outbox.send_bytes(json.dumps(child.close(pacer.stats()), default=str).encode())
                 return
-            child.handle(msg)
+            pacer.add(msg, now)
+        for m in pacer.due(time.monotonic()):
+            child.handle(m)
+        if data is None:
+            nxt = pacer.next_due()
+            wait = POLL_S if nxt is None else min(POLL_S, nxt - time.monotonic())
+            if wait > 0:
+                time.sleep(wait)
 
 
 class OutputProcess(Sink):
@@ -260,7 +371,9 @@ class OutputProcess(Sink):
     def on_frame(self, frame: PoseFrame) -> None:
         if self._send is None:
             raise L2DError("OutputProcess.on_frame before start()")
-        head = _FRAME_HEAD.pack(b"F", frame.index, frame.t, frame.bar, frame.bar_phase)
+        head = _FRAME_HEAD.pack(
+            b"F", frame.index, frame.t, frame.bar, frame.bar_phase, float(frame.due)
+        )
         root = np.asarray(frame.root_pos, np.float64)
         ang = np.asarray(frame.angles, np.float64)
         self._put(head + root.tobytes() + ang.tobytes())
@@ -308,5 +421,6 @@ class OutputProcess(Sink):
             "outputs_dropped": self.dropped,
             "outputs_sink_errors": r.get("sink_errors", 0),
             "outputs_errors": r.get("errors", []),
+            **{f"outputs_{k}": v for k, v in (r.get("paced") or {}).items()},
             **{k: v for k, v in (r.get("stats") or {}).items()},
         }

@@ -151,6 +151,7 @@ def measure(model: str, delay_bars: int, seconds: float, fps: float = 60.0) -> d
         "source": st["source"],
         "broadcast": st["broadcast"],
         "interrupted": st.get("interrupted"),
+        "outputs": st.get("sinks", {}).get("outputs"),
         "pose_frames_received": len(rx.frames),
     }
 

@@ -175,3 +175,48 @@ def test_delay_bars_validation():
         EngineConfig(delay_bars=-1)
     with pytest.raises(ParameterError, match="cannot be combined"):
         EngineConfig(delay_bars=1, lookahead=2)
+
+
+class _PlayedSource(ArraySource):
+    """A replay that says when each audio time is heard (as ``--play`` /
+    ``--pass-through`` do from the device's DAC times): 1000 s + t + 0.25 s."""
+
+    plays_output = True
+
+    def output_time(self, t: float) -> float | None:
+        return 1000.0 + t + 0.25
+
+
+class DueSink(ClockSink):
+    def __init__(self, eng_box: list) -> None:
+        super().__init__(eng_box)
+        self.due: list[float] = []
+
+    def on_frame(self, f):
+        super().on_frame(f)
+        self.due.append(f.due)
+
+
+@pytest.mark.parametrize("L", [1, 2])
+def test_played_sound_dates_every_frame_and_frames_leave_ahead_of_it(track, L):
+    from learn2dance.realtime.engine.engine import PACE_AHEAD_S
+
+    box: list = []
+    sink = DueSink(box)
+    eng = Engine(fake_model(meter=3), [sink], EngineConfig(delay_bars=L), generator=FakeGenerator())
+    box.append(eng)
+    st = eng.run(_PlayedSource(track, SR, block_size=512, speed=0))
+    t = np.array([f[1] for f in sink.frames])
+    due, now = np.array(sink.due), np.array(sink.frame_now)
+    # they leave the line PACE_AHEAD_S before their delayed time (in whole blocks), but
+    # for the frames drained at the end of the show
+    d = eng.delay_s - PACE_AHEAD_S
+    inside = now - t >= d - 1e-6
+    assert inside.sum() > 0.5 * t.size and np.all(now[~inside] == st["audio_seconds"])
+    assert np.all(now[inside] - t[inside] < d + 512 / SR + 1e-6)
+    # every frame is dated by when its sound is heard; the drained ones go at once
+    np.testing.assert_allclose(due[inside], 1000.0 + t[inside] + 0.25)
+    assert np.all(due[~inside] == 0.0)
+    # without a played sound: no due time (and the half-block rule of the test above)
+    eng2, sink2, *_ = _run(track, L)
+    assert eng2.poses.present is None

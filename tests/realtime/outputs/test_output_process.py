@@ -109,3 +109,80 @@ def test_message_framing_keeps_partial_messages():
     assert _messages(buf) == [a] and len(buf) == 4
     buf += b
     assert _messages(buf) == [b] and not buf
+
+
+def _frame_msg(index: int, due: float) -> bytes:
+    from learn2dance.realtime.outputs.output_process import _FRAME_HEAD
+
+    return _FRAME_HEAD.pack(b"F", index, index / 60, 0, 0.0, due) + bytes(8 * 6)
+
+
+def test_pacer_holds_each_frame_until_due_and_its_beats_with_it():
+    from learn2dance.realtime.outputs.output_process import MAX_HOLD_S, Pacer
+
+    p = Pacer()
+    beat, bar = b"B" + bytes(40), b"R{}"
+    assert p.due(0.0) == []
+    p.add(beat, 10.0)  # nothing paced yet: at once
+    assert p.due(10.0) == [beat]
+    f0, f1, f2 = _frame_msg(0, 10.1), _frame_msg(1, 10.2), _frame_msg(2, 9.99)
+    p.add(f0, 10.0)
+    p.add(bar, 10.0)  # queued before frame 1: leaves with it
+    p.add(f1, 10.0)
+    p.add(beat, 10.0)  # after the last frame: waits for the next one
+    assert p.next_due() == pytest.approx(10.1)
+    assert p.due(10.099) == []
+    assert p.due(10.1) == [f0]
+    assert p.due(10.15) == []
+    assert p.due(10.25) == [bar, f1]
+    p.add(f2, 10.25)  # came after its time: at once, counted
+    far = _frame_msg(3, 10.3 + MAX_HOLD_S + 0.1)  # a clock gone wrong: at once, counted
+    p.add(far, 10.3)
+    assert p.due(10.3) == [beat, f2, far]
+    p.add(_frame_msg(4, 0.0), 10.3)  # no due time: at once
+    assert len(p.due(10.3)) == 1
+    st = p.stats()
+    assert st["frames_paced"] == 3 and st["frames_late"] == 1 and st["frames_unpaced"] == 1
+    assert st["max_late_ms"] == pytest.approx(260.0)
+    assert st["sent_after_due_ms"]["max"] == pytest.approx(310.0)
+    p.add(_frame_msg(5, 11.0), 10.4)
+    p.add(beat, 10.4)
+    assert len(p.flush()) == 2 and p.next_due() is None
+
+
+def test_paced_frames_reach_the_receiver_at_their_due_time():
+    import threading
+
+    r = _receiver()
+    arrivals: list[float] = []
+
+    def listen() -> None:
+        for _ in range(400):
+            try:
+                d = r.recv(65536)
+            except TimeoutError:
+                continue
+            if b"/l2d/pose" in d:
+                arrivals.append(time.monotonic())
+            if len(arrivals) == 20:
+                return
+
+    th = threading.Thread(target=listen, daemon=True)
+    th.start()
+    out = OutputProcess([("osc", {"destinations": [r.getsockname()], "skeleton_every_s": 0.0})])
+    skel = humanoid_skeleton()
+    out.start(ShowInfo(skeleton=skel, fps=60.0, labels=[]))
+    root, ang = dance_pose(skel, 0.1)
+    t0 = time.monotonic() + 0.3
+    due = [t0 + 0.02 * k for k in range(20)]
+    for k, d in enumerate(due):  # handed over at once, ahead of their time
+        out.on_frame(PoseFrame(index=k, t=k / 60, root_pos=root, angles=ang, due=d))
+    th.join(timeout=5.0)
+    out.close()
+    r.close()
+    assert len(arrivals) == 20
+    after = np.array(arrivals) - np.array(due)
+    assert after.min() >= -0.002, after  # never early (the child's clock is the same)
+    assert np.median(after) <= 0.01, after
+    st = out.stats()
+    assert st["outputs_frames_paced"] == 20 and st["outputs_frames_late"] == 0
