@@ -46,13 +46,14 @@ PASS_THROUGH_OUTPUT_LATENCY_S = 0.2
 #: the pass-through's delay is calibrated on the output lead reported from this much
 #: audio on (s; after the ALSA pulse plugin's start-up stall)
 CALIBRATE_FROM_S = 1.0
-#: callbacks whose reported stream times date the output (and the input): the median of
-#: the last this many (about 6 s at 512 samples, 22050 Hz) is taken, which rides out a
-#: callback run late (the interpreter lock) and the ALSA ``pulse`` plugin's sawtooth in
-#: the capture delay it reports (about ±4 ms over ~6 s)
-STREAM_TIMES = 256
+#: callbacks whose reported DAC times date the output: the median of the last this many
+#: (0.74 s at 512 samples, 22050 Hz) is taken, which rides out a callback run late (the
+#: interpreter lock) and follows a jump of the output's delay (an underrun) within
+#: half of it
+STREAM_TIMES = 32
 #: the ADC times kept for ``--stats`` (``sample0_adc_monotonic``: the whole show's median
-#: up to about 3 minutes, as a recorder of the same input dates it)
+#: up to about 3 minutes, as a recorder of the same input dates it; on the ALSA ``pulse``
+#: plugin the reported capture delay saws by about ±4 ms over ~6 s)
 ADC_TIMES = 8192
 
 

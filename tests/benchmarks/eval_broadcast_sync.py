@@ -184,6 +184,8 @@ def measure(model: str, delay_bars: int, seconds: float, fps: float = 60.0) -> d
         "recorder": {**dating, "input_latency_ms": meta["latency"] * 1e3},
         "source": st["source"],
         "broadcast": st["broadcast"],
+        "outputs": st.get("sinks", {}).get("outputs"),
+        "sync_errors_ms": [round(float(e) * 1e3, 2) for e in err],
         "pose_frames_received": len(rx.frames),
     }
 

@@ -18,7 +18,9 @@ ALSA ``pulse`` device, ``PULSE_SOURCE=l2d_null.monitor PULSE_SINK=l2d_null2``), 
   fps``.
 
 Per click the sync error is ``p - h`` (positive: the pose comes late). Target: within
-one frame (1 / fps). Also reported: the sound's delay ``h - a`` and the poses' ``p - a``.
+one frame (1 / fps). Also reported: the sound's delay ``h - a`` and the poses' ``p - a``,
+the figures of the clicks from 10 s after the first on (``from_10s``), and the output
+process's pacing (``outputs``: frames paced, late, sent after their due time).
 
     python -m tests.benchmarks.eval_passthrough_sync MODEL_DIR [--delay-bars 1,2]
         [--seconds 30] [--json OUT]
@@ -59,6 +61,10 @@ from tests.support.pulse import (
 #: stream's start-up stall on the ALSA pulse plugin)
 SETTLE_S = 7.0
 
+
+#: the clicks this long after the first are also summarised apart (``from_10s``): the
+#: ALSA ``pulse`` plugin's DAC times settle over the stream's first ~20 s
+STEADY_AFTER_S = 10.0
 
 #: the sound-card input (the null sink's monitor) passed through to the output device
 PASS_THROUGH_SOURCE = ["--input", "pulse", "--pass-through"]
@@ -137,8 +143,10 @@ def measure(model: str, delay_bars: int, seconds: float, fps: float = 60.0) -> d
     p = pose_arrival(rx.frames, s, fps)
     ok = np.isfinite(p)
     err = p[ok] - h[ok]
+    late = (a - a[0] >= STEADY_AFTER_S)[ok] if n else np.zeros(0, bool)
     return {
         **error_figures(err, fps),
+        "from_10s": error_figures(err[late], fps),
         "delay_bars": delay_bars,
         "delay_s": st["broadcast"]["delay_s"],
         "clicks": int(clicks.size),
@@ -179,6 +187,14 @@ def main(argv: list[str] | None = None) -> int:
                 f"delay {L} bars: sound delay (B - A), median", r["sound_delay_s_median"], "s"
             )
             figs += sync_figures(L, r, [sound])
+            e10 = r["from_10s"]["sync_error_ms"]
+            figs += [
+                record.figure(f"delay {L} bars: from 10 s on: {what}", e10[k], "ms")
+                for what, k in (
+                    ("90th percentile of abs(sync error)", "p90_abs"),
+                    ("max abs(sync error)", "max_abs"),
+                )
+            ]
     finally:
         unload_module(module)
     if a.json:

@@ -1,9 +1,10 @@
 """Real-device test of the broadcast pass-through (``l2d live --input pulse --pass-through
 --delay-bars 1``): a click track played into the null sink ``l2d_null`` is recorded by the
 engine, passed through one full-duplex stream to a second null sink ``l2d_null2`` (loaded
-here), heard there ``delay_s`` later, and the OSC pose frames arrive within about two frames
-of it (``tests/benchmarks/eval_passthrough_sync.py`` does the
-measurement; CI: ``.ci/test`` loads ``l2d_null``)."""
+here), heard there ``delay_s`` (and the input backlog) later, and the OSC pose frames,
+each held by the output process until the DAC time of its sound, arrive within about a
+frame of it (``tests/benchmarks/eval_passthrough_sync.py`` does the measurement; CI:
+``.ci/test`` loads ``l2d_null``)."""
 
 from __future__ import annotations
 
@@ -40,9 +41,13 @@ def test_passed_through_sound_and_poses_within_one_frame(tmp_path):
     # the sound's delay does not wander far (no start-up bursts replayed)
     assert r["sound_delay_spread_ms"] <= 20.0, r
     assert abs(r["sound_delay_s_median"] - pt["lead_s"]) <= 0.2, r
-    # within two frames in the median (the ring not shortened by the output latency would
-    # be ~0.2 s off), 90 % of the clicks within three: ± half a 23 ms block, and on the
-    # ALSA pulse plugin a run-to-run offset of up to ~20 ms (docs/live.md)
+    # every frame paced by the DAC time of its sound, hardly any handed over too late
+    out = r["outputs"]
+    assert out["outputs_frames_paced"] > 0.5 * r["pose_frames_received"], out
+    assert out["outputs_frames_late"] <= 0.05 * out["outputs_frames_paced"], out
+    # within a frame in the median (frames sent when their block is read, not paced: ~-20
+    # ms), 90 % of the clicks within two: these 10 s of clicks are heard in the stream's
+    # first ~20 s, while the ALSA pulse plugin's DAC times settle (docs/live.md)
     frame_ms = r["frame_ms"]
-    assert abs(r["sync_error_ms"]["median"]) <= 2 * frame_ms, r
-    assert r["sync_error_ms"]["p90_abs"] <= 3 * frame_ms, r
+    assert abs(r["sync_error_ms"]["median"]) <= frame_ms, r
+    assert r["sync_error_ms"]["p90_abs"] <= 2 * frame_ms, r
