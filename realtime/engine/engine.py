@@ -287,14 +287,16 @@ class Engine:
     def _pace_by(self, source: AudioSource | None) -> None:
         """Broadcast mode with a source that plays the sound (``--play``,
         ``--pass-through``): every pose frame is dated by when its sound leaves the
-        output device (``PoseFrame.due``, from the DAC times the device reports), and the
-        delay line lets the frames out :data:`PACE_AHEAD_S` earlier, so that they are
-        there before it (the output process holds each frame until it is due)."""
+        output device (``PoseFrame.due``, from the DAC times the device reports), and,
+        when every sink presents frames at that time (``Sink.paces``: the output
+        process), the delay line lets them out :data:`PACE_AHEAD_S` earlier, so that
+        they are there before it (a window shows a frame when it leaves the line)."""
         d = self.poses.delay
         if d is None or source is None or not getattr(source, "plays_output", False):
             return
         self.poses.present = source.output_time
-        d.delay_s = max(0.0, self.delay_s - PACE_AHEAD_S)
+        if self.sinks and all(getattr(s, "paces", False) for s in self.sinks):
+            d.delay_s = max(0.0, self.delay_s - PACE_AHEAD_S)
 
     def run(self, source: AudioSource, *, progress: Any = None) -> dict:
         """Drive the pipeline until the source ends or ``/l2d/stop``; returns the stats."""

@@ -74,6 +74,9 @@ class Sink:
     """Base class: every hook is a no-op, so a sink overrides only what it uses."""
 
     name = "sink"
+    #: the sink presents each frame at its ``PoseFrame.due`` time (the output process):
+    #: the engine then lets the frames out of its delay line ahead of it
+    paces = False
 
     def start(self, info: ShowInfo) -> None:  # noqa: B027 - intentionally empty
         pass

@@ -300,6 +300,7 @@ class OutputProcess(Sink):
     """
 
     name = "outputs"
+    paces = True
 
     def __init__(self, specs: list[tuple[str, dict]], *, start_timeout_s: float = 60.0) -> None:
         self.specs = [(k, dict(kw)) for k, kw in specs]

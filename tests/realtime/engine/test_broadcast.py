@@ -188,6 +188,8 @@ class _PlayedSource(ArraySource):
 
 
 class DueSink(ClockSink):
+    paces = True  # as the output process
+
     def __init__(self, eng_box: list) -> None:
         super().__init__(eng_box)
         self.due: list[float] = []
@@ -220,3 +222,14 @@ def test_played_sound_dates_every_frame_and_frames_leave_ahead_of_it(track, L):
     # without a played sound: no due time (and the half-block rule of the test above)
     eng2, sink2, *_ = _run(track, L)
     assert eng2.poses.present is None
+    # a sink that does not pace (a window) beside it: dated, but let out at their time
+    eng3 = Engine(
+        fake_model(meter=3),
+        [DueSink([]), RecordingSink()],
+        EngineConfig(delay_bars=L),
+        generator=FakeGenerator(),
+    )
+    eng3.start(_PlayedSource(track, SR, block_size=512, speed=0))
+    assert eng3.poses.present is not None
+    assert eng3.poses.delay.delay_s == pytest.approx(eng3.delay_s - 0.5 * 512 / SR)
+    eng3.finish()
