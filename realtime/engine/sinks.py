@@ -39,6 +39,10 @@ class PoseFrame:
     bar: int = -1
     bar_phase: float = 0.0  # 0..1 position inside the current bar
     label: str = ""
+    #: broadcast mode with a source that plays the sound (``--play``, ``--pass-through``):
+    #: when the sound of ``t`` leaves the output device, on ``time.monotonic()``, so a
+    #: sink that presents the frame then is in sync with it (0: at once)
+    due: float = 0.0
 
 
 @dataclass
@@ -70,6 +74,9 @@ class Sink:
     """Base class: every hook is a no-op, so a sink overrides only what it uses."""
 
     name = "sink"
+    #: the sink presents each frame at its ``PoseFrame.due`` time (the output process):
+    #: the engine then lets the frames out of its delay line ahead of it
+    paces = False
 
     def start(self, info: ShowInfo) -> None:  # noqa: B027 - intentionally empty
         pass
