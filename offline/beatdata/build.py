@@ -12,8 +12,10 @@ Sources (:mod:`~learn2dance.offline.beatdata.split` says which part each item is
 - ``ballroom``: the training pieces of ``../shared/data/ballroom`` (no audio is copied:
   the item names the file). Beats: the labels' grid fitted onto our offline tracker's
   beats, where the two agree within 70 ms (:func:`ballroom_labels`), elsewhere
-  unlabelled; bar positions only for pieces with ``start_pos > 0`` (DATA.md) whose grid
-  the fit moved by less than a quarter beat, else beats without position.
+  unlabelled; bar positions from the evaluation's bar reference
+  (:func:`ballroom_bar_reference`: the labels' grid aligned on the audio's onsets, only
+  where the bar phase is known, ``split.ballroom_bar_shift``, and the alignment moved
+  the grid by less than a quarter beat), else beats without position.
 - ``synth``: the synthetic generator (seeds 1000 + i; the evaluation uses seeds 0-9),
   meters 2-4, 70-170 BPM, half syncopated, augmented as above.
 
@@ -160,31 +162,85 @@ def build_music21(out: Path, part: str, count: int, seconds: float, max_new: int
     return new
 
 
-def ballroom_positions(entry: dict, meter: int) -> np.ndarray:
+def ballroom_positions(entry: dict, meter: int, shift: int = 0) -> np.ndarray:
     """Bar position (1..meter) of each labelled beat: figure starts are downbeats, then
-    every ``meter`` beats inside a figure."""
+    every ``meter`` beats inside a figure; ``shift`` > 0 puts the downbeats that many
+    beats later (``split.ballroom_bar_shift``)."""
     pos = []
     for d in entry["durations"]:
         pos += [j % meter + 1 for j in range(int(d))]
-    return np.array(pos, int)
+    return (np.array(pos, int) - 1 - shift) % meter + 1
 
 
-def ballroom_labels(entry: dict, tracked: np.ndarray, meter: int):
+def align_grid(y: np.ndarray, sr: int, grid: np.ndarray) -> tuple[np.ndarray, float]:
+    """The labels' uniform grid moved (by up to half a beat) and stretched (by up to 2 %)
+    onto the audio's onsets, tracker-independently: the offset and scale that maximise
+    the mean onset strength (librosa's, 100 frames per second, the maximum within one
+    frame) at the grid's beats. Returns the fitted grid and the offset (s)."""
+    import librosa
+
+    y = (y if y.ndim == 1 else y.mean(axis=1)).astype(np.float32)
+    hop = int(round(sr / 100.0))
+    env = librosa.onset.onset_strength(y=y, sr=sr, hop_length=hop)
+    env = np.maximum(np.maximum(env, np.roll(env, 1)), np.roll(env, -1))
+    fps = sr / hop
+    ibi = float(np.median(np.diff(grid)))
+    r0 = grid - grid[0]
+    best = (-np.inf, 0.0, 1.0)
+    for sc in np.linspace(0.98, 1.02, 81):
+        for off in np.linspace(-0.5, 0.5, 101) * ibi:
+            g = grid[0] + off + sc * r0
+            i = np.rint(g * fps).astype(int)
+            i = i[(i >= 0) & (i < env.size)]
+            v = float(env[i].mean()) if i.size else -np.inf
+            if v > best[0]:
+                best = (v, off, sc)
+    return grid[0] + best[1] + best[2] * r0, best[1]
+
+
+def ballroom_bar_reference(
+    name: str, entry: dict, y: np.ndarray, sr: int, meter: int
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """The bar reference of a ballroom piece, one rule for train, dev and test: the labels'
+    grid aligned on the audio's onsets (:func:`align_grid`) and each grid beat's bar
+    position (1..meter), shifted by ``split.ballroom_bar_shift``; the positions are None
+    where that shift is unknown or the fit moved the grid by a quarter beat or more."""
+    from learn2dance.offline.training.beat_activation import ballroom_grid
+
+    grid = ballroom_grid(entry)
+    ref, offset = align_grid(y, sr, grid)
+    shift = split.ballroom_bar_shift(name, entry["start_pos"])
+    if shift is None or abs(offset) >= 0.25 * float(np.median(np.diff(grid))):
+        return ref, None
+    return ref, ballroom_positions(entry, meter, shift)[: grid.size]
+
+
+def ballroom_labels(
+    entry: dict,
+    tracked: np.ndarray,
+    meter: int,
+    bar_ref: tuple[np.ndarray, np.ndarray | None] | None = None,
+):
     """(beat times, positions, unlabelled stretches) of a ballroom piece: the labels' grid
     fitted onto our offline tracker's beats (``fit_grid``); a grid beat with no tracked
-    beat within 70 ms is unlabelled. Positions only where ``start_pos > 0`` and the fit
-    moved the grid by less than a quarter beat (else 0 = unknown)."""
+    beat within 70 ms is unlabelled. A beat's position is that of the bar reference's beat
+    (:func:`ballroom_bar_reference`) within 70 ms of it, else 0 = unknown (all 0 without
+    a reference or where its positions are None)."""
     from learn2dance.offline.training.beat_activation import ballroom_grid, fit_grid
 
     grid = ballroom_grid(entry)
-    g, kept, offset = fit_grid(grid, tracked)
+    g, kept, _ = fit_grid(grid, tracked)
     ibi = float(np.median(np.diff(grid)))
-    pos = ballroom_positions(entry, meter)[: grid.size]
-    if entry["start_pos"] <= 0 or abs(offset) > 0.25 * ibi:
-        pos = np.zeros(grid.size, int)
     ok = ~np.isnan(kept)
+    beats = kept[ok]
+    pos = np.zeros(beats.size, int)
+    if bar_ref is not None and bar_ref[1] is not None:
+        ref, ref_pos = bar_ref
+        j = np.clip(np.searchsorted(ref, beats), 1, ref.size - 1)
+        j = np.where(np.abs(ref[j - 1] - beats) < np.abs(ref[j] - beats), j - 1, j)
+        pos = np.where(np.abs(ref[j] - beats) < 0.07, ref_pos[j], 0)
     gaps = [(float(t - ibi / 2), float(t + ibi / 2)) for t in g[~ok]]
-    return kept[ok], pos[ok], gaps
+    return beats, pos, gaps
 
 
 def build_ballroom(out: Path) -> int:
@@ -199,7 +255,8 @@ def build_ballroom(out: Path) -> int:
             continue
         y, sr = load_audio(mp3, mono=True)
         meter = 3 if name[0] == "W" else 4
-        beats, pos, gaps = ballroom_labels(entry, track_offline(y, sr).beats, meter)
+        bar_ref = ballroom_bar_reference(name, entry, y, sr, meter)
+        beats, pos, gaps = ballroom_labels(entry, track_offline(y, sr).beats, meter, bar_ref)
         meta = {
             "source": "ballroom",
             "part": "train",
@@ -207,6 +264,7 @@ def build_ballroom(out: Path) -> int:
             "shared_audio": str(mp3.relative_to(DATA)),
             "labelled_beats": int(beats.size),
             "downbeats_used": bool(pos.any()),
+            "bar_shift": split.ballroom_bar_shift(name, entry["start_pos"]),
         }
         _write_item(out, f"bal_{name}", None, beats, pos, meta, gaps)
         new += 1

@@ -25,9 +25,10 @@ Data sets and parts (:mod:`learn2dance.offline.beatdata.split` says which file i
   clips are shorter than the 5 s trim and score nothing);
 - ``ballroom``: 40 s from the labelled start of the dev / test ballroom pieces; the beat
   grid of the labels is approximate (+-1 beat at the start, ~1 % tempo drift; DATA.md),
-  so it is first moved and stretched onto the audio's onsets (:func:`align_grid`: no
-  tracker involved); downbeats only where ``start_pos > 0`` and the fit moved the grid
-  by less than a quarter beat;
+  so it is first moved and stretched onto the audio's onsets (``beatdata.build.align_grid``:
+  no tracker involved); downbeats only where the bar phase is known
+  (``split.ballroom_bar_shift``: ``start_pos > 0``, or a documented whole-beat shift) and
+  the fit moved the grid by less than a quarter beat (``build.ballroom_bar_reference``);
 - ``synth``: the synthetic generator's fixed cases (dev only);
 - ``rendered``: music21 scores rendered by ``python -m learn2dance.offline.beatdata.build``
   (``--rendered DIR``, the folder it wrote; exact grid; dev / test by work, test through
@@ -55,7 +56,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import mir_eval  # noqa: E402
 import numpy as np  # noqa: E402
 
-from learn2dance.offline.beatdata import split  # noqa: E402
+from learn2dance.offline.beatdata import build, split  # noqa: E402
 from learn2dance.realtime.audio.files import load_audio  # noqa: E402
 from learn2dance.realtime.beats.synthetic import synth_track  # noqa: E402
 
@@ -234,38 +235,6 @@ def ds_real(parts) -> list[Item]:
     return out
 
 
-def ballroom_grid(entry: dict) -> tuple[np.ndarray, np.ndarray, int]:
-    """The labels' beat grid (s), the figure-start downbeats, the meter (3 W, 4 C/R)."""
-    from tests.benchmarks.eval_beats import ballroom_truth
-
-    return ballroom_truth(entry)
-
-
-def align_grid(y: np.ndarray, sr: int, grid: np.ndarray) -> tuple[np.ndarray, float]:
-    """The labels' uniform grid moved (by up to half a beat) and stretched (by up to 2 %)
-    onto the audio's onsets, tracker-independently: the offset and scale that maximise
-    the mean onset strength (librosa's, 100 frames per second, the maximum within one
-    frame) at the grid's beats. Returns the fitted grid and the offset (s)."""
-    import librosa
-
-    hop = int(round(sr / 100.0))
-    env = librosa.onset.onset_strength(y=_mono(y), sr=sr, hop_length=hop)
-    env = np.maximum(np.maximum(env, np.roll(env, 1)), np.roll(env, -1))
-    fps = sr / hop
-    ibi = float(np.median(np.diff(grid)))
-    r0 = grid - grid[0]
-    best = (-np.inf, 0.0, 1.0)
-    for sc in np.linspace(0.98, 1.02, 81):
-        for off in np.linspace(-0.5, 0.5, 101) * ibi:
-            g = grid[0] + off + sc * r0
-            i = np.rint(g * fps).astype(int)
-            i = i[(i >= 0) & (i < env.size)]
-            v = float(env[i].mean()) if i.size else -np.inf
-            if v > best[0]:
-                best = (v, off, sc)
-    return grid[0] + best[1] + best[2] * r0, best[1]
-
-
 def ds_ballroom(parts) -> list[Item]:
     """The dev / test ballroom pieces, 40 s from the labelled start."""
     root = DATA / "ballroom"
@@ -280,17 +249,15 @@ def ds_ballroom(parts) -> list[Item]:
             mp3 = root / "music" / dt / f"{entry['dance_id']}.mp3"
             if part not in parts or not mp3.is_file():
                 continue
-            grid, db, m = ballroom_grid(entry)
+            m = 3 if dt == "W" else 4
             y, sr = load_audio(mp3, mono=False)
-            ref, offset = align_grid(y, sr, grid)
-            is_db = np.isin(grid, db)
-            t0 = grid[0]
+            # the labels' grid on the audio's onsets; bar positions only where the bar
+            # phase is known (the builder's rule for every part)
+            ref, pos = build.ballroom_bar_reference(name, entry, y, sr, m)
+            t0 = entry["start_pos"] / 25.0
             y = y[int(t0 * sr) : int((t0 + BALLROOM_EXCERPT_S) * sr)]
             keep = (ref - t0 >= 0) & (ref - t0 < BALLROOM_EXCERPT_S)
-            # bar phase only where it is reliable (start_pos > 0, DATA.md) and the fit
-            # moved the grid by less than a quarter beat
-            ok_db = entry["start_pos"] > 0 and abs(offset) < 0.25 * np.median(np.diff(grid))
-            dbk = ref[keep & is_db] - t0 if ok_db else None
+            dbk = None if pos is None else ref[keep & (pos == 1)] - t0
             out.append(Item(name, part, y, sr, ref[keep] - t0, dbk, m))
     return out
 
