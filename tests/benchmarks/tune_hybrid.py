@@ -12,7 +12,10 @@ reported after the last beat).
 
 Usage::
 
-    python -m tests.benchmarks.tune_hybrid --rendered SET [--weights NPZ] [--grid 0.5:1 1:1]
+    python -m tests.benchmarks.tune_hybrid --rendered SET [--weights NPZ ...] [--grid 0.5:1 1:1]
+
+With several ``--weights`` the classic tracker is recorded once and the grid is replayed
+with each network's evidence (one table per weights file).
 """
 
 from __future__ import annotations
@@ -92,7 +95,9 @@ def main(argv: list[str] | None = None) -> int:
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     ap.add_argument("--rendered", type=Path, required=True, help="the set builder's folder")
-    ap.add_argument("--weights", default=None, help="network .npz (default the shipped one)")
+    ap.add_argument(
+        "--weights", nargs="+", default=[None], help="network .npz files (default the shipped one)"
+    )
     ap.add_argument("--grid", nargs="*", default=None, help="W:A pairs (default a grid)")
     args = ap.parse_args(argv)
     grid = [tuple(map(float, g.split(":"))) for g in args.grid] if args.grid else GRID
@@ -107,20 +112,29 @@ def main(argv: list[str] | None = None) -> int:
             for given in (False, True):
                 rec = record(it, given)
                 times = [x[0] for x in rec["log"]]
-                runs.append(
-                    (name, it, given, rec, net_evidence(E._mono(it.y), it.sr, times, args.weights))
-                )
+                y = E._mono(it.y)
+                nets = [net_evidence(y, it.sr, times, w) for w in args.weights]
+                runs.append((name, it, given, rec, nets))
             print(f"{name} {it.name}", file=sys.stderr, flush=True)
+    for k, weights in enumerate(args.weights):
+        print(f"\nweights: {weights or 'shipped'}")
+        print_grid(sets, runs, grid, k)
+    return 0
+
+
+def print_grid(sets: dict, runs: list, grid: list, k: int) -> None:
+    """The table of the grid replayed with the ``k``-th network's evidence."""
     print(
-        "| downbeat_weight | accent_weight | set | downbeat F | downbeat F, meter given | meter right | 3 vs 4 right |"
+        "| downbeat_weight | accent_weight | set | downbeat F | downbeat F, meter given "
+        "| meter right | 3 vs 4 right |"
     )
     print("|---|---|---|---|---|---|---|")
     for w, a in grid:
         for name in sets:
             res = {
                 g: [
-                    replay(it, rec, net, w, a, g)
-                    for s, it, g, rec, net in runs
+                    replay(it, rec, nets[k], w, a, g)
+                    for s, it, g, rec, nets in runs
                     if s == name and g == gv
                 ]
                 for g, gv in ((0, False), (1, True))
@@ -133,7 +147,6 @@ def main(argv: list[str] | None = None) -> int:
                 f"| {w} | {a} | {name} ({n}) | {df[0]:.3f} | {df[1]:.3f} | {mr:.3f} | {m34:.3f} |",
                 flush=True,
             )
-    return 0
 
 
 if __name__ == "__main__":
