@@ -69,6 +69,14 @@ class GroundingSettings:
     #: time constant (s) with which the root follows the floor *down* (a foot that rises
     #: lets the body sink smoothly; a foot below the floor lifts it at once); 0 = exact
     settle_s: float = 0.05
+    #: root travel from the planted feet (:class:`RootFollow`): the share (0..1) of the
+    #: root's horizontal motion, while a foot is locked, that comes from the locked feet
+    #: (the body moves so that the planted foot stays put) instead of the pose's own root;
+    #: 0 = off (the import's default: the real data's root travel is measured)
+    root_follow: float = 0.0
+    #: time constant (s) with which the root's offset from the pose's root, built up by
+    #: ``root_follow``, decays (the dancer stays near where the pose puts it); 0 = no decay
+    follow_leak_s: float = 4.0
 
 
 @dataclass
@@ -310,6 +318,52 @@ def spring_step(
     return target + (e + b * dt) * k, (b - omega * (e + b * dt)) * k
 
 
+class RootFollow:
+    """Horizontal root travel from the planted feet (``GroundingSettings.root_follow``).
+
+    The figure models generate the root's travel and the legs independently, so a locked
+    foot fights the root: the IK bends the leg to reach the lock and the foot skates when
+    the lock lets go. Here, while a foot is locked, the root's horizontal step of the frame
+    is ``w (-d r) + (1 - w) d root``: ``r`` the locked ankle's horizontal position relative
+    to the root in the pose (the leg pushing the body), ``d root`` the pose's own root step,
+    ``w = root_follow x`` the locked feet's weight (each foot's weight rises to 1 over
+    ``onset_s`` after its lock and falls back over ``release_s``, smootherstep; two locked
+    feet average their pushes). The offset from the pose's root decays with
+    ``follow_leak_s``. Causal, one call per frame; returns the offset (x, z) to add."""
+
+    def __init__(self, cfg: GroundingSettings, fps: float) -> None:
+        self.cfg, self.dt = cfg, 1.0 / fps
+        self.shift = np.zeros(2)
+        self.weight = [0.0, 0.0]
+        self.prev_rel: list[np.ndarray | None] = [None, None]
+        self.prev_root: np.ndarray | None = None
+
+    def step(self, root: np.ndarray, ankles: np.ndarray, locked: list[bool]) -> np.ndarray:
+        """The offset (x, z) for this frame's pose root ``root`` (3,) and ankles (2, 3)
+        (positions of the pose, not yet shifted), given which feet are locked."""
+        cfg, dt = self.cfg, self.dt
+        raw = np.array([root[0], root[2]])
+        rel = [np.array([a[0] - root[0], a[2] - root[2]]) for a in ankles]
+        push, wsum = np.zeros(2), 0.0
+        for i in range(2):
+            rate = dt / max(cfg.onset_s if locked[i] else cfg.release_s, dt)
+            self.weight[i] = min(1.0, max(0.0, self.weight[i] + (rate if locked[i] else -rate)))
+            w = smootherstep(self.weight[i])
+            prev = self.prev_rel[i]
+            if w > 0 and prev is not None:
+                push -= w * (rel[i] - prev)
+                wsum += w
+            self.prev_rel[i] = rel[i]
+        if self.prev_root is not None and wsum > 0:
+            own = raw - self.prev_root
+            f = cfg.root_follow * min(1.0, wsum)
+            self.shift += f * (push / wsum - own)
+        if cfg.follow_leak_s > 0:
+            self.shift *= math.exp(-dt / cfg.follow_leak_s)
+        self.prev_root = raw
+        return self.shift.copy()
+
+
 class Grounder:
     """Causal grounding of one pose per frame at ``fps`` (see the module doc)."""
 
@@ -329,6 +383,7 @@ class Grounder:
     def reset(self) -> None:
         """Forget all state (contacts, locks, flight)."""
         self._legs = [_LegState(), _LegState()]
+        self._follow = RootFollow(self.cfg, self.fps) if self.cfg.root_follow > 0 else None
         self._prev_root_y: float | None = None
         self._prev_low: float | None = None
         self._air: tuple[float, float] | None = None  # (root height, vertical speed) in flight
@@ -346,6 +401,11 @@ class Grounder:
         dy = self._vertical(root[1], low)
         root[1] += dy
         pos[:, 1] += dy
+        if self._follow is not None and self.cfg.lock_feet:
+            locked = [st.lock is not None for st in self._legs]
+            shift = self._follow.step(root, pos[[leg.ankle for leg in self.legs]], locked)
+            root[[0, 2]] += shift
+            pos[:, [0, 2]] += shift
         if self.cfg.lock_feet:
             for i, leg in enumerate(self.legs):
                 self._foot(i, leg, pos, grot, angles)

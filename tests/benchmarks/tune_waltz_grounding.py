@@ -56,8 +56,9 @@ def _clip(skel, root, ang, fps, piece, start_s):  # noqa: ANN001, ANN202
 
 
 #: variant keys that are ``synth`` generation keywords (the rest: GroundingSettings fields,
-#: ``ground`` (False: no grounding at all) and ``post_sigma_s`` (a zero-phase Gaussian
-#: smoothing of the generated angles and root, seconds, before grounding))
+#: applied to both sets, or prefixed ``gen_`` (``gen_root_follow``) to the generated motion
+#: only; ``ground`` (False: no grounding at all) and ``post_sigma_s`` (a zero-phase
+#: Gaussian smoothing of the generated angles and root, seconds, before grounding))
 GEN_KEYS = ("accent", "smooth", "variation", "envelope")
 
 
@@ -93,10 +94,12 @@ def score(settings: dict, corpus, gen: dict, dev: list, rest: list, seg: float) 
     settings = dict(settings)
     on = settings.pop("ground", True)
     post = settings.pop("post_sigma_s", 0.0)
+    gen_only = {k[4:]: settings.pop(k) for k in list(settings) if k.startswith("gen_")}
     cfg = GroundingSettings(**settings)
+    gen_cfg = GroundingSettings(**{**settings, **gen_only})
 
-    def grounded(sk, root, ang, fps):  # noqa: ANN001, ANN202
-        return ground_motion(sk, root, ang, fps, cfg) if on else (root, ang)
+    def grounded(sk, root, ang, fps, c=cfg):  # noqa: ANN001, ANN202
+        return ground_motion(sk, root, ang, fps, c) if on else (root, ang)
 
     real = []
     for p in rest:
@@ -110,7 +113,7 @@ def score(settings: dict, corpus, gen: dict, dev: list, rest: list, seg: float) 
         if post > 0:  # unwrapped first: a 360-degree jump is no motion
             flat = np.unwrap(ang.reshape(ang.shape[0], -1), period=360.0, axis=0)
             root, ang = _smooth(root, post * fps), _smooth(flat, post * fps).reshape(ang.shape)
-        root, ang = grounded(sk, root, ang, fps)
+        root, ang = grounded(sk, root, ang, fps, gen_cfg)
         t = np.arange(root.shape[0]) / fps
         keep = (t >= span[p.id][0] - 1e-9) & (t <= span[p.id][1] + 1e-9)
         clips.append(_clip(sk, root[keep], ang[keep], fps, p, float(t[keep][0])))

@@ -95,6 +95,24 @@ def test_floating_gliding_dancer_is_grounded_and_stops_skating():
     assert after["foot_skating"] < 0.5 * root_only["foot_skating"]
 
 
+def test_root_follow_lets_the_planted_foot_carry_the_body():
+    # the pose glides 0.25 m/s while its legs step in place: with the root's travel taken
+    # from the planted feet the body stays over them (little travel, less skating than the
+    # IK lock alone); a decaying offset gives the pose's root back part of the travel
+    root, ang = _stepping(300)
+    sk = demo_skeleton()
+    lock = _metrics(*ground_motion(sk, root, ang, FPS))
+    r1, a1 = ground_motion(sk, root, ang, FPS, GroundingSettings(root_follow=1.0, follow_leak_s=0))
+    follow = _metrics(r1, a1)
+    assert follow["foot_skating"] < 0.5 * lock["foot_skating"]
+    assert follow["lowest_foot_p90_cm"] < 1.5
+    travel = r1[-1, 2] - r1[0, 2]
+    assert abs(travel) < 0.2 * (root[-1, 2] - root[0, 2])
+    r2, _ = ground_motion(sk, root, ang, FPS, GroundingSettings(root_follow=1.0, follow_leak_s=4))
+    assert abs(travel) < r2[-1, 2] - r2[0, 2] < root[-1, 2] - root[0, 2]
+    np.testing.assert_allclose(r1[:, 1], ground_motion(sk, root, ang, FPS)[0][:, 1], atol=1e-6)
+
+
 def test_a_ballistic_jump_is_kept():
     n = 90
     root, ang = _standing(n)
