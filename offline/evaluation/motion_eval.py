@@ -51,7 +51,11 @@ def evaluate_motion(
         DEFAULT_DEVIATION_SMOOTH,
         FigureModels,
     )
-    from learn2dance.realtime.motion.grounding import can_ground, ground_motion
+    from learn2dance.realtime.motion.grounding import (
+        can_ground,
+        generated_settings,
+        ground_motion,
+    )
 
     say = progress or (lambda _s: None)
     pieces = [p for p in corpus.pieces if p.has_motion and (p.has_audio or p.beats is not None)]
@@ -80,7 +84,7 @@ def evaluate_motion(
                 accent=DEFAULT_BEAT_ACCENT, smooth=DEFAULT_DEVIATION_SMOOTH,
             )  # fmt: skip
             if ground and can_ground(fm.skeleton):
-                root, ang = ground_motion(fm.skeleton, root, ang, m.fps)
+                root, ang = ground_motion(fm.skeleton, root, ang, m.fps, generated_settings())
             pr, _ = forward_kinematics(m.skeleton, m.root_pos, m.angles)
             pg, _ = forward_kinematics(fm.skeleton, root, ang)
             real.append(DanceClip(pr, m.fps, m.skeleton, beats, p.id, m.start_s))

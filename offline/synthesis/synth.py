@@ -348,11 +348,15 @@ def _grounded(
     fm: FigureModels, root: np.ndarray, ang: np.ndarray, fps: float, ground: bool
 ) -> tuple[np.ndarray, np.ndarray, bool]:
     """The motion grounded (``ground`` and a skeleton with two legs), and whether it is."""
-    from learn2dance.realtime.motion.grounding import can_ground, ground_motion
+    from learn2dance.realtime.motion.grounding import (
+        can_ground,
+        generated_settings,
+        ground_motion,
+    )
 
     if not (ground and can_ground(fm.skeleton)):
         return root, ang, False
-    root, ang = ground_motion(fm.skeleton, root, ang, fps)
+    root, ang = ground_motion(fm.skeleton, root, ang, fps, generated_settings())
     return root, ang, True
 
 

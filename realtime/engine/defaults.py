@@ -51,8 +51,12 @@ def default_generator(model: DanceModel, cfg: EngineConfig) -> Generator:
         meter=model.meter,
         smooth=DEFAULT_DEVIATION_SMOOTH,
     )
-    from learn2dance.realtime.motion.grounding import GroundedStream, can_ground
+    from learn2dance.realtime.motion.grounding import (
+        GroundedStream,
+        can_ground,
+        generated_settings,
+    )
 
     if not cfg.ground or not can_ground(model.figure_models.skeleton):
         return stream  # off, or a skeleton without two legs to stand on
-    return GroundedStream(stream, model.figure_models.skeleton, cfg.fps)
+    return GroundedStream(stream, model.figure_models.skeleton, cfg.fps, generated_settings())

@@ -77,6 +77,24 @@ class GroundingSettings:
     #: time constant (s) with which the root's offset from the pose's root, built up by
     #: ``root_follow``, decays (the dancer stays near where the pose puts it); 0 = no decay
     follow_leak_s: float = 4.0
+    #: the offset is followed by a critically damped spring that settles (2 %) in
+    #: ``follow_s``: the body's acceleration stays bounded where the push changes (a foot
+    #: locks or lets go, the legs' deviation jitters); 0 = the push as it is
+    follow_s: float = 0.0
+
+
+def generated_settings() -> GroundingSettings:
+    """The grounding of generated motion (``l2d synth``, ``l2d live``, ``l2d eval
+    --motion``): the defaults with the root's travel taken from the planted feet
+    (:class:`RootFollow`; the figure models generate root travel and legs independently,
+    real data's root travel is measured). Chosen on the Waltz dev split
+    (docs/motion-quality.md)."""
+    return GroundingSettings(root_follow=GENERATED_ROOT_FOLLOW, follow_leak_s=GENERATED_LEAK_S)
+
+
+#: :func:`generated_settings`' ``root_follow`` and ``follow_leak_s``
+GENERATED_ROOT_FOLLOW = 1.0
+GENERATED_LEAK_S = 4.0
 
 
 @dataclass
@@ -329,39 +347,49 @@ class RootFollow:
     ``w = root_follow x`` the locked feet's weight (each foot's weight rises to 1 over
     ``onset_s`` after its lock and falls back over ``release_s``, smootherstep; two locked
     feet average their pushes). The offset from the pose's root decays with
-    ``follow_leak_s``. Causal, one call per frame; returns the offset (x, z) to add."""
+    ``follow_leak_s`` and is followed by a critically damped spring (``follow_s``). Causal, one call per frame; returns the offset (x, z) to add."""
 
     def __init__(self, cfg: GroundingSettings, fps: float) -> None:
         self.cfg, self.dt = cfg, 1.0 / fps
-        self.shift = np.zeros(2)
+        self.shift = [0.0, 0.0]
         self.weight = [0.0, 0.0]
-        self.prev_rel: list[np.ndarray | None] = [None, None]
-        self.prev_root: np.ndarray | None = None
+        self.prev_rel: list[tuple[float, float] | None] = [None, None]
+        self.prev_root: tuple[float, float] | None = None
+        self.out, self.out_v = np.zeros(2), np.zeros(2)  # the offset as followed (follow_s)
 
     def step(self, root: np.ndarray, ankles: np.ndarray, locked: list[bool]) -> np.ndarray:
         """The offset (x, z) for this frame's pose root ``root`` (3,) and ankles (2, 3)
-        (positions of the pose, not yet shifted), given which feet are locked."""
+        (positions of the pose, not yet shifted), given which feet are locked. Scalar
+        arithmetic (once per frame on the live path)."""
         cfg, dt = self.cfg, self.dt
-        raw = np.array([root[0], root[2]])
-        rel = [np.array([a[0] - root[0], a[2] - root[2]]) for a in ankles]
-        push, wsum = np.zeros(2), 0.0
+        rx, rz = float(root[0]), float(root[2])
+        px = pz = wsum = 0.0
         for i in range(2):
             rate = dt / max(cfg.onset_s if locked[i] else cfg.release_s, dt)
             self.weight[i] = min(1.0, max(0.0, self.weight[i] + (rate if locked[i] else -rate)))
             w = smootherstep(self.weight[i])
+            rel = (float(ankles[i][0]) - rx, float(ankles[i][2]) - rz)
             prev = self.prev_rel[i]
             if w > 0 and prev is not None:
-                push -= w * (rel[i] - prev)
+                px -= w * (rel[0] - prev[0])
+                pz -= w * (rel[1] - prev[1])
                 wsum += w
-            self.prev_rel[i] = rel[i]
+            self.prev_rel[i] = rel
+        sh = self.shift
         if self.prev_root is not None and wsum > 0:
-            own = raw - self.prev_root
             f = cfg.root_follow * min(1.0, wsum)
-            self.shift += f * (push / wsum - own)
+            sh[0] += f * (px / wsum - (rx - self.prev_root[0]))
+            sh[1] += f * (pz / wsum - (rz - self.prev_root[1]))
         if cfg.follow_leak_s > 0:
-            self.shift *= math.exp(-dt / cfg.follow_leak_s)
-        self.prev_root = raw
-        return self.shift.copy()
+            k = math.exp(-dt / cfg.follow_leak_s)
+            sh[0], sh[1] = sh[0] * k, sh[1] * k
+        self.prev_root = (rx, rz)
+        if cfg.follow_s <= 0:
+            return np.array(sh)
+        self.out, self.out_v = spring_step(
+            self.out, self.out_v, np.array(sh), _SETTLE / cfg.follow_s, dt
+        )
+        return self.out.copy()
 
 
 class Grounder:

@@ -111,6 +111,15 @@ def test_root_follow_lets_the_planted_foot_carry_the_body():
     r2, _ = ground_motion(sk, root, ang, FPS, GroundingSettings(root_follow=1.0, follow_leak_s=4))
     assert abs(travel) < r2[-1, 2] - r2[0, 2] < root[-1, 2] - root[0, 2]
     np.testing.assert_allclose(r1[:, 1], ground_motion(sk, root, ang, FPS)[0][:, 1], atol=1e-6)
+    # followed by a spring: the same travel, a smaller largest root acceleration
+    cfg = GroundingSettings(root_follow=1.0, follow_leak_s=0, follow_s=0.5)
+    r3, _ = ground_motion(sk, root, ang, FPS, cfg)
+    assert abs(r3[-1, 2] - r3[0, 2]) < 0.2 * (root[-1, 2] - root[0, 2])
+
+    def peak_acc(r):  # noqa: ANN001, ANN202
+        return np.abs(np.diff(r[:, [0, 2]], n=2, axis=0)).max()
+
+    assert peak_acc(r3) < 0.5 * peak_acc(r1)
 
 
 def test_a_ballistic_jump_is_kept():
