@@ -89,12 +89,17 @@ def generated_settings() -> GroundingSettings:
     (:class:`RootFollow`; the figure models generate root travel and legs independently,
     real data's root travel is measured). Chosen on the Waltz dev split
     (docs/motion-quality.md)."""
-    return GroundingSettings(root_follow=GENERATED_ROOT_FOLLOW, follow_leak_s=GENERATED_LEAK_S)
+    return GroundingSettings(
+        root_follow=GENERATED_ROOT_FOLLOW,
+        follow_leak_s=GENERATED_LEAK_S,
+        follow_s=GENERATED_FOLLOW_S,
+    )
 
 
-#: :func:`generated_settings`' ``root_follow`` and ``follow_leak_s``
-GENERATED_ROOT_FOLLOW = 1.0
-GENERATED_LEAK_S = 4.0
+#: :func:`generated_settings`' ``root_follow``, ``follow_leak_s`` and ``follow_s``
+GENERATED_ROOT_FOLLOW = 0.6
+GENERATED_LEAK_S = 10.0
+GENERATED_FOLLOW_S = 0.8
 
 
 @dataclass
