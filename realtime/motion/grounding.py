@@ -360,7 +360,7 @@ class RootFollow:
         self.weight = [0.0, 0.0]
         self.prev_rel: list[tuple[float, float] | None] = [None, None]
         self.prev_root: tuple[float, float] | None = None
-        self.out, self.out_v = np.zeros(2), np.zeros(2)  # the offset as followed (follow_s)
+        self.out, self.out_v = [0.0, 0.0], [0.0, 0.0]  # the offset as followed (follow_s)
 
     def step(self, root: np.ndarray, ankles: np.ndarray, locked: list[bool]) -> np.ndarray:
         """The offset (x, z) for this frame's pose root ``root`` (3,) and ankles (2, 3)
@@ -391,10 +391,16 @@ class RootFollow:
         self.prev_root = (rx, rz)
         if cfg.follow_s <= 0:
             return np.array(sh)
-        self.out, self.out_v = spring_step(
-            self.out, self.out_v, np.array(sh), _SETTLE / cfg.follow_s, dt
-        )
-        return self.out.copy()
+        # spring_step per axis, in scalars
+        w = _SETTLE / cfg.follow_s
+        k = math.exp(-w * dt)
+        out, vel = self.out, self.out_v
+        for i in range(2):
+            e = out[i] - sh[i]
+            b = vel[i] + w * e
+            out[i] = sh[i] + (e + b * dt) * k
+            vel[i] = (b - w * (e + b * dt)) * k
+        return np.array(out)
 
 
 class Grounder:
