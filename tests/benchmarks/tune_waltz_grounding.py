@@ -69,7 +69,8 @@ def _generated(model: Path, dev: list, out: Path, gen_kw: dict | None = None) ->
 
     gen = {}
     gen_kw = gen_kw or {}
-    tag = "".join(f"_{k}{v:g}" for k, v in sorted(gen_kw.items()))
+    # no dot in the stem: with_suffix(".bvh") would cut "variation0.7" to "variation0"
+    tag = "".join(f"_{k}{v:g}" for k, v in sorted(gen_kw.items())).replace(".", "p")
     for p in dev:
         stem = out / f"synth_raw_{p.id}{tag}"
         if not stem.with_suffix(".bvh").is_file():
