@@ -65,6 +65,36 @@ class GroundingSettings:
     #: time constant (s) with which the root follows the floor *down* (a foot that rises
     #: lets the body sink smoothly; a foot below the floor lifts it at once); 0 = exact
     settle_s: float = 0.05
+    #: root's horizontal motion, while a foot is locked, that comes from the locked feet
+    #: (the body moves so that the planted foot stays put) instead of the pose's own root;
+    #: 0 = off (the import's default: the real data's root travel is measured)
+    root_follow: float = 0.0
+    #: time constant (s) with which the root's offset from the pose's root, built up by
+    #: ``root_follow``, decays (the dancer stays near where the pose puts it); 0 = no decay
+    follow_leak_s: float = 4.0
+    #: the offset is followed by a critically damped spring that settles (2 %) in
+    #: ``follow_s``: the body's acceleration stays bounded where the push changes (a foot
+    #: locks or lets go, the legs' deviation jitters); 0 = the push as it is
+    follow_s: float = 0.0
+
+
+def generated_settings() -> GroundingSettings:
+    """The grounding of generated motion (``l2d synth``, ``l2d live``, ``l2d eval
+    --motion``): the defaults with the root's travel taken from the planted feet
+    (:func:`.grounding_kernels.root_follow`), as the figure models generate root travel
+    and legs independently; the import keeps it off (the real data's root travel is
+    measured). Chosen on the Waltz dev split (docs/motion-quality.md)."""
+    return GroundingSettings(
+        root_follow=GENERATED_ROOT_FOLLOW,
+        follow_leak_s=GENERATED_LEAK_S,
+        follow_s=GENERATED_FOLLOW_S,
+    )
+
+
+#: :func:`generated_settings`' ``root_follow``, ``follow_leak_s`` and ``follow_s``
+GENERATED_ROOT_FOLLOW = 0.6
+GENERATED_LEAK_S = 10.0
+GENERATED_FOLLOW_S = 0.8
 
 
 @dataclass
@@ -221,6 +251,8 @@ class Grounder:
         v[k.C_MAX_DRIFT_M], v[k.C_ONSET_S], v[k.C_RELEASE_S] = c.max_drift_m, c.onset_s, c.release_s
         v[k.C_LOCK_FEET], v[k.C_SETTLE_S] = float(bool(c.lock_feet)), c.settle_s
         v[k.C_FPS], v[k.C_UNIT_M] = self.fps, self.unit_m
+        v[k.C_ROOT_FOLLOW], v[k.C_FOLLOW_LEAK_S] = c.root_follow, c.follow_leak_s
+        v[k.C_FOLLOW_S] = c.follow_s
         return v
 
     def reset(self) -> None:

@@ -41,7 +41,16 @@ L_LOCK, L_FADE, L_FADE_W, L_PREV, L_CORR, L_CORR_V, L_ANCHOR, L_REL_T, L_CONTACT
     20,
 )
 LEG_STRIDE = 21
-N_STATE = S_LEGS + 2 * LEG_STRIDE
+# root follow (after the legs): the offset as built up (x, z), each foot's weight, each
+# ankle's previous position relative to the root (x, z; nan = none), the previous root
+# (x, z; nan = none), the offset as followed by the spring and its rate
+S_F_SHIFT = S_LEGS + 2 * LEG_STRIDE
+S_F_WEIGHT = S_F_SHIFT + 2
+S_F_REL = S_F_WEIGHT + 2
+S_F_ROOT = S_F_REL + 4
+S_F_OUT = S_F_ROOT + 2
+S_F_OUT_V = S_F_OUT + 2
+N_STATE = S_F_OUT_V + 2
 # settings
 (
     C_CONTACT_M,
@@ -55,8 +64,11 @@ N_STATE = S_LEGS + 2 * LEG_STRIDE
     C_SETTLE_S,
     C_FPS,
     C_UNIT_M,
-) = range(11)
-N_SETTINGS = 11
+    C_ROOT_FOLLOW,
+    C_FOLLOW_LEAK_S,
+    C_FOLLOW_S,
+) = range(14)
+N_SETTINGS = 14
 #: work matrices (3, 3) of :func:`ground_step`
 N_WORK = 12
 
@@ -69,6 +81,7 @@ def new_state() -> np.ndarray:
     for leg in range(2):
         b = S_LEGS + leg * LEG_STRIDE
         s[b + L_LOCK] = s[b + L_PREV] = s[b + L_ANCHOR] = np.nan
+    s[S_F_REL : S_F_ROOT + 2] = np.nan
     return s
 
 
@@ -470,6 +483,68 @@ def _foot(
 
 
 @njit(cache=True)
+def _follow_push(s: np.ndarray, cfg: np.ndarray, root: np.ndarray, pos: np.ndarray, legs):
+    """The locked feet's push on the root this frame: (px, pz, wsum), each foot's weight
+    updated (rises to 1 over ``onset_s`` after its lock, falls over ``release_s``)."""
+    dt = 1.0 / cfg[C_FPS]
+    px = pz = wsum = 0.0
+    for i in range(2):
+        locked = not math.isnan(s[S_LEGS + i * LEG_STRIDE + L_LOCK])
+        rate = dt / max(cfg[C_ONSET_S] if locked else cfg[C_RELEASE_S], dt)
+        wi = min(1.0, max(0.0, s[S_F_WEIGHT + i] + (rate if locked else -rate)))
+        s[S_F_WEIGHT + i] = wi
+        w = smootherstep(wi)
+        a, q = legs[i, 2], S_F_REL + 2 * i
+        rx, rz = pos[a, 0] - root[0], pos[a, 2] - root[2]
+        if w > 0 and not math.isnan(s[q]):
+            px -= w * (rx - s[q])
+            pz -= w * (rz - s[q + 1])
+            wsum += w
+        s[q], s[q + 1] = rx, rz
+    return px, pz, wsum
+
+
+@njit(cache=True)
+def root_follow(
+    s: np.ndarray, cfg: np.ndarray, root: np.ndarray, pos: np.ndarray, legs, chain
+) -> None:
+    """Horizontal root travel from the planted feet (``GroundingSettings.root_follow``):
+    while a foot is locked, the root's horizontal step is ``w (-d r) + (1 - w) d root``
+    (``r`` the locked ankle relative to the root in the pose, ``d root`` the pose's own
+    step, ``w = root_follow x`` the locked feet's weight; two feet average their pushes).
+    The offset from the pose's root decays with ``follow_leak_s`` and is followed by a
+    critically damped spring that settles in ``follow_s``; it is added to ``root`` and the
+    chain's positions (x, z) in place."""
+    dt = 1.0 / cfg[C_FPS]
+    px, pz, wsum = _follow_push(s, cfg, root, pos, legs)
+    if not math.isnan(s[S_F_ROOT]) and wsum > 0:
+        f = cfg[C_ROOT_FOLLOW] * min(1.0, wsum)
+        s[S_F_SHIFT] += f * (px / wsum - (root[0] - s[S_F_ROOT]))
+        s[S_F_SHIFT + 1] += f * (pz / wsum - (root[2] - s[S_F_ROOT + 1]))
+    if cfg[C_FOLLOW_LEAK_S] > 0:
+        decay = math.exp(-dt / cfg[C_FOLLOW_LEAK_S])
+        s[S_F_SHIFT] *= decay
+        s[S_F_SHIFT + 1] *= decay
+    s[S_F_ROOT], s[S_F_ROOT + 1] = root[0], root[2]
+    if cfg[C_FOLLOW_S] <= 0:
+        ox, oz = s[S_F_SHIFT], s[S_F_SHIFT + 1]
+    else:
+        w = SETTLE / cfg[C_FOLLOW_S]
+        decay = math.exp(-w * dt)
+        for i in range(2):
+            e = s[S_F_OUT + i] - s[S_F_SHIFT + i]
+            b = s[S_F_OUT_V + i] + w * e
+            s[S_F_OUT + i] = s[S_F_SHIFT + i] + (e + b * dt) * decay
+            s[S_F_OUT_V + i] = (b - w * (e + b * dt)) * decay
+        ox, oz = s[S_F_OUT], s[S_F_OUT + 1]
+    root[0] += ox
+    root[2] += oz
+    for j in chain:
+        pos[j, 0] += ox
+        pos[j, 2] += oz
+
+
+@njit(cache=True)
 def ground_step(
     root: np.ndarray,
     angles: np.ndarray,
@@ -491,6 +566,8 @@ def ground_step(
     root[1] += dy
     for j in chain:
         pos[j, 1] += dy
+    if cfg[C_LOCK_FEET] != 0.0 and cfg[C_ROOT_FOLLOW] > 0.0:
+        root_follow(s, cfg, root, pos, sk[2], chain)
     if cfg[C_LOCK_FEET] != 0.0:
         for i in range(2):
             _foot(s, i, cfg, sk, pos, grot, angles, work)

@@ -244,6 +244,68 @@ def spring_step(
     return target + (e + b * dt) * k, (b - omega * (e + b * dt)) * k
 
 
+class RootFollow:
+    """Horizontal root travel from the planted feet (``GroundingSettings.root_follow``).
+
+    The figure models generate the root's travel and the legs independently, so a locked
+    foot fights the root: the IK bends the leg to reach the lock and the foot skates when
+    the lock lets go. Here, while a foot is locked, the root's horizontal step of the frame
+    is ``w (-d r) + (1 - w) d root``: ``r`` the locked ankle's horizontal position relative
+    to the root in the pose (the leg pushing the body), ``d root`` the pose's own root step,
+    ``w = root_follow x`` the locked feet's weight (each foot's weight rises to 1 over
+    ``onset_s`` after its lock and falls back over ``release_s``, smootherstep; two locked
+    feet average their pushes). The offset from the pose's root decays with
+    ``follow_leak_s`` and is followed by a critically damped spring (``follow_s``). Causal, one call per frame; returns the offset (x, z) to add."""
+
+    def __init__(self, cfg: GroundingSettings, fps: float) -> None:
+        self.cfg, self.dt = cfg, 1.0 / fps
+        self.shift = [0.0, 0.0]
+        self.weight = [0.0, 0.0]
+        self.prev_rel: list[tuple[float, float] | None] = [None, None]
+        self.prev_root: tuple[float, float] | None = None
+        self.out, self.out_v = [0.0, 0.0], [0.0, 0.0]  # the offset as followed (follow_s)
+
+    def step(self, root: np.ndarray, ankles: np.ndarray, locked: list[bool]) -> np.ndarray:
+        """The offset (x, z) for this frame's pose root ``root`` (3,) and ankles (2, 3)
+        (positions of the pose, not yet shifted), given which feet are locked. Scalar
+        arithmetic (once per frame on the live path)."""
+        cfg, dt = self.cfg, self.dt
+        rx, rz = float(root[0]), float(root[2])
+        px = pz = wsum = 0.0
+        for i in range(2):
+            rate = dt / max(cfg.onset_s if locked[i] else cfg.release_s, dt)
+            self.weight[i] = min(1.0, max(0.0, self.weight[i] + (rate if locked[i] else -rate)))
+            w = smootherstep(self.weight[i])
+            rel = (float(ankles[i][0]) - rx, float(ankles[i][2]) - rz)
+            prev = self.prev_rel[i]
+            if w > 0 and prev is not None:
+                px -= w * (rel[0] - prev[0])
+                pz -= w * (rel[1] - prev[1])
+                wsum += w
+            self.prev_rel[i] = rel
+        sh = self.shift
+        if self.prev_root is not None and wsum > 0:
+            f = cfg.root_follow * min(1.0, wsum)
+            sh[0] += f * (px / wsum - (rx - self.prev_root[0]))
+            sh[1] += f * (pz / wsum - (rz - self.prev_root[1]))
+        if cfg.follow_leak_s > 0:
+            k = math.exp(-dt / cfg.follow_leak_s)
+            sh[0], sh[1] = sh[0] * k, sh[1] * k
+        self.prev_root = (rx, rz)
+        if cfg.follow_s <= 0:
+            return np.array(sh)
+        # spring_step per axis, in scalars
+        w = _SETTLE / cfg.follow_s
+        k = math.exp(-w * dt)
+        out, vel = self.out, self.out_v
+        for i in range(2):
+            e = out[i] - sh[i]
+            b = vel[i] + w * e
+            out[i] = sh[i] + (e + b * dt) * k
+            vel[i] = (b - w * (e + b * dt)) * k
+        return np.array(out)
+
+
 class Grounder:
     """Causal grounding of one pose per frame at ``fps`` (see the module doc)."""
 
@@ -263,6 +325,7 @@ class Grounder:
     def reset(self) -> None:
         """Forget all state (contacts, locks, flight)."""
         self._legs = [_LegState(), _LegState()]
+        self._follow = RootFollow(self.cfg, self.fps) if self.cfg.root_follow > 0 else None
         self._prev_root_y: float | None = None
         self._prev_low: float | None = None
         self._air: tuple[float, float] | None = None  # (root height, vertical speed) in flight
@@ -280,6 +343,11 @@ class Grounder:
         dy = self._vertical(root[1], low)
         root[1] += dy
         pos[:, 1] += dy
+        if self._follow is not None and self.cfg.lock_feet:
+            locked = [st.lock is not None for st in self._legs]
+            shift = self._follow.step(root, pos[[leg.ankle for leg in self.legs]], locked)
+            root[[0, 2]] += shift
+            pos[:, [0, 2]] += shift
         if self.cfg.lock_feet:
             for i, leg in enumerate(self.legs):
                 self._foot(i, leg, pos, grot, angles)

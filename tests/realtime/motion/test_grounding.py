@@ -15,6 +15,7 @@ from learn2dance.realtime.motion.grounding import (
     GroundingSettings,
     can_ground,
     find_legs,
+    generated_settings,
     ground_motion,
     nearest_euler,
     two_bone_ik,
@@ -93,6 +94,33 @@ def test_floating_gliding_dancer_is_grounded_and_stops_skating():
     assert root_only["lowest_foot_median_cm"] < 0.01
     assert root_only["foot_skating"] > 0.5  # the standing foot glides at 0.25 m/s
     assert after["foot_skating"] < 0.5 * root_only["foot_skating"]
+
+
+def test_root_follow_lets_the_planted_foot_carry_the_body():
+    # the pose glides 0.25 m/s while its legs step in place: with the root's travel taken
+    # from the planted feet the body stays over them (little travel, less skating than the
+    # IK lock alone); a decaying offset gives the pose's root back part of the travel
+    root, ang = _stepping(300)
+    sk = demo_skeleton()
+    lock = _metrics(*ground_motion(sk, root, ang, FPS))
+    r1, a1 = ground_motion(sk, root, ang, FPS, GroundingSettings(root_follow=1.0, follow_leak_s=0))
+    follow = _metrics(r1, a1)
+    assert follow["foot_skating"] < 0.5 * lock["foot_skating"]
+    assert follow["lowest_foot_p90_cm"] < 1.5
+    travel = r1[-1, 2] - r1[0, 2]
+    assert abs(travel) < 0.2 * (root[-1, 2] - root[0, 2])
+    r2, _ = ground_motion(sk, root, ang, FPS, GroundingSettings(root_follow=1.0, follow_leak_s=4))
+    assert abs(travel) < r2[-1, 2] - r2[0, 2] < root[-1, 2] - root[0, 2]
+    np.testing.assert_allclose(r1[:, 1], ground_motion(sk, root, ang, FPS)[0][:, 1], atol=1e-6)
+    # followed by a spring: the same travel, a smaller largest root acceleration
+    cfg = GroundingSettings(root_follow=1.0, follow_leak_s=0, follow_s=0.5)
+    r3, _ = ground_motion(sk, root, ang, FPS, cfg)
+    assert abs(r3[-1, 2] - r3[0, 2]) < 0.2 * (root[-1, 2] - root[0, 2])
+
+    def peak_acc(r):  # noqa: ANN001, ANN202
+        return np.abs(np.diff(r[:, [0, 2]], n=2, axis=0)).max()
+
+    assert peak_acc(r3) < 0.5 * peak_acc(r1)
 
 
 def test_a_ballistic_jump_is_kept():
@@ -209,8 +237,10 @@ def _jumping(n: int) -> tuple[np.ndarray, np.ndarray]:
         GroundingSettings(onset_s=0.0, release_s=0.12),
         GroundingSettings(max_drift_m=0.02, settle_s=0.0),
         GroundingSettings(lock_feet=False),
+        generated_settings(),
+        GroundingSettings(root_follow=1.0, follow_leak_s=0.0, follow_s=0.0),
     ],
-    ids=["default", "snap", "drift", "root-only"],
+    ids=["default", "snap", "drift", "root-only", "generated", "follow-raw"],
 )
 @pytest.mark.parametrize("motion", [_stepping, _jumping])
 def test_the_compiled_grounder_matches_the_plain_reference(settings, motion, rng):
