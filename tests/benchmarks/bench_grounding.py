@@ -3,10 +3,11 @@
     python -m tests.benchmarks.bench_grounding [--frames 3000] [--json OUT.json]
 
 Times :meth:`learn2dance.realtime.motion.grounding.Grounder.step` (FK, root height, contact
-detection, two-bone IK with foot locking) frame by frame on the motion of a procedural demo
-piece (demo skeleton, 21 joints) lifted 20 cm and gliding, so that every frame does the
-vertical correction and locks or fades feet; reports the mean, median and 99th percentile
-per pose.
+detection, two-bone IK with foot locking, root travel from the planted feet: the settings of
+generated motion, ``generated_settings()``, as the live engine runs them) frame by frame on
+the motion of a procedural demo piece (demo skeleton, 21 joints) lifted 20 cm and gliding,
+so that every frame does the vertical correction and locks or fades feet; reports the mean,
+median and 99th percentile per pose.
 """
 
 from __future__ import annotations
@@ -32,7 +33,7 @@ def main(argv: list[str] | None = None) -> int:
 
     from learn2dance.offline.corpus.demo import generate_demo_corpus
     from learn2dance.offline.corpus.format import load_corpus
-    from learn2dance.realtime.motion.grounding import Grounder
+    from learn2dance.realtime.motion.grounding import Grounder, generated_settings
 
     with tempfile.TemporaryDirectory() as tmp:
         c = load_corpus(generate_demo_corpus(os.path.join(tmp, "c"), seed=0, n_pieces=1))
@@ -41,7 +42,7 @@ def main(argv: list[str] | None = None) -> int:
     root = m.root_pos[:n].copy()
     root[:, 1] += 20.0
     root[:, 2] += 25.0 * np.arange(n) / m.fps
-    g = Grounder(m.skeleton, m.fps)
+    g = Grounder(m.skeleton, m.fps, generated_settings())
     for k in range(50):  # warm up
         g.step(root[k], m.angles[k])
     g.reset()
