@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from learn2dance.realtime.beats.frontend import OnsetFrontend, mel_filterbank
-from learn2dance.realtime.beats.kernels import logmel_features, row_ranges
+from learn2dance.realtime.beats.kernels import downbeat_frame, row_ranges
 from learn2dance.realtime.beats.logfb import FMAX, FMIN, N_BANDS, N_FEATURES
 from learn2dance.realtime.beats.network import load_network
 
@@ -40,6 +40,9 @@ class NetworkDownbeats:
         self._hist = 64
         self._pd = np.zeros(self._hist)
         self._pb = np.zeros(self._hist)
+        # kernels.downbeat_frame's fixed arguments (arrays filled in place)
+        self._args = (fe._mag, self.fb, self._fb_lo, self._fb_hi, self._prev, self.features)
+        self._args += (*self.net.step_args, self._pd, self._pb)
         self.reset()
 
     def reset(self) -> None:
@@ -51,16 +54,12 @@ class NetworkDownbeats:
 
     def on_frame(self, k: int) -> None:
         """After the classic front end's frame ``k``: network frame ``j`` is classic frame
-        ``2 j + 1`` (its window ends at sample ``(j + 1) * 2 * hop``)."""
+        ``2 j + 1`` (its window ends at sample ``(j + 1) * 2 * hop``). Compiled, one call
+        (``kernels.downbeat_frame``: features, GRU step, the probabilities into the
+        history)."""
         if k % 2 == 0:
             return
-        f = self.features
-        logmel_features(self._fe._mag, self.fb, self._fb_lo, self._fb_hi, self._prev, f)
-        p = self.net.step(f)
-        h = self.frames % self._hist
-        quiet = self._fe.silent
-        self._pd[h] = 0.0 if quiet else p[2]
-        self._pb[h] = 0.0 if quiet else p[1]
+        downbeat_frame(*self._args, self.frames % self._hist, self._fe.silent)
         self.frames += 1
 
     def evidence(self, beat_time_s: float) -> float:

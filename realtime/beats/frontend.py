@@ -26,6 +26,13 @@ from scipy.fft import rfft as _rfft
 from learn2dance.realtime.beats.kernels import onset_features, reblock, row_ranges
 from learn2dance.realtime.errors import ParameterError
 
+try:
+    # pocketfft's real FFT into a given buffer: what scipy.fft.rfft runs, without its
+    # per-call dispatch and argument checks (about 10 us a call) and the new result array
+    from scipy.fft._pocketfft.pypocketfft import r2c as _r2c
+except ImportError:  # pragma: no cover - a scipy without that module
+    _r2c = None
+
 #: frames between the true onset and the frame the tracker dates it to (window centre)
 ONSET_DELAY_FRAMES = 1.8
 
@@ -88,6 +95,15 @@ def chroma_matrix(
 BATCH_FRAMES = 16
 
 
+def rfft_rows(frames: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """``out[:] = scipy.fft.rfft(frames)`` (the same numbers) for C-contiguous float32 rows
+    ``frames`` (k, n) and complex64 ``out`` (k, n // 2 + 1); returns ``out``."""
+    if _r2c is None:  # pragma: no cover - a scipy without pocketfft's module
+        out[:] = _rfft(frames)
+        return out
+    return _r2c(frames, (1,), True, 0, out, 1)
+
+
 class RingFramer:
     """Re-blocking into a fixed hop over a ring buffer of one window (shared by the
     front ends). A subclass sets ``n`` (window), ``hop`` and ``window`` (float32, ``n``),
@@ -103,6 +119,7 @@ class RingFramer:
         self._ring = np.zeros(self.n, np.float32)
         self._frames = np.zeros((BATCH_FRAMES, self.n), np.float32)  # windowed frames
         self._energy = np.zeros(BATCH_FRAMES)  # their sums of squares
+        self._spec = np.zeros((BATCH_FRAMES, self.n // 2 + 1), np.complex64)  # their rfft
 
     def _reset_ring(self) -> None:
         self._ring[:] = 0.0
@@ -126,7 +143,7 @@ class RingFramer:
             )  # fmt: skip
             if k == 0:
                 break
-            spec = _rfft(self._frames[:k])  # scipy.fft: single precision, rows at once
+            spec = rfft_rows(self._frames[:k], self._spec[:k])  # single precision
             for j in range(k):
                 self._analyse(spec[j], float(self._energy[j]))
                 on_frame(self.frames)

@@ -33,6 +33,7 @@ __all__ = [
     "comb_loglik_into",
     "comb_score",
     "comb_weights",
+    "downbeat_frame",
     "gru_layer",
     "logmel_features",
     "mlp_activation",
@@ -241,6 +242,42 @@ def network_step(
         tot += e
     for c in range(nc):
         probs[c] = np.float32(probs[c]) / tot
+
+
+@_jit(
+    "void(f4[::1], f4[:, ::1], i8[::1], i8[::1], f4[::1], f4[::1], f4[::1], f4[::1], f4[::1], "
+    "i8[:, ::1], f4[::1], f4[::1], f4[:, ::1], f4[::1], f8[::1], f8[::1], f8[::1], i8, b1)",
+    fastmath=True,
+)
+def downbeat_frame(
+    mag,
+    fb,
+    lo,
+    hi,
+    prev,
+    feat,
+    mean,
+    inv_std,
+    weights,
+    layout,
+    state,
+    scratch,
+    out_w,
+    out_b,
+    probs,
+    pd,
+    pb,
+    slot,
+    quiet,
+):  # pragma: no cover (compiled)
+    """One frame of the network's downbeat evidence (``downbeat_net.NetworkDownbeats``):
+    :func:`logmel_features` of ``mag`` into ``feat``, :func:`network_step` on them (state
+    kept, probabilities into ``probs``), then ``pd[slot], pb[slot] = p(downbeat),
+    p(beat)``, both 0 in a ``quiet`` frame. One call instead of two and the glue."""
+    logmel_features(mag, fb, lo, hi, prev, feat)
+    network_step(feat, mean, inv_std, weights, layout, state, scratch, out_w, out_b, probs)
+    pd[slot] = 0.0 if quiet else probs[2]
+    pb[slot] = 0.0 if quiet else probs[1]
 
 
 @_jit(

@@ -59,6 +59,9 @@ class BeatNetwork:
         self.hidden = [w_hh.shape[1] for _, w_hh, _, _ in self.layers]
         self._pack()
         self.probs = np.zeros(3, np.float64)
+        #: ``kernels.network_step``'s arguments after the features (arrays updated in place)
+        self.step_args = (self.mean, self.inv_std, self._weights, self._layout, self._state)
+        self.step_args += (self._scratch, self.out_w, self.out_b, self.probs)
 
     def _pack(self) -> None:
         """The compiled step's arguments (``kernels.network_step``): every layer's weights
@@ -115,10 +118,7 @@ class BeatNetwork:
     def step(self, features: np.ndarray) -> np.ndarray:
         """One frame (80,) float32 -> probabilities (3,) (none, beat, downbeat); keeps the
         state."""
-        network_step(
-            features, self.mean, self.inv_std, self._weights, self._layout, self._state,
-            self._scratch, self.out_w, self.out_b, self.probs,
-        )  # fmt: skip
+        network_step(features, *self.step_args)
         return self.probs
 
     def run(self, features: np.ndarray) -> np.ndarray:

@@ -1,8 +1,8 @@
 """The compiled per-frame kernels (``realtime/beats/kernels.py``) equal the plain numpy
 formulas they replace, up to float round-off, on random inputs: the front ends' features,
-the re-blocking, the beat network, the activation MLP, the beat filter step (all three
-modes and the reset of a dead filter), the autocorrelation, the comb score and the beat
-confidence."""
+the re-blocking, the beat network (and its downbeat frame), the activation MLP, the beat
+filter step (all three modes and the reset of a dead filter), the autocorrelation, the
+comb score and the beat confidence."""
 
 from __future__ import annotations
 
@@ -12,7 +12,12 @@ from scipy.fft import rfft
 
 from learn2dance.realtime.beats import kernels as K
 from learn2dance.realtime.beats.activation import LearnedActivation, default_path, features
-from learn2dance.realtime.beats.frontend import BeatStateSpace, OnsetFrontend, mel_filterbank
+from learn2dance.realtime.beats.frontend import (
+    BeatStateSpace,
+    OnsetFrontend,
+    mel_filterbank,
+    rfft_rows,
+)
 from learn2dance.realtime.beats.network import BeatNetwork
 from learn2dance.realtime.beats.tracker import BeatTracker, comb_loglik
 from tests.realtime.beats.test_neural import random_weights
@@ -62,6 +67,16 @@ def test_logmel_features_equal_the_numpy_formula():
     np.testing.assert_allclose(prev, ref, rtol=1e-5)
 
 
+@pytest.mark.parametrize("k, n", [(1, 1024), (3, 1024), (16, 2048), (2, 960)])
+def test_rfft_rows_equal_scipy_rfft(k, n):
+    """The front ends' FFT into their buffer gives scipy.fft.rfft's numbers exactly."""
+    frames = RNG.standard_normal((k, n)).astype(np.float32)
+    out = np.full((k, n // 2 + 1), np.nan, np.complex64)
+    rfft_rows(frames, out)
+    want = rfft(frames)
+    assert out.dtype == want.dtype and np.array_equal(out, want)
+
+
 def test_reblock_equals_a_plain_ring_buffer():
     n, hop = 64, 10
     win = RNG.random(n).astype(np.float32)
@@ -109,6 +124,30 @@ def test_network_step_equals_the_gru_equations(layers):
     net = BeatNetwork(random_weights(3, hidden=12, layers=layers))
     F = RNG.random((40, 80)).astype(np.float32)
     np.testing.assert_allclose(net.run(F), _gru_numpy(net, F), rtol=1e-4, atol=1e-6)
+
+
+def test_downbeat_frame_equals_the_logmel_and_gru_formulas():
+    """The network's downbeat frame: log-mel features of each spectrum, the GRU step on
+    them, ``p(downbeat)`` and ``p(beat)`` into the history slot (0 in a quiet frame)."""
+    net = BeatNetwork(random_weights(5, hidden=12, layers=2))
+    fb = mel_filterbank(22050, 1024, 40, 30.0, 10000.0)
+    lo, hi = K.row_ranges(fb)
+    prev, feat = np.zeros(40, np.float32), np.zeros(80, np.float32)
+    pd, pb = np.full(8, -1.0), np.full(8, -1.0)
+    mags = RNG.random((6, 513)).astype(np.float32)
+    quiet = [False, False, True, False, False, False]
+    ref_prev, F = np.zeros(40), []
+    for mag in mags:
+        m = np.log1p(1000.0 * (fb.astype(np.float64) @ mag))
+        F.append(np.concatenate([m, np.maximum(m - ref_prev, 0.0)]))
+        ref_prev = m
+    want = _gru_numpy(net, np.asarray(F, np.float32))
+    for t, (mag, q) in enumerate(zip(mags, quiet, strict=True)):
+        K.downbeat_frame(mag, fb, lo, hi, prev, feat, *net.step_args, pd, pb, t, q)
+        np.testing.assert_allclose(net.probs, want[t], rtol=1e-4, atol=1e-6)
+    np.testing.assert_allclose(pd[:6], np.where(quiet, 0.0, want[:, 2]), rtol=1e-4, atol=1e-6)
+    np.testing.assert_allclose(pb[:6], np.where(quiet, 0.0, want[:, 1]), rtol=1e-4, atol=1e-6)
+    assert (pd[6:] == -1.0).all() and (pb[6:] == -1.0).all()
 
 
 def test_activation_step_equals_the_batch_formula():
