@@ -4,7 +4,8 @@ At about 100 frames per second the tracker's cost was the Python / numpy call ov
 many small array operations per frame, not the arithmetic. Each function here does one
 stage of a frame in one call: the windowing of the ring buffer, the onset front end's
 features from a spectrum, the network front end's log-mel features, one GRU layer, the
-beat activation MLP and one step of the beat filter. The arithmetic is that of the plain
+downbeat evidence's network frame (those features and the GRU step in one call), the beat
+activation MLP and one step of the beat filter. The arithmetic is that of the plain
 numpy formulas they replace (the same operations in the same order per element; sums and
 products over an axis may round differently), checked in
 ``tests/realtime/beats/test_kernels.py``.
