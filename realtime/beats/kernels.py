@@ -4,7 +4,8 @@ At about 100 frames per second the tracker's cost was the Python / numpy call ov
 many small array operations per frame, not the arithmetic. Each function here does one
 stage of a frame in one call: the windowing of the ring buffer, the onset front end's
 features from a spectrum, the network front end's log-mel features, one GRU layer, the
-beat activation MLP and one step of the beat filter. The arithmetic is that of the plain
+downbeat evidence's network frame (those features and the GRU step in one call), the beat
+activation MLP and one step of the beat filter. The arithmetic is that of the plain
 numpy formulas they replace (the same operations in the same order per element; sums and
 products over an axis may round differently), checked in
 ``tests/realtime/beats/test_kernels.py``.
@@ -33,6 +34,7 @@ __all__ = [
     "comb_loglik_into",
     "comb_score",
     "comb_weights",
+    "downbeat_frame",
     "gru_layer",
     "logmel_features",
     "mlp_activation",
@@ -241,6 +243,42 @@ def network_step(
         tot += e
     for c in range(nc):
         probs[c] = np.float32(probs[c]) / tot
+
+
+@_jit(
+    "void(f4[::1], f4[:, ::1], i8[::1], i8[::1], f4[::1], f4[::1], f4[::1], f4[::1], f4[::1], "
+    "i8[:, ::1], f4[::1], f4[::1], f4[:, ::1], f4[::1], f8[::1], f8[::1], f8[::1], i8, b1)",
+    fastmath=True,
+)
+def downbeat_frame(
+    mag,
+    fb,
+    lo,
+    hi,
+    prev,
+    feat,
+    mean,
+    inv_std,
+    weights,
+    layout,
+    state,
+    scratch,
+    out_w,
+    out_b,
+    probs,
+    pd,
+    pb,
+    slot,
+    quiet,
+):  # pragma: no cover (compiled)
+    """One frame of the network's downbeat evidence (``downbeat_net.NetworkDownbeats``):
+    :func:`logmel_features` of ``mag`` into ``feat``, :func:`network_step` on them (state
+    kept, probabilities into ``probs``), then ``pd[slot], pb[slot] = p(downbeat),
+    p(beat)``, both 0 in a ``quiet`` frame. One call instead of two and the glue."""
+    logmel_features(mag, fb, lo, hi, prev, feat)
+    network_step(feat, mean, inv_std, weights, layout, state, scratch, out_w, out_b, probs)
+    pd[slot] = 0.0 if quiet else probs[2]
+    pb[slot] = 0.0 if quiet else probs[1]
 
 
 @_jit(
