@@ -5,11 +5,14 @@ every ``process`` call with ``perf_counter_ns`` and prints the real-time factor 
 time / audio time), the median, p99 and max cost per block, and the same for other block
 sizes. Wall-clock per-block costs include any time the OS gives other processes (on a
 shared machine p99/max grow with the load average, printed in the header); the thread
-CPU time is the tracker's own cost. Single thread (OMP/BLAS set to 1 thread).
+CPU time is the tracker's own cost. The run at ``--block`` is repeated ``--runs`` times
+(a fresh tracker each) and the fastest is reported, with every run's RTF in the record:
+on a shared 2-CPU machine single runs of the same code differ by up to 1.5x. Single
+thread (OMP/BLAS set to 1 thread).
 
 Usage::
 
-    python -m tests.benchmarks.bench_beats [--sr 44100] [--block 512] [--seconds 60] [--json OUT]
+    python -m tests.benchmarks.bench_beats [--sr 44100] [--block 512] [--seconds 60] [--runs 3] [--json OUT]
 """
 
 from __future__ import annotations
@@ -112,13 +115,26 @@ def main(argv: list[str] | None = None) -> int:
         "the network's downbeat evidence; old: the classic BeatTracker; new: the network "
         "tracker (NeuralBeatTracker)",
     )
+    ap.add_argument(
+        "--runs",
+        type=int,
+        default=3,
+        help="runs at --block, a fresh tracker each; the record keeps the fastest (the "
+        "least disturbed by other processes) and lists every run's RTF (default 3)",
+    )
     ap.add_argument("--json", default=None, help="write results here")
     args = ap.parse_args(argv)
+    if args.runs < 1:
+        ap.error("--runs must be >= 1")
     bars = int(args.seconds * 120 / 60 / 4) + 1
     tr = synth_track(args.sr, meter=4, bpm=120, bars=bars, seed=1)
     y = tr.y[: int(args.seconds * args.sr)]
     kw = {"activation": args.activation, "tracker": args.tracker}
-    rows = [bench(y, args.sr, args.block, **kw)]
+    runs = [bench(y, args.sr, args.block, **kw) for _ in range(args.runs)]
+    best = min(runs, key=lambda r: r["rtf"])
+    best["runs_rtf_wall"] = [r["rtf"] for r in runs]
+    best["runs_rtf_cpu"] = [r["rtf_cpu"] for r in runs]
+    rows = [best]
     for blk in (64, 4096):
         if blk != args.block:
             rows.append(bench(y, args.sr, blk, **kw))
@@ -140,6 +156,8 @@ def main(argv: list[str] | None = None) -> int:
             f"{r['block_cpu_us']['max']:.0f} | {r['block_duration_us']:.0f} |"
         )
     print(f"declared latency {1e3 * rows[0]['latency_s_declared']:.1f} ms (+ up to one block)")
+    walls = ", ".join(f"{v:.4f}" for v in best["runs_rtf_wall"])
+    print(f"block {args.block}: RTF wall of the {args.runs} runs {walls} (the table: the fastest)")
     if args.json:
         from tests.benchmarks.record import figure, write
 
@@ -148,13 +166,18 @@ def main(argv: list[str] | None = None) -> int:
             args.tracker, f"classic tracker, activation {args.activation}"
         )
         tag = f"{r['sr']} Hz, {r['block']}-sample blocks, {what}"
+        n = len(r["runs_rtf_wall"])
         figs = [
             figure(
-                f"real-time factor, wall clock ({tag})",
+                f"real-time factor, wall clock ({tag}), best of {n} runs",
                 r["rtf"],
                 readme=args.tracker == "hybrid" and args.activation == "learned",
             ),
-            figure(f"real-time factor, thread CPU ({tag})", r["rtf_cpu"]),
+            figure(f"real-time factor, thread CPU ({tag}), that run", r["rtf_cpu"]),
+            figure(
+                f"real-time factor, wall clock, median of the {n} runs",
+                float(np.median(r["runs_rtf_wall"])),
+            ),
             figure("median cost per block", r["block_cost_us"]["median"] / 1e3, "ms", digits=3),
             figure("p99 cost per block", r["block_cost_us"]["p99"] / 1e3, "ms", digits=3),
             figure("block duration", r["block_duration_us"] / 1e3, "ms", digits=3),
