@@ -195,14 +195,24 @@ def _ry(h: np.ndarray | float) -> np.ndarray:
     """Rotation matrices about the vertical (y) axis by ``h`` radians."""
     h = np.asarray(h, float)
     c, s = np.cos(h), np.sin(h)
-    o, z = np.ones_like(h), np.zeros_like(h)
-    return np.moveaxis(np.array([[c, z, s], [z, o, z], [-s, z, c]]), (0, 1), (-2, -1))
+    # filled entry by entry (no nested-list array + moveaxis: this is on the live path)
+    m = np.zeros(h.shape + (3, 3))
+    m[..., 0, 0] = c
+    m[..., 0, 2] = s
+    m[..., 1, 1] = 1.0
+    m[..., 2, 0] = -s
+    m[..., 2, 2] = c
+    return m
 
 
 def root_heading(skel: Skeleton, root_angles: np.ndarray) -> np.ndarray:
     """Heading (radians, unwrapped over time) of root rotations (F, 3) in the root's order:
     the direction of the root's +z axis projected on the floor, ``atan2(x, z)``."""
-    r = euler_to_matrix(np.asarray(root_angles, float), skel.orders[0])
+    return _heading_of(euler_to_matrix(np.asarray(root_angles, float), skel.orders[0]))
+
+
+def _heading_of(r: np.ndarray) -> np.ndarray:
+    """:func:`root_heading` of root rotation matrices (F, 3, 3)."""
     fwd = r[..., :, 2]
     return np.unwrap(np.arctan2(fwd[..., 0], fwd[..., 2]))
 
@@ -479,11 +489,12 @@ class FigureModels:
         end_h = heading
         if self.heading:
             order = self.skeleton.orders[0]
-            rel_h = root_heading(self.skeleton, a[:, :3])
+            m = euler_to_matrix(a[:, :3], order)  # once, for the heading and the turn
+            rel_h = _heading_of(m)
             end_h = heading + float(rel_h[-1] - rel_h[0])
             rot = _ry(heading)
             a[:, :3] = np.unwrap(
-                matrix_to_euler(rot @ euler_to_matrix(a[:, :3], order), order),
+                matrix_to_euler(rot @ m, order),
                 period=360.0,
                 axis=0,
             )
@@ -525,8 +536,7 @@ class FigureModels:
         m = u.mean_angles.shape[0]
         grid = np.linspace(0.0, 1.0, m)
         ph = np.arange(L + 1) / L
-        mu = _interp_rows(ph, grid, u.mean_angles)  # (L+1, D)
-        root = _interp_rows(ph, grid, u.mean_root)
+        mu, root = _interp_rows(ph, grid, u.mean_angles, u.mean_root)  # (L+1, D), (L+1, 3)
         # state sequence for K L oversampled frames
         counts = _alloc(u.expected_durations(), K * L)
         d = u.means.shape[1]
@@ -782,9 +792,14 @@ def _logsumexp(a: np.ndarray, axis: int) -> np.ndarray:
         return np.squeeze(m, axis=axis) + np.log(np.sum(np.exp(a - m), axis=axis))
 
 
-def _interp_rows(x: np.ndarray, xp: np.ndarray, fp: np.ndarray) -> np.ndarray:
-    """np.interp applied to every column of fp (N, D) at points x."""
-    fp = np.asarray(fp, float)
+def _interp_rows(x: np.ndarray, xp: np.ndarray, *fps: np.ndarray) -> tuple[np.ndarray, ...]:
+    """np.interp applied to every column of each fp (N, D) at points x (one search and one
+    set of weights for all of them)."""
     idx = np.clip(np.searchsorted(xp, x, side="right") - 1, 0, len(xp) - 2)
     w = ((x - xp[idx]) / (xp[idx + 1] - xp[idx]))[:, None]
-    return fp[idx] * (1 - w) + fp[idx + 1] * w
+    w1 = 1 - w
+    out = []
+    for fp in fps:
+        fp = np.asarray(fp, float)
+        out.append(fp[idx] * w1 + fp[idx + 1] * w)
+    return tuple(out)
