@@ -72,6 +72,7 @@ of a dimension are kept within ±180° of the training mean of that dimension.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -214,7 +215,8 @@ def root_heading(skel: Skeleton, root_angles: np.ndarray) -> np.ndarray:
 def _heading_of(r: np.ndarray) -> np.ndarray:
     """:func:`root_heading` of root rotation matrices (F, 3, 3)."""
     fwd = r[..., :, 2]
-    return np.unwrap(np.arctan2(fwd[..., 0], fwd[..., 2]))
+    h = np.arctan2(fwd[..., 0], fwd[..., 2])
+    return np.unwrap(h) if h.shape[-1] > 1 else h  # one pose (a bar start): nothing to unwrap
 
 
 def heading_relative(
@@ -343,6 +345,7 @@ class FigureModels:
         self.rule = rule
         self.heading = bool(heading)
         self._d = skeleton.n_joints * 3
+        self._consts: dict[int, tuple[FigureHMM, np.ndarray, np.ndarray]] = {}
         self.home_heading = float(root_heading(skeleton, self.centre.reshape(-1, 3)[:1])[0])
 
     # ------------------------------------------------------------------ loading
@@ -474,6 +477,19 @@ class FigureModels:
         return out.reshape(shape)
 
     # ------------------------------------------------------------------ generation
+    def _unit_constants(self, u: FigureHMM) -> tuple[np.ndarray, np.ndarray]:
+        """A unit's phase grid of its mean trajectory and its expected state durations,
+        computed at its first bar (read-only arrays; the units do not change)."""
+        hit = self._consts.get(id(u))
+        if hit is not None and hit[0] is u:
+            return hit[1], hit[2]
+        grid = np.linspace(0.0, 1.0, u.mean_angles.shape[0])
+        dur = u.expected_durations()
+        grid.setflags(write=False)
+        dur.setflags(write=False)
+        self._consts[id(u)] = (u, grid, dur)
+        return grid, dur
+
     def place_bar(
         self, a: np.ndarray, r: np.ndarray, heading: float, pos: np.ndarray, recentre: float
     ) -> tuple[np.ndarray, np.ndarray, float]:
@@ -533,12 +549,11 @@ class FigureModels:
         if K < 1:
             raise ParameterError(f"generate: K must be >= 1, got {K}")
         u = self.resolve(label, meter)
-        m = u.mean_angles.shape[0]
-        grid = np.linspace(0.0, 1.0, m)
+        grid, durations = self._unit_constants(u)
         ph = np.arange(L + 1) / L
         mu, root = _interp_rows(ph, grid, u.mean_angles, u.mean_root)  # (L+1, D), (L+1, 3)
         # state sequence for K L oversampled frames
-        counts = _alloc(u.expected_durations(), K * L)
+        counts = _alloc(durations, K * L)
         d = u.means.shape[1]
         if z is not None and z.ndim == 2 and z.shape[0] >= K * L and z.shape[1] == d:
             z = z[: K * L]
@@ -779,10 +794,19 @@ def _gauss_smooth(x: np.ndarray, sigma: float) -> np.ndarray:
     """Gaussian low-pass along axis 0 (sigma in samples), edges reflected (the sample at
     the edge not repeated; repeated when there are too few samples to reflect): one
     ``scipy.ndimage.correlate1d`` pass (the kernel is symmetric)."""
+    k = _gauss_kernel(float(sigma))
+    r = k.size // 2
+    return correlate1d(x, k, axis=0, mode="mirror" if x.shape[0] > r else "nearest")
+
+
+@functools.lru_cache(maxsize=8)
+def _gauss_kernel(sigma: float) -> np.ndarray:
+    """The normalised Gaussian taps of :func:`_gauss_smooth` (read-only, made once)."""
     r = max(1, int(np.ceil(3 * sigma)))
     k = np.exp(-0.5 * (np.arange(-r, r + 1) / sigma) ** 2)
     k /= k.sum()
-    return correlate1d(x, k, axis=0, mode="mirror" if x.shape[0] > r else "nearest")
+    k.setflags(write=False)
+    return k
 
 
 def _logsumexp(a: np.ndarray, axis: int) -> np.ndarray:
