@@ -97,6 +97,57 @@ def bench(
     }
 
 
+def _print_table(rows: list[dict], args: argparse.Namespace) -> None:
+    print(
+        f"# bench_beats: {platform.processor() or platform.machine()}, python {platform.python_version()}, "
+        f"{os.cpu_count()} cpus, load avg {os.getloadavg()[0]:.2f}, tracker {args.tracker}"
+    )
+    print(
+        "| sr | block | audio s | RTF wall | RTF thread CPU | median us/block | p99 us/block "
+        "| max us/block | CPU p99 us/block | CPU max us/block | block duration us |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    for r in rows:
+        c = r["block_cost_us"]
+        print(
+            f"| {r['sr']} | {r['block']} | {r['audio_s']:.1f} | {r['rtf']:.4f} | {r['rtf_cpu']:.4f} | "
+            f"{c['median']:.0f} | "
+            f"{c['p99']:.0f} | {c['max']:.0f} | {r['block_cpu_us']['p99']:.0f} | "
+            f"{r['block_cpu_us']['max']:.0f} | {r['block_duration_us']:.0f} |"
+        )
+    print(f"declared latency {1e3 * rows[0]['latency_s_declared']:.1f} ms (+ up to one block)")
+    walls = ", ".join(f"{v:.4f}" for v in rows[0]["runs_rtf_wall"])
+    print(f"block {args.block}: RTF wall of the {args.runs} runs {walls} (the table: the fastest)")
+
+
+def _write_record(rows: list[dict], args: argparse.Namespace, argv: list[str] | None) -> None:
+    from tests.benchmarks.record import figure, write
+
+    r = rows[0]
+    what = {"new": "network tracker", "hybrid": "hybrid tracker"}.get(
+        args.tracker, f"classic tracker, activation {args.activation}"
+    )
+    tag = f"{r['sr']} Hz, {r['block']}-sample blocks, {what}"
+    n = len(r["runs_rtf_wall"])
+    figs = [
+        figure(
+            f"real-time factor, wall clock ({tag}), best of {n} runs",
+            r["rtf"],
+            readme=args.tracker == "hybrid" and args.activation == "learned",
+        ),
+        figure(f"real-time factor, thread CPU ({tag}), that run", r["rtf_cpu"]),
+        figure(
+            f"real-time factor, wall clock, median of the {n} runs",
+            float(np.median(r["runs_rtf_wall"])),
+        ),
+        figure("median cost per block", r["block_cost_us"]["median"] / 1e3, "ms", digits=3),
+        figure("p99 cost per block", r["block_cost_us"]["p99"] / 1e3, "ms", digits=3),
+        figure("block duration", r["block_duration_us"] / 1e3, "ms", digits=3),
+        figure("declared latency (+ up to one block)", 1e3 * r["latency_s_declared"], "ms"),
+    ]
+    write(args.json, "tests.benchmarks.bench_beats", "Beat tracker cost", figs, rows, argv)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -138,52 +189,9 @@ def main(argv: list[str] | None = None) -> int:
     for blk in (64, 4096):
         if blk != args.block:
             rows.append(bench(y, args.sr, blk, **kw))
-    print(
-        f"# bench_beats: {platform.processor() or platform.machine()}, python {platform.python_version()}, "
-        f"{os.cpu_count()} cpus, load avg {os.getloadavg()[0]:.2f}, tracker {args.tracker}"
-    )
-    print(
-        "| sr | block | audio s | RTF wall | RTF thread CPU | median us/block | p99 us/block "
-        "| max us/block | CPU p99 us/block | CPU max us/block | block duration us |"
-    )
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
-    for r in rows:
-        c = r["block_cost_us"]
-        print(
-            f"| {r['sr']} | {r['block']} | {r['audio_s']:.1f} | {r['rtf']:.4f} | {r['rtf_cpu']:.4f} | "
-            f"{c['median']:.0f} | "
-            f"{c['p99']:.0f} | {c['max']:.0f} | {r['block_cpu_us']['p99']:.0f} | "
-            f"{r['block_cpu_us']['max']:.0f} | {r['block_duration_us']:.0f} |"
-        )
-    print(f"declared latency {1e3 * rows[0]['latency_s_declared']:.1f} ms (+ up to one block)")
-    walls = ", ".join(f"{v:.4f}" for v in best["runs_rtf_wall"])
-    print(f"block {args.block}: RTF wall of the {args.runs} runs {walls} (the table: the fastest)")
+    _print_table(rows, args)
     if args.json:
-        from tests.benchmarks.record import figure, write
-
-        r = rows[0]
-        what = {"new": "network tracker", "hybrid": "hybrid tracker"}.get(
-            args.tracker, f"classic tracker, activation {args.activation}"
-        )
-        tag = f"{r['sr']} Hz, {r['block']}-sample blocks, {what}"
-        n = len(r["runs_rtf_wall"])
-        figs = [
-            figure(
-                f"real-time factor, wall clock ({tag}), best of {n} runs",
-                r["rtf"],
-                readme=args.tracker == "hybrid" and args.activation == "learned",
-            ),
-            figure(f"real-time factor, thread CPU ({tag}), that run", r["rtf_cpu"]),
-            figure(
-                f"real-time factor, wall clock, median of the {n} runs",
-                float(np.median(r["runs_rtf_wall"])),
-            ),
-            figure("median cost per block", r["block_cost_us"]["median"] / 1e3, "ms", digits=3),
-            figure("p99 cost per block", r["block_cost_us"]["p99"] / 1e3, "ms", digits=3),
-            figure("block duration", r["block_duration_us"] / 1e3, "ms", digits=3),
-            figure("declared latency (+ up to one block)", 1e3 * r["latency_s_declared"], "ms"),
-        ]
-        write(args.json, "tests.benchmarks.bench_beats", "Beat tracker cost", figs, rows, argv)
+        _write_record(rows, args, argv)
     return 0
 
 
