@@ -36,7 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
-from tests.support.pulse import RECORDER, SINK, pulse_ready
+from tests.support.pulse import SINK, pulse_ready, start_recorder
 
 BEAT_S = 0.5
 LEAD_IN_S = 1.0
@@ -152,17 +152,8 @@ def measure(model: str, delay_bars: int, seconds: float, fps: float = 60.0) -> d
         rx = PoseReceiver()
         env = dict(os.environ, PULSE_SOURCE=f"{SINK}.monitor", PULSE_SINK=SINK)
         rec_s = seconds + 6.0 * max(1, delay_bars) + 6.0
-        recorder = subprocess.Popen(
-            [sys.executable, "-c", RECORDER, str(sr), str(rec_s), str(rec)],
-            env=env,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            text=True,
-        )
+        recorder = start_recorder(f"{SINK}.monitor", sr, rec_s, rec)
         try:
-            line = recorder.stdout.readline()
-            if not line.startswith("READY"):
-                raise RuntimeError(f"recorder failed: {recorder.stderr.read()[-2000:]}")
             cmd = live_command(model, replay_source(wav), delay_bars, rx.port, fps, stats)
             live = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600)
             if live.returncode != 0:
