@@ -96,8 +96,9 @@ BATCH_FRAMES = 16
 
 
 def rfft_rows(frames: np.ndarray, out: np.ndarray) -> np.ndarray:
-    """``out[:] = scipy.fft.rfft(frames)`` (the same numbers) for C-contiguous float32 rows
-    ``frames`` (k, n) and complex64 ``out`` (k, n // 2 + 1); returns ``out``."""
+    """``out[:] = scipy.fft.rfft(frames)`` (the same numbers) for C-contiguous rows
+    ``frames`` (k, n), float32 (``out`` complex64) or float64 (complex128), ``out``
+    (k, n // 2 + 1); returns ``out``."""
     if _r2c is None:  # pragma: no cover - a scipy without pocketfft's module
         out[:] = _rfft(frames)
         return out

@@ -101,6 +101,7 @@ class MeasureScorer:
             self._const = const + np.moveaxis(self.log_weights, 2, 0).reshape(k)  # (K,)
         self._trans = np.exp(self.log_transmat)  # (N, S, S)
         self._shape = (n, s, m)
+        self._kernel_args: tuple[np.ndarray, ...] | None = None  # raw_frame_log_emissions
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -144,6 +145,29 @@ class MeasureScorer:
                 acc += np.exp(lp[:, j] - fin)
             out = fin + np.log(acc)
         return out.reshape(t, n, s)
+
+    def raw_frame_log_emissions(self, feats: np.ndarray) -> np.ndarray:
+        """:meth:`frame_log_emissions` of :meth:`normalise`\ d raw features (T, D) in one
+        compiled call (:func:`~.feature_kernels.frame_emissions`; the live path's few
+        frames per block). The kernels' module is imported at the first call."""
+        from learn2dance.realtime.choreography.feature_kernels import frame_emissions
+
+        f = np.ascontiguousarray(feats, dtype=np.float64)
+        if f.ndim != 2 or f.shape[1] != self.n_features:
+            raise ParameterError(f"bar features must be (frames, {self.n_features}), got {f.shape}")
+        n, s, m = self._shape
+        out = np.empty((f.shape[0], n, s))
+        if self._kernel_args is None:
+            self._kernel_args = (
+                np.ascontiguousarray(self.feat_mean, dtype=np.float64),
+                np.ascontiguousarray(self.feat_std, dtype=np.float64),
+                np.ascontiguousarray(self._w, dtype=np.float64),
+                np.ascontiguousarray(self._const, dtype=np.float64),
+                np.empty(f.shape[1]),
+                np.empty(n * s * m),
+            )
+        frame_emissions(f, *self._kernel_args, out)
+        return out
 
     def normalise(self, feats: np.ndarray) -> np.ndarray:
         f = np.asarray(feats, dtype=np.float64)

@@ -10,6 +10,15 @@ from typing import Any
 import numpy as np
 from numba import njit
 
+from learn2dance.realtime.beats.frontend import rfft_rows
+from learn2dance.realtime.beats.kernels import row_ranges
+from learn2dance.realtime.choreography.feature_kernels import (
+    dct_basis,
+    deltas,
+    static_from_spectrum,
+    window_frames,
+)
+
 
 @njit(cache=True)
 def forward_frames(
@@ -70,6 +79,53 @@ def streams(scorer: Any) -> bool:
     )
 
 
+class StaticFrames:
+    """CSCC static frames (:func:`~learn2dance.realtime.choreography.cscc._static`, the
+    same formula) through preallocated buffers: the windowed frames in a zero-padded
+    buffer, pocketfft's real FFT into a given array, then one compiled call for the
+    filterbank, log and DCT (:mod:`~learn2dance.realtime.choreography.feature_kernels`),
+    ``batch`` frames at a time."""
+
+    def __init__(self, settings: Any, batch: int = 32) -> None:
+        from learn2dance.realtime.choreography import cscc as fx
+
+        self.batch = int(batch)
+        self.n_ceps = int(settings.n_ceps)
+        self.half = settings.win_length // 2
+        self.window = np.ascontiguousarray(fx._hann(settings.win_length), dtype=np.float64)
+        self.b0, b1, wt = fx._filterbank_band(settings.sample_rate, settings.n_fft)
+        self.weights = np.ascontiguousarray(np.asarray(wt, dtype=np.float64).T)  # (60, bins)
+        self.lo, self.hi = row_ranges(self.weights)
+        self.basis = dct_basis(self.weights.shape[0], self.n_ceps)
+        self.eps = float(fx._EPS)
+        self._buf = np.zeros((self.batch, settings.n_fft))  # columns >= win stay zero
+        self._spec = np.zeros((self.batch, settings.n_fft // 2 + 1), np.complex128)
+        self._power = np.zeros(self.weights.shape[1])
+
+    def static(self, seg: np.ndarray, centres: np.ndarray) -> np.ndarray:
+        """Static frames (len(centres), n_ceps) centred on the sample indices ``centres``
+        of ``seg`` (samples outside it are zero)."""
+        y = np.ascontiguousarray(seg, dtype=np.float64)
+        starts = np.ascontiguousarray(centres, dtype=np.int64) - self.half
+        out = np.empty((starts.size, self.n_ceps))
+        for i in range(0, starts.size, self.batch):
+            k = min(self.batch, starts.size - i)
+            window_frames(y, starts[i : i + k], self.window, self._buf)
+            spec = rfft_rows(self._buf[:k], self._spec[:k])
+            static_from_spectrum(
+                spec,
+                self.b0,
+                self.lo,
+                self.hi,
+                self.weights,
+                self.eps,
+                self.basis,
+                out[i : i + k],
+                self._power,
+            )
+        return out
+
+
 class StreamingBarScorer:
     """CSCC frames and measure-model forward variables computed **per block**, so that a
     bar's emission scores cost only a few frames of work when the bar ends.
@@ -105,6 +161,7 @@ class StreamingBarScorer:
         self._emis: np.ndarray | None = None
         self._trans = np.ascontiguousarray(np.exp(np.asarray(scorer.log_transmat, float)))
         self._log_start = np.ascontiguousarray(scorer.log_startprob, dtype=float)
+        self._frames = StaticFrames(settings)
         self.n_static = 0  # static frames computed: 0..n_static-1
         self.n_final = 0  # frames whose full features (and emissions) are final
         self._bar_lo: int | None = None
@@ -137,7 +194,7 @@ class StreamingBarScorer:
         s0 = a * self.hop - self.half
         seg, s_at = hist(s0, b * self.hop + self.half)
         centres = np.arange(a, b) * self.hop - s_at
-        st = self.fx._static(seg.astype(np.float64), centres, self.st)
+        st = self._frames.static(seg, centres)
         idx = np.arange(a, b) % self.cap
         self._static[idx] = st
 
@@ -146,14 +203,24 @@ class StreamingBarScorer:
         lo = max(0, a - self.k)
         hi = min(b + self.k, n_avail)
         ext = np.arange(lo, hi)
-        full = self.fx._with_deltas(self._static[ext % self.cap])
+        c = self._static[ext % self.cap]
+        full = np.empty((c.shape[0], 3 * c.shape[1]))
+        deltas(c, self.fx.DELTA_WIDTH, np.empty_like(c), full)
         return full[a - lo : b - lo]
+
+    def _emissions(self, feats: np.ndarray) -> np.ndarray:
+        """Per-frame log-emissions (n, N, S) of raw features: the scorer's compiled
+        ``raw_frame_log_emissions`` where it has one, else its numpy formulas."""
+        raw = getattr(self.sc, "raw_frame_log_emissions", None)
+        if raw is not None:
+            return raw(feats)
+        return self.sc.frame_log_emissions(self.sc.normalise(feats))
 
     def _finalise(self, a: int, b: int) -> None:
         feats = self._deltas(a, b, self.n_static)
         idx = np.arange(a, b) % self.cap
         self._feat[idx] = feats
-        e = self.sc.frame_log_emissions(self.sc.normalise(feats))  # (n, N, S)
+        e = self._emissions(feats)  # (n, N, S)
         if self._emis is None:
             self._emis = np.zeros((self.cap,) + e.shape[1:])
         self._emis[idx] = e
@@ -205,7 +272,7 @@ class StreamingBarScorer:
         if hi > fin:
             tail = self._deltas(max(fin, lo), hi, self.n_static)
             feats = np.vstack([feats, tail])
-            emis = np.concatenate([emis, self.sc.frame_log_emissions(self.sc.normalise(tail))])
+            emis = np.concatenate([emis, self._emissions(tail)])
         a, ll = self._forward(None, emis, 0, emis.shape[0])
         with np.errstate(divide="ignore"):
             score = ll + np.log(a.sum(axis=1))
@@ -242,7 +309,7 @@ class StreamingBarScorer:
             f0 = self.n_final
             b = max(fin, hi)
             feats = self._deltas(f0, b, n_avail)
-            e_all = self.sc.frame_log_emissions(self.sc.normalise(feats))
+            e_all = self._emissions(feats)
             nf = fin - f0
             idx = np.arange(f0, fin) % self.cap
             self._feat[idx] = feats[:nf]
@@ -265,7 +332,7 @@ class StreamingBarScorer:
                 e_tail = pre[2][tail0 - pre[0] : hi - pre[0]]
             else:
                 tail_f = self._deltas(tail0, hi, n_avail)
-                e_tail = self.sc.frame_log_emissions(self.sc.normalise(tail_f))
+                e_tail = self._emissions(tail_f)
             fw = self._forward(fw, e_tail, 0, e_tail.shape[0])
         if fw is None:
             return None
