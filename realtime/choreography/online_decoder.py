@@ -95,6 +95,7 @@ Memory is bounded: lattice columns older than the oldest bar still needed are dr
 from __future__ import annotations
 
 from collections import deque
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 import numpy as np
@@ -158,6 +159,15 @@ def constrained_best(
     for k in range(len(psis) - 1, -1, -1):
         path[k] = psis[k][path[k + 1]]
     return path
+
+
+def _median(values: Iterable[float]) -> float:
+    """``np.median`` of a few finite numbers (the same value: the middle one, or the mean
+    of the two middle ones), without its per-call overhead (tens of microseconds)."""
+    v = sorted(values)
+    n = len(v)
+    h = n // 2
+    return float(v[h]) if n % 2 else (v[h - 1] + v[h]) / 2.0
 
 
 def exchange_draw(
@@ -396,7 +406,7 @@ class OnlineDecoder:
         """Scale (nats) that turns log-emissions into calibrated-ish posteriors: the median
         gap between the best and second-best figure of the recent bars (the measure models'
         bar log-likelihoods differ by hundreds of nats, so the raw posterior is one-hot)."""
-        return max(float(np.median(self._gaps)), 1e-6) if self._gaps else 1.0
+        return max(_median(self._gaps), 1e-6) if self._gaps else 1.0
 
     def _soft(self, lb: np.ndarray) -> np.ndarray:
         z = lb / self._temperature()
@@ -517,7 +527,7 @@ class OnlineDecoder:
         cand = [i for i in range(len(bars) - 1) if bars[i + 1] == bars[i] + 1]
         if not cand:
             return None
-        D = np.stack([h[1] for h in hist])
+        D = np.array([h[1] for h in hist])  # (bars, 2 D): np.stack's values, less overhead
         mu = D.mean(axis=0)
         sd = D.std(axis=0) + 1e-9
         Z = (D - mu) / sd
@@ -536,7 +546,7 @@ class OnlineDecoder:
             return np.zeros(self.n), 0.0
         cand, dist = m
         best = int(np.argmin(dist))
-        med = float(np.median(dist)) if dist.size > 1 else float(dist[0]) + 1.0
+        med = _median(dist.tolist()) if dist.size > 1 else float(dist[0]) + 1.0
         w = float(np.exp(-dist[best] / max(med, 1e-9)))
         lb = self._desc[cand[best] + 1][2]
         return w * (lb - np.max(lb)), w
@@ -556,11 +566,11 @@ class OnlineDecoder:
         m = self._matches(t)
         if m is not None:
             cand, dist = m
-            med = float(np.median(dist)) if dist.size > 1 else 1.0
+            med = _median(dist.tolist()) if dist.size > 1 else 1.0
             w = np.exp(-(dist - dist.min()) / (self.risk_tau * max(med, 1e-9)))
             keep = w > 1e-6 * w.max()
             w = w[keep] / w[keep].sum()
-            z = np.stack([self._desc[i + 1][2] for i, k in zip(cand, keep, strict=True) if k])
+            z = np.array([self._desc[i + 1][2] for i, k in zip(cand, keep, strict=True) if k])
             z = z / self._temperature()
             e = np.exp(z - z.max(axis=1, keepdims=True))
             e /= e.sum(axis=1, keepdims=True)

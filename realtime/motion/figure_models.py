@@ -346,6 +346,7 @@ class FigureModels:
         self.heading = bool(heading)
         self._d = skeleton.n_joints * 3
         self._consts: dict[int, tuple[FigureHMM, np.ndarray, np.ndarray]] = {}
+        self._blocks: dict[int, tuple[FigureHMM, int, np.ndarray]] = {}  # _angle_block
         self.home_heading = float(root_heading(skeleton, self.centre.reshape(-1, 3)[:1])[0])
 
     # ------------------------------------------------------------------ loading
@@ -490,6 +491,20 @@ class FigureModels:
         self._consts[id(u)] = (u, grid, dur)
         return grid, dur
 
+    def _angle_block(self, u: FigureHMM) -> tuple[int, np.ndarray]:
+        """``(m, cols)``: the deviation's angle part (the model columns below ``_d``) comes
+        from the unit's first ``m`` columns (``cols``: their model columns) when its
+        factors are lower-triangular; otherwise from all of them (``m`` = every column)."""
+        hit = self._blocks.get(id(u))
+        if hit is not None and hit[0] is u:
+            return hit[1], hit[2]
+        full = np.flatnonzero(self.active)
+        m = int(np.searchsorted(full, self._d))
+        if np.any(u.resid_chol[:, :m, m:] != 0):
+            m = full.size
+        self._blocks[id(u)] = (u, m, full[:m])
+        return m, full[:m]
+
     def place_bar(
         self, a: np.ndarray, r: np.ndarray, heading: float, pos: np.ndarray, recentre: float
     ) -> tuple[np.ndarray, np.ndarray, float]:
@@ -567,14 +582,20 @@ class FigureModels:
         # oversampled frames of an output frame are averaged (downsampled by K), and the
         # product is linear, so the draws are summed first per (output frame, state)
         # piece: K times fewer rows through the product
-        x = np.zeros((L, d))
-        zs = z.reshape(L, K, d).sum(axis=1)  # per output frame
+        # only the angle columns of the deviation are used: with lower-triangular factors
+        # they need only the draws' first m columns and the factors' leading m x m block
+        m, cols = self._angle_block(u)
+        zm = z[:, :m]
+        x = np.zeros((L, m))
+        zs = zm.reshape(L, K, m).sum(axis=1)  # per output frame
         ends = np.cumsum(counts)
         for s_idx, (a, b) in enumerate(zip(ends - counts, ends, strict=True)):
             if b > a:
-                _add_state_segment(x, zs, z, a, b, K, u.resid_chol[s_idx].T)
+                _add_state_segment(x, zs, zm, a, b, K, u.resid_chol[s_idx, :m, :m].T)
         x /= K
-        e = self._expand(x)[:, : self._d] * (u.n_train / L)  # degrees per output frame
+        e = np.zeros((L, self.active.size))
+        e[:, cols] = x
+        e = e[:, : self._d] * (u.n_train / L)  # degrees per output frame
         dmu = np.diff(mu, axis=0)  # (L, D): forward differences of the mean, per output frame
         if smooth > 0:
             e = _gauss_smooth(e, smooth)

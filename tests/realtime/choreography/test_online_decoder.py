@@ -299,3 +299,12 @@ def test_lag_out_of_range_refused(rng, bad):
         dec.set_lag(bad)
     with pytest.raises(ParameterError):
         OnlineDecoder(logA, pi, lag=bad)
+
+
+def test_fast_median_is_numpys_median() -> None:
+    from learn2dance.realtime.choreography.online_decoder import _median
+
+    rng = np.random.default_rng(5)
+    for n in (1, 2, 3, 8, 63, 64):
+        x = rng.normal(0, 100, n)
+        assert _median(x.tolist()) == float(np.median(x))  # the same value, bit for bit
