@@ -346,7 +346,8 @@ class FigureModels:
         self.heading = bool(heading)
         self._d = skeleton.n_joints * 3
         self._consts: dict[int, tuple[FigureHMM, np.ndarray, np.ndarray]] = {}
-        self._blocks: dict[int, tuple[FigureHMM, int, np.ndarray]] = {}  # _angle_block
+        self._blocks: dict[int, tuple[FigureHMM, np.ndarray, np.ndarray, bool]] = {}  # _angle_block
+        self._grids: dict[tuple[int, int, int], tuple[FigureHMM, tuple]] = {}  # _bar_grid
         self.home_heading = float(root_heading(skeleton, self.centre.reshape(-1, 3)[:1])[0])
 
     # ------------------------------------------------------------------ loading
@@ -491,19 +492,46 @@ class FigureModels:
         self._consts[id(u)] = (u, grid, dur)
         return grid, dur
 
-    def _angle_block(self, u: FigureHMM) -> tuple[int, np.ndarray]:
-        """``(m, cols)``: the deviation's angle part (the model columns below ``_d``) comes
-        from the unit's first ``m`` columns (``cols``: their model columns) when its
-        factors are lower-triangular; otherwise from all of them (``m`` = every column)."""
+    def _bar_grid(
+        self, u: FigureHMM, n: int, k: int
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(phases (n+1,), mean angles (n+1, D), mean root (n+1, 3), state counts (P,)
+        of the k n oversampled frames)`` of a bar of ``n`` frames of unit ``u``: the mean
+        trajectory resampled and the expected durations allotted (read-only; the last 64
+        (unit, n, k) are kept: at a steady tempo the bars of a figure repeat their length)."""
+        key = (id(u), int(n), int(k))
+        hit = self._grids.get(key)
+        if hit is not None and hit[0] is u:
+            return hit[1]
+        grid, durations = self._unit_constants(u)
+        ph = np.arange(n + 1) / n
+        mu, root = _interp_rows(ph, grid, u.mean_angles, u.mean_root)
+        counts = _alloc(durations, k * n).astype(np.int64)
+        for a in (ph, mu, root, counts):
+            a.setflags(write=False)
+        if len(self._grids) >= 64:
+            del self._grids[next(iter(self._grids))]  # the oldest
+        self._grids[key] = (u, (ph, mu, root, counts))
+        return ph, mu, root, counts
+
+    def _angle_block(self, u: FigureHMM) -> tuple[np.ndarray, np.ndarray, bool]:
+        """``(cols, chol, tri)`` of a unit (computed once): the deviation's angle part
+        (the model columns below ``_d``) comes from the unit's first ``m = len(cols)``
+        columns (``cols``: their model columns) when its factors are lower-triangular
+        (``tri``), otherwise from all of them; ``chol`` (P, m, m) the factors' leading
+        blocks, contiguous (:func:`~.pose_kernels.state_deviation`)."""
         hit = self._blocks.get(id(u))
         if hit is not None and hit[0] is u:
-            return hit[1], hit[2]
+            return hit[1], hit[2], hit[3]
         full = np.flatnonzero(self.active)
         m = int(np.searchsorted(full, self._d))
-        if np.any(u.resid_chol[:, :m, m:] != 0):
+        chol = np.asarray(u.resid_chol, dtype=np.float64)
+        if np.any(chol[:, :m, m:] != 0):
             m = full.size
-        self._blocks[id(u)] = (u, m, full[:m])
-        return m, full[:m]
+        tri = not np.any(np.triu(chol[:, :m, :m], 1))
+        lead = np.ascontiguousarray(chol[:, :m, :m])
+        self._blocks[id(u)] = (u, full[:m], lead, tri)
+        return full[:m], lead, tri
 
     def place_bar(
         self, a: np.ndarray, r: np.ndarray, heading: float, pos: np.ndarray, recentre: float
@@ -564,35 +592,24 @@ class FigureModels:
         if K < 1:
             raise ParameterError(f"generate: K must be >= 1, got {K}")
         u = self.resolve(label, meter)
-        grid, durations = self._unit_constants(u)
-        ph = np.arange(L + 1) / L
-        mu, root = _interp_rows(ph, grid, u.mean_angles, u.mean_root)  # (L+1, D), (L+1, 3)
-        # state sequence for K L oversampled frames
-        counts = _alloc(durations, K * L)
+        ph, mu, root, counts = self._bar_grid(u, L, K)
         d = u.means.shape[1]
         if z is not None and z.ndim == 2 and z.shape[0] >= K * L and z.shape[1] == d:
             z = z[: K * L]
         else:
             z = rng.standard_normal((K * L, d))
         # each oversampled frame draws its state's Gaussian (instance-variation covariance,
-        # see offline.figure_training); only the deviation from the state mean is used:
-        # the mean motion itself comes from the mean trajectory
-        # states are sorted (np.repeat of arange): one matrix product per state segment,
-        # not one gathered (D, D) factor per frame (which copied ~60 MB per bar); the K
-        # oversampled frames of an output frame are averaged (downsampled by K), and the
-        # product is linear, so the draws are summed first per (output frame, state)
-        # piece: K times fewer rows through the product
-        # only the angle columns of the deviation are used: with lower-triangular factors
-        # they need only the draws' first m columns and the factors' leading m x m block
-        m, cols = self._angle_block(u)
-        zm = z[:, :m]
-        x = np.zeros((L, m))
-        zs = zm.reshape(L, K, m).sum(axis=1)  # per output frame
-        ends = np.cumsum(counts)
-        for s_idx, (a, b) in enumerate(zip(ends - counts, ends, strict=True)):
-            if b > a:
-                _add_state_segment(x, zs, zm, a, b, K, u.resid_chol[s_idx, :m, :m].T)
-        x /= K
+        # see offline.figure_training); only the deviation from the state mean is used
+        # (the mean motion comes from the mean trajectory), and only its angle columns,
+        # which lower-triangular factors make from the draws' first columns alone; the K
+        # oversampled frames of an output frame are averaged (downsampled by K), in one
+        # compiled call (the draws of a frame and state are summed before the product)
+        from learn2dance.realtime.motion.pose_kernels import state_deviation
+
+        cols, chol, tri = self._angle_block(u)
+        x = np.empty((L, cols.size))
+        zc = np.ascontiguousarray(z, dtype=np.float64)
+        state_deviation(zc, counts, chol, int(K), tri, x)
         e = np.zeros((L, self.active.size))
         e[:, cols] = x
         e = e[:, : self._d] * (u.n_train / L)  # degrees per output frame
@@ -796,19 +813,6 @@ class FigureModels:
     def features(self, angles: np.ndarray) -> np.ndarray:
         """Motion features (F, 2 D) of angles (F, J, 3) with this model's rule."""
         return motion_features(angles, rule=self.rule)
-
-
-def _add_state_segment(
-    x: np.ndarray, zs: np.ndarray, z: np.ndarray, a: int, b: int, k: int, ct: np.ndarray
-) -> None:
-    """Add ``z[a:b] @ ct`` summed per output frame of ``k`` rows into ``x``: the frames
-    wholly in [a, b) from their sums ``zs``, the (at most two) frames it cuts from their
-    rows in [a, b)."""
-    f0, f1 = -(-a // k), b // k  # the frames wholly inside
-    if f1 > f0:
-        x[f0:f1] += zs[f0:f1] @ ct
-    for f in {a // k, (b - 1) // k} - set(range(f0, f1)):  # the frames it cuts
-        x[f] += z[max(a, f * k) : min(b, (f + 1) * k)].sum(axis=0) @ ct
 
 
 def _gauss_smooth(x: np.ndarray, sigma: float) -> np.ndarray:

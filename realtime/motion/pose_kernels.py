@@ -59,3 +59,44 @@ def wrap_clip(
                 if v > hi[m]:
                     v = hi[m]
             out[n, m] = v
+
+
+@njit(cache=True, fastmath={"reassoc", "contract"})
+def state_deviation(
+    z: np.ndarray, counts: np.ndarray, chol: np.ndarray, k: int, tri: bool, x: np.ndarray
+) -> None:
+    """The figure HMM's sampled deviation of one bar (:meth:`~.figure_models.FigureModels.
+    generate_bar`): the ``k`` oversampled rows of each output frame drawn from their
+    states' Gaussians and averaged. Rows ``z`` (k L, >= m) of standard normals are given
+    to the states in order (``counts`` (S,) rows each, summing to k L); output frame ``f``
+    is ``x[f] = sum over its rows r of chol[s(r)] @ z[r, :m] / k`` into ``x`` (L, m),
+    ``chol`` (S, m, m). The rows of one frame and state are summed before the product (it
+    is linear); ``tri``: the factors are lower-triangular, so the zeros above the
+    diagonal are skipped. The sums may be reordered (``fastmath`` reassociation: rounding
+    only; the numbers are random draws)."""
+    n_out, m = x.shape
+    acc = np.empty(m)
+    for f in range(n_out):
+        for i in range(m):
+            x[f, i] = 0.0
+    r0 = 0
+    for s in range(counts.shape[0]):
+        a, b = r0, r0 + counts[s]
+        r0 = b
+        f = a // k
+        while f * k < b and f < n_out:
+            lo, hi = max(a, f * k), min(b, (f + 1) * k)
+            for j in range(m):
+                acc[j] = 0.0
+            for r in range(lo, hi):
+                for j in range(m):
+                    acc[j] += z[r, j]
+            for i in range(m):
+                t = 0.0
+                for j in range(i + 1 if tri else m):
+                    t += chol[s, i, j] * acc[j]
+                x[f, i] += t
+            f += 1
+    for f in range(n_out):
+        for i in range(m):
+            x[f, i] /= k

@@ -479,3 +479,24 @@ def test_smoothed_deviation_keeps_the_variation_and_drops_the_jitter(fm):
     assert spread[0.0] > 0.05  # there is a deviation to keep
     assert spread[DEFAULT_DEVIATION_SMOOTH] > 0.7 * spread[0.0]
     assert jerk[DEFAULT_DEVIATION_SMOOTH] < 0.05 * jerk[0.0]
+
+
+def test_compiled_state_deviation_equals_the_matrix_products() -> None:
+    """The sampled deviation kernel: each output frame's oversampled rows, given to the
+    states in order, through their factors and averaged, as the plain matrix products
+    do; with a lower-triangular factor the angle columns need only its leading block."""
+    from learn2dance.realtime.motion.pose_kernels import state_deviation
+
+    rng = np.random.default_rng(3)
+    n_states, d, m, k, n_out = 3, 10, 4, 4, 9
+    chol = np.tril(rng.normal(0, 1, (n_states, d, d)))
+    counts = np.array([7, 20, 9], np.int64)  # cuts frames between states
+    z = rng.standard_normal((k * n_out, d))
+    state = np.repeat(np.arange(n_states), counts)
+    want = np.stack([chol[state[r]] @ z[r] for r in range(k * n_out)])
+    want = want.reshape(n_out, k, d).mean(axis=1)
+    for tri, width in ((True, m), (False, m), (False, d)):
+        x = np.empty((n_out, width))
+        lead = np.ascontiguousarray(chol[:, :width, :width])
+        state_deviation(z, counts, lead, k, tri, x)
+        np.testing.assert_allclose(x, want[:, :width], rtol=1e-12, atol=1e-12)
