@@ -302,10 +302,19 @@ class Engine:
             d.delay_s = max(0.0, self.delay_s - PACE_AHEAD_S)
 
     def run(self, source: AudioSource, *, progress: Any = None) -> dict:
-        """Drive the pipeline until the source ends or ``/l2d/stop``; returns the stats."""
-        source.start()
+        """Drive the pipeline until the source ends or ``/l2d/stop``; returns the stats.
+        The sinks start (an output process, a window) before the source: a source that
+        plays its sound (``--play``) starts the show's clock, and no start-up may delay
+        the first frames behind it."""
+        self.start(source)
         try:
-            self.start(source)
+            source.start()
+        except BaseException:
+            self.finish()  # the sinks that started are closed (a recording is written)
+            raise
+        self._wall0 = time.perf_counter()
+        self._cpu0 = time.thread_time()
+        try:
             while not self.stopped:
                 blk = source.read(timeout_s=1.0)
                 if blk is None:

@@ -641,3 +641,28 @@ def test_pose_path_takes_typed_operations_only():
     with pytest.raises(dataclasses.FrozenInstanceError):
         BeginBarOp("F1", 1.5).label = "F2"
     eng.finish()
+
+
+def test_sinks_start_before_the_source_and_close_when_it_fails():
+    """A source that plays its sound starts the show's clock: the sinks (an output
+    process, a window) start before it, so no start-up delays the first frames; a source
+    that fails to start still closes the sinks that started."""
+    from learn2dance.realtime.errors import AudioError
+
+    order: list[str] = []
+    eng, sink, gen, model, src = make(seconds=2.0)
+    sink_start, src_start = sink.start, src.start
+    sink.start = lambda info: (order.append("sink"), sink_start(info))[1]
+    src.start = lambda: (order.append("source"), src_start())[1]
+    eng.run(src)
+    assert order == ["sink", "source"]
+
+    eng, sink, gen, model, src = make(seconds=2.0)
+
+    def broken() -> None:
+        raise AudioError("no such device")
+
+    src.start = broken
+    with pytest.raises(AudioError, match="no such device"):
+        eng.run(src)
+    assert sink.closed
