@@ -147,7 +147,7 @@ class MeasureScorer:
         return out.reshape(t, n, s)
 
     def raw_frame_log_emissions(self, feats: np.ndarray) -> np.ndarray:
-        """:meth:`frame_log_emissions` of :meth:`normalise`\ d raw features (T, D) in one
+        """:meth:`frame_log_emissions` of raw features (T, D), normalised here, in one
         compiled call (:func:`~.feature_kernels.frame_emissions`; the live path's few
         frames per block). The kernels' module is imported at the first call."""
         from learn2dance.realtime.choreography.feature_kernels import frame_emissions
