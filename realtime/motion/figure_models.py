@@ -507,7 +507,7 @@ class FigureModels:
         ph = np.arange(n + 1) / n
         mu, root = _interp_rows(ph, grid, u.mean_angles, u.mean_root)
         counts = _alloc(durations, k * n).astype(np.int64)
-        for a in (ph, mu, root, counts):
+        for a in (ph, mu, root):  # (counts stays writable: the kernel's argument type)
             a.setflags(write=False)
         if len(self._grids) >= 64:
             del self._grids[next(iter(self._grids))]  # the oldest

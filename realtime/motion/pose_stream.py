@@ -96,9 +96,11 @@ class FigureStream:
         self.clip_angles = bool(clip)
         self.fps = float(fps) if fps else models.fps
         self.reset()
-        # the compiled kernels of pose() load (or compile) now, not at the first frame
+        # the compiled kernels of pose() and begin_bar() load (or compile) now, not in the show
         z = np.zeros((2, models.centre.size + 3))
         pk.traj_eval(z, 0.5, True, z[0], z[0], 0.5, z[1], z[1])
+        one = np.ones((1, 1, 1))
+        pk.state_deviation(z[:, :1].copy(), np.array([2], np.int64), one, 2, True, z[:1, :1].copy())
         models.clip(models.centre)
         models.wrap_to_range(models.centre)
 
