@@ -345,6 +345,8 @@ class FigureModels:
         self.rule = rule
         self.heading = bool(heading)
         self._d = skeleton.n_joints * 3
+        #: the root's rotation order as axis indices (X, Y, Z = 0, 1, 2)
+        self._root_axes = np.array(["XYZ".index(c) for c in skeleton.orders[0]], np.int64)
         self._consts: dict[int, tuple[FigureHMM, np.ndarray, np.ndarray]] = {}
         self._blocks: dict[int, tuple[FigureHMM, np.ndarray, np.ndarray, bool]] = {}  # _angle_block
         self._grids: dict[tuple[int, int, int], tuple[FigureHMM, tuple]] = {}  # _bar_grid
@@ -546,18 +548,15 @@ class FigureModels:
         d = np.zeros((n, 3))
         d[:, [0, 2]] = r[:, [0, 2]] - r[0, [0, 2]]
         end_h = heading
-        if self.heading:
-            order = self.skeleton.orders[0]
-            m = euler_to_matrix(a[:, :3], order)  # once, for the heading and the turn
-            rel_h = _heading_of(m)
-            end_h = heading + float(rel_h[-1] - rel_h[0])
-            rot = _ry(heading)
-            a[:, :3] = np.unwrap(
-                matrix_to_euler(rot @ m, order),
-                period=360.0,
-                axis=0,
+        if self.heading:  # Ry(heading) @ the root rotations, unwrapped: one compiled call
+            from learn2dance.realtime.motion.pose_kernels import turn_root
+
+            turned = np.empty((n, 3))
+            end_h = heading + turn_root(
+                np.ascontiguousarray(a[:, :3]), self._root_axes, float(heading), turned
             )
-            d = d @ rot.T
+            a[:, :3] = turned
+            d = d @ _ry(heading).T
         pull = recentre * (pos[[0, 2]] - self.home_root[[0, 2]])
         root = r.copy()
         root[:, [0, 2]] = pos[[0, 2]] + d[:, [0, 2]] - ph[:, None] * pull

@@ -1,10 +1,15 @@
-"""Compiled (numba ``njit``, cached on disk) per-frame arithmetic of the pose stream: a
+"""Compiled (numba ``njit``, cached on disk) arithmetic of the pose stream: per frame, a
 bar trajectory evaluated at a phase with its bar-start Hermite correction
 (:func:`traj_eval`, :class:`~.pose_stream.FigureStream`) and the angle wrap / clip of the
-figure models (:func:`wrap_clip`, :meth:`~.figure_models.FigureModels.clip`). One call
-each instead of a dozen numpy operations on a few dozen numbers (microseconds each)."""
+figure models (:func:`wrap_clip`, :meth:`~.figure_models.FigureModels.clip`); per bar, the
+figure HMM's sampled deviation (:func:`state_deviation`) and the root rotations turned to
+the dancer's heading (:func:`turn_root`, :meth:`~.figure_models.FigureModels.place_bar`).
+One call each instead of dozens of numpy operations on small arrays, checked against
+those operations in the tests."""
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 from numba import njit
@@ -100,3 +105,72 @@ def state_deviation(
     for f in range(n_out):
         for i in range(m):
             x[f, i] /= k
+
+
+@njit(cache=True)
+def _rotate_axis(m: np.ndarray, axis: int, angle_deg: float) -> None:
+    """``m = m @ R_axis(angle)`` in place (``kinematics.axis_rotation``'s matrix)."""
+    a = angle_deg * (math.pi / 180.0)
+    c, s = math.cos(a), math.sin(a)
+    j, k = (axis + 1) % 3, (axis + 2) % 3
+    for r in range(3):
+        mj, mk = m[r, j], m[r, k]
+        m[r, j] = mj * c + mk * s
+        m[r, k] = -mj * s + mk * c
+
+
+@njit(cache=True)
+def _wrap_step(dd: float, period: float) -> float:
+    """``np.unwrap``'s correction of one step ``dd`` (discontinuity ``period / 2``)."""
+    high = period / 2.0
+    ddmod = (dd + high) % period - high
+    if ddmod == -high and dd > 0:
+        ddmod = high
+    return 0.0 if abs(dd) < high else ddmod - dd
+
+
+@njit(cache=True)
+def turn_root(angles: np.ndarray, axes: np.ndarray, heading: float, out: np.ndarray) -> float:
+    """A heading-relative bar's root rotations turned to ``heading`` (radians):
+    ``out`` (n, 3) = the Euler angles (degrees, order ``axes``, e.g. ZXY = 2, 0, 1) of
+    ``Ry(heading) @ R(angles[f])``, unwrapped over the frames (period 360), as
+    :meth:`~.figure_models.FigureModels.place_bar` does with ``euler_to_matrix``,
+    ``matrix_to_euler`` and ``np.unwrap``. Returns the bar's own heading change (the
+    unwrapped heading of its last frame minus its first; heading = ``atan2(R[0, 2],
+    R[2, 2])``)."""
+    n = angles.shape[0]
+    i, j, k = axes[0], axes[1], axes[2]
+    sign = 1.0 if (j - i) % 3 == 1 else -1.0
+    ch, sh = math.cos(heading), math.sin(heading)
+    m = np.empty((3, 3))
+    raw, corr = np.zeros(3), np.zeros(3)
+    turn = 0.0
+    prev_h = 0.0
+    for f in range(n):
+        for r in range(3):
+            for c in range(3):
+                m[r, c] = 1.0 if r == c else 0.0
+        for q in range(3):
+            _rotate_axis(m, axes[q], angles[f, q])
+        h = math.atan2(m[0, 2], m[2, 2])
+        if f > 0:
+            turn += h - prev_h + _wrap_step(h - prev_h, 2.0 * math.pi)
+        prev_h = h
+        for c in range(3):  # m = Ry(heading) @ m
+            m0, m2 = m[0, c], m[2, c]
+            m[0, c] = ch * m0 + sh * m2
+            m[2, c] = -sh * m0 + ch * m2
+        sb = min(max(sign * m[i, k], -1.0), 1.0)
+        b = math.asin(sb)
+        if math.cos(b) < 1e-8:  # gimbal lock: everything into the first angle
+            a, c3 = math.atan2(sign * m[k, j], m[j, j]), 0.0
+        else:
+            a = math.atan2(-sign * m[j, k], m[k, k])
+            c3 = math.atan2(-sign * m[i, j], m[i, i])
+        e = (a * (180.0 / math.pi), b * (180.0 / math.pi), c3 * (180.0 / math.pi))
+        for q in range(3):  # np.unwrap: each raw value plus the corrections so far
+            if f > 0:
+                corr[q] += _wrap_step(e[q] - raw[q], 360.0)
+            raw[q] = e[q]
+            out[f, q] = e[q] + corr[q]
+    return turn

@@ -101,6 +101,7 @@ class FigureStream:
         pk.traj_eval(z, 0.5, True, z[0], z[0], 0.5, z[1], z[1])
         one = np.ones((1, 1, 1))
         pk.state_deviation(z[:, :1].copy(), np.array([2], np.int64), one, 2, True, z[:1, :1].copy())
+        pk.turn_root(np.zeros((2, 3)), np.arange(3), 0.0, np.zeros((2, 3)))
         models.clip(models.centre)
         models.wrap_to_range(models.centre)
 

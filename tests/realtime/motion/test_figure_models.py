@@ -500,3 +500,26 @@ def test_compiled_state_deviation_equals_the_matrix_products() -> None:
         lead = np.ascontiguousarray(chol[:, :width, :width])
         state_deviation(z, counts, lead, k, tri, x)
         np.testing.assert_allclose(x, want[:, :width], rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("order", ["ZXY", "ZYX", "XYZ", "YXZ"])
+def test_compiled_root_turn_equals_the_rotation_formulas(order: str) -> None:
+    """place_bar's compiled root turn: Ry(heading) @ R(angles), back to Euler angles and
+    unwrapped (period 360), and the bar's own heading change, as euler_to_matrix,
+    matrix_to_euler and np.unwrap give them, on a root that turns through the wrap."""
+    from learn2dance.realtime.motion.figure_models import _heading_of, _ry
+    from learn2dance.realtime.motion.kinematics import euler_to_matrix, matrix_to_euler
+    from learn2dance.realtime.motion.pose_kernels import turn_root
+
+    a = np.cumsum(np.random.default_rng(2).normal(0, 4, (151, 3)), axis=0)
+    a[:, 0] += np.linspace(0.0, 700.0, 151)  # turns twice round: the angles wrap
+    m = euler_to_matrix(a, order)
+    raw = matrix_to_euler(_ry(0.7) @ m, order)
+    want = np.unwrap(raw, period=360.0, axis=0)
+    rel = _heading_of(m)
+    out = np.empty_like(a)
+    axes = np.array(["XYZ".index(c) for c in order], np.int64)
+    turn = turn_root(a, axes, 0.7, out)
+    assert np.abs(np.diff(raw, axis=0)).max() > 180  # the test crosses the wrap
+    np.testing.assert_allclose(out, want, rtol=0, atol=1e-9)
+    assert turn == pytest.approx(float(rel[-1] - rel[0]), abs=1e-12)
