@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import threading
 import time
+from collections import deque
 
 import numpy as np
 
@@ -23,6 +24,12 @@ def _fit(img: np.ndarray, size: tuple[int, int]) -> np.ndarray:
     return out
 
 
+#: paced frames (and events) the window holds at most (0.1 s ahead at 60 fps is 6)
+PACED_QUEUE = 1024
+#: how many paced frames' lateness the stats keep (the newest)
+LATE_RING = 4096
+
+
 class AvatarSink(Sink):
     """The avatar window as a live-engine sink.
 
@@ -34,6 +41,13 @@ class AvatarSink(Sink):
     when vsync does not block (Xvfb, software GL) and leaves the CPU to the engine. With
     ``record`` it writes each shown frame to a video through :class:`~.video.VideoWriter`
     (``l2d live --record``).
+
+    **Paced** (threaded): a frame with a ``due`` time (broadcast mode with a source that
+    plays the sound) waits in a bounded queue, with the beat and bar events that came
+    after it, until that time on the monotonic clock; the render thread wakes for it and
+    draws it then, starting as long before as a draw takes (a moving average, at most
+    a frame), so that it is on screen at its time (``avatar_shown_after_due_ms`` in the
+    stats: when each was shown relative to its time, negative when early).
 
     Parameters
     ----------
@@ -76,6 +90,12 @@ class AvatarSink(Sink):
         self.threaded, self.visible, self.samples = threaded, visible, samples
         self._latest: PoseFrame | None = None
         self._events: list = []
+        #: paced frames (and the events after them) waiting for their due time, in order
+        self._paced: deque = deque(maxlen=PACED_QUEUE)
+        self._late_ms = np.zeros(LATE_RING)  # how late paced frames were drawn (ring)
+        self._n_late = 0
+        self._drawing_due = 0.0  # the due time of the frame being drawn (0: unpaced)
+        self._draw_s = 0.0  # how long a draw takes (moving average, at most a frame)
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._ready = threading.Event()
@@ -132,11 +152,33 @@ class AvatarSink(Sink):
                 )
             )
 
+    @property
+    def paces(self) -> bool:  # type: ignore[override]
+        """The render thread presents each frame at its due time (not inline drawing)."""
+        return self.threaded
+
+    def _release(self, now: float) -> tuple[bool, float | None]:
+        """Move the paced frames due by ``now`` (the newest becomes the one to draw) and
+        the events before the next one out of the queue. Returns (a frame was released,
+        the next paced frame's due time or None)."""
+        released = False
+        with self._lock:
+            q = self._paced
+            while q and (not isinstance(q[0], PoseFrame) or q[0].due <= now):
+                item = q.popleft()
+                if isinstance(item, PoseFrame):
+                    self._latest, released = item, True
+                else:
+                    self._events.append(item)
+            del self._events[:-64]
+            return released, (q[0].due if q else None)
+
     def _drain(self) -> None:
         with self._lock:
             events, self._events = self._events, []
             frame = self._latest
             self._latest = None
+        self._drawing_due = frame.due if frame is not None else 0.0
         r = self._renderer
         for ev in events:
             if isinstance(ev, BeatInfo):
@@ -172,6 +214,10 @@ class AvatarSink(Sink):
         b = self._backend
         b.present(self._renderer)
         self.frames_shown += 1
+        if self._drawing_due > 0:
+            self._late_ms[self._n_late % LATE_RING] = (time.monotonic() - self._drawing_due) * 1e3
+            self._n_late += 1
+            self._drawing_due = 0.0
         if self._writer is not None and not b.paused and self._renderer.frames_drawn > 0:
             # video frame k shows audio time k / fps: write every frame due by the newest
             # pose's time (repeating this image when the display runs slower than fps)
@@ -207,18 +253,29 @@ class AvatarSink(Sink):
                 if b.should_close:
                     self.quit_requested = True
                 key = self._view_state()
+                now = time.monotonic()
+                # a frame is drawn its drawing time ahead, to be on screen when it is due
+                due_now, next_due = self._release(now + self._draw_s)
                 with self._lock:
                     fresh = self._latest is not None or bool(self._events)
                 changed = fresh or key != self._view_key or self._dirty
-                now = time.monotonic()
-                if (changed and now - last >= period) or now - last >= self.idle_redraw_s:
+                # a paced frame is drawn as soon as it is due (its due times set the rate)
+                if (
+                    due_now
+                    or (changed and now - last >= period)
+                    or now - last >= self.idle_redraw_s
+                ):
                     self._drain()
                     self._present()
+                    spent = time.monotonic() - now
+                    self._draw_s = min(0.9 * self._draw_s + 0.1 * spent, period)
                     self._view_key = self._view_state()
                     self._dirty = False
                     last = now
                 else:
                     wait = period - (now - last) if changed else 0.005
+                    if next_due is not None:
+                        wait = min(wait, next_due - self._draw_s - now)
                     time.sleep(min(max(wait, 0.0005), 0.005))
         except BaseException as e:
             self._error = e
@@ -240,18 +297,26 @@ class AvatarSink(Sink):
             self._backend = None
 
     def on_beat(self, beat: BeatInfo) -> None:
-        with self._lock:
-            self._events.append(beat)
-            del self._events[:-64]
+        self._event(beat)
 
     def on_bar(self, bar: BarInfo) -> None:
+        self._event(bar)
+
+    def _event(self, ev: BeatInfo | BarInfo) -> None:
+        """An event shows with the frames around it: behind the paced frames waiting."""
         with self._lock:
-            self._events.append(bar)
+            if self._paced:
+                self._paced.append(ev)
+                return
+            self._events.append(ev)
             del self._events[:-64]
 
     def on_frame(self, frame: PoseFrame) -> None:
         self.frames_in += 1
         with self._lock:
+            if self.threaded and frame.due > 0:
+                self._paced.append(frame)  # drawn at its due time by the render thread
+                return
             self._latest = frame
         if not self.threaded and self._backend is not None:
             self._show()
@@ -274,4 +339,19 @@ class AvatarSink(Sink):
             "avatar_frames_recorded": self.frames_recorded,
             "avatar_quit_requested": self.quit_requested,
             "avatar_error": None if self._error is None else str(self._error),
+            "avatar_frames_paced": self._n_late,
+            "avatar_shown_after_due_ms": self._late_stats(),
+        }
+
+    def _late_stats(self) -> dict | None:
+        """Median, p90 of the absolute value and max of when (ms) the paced frames were on
+        screen relative to their due time (positive: late); None if none."""
+        n = min(self._n_late, LATE_RING)
+        if n == 0:
+            return None
+        x = self._late_ms[:n]
+        return {
+            "median": round(float(np.median(x)), 3),
+            "p90_abs": round(float(np.percentile(np.abs(x), 90)), 3),
+            "max": round(float(x.max()), 3),
         }

@@ -183,3 +183,33 @@ def test_avatar_sink_redraws_only_on_change_and_at_most_max_fps(display):
     finally:
         sink.close()
     assert sink.stats()["avatar_error"] is None
+
+
+@pytest.mark.gl
+def test_avatar_sink_draws_paced_frames_at_their_due_time(display):
+    """Broadcast mode with a playing source: frames come ahead of their sound with a due
+    time; the window holds each one and draws it then (within a frame of it),
+    and a beat sent after a frame waits behind it."""
+    from learn2dance.realtime.outputs.avatar_sink import AvatarSink
+
+    skel = humanoid_skeleton()
+    sink = AvatarSink((160, 120), vsync=False, samples=0, idle_redraw_s=10.0)
+    assert sink.paces
+    sink.start(ShowInfo(skeleton=skel, fps=60.0, labels=["A"], meter=3))
+    try:
+        t0 = time.monotonic() + 0.2
+        for i in range(60):  # one second of frames, handed over 0.2 s ahead, in bursts
+            root, ang = dance_pose(skel, i / 60)
+            sink.on_frame(PoseFrame(index=i, t=i / 60, root_pos=root, angles=ang, due=t0 + i / 60))
+            if i == 30:
+                sink.on_beat(BeatInfo(index=0, t=0.5, position=1, tempo_bpm=120.0))
+                assert sink._events == []  # behind the paced frames, not shown yet
+        time.sleep(1.5)
+        st = sink.stats()
+    finally:
+        sink.close()
+    assert st["avatar_error"] is None
+    assert st["avatar_frames_paced"] >= 30, st  # each drawn when due (the newest of a late few)
+    shown = st["avatar_shown_after_due_ms"]  # on screen minus due (ms)
+    assert abs(shown["median"]) < 1000 / 120, st
+    assert shown["p90_abs"] < 1000 / 60, st  # within a frame of its time
