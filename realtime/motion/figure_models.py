@@ -350,6 +350,7 @@ class FigureModels:
         self._consts: dict[int, tuple[FigureHMM, np.ndarray, np.ndarray]] = {}
         self._blocks: dict[int, tuple[FigureHMM, np.ndarray, np.ndarray, bool]] = {}  # _angle_block
         self._grids: dict[tuple[int, int, int], tuple[FigureHMM, tuple]] = {}  # _bar_grid
+        self._flat_range: tuple[np.ndarray, ...] | None = None  # _wrap_clip
         self.home_heading = float(root_heading(skeleton, self.centre.reshape(-1, 3)[:1])[0])
 
     # ------------------------------------------------------------------ loading
@@ -470,7 +471,12 @@ class FigureModels:
         from learn2dance.realtime.motion import pose_kernels as pk
 
         a = np.asarray(angles, dtype=float)
-        c, lo, hi = self.centre.reshape(-1), self.angle_min.reshape(-1), self.angle_max.reshape(-1)
+        if self._flat_range is None:  # the range as flat contiguous arrays, made once
+            self._flat_range = tuple(
+                np.ascontiguousarray(x, dtype=float).reshape(-1)
+                for x in (self.centre, self.angle_min, self.angle_max)
+            )
+        c, lo, hi = self._flat_range
         shape = a.shape if a.shape[-2:] == self.centre.shape else None
         if shape is None:  # broadcast as numpy would (e.g. one joint's 3 angles)
             shape = np.broadcast_shapes(a.shape, self.centre.shape)

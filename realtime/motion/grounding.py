@@ -41,6 +41,7 @@ import numpy as np
 from learn2dance.realtime.errors import ParameterError
 from learn2dance.realtime.motion import grounding_kernels as k
 from learn2dance.realtime.motion.kinematics import Skeleton, forward_kinematics
+from learn2dance.realtime.motion.pose_stream import StreamPose
 
 _UNITS = {"m": 1.0, "metre": 1.0, "meter": 1.0, "cm": 0.01, "mm": 0.001, "in": 0.0254}
 
@@ -335,4 +336,6 @@ class GroundedStream:
         ``root_pos`` and ``angles``)."""
         p = self.generator.pose(phase)  # type: ignore[attr-defined]
         root, ang = self.grounder.step(p.root_pos, p.angles)
+        if type(p) is StreamPose:  # the pose stream's own type: built directly (cheaper)
+            return StreamPose(root, ang, p.phase, p.label)
         return dataclasses.replace(p, root_pos=root, angles=ang)
