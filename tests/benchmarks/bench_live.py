@@ -6,8 +6,10 @@ Files: ``../shared/data/music_cc/*.ogg`` and the ballroom songs (``music/{W,C,R}
 (figure HMMs at 60 Hz) runs. Two set-ups (``--setups``, default both):
 
 - ``bare``: no sinks;
-- ``outputs``: ``--osc`` and ``--vmc`` to loopback receivers (sockets this script reads
-  in a thread, counting datagrams and the largest) and ``--record OUT.bvh``.
+- ``outputs``: ``--osc`` and ``--vmc`` to loopback receivers (sockets this script
+  drains every 10 ms in a thread, counting datagrams and the largest: the engine at
+  full speed sends thousands a second, and a wake-up per datagram would put the
+  harness's cost on the engine's CPUs) and ``--record OUT.bvh``.
 
 Each file and set-up runs ``--repeats`` times (default 3) and the run with the lowest
 real-time factor is kept (best of three). Targets (issues 7 and 21): realtime_factor <=
@@ -46,29 +48,48 @@ def files(per_dance: int | None) -> list[Path]:
     return out
 
 
+#: how often the receivers drain their sockets (s)
+DRAIN_S = 0.01
+
+
 class Receiver:
-    """A UDP socket on 127.0.0.1 read by a thread: datagrams and the largest, in bytes."""
+    """A UDP socket on 127.0.0.1 read by a thread: datagrams and the largest, in bytes.
+
+    The thread drains the socket every ``DRAIN_S`` (all queued datagrams, into one
+    preallocated buffer; a 4 MB socket buffer holds far more than that much), so the
+    harness's own cost per datagram (a wake-up, a new bytes object) stays off the two
+    CPUs the engine and its output process run on."""
 
     def __init__(self) -> None:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
         self.sock.bind(("127.0.0.1", 0))
-        self.sock.settimeout(0.2)
+        self.sock.setblocking(False)
         self.port = self.sock.getsockname()[1]
         self.datagrams = 0
         self.max_bytes = 0
+        self._buf = bytearray(65536)
         self._stop = threading.Event()
         self.thread = threading.Thread(target=self._run, daemon=True)
         self.thread.start()
 
-    def _run(self) -> None:
-        while not self._stop.is_set():
+    def _drain(self) -> None:
+        recv_into, buf = self.sock.recv_into, self._buf
+        while True:
             try:
-                d = self.sock.recv(65536)
-            except (TimeoutError, OSError):
-                continue
+                n = recv_into(buf)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:
+                return
             self.datagrams += 1
-            self.max_bytes = max(self.max_bytes, len(d))
+            if n > self.max_bytes:
+                self.max_bytes = n
+
+    def _run(self) -> None:
+        while not self._stop.wait(DRAIN_S):
+            self._drain()
+        self._drain()
 
     def close(self) -> None:
         self._stop.set()
