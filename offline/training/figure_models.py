@@ -605,7 +605,7 @@ def _train_unit(
     med = float(np.median(lens))
     p_u = int(max(1, min(fit.n_states, med // 4)))
     x = np.concatenate([f[:, active] for f, *_ in inst])
-    mean_angles, mean_root = _mean_trajectories(inst, skel, fit.retime)
+    mean_angles, mean_root, root_dev = _mean_trajectories(inst, skel, fit.retime)
     hmm = _fit_unit_hmm(x, lens, p_u, med, fit, key, notes)
     a = hmm.transmat
     mask = np.eye(p_u, dtype=bool) | np.eye(p_u, k=1, dtype=bool)
@@ -622,6 +622,7 @@ def _train_unit(
         "occupancy": hmm.occupancy,
         "mean_angles": mean_angles,
         "mean_root": mean_root,
+        "root_dev": root_dev,
     }
     ll = hmm.loglik
     info = {
@@ -636,9 +637,10 @@ def _train_unit(
 
 def _mean_trajectories(
     inst: list[_Bar], skel: Skeleton, retime: str
-) -> tuple[np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The unit's mean joint-angle (N_MEAN, D) and root (N_MEAN, 3) trajectories on the
-    phase grid, re-timed as ``retime`` says."""
+    phase grid, re-timed as ``retime`` says, and the bars' root travel deviation
+    (:func:`_root_deviation`)."""
     grid = np.linspace(0.0, 1.0, N_MEAN)
     d = skel.n_joints * 3
     ma, mr = [], []
@@ -648,11 +650,45 @@ def _mean_trajectories(
         mr.append(np.stack([np.interp(grid, ph, rr[:, j]) for j in range(3)], axis=1))
     mean_angles = np.mean(ma, axis=0)
     mean_root = np.mean(mr, axis=0)
+    plain = mean_root
     if retime == "root":
         mean_root = _retime_root_path(mean_root, mr)
     elif retime == "pose":
         mean_angles, mean_root = _retime_pose_path(skel, mean_angles, mean_root, ma, mr)
-    return mean_angles, mean_root
+    return mean_angles, mean_root, _root_deviation(mr, plain, mean_root)
+
+
+def _root_deviation(
+    inst_roots: list[np.ndarray], mean_root: np.ndarray, path: np.ndarray
+) -> np.ndarray:
+    """How far and in which direction the unit's bars travel, relative to the mean path.
+
+    The mean path is the average of the bars' travel vectors (``mean_root``, each bar
+    ``inst_roots[i]`` (N, 3), x/z from the bar start in its heading frame): where the bars
+    differ in step length or direction it travels less far than a bar does
+    (``|mean| < mean |.|``), and every generated bar of the unit would travel the same,
+    so the generated trunk moved slower and more evenly than the real one. Each bar's
+    x/z path ``p_i`` is fitted (least squares) as the mean path ``m`` scaled and turned,
+    ``p_i ~ a_i m`` with ``a_i`` complex (x + iz); the ``a_i`` average 1, and their
+    covariance (real, imaginary parts) is the unit's spread of step length and turn.
+    Returns the deviation basis ``(2, N, 2)`` of the final (re-timed) mean path ``path``:
+    ``sum_c z_c dev[c]`` with standard normal ``z_c`` is ``(a - 1) path`` for an ``a`` of
+    that covariance (generation draws one per bar, ``FigureModels.generate_bar``; the
+    path's shape and smoothness are kept, only its length and direction vary). (0, N, 2)
+    for a unit with a single bar or one that stays in place."""
+    m = mean_root[:, 0] + 1j * mean_root[:, 2]
+    mm = float(np.sum(np.abs(m) ** 2))
+    n = len(inst_roots)
+    if n < 2 or mm < 1e-12:
+        return np.zeros((0, path.shape[0], 2))
+    a = np.array([np.sum(np.conj(m) * (r[:, 0] + 1j * r[:, 2])) / mm for r in inst_roots])
+    cov = np.cov(np.stack([a.real, a.imag])) + 1e-12 * np.eye(2)
+    chol = np.linalg.cholesky(cov)
+    px, pz = path[:, 0], path[:, 2]
+    along, across = np.stack([px, pz], 1), np.stack([-pz, px], 1)  # m and i m
+    dev0 = chol[0, 0] * along + chol[1, 0] * across
+    dev1 = chol[1, 1] * across
+    return np.stack([dev0, dev1])
 
 
 @dataclass

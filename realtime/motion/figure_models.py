@@ -104,6 +104,9 @@ class FigureHMM:
     mean_root: np.ndarray  # (M, 3) x,z relative to bar start, y absolute
     n_train: float  # median bar length in model frames
     n_bars: int
+    #: (C, M, 2) the bars' x/z root deviation from the mean path, C principal components
+    #: scaled by their std (None or C = 0: every bar travels the mean path)
+    root_dev: np.ndarray | None = None
 
     @property
     def n_states(self) -> int:
@@ -301,6 +304,9 @@ def check_figure_arrays(
         }
         if g + "resid_covars" in arrays:
             want["resid_covars"] = (p, da, da)
+        if g + "root_dev" in arrays:
+            c = np.asarray(arrays[g + "root_dev"])
+            want["root_dev"] = (c.shape[0] if c.ndim == 3 else -1, m, 2)
         for k, shape in want.items():
             _want(source, g + k, np.asarray(arrays[g + k]), shape)
 
@@ -399,6 +405,7 @@ class FigureModels:
                     mean_root=np.asarray(arrays[g + "mean_root"], float),
                     n_train=float(info["n_frames_median"]),
                     n_bars=int(info["n_bars"]),
+                    root_dev=_optional(arrays, g + "root_dev"),
                 )
             return cls(
                 skel,
@@ -627,6 +634,12 @@ class FigureModels:
         r = np.concatenate([np.zeros((1, self._d)), np.cumsum(e, axis=0)])
         r -= ph[:, None] * r[-1]
         ang = mu + float(variation) * r
+        if u.root_dev is not None and u.root_dev.shape[0] and variation:
+            # the bar's own travel: the units' bars differ in step length and direction
+            # (drawn after the angles' normals, so ``z`` keeps its meaning)
+            c = rng.standard_normal(u.root_dev.shape[0]) * float(variation)
+            (dev,) = _interp_rows(ph, grid, np.tensordot(c, u.root_dev, axes=1))
+            root[:, [0, 2]] += dev
         return ang.reshape(L + 1, -1, 3), root
 
     def generate(
@@ -844,6 +857,11 @@ def _logsumexp(a: np.ndarray, axis: int) -> np.ndarray:
     m = np.where(np.isfinite(m), m, 0.0)
     with np.errstate(divide="ignore"):  # all -inf (unreachable state) -> -inf
         return np.squeeze(m, axis=axis) + np.log(np.sum(np.exp(a - m), axis=axis))
+
+
+def _optional(arrays: dict[str, np.ndarray], key: str) -> np.ndarray | None:
+    """``arrays[key]`` as floats, None if absent (a model trained before it existed)."""
+    return np.asarray(arrays[key], float) if key in arrays else None
 
 
 def _interp_rows(x: np.ndarray, xp: np.ndarray, *fps: np.ndarray) -> tuple[np.ndarray, ...]:
