@@ -83,12 +83,18 @@ def generated_settings() -> GroundingSettings:
     """The grounding of generated motion (``l2d synth``, ``l2d live``, ``l2d eval
     --motion``): the defaults with the root's travel taken from the planted feet
     (:func:`.grounding_kernels.root_follow`), as the figure models generate root travel
-    and legs independently; the import keeps it off (the real data's root travel is
-    measured). Chosen on the Waltz dev split (docs/motion-quality.md)."""
+    and legs independently (the import keeps it off: the real data's root travel is
+    measured); feet locked up to a faster speed and let go more slowly, and the body
+    following the floor down more slowly (the generated legs' sampled deviation moves
+    the lowest foot up and down, and the body bobbed with it). Chosen on the Waltz dev
+    split (docs/motion-quality.md)."""
     return GroundingSettings(
         root_follow=GENERATED_ROOT_FOLLOW,
         follow_leak_s=GENERATED_LEAK_S,
         follow_s=GENERATED_FOLLOW_S,
+        contact_mps=GENERATED_CONTACT_MPS,
+        release_s=GENERATED_RELEASE_S,
+        settle_s=GENERATED_SETTLE_S,
     )
 
 
@@ -96,6 +102,10 @@ def generated_settings() -> GroundingSettings:
 GENERATED_ROOT_FOLLOW = 0.6
 GENERATED_LEAK_S = 10.0
 GENERATED_FOLLOW_S = 0.8
+#: :func:`generated_settings`' ``contact_mps``, ``release_s`` and ``settle_s``
+GENERATED_CONTACT_MPS = 0.65
+GENERATED_RELEASE_S = 0.3
+GENERATED_SETTLE_S = 0.25
 
 
 @dataclass
