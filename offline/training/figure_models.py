@@ -18,7 +18,10 @@ Mean root path: the bars' heading-relative root trajectories are averaged on the
 (beat-warped) phase grid, then the mean x/z path is re-timed to the instances' mean
 horizontal speed profile (``retime="root"``, :func:`_retime_root_path`): vector averaging
 keeps the path but flattens the per-step speed rhythm where the steps differ in direction
-(sways to either side), so the generated dancer glided at near-constant speed.
+(sways to either side), so the generated dancer glided at near-constant speed. The mean
+path is also shorter than a bar's and the same in every bar: ``root_dev``
+(:func:`_root_deviation`) stores how the bars' paths are scaled and turned copies of it
+(step length and direction), which generation samples per bar.
 
 Instance variation: besides the HMM, every state stores ``resid_covars``, the covariance
 of the features' residuals from the unit's mean feature trajectory at the same phase
@@ -382,7 +385,8 @@ def train_figure_models(
     group ``figure_models`` (per unit ``u{i}_transmat``, ``_startprob``, ``_means``,
     ``_covars``, ``_resid_covars`` (instance variation per state, see the module
     docstring), ``_occupancy``, ``_mean_angles`` (N_MEAN, J*3), ``_mean_root``
-    (N_MEAN, 3); global ``active`` (2 J 3,) bool, ``angle_min``/``angle_max``/``centre``
+    (N_MEAN, 3), ``_root_dev`` (C, N_MEAN, 2), C = 2 or 0 (:func:`_root_deviation`); global
+    ``active`` (2 J 3,) bool, ``angle_min``/``angle_max``/``centre``
     (J, 3) degrees, ``home_root`` (3,)).
     """
     from threadpoolctl import threadpool_limits

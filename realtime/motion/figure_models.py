@@ -60,7 +60,11 @@ Generation of one bar of L frames (paper IV-B)
    on the beat and speeds it up mid-beat, so its speed minima fall on the music beats.
 
 Root translation: the root's height follows the unit's mean (absolute); its x/z motion is
-the unit's mean displacement relative to the bar start, and each bar also removes a
+the unit's mean displacement relative to the bar start, scaled and turned per bar as the
+unit's training bars were (``root_dev``, two standard normal draws per bar after the
+angles' ones, scaled by ``variation``: the bars of a figure differ in step length and
+direction, and the mean path alone travels less far than a bar does and the same in every
+bar; a model without ``root_dev`` travels the mean path), and each bar also removes a
 fraction ``recentre`` (default 0.25) of the current offset from the training mean
 position, so travel figures move the dancer but the avatar never drifts away (the offset
 is bounded by ``max bar displacement / recentre``). Root rotation is the root joint's
@@ -276,7 +280,8 @@ def check_figure_arrays(
     ``angle_max`` / ``centre`` (J, 3), ``home_root`` (3,); per unit ``uI_``: ``transmat``
     (P, P), ``startprob`` / ``occupancy`` (P,), ``means`` (P, Da), ``covars`` /
     ``resid_covars`` (P, Da, Da) with Da active dimensions, ``mean_angles`` (M, 3J),
-    ``mean_root`` (M, 3). A missing array raises KeyError (the caller names it)."""
+    ``mean_root`` (M, 3), optional ``root_dev`` (C, M, 2). A missing array raises KeyError
+    (the caller names it)."""
     d = 3 * n_joints
     active = np.asarray(arrays["active"])
     _want(source, "active", active, (2 * d,))
@@ -637,8 +642,11 @@ class FigureModels:
         if u.root_dev is not None and u.root_dev.shape[0] and variation:
             # the bar's own travel: the units' bars differ in step length and direction
             # (drawn after the angles' normals, so ``z`` keeps its meaning)
+            # (``root`` is the cached mean path, read-only: a new array)
             c = rng.standard_normal(u.root_dev.shape[0]) * float(variation)
+            grid, _ = self._unit_constants(u)
             (dev,) = _interp_rows(ph, grid, np.tensordot(c, u.root_dev, axes=1))
+            root = root.copy()
             root[:, [0, 2]] += dev
         return ang.reshape(L + 1, -1, 3), root
 

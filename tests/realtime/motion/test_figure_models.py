@@ -523,3 +523,74 @@ def test_compiled_root_turn_equals_the_rotation_formulas(order: str) -> None:
     assert np.abs(np.diff(raw, axis=0)).max() > 180  # the test crosses the wrap
     np.testing.assert_allclose(out, want, rtol=0, atol=1e-9)
     assert turn == pytest.approx(float(rel[-1] - rel[0]), abs=1e-12)
+
+
+def test_root_deviation_has_the_bars_spread_of_length_and_turn():
+    """Each bar travels the mean path scaled and turned (x + iz times a complex a_i):
+    the basis of ``_root_deviation``, with standard normal weights, draws ``(a - 1) path``
+    with the a_i's covariance (step length spread 0.2, turn spread 0.1 rad), is zero at the
+    bar start and keeps the path's shape; one bar or a unit that stays in place: none."""
+    from learn2dance.offline.training.figure_models import _root_deviation
+
+    rng = np.random.default_rng(3)
+    ph = np.linspace(0, 1, 64)
+    m = np.zeros((64, 3))
+    m[:, 0], m[:, 1], m[:, 2] = 40 * ph, 90.0, 10 * np.sin(np.pi * ph)
+    a = 1 + rng.normal(0, 0.2, 400) + 1j * rng.normal(0, 0.1, 400)
+    a -= a.mean() - 1
+    mc = m[:, 0] + 1j * m[:, 2]
+    inst = []
+    for ai in a:
+        r = m.copy()
+        r[:, 0], r[:, 2] = (ai * mc).real, (ai * mc).imag
+        inst.append(r)
+    dev = _root_deviation(inst, np.mean(inst, axis=0), m)
+    assert dev.shape == (2, 64, 2)
+    np.testing.assert_allclose(dev[:, 0], 0.0, atol=1e-12)
+    z = rng.standard_normal((20000, 2))
+    end = np.tensordot(z, dev[:, -1], axes=1)  # (n, 2) end displacement deviations
+    got = (end[:, 0] + 1j * end[:, 1]) / mc[-1]  # = a - 1
+    assert abs(got.real.std() - a.real.std()) < 0.02
+    assert abs(got.imag.std() - a.imag.std()) < 0.01
+    assert _root_deviation(inst[:1], inst[0], m).shape == (0, 64, 2)
+    still = [np.zeros((64, 3)) for _ in range(5)]
+    assert _root_deviation(still, still[0], still[0]).shape == (0, 64, 2)
+
+
+def test_each_bar_travels_its_own_length_and_the_angles_keep_their_draws(fm):
+    """With the trained ``root_dev`` the bars of a unit end at different places (the
+    training bars' spread), around the mean path's end; without it (a model trained before
+    it existed) every bar travels the mean path. The angles of a bar do not change: the
+    root's normals are drawn after the angles' ``z``."""
+    u = fm.units["A"]
+    assert u.root_dev is not None and u.root_dev.shape[0] > 0
+    n, d = 40, u.means.shape[1]
+    ends, plain = [], []
+    for k in range(200):
+        z = np.random.default_rng(100 + k).standard_normal((4 * n, d))
+        a, r = fm.generate_bar("A", n, np.random.default_rng(k), z=z)
+        ends.append(r[-1, [0, 2]])
+        keep, u.root_dev = u.root_dev, None
+        try:
+            a0, r0 = fm.generate_bar("A", n, np.random.default_rng(k), z=z)
+        finally:
+            u.root_dev = keep
+        np.testing.assert_array_equal(a, a0)
+        plain.append(r0[-1, [0, 2]])
+    ends, plain = np.array(ends), np.array(plain)
+    np.testing.assert_allclose(plain, np.broadcast_to(plain[0], plain.shape), atol=1e-9)
+    np.testing.assert_allclose(r[0], r0[0], atol=1e-9)  # bar start unchanged
+    want = np.linalg.norm(u.root_dev[:, -1], axis=0)  # std of the end x / z
+    np.testing.assert_allclose(ends.std(axis=0), want, rtol=0.25)
+    assert np.linalg.norm(ends.mean(axis=0) - plain[0]) < 0.3 * want.max() + 1e-9
+
+
+def test_figure_model_root_dev_of_the_wrong_shape_is_refused(trained):
+    from learn2dance.realtime.errors import ModelError
+
+    _, meta, arrays = trained
+    bad = dict(arrays, u0_root_dev=arrays["u0_root_dev"][:, :-1])
+    with pytest.raises(ModelError, match="u0_root_dev"):
+        FigureModels.from_model(meta, bad)
+    old = {k: v for k, v in arrays.items() if not k.endswith("root_dev")}
+    assert FigureModels.from_model(meta, old).units["A"].root_dev is None
