@@ -15,6 +15,13 @@ grounded with that variant and scored as the held-out benchmark scores them (our
 the independent BVH reader: the choice is relative). The real-vs-real floor uses the
 non-test real pieces. The model was trained on data grounded with the default settings;
 the held-out benchmark retrains on data imported with the chosen ones.
+
+``--real-as-imported``: RAW_CORPUS is the grounded import (``build/waltz``) and the real
+motion is scored as imported (only the generated motion is grounded by the variant, as
+every key had the ``gen_`` prefix): for generation settings, with the real data as the
+held-out benchmark sees it. ``--seeds 0,1,2``: each variant is danced with each
+``synth`` seed and its figures are the means over the seeds (the spread is printed and
+kept in the record's details).
 """
 
 from __future__ import annotations
@@ -55,6 +62,28 @@ def _clip(skel, root, ang, fps, piece, start_s):  # noqa: ANN001, ANN202
     return DanceClip(pos, fps, skel, piece.beats[:, 0], piece.id, start_s)
 
 
+def _mean_report(reps: list[dict]) -> dict:
+    """The per-seed reports' numbers averaged (the record's figures), with the FID_k spread
+    and the per-seed reports kept."""
+    if len(reps) == 1:
+        return reps[0]
+
+    def avg(parts: list) -> object:
+        if isinstance(parts[0], dict):
+            return {k: avg([x[k] for x in parts]) for k in parts[0] if k in parts[-1]}
+        if isinstance(parts[0], (int, float)) and not isinstance(parts[0], bool):
+            return float(np.mean(parts))
+        return parts[0]
+
+    out = {
+        k: avg([r[k] for r in reps]) for k in ("generated", "real", "distribution", "real_vs_real")
+    }
+    out["fid_k_dimensions"] = reps[0]["fid_k_dimensions"]
+    out["fid_k_seed_sd"] = float(np.std([r["distribution"]["fid_k"] for r in reps]))
+    out["per_seed"] = reps
+    return out
+
+
 #: variant keys that are ``synth`` generation keywords (the rest: GroundingSettings fields,
 #: applied to both sets, or prefixed ``gen_`` (``gen_root_follow``) to the generated motion
 #: only; ``ground`` (False: no grounding at all) and ``post_sigma_s`` (a zero-phase
@@ -86,8 +115,17 @@ def _smooth(x: np.ndarray, sigma_frames: float) -> np.ndarray:
     return gaussian_filter1d(x, sigma_frames, axis=0, mode="nearest") if sigma_frames > 0 else x
 
 
-def score(settings: dict, corpus, gen: dict, dev: list, rest: list, seg: float) -> dict:  # noqa: ANN001
-    """The benchmark's metrics with both sets grounded by ``settings``."""
+def score(
+    settings: dict,
+    corpus,  # noqa: ANN001
+    gen: dict,
+    dev: list,
+    rest: list,
+    seg: float,
+    real_as_imported: bool = False,
+) -> dict:
+    """The benchmark's metrics with both sets grounded by ``settings`` (the real set as
+    imported if ``real_as_imported``)."""
     from learn2dance.offline.evaluation.dance_metrics import motion_report
     from learn2dance.realtime.motion.grounding import GroundingSettings, ground_motion
     from tests.benchmarks.eval_waltz_motion import kinetic_gap
@@ -105,7 +143,9 @@ def score(settings: dict, corpus, gen: dict, dev: list, rest: list, seg: float) 
     real = []
     for p in rest:
         m = p.load_motion()
-        root, ang = grounded(m.skeleton, m.root_pos, m.angles, m.fps)
+        root, ang = m.root_pos, m.angles
+        if not real_as_imported:
+            root, ang = grounded(m.skeleton, root, ang, m.fps)
         real.append(_clip(m.skeleton, root, ang, m.fps, p, m.start_s))
     clips = []
     span = {c.piece: (c.start_s, c.start_s + (c.positions.shape[0] - 1) / c.fps) for c in real}
@@ -163,7 +203,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--segment", type=float, default=5.0)
     ap.add_argument("--variant", action="append", default=[], help="NAME=key:value,...")
     ap.add_argument("--json", help="write all variants' reports here")
+    ap.add_argument("--seeds", default="0", help="synth seeds, comma-separated (default 0)")
+    ap.add_argument(
+        "--real-as-imported",
+        action="store_true",
+        help="RAW_CORPUS is the grounded import; score its real motion as imported",
+    )
     a = ap.parse_args(argv)
+    seeds = [int(x) for x in a.seeds.split(",")]
 
     from learn2dance.offline.corpus.format import load_corpus
 
@@ -177,10 +224,15 @@ def main(argv: list[str] | None = None) -> int:
     for text in a.variant or ["default="]:
         name, kw = _parse_variant(text)
         gen_kw = {k: kw.pop(k) for k in GEN_KEYS if k in kw}
-        gen = _generated(Path(a.model), dev, out, gen_kw)
-        rep = score(kw, corpus, gen, dev, rest, a.segment)
-        reports[name] = {"settings": kw, **rep}
-        print(_line(name, rep), flush=True)
+        reps = []
+        for seed in seeds:  # seed 0 is synth's default: no tag, the cache of a plain run
+            gk = {**gen_kw, "seed": seed} if seed else gen_kw
+            gen = _generated(Path(a.model), dev, out, gk)
+            reps.append(score(kw, corpus, gen, dev, rest, a.segment, a.real_as_imported))
+        rep = _mean_report(reps)
+        reports[name] = {"settings": kw, "seeds": seeds, **rep}
+        spread = f"  (FID_k sd over seeds {rep['fid_k_seed_sd']:.2f})" if len(reps) > 1 else ""
+        print(_line(name, rep) + spread, flush=True)
         for row in rep["fid_k_dimensions"][:5]:
             print(
                 f"    {row['joint']:>12} {row['feature']:<9} gap {row['mean_gap']:+6.2f} "
