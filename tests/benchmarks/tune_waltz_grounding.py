@@ -21,7 +21,9 @@ motion is scored as imported (only the generated motion is grounded by the varia
 every key had the ``gen_`` prefix): for generation settings, with the real data as the
 held-out benchmark sees it. ``--seeds 0,1,2``: each variant is danced with each
 ``synth`` seed and its figures are the means over the seeds (the spread is printed and
-kept in the record's details).
+kept in the record's details). ``--mean-path``: DEV_MODEL's figure models without their
+``root_dev`` arrays (a copy in ``--out``): every bar of a figure travels the unit's mean
+path, the generation before each bar drew its own travel (the same draws otherwise).
 """
 
 from __future__ import annotations
@@ -82,6 +84,18 @@ def _mean_report(reps: list[dict]) -> dict:
     out["fid_k_seed_sd"] = float(np.std([r["distribution"]["fid_k"] for r in reps]))
     out["per_seed"] = reps
     return out
+
+
+def mean_path_model(model: Path, out: Path) -> Path:
+    """A copy of model directory ``model`` in ``out / "model_mean_path"`` whose figure
+    models have no ``root_dev`` (each bar travels its unit's mean path)."""
+    from learn2dance.realtime.modeldir import load_model_dir, save_model_dir
+
+    meta, arrays = load_model_dir(model)
+    fm = {k: v for k, v in arrays["figure_models"].items() if not k.endswith("_root_dev")}
+    dst = out / "model_mean_path"
+    save_model_dir(dst, meta, {**arrays, "figure_models": fm})
+    return dst
 
 
 #: variant keys that are ``synth`` generation keywords (the rest: GroundingSettings fields,
@@ -209,6 +223,9 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="RAW_CORPUS is the grounded import; score its real motion as imported",
     )
+    ap.add_argument(
+        "--mean-path", action="store_true", help="the model without root_dev (mean paths)"
+    )
     a = ap.parse_args(argv)
     seeds = [int(x) for x in a.seeds.split(",")]
 
@@ -218,6 +235,7 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     corpus = load_corpus(a.raw_corpus)
+    model = mean_path_model(Path(a.model), out) if a.mean_path else Path(a.model)
     dev, rest = dev_split(corpus)
     print(f"dev pieces {[p.id for p in dev]}; real pool {len(rest)} pieces", file=sys.stderr)
     reports = {}
@@ -227,7 +245,7 @@ def main(argv: list[str] | None = None) -> int:
         reps = []
         for seed in seeds:  # seed 0 is synth's default: no tag, the cache of a plain run
             gk = {**gen_kw, "seed": seed} if seed else gen_kw
-            gen = _generated(Path(a.model), dev, out, gk)
+            gen = _generated(model, dev, out, gk)
             reps.append(score(kw, corpus, gen, dev, rest, a.segment, a.real_as_imported))
         rep = _mean_report(reps)
         reports[name] = {"settings": kw, "seeds": seeds, **rep}
