@@ -162,6 +162,8 @@ class StreamingBarScorer:
         self._trans = np.ascontiguousarray(np.exp(np.asarray(scorer.log_transmat, float)))
         self._log_start = np.ascontiguousarray(scorer.log_startprob, dtype=float)
         self._frames = StaticFrames(settings)
+        #: per-frame log-emissions of raw features: compiled where the scorer has it
+        self._emissions = getattr(scorer, "raw_frame_log_emissions", self._numpy_emissions)
         self.n_static = 0  # static frames computed: 0..n_static-1
         self.n_final = 0  # frames whose full features (and emissions) are final
         self._bar_lo: int | None = None
@@ -208,12 +210,9 @@ class StreamingBarScorer:
         deltas(c, self.fx.DELTA_WIDTH, np.empty_like(c), full)
         return full[a - lo : b - lo]
 
-    def _emissions(self, feats: np.ndarray) -> np.ndarray:
-        """Per-frame log-emissions (n, N, S) of raw features: the scorer's compiled
-        ``raw_frame_log_emissions`` where it has one, else its numpy formulas."""
-        raw = getattr(self.sc, "raw_frame_log_emissions", None)
-        if raw is not None:
-            return raw(feats)
+    def _numpy_emissions(self, feats: np.ndarray) -> np.ndarray:
+        """Per-frame log-emissions (n, N, S) of raw features by the scorer's numpy
+        formulas (a scorer without the compiled ``raw_frame_log_emissions``)."""
         return self.sc.frame_log_emissions(self.sc.normalise(feats))
 
     def _finalise(self, a: int, b: int) -> None:

@@ -80,7 +80,7 @@ import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from scipy.ndimage import correlate1d
@@ -316,6 +316,16 @@ def check_figure_arrays(
             _want(source, g + k, np.asarray(arrays[g + k]), shape)
 
 
+class _UnitConstants(NamedTuple):
+    """What :meth:`FigureModels._unit_constants` keeps per unit."""
+
+    grid: np.ndarray
+    durations: np.ndarray
+    cols: np.ndarray
+    chol: np.ndarray
+    tri: bool
+
+
 class FigureModels:
     """The set H^d of dance figure models, loaded from a model directory section.
 
@@ -358,8 +368,7 @@ class FigureModels:
         self._d = skeleton.n_joints * 3
         #: the root's rotation order as axis indices (X, Y, Z = 0, 1, 2)
         self._root_axes = np.array(["XYZ".index(c) for c in skeleton.orders[0]], np.int64)
-        self._consts: dict[int, tuple[FigureHMM, np.ndarray, np.ndarray]] = {}
-        self._blocks: dict[int, tuple[FigureHMM, np.ndarray, np.ndarray, bool]] = {}  # _angle_block
+        self._consts: dict[int, tuple[FigureHMM, _UnitConstants]] = {}  # _unit_constants
         self._grids: dict[tuple[int, int, int], tuple[FigureHMM, tuple]] = {}  # _bar_grid
         self._flat_range: tuple[np.ndarray, ...] | None = None  # _wrap_clip
         self.home_heading = float(root_heading(skeleton, self.centre.reshape(-1, 3)[:1])[0])
@@ -463,11 +472,6 @@ class FigureModels:
             raise ModelError("figure_models", "no figure models")
         return self.units[self.labels[0]]
 
-    def _expand(self, x: np.ndarray) -> np.ndarray:
-        out = np.zeros(x.shape[:-1] + (self.active.size,))
-        out[..., self.active] = x
-        return out
-
     def wrap_to_range(self, angles: np.ndarray) -> np.ndarray:
         """Shift angles (..., J, 3) by multiples of 360° to within ±180° of ``centre``."""
         return self._wrap_clip(angles, False)
@@ -499,18 +503,30 @@ class FigureModels:
         return out.reshape(shape)
 
     # ------------------------------------------------------------------ generation
-    def _unit_constants(self, u: FigureHMM) -> tuple[np.ndarray, np.ndarray]:
-        """A unit's phase grid of its mean trajectory and its expected state durations,
-        computed at its first bar (read-only arrays; the units do not change)."""
+    def _unit_constants(self, u: FigureHMM) -> _UnitConstants:
+        """A unit's constants, computed at its first bar (read-only; the units do not
+        change): the phase grid of its mean trajectory, its expected state durations, and
+        what the sampled deviation's angle part (the model columns below ``_d``) needs
+        (:func:`~.pose_kernels.state_deviation`): the unit's first ``m = len(cols)``
+        columns (``cols``: their model columns) when its factors are lower-triangular
+        there (``tri``), otherwise all of them, and ``chol`` (P, m, m) the factors'
+        leading blocks, contiguous."""
         hit = self._consts.get(id(u))
         if hit is not None and hit[0] is u:
-            return hit[1], hit[2]
+            return hit[1]
         grid = np.linspace(0.0, 1.0, u.mean_angles.shape[0])
         dur = u.expected_durations()
         grid.setflags(write=False)
         dur.setflags(write=False)
-        self._consts[id(u)] = (u, grid, dur)
-        return grid, dur
+        full = np.flatnonzero(self.active)
+        m = int(np.searchsorted(full, self._d))
+        chol = np.asarray(u.resid_chol, dtype=np.float64)
+        if np.any(chol[:, :m, m:] != 0):
+            m = full.size
+        tri = not np.any(np.triu(chol[:, :m, :m], 1))
+        c = _UnitConstants(grid, dur, full[:m], np.ascontiguousarray(chol[:, :m, :m]), tri)
+        self._consts[id(u)] = (u, c)
+        return c
 
     def _bar_grid(
         self, u: FigureHMM, n: int, k: int
@@ -523,35 +539,16 @@ class FigureModels:
         hit = self._grids.get(key)
         if hit is not None and hit[0] is u:
             return hit[1]
-        grid, durations = self._unit_constants(u)
+        uc = self._unit_constants(u)
         ph = np.arange(n + 1) / n
-        mu, root = _interp_rows(ph, grid, u.mean_angles, u.mean_root)
-        counts = _alloc(durations, k * n).astype(np.int64)
+        mu, root = _interp_rows(ph, uc.grid, u.mean_angles, u.mean_root)
+        counts = _alloc(uc.durations, k * n).astype(np.int64)
         for a in (ph, mu, root):  # (counts stays writable: the kernel's argument type)
             a.setflags(write=False)
         if len(self._grids) >= 64:
             del self._grids[next(iter(self._grids))]  # the oldest
         self._grids[key] = (u, (ph, mu, root, counts))
         return ph, mu, root, counts
-
-    def _angle_block(self, u: FigureHMM) -> tuple[np.ndarray, np.ndarray, bool]:
-        """``(cols, chol, tri)`` of a unit (computed once): the deviation's angle part
-        (the model columns below ``_d``) comes from the unit's first ``m = len(cols)``
-        columns (``cols``: their model columns) when its factors are lower-triangular
-        (``tri``), otherwise from all of them; ``chol`` (P, m, m) the factors' leading
-        blocks, contiguous (:func:`~.pose_kernels.state_deviation`)."""
-        hit = self._blocks.get(id(u))
-        if hit is not None and hit[0] is u:
-            return hit[1], hit[2], hit[3]
-        full = np.flatnonzero(self.active)
-        m = int(np.searchsorted(full, self._d))
-        chol = np.asarray(u.resid_chol, dtype=np.float64)
-        if np.any(chol[:, :m, m:] != 0):
-            m = full.size
-        tri = not np.any(np.triu(chol[:, :m, :m], 1))
-        lead = np.ascontiguousarray(chol[:, :m, :m])
-        self._blocks[id(u)] = (u, full[:m], lead, tri)
-        return full[:m], lead, tri
 
     def place_bar(
         self, a: np.ndarray, r: np.ndarray, heading: float, pos: np.ndarray, recentre: float
@@ -623,12 +620,12 @@ class FigureModels:
         # compiled call (the draws of a frame and state are summed before the product)
         from learn2dance.realtime.motion.pose_kernels import state_deviation
 
-        cols, chol, tri = self._angle_block(u)
-        x = np.empty((L, cols.size))
+        uc = self._unit_constants(u)
+        x = np.empty((L, uc.cols.size))
         zc = np.ascontiguousarray(z, dtype=np.float64)
-        state_deviation(zc, counts, chol, int(K), tri, x)
+        state_deviation(zc, counts, uc.chol, int(K), uc.tri, x)
         e = np.zeros((L, self.active.size))
-        e[:, cols] = x
+        e[:, uc.cols] = x
         e = e[:, : self._d] * (u.n_train / L)  # degrees per output frame
         dmu = np.diff(mu, axis=0)  # (L, D): forward differences of the mean, per output frame
         if smooth > 0:
@@ -644,7 +641,7 @@ class FigureModels:
             # (drawn after the angles' normals, so ``z`` keeps its meaning)
             # (``root`` is the cached mean path, read-only: a new array)
             c = rng.standard_normal(u.root_dev.shape[0]) * float(variation)
-            grid, _ = self._unit_constants(u)
+            grid = self._unit_constants(u).grid
             (dev,) = _interp_rows(ph, grid, np.tensordot(c, u.root_dev, axes=1))
             root = root.copy()
             root[:, [0, 2]] += dev

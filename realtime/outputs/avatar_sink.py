@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import threading
 import time
-from collections import deque
 
 import numpy as np
 
 from learn2dance.realtime.engine.sinks import BarInfo, BeatInfo, PoseFrame, ShowInfo, Sink
 from learn2dance.realtime.errors import ParameterError
 from learn2dance.realtime.outputs.gl_backends import WindowBackend
+from learn2dance.realtime.outputs.output_process import Pacer
 from learn2dance.realtime.outputs.renderer import Renderer, RenderError
 
 
@@ -24,7 +24,8 @@ def _fit(img: np.ndarray, size: tuple[int, int]) -> np.ndarray:
     return out
 
 
-#: paced frames (and events) the window holds at most (0.1 s ahead at 60 fps is 6)
+#: paced frames the window holds at most (0.1 s ahead at 60 fps is 6); more: a render
+#: thread far behind, whose held frames are dropped
 PACED_QUEUE = 1024
 #: how many paced frames' lateness the stats keep (the newest)
 LATE_RING = 4096
@@ -43,8 +44,9 @@ class AvatarSink(Sink):
     (``l2d live --record``).
 
     **Paced** (threaded): a frame with a ``due`` time (broadcast mode with a source that
-    plays the sound) waits in a bounded queue, with the beat and bar events that came
-    after it, until that time on the monotonic clock; the render thread wakes for it and
+    plays the sound) waits, with the beat and bar events that came before it, until that
+    time on the monotonic clock (the output process's :class:`~.output_process.Pacer`,
+    bounded here); the render thread wakes for it and
     draws it then, starting as long before as a draw takes (a moving average, at most
     a frame), so that it is on screen at its time (``avatar_shown_after_due_ms`` in the
     stats: when each was shown relative to its time, negative when early).
@@ -90,8 +92,8 @@ class AvatarSink(Sink):
         self.threaded, self.visible, self.samples = threaded, visible, samples
         self._latest: PoseFrame | None = None
         self._events: list = []
-        #: paced frames (and the events after them) waiting for their due time, in order
-        self._paced: deque = deque(maxlen=PACED_QUEUE)
+        #: frames and events waiting for their due time, in order (threaded)
+        self._pacer = Pacer()
         self._late_ms = np.zeros(LATE_RING)  # how late paced frames were drawn (ring)
         self._n_late = 0
         self._drawing_due = 0.0  # the due time of the frame being drawn (0: unpaced)
@@ -163,15 +165,13 @@ class AvatarSink(Sink):
         the next paced frame's due time or None)."""
         released = False
         with self._lock:
-            q = self._paced
-            while q and (not isinstance(q[0], PoseFrame) or q[0].due <= now):
-                item = q.popleft()
+            for item in self._pacer.due(now):
                 if isinstance(item, PoseFrame):
                     self._latest, released = item, True
                 else:
                     self._events.append(item)
             del self._events[:-64]
-            return released, (q[0].due if q else None)
+            return released, self._pacer.next_due()
 
     def _drain(self) -> None:
         with self._lock:
@@ -303,10 +303,10 @@ class AvatarSink(Sink):
         self._event(bar)
 
     def _event(self, ev: BeatInfo | BarInfo) -> None:
-        """An event shows with the frames around it: behind the paced frames waiting."""
+        """An event shows with the frames around it: with the next paced frame."""
         with self._lock:
-            if self._paced:
-                self._paced.append(ev)
+            if self.threaded:
+                self._pacer.add(ev, time.monotonic(), None)
                 return
             self._events.append(ev)
             del self._events[:-64]
@@ -314,8 +314,10 @@ class AvatarSink(Sink):
     def on_frame(self, frame: PoseFrame) -> None:
         self.frames_in += 1
         with self._lock:
-            if self.threaded and frame.due > 0:
-                self._paced.append(frame)  # drawn at its due time by the render thread
+            if self.threaded and frame.due > 0:  # drawn by the render thread at its time
+                if self._pacer.held >= PACED_QUEUE:
+                    self._pacer.flush()  # the render thread is far behind: drop them
+                self._pacer.add(frame, time.monotonic(), frame.due)
                 return
             self._latest = frame
         if not self.threaded and self._backend is not None:

@@ -66,26 +66,39 @@ MAX_HOLD_S = 1.0
 LATE_S = 0.001
 
 
+#: :meth:`Pacer.add`'s default: the due time is read from the message's bytes
+_FROM_MESSAGE = object()
+
+
+def _frame_due(msg: bytes) -> float | None:
+    """The due time of a frame message (``F``; 0: none), None for any other message."""
+    return _FRAME_HEAD.unpack_from(msg)[5] if msg[:1] == b"F" else None
+
+
 class Pacer:
-    """The child's messages in their order, each paced frame (``F`` with a due time)
-    held until it is due; the messages before a frame leave with it once frames are
-    paced (before that, and for frames without a due time, at once)."""
+    """Messages in their order, each paced frame (one with a due time) held until it is
+    due; the messages before a frame leave with it once frames are paced (before that,
+    and for frames without a due time, at once). The child's encoded messages, or any
+    items whose due time the caller gives (the avatar window's frames and events)."""
 
     def __init__(self) -> None:
-        self._groups: deque[tuple[float, list[bytes]]] = deque()
-        self._tail: list[bytes] = []
+        self._groups: deque[tuple[float, list[Any]]] = deque()
+        self._tail: list[Any] = []
         self.pacing = False
         self.paced = self.late = self.unpaced = 0
         self.max_late_ms = 0.0
         #: how long after its due time each paced frame went to the sinks (s; bounded)
         self._sent_after: list[float] = []
 
-    def add(self, msg: bytes, now: float) -> None:
-        """Queue one message that arrived at ``now`` (monotonic)."""
+    def add(self, msg: Any, now: float, due: Any = _FROM_MESSAGE) -> None:
+        """Queue one message that arrived at ``now`` (monotonic). ``due``: a frame's due
+        time (0: none), None for a message that is not a frame; by default read from the
+        message's bytes."""
+        if due is _FROM_MESSAGE:
+            due = _frame_due(msg)
         self._tail.append(msg)
-        if msg[:1] != b"F":
+        if due is None:
             return
-        due = _FRAME_HEAD.unpack_from(msg)[5]
         if due > 0.0:
             self.pacing = True
             if due > now + MAX_HOLD_S:
@@ -99,9 +112,9 @@ class Pacer:
         self._groups.append((due, self._tail))
         self._tail = []
 
-    def due(self, now: float) -> list[bytes]:
+    def due(self, now: float) -> list[Any]:
         """The messages due at ``now``, in order."""
-        out: list[bytes] = []
+        out: list[Any] = []
         while self._groups and self._groups[0][0] <= now:
             due, msgs = self._groups.popleft()
             if due > 0.0 and len(self._sent_after) < 1_000_000:
@@ -116,7 +129,12 @@ class Pacer:
         """The due time of the next held frame (None: none held)."""
         return self._groups[0][0] if self._groups else None
 
-    def flush(self) -> list[bytes]:
+    @property
+    def held(self) -> int:
+        """Frames held (each with the messages before it)."""
+        return len(self._groups)
+
+    def flush(self) -> list[Any]:
         """Everything still held, in order (the end of the show)."""
         out = [m for _, g in self._groups for m in g] + self._tail
         self._groups.clear()

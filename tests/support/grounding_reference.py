@@ -3,38 +3,7 @@
 (``grounding_kernels``), kept as the reference the compiled grounder is checked against
 (tests/realtime/motion/test_grounding.py). Not used by the package.
 
-Its original description:
-Grounding and foot contacts: the dancer stands on the floor (y = 0) and planted feet stay
-put, one frame at a time (causal: the live engine and ``l2d synth`` run the same code).
-
-Per frame (:meth:`Grounder.step`):
-
-1. **Root height.** Forward kinematics of the pose; the root is moved vertically so that
-   the lowest foot point (each side's foot subtree: ankle, heel, toes) is on the floor.
-2. **Jumps are kept.** When the raw root rises faster than ``takeoff_mps`` while the
-   lowest foot rises too, the dancer takes off: the root then follows a ballistic
-   trajectory (the take-off vertical speed, gravity) with the raw pose around it, until
-   the lowest foot comes back to the floor (or after ``max_flight_s``).
-3. **Contacts.** A foot is in contact when its lowest point is within ``contact_m`` of
-   the floor and its ankle moves horizontally slower than ``contact_mps``.
-4. **Foot locking.** At contact onset the foot's horizontal position is locked; while the
-   contact lasts, two-bone IK (hip, knee) puts the ankle there, at the height that puts
-   the foot's lowest point on the floor, the foot keeping its global orientation, so the
-   planted foot neither skates nor hovers. The lock is released when the contact
-   ends or the pose drifts more than ``max_drift_m`` away. The correction (IK target minus
-   the pose's ankle) is never switched on or off at once. At onset it follows the lock
-   as a critically damped spring (within 2 % after ``onset_s``), the lock placed where
-   the moving foot comes to rest with zero acceleration at onset: the foot decelerates
-   within ``onset_s`` instead of stopping in one frame. At the release the foot is
-   blended from where it was let go back to the pose with a smootherstep over
-   ``release_s``: it leaves the floor with zero velocity and acceleration. Position,
-   velocity and acceleration of the foot stay continuous (``onset_s = 0``: the old
-   switch: locked at once, the correction faded out linearly over ``release_s``).
-
-Legs are found from the rest pose (no names needed): the foot points are the joints
-within ``foot_fraction`` of the rest height above the lowest joint; per side (the
-dancer's left is +x, kinematics glossary) the foot subtree's top joint is the ankle, its
-parent the knee, the knee's parent the hip.
+What it computes, step by step, is described in ``grounding``'s module docstring.
 """
 
 from __future__ import annotations
