@@ -29,7 +29,9 @@ CLIP = 6.0
 class NetworkDownbeats:
     """Runs the network on the classic front end's spectra; :meth:`evidence` per beat."""
 
-    def __init__(self, fe: OnsetFrontend, weights: str | Path | None = None) -> None:
+    def __init__(
+        self, fe: OnsetFrontend, weights: str | Path | None = None, history: int = 64
+    ) -> None:
         self._fe = fe
         self.fb = mel_filterbank(fe.sr, fe.n, N_BANDS, FMIN, min(FMAX, 0.5 * fe.sr))
         self._fb_lo, self._fb_hi = row_ranges(self.fb)
@@ -37,7 +39,7 @@ class NetworkDownbeats:
         self.hop = 2 * fe.hop
         self._prev = np.zeros(N_BANDS, np.float32)
         self.features = np.zeros(N_FEATURES, np.float32)
-        self._hist = 64
+        self._hist = int(history)  # network frames of probabilities kept
         self._pd = np.zeros(self._hist)
         self._pb = np.zeros(self._hist)
         # kernels.downbeat_frame's fixed arguments (arrays filled in place)

@@ -61,9 +61,7 @@ def net_evidence(y: np.ndarray, sr: int, times, weights) -> np.ndarray:
     from learn2dance.realtime.beats.neural import mono_samples
 
     fe = OnsetFrontend(sr)
-    dn = NetworkDownbeats(fe, weights)
-    n = y.shape[0] // fe.hop + 8
-    dn._hist, dn._pd, dn._pb = n, np.zeros(n), np.zeros(n)
+    dn = NetworkDownbeats(fe, weights, history=y.shape[0] // fe.hop + 8)
     fe.push(mono_samples(y), dn.on_frame)
     return np.array([dn.evidence(t) for t in times])
 
