@@ -18,7 +18,13 @@ DEFAULT_ACTIVATION = HYBRID
 #: the online-only names (the offline mode takes learned, flux or a weights .npz)
 ONLINE_ONLY = (NETWORK, HYBRID)
 #: the hybrid's settings (chosen on the dev sets, ``tests/benchmarks/eval_beats_field.py``)
-HYBRID_SETTINGS = {"downbeats": "network", "downbeat_weight": 0.75, "accent_weight": 1.0}
+HYBRID_SETTINGS = {
+    "downbeats": "network",
+    "downbeat_weight": 0.75,
+    "accent_weight": 1.0,
+    "bar_realign": 0.001,
+    "bar_realign_irregular": 0.3,
+}
 
 
 def make_live_tracker(sample_rate: int, activation: str | Path | None = None, **kwargs):

@@ -96,6 +96,13 @@ _METER_BIAS = {2: -0.15, 3: 0.0, 4: 0.0}
 _METER_SWITCH = 2.0
 
 
+def _probability(x: float, name: str) -> float:
+    """``x`` as a float in [0, 1] (else ``ParameterError``)."""
+    if not 0.0 <= x <= 1.0:
+        raise ParameterError(f"BeatTracker: {name} must be in [0, 1], got {x}")
+    return float(x)
+
+
 def _candidate_meters(meters: Any, where: str) -> tuple[int, ...]:
     """The meters estimated among when the meter is not given (default 2, 3, 4)."""
     if meters is None:
@@ -112,6 +119,9 @@ def _candidate_meters(meters: Any, where: str) -> tuple[int, ...]:
 
 
 _W_BASS, _W_LOUD, _W_HARM = 1.0, 0.5, 1.0
+#: a beat interval outside [1 / this, this] x the interval before it is irregular (the bar
+#: filter's re-alignment is then ``bar_realign_irregular``)
+_IRREGULAR_RATIO = 1.5
 _FIRST_BEAT_S = 1.0  # seconds of sound before the first beat is emitted
 _ACT_C, _ACT_P = 0.86, 3.0  # activation half point (x peak level) and steepness
 
@@ -236,6 +246,7 @@ class _BarFilter:
         eps: float = 0.02,
         switch: float = 0.002,
         hold_ratio: float = 3.0,
+        eps_irregular: float | None = None,
     ) -> None:
         self.meters = tuple(meters)
         self.m_of = [m for m in self.meters for _ in range(m)]
@@ -250,6 +261,9 @@ class _BarFilter:
             self.states_of[m][(p + 1) % m] for m, p in zip(self.m_of, self.p_of, strict=True)
         ]
         self.eps, self.switch = eps, switch
+        #: the re-alignment probability after an irregular beat interval (a beat the beat
+        #: filter skipped or inserted moves the bar phase); ``eps`` after a regular one
+        self.eps_irregular = eps if eps_irregular is None else eps_irregular
         #: the reported bar position counts on (1, 2, 3, 1, ...) until another
         #: alignment holds this many times its belief (hysteresis: two near-equal
         #: alignments otherwise alternate beat by beat, each swap an irregular bar)
@@ -267,13 +281,14 @@ class _BarFilter:
     def marg(self, p: list[float]) -> dict[int, float]:
         return {m: sum(p[i] for i in idx) for m, idx in self.states_of.items()}
 
-    def advance(self) -> None:
-        """Predict the next beat's state (call when a beat is emitted)."""
+    def advance(self, irregular: bool = False) -> None:
+        """Predict the next beat's state (call when a beat is emitted; ``irregular``: the
+        interval to it was not about one beat period)."""
         pr = [0.0] * self.n
         for i, j in enumerate(self.succ):
             pr[j] += self.post[i]
         mm = self.marg(pr)
-        e, sw, n = self.eps, self.switch, self.n
+        e, sw, n = self.eps_irregular if irregular else self.eps, self.switch, self.n
         pr = [(1 - e) * v + e * (mm[m] / m) for v, m in zip(pr, self.m_of, strict=True)]
         pr = [(1 - sw) * v + sw / n for v in pr]
         tot = sum(pr)
@@ -408,6 +423,13 @@ class BeatTracker:
         network frames within one frame of the beat is added to the accents, scaled by
         ``accent_weight``) or the path of another network ``.npz``. The beats themselves
         are the same with or without it.
+    bar_realign : probability per beat that the bar phase moves (the bar filter's
+        re-alignment, default 0.02)
+    bar_realign_irregular : the same after a beat whose interval to the previous beat is
+        outside [1/1.5, 1.5] x the interval before it (a beat skipped or inserted by the
+        beat filter, or a jump of metrical level), default None = ``bar_realign``. The hybrid tracker
+        (``factory.HYBRID_SETTINGS``) uses 0.001 and 0.3: the bar phase holds for the bars
+        of a steady piece and moves when the beats do
 
     Attributes: ``latency_s`` (declared analysis latency, s), ``tempo_bpm`` (None until
     the first beat), ``meter``, ``locked`` (True while beats are confident), ``fps``.
@@ -435,6 +457,8 @@ class BeatTracker:
         downbeats: str | Path | None = None,
         downbeat_weight: float = 1.0,
         accent_weight: float = 1.0,
+        bar_realign: float = 0.02,
+        bar_realign_irregular: float | None = None,
     ) -> None:
         self._meters = _candidate_meters(meters, "BeatTracker")
         _check_settings(
@@ -468,6 +492,10 @@ class BeatTracker:
             comb_strength = 2.0 if activation == "flux" else 1.0
         self.comb_strength = float(comb_strength)
         self._meter_arg = meter
+        self._bar_eps = _probability(bar_realign, "bar_realign")
+        self._bar_eps_irr = None
+        if bar_realign_irregular is not None:
+            self._bar_eps_irr = _probability(bar_realign_irregular, "bar_realign_irregular")
         self._bind_filter()
         self._level = _PeakLevel(self.fps)
         self.activation = activation
@@ -551,6 +579,7 @@ class BeatTracker:
         self._sound_frames = 0
         self._last_frac = 0.0
         self._last_beat_frame = -(10**9)
+        self._last_ibi = 0.0  # frames from the last beat but one to the last beat
         self._beat_count = 0
         self._best = int(np.argmax(self._fwd))
         self._track = -1
@@ -568,11 +597,14 @@ class BeatTracker:
         self._z_bass, self._z_loud, self._z_harm = _RunningZ(), _RunningZ(), _RunningZ()
         self._h_prev = 0.0
         meters = self._meters if self._meter_arg is None else (self._meter_arg,)
-        self._bar = _BarFilter(meters)
+        self._bar = self._new_bar(meters)
         self._position = 0  # position (1-based) of the last emitted beat, 0 = none yet
         self._conf = 0.0
         self.tempo_bpm: float | None = None
         self.locked = False
+
+    def _new_bar(self, meters: tuple[int, ...]) -> _BarFilter:
+        return _BarFilter(meters, eps=self._bar_eps, eps_irregular=self._bar_eps_irr)
 
     @property
     def meter(self) -> int:
@@ -589,7 +621,7 @@ class BeatTracker:
             raise ParameterError(f"set_meter: meter must be None, 2, 3 or 4, got {meter}")
         self._meter_arg = meter
         old_pos = self._position
-        self._bar = _BarFilter(self._meters if meter is None else (meter,))
+        self._bar = self._new_bar(self._meters if meter is None else (meter,))
         if old_pos > 0 and meter is not None:
             post = [0.3 / self._bar.n] * self._bar.n
             post[(old_pos - 1) % meter] += 0.7
@@ -763,7 +795,14 @@ class BeatTracker:
         self._chroma_acc[:] = 0.0
         self._h_prev = self._z_harm.z(hchange) if self._beat_count >= 1 else 0.0
         if self._beat_count > 0:
-            self._bar.advance()
+            # a beat skipped or inserted by the beat filter (an interval unlike the one
+            # before) may move the bar phase
+            ibi_f = float(beat_frame - self._last_beat_frame)
+            r = _IRREGULAR_RATIO
+            self._bar.advance(
+                self._last_ibi > 0 and not self._last_ibi / r <= ibi_f <= r * self._last_ibi
+            )
+            self._last_ibi = ibi_f
         m, pos = self._bar.position()
         self._position = pos
         self._pending = (beat_frame + self._bar_delay, float(beat_frame))
