@@ -22,7 +22,7 @@ HYBRID_SETTINGS = {
     "downbeats": "network",
     "downbeat_weight": 0.75,
     "accent_weight": 1.0,
-    "bar_realign": 0.001,
+    "bar_realign": 0.002,
     "bar_realign_irregular": 0.3,
 }
 

@@ -428,7 +428,7 @@ class BeatTracker:
     bar_realign_irregular : the same after a beat whose interval to the previous beat is
         outside [1/1.5, 1.5] x the interval before it (a beat skipped or inserted by the
         beat filter, or a jump of metrical level), default None = ``bar_realign``. The hybrid tracker
-        (``factory.HYBRID_SETTINGS``) uses 0.001 and 0.3: the bar phase holds for the bars
+        (``factory.HYBRID_SETTINGS``) uses 0.002 and 0.3: the bar phase holds for the bars
         of a steady piece and moves when the beats do
 
     Attributes: ``latency_s`` (declared analysis latency, s), ``tempo_bpm`` (None until

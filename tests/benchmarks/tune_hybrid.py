@@ -8,11 +8,14 @@ meter given), each beat's accent evidence is recorded, the network's
 (``downbeat_weight``, ``accent_weight``) of the grid. Printed per setting: downbeat F and
 meter accuracy per dev set (rendered dev, ballroom dev, synthetic), the numbers
 ``eval_beats_field.py`` computes (the replay can differ from a full run in the meter
-reported after the last beat).
+reported after the last beat). A grid entry ``W:A`` replays with the hybrid's bar
+re-alignment settings (``factory.HYBRID_SETTINGS``), ``W:A:R:RI`` with ``bar_realign`` R and
+``bar_realign_irregular`` RI (an irregular interval as the tracker decides it, from the
+beat times).
 
 Usage::
 
-    python -m tests.benchmarks.tune_hybrid --rendered SET [--weights NPZ ...] [--grid 0.5:1 1:1]
+    python -m tests.benchmarks.tune_hybrid --rendered SET [--weights NPZ ...] [--grid 0.5:1 1:1 0.75:1:0.02:0.02]
 
 With several ``--weights`` the classic tracker is recorded once and the grid is replayed
 with each network's evidence (one table per weights file).
@@ -34,6 +37,30 @@ from learn2dance.realtime.beats import tracker as T  # noqa: E402
 from tests.benchmarks import eval_beats_field as E  # noqa: E402
 
 GRID = [(0.0, 1.0)] + [(w, a) for a in (1.0, 0.5, 0.0) for w in (0.5, 0.75, 1.0, 1.5, 2.0, 3.0)]
+
+
+def _grid_entry(text: str) -> tuple[float, float, float, float]:
+    """``W:A`` or ``W:A:R:RI`` as (downbeat_weight, accent_weight, bar_realign,
+    bar_realign_irregular)."""
+    from learn2dance.realtime.beats.factory import HYBRID_SETTINGS
+
+    v = [float(x) for x in text.split(":")]
+    if len(v) == 2:
+        v += [HYBRID_SETTINGS["bar_realign"], HYBRID_SETTINGS["bar_realign_irregular"]]
+    if len(v) != 4:
+        raise SystemExit(f"tune_hybrid: a grid entry is W:A or W:A:R:RI, got {text!r}")
+    return v[0], v[1], v[2], v[3]
+
+
+def irregular(beats: np.ndarray) -> list[bool]:
+    """Per beat after the first: was its interval irregular (the tracker's rule: outside
+    [1 / r, r] x the interval before it)?"""
+    r, out = T._IRREGULAR_RATIO, []
+    for k in range(1, len(beats)):
+        cur = beats[k] - beats[k - 1]
+        last = beats[k - 1] - beats[k - 2] if k >= 2 else 0.0
+        out.append(bool(last > 0 and not last / r <= cur <= r * last))
+    return out
 
 
 class _Recorder(T.BeatTracker):
@@ -66,19 +93,22 @@ def net_evidence(y: np.ndarray, sr: int, times, weights) -> np.ndarray:
     return np.array([dn.evidence(t) for t in times])
 
 
-def replay(it, rec: dict, net: np.ndarray, w: float, a: float, given: bool):
-    """(downbeat F or None, meter right, 3 vs 4 right) of the bar filter on the record."""
-    bar = T._BarFilter((it.meter,) if given else T._METERS)
+def replay(it, rec: dict, net: np.ndarray, setting: tuple, given: bool):
+    """(downbeat F or None, meter right, 3 vs 4 right) of the bar filter on the record
+    (``setting``: a :func:`_grid_entry`)."""
+    w, a, eps, eps_irr = setting
+    bar = T._BarFilter((it.meter,) if given else T._METERS, eps=eps, eps_irregular=eps_irr)
+    b = np.asarray(rec["beats"])
+    irr = irregular(b)
     pos = []
-    for k in range(len(rec["beats"])):
+    for k in range(len(b)):
         if k > 0 and k - 1 < len(rec["log"]):
             _, down, prev = rec["log"][k - 1]
             bar.update(a * down + w * net[k - 1], a * prev)
             bar.position(same_beat=True)
         if k > 0:
-            bar.advance()
+            bar.advance(irr[k - 1])
         pos.append(bar.position()[1])
-    b = np.asarray(rec["beats"])
     d = b[np.asarray(pos, int) == 1] if b.size else b
     sc = E.field_scores(it.ref, b, it.ref_db, d)
     return (
@@ -96,14 +126,25 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--weights", nargs="+", default=[None], help="network .npz files (default the shipped one)"
     )
-    ap.add_argument("--grid", nargs="*", default=None, help="W:A pairs (default a grid)")
+    ap.add_argument(
+        "--grid", nargs="*", default=None, help="W:A or W:A:R:RI entries (default a grid)"
+    )
+    ap.add_argument(
+        "--ballroom-train",
+        action="store_true",
+        help="also the ballroom training pieces with a bar reference (the network was "
+        "trained on them, so its evidence there is optimistic)",
+    )
     args = ap.parse_args(argv)
-    grid = [tuple(map(float, g.split(":"))) for g in args.grid] if args.grid else GRID
+    grid = [_grid_entry(g) for g in args.grid] if args.grid else None
+    grid = grid or [_grid_entry(f"{w}:{a}") for w, a in GRID]
     sets = {
         "rendered dev": E.ds_rendered(["dev"], args.rendered),
         "ballroom dev": E.ds_ballroom(["dev"]),
         "synth dev": E.ds_synth(["dev"]),
     }
+    if args.ballroom_train:
+        sets["ballroom train"] = [it for it in E.ds_ballroom(["train"]) if it.ref_db is not None]
     runs = []  # (set, item, given, record, network evidence)
     for name, items in sets.items():
         for it in items:
@@ -123,15 +164,16 @@ def main(argv: list[str] | None = None) -> int:
 def print_grid(sets: dict, runs: list, grid: list, k: int) -> None:
     """The table of the grid replayed with the ``k``-th network's evidence."""
     print(
-        "| downbeat_weight | accent_weight | set | downbeat F | downbeat F, meter given "
-        "| meter right | 3 vs 4 right |"
+        "| downbeat_weight | accent_weight | bar_realign (irregular) | set | downbeat F "
+        "| downbeat F, meter given | meter right | 3 vs 4 right |"
     )
-    print("|---|---|---|---|---|---|---|")
-    for w, a in grid:
+    print("|---|---|---|---|---|---|---|---|")
+    for setting in grid:
+        w, a, eps, eps_irr = setting
         for name in sets:
             res = {
                 g: [
-                    replay(it, rec, nets[k], w, a, g)
+                    replay(it, rec, nets[k], setting, g)
                     for s, it, g, rec, nets in runs
                     if s == name and g == gv
                 ]
@@ -142,7 +184,8 @@ def print_grid(sets: dict, runs: list, grid: list, k: int) -> None:
             mr = np.mean([x[1] for x in res[0]])
             m34 = np.mean([x[2] for x in res[0]])
             print(
-                f"| {w} | {a} | {name} ({n}) | {df[0]:.3f} | {df[1]:.3f} | {mr:.3f} | {m34:.3f} |",
+                f"| {w} | {a} | {eps} ({eps_irr}) | {name} ({n}) | {df[0]:.3f} | {df[1]:.3f} "
+                f"| {mr:.3f} | {m34:.3f} |",
                 flush=True,
             )
 

@@ -37,31 +37,39 @@ def _stream(y, sr, blocks, **kw):
     return ev, bt
 
 
+#: the hybrid's bar re-alignment (factory.HYBRID_SETTINGS)
+REALIGN = {"bar_realign": 0.002, "bar_realign_irregular": 0.3}
+
+
 def _key(ev):
     return [(e.index, round(e.time_s, 9), e.position, round(e.tempo_bpm, 6)) for e in ev]
 
 
 def test_beats_equal_the_classic_trackers(track, weights_path):
     classic, _ = _stream(track.y, track.sr, [512])
-    hyb, _ = _stream(track.y, track.sr, [512], downbeats=weights_path, downbeat_weight=3.0)
+    hyb, _ = _stream(
+        track.y, track.sr, [512], downbeats=weights_path, downbeat_weight=3.0, **REALIGN
+    )
     assert [e.time_s for e in hyb] == [e.time_s for e in classic]
     assert len(hyb) > 20
 
 
 def test_block_size_invariance(track, weights_path):
-    ref, _ = _stream(track.y, track.sr, [512], downbeats=weights_path, downbeat_weight=3.0)
+    kw = dict(downbeats=weights_path, downbeat_weight=3.0, **REALIGN)
+    ref, _ = _stream(track.y, track.sr, [512], **kw)
     for blocks in ([64], [4096], [1, 300, 7, 2000, 441]):
-        ev, _ = _stream(track.y, track.sr, blocks, downbeats=weights_path, downbeat_weight=3.0)
+        ev, _ = _stream(track.y, track.sr, blocks, **kw)
         assert _key(ev) == _key(ref), blocks
 
 
 def test_causality(track, weights_path):
     y = track.y.copy()
-    ref, _ = _stream(y, track.sr, [512], downbeats=weights_path, downbeat_weight=3.0)
+    kw = dict(downbeats=weights_path, downbeat_weight=3.0, **REALIGN)
+    ref, _ = _stream(y, track.sr, [512], **kw)
     cut = int(6.0 * track.sr)
     rng = np.random.default_rng(0)
     y[cut:] = rng.uniform(-0.5, 0.5, y.shape[0] - cut).astype(y.dtype)
-    ev, _ = _stream(y, track.sr, [512], downbeats=weights_path, downbeat_weight=3.0)
+    ev, _ = _stream(y, track.sr, [512], **kw)
     before = [e for e in ref if e.reported_s <= cut / track.sr]
     assert before and _key(ev[: len(before)]) == _key(before)
 
@@ -76,6 +84,12 @@ def test_network_evidence_moves_the_bar_filter(track, weights_path):
     assert pos == [(i % 4) + 1 for i in range(len(pos))]  # meter 4 reported, counting on
     strong, _ = _stream(track.y, track.sr, [512], downbeat_weight=5.0, **kw)
     assert [e.position for e in strong] != pos
+
+
+def test_factory_realign_settings_are_the_tests():
+    from learn2dance.realtime.beats.factory import HYBRID_SETTINGS
+
+    assert {k: HYBRID_SETTINGS[k] for k in REALIGN} == REALIGN
 
 
 def test_reset_and_bad_weights(track, weights_path, tmp_path):

@@ -334,15 +334,16 @@ def test_offline_click_track_beats_kept_and_never_before_the_start(cut_s):
     assert np.all(d <= 0.02), d.max()
 
 
-def _bar_positions(evidence: np.ndarray, **kw) -> np.ndarray:
-    """Reported positions of the bar filter fed one downbeat log-LR per beat (3/4)."""
+def _bar_positions(evidence: np.ndarray, irregular=(), **kw) -> np.ndarray:
+    """Reported positions of the bar filter fed one downbeat log-LR per beat (3/4);
+    ``irregular``: the beats whose interval was irregular."""
     from learn2dance.realtime.beats.tracker import _BarFilter
 
     f = _BarFilter((3,), **kw)
     out = []
     for i, dn in enumerate(evidence):
         if i:
-            f.advance()
+            f.advance(i in irregular)
         out.append(f.position()[1])
         f.update(float(dn), 0.0)
         f.position(same_beat=True)
@@ -369,6 +370,55 @@ def test_bar_position_hysteresis_no_flip_flop_and_still_realigns():
     p = _bar_positions(ev)
     wrong = [i for i in range(150, 300) if (p[i] == 1) != (i % 3 == 1)]
     assert wrong and max(wrong) < 150 + 12, wrong
+
+
+def test_bar_realign_holds_through_noise_and_follows_a_skipped_beat():
+    """The hybrid's bar re-alignment (0.002 per beat, 0.3 after an irregular interval):
+    under weak, noisy accents it swaps alignment less often than the default 0.02 and is
+    at least as accurate; when the beat filter skips a beat (the downbeat moves one beat
+    earlier in the beat count, and the interval to that beat is irregular) it follows
+    within 3 bars, as fast as the default, where without the irregular-interval rule it
+    takes longer."""
+    low = dict(eps=0.002, eps_irregular=0.3)
+    for seed in range(3):
+        rng = np.random.default_rng(seed)
+        truth = np.arange(300) % 3 == 0
+        ev = 0.6 * truth + rng.normal(0.0, 1.0, truth.size)
+        new, old = _bar_positions(ev, **low), _bar_positions(ev)
+        jumps = [int(np.sum(p[1:] != p[:-1] % 3 + 1)) for p in (new, old)]
+        assert jumps[0] < jumps[1], (seed, jumps)
+        acc = [float(np.mean((p == 1) == truth)) for p in (new, old)]
+        assert acc[0] >= acc[1] - 0.01, (seed, acc)
+    truth = np.r_[np.arange(150) % 3 == 0, np.arange(150, 300) % 3 == 1]  # beat 150 skipped
+    for seed in range(7, 10):
+        rng = np.random.default_rng(seed)
+        ev = np.where(truth, 1.0, -0.5) + rng.normal(0.0, 0.5, truth.size)
+        lag = []  # beats from the skip to the last wrong downbeat call
+        for kw in (dict(irregular=(150,), **low), low, {}):
+            p = _bar_positions(ev, **kw)
+            wrong = [i for i in range(150, 300) if (p[i] == 1) != truth[i]]
+            lag.append(max(wrong) - 150 + 1 if wrong else 0)
+        # with the rule: within 3 bars and no slower than the default 0.02 per beat;
+        # without it (0.002 after every beat) slower
+        assert lag[0] <= min(9, lag[2]) and lag[1] > lag[0], (seed, lag)
+
+
+def test_irregular_beat_interval_reaches_the_bar_filter():
+    """A beat whose interval is outside [1/1.5, 1.5] x the interval before it (a skipped or
+    inserted beat) is passed to the bar filter as irregular; bad settings raise."""
+    bt = BeatTracker(22050, meter=3, bar_realign=0.001, bar_realign_irregular=0.3)
+    flags = []
+    advance = bt._bar.advance
+    bt._bar.advance = lambda irregular=False: (flags.append(irregular), advance(irregular))
+    best = int(np.argmax(bt._fwd))
+    for frame in (200, 250, 300, 400, 450, 500, 530, 580):
+        bt._emit(frame, best)
+    assert flags == [False, False, True, True, False, True, True]
+    for bad in (-0.1, 1.5, float("nan")):
+        with pytest.raises(ParameterError):
+            BeatTracker(22050, bar_realign=bad)
+        with pytest.raises(ParameterError):
+            BeatTracker(22050, bar_realign_irregular=bad)
 
 
 def test_beat_not_skipped_when_the_followed_state_hops_past_phase_zero():
