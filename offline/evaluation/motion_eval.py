@@ -40,11 +40,13 @@ def evaluate_motion(
     ground: bool = True,
     segment_s: float = 5.0,
     progress: Callable[[str], None] | None = None,
+    grounding: Any = None,
 ) -> dict[str, Any]:
     """The motion report of :func:`~.dance_metrics.motion_report` over all held-out pieces,
     with ``per_piece`` metrics (real and generated) and the settings. ``synthesize`` is
     :func:`learn2dance.offline.synthesis.synth.synthesize_motion` (passed in: evaluation and
-    synthesis are sibling layers)."""
+    synthesis are sibling layers). ``grounding``: the generated motion's
+    ``GroundingSettings`` (default: the product's, ``generated_settings()``)."""
     from learn2dance.offline.training.figure_models import train_figure_models
     from learn2dance.realtime.motion.figure_models import (
         DEFAULT_BEAT_ACCENT,
@@ -58,6 +60,7 @@ def evaluate_motion(
     )
 
     say = progress or (lambda _s: None)
+    settings = generated_settings() if grounding is None else grounding
     pieces = [p for p in corpus.pieces if p.has_motion and (p.has_audio or p.beats is not None)]
     labels = sorted({u for p in pieces for u in p.bar_unit_labels()})
     real: list[DanceClip] = []
@@ -84,7 +87,7 @@ def evaluate_motion(
                 accent=DEFAULT_BEAT_ACCENT, smooth=DEFAULT_DEVIATION_SMOOTH,
             )  # fmt: skip
             if ground and can_ground(fm.skeleton):
-                root, ang = ground_motion(fm.skeleton, root, ang, m.fps, generated_settings())
+                root, ang = ground_motion(fm.skeleton, root, ang, m.fps, settings)
             pr, _ = forward_kinematics(m.skeleton, m.root_pos, m.angles)
             pg, _ = forward_kinematics(fm.skeleton, root, ang)
             real.append(DanceClip(pr, m.fps, m.skeleton, beats, p.id, m.start_s))

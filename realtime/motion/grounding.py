@@ -100,7 +100,7 @@ def generated_settings() -> GroundingSettings:
 
 #: :func:`generated_settings`' ``root_follow``, ``follow_leak_s`` and ``follow_s``
 GENERATED_ROOT_FOLLOW = 0.6
-GENERATED_LEAK_S = 10.0
+GENERATED_LEAK_S = 0.7
 GENERATED_FOLLOW_S = 0.8
 #: :func:`generated_settings`' ``contact_mps``, ``release_s`` and ``settle_s``
 GENERATED_CONTACT_MPS = 0.65

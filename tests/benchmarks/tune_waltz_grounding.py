@@ -24,6 +24,17 @@ held-out benchmark sees it. ``--seeds 0,1,2``: each variant is danced with each
 kept in the record's details). ``--mean-path``: DEV_MODEL's figure models without their
 ``root_dev`` arrays (a copy in ``--out``): every bar of a figure travels the unit's mean
 path, the generation before each bar drew its own travel (the same draws otherwise).
+``--folds 3``: cross-validation instead of the one dev split: every non-test piece is a
+dev piece, danced by the model of its fold (every 3rd non-test piece; trained on the
+corpus without the test pieces and the fold's, in ``--out/fold{i}``; DEV_MODEL is not
+used). Thirteen dev songs instead of five: the figures the decoder picks, and with them
+how far the dancer travels, vary less with the split.
+``--true-figures``: ``l2d eval --motion`` instead of ``synth``: 3-fold CV over the
+non-test pieces (a corpus without the test pieces in ``--out/nontest``), each held-out
+piece danced with its own labelled bars and figures, so the figure models and the
+grounding are measured without the decoder's choice of figures; the variant's keys are
+:func:`~learn2dance.realtime.motion.grounding.generated_settings` fields (MODEL is not
+used).
 """
 
 from __future__ import annotations
@@ -44,7 +55,13 @@ def _parse_variant(text: str) -> tuple[str, dict]:
     kw: dict = {}
     for item in filter(None, body.split(",")):
         k, _, v = item.partition(":")
-        kw[k] = v.lower() == "true" if v.lower() in ("true", "false") else float(v)
+        if v.lower() in ("true", "false"):
+            kw[k] = v.lower() == "true"
+        else:
+            try:
+                kw[k] = float(v)
+            except ValueError:  # a word: synth's mode
+                kw[k] = v
     return name, kw
 
 
@@ -54,6 +71,51 @@ def dev_split(corpus) -> tuple[list, list]:  # noqa: ANN001
     test = {p.id for p in usable[::4]}
     rest = [p for p in usable if p.id not in test]
     return rest[::3], rest
+
+
+def fold_models(corpus_dir: Path, corpus, rest: list, folds: int, out: Path) -> list:  # noqa: ANN001
+    """``--folds K``: the non-test pieces in ``K`` folds (every K-th), one model per fold
+    trained (``l2d train``, cached in ``out / "fold{i}"``) on the corpus without the test
+    pieces and the fold's; returns ``[(model dir, the fold's pieces, its cache dir)]``."""
+    from tests.benchmarks.eval_waltz_motion import _run, _write_subset
+
+    usable = sorted((p for p in corpus.pieces if p.has_motion and p.has_audio), key=lambda p: p.id)
+    test = {p.id for p in usable[::4]}
+    plan = []
+    for i in range(folds):
+        held = rest[i::folds]
+        gone = test | {p.id for p in held}
+        work = out / f"fold{i}"
+        model = work / "model"
+        if not (model / "model.json").is_file():
+            _write_subset(
+                corpus_dir, work / "train_corpus", [p.id for p in corpus.pieces if p.id not in gone]
+            )
+            _run(["train", str(work / "train_corpus"), "-o", str(model)])
+        plan.append((model, held, work))
+    return plan
+
+
+def true_figure_report(corpus_dir: Path, corpus, settings: dict, seed: int, out: Path) -> dict:  # noqa: ANN001
+    """``--true-figures``: ``evaluate_motion`` (3 folds) on the non-test pieces with the
+    generated motion grounded by ``generated_settings()`` changed by ``settings``."""
+    import dataclasses
+
+    from learn2dance.offline.corpus.format import load_corpus
+    from learn2dance.offline.evaluation.motion_eval import evaluate_motion
+    from learn2dance.offline.synthesis.synth import synthesize_motion
+    from learn2dance.realtime.motion.grounding import generated_settings
+    from tests.benchmarks.eval_waltz_motion import _write_subset
+
+    usable = sorted((p for p in corpus.pieces if p.has_motion and p.has_audio), key=lambda p: p.id)
+    test = {p.id for p in usable[::4]}
+    sub = out / "nontest"
+    if not (sub / "corpus.json").is_file():
+        _write_subset(corpus_dir, sub, [p.id for p in corpus.pieces if p.id not in test])
+    cfg = dataclasses.replace(generated_settings(), **settings)
+    rep = evaluate_motion(load_corpus(sub), synthesize_motion, folds=3, seed=seed, grounding=cfg)
+    rep["fid_k_dimensions"] = []
+    return rep
 
 
 def _clip(skel, root, ang, fps, piece, start_s):  # noqa: ANN001, ANN202
@@ -102,7 +164,7 @@ def mean_path_model(model: Path, out: Path) -> Path:
 #: applied to both sets, or prefixed ``gen_`` (``gen_root_follow``) to the generated motion
 #: only; ``ground`` (False: no grounding at all) and ``post_sigma_s`` (a zero-phase
 #: Gaussian smoothing of the generated angles and root, seconds, before grounding))
-GEN_KEYS = ("accent", "smooth", "variation", "envelope")
+GEN_KEYS = ("accent", "smooth", "variation", "envelope", "mode")
 
 
 def _generated(model: Path, dev: list, out: Path, gen_kw: dict | None = None) -> dict:
@@ -113,7 +175,9 @@ def _generated(model: Path, dev: list, out: Path, gen_kw: dict | None = None) ->
     gen = {}
     gen_kw = gen_kw or {}
     # no dot in the stem: with_suffix(".bvh") would cut "variation0.7" to "variation0"
-    tag = "".join(f"_{k}{v:g}" for k, v in sorted(gen_kw.items())).replace(".", "p")
+    tag = "".join(
+        f"_{k}{v}" if isinstance(v, str) else f"_{k}{v:g}" for k, v in sorted(gen_kw.items())
+    ).replace(".", "p")
     for p in dev:
         stem = out / f"synth_raw_{p.id}{tag}"
         if not stem.with_suffix(".bvh").is_file():
@@ -226,6 +290,18 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--mean-path", action="store_true", help="the model without root_dev (mean paths)"
     )
+    ap.add_argument(
+        "--true-figures",
+        action="store_true",
+        help="l2d eval --motion (labelled bars and figures, 3 folds) on the non-test pieces",
+    )
+    ap.add_argument(
+        "--folds",
+        type=int,
+        default=0,
+        help="K >= 2: every non-test piece is a dev piece, danced by a model trained without "
+        "its fold (MODEL is then ignored; the fold models are trained in --out)",
+    )
     a = ap.parse_args(argv)
     seeds = [int(x) for x in a.seeds.split(",")]
 
@@ -235,17 +311,31 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     corpus = load_corpus(a.raw_corpus)
-    model = mean_path_model(Path(a.model), out) if a.mean_path else Path(a.model)
     dev, rest = dev_split(corpus)
-    print(f"dev pieces {[p.id for p in dev]}; real pool {len(rest)} pieces", file=sys.stderr)
+    if a.folds >= 2:
+        plan = fold_models(Path(a.raw_corpus), corpus, rest, a.folds, out)
+        dev = rest
+    else:
+        plan = [(Path(a.model), dev, out)]
+    if a.mean_path:
+        plan = [(mean_path_model(m, w), held, w) for m, held, w in plan]
+    if a.true_figures:
+        print("dev: 3-fold CV over the non-test pieces, labelled bars and figures", file=sys.stderr)
+    else:
+        print(f"dev pieces {[p.id for p in dev]}; real pool {len(rest)} pieces", file=sys.stderr)
     reports = {}
     for text in a.variant or ["default="]:
         name, kw = _parse_variant(text)
         gen_kw = {k: kw.pop(k) for k in GEN_KEYS if k in kw}
         reps = []
         for seed in seeds:  # seed 0 is synth's default: no tag, the cache of a plain run
+            if a.true_figures:
+                reps.append(true_figure_report(Path(a.raw_corpus), corpus, kw, seed, out))
+                continue
             gk = {**gen_kw, "seed": seed} if seed else gen_kw
-            gen = _generated(model, dev, out, gk)
+            gen = {}
+            for model, held, work in plan:
+                gen.update(_generated(model, held, work, gk))
             reps.append(score(kw, corpus, gen, dev, rest, a.segment, a.real_as_imported))
         rep = _mean_report(reps)
         reports[name] = {"settings": kw, "seeds": seeds, **rep}

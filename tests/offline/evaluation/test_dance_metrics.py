@@ -184,6 +184,25 @@ def test_evaluate_motion_cross_validates_grounded_generation(demo_corpus_dir):
     assert "| FID_k |" in table and "| BAS (Bailando) |" in table
 
 
+def test_evaluate_motion_grounds_with_the_settings_it_is_given(demo_corpus_dir):
+    import dataclasses
+
+    from learn2dance.offline.evaluation.motion_eval import evaluate_motion
+    from learn2dance.offline.synthesis.synth import synthesize_motion
+    from learn2dance.realtime.motion.grounding import generated_settings
+
+    sub = load_corpus(demo_corpus_dir).subset(
+        [p.id for p in load_corpus(demo_corpus_dir).pieces[:4]]
+    )
+    base = evaluate_motion(sub, synthesize_motion, folds=2, seed=0)
+    same = evaluate_motion(sub, synthesize_motion, folds=2, seed=0, grounding=generated_settings())
+    loose = dataclasses.replace(generated_settings(), lock_feet=False, root_follow=0.0)
+    other = evaluate_motion(sub, synthesize_motion, folds=2, seed=0, grounding=loose)
+    assert same["distribution"]["fid_k"] == base["distribution"]["fid_k"]
+    # no locks and no root follow: the planted feet slide with the generated legs
+    assert other["generated"]["foot_skating"] > base["generated"]["foot_skating"] + 0.05
+
+
 def test_eval_motion_refuses_a_model(tmp_path, capsys):
     from learn2dance.realtime.cli.main import main
 
