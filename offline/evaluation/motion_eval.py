@@ -11,13 +11,16 @@ Div against the real set, and the real-vs-real floor.
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from learn2dance.offline.corpus.format import Corpus
 from learn2dance.offline.evaluation.dance_metrics import DanceClip, clip_metrics, motion_report
 from learn2dance.realtime.motion.kinematics import forward_kinematics
+
+if TYPE_CHECKING:
+    from learn2dance.realtime.motion.grounding import GroundingSettings
 
 
 def piece_beats(piece: Any) -> np.ndarray:
@@ -40,7 +43,7 @@ def evaluate_motion(
     ground: bool = True,
     segment_s: float = 5.0,
     progress: Callable[[str], None] | None = None,
-    grounding: Any = None,
+    grounding: GroundingSettings | None = None,
 ) -> dict[str, Any]:
     """The motion report of :func:`~.dance_metrics.motion_report` over all held-out pieces,
     with ``per_piece`` metrics (real and generated) and the settings. ``synthesize`` is

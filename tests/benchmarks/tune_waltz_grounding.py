@@ -65,11 +65,19 @@ def _parse_variant(text: str) -> tuple[str, dict]:
     return name, kw
 
 
+def test_ids(corpus) -> set[str]:  # noqa: ANN001
+    """The held-out test pieces of ``eval_waltz_motion`` (every 4th with music and motion)."""
+    usable = sorted((p for p in corpus.pieces if p.has_motion and p.has_audio), key=lambda p: p.id)
+    return {p.id for p in usable[::4]}
+
+
 def dev_split(corpus) -> tuple[list, list]:  # noqa: ANN001
     """(dev pieces, all non-test pieces with music and motion), as ``eval_waltz_motion --dev``."""
-    usable = sorted((p for p in corpus.pieces if p.has_motion and p.has_audio), key=lambda p: p.id)
-    test = {p.id for p in usable[::4]}
-    rest = [p for p in usable if p.id not in test]
+    test = test_ids(corpus)
+    rest = sorted(
+        (p for p in corpus.pieces if p.has_motion and p.has_audio and p.id not in test),
+        key=lambda p: p.id,
+    )
     return rest[::3], rest
 
 
@@ -79,8 +87,7 @@ def fold_models(corpus_dir: Path, corpus, rest: list, folds: int, out: Path) -> 
     pieces and the fold's; returns ``[(model dir, the fold's pieces, its cache dir)]``."""
     from tests.benchmarks.eval_waltz_motion import _run, _write_subset
 
-    usable = sorted((p for p in corpus.pieces if p.has_motion and p.has_audio), key=lambda p: p.id)
-    test = {p.id for p in usable[::4]}
+    test = test_ids(corpus)
     plan = []
     for i in range(folds):
         held = rest[i::folds]
@@ -96,25 +103,31 @@ def fold_models(corpus_dir: Path, corpus, rest: list, folds: int, out: Path) -> 
     return plan
 
 
-def true_figure_report(corpus_dir: Path, corpus, settings: dict, seed: int, out: Path) -> dict:  # noqa: ANN001
-    """``--true-figures``: ``evaluate_motion`` (3 folds) on the non-test pieces with the
-    generated motion grounded by ``generated_settings()`` changed by ``settings``."""
-    import dataclasses
-
+def nontest_corpus(corpus_dir: Path, corpus, out: Path):  # noqa: ANN001, ANN201
+    """``--true-figures``: the corpus without the test pieces (written once to
+    ``out / "nontest"``), loaded."""
     from learn2dance.offline.corpus.format import load_corpus
-    from learn2dance.offline.evaluation.motion_eval import evaluate_motion
-    from learn2dance.offline.synthesis.synth import synthesize_motion
-    from learn2dance.realtime.motion.grounding import generated_settings
     from tests.benchmarks.eval_waltz_motion import _write_subset
 
-    usable = sorted((p for p in corpus.pieces if p.has_motion and p.has_audio), key=lambda p: p.id)
-    test = {p.id for p in usable[::4]}
+    test = test_ids(corpus)
     sub = out / "nontest"
     if not (sub / "corpus.json").is_file():
         _write_subset(corpus_dir, sub, [p.id for p in corpus.pieces if p.id not in test])
+    return load_corpus(sub)
+
+
+def true_figure_report(nontest, settings: dict, seed: int) -> dict:  # noqa: ANN001
+    """``--true-figures``: ``evaluate_motion`` (3 folds) on the non-test corpus with the
+    generated motion grounded by ``generated_settings()`` changed by ``settings``."""
+    import dataclasses
+
+    from learn2dance.offline.evaluation.motion_eval import evaluate_motion
+    from learn2dance.offline.synthesis.synth import synthesize_motion
+    from learn2dance.realtime.motion.grounding import generated_settings
+
     cfg = dataclasses.replace(generated_settings(), **settings)
-    rep = evaluate_motion(load_corpus(sub), synthesize_motion, folds=3, seed=seed, grounding=cfg)
-    rep["fid_k_dimensions"] = []
+    rep = evaluate_motion(nontest, synthesize_motion, folds=3, seed=seed, grounding=cfg)
+    rep["fid_k_dimensions"] = []  # evaluate_motion keeps no clips to compare per dimension
     return rep
 
 
@@ -320,6 +333,7 @@ def main(argv: list[str] | None = None) -> int:
     if a.mean_path:
         plan = [(mean_path_model(m, w), held, w) for m, held, w in plan]
     if a.true_figures:
+        nontest = nontest_corpus(Path(a.raw_corpus), corpus, out)
         print("dev: 3-fold CV over the non-test pieces, labelled bars and figures", file=sys.stderr)
     else:
         print(f"dev pieces {[p.id for p in dev]}; real pool {len(rest)} pieces", file=sys.stderr)
@@ -330,7 +344,7 @@ def main(argv: list[str] | None = None) -> int:
         reps = []
         for seed in seeds:  # seed 0 is synth's default: no tag, the cache of a plain run
             if a.true_figures:
-                reps.append(true_figure_report(Path(a.raw_corpus), corpus, kw, seed, out))
+                reps.append(true_figure_report(nontest, kw, seed))
                 continue
             gk = {**gen_kw, "seed": seed} if seed else gen_kw
             gen = {}
