@@ -284,7 +284,7 @@ def _record(path: str, reports: dict, argv: list[str] | None) -> None:
     write(path, "tests.benchmarks.tune_waltz_grounding", title, figs, reports, argv)
 
 
-def main(argv: list[str] | None = None) -> int:
+def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
@@ -315,7 +315,11 @@ def main(argv: list[str] | None = None) -> int:
         help="K >= 2: every non-test piece is a dev piece, danced by a model trained without "
         "its fold (MODEL is then ignored; the fold models are trained in --out)",
     )
-    a = ap.parse_args(argv)
+    return ap.parse_args(argv)
+
+
+def main(argv: list[str] | None = None) -> int:
+    a = parse_args(argv)
     seeds = [int(x) for x in a.seeds.split(",")]
 
     from learn2dance.offline.corpus.format import load_corpus
