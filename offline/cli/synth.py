@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
+from learn2dance.realtime.choreography.online_decoder import DEFAULT_MODE
 from learn2dance.realtime.cli.args import (
     SEED_MAX,
     add_command,
@@ -53,10 +54,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--mode",
         choices=list(MODES),
-        default="best",
+        default=DEFAULT_MODE,
         help="figure decoder: best = single best path (paper eq. 12-16), likely = sampled "
-        "likely paths, exchangeable = with the exchangeable-figures model, acoustic = "
-        "music models only, figure = transition model only (default: best)",
+        "likely paths (eq. 17-19), exchangeable = with the exchangeable-figures model, "
+        f"acoustic = music models only, figure = transition model only (default: {DEFAULT_MODE})",
     )
     p.add_argument("--bars", metavar="FILE", help="bar times as JSON instead of tracking")
     p.add_argument(

@@ -25,6 +25,10 @@ paper's way:
 With ``delay_bars = L`` the engine runs in broadcast mode (``l2d live --delay-bars L``):
 each figure is committed having heard its bar and ``L - 1`` more, and the emitted stream
 is the delayed one, stamped in the time of the (delayed) audio, as receivers get it.
+
+The engine decodes the single best path here (``mode="best"``, not the show's default
+likely path): its APS is the online counterpart of the offline single best path, the
+paper's reference scenario, so the two are compared like for like.
 """
 
 from __future__ import annotations
@@ -181,12 +185,13 @@ def run_live(
     delay_bars: int = 0,
     seed: int = 0,
     block_size: int = 512,
+    mode: str = "best",
 ) -> tuple[list[EmittedBar], dict[str, Any]]:
-    """Run the live engine on ``samples`` (mono, at the model's rate) as fast as it goes;
-    returns the emitted bars and the engine's stats."""
+    """Run the live engine on ``samples`` (mono, at the model's rate) as fast as it goes,
+    decoding the ``mode`` path; returns the emitted bars and the engine's stats."""
     sink = BarCollector()
     gen = StillPose() if model.figure_models is None else None
-    cfg = EngineConfig(seed=seed, delay_bars=delay_bars)
+    cfg = EngineConfig(mode=mode, seed=seed, delay_bars=delay_bars)
     eng = Engine(model, [sink], cfg, generator=gen, block_size=block_size)
     sr = int(model.sample_rate)
     st = eng.run(ArraySource(samples, sr, block_size=block_size, speed=0))

@@ -30,6 +30,7 @@ import numpy as np
 
 from learn2dance.realtime.beats.offline import track_offline
 from learn2dance.realtime.beats.tracker import downbeats_to_bars, tempo_prior_kwargs
+from learn2dance.realtime.choreography.online_decoder import DEFAULT_MODE
 from learn2dance.realtime.errors import CorpusError, ModelError, ParameterError
 from learn2dance.realtime.motion.figure_models import (
     DEFAULT_BEAT_ACCENT,
@@ -241,7 +242,7 @@ def synth(
     audio: str | Path,
     out: str | Path,
     *,
-    mode: str = "best",
+    mode: str = DEFAULT_MODE,
     bars_file: str | Path | None = None,
     seed: int = 0,
     fps: float = 30.0,

@@ -31,6 +31,8 @@ import numpy as np
 from learn2dance.realtime.errors import ParameterError
 
 NEG_INF = -np.inf
+#: log-emission offset (nats) of a figure not danced in the bar's meter (multi-meter models)
+METER_PENALTY = 1e6
 
 DECODERS = ("single_best", "likely", "exchangeable", "acoustic_only", "figure_only")
 
@@ -81,8 +83,10 @@ def likely_step(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Likely-path recursion, eqs. (17)-(19): for each j, choose uniformly between the top
     two predecessors i1, i2. If only one predecessor is allowed (i2's score is -inf) i1 is
-    used, so forbidden transitions are never taken. Returns ``(phi, psi)`` like
-    :func:`viterbi_step`."""
+    used, so forbidden transitions are never taken; nor is i2 taken when it trails i1 by
+    half the :data:`METER_PENALTY` or more (its partial path danced a bar in the wrong
+    meter: not a likely one, and through it a figure of the right meter would score like
+    one of the wrong meter). Returns ``(phi, psi)`` like :func:`viterbi_step`."""
     cand = prev_phi[:, None] + log_A
     n = cand.shape[1]
     cols = np.arange(n)
@@ -95,7 +99,7 @@ def likely_step(
     i1 = np.where(swap, top2[1], top2[0])
     i2 = np.where(swap, top2[0], top2[1])
     pick2 = rng.random(n) < 0.5
-    ok2 = np.isfinite(cand[i2, cols])
+    ok2 = cand[i2, cols] > cand[i1, cols] - 0.5 * METER_PENALTY  # False for -inf
     psi = np.where(pick2 & ok2, i2, i1)
     phi = cand[psi, cols] + log_b
     return phi, psi

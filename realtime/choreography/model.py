@@ -39,8 +39,7 @@ import numpy as np
 
 from learn2dance.realtime.beats.tracker import tempo_prior_kwargs
 from learn2dance.realtime.choreography.cscc import FeatureSettings, bar_cscc
-from learn2dance.realtime.choreography.decoding import decode, restrict
-from learn2dance.realtime.choreography.online_decoder import METER_PENALTY
+from learn2dance.realtime.choreography.decoding import METER_PENALTY, decode, restrict
 from learn2dance.realtime.choreography.scoring import ARRAY_NAMES, MeasureScorer
 from learn2dance.realtime.errors import ModelError, ParameterError
 from learn2dance.realtime.modeldir import load_model_dir

@@ -100,10 +100,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from learn2dance.realtime.choreography.decoding import likely_step, viterbi_step
+from learn2dance.realtime.choreography.decoding import METER_PENALTY, likely_step, viterbi_step
 from learn2dance.realtime.errors import ParameterError
 
 __all__ = [
+    "DEFAULT_MODE",
     "Commit",
     "OnlineDecoder",
     "constrained_best",
@@ -113,10 +114,13 @@ __all__ = [
 ]
 
 MODES = ("best", "likely", "exchangeable")
+#: the decoder path of ``l2d synth``, ``l2d live`` and ``l2d demo`` when none is named: the
+#: likely path (paper eq. 17-19; its listeners preferred it to the single best, Table II),
+#: whose figures move like the dancers' on the Waltz dev songs where the single best
+#: path repeats a few far-travelling figures (docs/motion-quality.md, step 9)
+DEFAULT_MODE = "likely"
 _MODE_ALIASES = {"single_best": "best", "single": "best", "exch": "exchangeable"}
 NEG_INF = -np.inf
-#: log-emission offset (nats) of a figure not danced in the bar's meter (multi-meter models)
-METER_PENALTY = 1e6
 #: the largest fixed lag of the smoothed stream (bars; ``--lag``, ``/l2d/lag``)
 MAX_LAG_BARS = 64
 
@@ -329,6 +333,7 @@ class OnlineDecoder:
             "restart": 0,
             "refused": 0,
             "dead_end": 0,
+            "meter_restart": 0,
             "anticipated": 0,
             "risk": 0,
         }
@@ -595,8 +600,11 @@ class OnlineDecoder:
         ``meter_mask`` (N,) bool, optional: the figures danced in bar ``t``'s meter
         (multi-meter models). When bar ``t`` is unheard its anticipated emission and the
         least-expected-penalty choice keep to them (if the transition model allows any);
-        a heard bar's emission already carries the meter (the engine penalises it). A
-        forced figure is not restricted."""
+        a heard bar's emission already carries the meter (the engine penalises it). When
+        no successor of bar ``t - 1``'s figure is danced in that meter (the music changed
+        meter, or the last figure was chosen before the meter was known), bar ``t``
+        starts afresh from the start distribution, as after a dead end. A forced figure
+        is not restricted."""
         if t in self.committed and self.last_commit is not None and self.last_commit.bar == t:
             return self.last_commit
         if t in self.committed:
@@ -606,6 +614,9 @@ class OnlineDecoder:
         pref = allowed
         if meter_mask is not None:
             meter_mask = np.asarray(meter_mask, bool)
+            if not fresh and meter_mask.any() and not (allowed & meter_mask).any():
+                self.counts["meter_restart"] += 1  # stuck in another meter: restart from pi
+                prev, fresh, allowed = None, True, np.isfinite(self.log_start)
             if (allowed & meter_mask).any():
                 pref = allowed & meter_mask
 
@@ -642,7 +653,7 @@ class OnlineDecoder:
             anticipated = True
             self.counts["anticipated"] += 1
         state, how = self._lattice_choice(
-            t, end, (prev, fresh, allowed), phi, extra_psi, extra_phi, logbs
+            t, end, (prev, fresh, pref), phi, extra_psi, extra_phi, logbs
         )
         if self.mode == "exchangeable":
             state = exchange_draw(state, self._lb_of(t, logbs), self.groups, pref, self.rng)
@@ -712,20 +723,22 @@ class OnlineDecoder:
     ) -> tuple[int, str]:
         """(figure, how) of bar ``t`` from the lattice through bar ``end``: the best path's,
         or, when that path does not follow the committed figure of bar t - 1 (or is not
-        allowed), the best allowed one ("constrained")."""
+        allowed, or not in the preferred set: the allowed figures of the bar's meter), the
+        best allowed one ("constrained"). ``successors``: (figure of bar t - 1, fresh,
+        the preferred figures)."""
         prev, fresh, allowed = successors
         first = t if fresh else t - 1
         first = max(first, self._base)
         path = self._backtrack(end, first, phi=phi, extra_psi=extra_psi)
         state = int(path[t - first])
-        if not fresh and (path[0] != prev or not self.allowed[prev, state]):
+        if not fresh and (path[0] != prev or not allowed[state]):
             seq = [self._lb_of(b, logbs) for b in range(t, end + 1)]
             if self.recover_rule == "filter":
                 phi_t = extra_phi[t] if t in extra_phi else self._phis[t]
                 beta = np.zeros(self.n)
                 for b in range(end, t, -1):
                     beta = np.max(self.log_trans + (self._lb_of(b, logbs) + beta)[None, :], axis=1)
-                sc = np.where(self.allowed[prev], phi_t + beta, -np.inf)
+                sc = np.where(allowed, phi_t + beta, -np.inf)
                 return int(np.argmax(sc)), "constrained"
             return int(
                 constrained_best(prev, self.log_start, self.log_trans, seq)[0]

@@ -44,6 +44,7 @@ import sys
 import time
 from pathlib import Path
 
+from learn2dance.realtime.choreography.online_decoder import DEFAULT_MODE
 from learn2dance.realtime.cli.args import add_command, seed_type
 from learn2dance.realtime.cli.demo_assets import (
     TRACK_SEED_OFFSET,
@@ -110,7 +111,7 @@ def demo_rerun_options(args: argparse.Namespace) -> list[str]:
         opts += ["--pieces", str(args.pieces)]
     if getattr(args, "seconds", None) is not None:
         opts += ["--seconds", f"{args.seconds:g}"]
-    if getattr(args, "mode", "best") != "best":
+    if getattr(args, "mode", DEFAULT_MODE) != DEFAULT_MODE:
         opts += ["--mode", str(args.mode)]
     if getattr(args, "no_osc", False):
         opts.append("--no-osc")
@@ -206,9 +207,9 @@ def _add_show_options(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--mode",
-        default="best",
+        default=DEFAULT_MODE,
         choices=["best", "likely", "exchangeable"],
-        help="online decoder path (paper Sec. III-B) (default: best)",
+        help=f"online decoder path (paper Sec. III-B) (default: {DEFAULT_MODE})",
     )
     p.add_argument(
         "--lookahead",

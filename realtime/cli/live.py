@@ -10,6 +10,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from learn2dance.realtime.choreography.online_decoder import DEFAULT_MODE
 from learn2dance.realtime.cli.args import add_command, finite_float, int_range, seed_type
 from learn2dance.realtime.cli.clock_setup import (
     add_clock_options,
@@ -186,10 +187,10 @@ def _add_decoder_options(p: argparse.ArgumentParser) -> None:
     ``--seed``: how beats are tracked and figures decided."""
     p.add_argument(
         "--mode",
-        default="best",
+        default=DEFAULT_MODE,
         choices=["best", "likely", "exchangeable"],
         help="decoder: single best path, likely path (top-2 random predecessor) or "
-        "exchangeable path (paper Sec. III-B) (default: best)",
+        f"exchangeable path (paper Sec. III-B) (default: {DEFAULT_MODE})",
     )
     p.add_argument(
         "--lag",

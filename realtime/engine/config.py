@@ -6,7 +6,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from learn2dance.realtime.beats.factory import DEFAULT_ACTIVATION
-from learn2dance.realtime.choreography.online_decoder import MAX_LAG_BARS, normalise_mode
+from learn2dance.realtime.choreography.online_decoder import (
+    DEFAULT_MODE,
+    MAX_LAG_BARS,
+    normalise_mode,
+)
 from learn2dance.realtime.errors import ParameterError
 from learn2dance.realtime.motion.figure_models import DEFAULT_BEAT_ACCENT, check_beat_accent
 
@@ -15,7 +19,7 @@ from learn2dance.realtime.motion.figure_models import DEFAULT_BEAT_ACCENT, check
 class EngineConfig:
     """Engine settings (``l2d live`` options). Times in seconds of audio."""
 
-    mode: str = "best"  #: best | likely | exchangeable
+    mode: str = DEFAULT_MODE  #: best | likely | exchangeable
     lag: int = 0  #: bars of delay of the smoothed label stream
     lookahead: int = 0  #: replay only: bars of evidence after the committed bar
     #: broadcast mode (``--delay-bars L``): each figure is committed having heard its bar

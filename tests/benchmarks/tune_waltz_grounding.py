@@ -40,6 +40,7 @@ used).
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import sys
 import time
@@ -177,7 +178,7 @@ def mean_path_model(model: Path, out: Path) -> Path:
 #: applied to both sets, or prefixed ``gen_`` (``gen_root_follow``) to the generated motion
 #: only; ``ground`` (False: no grounding at all) and ``post_sigma_s`` (a zero-phase
 #: Gaussian smoothing of the generated angles and root, seconds, before grounding))
-GEN_KEYS = ("accent", "smooth", "variation", "envelope", "mode")
+GEN_KEYS = ("accent", "smooth", "variation", "envelope", "mode", "bars")
 
 
 def _generated(model: Path, dev: list, out: Path, gen_kw: dict | None = None) -> dict:
@@ -191,10 +192,14 @@ def _generated(model: Path, dev: list, out: Path, gen_kw: dict | None = None) ->
     tag = "".join(
         f"_{k}{v}" if isinstance(v, str) else f"_{k}{v:g}" for k, v in sorted(gen_kw.items())
     ).replace(".", "p")
+    kw = {k: v for k, v in gen_kw.items() if k != "bars"}
     for p in dev:
         stem = out / f"synth_raw_{p.id}{tag}"
         if not stem.with_suffix(".bvh").is_file():
-            synth(model, p.audio_file, stem, ground=False, **gen_kw)
+            if gen_kw.get("bars") == "labelled":  # the piece's own bars, not tracked ones
+                kw["bars_file"] = out / f"bars_{p.id}.json"
+                kw["bars_file"].write_text(json.dumps({"bars": list(map(float, p.bar_times))}))
+            synth(model, p.audio_file, stem, ground=False, **kw)
         m = read_bvh(stem.with_suffix(".bvh"), units="cm")
         gen[p.id] = (m.skeleton, m.root_pos, m.angles, 1.0 / m.frame_time)
     return gen

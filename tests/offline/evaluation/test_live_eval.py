@@ -135,7 +135,7 @@ def test_real_engine_stream_scored_against_its_own_and_shifted_labels(tmp_path):
     sink = RecordingSink()
     from learn2dance.realtime.audio.sources import ArraySource
 
-    eng = Engine(model, [sink], EngineConfig(), generator=FakeGenerator())
+    eng = Engine(model, [sink], EngineConfig(mode="best"), generator=FakeGenerator())
     eng.run(ArraySource(np.asarray(tr.y, np.float32), sr, speed=0))
     emitted = [(b.t, b.label) for b in sink.bars]
     # label each true bar with the emitted bar starting nearest to it

@@ -220,3 +220,15 @@ def test_restrict_keeps_decoding_inside_the_allowed_set():
     only = np.array([False, True, False, False])  # state 1 cannot follow itself
     out = dec.restrict(log_b, log_a, log_s, only)
     assert out[0] is log_b
+
+
+def test_likely_never_follows_a_partial_path_of_the_wrong_meter():
+    # figure 0 is danced in the bar's meter, 1 and 2 are not (METER_PENALTY on their
+    # emissions, as multi-meter models score a bar): the second-best predecessor of every
+    # figure runs through a wrong-meter bar, so the likely path keeps to figure 0
+    pen = dec.METER_PENALTY
+    log_b = np.tile([0.0, -pen, -pen], (8, 1))
+    log_a = np.zeros((3, 3))
+    log_s = np.log(np.ones(3) / 3)
+    for seed in range(20):
+        assert dec.likely(log_b, log_a, log_s, seed).tolist() == [0] * 8

@@ -308,3 +308,25 @@ def test_fast_median_is_numpys_median() -> None:
     for n in (1, 2, 3, 8, 63, 64):
         x = rng.normal(0, 100, n)
         assert _median(x.tolist()) == float(np.median(x))  # the same value, bit for bit
+
+
+@pytest.mark.parametrize("mode", ["best", "likely", "exchangeable"])
+def test_a_figure_without_successors_in_the_bars_meter_restarts(mode):
+    # figures 0, 1 are danced in 4/4, 2, 3 in 3/4; a 4/4 figure is only followed by 4/4
+    # figures. When the music turns 3/4 the decoder restarts from the start distribution
+    # instead of dancing 4/4 figures on: every 3/4 bar gets a 3/4 figure
+    with np.errstate(divide="ignore"):
+        logA = np.log(
+            np.array([[0.5, 0.5, 0, 0], [0.5, 0.5, 0, 0], [0, 0, 0.5, 0.5], [0, 0, 0.5, 0.5]])
+        )
+    pi = np.full(4, -np.log(4))
+    four, three = np.array([True, True, False, False]), np.array([False, False, True, True])
+    dec = OnlineDecoder(logA, pi, mode=mode, seed=1)
+    got = []
+    for t in range(8):
+        mask = four if t < 3 else three
+        c = dec.commit(t, meter_mask=mask)
+        dec.observe(t, np.where(mask, 0.0, -decoding.METER_PENALTY))
+        got.append((c.state, bool(mask[c.state])))
+    assert all(ok for _, ok in got), got
+    assert dec.counts["meter_restart"] == 1

@@ -9,6 +9,7 @@ import time
 
 import pytest
 
+from learn2dance.realtime.choreography.online_decoder import DEFAULT_MODE
 from learn2dance.realtime.cli.main import main
 
 pytestmark = pytest.mark.slow
@@ -305,7 +306,7 @@ def test_live_controlled_as_touchosc_and_touchdesigner_send(tiny):
     assert st["audio_seconds"] < 12.0  # /l2d/stop 1.0 ended it
     assert replies and replies[0].address == "/l2d/status"
     mode, clock, tempo, bar, figure, nxt = replies[0].params
-    assert mode == "best" and isinstance(tempo, float) and isinstance(bar, int)
+    assert mode == DEFAULT_MODE and isinstance(tempo, float) and isinstance(bar, int)
     # the lag grows one decoded bar at a time; the show went on
     assert st["decoder"]["lag_target"] == 5 and 0 <= st["decoder"]["lag"] <= 5
 

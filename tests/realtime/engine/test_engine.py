@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from learn2dance.realtime.audio.sources import ArraySource
+from learn2dance.realtime.choreography.online_decoder import DEFAULT_MODE
 from learn2dance.realtime.engine.engine import Engine, EngineConfig
 from learn2dance.realtime.errors import ParameterError
 from tests.support.fakes import (
@@ -615,7 +616,7 @@ def test_status_is_a_read_only_view_of_the_show():
     assert all(s.tempo_bpm == pytest.approx(120.0) and s.meter == 3 for s in mid)
     assert all(0.0 <= s.bar_phase < 1.0 for s in seen)
     assert [s.bar for s in seen] == sorted(s.bar for s in seen)
-    assert all(s.mode == "best" and not s.paused and not s.stopped for s in seen)
+    assert all(s.mode == DEFAULT_MODE and not s.paused and not s.stopped for s in seen)
     late = [s for s in seen if s.time_s > 10.0]
     assert late and all(not s.locked and s.hold for s in late)  # lock lost: hold bars
     assert late[-1].figure == eng.hold_label
