@@ -117,7 +117,7 @@ MODES = ("best", "likely", "exchangeable")
 #: the decoder path of ``l2d synth``, ``l2d live`` and ``l2d demo`` when none is named: the
 #: likely path (paper eq. 17-19; its listeners preferred it to the single best, Table II),
 #: whose figures move like the dancers' on the Waltz dev songs where the single best
-#: path repeats a few far-travelling figures (docs/motion-quality.md, step 9)
+#: path repeats a few far-travelling figures (docs/motion-quality.md, "the likely path by default")
 DEFAULT_MODE = "likely"
 _MODE_ALIASES = {"single_best": "best", "single": "best", "exch": "exchangeable"}
 NEG_INF = -np.inf

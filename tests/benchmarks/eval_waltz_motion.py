@@ -1,7 +1,8 @@
 """Grounding and motion quality on held-out Waltz songs, end to end through the commands.
 
     python -m tests.benchmarks.eval_waltz_motion CORPUS_DIR --out build/bench/waltz_motion
-        [--test-every 4] [--no-ground] [--json tests/benchmarks/results/eval_waltz_motion.json]
+        [--test-every 4] [--no-ground] [--mode best|likely|exchangeable]
+        [--json tests/benchmarks/results/eval_waltz_motion.json]
 
 CORPUS_DIR is an imported Waltz corpus (``l2d corpus ballroom ../shared/data/ballroom W
 --dance W``; with ``--no-ground`` the import should be ``--no-ground`` too: the state
@@ -101,6 +102,11 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--no-ground", action="store_true", help="synthesize with --no-ground")
     ap.add_argument("--segment", type=float, default=5.0, help="FID window (s), default 5")
     ap.add_argument(
+        "--mode",
+        choices=["best", "likely", "exchangeable"],
+        help="synthesize with --mode (default: l2d synth's own default, the likely path)",
+    )
+    ap.add_argument(
         "--dev",
         action="store_true",
         help="development split: drop the held-out pieces, hold out every 3rd of the rest "
@@ -137,13 +143,16 @@ def real_clips(usable: list) -> list:
     return clips
 
 
-def generated_clip(p: Any, model: Path, out: Path, span: tuple[float, float], no_ground: bool):
-    """``l2d synth`` of piece ``p``'s song (cached), read back with the independent BVH
-    reader, over the span of the real motion."""
+def generated_clip(
+    p: Any, model: Path, out: Path, span: tuple[float, float], no_ground: bool, mode: str | None
+):
+    """``l2d synth`` of piece ``p``'s song (cached in ``out``: one ``--out`` per mode and
+    grounding), read back with the independent BVH reader, over the span of the real
+    motion."""
     from learn2dance.offline.evaluation.dance_metrics import DanceClip
 
     stem = out / f"synth_{p.id}"
-    extra = ["--no-ground"] if no_ground else []
+    extra = (["--no-ground"] if no_ground else []) + (["--mode", mode] if mode else [])
     if not stem.with_suffix(".bvh").is_file():
         _run(["synth", str(model), str(p.audio_file), "-o", str(stem), *extra])
     pos, names, parents, offsets, fps = read_bvh_positions(stem.with_suffix(".bvh"))
@@ -191,7 +200,7 @@ def main(argv: list[str] | None = None) -> int:
     span = {c.piece: (c.start_s, c.start_s + (c.positions.shape[0] - 1) / c.fps) for c in real_all}
     gen = []
     for p in test:
-        clip, n = generated_clip(p, model, out, span[p.id], a.no_ground)
+        clip, n = generated_clip(p, model, out, span[p.id], a.no_ground, a.mode)
         gen.append(clip)
         print(f"  {p.id}: {n} frames read back ({time.time() - t0:.0f} s)", file=sys.stderr)
     real_test = [c for c in real_all if c.piece in test_ids]
@@ -274,7 +283,7 @@ def _record(a: argparse.Namespace, rep: dict, argv: list[str] | None) -> None:
     from tests.benchmarks.record import figure, write
 
     g, r, d, f = rep["generated"], rep["real"], rep["distribution"], rep["real_vs_real"]
-    tag = " (no grounding)" if a.no_ground else ""
+    tag = (" (no grounding)" if a.no_ground else "") + (f" (--mode {a.mode})" if a.mode else "")
     figs = [
         figure(
             f"lowest foot height median, generated{tag}",

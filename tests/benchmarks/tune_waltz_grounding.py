@@ -187,12 +187,15 @@ def _generated(model: Path, dev: list, out: Path, gen_kw: dict | None = None) ->
     from learn2dance.realtime.motion.bvh import read_bvh
 
     gen = {}
-    gen_kw = gen_kw or {}
+    # the single best path is cached without a mode tag (a variant without a mode key)
+    gen_kw = {k: v for k, v in (gen_kw or {}).items() if (k, v) != ("mode", "best")}
     # no dot in the stem: with_suffix(".bvh") would cut "variation0.7" to "variation0"
     tag = "".join(
         f"_{k}{v}" if isinstance(v, str) else f"_{k}{v:g}" for k, v in sorted(gen_kw.items())
     ).replace(".", "p")
-    kw = {k: v for k, v in gen_kw.items() if k != "bars"}
+    # a variant without a mode key is the single best path (the records' baseline, cached
+    # without a mode tag; synth's own default is DEFAULT_MODE)
+    kw = {"mode": "best", **{k: v for k, v in gen_kw.items() if k != "bars"}}
     for p in dev:
         stem = out / f"synth_raw_{p.id}{tag}"
         if not stem.with_suffix(".bvh").is_file():
