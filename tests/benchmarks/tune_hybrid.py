@@ -16,6 +16,7 @@ beat times).
 Usage::
 
     python -m tests.benchmarks.tune_hybrid --rendered SET [--weights NPZ ...] [--grid 0.5:1 1:1 0.75:1:0.02:0.02]
+        [--ballroom-train] [--own-evidence]
 
 With several ``--weights`` the classic tracker is recorded once and the grid is replayed
 with each network's evidence (one table per weights file).
@@ -93,21 +94,25 @@ def net_evidence(y: np.ndarray, sr: int, times, weights) -> np.ndarray:
     return np.array([dn.evidence(t) for t in times])
 
 
-def replay(it, rec: dict, net: np.ndarray, setting: tuple, given: bool):
+def replay(it, rec: dict, net: np.ndarray, setting: tuple, given: bool, own: bool = False):
     """(downbeat F or None, meter right, 3 vs 4 right) of the bar filter on the record
-    (``setting``: a :func:`_grid_entry`)."""
+    (``setting``: a :func:`_grid_entry`). ``own``: each beat's position is reported after
+    its own evidence (what waiting for it would give) instead of before."""
     w, a, eps, eps_irr = setting
     bar = T._BarFilter((it.meter,) if given else T._METERS, eps=eps, eps_irregular=eps_irr)
     b = np.asarray(rec["beats"])
     irr = irregular(b)
+    log = rec["log"]
     pos = []
     for k in range(len(b)):
-        if k > 0 and k - 1 < len(rec["log"]):
-            _, down, prev = rec["log"][k - 1]
+        if not own and 0 < k <= len(log):
+            _, down, prev = log[k - 1]
             bar.update(a * down + w * net[k - 1], a * prev)
             bar.position(same_beat=True)
         if k > 0:
             bar.advance(irr[k - 1])
+        if own and k < len(log):
+            bar.update(a * log[k][1] + w * net[k], a * log[k][2])
         pos.append(bar.position()[1])
     d = b[np.asarray(pos, int) == 1] if b.size else b
     sc = E.field_scores(it.ref, b, it.ref_db, d)
@@ -135,6 +140,12 @@ def main(argv: list[str] | None = None) -> int:
         help="also the ballroom training pieces with a bar reference (the network was "
         "trained on them, so its evidence there is optimistic)",
     )
+    ap.add_argument(
+        "--own-evidence",
+        action="store_true",
+        help="report each beat's bar position after its own evidence (the live tracker "
+        "reports it before: the evidence needs audio past the latency budget)",
+    )
     args = ap.parse_args(argv)
     grid = [_grid_entry(g) for g in args.grid] if args.grid else None
     grid = grid or [_grid_entry(f"{w}:{a}") for w, a in GRID]
@@ -157,12 +168,13 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{name} {it.name}", file=sys.stderr, flush=True)
     for k, weights in enumerate(args.weights):
         print(f"\nweights: {weights or 'shipped'}")
-        print_grid(sets, runs, grid, k)
+        print_grid(sets, runs, grid, k, args.own_evidence)
     return 0
 
 
-def print_grid(sets: dict, runs: list, grid: list, k: int) -> None:
-    """The table of the grid replayed with the ``k``-th network's evidence."""
+def print_grid(sets: dict, runs: list, grid: list, k: int, own: bool = False) -> None:
+    """The table of the grid replayed with the ``k``-th network's evidence (``own``: see
+    :func:`replay`)."""
     print(
         "| downbeat_weight | accent_weight | bar_realign (irregular) | set | downbeat F "
         "| downbeat F, meter given | meter right | 3 vs 4 right |"
@@ -173,7 +185,7 @@ def print_grid(sets: dict, runs: list, grid: list, k: int) -> None:
         for name in sets:
             res = {
                 g: [
-                    replay(it, rec, nets[k], setting, g)
+                    replay(it, rec, nets[k], setting, g, own)
                     for s, it, g, rec, nets in runs
                     if s == name and g == gv
                 ]
