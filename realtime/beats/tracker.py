@@ -84,6 +84,7 @@ __all__ = [
     "BeatEvent",
     "BeatTracker",
     "downbeats_to_bars",
+    "irregular_interval",
     "make_activation",
     "tempo_prior_from_bars",
     "tempo_prior_kwargs",
@@ -122,6 +123,15 @@ _W_BASS, _W_LOUD, _W_HARM = 1.0, 0.5, 1.0
 #: a beat interval outside [1 / this, this] x the interval before it is irregular (the bar
 #: filter's re-alignment is then ``bar_realign_irregular``)
 _IRREGULAR_RATIO = 1.5
+
+
+def irregular_interval(last: float, cur: float) -> bool:
+    """Is beat interval ``cur`` irregular after ``last`` (outside [1 / 1.5, 1.5] x it; never
+    when there is no previous interval, ``last`` <= 0)?"""
+    r = _IRREGULAR_RATIO
+    return bool(last > 0 and not last / r <= cur <= r * last)
+
+
 _FIRST_BEAT_S = 1.0  # seconds of sound before the first beat is emitted
 _ACT_C, _ACT_P = 0.86, 3.0  # activation half point (x peak level) and steepness
 
@@ -798,10 +808,7 @@ class BeatTracker:
             # a beat skipped or inserted by the beat filter (an interval unlike the one
             # before) may move the bar phase
             ibi_f = float(beat_frame - self._last_beat_frame)
-            r = _IRREGULAR_RATIO
-            self._bar.advance(
-                self._last_ibi > 0 and not self._last_ibi / r <= ibi_f <= r * self._last_ibi
-            )
+            self._bar.advance(irregular_interval(self._last_ibi, ibi_f))
             self._last_ibi = ibi_f
         m, pos = self._bar.position()
         self._position = pos

@@ -610,15 +610,12 @@ class OnlineDecoder:
         if t in self.committed:
             raise ParameterError(f"bar {t} is already committed")
         self.last_refusal = None
-        prev, fresh, allowed = self._successors(t)
-        pref = allowed
         if meter_mask is not None:
             meter_mask = np.asarray(meter_mask, bool)
-            if not fresh and meter_mask.any() and not (allowed & meter_mask).any():
-                self.counts["meter_restart"] += 1  # stuck in another meter: restart from pi
-                prev, fresh, allowed = None, True, np.isfinite(self.log_start)
-            if (allowed & meter_mask).any():
-                pref = allowed & meter_mask
+        prev, fresh, allowed = self._successors(t, meter_mask)
+        pref = allowed
+        if meter_mask is not None and (allowed & meter_mask).any():
+            pref = allowed & meter_mask
 
         if force is not None:
             if 0 <= force < self.n and allowed[force]:
@@ -661,15 +658,22 @@ class OnlineDecoder:
             how = "restart"
         return self._record(Commit(t, state, how, self.K, anticipated, w))
 
-    def _successors(self, t: int) -> tuple[int | None, bool, np.ndarray]:
+    def _successors(
+        self, t: int, meter_mask: np.ndarray | None = None
+    ) -> tuple[int | None, bool, np.ndarray]:
         """(the figure of bar t - 1 or None, whether bar ``t`` starts afresh (start of a
-        lattice, no predecessor, or a dead end: no allowed successor, restart from pi),
-        the figures allowed in bar ``t`` (N,) bool)."""
+        lattice, no predecessor, a dead end: no allowed successor, or no allowed successor
+        in the bar's meter ``meter_mask``: restart from pi, bar t - 1 not followed), the
+        figures allowed in bar ``t`` (N,) bool)."""
         prev = self.committed.get(t - 1)
         fresh = t <= self._base or prev is None  # start of a lattice: no predecessor to follow
         if not fresh and not self.allowed[prev].any():
             self.counts["dead_end"] += 1  # no allowed successor: restart from pi
             fresh = True
+        elif not fresh and meter_mask is not None and meter_mask.any():
+            if not (self.allowed[prev] & meter_mask).any():
+                self.counts["meter_restart"] += 1  # stuck in another meter: restart from pi
+                prev, fresh = None, True
         allowed = self.allowed[prev] if not fresh else np.isfinite(self.log_start)
         return prev, fresh, allowed
 

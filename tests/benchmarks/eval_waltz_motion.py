@@ -34,6 +34,8 @@ import numpy as np
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
+from learn2dance.realtime.choreography.online_decoder import MODES  # noqa: E402
+
 
 def read_bvh_positions(path: Path) -> tuple[np.ndarray, list[str], list[int], np.ndarray, float]:
     """Joint positions (F, J, 3) of a BVH by the ``bvh`` package and scipy's rotations:
@@ -103,7 +105,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--segment", type=float, default=5.0, help="FID window (s), default 5")
     ap.add_argument(
         "--mode",
-        choices=["best", "likely", "exchangeable"],
+        choices=MODES,
         help="synthesize with --mode (default: l2d synth's own default, the likely path)",
     )
     ap.add_argument(
@@ -116,9 +118,14 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     return ap.parse_args(argv)
 
 
+def usable_pieces(corpus: Any) -> list:
+    """The pieces with motion and music, sorted by id (every ``--test-every``-th is held out)."""
+    return sorted((p for p in corpus.pieces if p.has_motion and p.has_audio), key=lambda p: p.id)
+
+
 def split_pieces(corpus: Any, a: argparse.Namespace) -> tuple[list, list, list[str]]:
     """(pieces with motion and music, the held-out ones among them, the training ids)."""
-    usable = sorted((p for p in corpus.pieces if p.has_motion and p.has_audio), key=lambda p: p.id)
+    usable = usable_pieces(corpus)
     test = usable[:: a.test_every]
     pool = [p.id for p in corpus.pieces]
     if a.dev:  # the test pieces are left out entirely; dev pieces are held out of the rest

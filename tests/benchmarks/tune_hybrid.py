@@ -56,12 +56,8 @@ def _grid_entry(text: str) -> tuple[float, float, float, float]:
 def irregular(beats: np.ndarray) -> list[bool]:
     """Per beat after the first: was its interval irregular (the tracker's rule: outside
     [1 / r, r] x the interval before it)?"""
-    r, out = T._IRREGULAR_RATIO, []
-    for k in range(1, len(beats)):
-        cur = beats[k] - beats[k - 1]
-        last = beats[k - 1] - beats[k - 2] if k >= 2 else 0.0
-        out.append(bool(last > 0 and not last / r <= cur <= r * last))
-    return out
+    ibi = np.diff(beats)
+    return [T.irregular_interval(ibi[k - 1] if k else 0.0, ibi[k]) for k in range(ibi.size)]
 
 
 class _Recorder(T.BeatTracker):
@@ -147,8 +143,7 @@ def main(argv: list[str] | None = None) -> int:
         "reports it before: the evidence needs audio past the latency budget)",
     )
     args = ap.parse_args(argv)
-    grid = [_grid_entry(g) for g in args.grid] if args.grid else None
-    grid = grid or [_grid_entry(f"{w}:{a}") for w, a in GRID]
+    grid = [_grid_entry(g) for g in args.grid or [f"{w}:{a}" for w, a in GRID]]
     sets = {
         "rendered dev": E.ds_rendered(["dev"], args.rendered),
         "ballroom dev": E.ds_ballroom(["dev"]),

@@ -68,17 +68,17 @@ def _parse_variant(text: str) -> tuple[str, dict]:
 
 def test_ids(corpus) -> set[str]:  # noqa: ANN001
     """The held-out test pieces of ``eval_waltz_motion`` (every 4th with music and motion)."""
-    usable = sorted((p for p in corpus.pieces if p.has_motion and p.has_audio), key=lambda p: p.id)
-    return {p.id for p in usable[::4]}
+    from tests.benchmarks.eval_waltz_motion import usable_pieces
+
+    return {p.id for p in usable_pieces(corpus)[::4]}
 
 
 def dev_split(corpus) -> tuple[list, list]:  # noqa: ANN001
     """(dev pieces, all non-test pieces with music and motion), as ``eval_waltz_motion --dev``."""
+    from tests.benchmarks.eval_waltz_motion import usable_pieces
+
     test = test_ids(corpus)
-    rest = sorted(
-        (p for p in corpus.pieces if p.has_motion and p.has_audio and p.id not in test),
-        key=lambda p: p.id,
-    )
+    rest = [p for p in usable_pieces(corpus) if p.id not in test]
     return rest[::3], rest
 
 
@@ -187,22 +187,22 @@ def _generated(model: Path, dev: list, out: Path, gen_kw: dict | None = None) ->
     from learn2dance.realtime.motion.bvh import read_bvh
 
     gen = {}
-    # the single best path is cached without a mode tag (a variant without a mode key)
+    # a variant without a mode key is the single best path (the records' baseline; synth's
+    # own default is DEFAULT_MODE), cached without a mode tag
     gen_kw = {k: v for k, v in (gen_kw or {}).items() if (k, v) != ("mode", "best")}
     # no dot in the stem: with_suffix(".bvh") would cut "variation0.7" to "variation0"
     tag = "".join(
         f"_{k}{v}" if isinstance(v, str) else f"_{k}{v:g}" for k, v in sorted(gen_kw.items())
     ).replace(".", "p")
-    # a variant without a mode key is the single best path (the records' baseline, cached
-    # without a mode tag; synth's own default is DEFAULT_MODE)
-    kw = {"mode": "best", **{k: v for k, v in gen_kw.items() if k != "bars"}}
+    synth_kw = {"mode": "best", **{k: v for k, v in gen_kw.items() if k != "bars"}}
     for p in dev:
         stem = out / f"synth_raw_{p.id}{tag}"
         if not stem.with_suffix(".bvh").is_file():
+            bars = {}
             if gen_kw.get("bars") == "labelled":  # the piece's own bars, not tracked ones
-                kw["bars_file"] = out / f"bars_{p.id}.json"
-                kw["bars_file"].write_text(json.dumps({"bars": list(map(float, p.bar_times))}))
-            synth(model, p.audio_file, stem, ground=False, **kw)
+                bars["bars_file"] = out / f"bars_{p.id}.json"
+                bars["bars_file"].write_text(json.dumps({"bars": list(map(float, p.bar_times))}))
+            synth(model, p.audio_file, stem, ground=False, **synth_kw, **bars)
         m = read_bvh(stem.with_suffix(".bvh"), units="cm")
         gen[p.id] = (m.skeleton, m.root_pos, m.angles, 1.0 / m.frame_time)
     return gen
