@@ -24,6 +24,7 @@ HYBRID_SETTINGS = {
     "accent_weight": 1.0,
     "bar_realign": 0.002,
     "bar_realign_irregular": 0.3,
+    "bar_wait_s": 0.01,
 }
 
 

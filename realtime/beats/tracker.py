@@ -133,6 +133,7 @@ def irregular_interval(last: float, cur: float) -> bool:
 
 
 _FIRST_BEAT_S = 1.0  # seconds of sound before the first beat is emitted
+_MAX_BAR_WAIT_S = 0.05  # the longest wait for a beat's own bar evidence
 _ACT_C, _ACT_P = 0.86, 3.0  # activation half point (x peak level) and steepness
 
 
@@ -440,6 +441,11 @@ class BeatTracker:
         beat filter, or a jump of metrical level), default None = ``bar_realign``. The hybrid tracker
         (``factory.HYBRID_SETTINGS``) uses 0.002 and 0.3: the bar phase holds for the bars
         of a steady piece and moves when the beats do
+    bar_wait_s : how long after a beat the tracker waits for that beat's own bar evidence
+        (the accents and the network frames completed by then) before it reports the beat
+        with its bar position (default 0: at once, the position predicted from the beats
+        before; at most 0.05 s). ``latency_s`` grows by the wait (rounded to frames). The
+        hybrid tracker waits 0.01 s (one frame): 28 ms of declared latency
 
     Attributes: ``latency_s`` (declared analysis latency, s), ``tempo_bpm`` (None until
     the first beat), ``meter``, ``locked`` (True while beats are confident), ``fps``.
@@ -469,6 +475,7 @@ class BeatTracker:
         accent_weight: float = 1.0,
         bar_realign: float = 0.02,
         bar_realign_irregular: float | None = None,
+        bar_wait_s: float = 0.0,
     ) -> None:
         self._meters = _candidate_meters(meters, "BeatTracker")
         _check_settings(
@@ -494,8 +501,14 @@ class BeatTracker:
             tempo_prior_bpm=tempo_prior_bpm,
             tempo_prior_octaves=tempo_prior_octaves,
         )
-        # a beat is emitted on the frame that completes ONSET_DELAY_FRAMES after it
-        self.latency_s = ONSET_DELAY_FRAMES / self.fps
+        if not 0.0 <= bar_wait_s <= _MAX_BAR_WAIT_S:
+            raise ParameterError(
+                f"BeatTracker: bar_wait_s must be in [0, {_MAX_BAR_WAIT_S}] s, got {bar_wait_s}"
+            )
+        self._bar_wait = int(round(bar_wait_s * self.fps))  # frames
+        # a beat is emitted on the frame that completes ONSET_DELAY_FRAMES after it (and
+        # bar_wait_s later with a wait for its own bar evidence)
+        self.latency_s = (ONSET_DELAY_FRAMES + self._bar_wait) / self.fps
         self._allocate(comb_window_s)
         self.switch_ratio = float(switch_ratio)
         if comb_strength is None:
@@ -604,6 +617,8 @@ class BeatTracker:
         self._chroma_acc[:] = 0.0
         self._seg_prev: np.ndarray | None = None
         self._pending: tuple[int, float] | None = None  # (frame to update at, beat frame)
+        # a beat waiting for its own bar evidence: (index, beat frame, confidence, bpm)
+        self._held: tuple[int, int, float, float] | None = None
         self._z_bass, self._z_loud, self._z_harm = _RunningZ(), _RunningZ(), _RunningZ()
         self._h_prev = 0.0
         meters = self._meters if self._meter_arg is None else (self._meter_arg,)
@@ -656,7 +671,8 @@ class BeatTracker:
         ahead = tau - ph if ph > 0 else tau
         nb = fe.frame_time(t_now + ahead)
         m = self.meter
-        up = (self._position % m) + 1 if self._position > 0 else 1
+        last = self._position + (self._held is not None)  # a held beat counts
+        up = (last % m) + 1 if last > 0 else 1
         k = (m - up + 1) % m
         return float(nb), float(nb + k * tau / self.fps)
 
@@ -745,7 +761,7 @@ class BeatTracker:
         ):
             beat_frame = t - self._phase_l[best]
             if beat_frame - self._last_beat_frame >= 0.6 * self._tau_l[best]:
-                self._emit(beat_frame, best)
+                self._emit(beat_frame, best, t)
 
     def _update_comb(self) -> None:
         """Refresh the comb tempo weights from the activation ring (compiled:
@@ -786,8 +802,11 @@ class BeatTracker:
         self._track = g if m_g > self.switch_ratio * m_loc else loc
         return self._track
 
-    def _emit(self, beat_frame: int, best: int) -> None:
-        ss, fe = self._ss, self._fe
+    def _emit(self, beat_frame: int, best: int, t: int) -> None:
+        """A beat at ``beat_frame`` (found at frame ``t``): the beat filter's tempo and
+        confidence, the bar filter's prediction; reported now, or with ``bar_wait_s``
+        once its own bar evidence up to ``bar_wait_s`` after it has arrived."""
+        ss = self._ss
         if self._pending is not None:
             self._bar_update(beat_frame)
         fwd = self._fwd
@@ -810,15 +829,28 @@ class BeatTracker:
             ibi_f = float(beat_frame - self._last_beat_frame)
             self._bar.advance(irregular_interval(self._last_ibi, ibi_f))
             self._last_ibi = ibi_f
+        beat = (self._beat_count, beat_frame, conf, bpm)
+        self._beat_count += 1
+        self._last_beat_frame = beat_frame
+        if self._bar_wait:
+            self._held = beat
+            self._pending = (beat_frame + self._bar_wait, float(beat_frame))
+            if t >= self._pending[0]:
+                self._bar_update(t)
+            return
+        self._report(*beat)
+        self._pending = (beat_frame + self._bar_delay, float(beat_frame))
+
+    def _report(self, index: int, beat_frame: int, conf: float, bpm: float) -> None:
+        """The beat's event, at the bar filter's current position."""
         m, pos = self._bar.position()
         self._position = pos
-        self._pending = (beat_frame + self._bar_delay, float(beat_frame))
         ibi = 60.0 / bpm
-        t_s = fe.frame_time(beat_frame)
+        t_s = self._fe.frame_time(beat_frame)
         k = m - pos + 1
         self._events.append(
             BeatEvent(
-                index=self._beat_count,
+                index=index,
                 time_s=float(t_s),
                 position=int(pos),
                 confidence=min(1.0, conf),
@@ -828,8 +860,6 @@ class BeatTracker:
                 next_downbeat_s=float(t_s + k * ibi),
             )
         )
-        self._beat_count += 1
-        self._last_beat_frame = beat_frame
 
     def _accent_evidence(self, t: int) -> tuple[int, float, float] | None:
         """The pending beat's frame and its classic accent evidence for the bar filter:
@@ -844,7 +874,7 @@ class BeatTracker:
         zl = self._z_loud.z(float(self._odf_ring[idx].max()))
         return bf, _W_BASS * zb + _W_LOUD * zl, _W_HARM * self._h_prev
 
-    def _bar_update(self, t: int) -> None:
+    def _bar_evidence(self, t: int) -> None:
         ev = self._accent_evidence(t)
         if ev is None:
             return
@@ -854,7 +884,16 @@ class BeatTracker:
             down = a * down + self.downbeat_weight * self._dnet.evidence(self._fe.frame_time(bf))
             prev *= a
         self._bar.update(down, prev)
-        self._bar.position(same_beat=True)
+        if self._held is None:
+            self._bar.position(same_beat=True)
+
+    def _bar_update(self, t: int) -> None:
+        """The pending beat's bar evidence into the bar filter; a beat held for it
+        (``bar_wait_s``) is reported after it."""
+        self._bar_evidence(t)
+        if self._held is not None:
+            held, self._held = self._held, None
+            self._report(*held)
 
 
 # ---------------------------------------------------------------------- tempo priors and bars

@@ -67,19 +67,24 @@ class _Recorder(T.BeatTracker):
         ev = self._accent_evidence(t)
         if ev is not None:
             bf, down, prev = ev
-            self.log.append((self._fe.frame_time(bf), down, prev))
+            self.log.append((self._fe.frame_time(bf), down, prev, t))
 
 
-def record(it, given: bool) -> dict:
+def record(it, given: bool, wait: int | None = None) -> dict:
+    """The classic tracker's beats and each beat's accent evidence (``wait``: read
+    ``wait`` frames after the beat instead of the classic tracker's 3)."""
     bt = _Recorder(it.sr, meter=it.meter if given else None)
     bt.log = []
+    if wait is not None:
+        bt._bar_delay = wait
     b, _, _ = E.run_causal(bt, E._mono(it.y))
     return {"beats": b, "log": bt.log}
 
 
-def net_evidence(y: np.ndarray, sr: int, times, weights) -> np.ndarray:
-    """The hybrid's network evidence at ``times`` (its front end and network, all frames
-    kept)."""
+def net_evidence(y: np.ndarray, sr: int, log: list, weights, cut: bool = False) -> np.ndarray:
+    """The hybrid's network evidence at the log's beat times (its front end and network,
+    all frames kept; ``cut``: only the network frames completed by the classic frame at
+    which the log entry was read)."""
     from learn2dance.realtime.beats.downbeat_net import NetworkDownbeats
     from learn2dance.realtime.beats.frontend import OnsetFrontend
     from learn2dance.realtime.beats.neural import mono_samples
@@ -87,7 +92,14 @@ def net_evidence(y: np.ndarray, sr: int, times, weights) -> np.ndarray:
     fe = OnsetFrontend(sr)
     dn = NetworkDownbeats(fe, weights, history=y.shape[0] // fe.hop + 8)
     fe.push(mono_samples(y), dn.on_frame)
-    return np.array([dn.evidence(t) for t in times])
+    total = dn.frames
+    out = []
+    for x in log:
+        # network frame j completes with classic frame 2 j + 1
+        dn.frames = min(total, (x[3] - 1) // 2 + 1) if cut else total
+        out.append(dn.evidence(x[0]))
+    dn.frames = total
+    return np.array(out)
 
 
 def replay(it, rec: dict, net: np.ndarray, setting: tuple, given: bool, own: bool = False):
@@ -102,7 +114,7 @@ def replay(it, rec: dict, net: np.ndarray, setting: tuple, given: bool, own: boo
     pos = []
     for k in range(len(b)):
         if not own and 0 < k <= len(log):
-            _, down, prev = log[k - 1]
+            _, down, prev, _ = log[k - 1]
             bar.update(a * down + w * net[k - 1], a * prev)
             bar.position(same_beat=True)
         if k > 0:
@@ -142,6 +154,13 @@ def main(argv: list[str] | None = None) -> int:
         help="report each beat's bar position after its own evidence (the live tracker "
         "reports it before: the evidence needs audio past the latency budget)",
     )
+    ap.add_argument(
+        "--wait",
+        type=int,
+        default=None,
+        help="report each beat's bar position after the evidence that has arrived this "
+        "many frames (10 ms) after it (accents and network frames completed by then)",
+    )
     args = ap.parse_args(argv)
     grid = [_grid_entry(g) for g in args.grid or [f"{w}:{a}" for w, a in GRID]]
     sets = {
@@ -155,15 +174,15 @@ def main(argv: list[str] | None = None) -> int:
     for name, items in sets.items():
         for it in items:
             for given in (False, True):
-                rec = record(it, given)
-                times = [x[0] for x in rec["log"]]
+                rec = record(it, given, args.wait)
                 y = E._mono(it.y)
-                nets = [net_evidence(y, it.sr, times, w) for w in args.weights]
+                cut = args.wait is not None
+                nets = [net_evidence(y, it.sr, rec["log"], w, cut) for w in args.weights]
                 runs.append((name, it, given, rec, nets))
             print(f"{name} {it.name}", file=sys.stderr, flush=True)
     for k, weights in enumerate(args.weights):
         print(f"\nweights: {weights or 'shipped'}")
-        print_grid(sets, runs, grid, k, args.own_evidence)
+        print_grid(sets, runs, grid, k, args.own_evidence or args.wait is not None)
     return 0
 
 

@@ -37,8 +37,8 @@ def _stream(y, sr, blocks, **kw):
     return ev, bt
 
 
-#: the hybrid's bar re-alignment (factory.HYBRID_SETTINGS)
-REALIGN = {"bar_realign": 0.002, "bar_realign_irregular": 0.3}
+#: the hybrid's bar re-alignment and wait for a beat's own evidence (factory.HYBRID_SETTINGS)
+REALIGN = {"bar_realign": 0.002, "bar_realign_irregular": 0.3, "bar_wait_s": 0.01}
 
 
 def _key(ev):
@@ -103,3 +103,32 @@ def test_reset_and_bad_weights(track, weights_path, tmp_path):
     bad.write_bytes(b"not a zip")
     with pytest.raises(ParameterError):
         BeatTracker(22050, downbeats=bad)
+
+
+def _lock_index(ev, track) -> int:
+    """The first event from which every reported bar position is the track's (events
+    after the track's last beat are not counted)."""
+    ok = []
+    for e in ev:
+        if e.time_s > track.beats[-1] + 0.07:
+            break
+        i = int(np.argmin(np.abs(track.beats - e.time_s)))
+        ok.append(abs(track.beats[i] - e.time_s) < 0.07 and e.position == track.positions[i])
+    bad = [k for k, v in enumerate(ok) if not v]
+    return bad[-1] + 1 if bad else 0
+
+
+def test_waiting_for_a_beats_own_evidence_reports_it_in_place(track):
+    """``bar_wait_s``: the beats are the same, reported one frame later (``latency_s`` says
+    so), and the beat whose accents move the bar line is itself reported at its new
+    position, so the bar positions are right from an earlier beat on."""
+    now, bt0 = _stream(track.y, track.sr, [512], meter=3)
+    wait, bt1 = _stream(track.y, track.sr, [512], meter=3, bar_wait_s=0.01)
+    assert [e.time_s for e in wait] == [e.time_s for e in now]
+    assert bt1.latency_s == pytest.approx(bt0.latency_s + 1.0 / bt0.fps)
+    assert min(e.reported_s - e.time_s for e in wait) >= bt1.latency_s - 1e-9
+    assert min(e.reported_s - e.time_s for e in now) < bt1.latency_s
+    k_now, k_wait = _lock_index(now, track), _lock_index(wait, track)
+    assert k_wait < k_now < len(now) - 10
+    with pytest.raises(ParameterError):
+        BeatTracker(22050, bar_wait_s=0.2)

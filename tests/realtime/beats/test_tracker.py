@@ -412,7 +412,7 @@ def test_irregular_beat_interval_reaches_the_bar_filter():
     bt._bar.advance = lambda irregular=False: (flags.append(irregular), advance(irregular))
     best = int(np.argmax(bt._fwd))
     for frame in (200, 250, 300, 400, 450, 500, 530, 580):
-        bt._emit(frame, best)
+        bt._emit(frame, best, frame)
     assert flags == [False, False, True, True, False, True, True]
     for bad in (-0.1, 1.5, float("nan")):
         with pytest.raises(ParameterError):

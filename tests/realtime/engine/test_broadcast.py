@@ -20,7 +20,7 @@ SR = 22050
 
 @pytest.fixture(scope="module")
 def track() -> np.ndarray:
-    tr = synth_track(SR, meter=3, bpm=120.0, bars=20, lead_in_s=0.5, seed=2)
+    tr = synth_track(SR, meter=3, bpm=126.0, bars=20, lead_in_s=0.5, seed=2)
     return np.asarray(tr.y, np.float32)
 
 
@@ -81,8 +81,9 @@ def test_each_figure_is_committed_having_heard_its_bar_and_l_minus_1_more(track,
 def test_by_default_each_figure_is_committed_as_it_leaves_the_line(track, L):
     eng, sink, gen, st, commits = _run(track, L)
     assert len(commits) >= 15
-    # 1.5 L bars of delay at the model's tempo (the fake model's 2 s bars; the track's
-    # are 1.5 s): every bar but the last heard its bar and more than L - 1 after it
+    # 1.5 L bars of delay at the model's tempo (the fake model's 2 s bars: 3 L s; the
+    # track's bars are 1.43 s, so L + 1 of them end 0.14 s or more before the delay, not
+    # on it): every bar but the last heard its bar and more than L - 1 after it
     body = commits[: -2 * L]
     assert all(k >= t + L - 1 for t, k in body), body
     assert sum(k > t + L - 1 for t, k in body) > 0.5 * len(body)
