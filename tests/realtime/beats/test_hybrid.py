@@ -92,6 +92,17 @@ def test_factory_realign_settings_are_the_tests():
     assert {k: HYBRID_SETTINGS[k] for k in REALIGN} == REALIGN
 
 
+@pytest.mark.parametrize("sr", [22050, 44100, 48000])
+def test_the_live_hybrid_declares_at_most_30_ms(sr):
+    """The default live tracker's declared latency, its wait for a beat's own evidence
+    included, stays within the 30 ms budget (issue 19) at every rate."""
+    from learn2dance.realtime.beats.factory import make_live_tracker
+
+    bt = make_live_tracker(sr)
+    assert bt._bar_wait == 1
+    assert 0.025 < bt.latency_s <= 0.030
+
+
 def test_reset_and_bad_weights(track, weights_path, tmp_path):
     ev1, bt = _stream(track.y, track.sr, [512], downbeats=weights_path)
     bt.reset()
