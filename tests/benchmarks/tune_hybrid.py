@@ -37,6 +37,8 @@ import numpy as np  # noqa: E402
 from learn2dance.realtime.beats import tracker as T  # noqa: E402
 from tests.benchmarks import eval_beats_field as E  # noqa: E402
 
+#: the bar filter's hysteresis (``_BarFilter.hold_ratio``)
+HOLD_RATIO = 3.0
 GRID = [(0.0, 1.0)] + [(w, a) for a in (1.0, 0.5, 0.0) for w in (0.5, 0.75, 1.0, 1.5, 2.0, 3.0)]
 
 
@@ -48,9 +50,11 @@ def _grid_entry(text: str) -> tuple[float, float, float, float]:
     v = [float(x) for x in text.split(":")]
     if len(v) == 2:
         v += [HYBRID_SETTINGS["bar_realign"], HYBRID_SETTINGS["bar_realign_irregular"]]
-    if len(v) != 4:
-        raise SystemExit(f"tune_hybrid: a grid entry is W:A or W:A:R:RI, got {text!r}")
-    return v[0], v[1], v[2], v[3]
+    if len(v) == 4:
+        v.append(HOLD_RATIO)
+    if len(v) != 5:
+        raise SystemExit(f"tune_hybrid: a grid entry is W:A, W:A:R:RI or W:A:R:RI:H, got {text!r}")
+    return v[0], v[1], v[2], v[3], v[4]
 
 
 def irregular(beats: np.ndarray) -> list[bool]:
@@ -106,8 +110,10 @@ def replay(it, rec: dict, net: np.ndarray, setting: tuple, given: bool, own: boo
     """(downbeat F or None, meter right, 3 vs 4 right) of the bar filter on the record
     (``setting``: a :func:`_grid_entry`). ``own``: each beat's position is reported after
     its own evidence (what waiting for it would give) instead of before."""
-    w, a, eps, eps_irr = setting
-    bar = T._BarFilter((it.meter,) if given else T._METERS, eps=eps, eps_irregular=eps_irr)
+    w, a, eps, eps_irr, hold = setting
+    bar = T._BarFilter(
+        (it.meter,) if given else T._METERS, eps=eps, eps_irregular=eps_irr, hold_ratio=hold
+    )
     b = np.asarray(rec["beats"])
     irr = irregular(b)
     log = rec["log"]
@@ -190,12 +196,12 @@ def print_grid(sets: dict, runs: list, grid: list, k: int, own: bool = False) ->
     """The table of the grid replayed with the ``k``-th network's evidence (``own``: see
     :func:`replay`)."""
     print(
-        "| downbeat_weight | accent_weight | bar_realign (irregular) | set | downbeat F "
+        "| downbeat_weight | accent_weight | bar_realign (irregular) hold | set | downbeat F "
         "| downbeat F, meter given | meter right | 3 vs 4 right |"
     )
     print("|---|---|---|---|---|---|---|---|")
     for setting in grid:
-        w, a, eps, eps_irr = setting
+        w, a, eps, eps_irr, hold = setting
         for name in sets:
             res = {
                 g: [
@@ -210,7 +216,7 @@ def print_grid(sets: dict, runs: list, grid: list, k: int, own: bool = False) ->
             mr = np.mean([x[1] for x in res[0]])
             m34 = np.mean([x[2] for x in res[0]])
             print(
-                f"| {w} | {a} | {eps} ({eps_irr}) | {name} ({n}) | {df[0]:.3f} | {df[1]:.3f} "
+                f"| {w} | {a} | {eps} ({eps_irr}) {hold:g} | {name} ({n}) | {df[0]:.3f} | {df[1]:.3f} "
                 f"| {mr:.3f} | {m34:.3f} |",
                 flush=True,
             )
