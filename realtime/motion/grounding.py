@@ -84,10 +84,11 @@ def generated_settings() -> GroundingSettings:
     --motion``): the defaults with the root's travel taken from the planted feet
     (:func:`.grounding_kernels.root_follow`), as the figure models generate root travel
     and legs independently (the import keeps it off: the real data's root travel is
-    measured); feet locked up to a faster speed and let go more slowly, and the body
-    following the floor down more slowly (the generated legs' sampled deviation moves
-    the lowest foot up and down, and the body bobbed with it). Chosen on the Waltz dev
-    split (docs/motion-quality.md)."""
+    measured); feet locked up to a faster speed and a little higher above the floor,
+    sooner after they arrive and let go more slowly, and the body following the floor
+    down more slowly (the generated legs' sampled deviation moves the lowest foot up and
+    down, and the body bobbed with it). Chosen on the Waltz dev split
+    (docs/motion-quality.md)."""
     return GroundingSettings(
         root_follow=GENERATED_ROOT_FOLLOW,
         follow_leak_s=GENERATED_LEAK_S,
@@ -95,6 +96,8 @@ def generated_settings() -> GroundingSettings:
         contact_mps=GENERATED_CONTACT_MPS,
         release_s=GENERATED_RELEASE_S,
         settle_s=GENERATED_SETTLE_S,
+        onset_s=GENERATED_ONSET_S,
+        contact_m=GENERATED_CONTACT_M,
     )
 
 
@@ -106,6 +109,11 @@ GENERATED_FOLLOW_S = 0.8
 GENERATED_CONTACT_MPS = 0.65
 GENERATED_RELEASE_S = 0.3
 GENERATED_SETTLE_S = 0.25
+#: :func:`generated_settings`' ``onset_s`` and ``contact_m``: a generated foot that slows
+#: down near the floor is planted within 50 ms (the import's 0.15 s let the planted
+#: foot slide on while the lock took hold) from up to 4 cm above it
+GENERATED_ONSET_S = 0.05
+GENERATED_CONTACT_M = 0.04
 
 
 @dataclass
