@@ -832,14 +832,13 @@ class BeatTracker:
         beat = (self._beat_count, beat_frame, conf, bpm)
         self._beat_count += 1
         self._last_beat_frame = beat_frame
-        if self._bar_wait:
-            self._held = beat
-            self._pending = (beat_frame + self._bar_wait, float(beat_frame))
-            if t >= self._pending[0]:
-                self._bar_update(t)
+        self._pending = (beat_frame + (self._bar_wait or self._bar_delay), float(beat_frame))
+        if not self._bar_wait:
+            self._report(*beat)
             return
-        self._report(*beat)
-        self._pending = (beat_frame + self._bar_delay, float(beat_frame))
+        self._held = beat
+        if t >= self._pending[0]:
+            self._bar_update(t)
 
     def _report(self, index: int, beat_frame: int, conf: float, bpm: float) -> None:
         """The beat's event, at the bar filter's current position."""
@@ -874,26 +873,31 @@ class BeatTracker:
         zl = self._z_loud.z(float(self._odf_ring[idx].max()))
         return bf, _W_BASS * zb + _W_LOUD * zl, _W_HARM * self._h_prev
 
-    def _bar_evidence(self, t: int) -> None:
+    def _bar_evidence(self, t: int) -> bool:
+        """The pending beat's accents (and the network's evidence) into the bar filter;
+        False when its frames are no longer in the rings."""
         ev = self._accent_evidence(t)
         if ev is None:
-            return
+            return False
         bf, down, prev = ev
         if self._dnet is not None:
             a = self.accent_weight
             down = a * down + self.downbeat_weight * self._dnet.evidence(self._fe.frame_time(bf))
             prev *= a
         self._bar.update(down, prev)
-        if self._held is None:
-            self._bar.position(same_beat=True)
+        return True
 
     def _bar_update(self, t: int) -> None:
         """The pending beat's bar evidence into the bar filter; a beat held for it
-        (``bar_wait_s``) is reported after it."""
-        self._bar_evidence(t)
-        if self._held is not None:
-            held, self._held = self._held, None
-            self._report(*held)
+        (``bar_wait_s``) is reported after it, otherwise the reported beat's position is
+        revised in place (the hysteresis counts from it)."""
+        applied = self._bar_evidence(t)
+        if self._held is None:
+            if applied:
+                self._bar.position(same_beat=True)
+            return
+        held, self._held = self._held, None
+        self._report(*held)
 
 
 # ---------------------------------------------------------------------- tempo priors and bars
